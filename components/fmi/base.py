@@ -1,0 +1,165 @@
+"""FMI glue shared by every component: variables with units, step checks,
+input checks and a complete ModelStructure.
+
+A subclass declares its variables in ``__init__`` with ``parameter``,
+``input`` and ``output``, builds its numeric core in ``make_core`` (called
+when initialisation ends, so parameters set by the importer are used) and
+advances it in ``advance``. Outputs are computed when read (direct
+feedthrough, declared through ``depends_on``); ``do_step`` only advances.
+"""
+import math
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.fmi2slave import Fmi2Slave
+from pythonfmu.variables import Boolean, Integer, Real
+
+from .. import paper
+from ..validation import step_count
+
+# SI decomposition of every unit used, for <UnitDefinitions>.
+UNITS = {
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "um": {"m": 1, "factor": 1e-6},
+    "s": {"s": 1},
+    "Hz": {"s": -1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "1/V": {"kg": -1, "m": -2, "s": 3, "A": 1},
+    "V/um": {"kg": 1, "m": 1, "s": -3, "A": -1, "factor": 1e6},
+}
+_TYPES = {float: Real, int: Integer, bool: Boolean}
+
+
+class InputError(ValueError):
+    """A non-finite value was set on an input."""
+
+
+class RdobSlave(Fmi2Slave):
+    """Base of all rdob-cosim FMUs (FMI 2.0 co-simulation)."""
+
+    model_name = None
+    model_description = None
+    discrete = True            # sampled at Ts; the plant overrides this
+    author = "rdob-cosim"
+    license = "MIT"
+    log_categories = dict(Fmi2Slave.log_categories,
+                          logEvents="Discrete events such as CgLp resets.")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.modelName = self.model_name
+        self.description = self.model_description
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0,
+                                                    step_size=paper.TS)
+        self._units = {}
+        self._depends = {}
+        self.core = None
+        self.start_time = 0.0
+        self.k = 0                      # whole samples taken since start
+        self.Ts = paper.TS
+        if self.discrete:
+            self.parameter("Ts", paper.TS, "s", "Sampling period of the discrete block")
+
+    # --- declarations -------------------------------------------------
+    def _register(self, var, unit):
+        self.register_variable(var, nested=False)
+        if unit:
+            self._units[var.name] = unit
+
+    def parameter(self, name, start, unit=None, description=None, store=None):
+        """A fixed parameter; ``store`` is (getter, setter), default attribute ``name``."""
+        kind = _TYPES[type(start)]
+        getter, setter = store or (None, None)
+        if store is None:
+            setattr(self, name, start)
+        self._register(kind(name, start=start, causality=Fmi2Causality.parameter,
+                            variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
+                            description=description, getter=getter, setter=setter), unit)
+
+    def input(self, name, unit=None, description=None):
+        """A Real input, start 0, checked for finiteness when set."""
+        setattr(self, name, 0.0)
+
+        def setter(value, name=name):
+            if not math.isfinite(value):
+                raise InputError(f"input '{name}' of {self.instance_name} is {value} "
+                                 f"at t = {self.time:.6g} s")
+            setattr(self, name, value)
+        self._register(Real(name, start=0.0, causality=Fmi2Causality.input,
+                            variability=Fmi2Variability.continuous if not self.discrete
+                            else Fmi2Variability.discrete,
+                            description=description, setter=setter,
+                            getter=lambda: getattr(self, name)), unit)
+
+    def output(self, name, getter, unit=None, description=None, depends_on=(), kind=float):
+        """An output computed by ``getter`` when read; ``depends_on`` lists inputs."""
+        variability = Fmi2Variability.discrete if (self.discrete or kind is int) \
+            else Fmi2Variability.continuous
+        self._register(_TYPES[kind](name, causality=Fmi2Causality.output,
+                                    variability=variability, initial=Fmi2Initial.calculated,
+                                    description=description, getter=getter), unit)
+        self._depends[name] = tuple(depends_on)
+
+    # --- FMI life cycle -------------------------------------------------
+    @property
+    def time(self):
+        return self.start_time + self.k * self.Ts
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self.start_time = start_time
+
+    def exit_initialization_mode(self):
+        self.core = self.make_core()
+
+    def enter_initialization_mode(self):
+        self.core = self.make_core()
+
+    def do_step(self, current_time, step_size):
+        try:
+            n = step_count(step_size, self.Ts) if self.discrete else step_size
+        except ValueError as exc:
+            self.log(f"{self.instance_name}: {exc}", Fmi2Status.error)
+            return False
+        self.advance(n)
+        return True
+
+    def make_core(self):
+        raise NotImplementedError
+
+    def advance(self, n):
+        """Advance n samples (discrete) or n seconds (continuous) with inputs held."""
+        raise NotImplementedError
+
+    # --- model description ------------------------------------------------
+    def to_xml(self, model_options=dict()):
+        """pythonfmu's description plus units, InitialUnknowns, dependencies and
+        no build timestamp (so that rebuilding gives identical files)."""
+        root = super().to_xml(model_options)
+        root.attrib.pop("generationDateAndTime", None)
+        index = {}
+        for i, sv in enumerate(root.find("ModelVariables"), start=1):
+            index[sv.get("name")] = i
+            unit = self._units.get(sv.get("name"))
+            if unit:
+                sv[0].set("unit", unit)
+        if self._units:
+            defs = Element("UnitDefinitions")
+            for unit in sorted(set(self._units.values())):
+                base = dict(UNITS[unit])
+                SubElement(SubElement(defs, "Unit", name=unit), "BaseUnit",
+                           {k: repr(v) if isinstance(v, float) else str(v)
+                            for k, v in base.items()})
+            root.insert(list(root).index(root.find("CoSimulation")) + 1, defs)
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        for section in ("Outputs", "InitialUnknowns"):
+            node = SubElement(structure, section)
+            for name, deps in self._depends.items():
+                attrib = {"index": str(index[name])}
+                if section == "Outputs":   # InitialUnknowns: depends on all knowns
+                    attrib["dependencies"] = " ".join(str(index[d]) for d in deps)
+                SubElement(node, "Unknown", attrib)
+        return root

@@ -1,0 +1,180 @@
+"""FMUs of the discrete blocks: transfer functions (Q, Q1, Q2, Q*P_n^-1, C),
+the CgLp reset element, the signed sum and the reference source."""
+import math
+
+import numpy as np
+
+from .. import paper
+from ..cglp import CgLp
+from ..lti import DiscreteTF, z_inverse
+from ..sources import Reference, Sum
+from .base import RdobSlave
+
+MAX_ORDER = 8
+"""Highest filter order an FMU parameter set can hold (MAX_ORDER + 1 coefficients)."""
+
+
+def padded(coefficients):
+    """Coefficients zero-padded to MAX_ORDER + 1 entries, as Python floats."""
+    c = [float(v) for v in coefficients]
+    if len(c) > MAX_ORDER + 1:
+        raise ValueError(f"order {len(c) - 1} exceeds the FMU's maximum order {MAX_ORDER}")
+    return c + [0.0] * (MAX_ORDER + 1 - len(c))
+
+
+class TransferFunctionSlave(RdobSlave):
+    """y = F(z) u  (+ F_b(z) u_b when ``second_input``), F = b(z^-1)/a(z^-1).
+
+    The u_b path must be strictly proper (b_b[0] = 0): it exists to close the
+    DOB loop d_hat = Q P_n^-1 y - Q u_p, where a direct feedthrough from
+    u_p would be an algebraic loop.
+    """
+
+    defaults = None          # (b, a) in lfilter convention
+    second_input = False
+    unit = "V"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        b, a = self.defaults
+        self.coefficients = {"b": padded(b), "a": padded(a)}
+        paths = [("b", "a", "u")]
+        if self.second_input:
+            self.coefficients.update(b_b=padded([0.0]), a_b=padded([1.0]))
+            paths.append(("b_b", "a_b", "u_b"))
+        for bname, aname, uname in paths:
+            for cname in (bname, aname):
+                for i in range(MAX_ORDER + 1):
+                    self.parameter(f"{cname}[{i}]", self.coefficients[cname][i], None,
+                                   f"{'numerator' if cname.startswith('b') else 'denominator'} "
+                                   f"coefficient of z^-{i} on the {uname} path",
+                                   store=self._coefficient_access(cname, i))
+        self.input("u", self.unit, "Filter input")
+        inputs = ("u",)
+        if self.second_input:
+            self.input("u_b", self.unit, "Second input, strictly proper path F_b(z)")
+            inputs = ("u", "u_b")
+        self.output("y", self._y, self.unit, "Filter output", depends_on=inputs)
+        self.core = self.make_core()
+
+    def _coefficient_access(self, cname, i):
+        values = self.coefficients[cname]
+
+        def setter(v):
+            values[i] = float(v)
+        return (lambda: values[i]), setter
+
+    def make_core(self):
+        c = self.coefficients
+        main = DiscreteTF(c["b"], c["a"], name=f"{self.instance_name} (u path)")
+        if not self.second_input:
+            return (main,)
+        if c["b_b"][0] != 0.0:
+            raise ValueError(f"{self.instance_name}: b_b[0] = {c['b_b'][0]:g} must be 0, the u_b "
+                             f"path has no direct feedthrough (it closes the DOB loop)")
+        return main, DiscreteTF(c["b_b"], c["a_b"], name=f"{self.instance_name} (u_b path)")
+
+    def _y(self):
+        y = self.core[0].output(self.u)
+        if self.second_input:
+            y += self.core[1].output(self.u_b)
+        return y
+
+    def advance(self, n):
+        for _ in range(n):
+            self.core[0].update(self.u)
+            if self.second_input:
+                self.core[1].update(self.u_b)
+        self.k += n
+
+
+class LinearFilterSlave(TransferFunctionSlave):
+    model_name = "LinearFilter"
+    model_description = ("Discrete transfer function y = F(z) u + F_b(z) u_b; default F = Q of "
+                         "eq. Q-filter, F_b = 0. Serves Q, Q1 (eq. Qfilter), Q2 = Q/Q1 and the "
+                         "DOB estimate d_hat = Q P_nd^-1 y - Q u_p.")
+    defaults = z_inverse(*paper.q_filter())
+    second_input = True
+
+
+class HinfControllerSlave(TransferFunctionSlave):
+    model_name = "HinfController"
+    model_description = ("The paper's discrete H-infinity controller C(z), eq. eq_controller1 "
+                         "(gain 777.9, six zeros, six poles, 10 kHz); biproper.")
+    defaults = z_inverse(*paper.hinf_controller())
+
+
+class CgLpSlave(RdobSlave):
+    model_name = "CgLp"
+    model_description = ("Constant-gain Lead-phase reset element (section 3.4): SORE R "
+                         "(eq. Reset-lag) in series with the lead L (eq. Linear-lead); defaults "
+                         "are the paper's config-1 design.")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name, unit, text in (("omega_r", "rad/s", "SORE corner frequency"),
+                                 ("zeta_r", None, "SORE damping"),
+                                 ("omega_f", "rad/s", "Lead termination frequency"),
+                                 ("alpha", None, "Lead zero offset, omega_ra = alpha*omega_r"),
+                                 ("gamma", None, "Reset factor: x_R -> gamma*x_R (0 = full reset)")):
+            default = paper.CGLP_CONFIG1.get(name, {"alpha": paper.CGLP_ALPHA, "gamma": 0.0}.get(name))
+            self.parameter(name, float(default), unit, text)
+        self.input("u", "V", "Reset element input (resets when it changes sign)")
+        self.output("y", lambda: self.core.output(self.u), "V", "Element output", depends_on=("u",))
+        self.output("reset_count", lambda: self.core.pending_resets(self.u), None,
+                    "Number of resets so far", depends_on=("u",), kind=int)
+        self.core = self.make_core()
+
+    def make_core(self):
+        return CgLp(omega_r=self.omega_r, omega_f=self.omega_f, zeta_r=self.zeta_r,
+                    alpha=self.alpha, gamma=self.gamma, Ts=self.Ts)
+
+    def advance(self, n):
+        for _ in range(n):
+            count = self.core.reset_count
+            self.core.update(self.u)
+            if self.core.reset_count != count:
+                self.log(f"{self.instance_name}: reset #{self.core.reset_count} at "
+                         f"t = {self.time:.6f} s (input {self.u:.4g})", category="logEvents")
+            self.k += 1
+
+
+class SumSlave(RdobSlave):
+    model_name = "Sum"
+    model_description = "Signed summing junction y = sum_i sign_i * u_i, up to 4 inputs."
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        defaults = (1.0, -1.0, 0.0, 0.0)
+        for i, s in enumerate(defaults, start=1):
+            self.parameter(f"sign{i}", s, None, f"Weight of input u{i} (+1, -1 or 0)")
+        for i in range(1, 5):
+            self.input(f"u{i}", "V", f"Summand {i}")
+        self.output("y", lambda: self.core.output(self.u1, self.u2, self.u3, self.u4), "V",
+                    "Weighted sum", depends_on=("u1", "u2", "u3", "u4"))
+        self.core = self.make_core()
+
+    def make_core(self):
+        return Sum((self.sign1, self.sign2, self.sign3, self.sign4))
+
+    def advance(self, n):
+        self.k += n
+
+
+class ReferenceSlave(RdobSlave):
+    model_name = "Reference"
+    model_description = ("Reference source r(k) = offset + amplitude*sin(2 pi f k Ts + phase) "
+                         "+ step_height*[k Ts >= step_time]; default the paper's 30 Hz sine.")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name, default, unit, text in Reference.PARAMETERS:
+            self.parameter(name, default, unit, text)
+        self.output("y", lambda: self.core.output(self.time), "V", "Reference signal")
+        self.core = self.make_core()
+
+    def make_core(self):
+        return Reference(**{name: getattr(self, name) for name, *_ in Reference.PARAMETERS})
+
+    def advance(self, n):
+        self.k += n

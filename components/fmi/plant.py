@@ -1,0 +1,58 @@
+"""FMU of the piezo plant: P_n (eq. plantnominal) with Bouc-Wen hysteresis,
+amplifier saturation and sensor noise (components.plant)."""
+import inspect
+
+from ..plant import PiezoPlant
+from .base import RdobSlave
+
+_DEFAULTS = {name: p.default for name, p in inspect.signature(PiezoPlant).parameters.items()}
+
+# FMI name -> (core keyword, unit, description)
+PARAMETERS = {
+    "u_max": ("u_max", "V", "Amplifier limit; the input saturates at +-u_max"),
+    "hysteresis": ("hysteresis", None, "Bouc-Wen hysteresis on (false: linear plant P_n)"),
+    "bw_alpha": ("alpha", None, "Bouc-Wen alpha (dh/du gain)"),
+    "bw_beta": ("beta", "1/V", "Bouc-Wen beta"),
+    "bw_gamma": ("gamma", "1/V", "Bouc-Wen gamma, |gamma| <= beta"),
+    "asymmetry": ("asymmetry", None, "Loop asymmetry: alpha*(1 +- asymmetry) rising/falling"),
+    "noise_std": ("noise_std", "V", "Sensor noise standard deviation (1e-4 V = 0.5 nm)"),
+    "seed": ("seed", None, "Seed of the sensor noise"),
+}
+
+
+class PiezoPlantSlave(RdobSlave):
+    model_name = "PiezoPlant"
+    model_description = ("Piezo-actuator: nominal model P_n (eq. plantnominal, amplifier V -> "
+                         "sensor V, 0.2 V/um) propagated exactly per step, Bouc-Wen hysteresis "
+                         "as input disturbance u_eff = u - h, +-350 V saturation, sensor noise.")
+    discrete = False
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for name, (key, unit, text) in PARAMETERS.items():
+            self.parameter(name, _DEFAULTS[key], unit, text)
+        self.input("u", "V", "Amplifier voltage")
+        self.output("y", lambda: self._outputs()[0], "V", "Sensor voltage, with noise")
+        self.output("displacement", lambda: self._outputs()[1], "um", "Displacement, without noise")
+        self.output("h", lambda: self._outputs()[2], "V", "Hysteresis disturbance over the coming step",
+                    depends_on=("u",))
+        self.core = self.make_core()
+
+    @property
+    def time(self):
+        return self.core.time if self.core is not None else self.start_time
+
+    def make_core(self):
+        core = PiezoPlant(**{key: getattr(self, name) for name, (key, *_) in PARAMETERS.items()})
+        core.reset(self.start_time)
+        self._cache = (None, None)
+        return core
+
+    def _outputs(self):
+        key = (self.core.k, self.u)
+        if self._cache[0] != key:
+            self._cache = (key, self.core.outputs(self.u))
+        return self._cache[1]
+
+    def advance(self, dt):
+        self.core.step(self.u, dt)

@@ -1,0 +1,148 @@
+"""Piezo-actuator plant: amplifier limit, Bouc-Wen hysteresis, P_n(s), sensor noise.
+
+Signal path (paper Fig. fig:DOB, section 5.1):
+
+    u --> clip to +-u_max (TREK PZD350, section 5.1)
+      --> u_eff = u_sat - h, h the Bouc-Wen disturbance (components.hysteresis)
+      --> P_n(s), eq. plantnominal, amplifier [V] -> sensor [V]
+      --> y = P_n u_eff + white sensor noise (0.2 V/um sensor, 0.5 nm resolution)
+
+P_n is propagated exactly over each step with the input held (zero-order
+hold): x(k+1) = Ad x(k) + Bd u_eff(k), Ad = expm(A dt) and Bd from
+expm([[A, B], [0, 0]] dt), cached per step length. With the hysteresis off
+and no noise the output is the ZOH discretisation of P_n to rounding.
+
+Default hysteresis (alpha = 0.315, beta = 0.006 1/V, gamma = 0.004 1/V,
+asymmetry = 0): for a 100 V sine the widest vertical opening of the loop
+displacement(k) against u(k), over the third period, is 11.7 % of the
+peak-to-peak displacement at 10 Hz and 14.3 % at 50 Hz (the extra 2.5 %
+is the phase lag of P_n and of the hold, which alone opens the loop by
+0.6 % at 10 Hz and 3.0 % at 50 Hz). With asymmetry = 0.3 the ascending
+branch misses the point reflection of the descending branch about the
+loop centre by 4.3 % of the peak-to-peak displacement (0.01 % at
+asymmetry = 0, the transient left in the third period).
+tests/test_plant_core.py measures both.
+
+Discrete-time interface (the project's convention): at communication point
+k the importer sets u(k), reads ``outputs(u)`` and then calls
+``step(u, dt)``. ``k`` counts the steps; ``time`` [s] is kept as
+t_c + (k - k_c) dt, with (t_c, k_c) the time and count when this dt began
+(start_time and 0 at reset), so a constant step gives start_time + k dt
+with no accumulated rounding, and a varying step is summed.
+"""
+import math
+
+import numpy as np
+import scipy.linalg
+import scipy.signal
+
+from . import paper
+from .hysteresis import BoucWen
+from .validation import finite, non_negative, positive
+
+NOISE_BLOCK = 4096
+"""Noise samples drawn per block; block b is the b-th spawn of SeedSequence(seed)."""
+
+
+class PiezoPlant:
+    """Piezo plant of section 5 with hysteresis as an input disturbance.
+
+    Parameters (keyword, validated here):
+        u_max [V]       amplifier limit, > 0 (paper.AMPLIFIER_LIMIT).
+        hysteresis      bool, False sets h = 0.
+        alpha [-], beta [1/V], gamma [1/V], asymmetry [-]
+                        Bouc-Wen parameters, see components.hysteresis.
+        noise_std [V]   sensor noise standard deviation, >= 0.
+        seed (int)      >= 0; noise sample k is a function of (seed, k) only.
+    """
+
+    def __init__(self, *, u_max=paper.AMPLIFIER_LIMIT, hysteresis=True, alpha=0.315,
+                 beta=0.006, gamma=0.004, asymmetry=0.0, noise_std=1e-4, seed=0):
+        self.u_max = positive("u_max", u_max)
+        if hysteresis not in (True, False):
+            raise ValueError(f"hysteresis = {hysteresis!r} must be a boolean")
+        self.hysteresis = bool(hysteresis)
+        self.bouc_wen = BoucWen(alpha, beta, gamma, asymmetry)
+        self.noise_std = non_negative("noise_std", noise_std)
+        if finite("seed", seed) != int(seed) or int(seed) < 0:
+            raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+        self.seed = int(seed)
+
+        A, B, C, D = scipy.signal.tf2ss(*paper.plant_nominal())
+        assert A.shape == (4, 4) and not D.any(), "P_n: 4 states, strictly proper"
+        self._A, self._B = A, B
+        self._C = tuple(C[0].tolist())
+        self._propagators = {}
+        self._block = (-1, None)
+        self.reset()
+
+    def reset(self, start_time=0.0):
+        """Back to rest: x = 0, h = 0, k = 0, time = start_time [s]."""
+        self.x = (0.0, 0.0, 0.0, 0.0)
+        self.bouc_wen.reset()
+        self.k = 0
+        self.time = self._t_base = finite("start_time", start_time)
+        self._k_base, self._dt = 0, None
+
+    def propagator(self, dt):
+        """[Ad | Bd] row by row, flat (20 floats), for a held input over dt [s].
+
+        Cached per dt, so a constant step costs no matrix exponential.
+        """
+        ad_bd = self._propagators.get(dt)
+        if ad_bd is None:
+            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+                raise ValueError(f"step size dt = {dt!r} must be a finite number > 0")
+            M = np.zeros((5, 5))
+            M[:4, :4], M[:4, 4:] = self._A, self._B
+            ad_bd = tuple(scipy.linalg.expm(M * dt)[:4].ravel().tolist())
+            self._propagators[dt] = ad_bd
+        return ad_bd
+
+    def noise(self, k):
+        """Sensor noise [V] at communication point k (pure in seed and k)."""
+        if self.noise_std == 0.0:
+            return 0.0
+        b, i = divmod(k, NOISE_BLOCK)
+        if self._block[0] != b:
+            seq = np.random.SeedSequence(self.seed, spawn_key=(b,))
+            block = np.random.Generator(np.random.PCG64(seq)).standard_normal(NOISE_BLOCK)
+            self._block = (b, block.tolist())
+        return self.noise_std * self._block[1][i]
+
+    def _input(self, u):
+        """u [V] saturated at +-u_max; NaN/Inf refused."""
+        if type(u) is not float or not math.isfinite(u):
+            u = finite(f"input u at t = {self.time:g} s", u)
+        return min(max(u, -self.u_max), self.u_max)
+
+    def _h(self, u_sat):
+        return self.bouc_wen.peek(u_sat) if self.hysteresis else 0.0
+
+    def outputs(self, u):
+        """(y [V], displacement [um], h [V]) at t_k for the input u(k) [V].
+
+        y = C x(k) + noise(k) and the displacement C x(k) / SENSOR_GAIN do
+        not depend on u(k); h, the hysteresis over the coming step, does.
+        """
+        h = self._h(self._input(u))
+        c, x = self._C, self.x
+        s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3]
+        return s + self.noise(self.k), s / paper.SENSOR_GAIN, h
+
+    def step(self, u, dt):
+        """Commit the jump to u(k) and hold u_eff = u_sat - h over dt [s]."""
+        a = self.propagator(dt)
+        u = self._input(u)
+        if self.hysteresis:
+            u -= self.bouc_wen.commit(u)
+        x0, x1, x2, x3 = self.x
+        # unrolled 4x4: about 6x faster than a comprehension or numpy matvec
+        self.x = (a[0] * x0 + a[1] * x1 + a[2] * x2 + a[3] * x3 + a[4] * u,
+                  a[5] * x0 + a[6] * x1 + a[7] * x2 + a[8] * x3 + a[9] * u,
+                  a[10] * x0 + a[11] * x1 + a[12] * x2 + a[13] * x3 + a[14] * u,
+                  a[15] * x0 + a[16] * x1 + a[17] * x2 + a[18] * x3 + a[19] * u)
+        self.k += 1
+        if dt != self._dt:
+            self._t_base, self._k_base, self._dt = self.time, self.k - 1, dt
+        self.time = self._t_base + (self.k - self._k_base) * dt

@@ -1,0 +1,113 @@
+"""Reset elements in the frequency domain: describing function and HOSIDF.
+
+A reset element (paper eq. GReset) is the linear system (A, B, C, D) whose
+state jumps to ``A_rho @ x`` whenever its input crosses zero. For the input
+sin(wt) the resets fall at t_k = k*pi/w and the periodic steady state is
+half-wave antisymmetric. Writing x(t) = x_lin(t) + e^{A(t-t_k)} delta_k
+(x_lin the linear steady state) and imposing x(t + pi/w) = -x(t) across one
+reset gives
+
+    delta = -(I + A_rho E)^-1 (I - A_rho) x_lin(0),   E = e^{A pi/w},
+    x_lin(0) = -((A/w)^2 + I)^-1 B / w,
+
+and the n-th (odd) harmonic of the output, as |H_n| sin(n w t + arg H_n),
+
+    H_n = C (j n w I - A)^-1 j Theta B + D*[n == 1],
+    Theta = (2/pi) (I + E) (I + A_rho E)^-1 (I - A_rho) ((A/w)^2 + I)^-1.
+
+For n = 1 this is the paper's eq. eq:tf, with its matrix "fraction" read as
+the LEFT division (I + A_rho E)^-1 (I - A_rho). The two readings agree when
+A_rho = 0 but not for CgLp, where only two of four states reset;
+``steady_state_harmonics`` (an exact piecewise simulation) is the arbiter.
+"""
+import numpy as np
+from scipy.linalg import expm
+
+
+def _batch_solve(M, rhs):
+    return np.linalg.solve(M, rhs[..., None] if rhs.ndim == M.ndim - 1 else rhs)
+
+
+def theta(omega, A, A_rho):
+    """Theta_rho(w) of eq. eq:tf (left-division reading), shape (len(w), n, n)."""
+    omega = np.atleast_1d(np.asarray(omega, float))
+    A = np.asarray(A, float)
+    n = A.shape[0]
+    eye = np.eye(n)
+    E = expm(A[None] * (np.pi / omega)[:, None, None])
+    left = eye + E
+    middle = np.linalg.solve(eye + A_rho @ E, np.broadcast_to(eye - A_rho, E.shape))
+    Aw = A[None] / omega[:, None, None]
+    right = np.linalg.inv(Aw @ Aw + eye)
+    return (2.0 / np.pi) * left @ middle @ right
+
+
+def describing_function(omega, A, B, C, D, A_rho, harmonics=(1,)):
+    """Sinusoidal-input describing function (n = 1) and HOSIDF (odd n > 1).
+
+    Returns a complex array of shape (len(harmonics), len(omega)); even
+    harmonics of a zero-crossing reset element vanish and give 0.
+    Implements eq. eq:tf for n = 1 (see module docstring for the reading).
+    """
+    omega = np.atleast_1d(np.asarray(omega, float))
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(-1)
+    C = np.asarray(C, float).reshape(-1)
+    A_rho = np.asarray(A_rho, float)
+    n = A.shape[0]
+    jtheta_b = 1j * (theta(omega, A, A_rho) @ B)          # (m, n)
+    out = np.zeros((len(harmonics), omega.size), complex)
+    for row, h in enumerate(harmonics):
+        if h % 2 == 0:
+            continue
+        resolvent = 1j * h * omega[:, None, None] * np.eye(n) - A
+        x = np.linalg.solve(resolvent, jtheta_b[..., None])[..., 0]
+        out[row] = x @ C
+        if h == 1:
+            out[row] += np.linalg.solve(resolvent, np.broadcast_to(B, (omega.size, n))[..., None])[..., 0] @ C
+            out[row] += float(np.squeeze(D))
+    return out
+
+
+def steady_state_harmonics(omega, A, B, C, D, A_rho, harmonics=(1,), samples=4096):
+    """First and higher harmonics of the exact periodic steady state.
+
+    Independent of eq. eq:tf: iterates the reset map over half periods until
+    the state after a reset repeats (so it also converges when the reset
+    contraction is slow), then evaluates the exact trajectory
+    x(t) = x_lin(t) + e^{A t} (x(0+) - x_lin(0)) on a fine grid over one half
+    period and projects y onto sin/cos by the trapezoid rule. Scalar omega.
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(-1)
+    C = np.asarray(C, float).reshape(-1)
+    A_rho = np.asarray(A_rho, float)
+    n = A.shape[0]
+    G = np.linalg.solve(1j * omega * np.eye(n) - A, B)       # x_lin = Im(G e^{jwt})
+    half = np.pi / omega
+    E = expm(A * half)
+    x0_lin = G.imag
+    x = A_rho @ x0_lin                                        # start just after a reset
+    for _ in range(100000):
+        # state just before the next reset (t = pi/w), where x_lin = -x0_lin
+        before = -x0_lin + E @ (x - x0_lin)
+        nxt = -(A_rho @ before)                               # mirrored back to t = 0+
+        if np.max(np.abs(nxt - x)) <= 1e-15 * (1.0 + np.max(np.abs(x))):
+            x = nxt
+            break
+        x = nxt
+    t = np.linspace(0.0, half, samples + 1)
+    step = expm(A * (half / samples))
+    dev = np.empty((t.size, n))
+    dev[0] = x - x0_lin
+    for i in range(1, t.size):
+        dev[i] = step @ dev[i - 1]
+    xlin = np.imag(G[None, :] * np.exp(1j * omega * t)[:, None])
+    y = (xlin + dev) @ C + float(np.squeeze(D)) * np.sin(omega * t)
+    out = []
+    for h in harmonics:
+        # half-wave antisymmetry: odd harmonics = 2x the half-period integral
+        s = np.trapezoid(y * np.sin(h * omega * t), t) * 2 * omega / np.pi
+        c = np.trapezoid(y * np.cos(h * omega * t), t) * 2 * omega / np.pi
+        out.append((s + 1j * c) if h % 2 else 0j)
+    return np.array(out)

@@ -1,0 +1,51 @@
+"""Stateless blocks: the signed summing junction and the reference source."""
+import math
+
+from .validation import finite, in_range, non_negative
+
+
+class Sum:
+    """y = sum_i sign_i * u_i with each sign in {-1, 0, +1} (up to 4 inputs)."""
+
+    def __init__(self, signs):
+        if not 1 <= len(signs) <= 4:
+            raise ValueError(f"Sum takes 1 to 4 inputs, got {len(signs)}")
+        for i, s in enumerate(signs, start=1):
+            if s not in (-1.0, 0.0, 1.0):
+                raise ValueError(f"sign{i} = {s!r} must be -1, 0 or +1")
+        self.signs = tuple(float(s) for s in signs)
+
+    def output(self, *u):
+        return sum(s * v for s, v in zip(self.signs, u))
+
+
+class Reference:
+    """r(t) = offset + amplitude sin(2 pi f t + phase) + step_height [t >= step_time].
+
+    Defaults: the paper's 30 Hz tracking reference (section 5.6); the
+    amplitude 0.2 V of sensor output is 1 um of displacement, which needs
+    about 100 V of drive, the amplitude of the paper's open-loop tests.
+    """
+
+    PARAMETERS = (
+        ("amplitude", 0.2, "V", "Sine amplitude (sensor volts; 0.2 V = 1 um)"),
+        ("frequency", 30.0, "Hz", "Sine frequency"),
+        ("offset", 0.0, "V", "Constant offset"),
+        ("phase", 0.0, "rad", "Sine phase at t = 0"),
+        ("step_height", 0.0, "V", "Height of an added step"),
+        ("step_time", 0.0, "s", "Time at which the step starts"),
+    )
+
+    def __init__(self, amplitude=0.2, frequency=30.0, offset=0.0, phase=0.0,
+                 step_height=0.0, step_time=0.0):
+        self.amplitude = finite("amplitude", amplitude)
+        self.frequency = non_negative("frequency", frequency)
+        self.offset = finite("offset", offset)
+        self.phase = finite("phase", phase)
+        self.step_height = finite("step_height", step_height)
+        self.step_time = non_negative("step_time", step_time)
+        self._w = 2.0 * math.pi * self.frequency
+
+    def output(self, t):
+        r = self.offset + self.amplitude * math.sin(self._w * t + self.phase)
+        return r + self.step_height if t >= self.step_time and self.step_height else r

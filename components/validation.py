@@ -1,0 +1,64 @@
+"""Parameter checks shared by every numeric core.
+
+Each check raises ``ValueError`` naming the parameter, its value and the
+allowed range, so the same sentence reaches a Python user and an FMI log.
+"""
+import math
+
+
+def finite(name, value):
+    """Return ``value`` as float; refuse NaN/Inf and non-numbers."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {value!r} is not a number") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name} = {value} is not finite")
+    return value
+
+
+def positive(name, value):
+    """A finite value > 0."""
+    value = finite(name, value)
+    if value <= 0.0:
+        raise ValueError(f"{name} = {value:g} must be > 0")
+    return value
+
+
+def non_negative(name, value):
+    """A finite value >= 0."""
+    value = finite(name, value)
+    if value < 0.0:
+        raise ValueError(f"{name} = {value:g} must be >= 0")
+    return value
+
+
+def in_range(name, value, low, high):
+    """A finite value with low <= value <= high."""
+    value = finite(name, value)
+    if not low <= value <= high:
+        raise ValueError(f"{name} = {value:g} must be in [{low:g}, {high:g}]")
+    return value
+
+
+def greater(name, value, other_name, other):
+    """A finite value strictly greater than another parameter."""
+    value = finite(name, value)
+    if value <= other:
+        raise ValueError(f"{name} = {value:g} must be > {other_name} = {other:g}")
+    return value
+
+
+def step_count(step_size, Ts, rel_tol=1e-9):
+    """Number of samples of period ``Ts`` in one communication step.
+
+    A discrete block accepts a step equal to Ts or an integer multiple of
+    it; anything else is refused, because holding an input over a fraction
+    of a sample has no meaning for a sampled-data block.
+    """
+    step_size = finite("step size", step_size)
+    n = round(step_size / Ts)
+    if n < 1 or abs(step_size - n * Ts) > rel_tol * step_size:
+        raise ValueError(
+            f"step size {step_size:g} s is not a positive integer multiple of Ts = {Ts:g} s")
+    return n

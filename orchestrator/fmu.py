@@ -1,0 +1,129 @@
+"""One FMU instance, addressed by variable name (a thin layer over fmpy).
+
+Loads and validates the archive, instantiates it with a logger that keeps
+the FMU's messages, sets parameters by name and turns FMI failures into
+``FMUError`` carrying the FMU's own last message.
+"""
+import re
+import shutil
+from collections import deque
+from ctypes import byref
+
+from fmpy import extract
+from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+from fmpy.logging import addLoggerProxy
+
+from .info import FMUFileError, read_description
+
+STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
+
+
+def _clean(message):
+    """pythonfmu's 'Fatal py exception encountered: [setReal] ... InputError("text")' -> text."""
+    found = re.search(r"\w+\((['\"])(.*)\1\)\s*$", message, re.S)
+    return (found.group(2) if found and "py exception" in message else message).replace("\n", " ").strip()
+
+
+class FMUError(Exception):
+    """An FMI call failed; the message names the instance and the FMU's reason."""
+
+
+class Instance:
+    """An instantiated co-simulation FMU.
+
+    ``messages`` keeps the last (status, category, text) the FMU logged.
+    FMI logging is always on, because pythonfmu's runtime drops even error
+    messages otherwise; ``logging`` decides whether event messages (CgLp
+    resets, category logEvents) are kept too.
+    """
+
+    def __init__(self, path, name, parameters=None, logging=False):
+        self.path, self.name = str(path), name
+        self.description = read_description(path)
+        self.variables = {v.name: v for v in self.description.modelVariables}
+        self.messages = deque(maxlen=1000)
+        self.logged = 0                    # messages kept so far (the deque forgets old ones)
+        self.keep_events = logging
+        self._unzipped = extract(self.path)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(self._callbacks))
+        self.fmu = FMU2Slave(guid=self.description.guid, unzipDirectory=self._unzipped,
+                             modelIdentifier=self.description.coSimulation.modelIdentifier,
+                             instanceName=name)
+        try:
+            self.call(self.fmu.instantiate, callbacks=self._callbacks, loggingOn=True)
+        except Exception:
+            self.close()
+            raise
+        self.parameters = dict(parameters or {})
+        self.set(self.parameters)
+
+    def _log(self, env, instance, status, category, message):
+        category = (category or b"").decode(errors="replace")
+        if category == "logEvents" and not self.keep_events:
+            return
+        self.messages.append((STATUS[status], category, _clean((message or b"").decode(errors="replace"))))
+        self.logged += 1
+
+    def call(self, function, *args, **kwargs):
+        """Run one fmpy call; on failure raise FMUError with the FMU's last message."""
+        before = self.logged
+        try:
+            return function(*args, **kwargs)
+        except Exception as exc:
+            new = list(self.messages)[len(self.messages) - min(self.logged - before, len(self.messages)):]
+            reason = " | ".join(m for s, _, m in new if s != "OK") or str(exc)
+            raise FMUError(reason if reason.startswith(self.name) else f"{self.name}: {reason}") from None
+
+    def vr(self, name):
+        try:
+            return self.variables[name].valueReference
+        except KeyError:
+            raise FMUError(f"{self.name}: no variable '{name}' in {self.description.modelName} "
+                           f"(has: {', '.join(self.variables)})") from None
+
+    def set(self, values):
+        """Set variables by name; types follow the model description."""
+        for name, value in values.items():
+            var = self.variables.get(name) or self.vr(name)
+            setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
+                      "Boolean": self.fmu.setBoolean}[var.type]
+            self.call(setter, [var.valueReference], [value])
+
+    def get(self, name):
+        var = self.variables.get(name) or self.vr(name)
+        getter = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger,
+                  "Boolean": self.fmu.getBoolean}[var.type]
+        return self.call(getter, [var.valueReference])[0]
+
+    def initialize(self, start_time=0.0):
+        self.call(self.fmu.setupExperiment, startTime=start_time)
+        self.call(self.fmu.enterInitializationMode)
+        self.call(self.fmu.exitInitializationMode)
+
+    def step(self, t, h):
+        self.call(self.fmu.doStep, t, h)
+
+    def close(self):
+        """Terminate (if possible), free the instance and delete the unzipped copy."""
+        fmu, self.fmu = getattr(self, "fmu", None), None
+        if fmu is not None:
+            try:
+                fmu.terminate()
+            except Exception:
+                pass
+            try:
+                fmu.freeInstance()
+            except Exception:
+                pass
+        shutil.rmtree(self._unzipped, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,45 @@
+"""Human-readable summary of an FMU's interface (``rdob info``)."""
+import zipfile
+
+from fmpy import read_model_description
+
+
+class FMUFileError(Exception):
+    """The file is not a readable FMU; the message says why, in one line."""
+
+
+def read_description(path):
+    """fmpy's model description of ``path``, or FMUFileError."""
+    try:
+        if not zipfile.is_zipfile(path):
+            raise FMUFileError(f"{path}: not an FMU (not a ZIP archive)")
+        with zipfile.ZipFile(path) as archive:
+            if "modelDescription.xml" not in archive.namelist():
+                raise FMUFileError(f"{path}: not an FMU (no modelDescription.xml)")
+        return read_model_description(str(path), validate=True)
+    except FMUFileError:
+        raise
+    except FileNotFoundError:
+        raise FMUFileError(f"{path}: no such file") from None
+    except Exception as exc:  # fmpy raises plain Exceptions for invalid XML
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise FMUFileError(f"{path}: invalid FMU ({first})") from None
+
+
+def describe(path):
+    """Text table of inputs, outputs and parameters with start values and units."""
+    md = read_description(path)
+    lines = [f"{md.modelName}  (FMI {md.fmiVersion} co-simulation, GUID {md.guid})"]
+    if md.description:
+        lines.append(f"  {md.description}")
+    for causality in ("input", "output", "parameter"):
+        rows = [v for v in md.modelVariables if v.causality == causality]
+        if not rows:
+            continue
+        lines.append(f"{causality}s:")
+        width = max(len(v.name) for v in rows)
+        for v in rows:
+            start = "" if v.start is None else f"= {v.start}"
+            unit = f"[{v.unit}]" if getattr(v, "unit", None) else ""
+            lines.append(f"  {v.name:<{width}} {v.type:<7} {start:<26} {unit:<8} {v.description or ''}")
+    return "\n".join(lines)
