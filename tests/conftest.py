@@ -1,0 +1,38 @@
+"""Shared fixtures: the six FMUs, built once per test session."""
+import pytest
+
+from components.build import build_all
+from orchestrator.fmu import Instance
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory):
+    """{model name: path} of freshly built FMUs."""
+    out = tmp_path_factory.mktemp("fmus")
+    return {p.stem: p for p in build_all(out)}
+
+
+@pytest.fixture
+def instance(fmus):
+    """Factory: instance(model, parameters) -> initialised Instance, closed after the test."""
+    made = []
+
+    def make(model, parameters=None, name=None, logging=False):
+        inst = Instance(fmus[model], name or model.lower(), parameters, logging=logging)
+        inst.initialize()
+        made.append(inst)
+        return inst
+    yield make
+    for inst in made:
+        inst.close()
+
+
+def drive(inst, inputs, outputs=("y",), Ts=1e-4):
+    """Run a single-input FMU sample by sample through FMI: set u(k), read y(k), step."""
+    import numpy as np
+    result = np.empty((len(inputs), len(outputs)))
+    for k, u in enumerate(inputs):
+        inst.set({"u": float(u)})
+        result[k] = [inst.get(name) for name in outputs]
+        inst.step(k * Ts, Ts)
+    return result
