@@ -26,7 +26,7 @@ def test_sore_phase_advantage_tends_to_128_2_degrees():
     w = np.array([1e2, 1e3, 1e4])
     advantage = phase(reset.describing_function(w, A, B, C, D, np.zeros((2, 2)))[0]
                       * ((1j * w) ** 2 + 2j * w + 1))
-    assert advantage[-1] == pytest.approx(128.2, abs=0.1)
+    assert advantage[-1] == pytest.approx(128.2, abs=0.07)
     assert np.all(np.diff(advantage) > 0)                   # approaches the limit from below
 
 
