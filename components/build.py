@@ -12,6 +12,9 @@ timestamps, GUID from the hash), so rebuilding gives identical files.
 import hashlib
 import io
 import os
+import shutil
+import subprocess
+import sys
 import tempfile
 import uuid
 import zipfile
@@ -22,6 +25,7 @@ from xml.etree.ElementTree import tostring
 import pythonfmu
 
 PACKAGE_DIR = Path(__file__).resolve().parent
+SHIM_SOURCE = PACKAGE_DIR / "native" / "fmi2_shim.c"
 PYTHONFMU_DIR = Path(pythonfmu.__file__).resolve().parent
 _GUID_NAMESPACE = uuid.UUID("8a4c3a52-5d0e-4d4b-9f53-1f2d7c3e6b10")
 _ZIP_DATE = (2020, 1, 1, 0, 0, 0)
@@ -49,8 +53,8 @@ def _sources(root, pattern="*.py"):
 def _digest(model):
     h = hashlib.sha256(model.encode())
     for root in (PACKAGE_DIR, PYTHONFMU_DIR):
-        for path in _sources(root):
-            h.update(str(path.relative_to(root)).encode())
+        for path in _sources(root) + [SHIM_SOURCE]:
+            h.update(path.name.encode())
             h.update(path.read_bytes())
     return h.hexdigest()
 
@@ -63,8 +67,34 @@ def model_description(slave_cls, guid):
     return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
 
 
-def fmu_bytes(slave_cls):
-    """The FMU archive of one slave class, as bytes."""
+def compile_shim(out_dir):
+    """Compile native/fmi2_shim.c (needs a C compiler); None if that is impossible."""
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    if sys.platform != "linux" or cc is None:
+        return None
+    import fmpy
+    target = Path(out_dir) / "fmi2_shim.so"
+    result = subprocess.run([cc, "-O2", "-shared", "-fPIC", "-I", str(Path(fmpy.__file__).parent / "c-code"),
+                             str(SHIM_SOURCE), "-o", str(target), "-ldl"], capture_output=True, text=True)
+    return target.read_bytes() if result.returncode == 0 else None
+
+
+def binaries(model, shim):
+    """binaries/ entries: on Linux the shim in front of pythonfmu's runtime
+    (see native/fmi2_shim.c), else pythonfmu's runtime alone."""
+    runtime = PYTHONFMU_DIR / "resources" / "binaries"
+    linux = (runtime / "linux64" / "libpythonfmu-export.so").read_bytes()
+    entries = {f"binaries/win64/{model}.dll": (runtime / "win64" / "pythonfmu-export.dll").read_bytes()}
+    if shim is None:
+        entries[f"binaries/linux64/{model}.so"] = linux
+    else:
+        entries[f"binaries/linux64/{model}.so"] = shim
+        entries["binaries/linux64/pythonfmu-export.so"] = linux
+    return entries
+
+
+def fmu_bytes(slave_cls, shim=None):
+    """The FMU archive of one slave class, as bytes; ``shim`` from compile_shim."""
     model = slave_cls.model_name
     digest = _digest(model)
     module = f"rdob_{model.lower()}_{digest[:10]}"
@@ -81,10 +111,7 @@ def fmu_bytes(slave_cls):
         entries[f"resources/{package}/{path.relative_to(PACKAGE_DIR).as_posix()}"] = path.read_bytes()
     for path in _sources(PYTHONFMU_DIR):
         entries[f"resources/pythonfmu/{path.relative_to(PYTHONFMU_DIR).as_posix()}"] = path.read_bytes()
-    binaries = PYTHONFMU_DIR / "resources" / "binaries"
-    for platform, suffix in (("linux64", ".so"), ("win64", ".dll")):
-        for lib in (binaries / platform).glob(f"*{suffix}"):
-            entries[f"binaries/{platform}/{model}{suffix}"] = lib.read_bytes()
+    entries.update(binaries(model, shim))
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
         for name in sorted(entries):
@@ -111,9 +138,14 @@ def write_atomically(path, data):
 def build_all(out_dir="fmus"):
     """Build every component FMU into ``out_dir``; returns the paths."""
     from .fmi import SLAVES
+    with tempfile.TemporaryDirectory() as tmp:
+        shim = compile_shim(tmp)
+    if shim is None:
+        print("rdob build: no C compiler, FMUs use pythonfmu's runtime directly "
+              "(refusals then report fmi2Fatal/fmi2Discard instead of fmi2Error)", file=sys.stderr)
     paths = []
     for name, cls in SLAVES.items():
         path = Path(out_dir) / f"{name}.fmu"
-        write_atomically(path, fmu_bytes(cls))
+        write_atomically(path, fmu_bytes(cls, shim))
         paths.append(path)
     return paths

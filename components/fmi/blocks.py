@@ -50,11 +50,10 @@ class TransferFunctionSlave(RdobSlave):
                                    f"coefficient of z^-{i} on the {uname} path",
                                    store=self._coefficient_access(cname, i))
         self.input("u", self.unit, "Filter input")
-        inputs = ("u",)
         if self.second_input:
             self.input("u_b", self.unit, "Second input, strictly proper path F_b(z)")
-            inputs = ("u", "u_b")
-        self.output("y", self._y, self.unit, "Filter output", depends_on=inputs)
+        # y(k) never depends on u_b(k): that path is strictly proper by construction
+        self.output("y", self._y, self.unit, "Filter output", depends_on=("u",))
         self.core = self.make_core()
 
     def _coefficient_access(self, cname, i):

@@ -1,0 +1,249 @@
+"""The master algorithm: fixed-step co-simulation of a topology at Ts.
+
+Gauss-Seidel (default): at each communication point the outputs that
+depend on no input (ModelStructure) are read first; then the instances are
+visited in an order derived from the declared output -> input dependencies,
+each getting the inputs its dependent outputs need before those outputs
+are read; then the remaining inputs are set and every instance steps. The co-simulation then equals the monolithic
+discrete-time loop. Jacobi (``mode="jacobi"``): read every output, set
+every input, step every instance, as libcosim- and ecos-style masters do;
+each feedthrough link then lags one step.
+
+Sum blocks are computed by the master as junctions unless ``junctions`` is
+False (then they run as Sum FMUs). The 10 kHz loop uses fmpy's raw ctypes
+functions with preallocated argument arrays: no per-step allocation.
+"""
+import ctypes
+import math
+import time as clock
+
+import numpy as np
+
+from .fmu import FMUError, Instance
+
+
+class AlgebraicLoop(Exception):
+    """A cycle of direct feedthrough; the message names it."""
+
+
+class _Node:
+    """One block in the loop: an FMU instance or a junction (sum)."""
+
+    def __init__(self, name, block):
+        self.name, self.block = name, block
+        self.inputs = {}          # input variable -> signal slot
+        self.outputs = {}         # output variable -> signal slot
+        self.dependent = set()    # outputs that depend on some input
+        self.feedthrough = set()  # inputs some dependent output needs
+
+
+class CoSimulation:
+    """A topology instantiated from FMU files, ready to ``run``."""
+
+    def __init__(self, topology, fmu_paths, mode="gauss-seidel", junctions=True,
+                 overrides=None, logging=False):
+        if mode not in ("gauss-seidel", "jacobi"):
+            raise ValueError(f"master mode '{mode}' is not 'gauss-seidel' or 'jacobi'")
+        self.topology, self.mode = topology, mode
+        overrides = overrides or {}
+        unknown = set(overrides) - set(topology.blocks)
+        if unknown:
+            raise ValueError(f"no instance {', '.join(sorted(unknown))} in topology "
+                             f"'{topology.name}' (has: {', '.join(topology.blocks)})")
+        self.nodes, self.instances = {}, {}
+        try:
+            for name, block in topology.blocks.items():
+                node = self.nodes[name] = _Node(name, block)
+                params = {**block.parameters, **overrides.get(name, {})}
+                if junctions and block.model == "Sum":
+                    node.signs = [params.get(f"sign{i}", d) for i, d in enumerate((1.0, -1.0, 0, 0), 1)]
+                    continue
+                self.instances[name] = Instance(fmu_paths[block.model], name, params, logging=logging)
+            self._wire()
+            self.order = self._order()
+        except BaseException:
+            self.close()
+            raise
+
+    # --- structure ---------------------------------------------------------
+    def _wire(self):
+        self.slots = {}                                   # "inst.var" -> index in the signal list
+        for src, dst in self.topology.connections:
+            for port in (src, dst):
+                name, var = port.split(".", 1)
+                if name not in self.nodes:
+                    raise ValueError(f"connection {src} -> {dst}: no instance '{name}'")
+            slot = self.slots.setdefault(src, len(self.slots))
+            name, var = src.split(".", 1)
+            self.nodes[name].outputs[var] = slot
+            name, var = dst.split(".", 1)
+            self.nodes[name].inputs[var] = slot
+        for column, port in self.topology.signals.items():
+            if port and port not in self.slots:
+                name, var = port.split(".", 1)
+                self.slots[port] = len(self.slots)
+                self.nodes[name].outputs[var] = self.slots[port]
+        for name, node in self.nodes.items():
+            inst = self.instances.get(name)
+            if inst is None:                              # junction: y depends on every input
+                node.dependent, node.feedthrough = set(node.outputs), set(node.inputs)
+                continue
+            for var in list(node.inputs) + list(node.outputs):
+                inst.vr(var)                              # unknown names fail here, by name
+            deps = {u.variable.name: {d.name for d in u.dependencies} if u.dependencies is not None
+                    else set(node.inputs) for u in inst.description.outputs}
+            node.dependent = {v for v in node.outputs if deps.get(v)}
+            node.feedthrough = set().union(*(deps[v] for v in node.dependent)) & set(node.inputs)
+
+    def _order(self):
+        """Topological order over feedthrough edges; a cycle is an AlgebraicLoop."""
+        producer = {n.outputs[v]: name for name, n in self.nodes.items() for v in n.dependent}
+        after = {name: {producer[n.inputs[v]] for v in n.feedthrough if n.inputs[v] in producer}
+                 for name, n in self.nodes.items()}
+        order, state = [], {}
+
+        def visit(name, path):
+            if state.get(name) == "done":
+                return
+            if state.get(name) == "active":
+                cycle = path[path.index(name):] + [name]
+                raise AlgebraicLoop("algebraic loop (direct feedthrough cycle): " + " -> ".join(cycle))
+            state[name] = "active"
+            for dep in sorted(after[name]):
+                visit(dep, path + [name])
+            state[name] = "done"
+            order.append(name)
+        for name in self.nodes:
+            visit(name, [])
+        return order
+
+    # --- run -----------------------------------------------------------------
+    def _plans(self):
+        """Per instance: raw ctypes functions and preallocated arrays."""
+        plans = {}
+        for name, inst in self.instances.items():
+            node, dll, comp = self.nodes[name], inst.fmu.dll, inst.fmu.component
+            def outs(dependent, real):
+                return [(v, s) for v, s in node.outputs.items()
+                        if (v in node.dependent) == dependent and (inst.variables[v].type == "Real") == real]
+
+            def arrays(pairs, ctype):
+                vrs = (ctypes.c_uint * len(pairs))(*[inst.vr(v) for v, _ in pairs])
+                return vrs, (ctype * len(pairs))(), [s for _, s in pairs]
+            ins = sorted(node.inputs.items())
+            early = [(v, s) for v, s in ins if v in node.feedthrough]
+            late = [(v, s) for v, s in ins if v not in node.feedthrough]
+            plans[name] = dict(comp=comp, set=dll.fmi2SetReal, get=dll.fmi2GetReal,
+                               geti=dll.fmi2GetInteger, step=dll.fmi2DoStep,
+                               all_in=arrays(ins, ctypes.c_double), early=arrays(early, ctypes.c_double),
+                               late=arrays(late, ctypes.c_double),
+                               free=(arrays(outs(False, True), ctypes.c_double),
+                                     arrays(outs(False, False), ctypes.c_int)),
+                               bound=(arrays(outs(True, True), ctypes.c_double),
+                                      arrays(outs(True, False), ctypes.c_int)))
+        return plans
+
+    def run(self, stop_time, step=1e-4, bound=3500.0, progress=None):
+        """Simulate [0, stop_time]; returns (columns, status dict).
+
+        Stops early, keeping what it has, when a signal is non-finite or
+        leaves +-bound (status 'diverged' with the time and the signal).
+        """
+        n = int(round(stop_time / step)) + 1
+        for inst in self.instances.values():
+            inst.initialize(0.0)
+        sig = [0.0] * len(self.slots)
+        names = {slot: port for port, slot in self.slots.items()}
+        record = np.zeros((n, len(sig)))
+        plans = self._plans()
+        gs = self.mode == "gauss-seidel"
+        visits = [(name, plans.get(name), self.nodes[name]) for name in self.order]
+        status = {"status": "ok"}
+        fmi_time = 0.0
+        start = clock.perf_counter()
+        k = 0
+        try:
+            for k in range(n):
+                t = k * step
+                for plan in plans.values():
+                    _read(plan, "free", sig)
+                if gs:
+                    for name, plan, node in visits:
+                        if plan is None:
+                            self._junction(node, sig)
+                        else:
+                            _transfer(plan, "early", sig)
+                            _read(plan, "bound", sig)
+                    for plan in plans.values():
+                        _transfer(plan, "late", sig)
+                else:
+                    for plan in plans.values():
+                        _read(plan, "bound", sig)
+                    held = getattr(self, "_held", None) or {}
+                    for name, plan, node in visits:
+                        if plan is None:
+                            self._junction(node, held.get(name, sig), sig)
+                    self._held = {name: list(sig) for name in self.nodes if name not in plans}
+                    for plan in plans.values():
+                        _transfer(plan, "all_in", sig)
+                record[k] = sig
+                for slot, v in enumerate(sig):
+                    if not -bound < v < bound:
+                        raise _Diverged(t, names[slot], v)
+                if k + 1 < n:
+                    for name, plan in plans.items():
+                        if plan["step"](plan["comp"], t, step, 1) > 1:
+                            self.instances[name].call(_raise_status, "fmi2DoStep")
+                if progress is not None and k % 1000 == 0:
+                    progress(k, n)
+        except _Diverged as d:
+            status = {"status": "diverged", "time": d.t, "signal": d.signal, "value": d.value}
+            record = record[:k + 1]
+        wall = clock.perf_counter() - start
+        columns = {"time": np.arange(len(record)) * step}
+        for port, slot in self.slots.items():
+            columns[port] = record[:, slot]
+        status.update(wall_time=wall, steps=len(record))
+        return columns, status
+
+    def _junction(self, node, inputs, out=None):
+        out = inputs if out is None else out
+        total = 0.0
+        for i, sign in enumerate(node.signs, 1):
+            slot = node.inputs.get(f"u{i}")
+            if slot is not None and sign:
+                total += sign * inputs[slot]
+        for slot in node.outputs.values():
+            out[slot] = total
+
+    def close(self):
+        for inst in self.instances.values():
+            inst.close()
+        self.instances = {}
+
+
+class _Diverged(Exception):
+    def __init__(self, t, signal, value):
+        self.t, self.signal, self.value = t, signal, value
+
+
+def _raise_status(function):
+    raise FMUError(f"{function} failed")
+
+
+def _transfer(plan, which, sig):
+    vrs, values, slots = plan[which]
+    if slots:
+        for i, s in enumerate(slots):
+            values[i] = sig[s]
+        if plan["set"](plan["comp"], vrs, len(slots), values) > 1:
+            raise FMUError("fmi2SetReal failed")
+
+
+def _read(plan, which, sig):
+    for (vrs, values, slots), getter in zip(plan[which], (plan["get"], plan["geti"])):
+        if slots:
+            if getter(plan["comp"], vrs, len(slots), values) > 1:
+                raise FMUError("fmi2Get failed")
+            for i, s in enumerate(slots):
+                sig[s] = values[i]
