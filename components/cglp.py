@@ -27,6 +27,7 @@ from the sign of the last non-zero input sample. An exact zero is no sign:
 0 -> +1 after -1 is one reset, placed at the zero sample; touching zero and
 returning to the same sign (+1, 0, +1) does not reset.
 """
+import cmath
 import math
 
 import numpy as np
@@ -76,6 +77,58 @@ def ramp_propagator(A, B, h):
     return E[:n, :n], E[:n, n] - E[:n, n + 1], E[:n, n + 1]
 
 
+def sore_ramp_propagator(A, B, h):
+    """``ramp_propagator`` for a 2x2 A in plain floats (no expm).
+
+    A reset inside a sample needs the propagator over a fraction of Ts; a
+    scipy expm costs tens of microseconds, this a few. With
+    M_j = int_0^h e^{As} s^j ds B: G0 = M1/h, G1 = M0 - M1/h. For
+    h*|A| < 1 (always, at 10 kHz) the Taylor series of Phi, M0, M1 is summed
+    to rounding; beyond, Cayley-Hamilton's closed form
+    e^{Ah} = e^{sh} (cosh(qh) I + sinh(qh)/q (A - sI)) with
+    M0 = A^-1 (Phi - I) B and M1 = A^-1 (h Phi B - M0), whose cancellation
+    is harmless there.
+    """
+    (a, b), (c, d) = A
+    b0, b1 = B
+    if h * (abs(a) + abs(b) + abs(c) + abs(d)) < 1.0:
+        # term_k = (A h)^k / k!: Phi = sum term_k, M0 = h sum term_k B/(k+1),
+        # M1 = h^2 sum term_k B/(k+2)
+        t00, t01, t10, t11 = 1.0, 0.0, 0.0, 1.0
+        p00, p01, p10, p11 = 1.0, 0.0, 0.0, 1.0
+        m0 = [b0, b1]
+        m1 = [0.5 * b0, 0.5 * b1]
+        for k in range(1, 40):
+            t00, t01, t10, t11 = ((a * t00 + b * t10) * h / k, (a * t01 + b * t11) * h / k,
+                                  (c * t00 + d * t10) * h / k, (c * t01 + d * t11) * h / k)
+            tb0, tb1 = t00 * b0 + t01 * b1, t10 * b0 + t11 * b1
+            p00, p01, p10, p11 = p00 + t00, p01 + t01, p10 + t10, p11 + t11
+            m0[0] += tb0 / (k + 1)
+            m0[1] += tb1 / (k + 1)
+            m1[0] += tb0 / (k + 2)
+            m1[1] += tb1 / (k + 2)
+            if abs(t00) + abs(t01) + abs(t10) + abs(t11) < 1e-18:
+                break
+        m0 = (h * m0[0], h * m0[1])
+        m1 = (h * h * m1[0], h * h * m1[1])
+    else:
+        s = 0.5 * (a + d)
+        det = a * d - b * c
+        q = cmath.sqrt(s * s - det)
+        ch = cmath.cosh(q * h)
+        sh = cmath.sinh(q * h) / q if q != 0 else h
+        es = math.exp(s * h)
+        p00, p01 = (es * (ch + sh * (a - s))).real, (es * sh * b).real
+        p10, p11 = (es * sh * c).real, (es * (ch + sh * (d - s))).real
+
+        def solve(r0, r1):          # A^-1 r
+            return (d * r0 - b * r1) / det, (a * r1 - c * r0) / det
+        m0 = solve(p00 * b0 + p01 * b1 - b0, p10 * b0 + p11 * b1 - b1)
+        m1 = solve(h * (p00 * b0 + p01 * b1) - m0[0], h * (p10 * b0 + p11 * b1) - m0[1])
+    g0 = (m1[0] / h, m1[1] / h)
+    return ((p00, p01), (p10, p11)), g0, (m0[0] - g0[0], m0[1] - g0[1])
+
+
 class CgLp:
     """Discrete CgLp reset element; see the module docstring for the method.
 
@@ -95,8 +148,8 @@ class CgLp:
         self.gamma = in_range("gamma", gamma, -1.0, 1.0)
         self.Ts = positive("Ts", Ts)
         self._A, self._B, _, _ = sore_matrices(self.omega_r, self.zeta_r)
-        Phi, G0, G1 = ramp_propagator(self._A, self._B, self.Ts)
-        self._full = (Phi.tolist(), G0.tolist(), G1.tolist())
+        self._AB = (tuple(map(tuple, self._A.tolist())), tuple(self._B.tolist()))
+        self._full = sore_ramp_propagator(*self._AB, self.Ts)
         num, den = lead_tf(self.omega_r, self.zeta_r, self.omega_f, self.alpha)
         b, a, _ = sg.cont2discrete((num, den), self.Ts, method="bilinear")
         self._lead_ba = (np.squeeze(b), a)
@@ -134,8 +187,9 @@ class CgLp:
     def _propagate(self, x, e0, e1, h):
         if h <= 0.0:
             return list(x)
-        Phi, G0, G1 = ramp_propagator(self._A, self._B, h)
-        return list(Phi @ np.asarray(x) + G0 * e0 + G1 * e1)
+        ((p00, p01), (p10, p11)), g0, g1 = sore_ramp_propagator(*self._AB, h)
+        return [p00 * x[0] + p01 * x[1] + g0[0] * e0 + g1[0] * e1,
+                p10 * x[0] + p11 * x[1] + g0[1] * e0 + g1[1] * e1]
 
     def pending_resets(self, e):
         """reset_count as it stands once sample e is taken (0 or 1 added)."""

@@ -1,6 +1,14 @@
-"""The ``rdob`` command line: build the FMUs, inspect them."""
+"""The ``rdob`` command line: build and inspect the FMUs, run the paper's set-ups."""
 import argparse
 import sys
+
+from components import paper
+
+TOPOLOGY_CHOICES = ("hinf", "dob", "rdob1", "rdob2", "all")
+
+
+class CliError(Exception):
+    """A one-line message for the user; exit code 2."""
 
 
 def _build(args):
@@ -22,7 +30,89 @@ def _info(args):
     return status
 
 
-def main(argv=None):
+class _Progress:
+    """A one-line progress bar on stderr, for runs longer than a few seconds."""
+
+    def __init__(self, label):
+        self.label, self.shown = label, False
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, k, n):
+        if n < 30000 or not self.tty:
+            return
+        done = int(30 * k / n)
+        sys.stderr.write(f"\r  {self.label:<6} [{'#' * done}{'.' * (30 - done)}] {100 * k // n:3d} %")
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self):
+        if self.shown:
+            sys.stderr.write("\r" + " " * 60 + "\r")
+
+
+def _run(args):
+    from .master import AlgebraicLoop
+    from .fmu import FMUError
+    from .info import FMUFileError
+    from .run import run
+    names = ("hinf", "dob", "rdob1", "rdob2") if args.topology == "all" else (args.topology,)
+    rows, failed = [], []
+    for name in names:
+        progress = _Progress(name)
+        try:
+            result = run(name, stop_time=args.stop_time, ref_freq=args.ref_freq, ref_amp=args.ref_amp,
+                         noise=args.noise, hysteresis=not args.no_hysteresis, seed=args.seed,
+                         master=args.master, step=args.step, out=args.out, fmu_dir=args.fmu_dir,
+                         overrides=args.set, progress=progress)
+        except (ValueError, FMUError, FMUFileError, AlgebraicLoop) as exc:
+            raise CliError(str(exc)) from None
+        finally:
+            progress.close()
+        rows.append(result)
+        if result.status["status"] != "ok":
+            failed.append(result)
+    _table(rows)
+    for r in failed:
+        s = r.status
+        print(f"rdob run: {r.topology} diverged at t = {s['time']:.4f} s: {s['signal']} = {s['value']:.4g} "
+              f"(bound {s.get('bound', 10 * paper.AMPLIFIER_LIMIT):g}); results kept up to then", file=sys.stderr)
+    if args.out:
+        print(f"results in {args.out}/<topology>.csv and .json")
+    return 1 if failed else 0
+
+
+def _table(results):
+    head = ("topology", "status", "RMS e [nm]", "max|e| [nm]", "E<200Hz [nm2]", "E>200Hz [nm2]",
+            "resets", "wall [s]", "RTF")
+    lines = [head]
+    for r in results:
+        m, s = r.metrics, r.status
+        lines.append((r.topology, s["status"], f"{m['rms_error_nm']:.2f}", f"{m['max_abs_error_nm']:.2f}",
+                      f"{m['error_energy_below_200hz_nm2']:.1f}", f"{m['error_energy_above_200hz_nm2']:.1f}",
+                      str(m.get("reset_count", "-")), f"{s['wall_time']:.2f}", f"{s['real_time_factor']:.2f}"))
+    widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
+    for row in lines:
+        print("  ".join(cell.rjust(w) if i else cell.ljust(w) for i, (cell, w) in enumerate(zip(row, widths))))
+
+
+def _assignment(text):
+    """instance.parameter=value -> (instance, parameter, value)."""
+    try:
+        target, value = text.split("=", 1)
+        instance, parameter = target.split(".", 1)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not instance.parameter=value") from None
+    lowered = value.strip().lower()
+    if lowered in ("true", "false"):
+        return instance, parameter, lowered == "true"
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{value}' in '{text}' is not a number") from None
+    return instance, parameter, int(number) if number.is_integer() and "." not in value and "e" not in lowered else number
+
+
+def _parser():
     parser = argparse.ArgumentParser(prog="rdob", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("build", help="build all component FMUs")
@@ -31,9 +121,42 @@ def main(argv=None):
     p = sub.add_parser("info", help="print an FMU's inputs, outputs and parameters")
     p.add_argument("fmu", nargs="+", help="FMU file(s)")
     p.set_defaults(func=_info)
+    p = sub.add_parser("run", help="co-simulate the paper's set-ups (default: all four, 30 Hz reference)")
+    p.add_argument("--topology", default="all", choices=TOPOLOGY_CHOICES)
+    p.add_argument("--stop-time", type=float, default=1.0, metavar="S", help="simulated time [s] (default 1)")
+    p.add_argument("--ref-freq", type=float, default=30.0, metavar="HZ", help="reference frequency [Hz] (default 30)")
+    p.add_argument("--ref-amp", type=float, default=0.2, metavar="V",
+                   help="reference amplitude [sensor V] (default 0.2 V = 1 um)")
+    p.add_argument("--noise", type=float, default=1e-4, metavar="STD",
+                   help="sensor noise std [V] (default 1e-4 V = 0.5 nm)")
+    p.add_argument("--no-hysteresis", action="store_true", help="linear plant (Bouc-Wen off)")
+    p.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    p.add_argument("--master", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
+    p.add_argument("--step", type=float, default=paper.TS, metavar="S",
+                   help="communication step [s], a multiple of Ts = 1e-4 (default 1e-4)")
+    p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
+                   help="override an instance parameter, e.g. cglp.gamma=0.5 (repeatable)")
+    p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
+    p.add_argument("--out", default="out", help="folder for <topology>.csv/.json (default out/)")
+    p.set_defaults(func=_run)
+    return parser
+
+
+
+
+def main(argv=None):
+    parser = _parser()
     args = parser.parse_args(argv)
+    if getattr(args, "set", None) is not None:
+        merged = {}
+        for instance, parameter, value in args.set:
+            merged.setdefault(instance, {})[parameter] = value
+        args.set = merged
     try:
         return args.func(args)
+    except CliError as exc:
+        print(f"rdob {args.command}: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("rdob: interrupted", file=sys.stderr)
         return 130

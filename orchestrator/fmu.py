@@ -4,8 +4,10 @@ Loads and validates the archive, instantiates it with a logger that keeps
 the FMU's messages, sets parameters by name and turns FMI failures into
 ``FMUError`` carrying the FMU's own last message.
 """
+import os
 import re
 import shutil
+import sys
 from collections import deque
 from ctypes import byref
 
@@ -120,6 +122,9 @@ class Instance:
                 fmu.freeInstance()
             except Exception:
                 pass
+        # pythonfmu's runtime puts the resources folder on sys.path and leaves it
+        resources = os.path.join(str(self._unzipped), "resources")
+        sys.path[:] = [p for p in sys.path if not p.startswith(resources)]
         shutil.rmtree(self._unzipped, ignore_errors=True)
 
     def __enter__(self):

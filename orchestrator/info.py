@@ -1,4 +1,5 @@
 """Human-readable summary of an FMU's interface (``rdob info``)."""
+import os
 import zipfile
 
 from fmpy import read_model_description
@@ -11,6 +12,8 @@ class FMUFileError(Exception):
 def read_description(path):
     """fmpy's model description of ``path``, or FMUFileError."""
     try:
+        if not os.path.exists(path):       # is_zipfile() says False, not FileNotFoundError
+            raise FMUFileError(f"{path}: no such file")
         if not zipfile.is_zipfile(path):
             raise FMUFileError(f"{path}: not an FMU (not a ZIP archive)")
         with zipfile.ZipFile(path) as archive:

@@ -119,28 +119,31 @@ class CoSimulation:
 
     # --- run -----------------------------------------------------------------
     def _plans(self):
-        """Per instance: raw ctypes functions and preallocated arrays."""
+        """Per instance: raw ctypes calls with preallocated arrays, as tuples
+        (function, component, vrs, n, values, ((index, slot), ...))."""
         plans = {}
         for name, inst in self.instances.items():
             node, dll, comp = self.nodes[name], inst.fmu.dll, inst.fmu.component
-            def outs(dependent, real):
-                return [(v, s) for v, s in node.outputs.items()
-                        if (v in node.dependent) == dependent and (inst.variables[v].type == "Real") == real]
 
-            def arrays(pairs, ctype):
+            def call(function, pairs, ctype):
                 vrs = (ctypes.c_uint * len(pairs))(*[inst.vr(v) for v, _ in pairs])
-                return vrs, (ctype * len(pairs))(), [s for _, s in pairs]
+                return (function, comp, vrs, len(pairs), (ctype * len(pairs))(),
+                        tuple(enumerate(s for _, s in pairs)))
+
+            def outs(dependent):
+                pairs = [(v, s) for v, s in node.outputs.items() if (v in node.dependent) == dependent]
+                real = [(v, s) for v, s in pairs if inst.variables[v].type == "Real"]
+                other = [(v, s) for v, s in pairs if inst.variables[v].type != "Real"]
+                return [c for c in (call(dll.fmi2GetReal, real, ctypes.c_double),
+                                    call(dll.fmi2GetInteger, other, ctypes.c_int)) if c[3]]
             ins = sorted(node.inputs.items())
-            early = [(v, s) for v, s in ins if v in node.feedthrough]
-            late = [(v, s) for v, s in ins if v not in node.feedthrough]
-            plans[name] = dict(comp=comp, set=dll.fmi2SetReal, get=dll.fmi2GetReal,
-                               geti=dll.fmi2GetInteger, step=dll.fmi2DoStep,
-                               all_in=arrays(ins, ctypes.c_double), early=arrays(early, ctypes.c_double),
-                               late=arrays(late, ctypes.c_double),
-                               free=(arrays(outs(False, True), ctypes.c_double),
-                                     arrays(outs(False, False), ctypes.c_int)),
-                               bound=(arrays(outs(True, True), ctypes.c_double),
-                                      arrays(outs(True, False), ctypes.c_int)))
+
+            def sets(pairs):
+                return [call(dll.fmi2SetReal, pairs, ctypes.c_double)] if pairs else []
+            plans[name] = {"free": outs(False), "bound": outs(True),
+                           "early": sets([(v, s) for v, s in ins if v in node.feedthrough]),
+                           "late": sets([(v, s) for v, s in ins if v not in node.feedthrough]),
+                           "all_in": sets(ins), "step": (dll.fmi2DoStep, comp, name)}
         return plans
 
     def run(self, stop_time, step=1e-4, bound=3500.0, progress=None):
@@ -156,43 +159,42 @@ class CoSimulation:
         names = {slot: port for port, slot in self.slots.items()}
         record = np.zeros((n, len(sig)))
         plans = self._plans()
-        gs = self.mode == "gauss-seidel"
-        visits = [(name, plans.get(name), self.nodes[name]) for name in self.order]
+        # The step, as flat lists of calls (no lookups in the 10 kHz loop):
+        free = [c for p in plans.values() for c in p["free"]]
+        if self.mode == "gauss-seidel":
+            ordered = [("junction", self._junction_plan(self.nodes[name])) if name not in plans else
+                       ("fmu", plans[name]["early"] + plans[name]["bound"]) for name in self.order]
+            late = [c for p in plans.values() for c in p["late"]]
+        else:
+            free += [c for p in plans.values() for c in p["bound"]]
+            ordered = [("held", self._junction_plan(self.nodes[name])) for name in self.order
+                       if name not in plans]
+            late = [c for p in plans.values() for c in p["all_in"]]
+        steps = [p["step"] for p in plans.values()]
+        held = {}
         status = {"status": "ok"}
-        fmi_time = 0.0
         start = clock.perf_counter()
         k = 0
         try:
             for k in range(n):
                 t = k * step
-                for plan in plans.values():
-                    _read(plan, "free", sig)
-                if gs:
-                    for name, plan, node in visits:
-                        if plan is None:
-                            self._junction(node, sig)
-                        else:
-                            _transfer(plan, "early", sig)
-                            _read(plan, "bound", sig)
-                    for plan in plans.values():
-                        _transfer(plan, "late", sig)
-                else:
-                    for plan in plans.values():
-                        _read(plan, "bound", sig)
-                    held = getattr(self, "_held", None) or {}
-                    for name, plan, node in visits:
-                        if plan is None:
-                            self._junction(node, held.get(name, sig), sig)
-                    self._held = {name: list(sig) for name in self.nodes if name not in plans}
-                    for plan in plans.values():
-                        _transfer(plan, "all_in", sig)
+                _calls(free, sig)
+                for kind, ops in ordered:
+                    if kind == "fmu":
+                        _calls(ops, sig)
+                    elif kind == "junction":
+                        _junction(ops, sig, sig)
+                    else:                    # Jacobi: a junction sees last step's inputs
+                        _junction(ops, held.get(id(ops), sig), sig)
+                        held[id(ops)] = list(sig)
+                _calls(late, sig)
                 record[k] = sig
                 for slot, v in enumerate(sig):
                     if not -bound < v < bound:
                         raise _Diverged(t, names[slot], v)
                 if k + 1 < n:
-                    for name, plan in plans.items():
-                        if plan["step"](plan["comp"], t, step, 1) > 1:
+                    for do_step, comp, name in steps:
+                        if do_step(comp, t, step, 1) > 1:
                             self.instances[name].call(_raise_status, "fmi2DoStep")
                 if progress is not None and k % 1000 == 0:
                     progress(k, n)
@@ -203,18 +205,14 @@ class CoSimulation:
         columns = {"time": np.arange(len(record)) * step}
         for port, slot in self.slots.items():
             columns[port] = record[:, slot]
-        status.update(wall_time=wall, steps=len(record))
+        status.update(wall_time=wall, steps=len(record), bound=bound)
         return columns, status
 
-    def _junction(self, node, inputs, out=None):
-        out = inputs if out is None else out
-        total = 0.0
-        for i, sign in enumerate(node.signs, 1):
-            slot = node.inputs.get(f"u{i}")
-            if slot is not None and sign:
-                total += sign * inputs[slot]
-        for slot in node.outputs.values():
-            out[slot] = total
+    @staticmethod
+    def _junction_plan(node):
+        terms = tuple((node.signs[i - 1], slot) for i in range(1, 5)
+                      if (slot := node.inputs.get(f"u{i}")) is not None and node.signs[i - 1])
+        return terms, tuple(node.outputs.values())
 
     def close(self):
         for inst in self.instances.values():
@@ -231,19 +229,24 @@ def _raise_status(function):
     raise FMUError(f"{function} failed")
 
 
-def _transfer(plan, which, sig):
-    vrs, values, slots = plan[which]
-    if slots:
-        for i, s in enumerate(slots):
-            values[i] = sig[s]
-        if plan["set"](plan["comp"], vrs, len(slots), values) > 1:
-            raise FMUError("fmi2SetReal failed")
-
-
-def _read(plan, which, sig):
-    for (vrs, values, slots), getter in zip(plan[which], (plan["get"], plan["geti"])):
-        if slots:
-            if getter(plan["comp"], vrs, len(slots), values) > 1:
-                raise FMUError("fmi2Get failed")
-            for i, s in enumerate(slots):
+def _calls(calls, sig):
+    """Run prepared FMI calls: setters copy signals in, getters copy them out."""
+    for function, comp, vrs, n, values, pairs in calls:
+        setter = function.__name__ == "fmi2SetReal"
+        if setter:
+            for i, s in pairs:
+                values[i] = sig[s]
+        if function(comp, vrs, n, values) > 1:
+            raise FMUError(f"{function.__name__} failed")
+        if not setter:
+            for i, s in pairs:
                 sig[s] = values[i]
+
+
+def _junction(plan, inputs, out):
+    terms, outputs = plan
+    total = 0.0
+    for sign, slot in terms:
+        total += sign * inputs[slot]
+    for slot in outputs:
+        out[slot] = total

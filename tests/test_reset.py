@@ -94,3 +94,14 @@ def test_gamma_one_is_linear_and_hosidf_vanish():
     linear = np.array([C @ np.linalg.solve(1j * x * np.eye(4) - A, B) for x in w])
     assert np.allclose(H[0], linear, rtol=1e-12)
     assert np.allclose(H[1], 0.0)
+
+
+@pytest.mark.parametrize("zeta", [0.3, 0.7, 1.0, 2.0])
+@pytest.mark.parametrize("h", [1e-6, 3.7e-5, 1e-4, 5e-3])
+def test_closed_form_sore_propagator_equals_expm(zeta, h):
+    from components.cglp import ramp_propagator, sore_ramp_propagator
+    A, B, _, _ = sore_matrices(2 * np.pi * 100, zeta)
+    exact = ramp_propagator(A, B, h)
+    fast = sore_ramp_propagator(tuple(map(tuple, A)), tuple(B), h)
+    for e, f in zip(exact, fast):
+        assert np.allclose(np.array(f), e, rtol=1e-10, atol=1e-12 * np.max(np.abs(e)))

@@ -7,8 +7,12 @@ when initialisation ends, so parameters set by the importer are used) and
 advances it in ``advance``. Outputs are computed when read (direct
 feedthrough, declared through ``depends_on``); ``do_step`` only advances.
 """
+import ctypes
+import functools
 import math
 from xml.etree.ElementTree import Element, SubElement
+
+import pythonfmu
 
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
@@ -32,8 +36,48 @@ UNITS = {
 _TYPES = {float: Real, int: Integer, bool: Boolean}
 
 
-class InputError(ValueError):
+class Refused(ValueError):
+    """A deliberate refusal (bad parameter or input); the shim in front of
+    pythonfmu's runtime reports it as fmi2Error instead of fmi2Fatal."""
+
+
+class InputError(Refused):
     """A non-finite value was set on an input."""
+
+
+# pythonfmu 0.7.0's C++ runtime, on a Python exception in any call it makes
+# into the slave, runs PySlaveInstance::cleanPyObject(): one Py_XDECREF each
+# of the slave class, the slave instance and its log queue, pointers kept.
+# It decrefs them again when the instance is freed, and keeps using them if
+# the importer carries on (as fmpy allows after fmi2Fatal). Without a
+# compensating reference the third exception on one instance, or a few
+# failed initialisations of one FMU, free live objects: a segfault later,
+# usually inside the garbage collector. The guard below gives back the three
+# references exactly once per exception that reaches the runtime.
+_RUNTIME_STEALS_REFERENCES = pythonfmu.__version__ == "0.7.0"
+_RUNTIME_ENTRY_POINTS = (
+    "setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
+    "do_step", "terminate", "get_integer", "get_real", "get_boolean", "get_string",
+    "set_integer", "set_real", "set_boolean", "set_string", "_get_fmu_state", "_set_fmu_state")
+
+
+def _runtime_entry(method):
+    """Wrap a method the pythonfmu runtime calls; see _RUNTIME_STEALS_REFERENCES."""
+    @functools.wraps(method)
+    def entry(self, *args, **kwargs):
+        depth = self.__dict__.get("_entry_depth", 0)
+        self._entry_depth = depth + 1
+        try:
+            return method(self, *args, **kwargs)
+        except BaseException:
+            if depth == 0 and _RUNTIME_STEALS_REFERENCES:
+                for obj in (type(self), self, self.log_queue):
+                    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+            raise
+        finally:
+            self._entry_depth = depth
+    entry._runtime_entry = True
+    return entry
 
 
 class RdobSlave(Fmi2Slave):
@@ -46,6 +90,10 @@ class RdobSlave(Fmi2Slave):
     license = "MIT"
     log_categories = dict(Fmi2Slave.log_categories,
                           logEvents="Discrete events such as CgLp resets.")
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        _guard_entry_points(cls)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -110,11 +158,17 @@ class RdobSlave(Fmi2Slave):
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = start_time
 
+    def _remake_core(self):
+        try:
+            self.core = self.make_core()
+        except ValueError as exc:
+            raise Refused(f"{self.instance_name}: {exc}") from None
+
     def exit_initialization_mode(self):
-        self.core = self.make_core()
+        self._remake_core()
 
     def enter_initialization_mode(self):
-        self.core = self.make_core()
+        self._remake_core()
 
     def do_step(self, current_time, step_size):
         try:
@@ -163,3 +217,15 @@ class RdobSlave(Fmi2Slave):
                     attrib["dependencies"] = " ".join(str(index[d]) for d in deps)
                 SubElement(node, "Unknown", attrib)
         return root
+
+
+def _guard_entry_points(cls):
+    """Wrap every runtime entry point that ``cls`` itself defines (once)."""
+    for name in _RUNTIME_ENTRY_POINTS:
+        method = cls.__dict__.get(name)
+        if method is not None and not getattr(method, "_runtime_entry", False):
+            setattr(cls, name, _runtime_entry(method))
+
+
+for _name in _RUNTIME_ENTRY_POINTS:      # RdobSlave's own and inherited ones
+    setattr(RdobSlave, _name, _runtime_entry(getattr(RdobSlave, _name)))

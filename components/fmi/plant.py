@@ -1,6 +1,7 @@
 """FMU of the piezo plant: P_n (eq. plantnominal) with Bouc-Wen hysteresis,
 amplifier saturation and sensor noise (components.plant)."""
 import inspect
+import re
 
 from ..plant import PiezoPlant
 from .base import RdobSlave
@@ -18,6 +19,10 @@ PARAMETERS = {
     "noise_std": ("noise_std", "V", "Sensor noise standard deviation (1e-4 V = 0.5 nm)"),
     "seed": ("seed", None, "Seed of the sensor noise"),
 }
+
+# Core keywords whose FMI parameter is named differently, for error messages.
+_FMI_NAMES = {key: name for name, (key, *_) in PARAMETERS.items() if key != name}
+_CORE_NAME = re.compile(r"\b(%s)\b" % "|".join(_FMI_NAMES))
 
 
 class PiezoPlantSlave(RdobSlave):
@@ -43,7 +48,10 @@ class PiezoPlantSlave(RdobSlave):
         return self.core.time if self.core is not None else self.start_time
 
     def make_core(self):
-        core = PiezoPlant(**{key: getattr(self, name) for name, (key, *_) in PARAMETERS.items()})
+        try:
+            core = PiezoPlant(**{key: getattr(self, name) for name, (key, *_) in PARAMETERS.items()})
+        except ValueError as exc:     # the core says 'alpha', the FMU's parameter is 'bw_alpha'
+            raise ValueError(_CORE_NAME.sub(lambda m: _FMI_NAMES[m.group(1)], str(exc))) from None
         core.reset(self.start_time)
         self._cache = (None, None)
         return core

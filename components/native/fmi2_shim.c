@@ -68,6 +68,13 @@ static int load_runtime(void) {
     return 1;
 }
 
+/* fmpy and most importers unload an FMU's binary when its instance is freed;
+ * take the runtime with it, or every instance leaves a copy mapped. */
+__attribute__((destructor)) static void unload_runtime(void) {
+    if (runtime) dlclose(runtime);
+    runtime = NULL;
+}
+
 static void shim_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                         fmi2String category, fmi2String message, ...) {
     Shim *s = (Shim *)env;

@@ -1,0 +1,140 @@
+"""``orchestrator.run``: one topology, end to end, returning arrays.
+
+Builds missing FMUs, applies the experiment settings to the instances,
+runs the master and (with ``out``) writes <out>/<topology>.csv and .json.
+"""
+import math
+import sys
+import time as clock
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from components import paper
+from components.build import build_all
+from components.fmi import SLAVES
+from components.validation import finite, non_negative, positive, step_count
+
+from .master import CoSimulation
+from .results import error_metrics, write_csv, write_json
+from .topologies import COLUMNS, TOPOLOGIES
+
+DEFAULTS = dict(stop_time=1.0, ref_freq=30.0, ref_amp=0.2, noise=1e-4, hysteresis=True, seed=0,
+                master="gauss-seidel", step=paper.TS)
+"""Paper defaults: 30 Hz reference (section 5.6), 0.2 V = 1 um amplitude, 0.5 nm sensor noise, 10 kHz."""
+
+
+@dataclass
+class RunResult:
+    topology: str
+    signals: dict          # column -> array; time [s], signals in V (displacement um)
+    status: dict           # 'status' ok|diverged, wall_time, ... (the JSON record)
+    metrics: dict
+
+
+def ensure_fmus(fmu_dir):
+    """{model: path}, building the FMUs into fmu_dir if any is missing."""
+    fmu_dir = Path(fmu_dir)
+    paths = {name: fmu_dir / f"{name}.fmu" for name in SLAVES}
+    if not all(p.exists() for p in paths.values()):
+        build_all(fmu_dir)
+    return paths
+
+
+def experiment_overrides(topology, ref_freq, ref_amp, noise, hysteresis, seed, overrides=None):
+    """Instance parameters set by the experiment, merged with user ``overrides``."""
+    merged = {"reference": {"frequency": ref_freq, "amplitude": ref_amp},
+              "plant": {"noise_std": noise, "hysteresis": bool(hysteresis), "seed": int(seed)}}
+    for name, params in (overrides or {}).items():
+        if name not in topology.blocks:
+            raise ValueError(f"no instance '{name}' in topology '{topology.name}' "
+                             f"(has: {', '.join(topology.blocks)})")
+        merged[name] = {**merged.get(name, {}), **params}
+    return merged
+
+
+def _check(stop_time, ref_freq, ref_amp, noise, seed, step):
+    positive("stop time", stop_time)
+    non_negative("reference frequency", ref_freq)
+    finite("reference amplitude", ref_amp)
+    non_negative("noise", noise)
+    if int(finite("seed", seed)) != seed or seed < 0:
+        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
+    step_count(step, paper.TS)
+
+
+def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["ref_freq"],
+        ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=True, seed=0,
+        master="gauss-seidel", step=paper.TS, out=None, fmu_dir="fmus", overrides=None,
+        junctions=True, bound=None, progress=None):
+    """Co-simulate one topology; returns a RunResult (and writes files with ``out``).
+
+    ``overrides`` = {instance: {parameter: value}} on top of the topology's
+    and the experiment's values; ``bound`` [V] defaults to 10x the amplifier
+    limit; ``progress(k, n)`` is called every 1000 steps.
+    """
+    if topology not in TOPOLOGIES:
+        raise ValueError(f"unknown topology '{topology}' (choose from {', '.join(TOPOLOGIES)})")
+    _check(stop_time, ref_freq, ref_amp, noise, seed, step)
+    topo = TOPOLOGIES[topology]()
+    params = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
+    paths = ensure_fmus(fmu_dir)
+    bound = 10 * paper.AMPLIFIER_LIMIT if bound is None else positive("bound", bound)
+    sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
+    try:
+        raw, status = sim.run(stop_time, step=step, bound=bound, progress=progress)
+        record = _record(topo, sim, params, master, step, stop_time, seed, status)
+    finally:
+        sim.close()
+    signals = {"time": raw["time"]}
+    for column in tuple(COLUMNS) + tuple(c for c in topo.signals if c not in COLUMNS):
+        port = topo.signals.get(column)
+        signals[column] = raw[port] if port else np.zeros_like(raw["time"])
+    metrics = error_metrics(signals["time"], signals["e"], step)
+    if "reset_count" in signals:
+        metrics["reset_count"] = int(signals["reset_count"][-1])
+    record["metrics"] = metrics
+    if out is not None:
+        write_csv(Path(out) / f"{topology}.csv", signals)
+        write_json(Path(out) / f"{topology}.json", record)
+    return RunResult(topology, signals, record, metrics)
+
+
+def _record(topo, sim, params, master, step, stop_time, seed, status):
+    versions = {}
+    for package in ("rdob-cosim", "numpy", "scipy", "fmpy", "pythonfmu"):
+        try:
+            versions[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            versions[package] = None
+    instances = {}
+    for name, block in topo.blocks.items():
+        entry = {"model": block.model, "parameters": {**block.parameters, **params.get(name, {})}}
+        inst = sim.instances.get(name)
+        if inst is not None:
+            entry["guid"] = inst.description.guid
+            entry["parameters"] = {v.name: _start(v) for v in inst.description.modelVariables
+                                   if v.causality == "parameter"} | entry["parameters"]
+        else:
+            entry["computed_as"] = "junction"
+        instances[name] = entry
+    simulated = (status["steps"] - 1) * step
+    return {"topology": topo.name, "description": topo.description, "master": master,
+            "step_s": step, "stop_time_s": stop_time, "seed": seed, "instances": instances,
+            "connections": [list(c) for c in topo.connections], "versions": versions,
+            "python": sys.version.split()[0],
+            "real_time_factor": simulated / status["wall_time"] if status["wall_time"] else math.inf,
+            **status}
+
+
+def _start(variable):
+    value = variable.start
+    if variable.type == "Real":
+        return float(value)
+    if variable.type == "Integer":
+        return int(value)
+    if variable.type == "Boolean":
+        return value in (True, "true", "1", 1)
+    return value
