@@ -52,9 +52,9 @@ def _product(gain, factors):
     return gain * reduce(np.polymul, factors, np.array([1.0]))
 
 
-def plant_nominal():
+def plant_nominal(gain=P_N_GAIN, zeros=P_N_ZEROS, poles=P_N_POLES):
     """(num, den) of P_n(s), eq. plantnominal, descending powers of s."""
-    return _product(P_N_GAIN, P_N_ZEROS), _product(1.0, P_N_POLES)
+    return _product(gain, zeros), _product(1.0, poles)
 
 
 def hinf_controller():

@@ -54,10 +54,13 @@ class PiezoPlant:
                         Bouc-Wen parameters, see components.hysteresis.
         noise_std [V]   sensor noise standard deviation, >= 0.
         seed (int)      >= 0; noise sample k is a function of (seed, k) only.
+        nominal         (num, den) of P_n(s); default eq. plantnominal.
+        sensor_gain     [V/um] sensor sensitivity, > 0 (paper 0.2).
     """
 
     def __init__(self, *, u_max=paper.AMPLIFIER_LIMIT, hysteresis=True, alpha=0.315,
-                 beta=0.006, gamma=0.004, asymmetry=0.0, noise_std=1e-4, seed=0):
+                 beta=0.006, gamma=0.004, asymmetry=0.0, noise_std=1e-4, seed=0,
+                 nominal=None, sensor_gain=paper.SENSOR_GAIN):
         self.u_max = positive("u_max", u_max)
         if hysteresis not in (True, False):
             raise ValueError(f"hysteresis = {hysteresis!r} must be a boolean")
@@ -68,8 +71,13 @@ class PiezoPlant:
             raise ValueError(f"seed = {seed!r} must be an integer >= 0")
         self.seed = int(seed)
 
-        A, B, C, D = scipy.signal.tf2ss(*paper.plant_nominal())
-        assert A.shape == (4, 4) and not D.any(), "P_n: 4 states, strictly proper"
+        num, den = paper.plant_nominal() if nominal is None else nominal
+        if len(den) != 5 or len(np.trim_zeros(np.asarray(num, float), "f")) > 4:
+            raise ValueError("P_n must have 4 poles and at most 3 zeros (eq. plantnominal)")
+        if np.max(np.roots(den).real) >= 0.0:
+            raise ValueError(f"P_n poles {np.roots(den)} are not all in the left half-plane")
+        self.sensor_gain = positive("sensor_gain", sensor_gain)
+        A, B, C, D = scipy.signal.tf2ss(num, den)
         self._A, self._B = A, B
         self._C = tuple(C[0].tolist())
         self._propagators = {}
@@ -122,13 +130,13 @@ class PiezoPlant:
     def outputs(self, u):
         """(y [V], displacement [um], h [V]) at t_k for the input u(k) [V].
 
-        y = C x(k) + noise(k) and the displacement C x(k) / SENSOR_GAIN do
+        y = C x(k) + noise(k) and the displacement C x(k) / sensor_gain do
         not depend on u(k); h, the hysteresis over the coming step, does.
         """
         h = self._h(self._input(u))
         c, x = self._C, self.x
         s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3]
-        return s + self.noise(self.k), s / paper.SENSOR_GAIN, h
+        return s + self.noise(self.k), s / self.sensor_gain, h
 
     def step(self, u, dt):
         """Commit the jump to u(k) and hold u_eff = u_sat - h over dt [s]."""

@@ -3,6 +3,7 @@ amplifier saturation and sensor noise (components.plant)."""
 import inspect
 import re
 
+from .. import paper
 from ..plant import PiezoPlant
 from .base import RdobSlave
 
@@ -18,6 +19,18 @@ PARAMETERS = {
     "asymmetry": ("asymmetry", None, "Loop asymmetry: alpha*(1 +- asymmetry) rising/falling"),
     "noise_std": ("noise_std", "V", "Sensor noise standard deviation (1e-4 V = 0.5 nm)"),
     "seed": ("seed", None, "Seed of the sensor noise"),
+}
+
+# P_n of eq. plantnominal, as printed: K (s^2 + z1 s + z0) / ((s^2 + a1 s + a0)(s^2 + b1 s + b0))
+NOMINAL = {
+    "Pn_K": (paper.P_N_GAIN, None, "P_n gain K (eq. plantnominal)"),
+    "Pn_z1": (paper.P_N_ZEROS[0][1], "rad/s", "P_n zeros: s^2 + z1 s + z0"),
+    "Pn_z0": (paper.P_N_ZEROS[0][2], "rad2/s2", "P_n zeros: s^2 + z1 s + z0"),
+    "Pn_a1": (paper.P_N_POLES[0][1], "rad/s", "P_n first mode: s^2 + a1 s + a0"),
+    "Pn_a0": (paper.P_N_POLES[0][2], "rad2/s2", "P_n first mode: s^2 + a1 s + a0"),
+    "Pn_b1": (paper.P_N_POLES[1][1], "rad/s", "P_n second mode: s^2 + b1 s + b0"),
+    "Pn_b0": (paper.P_N_POLES[1][2], "rad2/s2", "P_n second mode: s^2 + b1 s + b0"),
+    "sensor_gain": (paper.SENSOR_GAIN, "V/um", "Capacitive sensor sensitivity"),
 }
 
 # Core keywords whose FMI parameter is named differently, for error messages.
@@ -36,6 +49,8 @@ class PiezoPlantSlave(RdobSlave):
         super().__init__(**kwargs)
         for name, (key, unit, text) in PARAMETERS.items():
             self.parameter(name, _DEFAULTS[key], unit, text)
+        for name, (default, unit, text) in NOMINAL.items():
+            self.parameter(name, float(default), unit, text)
         self.input("u", "V", "Amplifier voltage")
         self.output("y", lambda: self._outputs()[0], "V", "Sensor voltage, with noise")
         self.output("displacement", lambda: self._outputs()[1], "um", "Displacement, without noise")
@@ -49,7 +64,10 @@ class PiezoPlantSlave(RdobSlave):
 
     def make_core(self):
         try:
-            core = PiezoPlant(**{key: getattr(self, name) for name, (key, *_) in PARAMETERS.items()})
+            nominal = paper.plant_nominal(self.Pn_K, ([1.0, self.Pn_z1, self.Pn_z0],),
+                                          ([1.0, self.Pn_a1, self.Pn_a0], [1.0, self.Pn_b1, self.Pn_b0]))
+            core = PiezoPlant(nominal=nominal, sensor_gain=self.sensor_gain,
+                              **{key: getattr(self, name) for name, (key, *_) in PARAMETERS.items()})
         except ValueError as exc:     # the core says 'alpha', the FMU's parameter is 'bw_alpha'
             raise ValueError(_CORE_NAME.sub(lambda m: _FMI_NAMES[m.group(1)], str(exc))) from None
         core.reset(self.start_time)
