@@ -123,27 +123,32 @@ class CoSimulation:
         (function, component, vrs, n, values, ((index, slot), ...))."""
         plans = {}
         for name, inst in self.instances.items():
-            node, dll, comp = self.nodes[name], inst.fmu.dll, inst.fmu.component
+            node = self.nodes[name]
+            # Fresh function objects without fmpy's argtypes: with preconverted
+            # arguments a call costs half (fmpy's argument conversion is ~1 us).
+            raw = {f: _raw_function(inst.fmu.dll, f) for f in
+                   ("fmi2SetReal", "fmi2GetReal", "fmi2GetInteger", "fmi2DoStep")}
+            comp = ctypes.c_void_p(inst.fmu.component)
 
             def call(function, pairs, ctype):
                 vrs = (ctypes.c_uint * len(pairs))(*[inst.vr(v) for v, _ in pairs])
-                return (function, comp, vrs, len(pairs), (ctype * len(pairs))(),
-                        tuple(enumerate(s for _, s in pairs)))
+                return (raw[function], comp, vrs, ctypes.c_size_t(len(pairs)), (ctype * len(pairs))(),
+                        tuple(enumerate(s for _, s in pairs)), function == "fmi2SetReal")
 
             def outs(dependent):
                 pairs = [(v, s) for v, s in node.outputs.items() if (v in node.dependent) == dependent]
                 real = [(v, s) for v, s in pairs if inst.variables[v].type == "Real"]
                 other = [(v, s) for v, s in pairs if inst.variables[v].type != "Real"]
-                return [c for c in (call(dll.fmi2GetReal, real, ctypes.c_double),
-                                    call(dll.fmi2GetInteger, other, ctypes.c_int)) if c[3]]
+                return [c for c in (call("fmi2GetReal", real, ctypes.c_double),
+                                    call("fmi2GetInteger", other, ctypes.c_int)) if c[3].value]
             ins = sorted(node.inputs.items())
 
             def sets(pairs):
-                return [call(dll.fmi2SetReal, pairs, ctypes.c_double)] if pairs else []
+                return [call("fmi2SetReal", pairs, ctypes.c_double)] if pairs else []
             plans[name] = {"free": outs(False), "bound": outs(True),
                            "early": sets([(v, s) for v, s in ins if v in node.feedthrough]),
                            "late": sets([(v, s) for v, s in ins if v not in node.feedthrough]),
-                           "all_in": sets(ins), "step": (dll.fmi2DoStep, comp, name)}
+                           "all_in": sets(ins), "step": (raw["fmi2DoStep"], comp, name)}
         return plans
 
     def run(self, stop_time, step=1e-4, bound=3500.0, progress=None):
@@ -171,7 +176,8 @@ class CoSimulation:
                        if name not in plans]
             late = [c for p in plans.values() for c in p["all_in"]]
         steps = [p["step"] for p in plans.values()]
-        held = {}
+        held = {id(ops): [0.0] * len(sig) for kind, ops in ordered if kind == "held"}
+        inf = math.inf
         status = {"status": "ok"}
         start = clock.perf_counter()
         k = 0
@@ -185,17 +191,18 @@ class CoSimulation:
                     elif kind == "junction":
                         _junction(ops, sig, sig)
                     else:                    # Jacobi: a junction sees last step's inputs
-                        _junction(ops, held.get(id(ops), sig), sig)
+                        _junction(ops, held[id(ops)], sig)
                         held[id(ops)] = list(sig)
                 _calls(late, sig)
                 record[k] = sig
-                for slot, v in enumerate(sig):
-                    if not -bound < v < bound:
-                        raise _Diverged(t, names[slot], v)
+                total = sum(sig)              # NaN/Inf anywhere makes the sum non-finite
+                if not (-bound < min(sig) and max(sig) < bound and -inf < total < inf):
+                    slot = next(i for i, v in enumerate(sig) if not -bound < v < bound)
+                    raise _Diverged(t, names[slot], sig[slot])
                 if k + 1 < n:
-                    for do_step, comp, name in steps:
-                        if do_step(comp, t, step, 1) > 1:
-                            self.instances[name].call(_raise_status, "fmi2DoStep")
+                    failed = _steps(steps, t, step)
+                    if failed:
+                        self.instances[failed].call(_raise_status, "fmi2DoStep")
                 if progress is not None and k % 1000 == 0:
                     progress(k, n)
         except _Diverged as d:
@@ -231,8 +238,7 @@ def _raise_status(function):
 
 def _calls(calls, sig):
     """Run prepared FMI calls: setters copy signals in, getters copy them out."""
-    for function, comp, vrs, n, values, pairs in calls:
-        setter = function.__name__ == "fmi2SetReal"
+    for function, comp, vrs, n, values, pairs, setter in calls:
         if setter:
             for i, s in pairs:
                 values[i] = sig[s]
@@ -241,6 +247,24 @@ def _calls(calls, sig):
         if not setter:
             for i, s in pairs:
                 sig[s] = values[i]
+
+
+def _raw_function(dll, name):
+    function = dll[name]                 # indexing gives a new object: fmpy's stays as it is
+    function.restype = ctypes.c_int
+    return function
+
+
+_TRUE = ctypes.c_int(1)
+
+
+def _steps(steps, t, h):
+    """doStep on every instance; the name of the first that fails, else None."""
+    t, h = ctypes.c_double(t), ctypes.c_double(h)
+    for do_step, comp, name in steps:
+        if do_step(comp, t, h, _TRUE) > 1:
+            return name
+    return None
 
 
 def _junction(plan, inputs, out):

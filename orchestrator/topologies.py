@@ -60,7 +60,7 @@ def _dob(estimator, front_end):
 
 def _signals(**extra):
     base = {"r": "reference.y", "y": "plant.y", "e": "err.y", "u": "controller.y",
-            "u_p": "up.y", "d_hat": "up.u2", "displacement": "plant.displacement", "h": "plant.h"}
+            "u_p": "up.y", "d_hat": "up.u2", "displacement": "plant.displacement"}
     return {**base, **extra}
 
 

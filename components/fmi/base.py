@@ -50,11 +50,12 @@ class InputError(Refused):
 # into the slave, runs PySlaveInstance::cleanPyObject(): one Py_XDECREF each
 # of the slave class, the slave instance and its log queue, pointers kept.
 # It decrefs them again when the instance is freed, and keeps using them if
-# the importer carries on (as fmpy allows after fmi2Fatal). Without a
+# the importer carries on (as it may after fmi2Error). Without a
 # compensating reference the third exception on one instance, or a few
 # failed initialisations of one FMU, free live objects: a segfault later,
-# usually inside the garbage collector. The guard below gives back the three
-# references exactly once per exception that reaches the runtime.
+# usually inside the garbage collector. Every entry point of the runtime
+# therefore gives the three references back once per exception it lets out
+# (entry points never call each other, so each exception is counted once).
 _RUNTIME_STEALS_REFERENCES = pythonfmu.__version__ == "0.7.0"
 _RUNTIME_ENTRY_POINTS = (
     "setup_experiment", "enter_initialization_mode", "exit_initialization_mode",
@@ -62,21 +63,21 @@ _RUNTIME_ENTRY_POINTS = (
     "set_integer", "set_real", "set_boolean", "set_string", "_get_fmu_state", "_set_fmu_state")
 
 
+def _give_back_references(slave):
+    if _RUNTIME_STEALS_REFERENCES:
+        for obj in (type(slave), slave, slave.log_queue):
+            ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+
+
 def _runtime_entry(method):
     """Wrap a method the pythonfmu runtime calls; see _RUNTIME_STEALS_REFERENCES."""
     @functools.wraps(method)
     def entry(self, *args, **kwargs):
-        depth = self.__dict__.get("_entry_depth", 0)
-        self._entry_depth = depth + 1
         try:
             return method(self, *args, **kwargs)
         except BaseException:
-            if depth == 0 and _RUNTIME_STEALS_REFERENCES:
-                for obj in (type(self), self, self.log_queue):
-                    ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+            _give_back_references(self)
             raise
-        finally:
-            self._entry_depth = depth
     entry._runtime_entry = True
     return entry
 
@@ -104,6 +105,8 @@ class RdobSlave(Fmi2Slave):
                                                     step_size=paper.TS)
         self._units = {}
         self._depends = {}
+        self._getters, self._setters = {}, {}      # value reference -> accessor
+        self._step = (None, 0)                       # last (step size, samples) accepted
         self.core = None
         self.start_time = 0.0
         self.k = 0                      # whole samples taken since start
@@ -116,6 +119,8 @@ class RdobSlave(Fmi2Slave):
         self.register_variable(var, nested=False)
         if unit:
             self._units[var.name] = unit
+        self._getters[var.value_reference] = var.getter
+        self._setters[var.value_reference] = var.setter
 
     def parameter(self, name, start, unit=None, description=None, store=None):
         """A fixed parameter; ``store`` is (getter, setter), default attribute ``name``."""
@@ -171,14 +176,48 @@ class RdobSlave(Fmi2Slave):
     def enter_initialization_mode(self):
         self._remake_core()
 
+    # The 10 kHz path: leaner than pythonfmu's generic accessors (no type
+    # checks per variable; the model description already types them), each
+    # with the reference give-back inline.
+    def get_real(self, vrs):
+        try:
+            getters = self._getters
+            return [getters[vr]() for vr in vrs]
+        except BaseException:
+            _give_back_references(self)
+            raise
+
+    def get_integer(self, vrs):
+        try:
+            getters = self._getters
+            return [int(getters[vr]()) for vr in vrs]
+        except BaseException:
+            _give_back_references(self)
+            raise
+
+    def set_real(self, vrs, values):
+        try:
+            setters = self._setters
+            for vr, value in zip(vrs, values):
+                setters[vr](value)
+        except BaseException:
+            _give_back_references(self)
+            raise
+
     def do_step(self, current_time, step_size):
         try:
-            n = step_count(step_size, self.Ts) if self.discrete else step_size
-        except ValueError as exc:
-            self.log(f"{self.instance_name}: {exc}", Fmi2Status.error)
-            return False
-        self.advance(n)
-        return True
+            if step_size != self._step[0]:
+                try:
+                    n = step_count(step_size, self.Ts) if self.discrete else step_size
+                except ValueError as exc:
+                    self.log(f"{self.instance_name}: {exc}", Fmi2Status.error)
+                    return False
+                self._step = (step_size, n)
+            self.advance(self._step[1])
+            return True
+        except BaseException:
+            _give_back_references(self)
+            raise
 
     def make_core(self):
         raise NotImplementedError
@@ -228,5 +267,7 @@ def _guard_entry_points(cls):
             setattr(cls, name, _runtime_entry(method))
 
 
+_HOT_PATH = ("get_real", "get_integer", "set_real", "do_step")
 for _name in _RUNTIME_ENTRY_POINTS:      # RdobSlave's own and inherited ones
-    setattr(RdobSlave, _name, _runtime_entry(getattr(RdobSlave, _name)))
+    if _name not in _HOT_PATH:
+        setattr(RdobSlave, _name, _runtime_entry(getattr(RdobSlave, _name)))

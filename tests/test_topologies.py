@@ -1,0 +1,101 @@
+"""The co-simulated topologies against independent references."""
+import numpy as np
+import pytest
+import scipy.signal as sg
+
+from monolithic import simulate
+from orchestrator import run
+from orchestrator.master import AlgebraicLoop, CoSimulation
+from orchestrator.topologies import Block, Topology
+
+# RDOB settings under which the published designs stay bounded (README, issue 3)
+STABLE = {"rdob1": {"cglp": {"gamma": 0.9}}, "rdob2": {"cglp": {"gamma": 0.9, "omega_f": 2 * np.pi * 1250}}}
+
+
+def fmu_dir(fmus):
+    return next(iter(fmus.values())).parent
+
+
+def rel(a, b):
+    return np.max(np.abs(a - b)) / np.max(np.abs(b))
+
+
+@pytest.mark.parametrize("topology", ["hinf", "dob", "rdob1", "rdob2"])
+@pytest.mark.parametrize("published", [True, False])
+def test_cosimulation_equals_monolithic_loop(fmus, topology, published):
+    """Hysteresis and noise on; the RDOBs both as published (a large bound
+    lets the run go on through their oscillation) and in stable settings."""
+    if topology == "hinf" and not published:
+        pytest.skip("hinf has no RDOB settings")
+    overrides = {} if published else STABLE.get(topology, {})
+    stop = 0.05 if published else 0.2
+    res = run(topology, stop_time=stop, fmu_dir=fmu_dir(fmus), overrides=overrides, bound=1e12, seed=3)
+    cglp = {k: v for k, v in overrides.get("cglp", {}).items()}
+    y, u_p = simulate(topology, len(res.signals["time"]), plant={"seed": 3}, cglp=cglp)
+    assert rel(res.signals["y"], y) < 1e-9
+    assert rel(res.signals["u_p"], u_p) < 1e-9
+
+
+def closed_loop_reference(n, amplitude=0.2, frequency=30.0):
+    """y = P_nd C / (1 + P_nd C) r from the paper's printed coefficients (scipy only)."""
+    num = 5.8e4 * np.array([1, 439.8, 1.934e7])
+    den = np.polymul([1, 754, 1.421e7], [1, 638.3, 3.948e7])
+    P = sg.cont2discrete((num, den), 1e-4, "zoh")
+    P = sg.TransferFunction(np.trim_zeros(np.squeeze(P[0]), "f"), P[1], dt=1e-4)
+    cz = 777.9 * np.poly([0.9725, -0.06267, *np.roots([1, -1.844, 0.9391]), *np.roots([1, -1.523, 0.8819])])
+    cp = np.poly([-0.904, 0.9979, 0.9982, -0.02331, *np.roots([1, -1.555, 0.789])])
+    loop_n, loop_d = np.polymul(P.num, cz.real), np.polymul(P.den, cp.real)
+    T = sg.dlti(loop_n, np.polyadd(loop_d, loop_n), dt=1e-4)
+    r = amplitude * np.sin(2 * np.pi * frequency * np.arange(n) * 1e-4)
+    return np.squeeze(sg.dlsim(T, r)[1])
+
+
+@pytest.mark.parametrize("topology", ["hinf", "dob", "rdob1"])
+def test_nominal_plant_gives_the_outer_complementary_sensitivity(fmus, topology):
+    """Hysteresis off, noise 0, P = P_n: the DOB estimates d_hat = 0, so y = T_c r."""
+    res = run(topology, stop_time=0.3, noise=0.0, hysteresis=False, fmu_dir=fmu_dir(fmus))
+    assert res.status["status"] == "ok"
+    assert rel(res.signals["y"], closed_loop_reference(len(res.signals["y"]))) < 1e-8
+
+
+def test_published_rdobs_diverge_and_stable_settings_run(fmus):
+    """As published, both RDOBs leave the +-3500 V bound on this plant; with
+    the documented settings they run (README)."""
+    for topology, signal in (("rdob1", "cglp.y"), ("rdob2", "controller.y")):
+        res = run(topology, stop_time=0.2, fmu_dir=fmu_dir(fmus))
+        assert res.status["status"] == "diverged" and res.status["signal"] == signal
+        assert res.status["time"] < 0.05
+        assert len(res.signals["time"]) == round(res.status["time"] / 1e-4) + 1   # kept what it had
+        ok = run(topology, stop_time=0.2, fmu_dir=fmu_dir(fmus), overrides=STABLE[topology])
+        assert ok.status["status"] == "ok"
+
+
+def test_algebraic_loop_is_refused_with_the_cycle(fmus):
+    topo = Topology("loop", "C in a loop with itself", {"controller": Block("HinfController"),
+                    "sum": Block("Sum")}, (("controller.y", "sum.u1"), ("sum.y", "controller.u")), {})
+    with pytest.raises(AlgebraicLoop, match="controller -> sum -> controller|sum -> controller -> sum"):
+        CoSimulation(topo, fmus)
+
+
+def test_jacobi_delays_each_feedthrough_link_by_one_step(fmus):
+    """Jacobi on hinf, against a hand-written recursion of the cores: every
+    output at k is computed from the inputs set at k-1 (the sum junction's
+    too), then all inputs are set and all blocks step."""
+    from components import paper
+    from components.lti import DiscreteTF, z_inverse
+    from components.plant import PiezoPlant
+    from components.sources import Reference
+    res = run("hinf", stop_time=0.02, master="jacobi", noise=0.0, hysteresis=False, fmu_dir=fmu_dir(fmus))
+    ref, plant = Reference(), PiezoPlant(noise_std=0.0, hysteresis=False)
+    C = DiscreteTF(*z_inverse(*paper.hinf_controller()))
+    e_in, c_in, p_in = (0.0, 0.0), 0.0, 0.0      # inputs of the junction, C, plant set last step
+    ys = []
+    for k in range(len(res.signals["time"])):
+        r, y = ref.output(k * 1e-4), plant.outputs(p_in)[0]
+        e = e_in[0] - e_in[1]       # the junction sees last step's inputs
+        u = C.output(c_in)
+        ys.append(y)
+        e_in, c_in, p_in = (r, y), e, u
+        C.update(c_in)
+        plant.step(p_in, 1e-4)
+    assert rel(res.signals["y"], np.array(ys)) < 1e-12
