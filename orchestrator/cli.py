@@ -4,7 +4,8 @@ import sys
 
 from components import paper
 
-TOPOLOGY_CHOICES = ("hinf", "dob", "rdob1", "rdob2", "all")
+TOPOLOGY_CHOICES = ("hinf", "dob", "rdob1", "rdob2", "rdob1-stable", "rdob2-stable", "all")
+ALL = ("hinf", "dob", "rdob1", "rdob2", "rdob1-stable", "rdob2-stable")
 
 
 class CliError(Exception):
@@ -55,7 +56,7 @@ def _run(args):
     from .fmu import FMUError
     from .info import FMUFileError
     from .run import run
-    names = ("hinf", "dob", "rdob1", "rdob2") if args.topology == "all" else (args.topology,)
+    names = ALL if args.topology == "all" else (args.topology,)
     rows, failed = [], []
     for name in names:
         progress = _Progress(name)
@@ -66,6 +67,8 @@ def _run(args):
                          overrides=args.set, progress=progress)
         except (ValueError, FMUError, FMUFileError, AlgebraicLoop) as exc:
             raise CliError(str(exc)) from None
+        except OSError as exc:                     # e.g. an FMU folder that cannot be written
+            raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
         finally:
             progress.close()
         rows.append(result)
@@ -87,8 +90,10 @@ def _table(results):
     lines = [head]
     for r in results:
         m, s = r.metrics, r.status
-        lines.append((r.topology, s["status"], f"{m['rms_error_nm']:.2f}", f"{m['max_abs_error_nm']:.2f}",
-                      f"{m['error_energy_below_200hz_nm2']:.1f}", f"{m['error_energy_above_200hz_nm2']:.1f}",
+        def num(key, fmt):
+            return "-" if m[key] != m[key] else format(m[key], fmt)      # NaN: no settled data
+        lines.append((r.topology, s["status"], num("rms_error_nm", ".2f"), num("max_abs_error_nm", ".2f"),
+                      num("error_energy_below_200hz_nm2", ".1f"), num("error_energy_above_200hz_nm2", ".1f"),
                       str(m.get("reset_count", "-")), f"{s['wall_time']:.2f}", f"{s['real_time_factor']:.2f}"))
     widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
     for row in lines:
@@ -112,17 +117,26 @@ def _assignment(text):
     return instance, parameter, int(number) if number.is_integer() and "." not in value and "e" not in lowered else number
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (the usage itself is in --help)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def _parser():
-    parser = argparse.ArgumentParser(prog="rdob", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="rdob", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("build", help="build all component FMUs")
     p.add_argument("--out", default="fmus", help="output folder (default: fmus/)")
     p.set_defaults(func=_build)
     p = sub.add_parser("info", help="print an FMU's inputs, outputs and parameters")
     p.add_argument("fmu", nargs="+", help="FMU file(s)")
     p.set_defaults(func=_info)
-    p = sub.add_parser("run", help="co-simulate the paper's set-ups (default: all four, 30 Hz reference)")
-    p.add_argument("--topology", default="all", choices=TOPOLOGY_CHOICES)
+    p = sub.add_parser("run", help="co-simulate the paper's set-ups (default: all, 30 Hz reference)")
+    p.add_argument("--topology", default="all", choices=TOPOLOGY_CHOICES,
+                   help="'all' runs the four set-ups as published and the RDOBs in the settings "
+                        "under which they run on this plant (-stable)")
     p.add_argument("--stop-time", type=float, default=1.0, metavar="S", help="simulated time [s] (default 1)")
     p.add_argument("--ref-freq", type=float, default=30.0, metavar="HZ", help="reference frequency [Hz] (default 30)")
     p.add_argument("--ref-amp", type=float, default=0.2, metavar="V",

@@ -4,12 +4,14 @@ Loads and validates the archive, instantiates it with a logger that keeps
 the FMU's messages, sets parameters by name and turns FMI failures into
 ``FMUError`` carrying the FMU's own last message.
 """
+import itertools
 import os
 import re
 import shutil
 import sys
+import weakref
 from collections import deque
-from ctypes import byref
+from ctypes import byref, c_void_p
 
 from fmpy import extract
 from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
@@ -25,6 +27,20 @@ def _clean(message):
     """pythonfmu's 'Fatal py exception encountered: [setReal] ... InputError("text")' -> text."""
     found = re.search(r"\w+\((['\"])(.*)\1\)\s*$", message, re.S)
     return (found.group(2) if found and "py exception" in message else message).replace("\n", " ").strip()
+
+
+def _dispatch(env, instance, status, category, message):
+    """The one logger callback of all instances: fmpy's native formatting proxy
+    keeps a single Python callback for the process, so messages are routed by
+    the componentEnvironment each instance registered."""
+    target = _LIVE.get(env or 0)
+    if target is not None and target() is not None:
+        target()._log(status, category, message)
+
+
+_LIVE = {}
+_KEYS = itertools.count(1)
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
 
 
 class FMUError(Exception):
@@ -48,8 +64,11 @@ class Instance:
         self.logged = 0                    # messages kept so far (the deque forgets old ones)
         self.keep_events = logging
         self._unzipped = extract(self.path)
+        self._key = next(_KEYS)
+        _LIVE[self._key] = weakref.ref(self)
         self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.logger = _LOGGER
+        self._callbacks.componentEnvironment = c_void_p(self._key)
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(byref(self._callbacks))
@@ -64,7 +83,7 @@ class Instance:
         self.parameters = dict(parameters or {})
         self.set(self.parameters)
 
-    def _log(self, env, instance, status, category, message):
+    def _log(self, status, category, message):
         category = (category or b"").decode(errors="replace")
         if category == "logEvents" and not self.keep_events:
             return
@@ -126,6 +145,7 @@ class Instance:
         resources = os.path.join(str(self._unzipped), "resources")
         sys.path[:] = [p for p in sys.path if not p.startswith(resources)]
         shutil.rmtree(self._unzipped, ignore_errors=True)
+        _LIVE.pop(getattr(self, "_key", None), None)
 
     def __enter__(self):
         return self

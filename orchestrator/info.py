@@ -1,5 +1,6 @@
 """Human-readable summary of an FMU's interface (``rdob info``)."""
 import os
+import posixpath
 import zipfile
 
 from fmpy import read_model_description
@@ -17,8 +18,13 @@ def read_description(path):
         if not zipfile.is_zipfile(path):
             raise FMUFileError(f"{path}: not an FMU (not a ZIP archive)")
         with zipfile.ZipFile(path) as archive:
-            if "modelDescription.xml" not in archive.namelist():
+            names = archive.namelist()
+            if "modelDescription.xml" not in names:
                 raise FMUFileError(f"{path}: not an FMU (no modelDescription.xml)")
+            for name in names:                  # refuse before anything is extracted
+                clean = posixpath.normpath(name.replace("\\", "/"))
+                if clean.startswith(("/", "../")) or clean == ".." or ":" in clean.split("/")[0]:
+                    raise FMUFileError(f"{path}: unsafe path in archive ({name!r} leaves the FMU folder)")
         return read_model_description(str(path), validate=True)
     except FMUFileError:
         raise

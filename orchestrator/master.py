@@ -78,11 +78,16 @@ class CoSimulation:
             self.nodes[name].outputs[var] = slot
             name, var = dst.split(".", 1)
             self.nodes[name].inputs[var] = slot
+        source = {dst: src for src, dst in self.topology.connections}
+        self.columns = {}                                 # recorded column -> slot
         for column, port in self.topology.signals.items():
+            port = source.get(port, port)                 # an input records what feeds it
             if port and port not in self.slots:
                 name, var = port.split(".", 1)
                 self.slots[port] = len(self.slots)
                 self.nodes[name].outputs[var] = self.slots[port]
+            if port:
+                self.columns[column] = port
         for name, node in self.nodes.items():
             inst = self.instances.get(name)
             if inst is None:                              # junction: y depends on every input

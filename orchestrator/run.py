@@ -19,7 +19,7 @@ from components.validation import finite, non_negative, positive, step_count
 
 from .master import CoSimulation
 from .results import error_metrics, write_csv, write_json
-from .topologies import COLUMNS, TOPOLOGIES
+from .topologies import COLUMNS, TOPOLOGIES, VARIANTS
 
 DEFAULTS = dict(stop_time=1.0, ref_freq=30.0, ref_amp=0.2, noise=1e-4, hysteresis=True, seed=0,
                 master="gauss-seidel", step=paper.TS)
@@ -75,8 +75,13 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     and the experiment's values; ``bound`` [V] defaults to 10x the amplifier
     limit; ``progress(k, n)`` is called every 1000 steps.
     """
+    label = topology
+    if topology in VARIANTS:
+        topology, settings = VARIANTS[topology]
+        overrides = {**settings, **(overrides or {})}
     if topology not in TOPOLOGIES:
-        raise ValueError(f"unknown topology '{topology}' (choose from {', '.join(TOPOLOGIES)})")
+        raise ValueError(f"unknown topology '{topology}' "
+                         f"(choose from {', '.join(list(TOPOLOGIES) + list(VARIANTS))})")
     _check(stop_time, ref_freq, ref_amp, noise, seed, step)
     topo = TOPOLOGIES[topology]()
     params = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
@@ -90,16 +95,17 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
         sim.close()
     signals = {"time": raw["time"]}
     for column in tuple(COLUMNS) + tuple(c for c in topo.signals if c not in COLUMNS):
-        port = topo.signals.get(column)
+        port = sim.columns.get(column)
         signals[column] = raw[port] if port else np.zeros_like(raw["time"])
     metrics = error_metrics(signals["time"], signals["e"], step)
     if "reset_count" in signals:
         metrics["reset_count"] = int(signals["reset_count"][-1])
     record["metrics"] = metrics
+    record["run"] = label
     if out is not None:
-        write_csv(Path(out) / f"{topology}.csv", signals)
-        write_json(Path(out) / f"{topology}.json", record)
-    return RunResult(topology, signals, record, metrics)
+        write_csv(Path(out) / f"{label}.csv", signals)
+        write_json(Path(out) / f"{label}.json", record)
+    return RunResult(label, signals, record, metrics)
 
 
 def _record(topo, sim, params, master, step, stop_time, seed, status):

@@ -5,6 +5,7 @@ A connection is ("instance.output", "instance.input"). Sums are ordinary
 the master may compute them itself as junctions. ``signals`` names the
 recorded columns (time is added by the master).
 """
+import math
 from dataclasses import dataclass, field
 
 from components import designs, paper
@@ -110,3 +111,13 @@ def rdob2():
 
 
 TOPOLOGIES = {t.__name__: t for t in (hinf, dob, rdob1, rdob2)}
+
+# As published, both RDOBs leave the +-3500 V bound on this plant within
+# 15 ms (README: "RDOB as published"). These are the documented settings
+# under which they run, found with benchmarks/rdob_settings_sweep.py; the
+# '-stable' variants run them beside the published ones.
+STABLE_SETTINGS = {
+    "rdob1": {"cglp": {"gamma": 0.9}},
+    "rdob2": {"cglp": {"gamma": 0.9, "omega_f": 2 * math.pi * 1250.0}},
+}
+VARIANTS = {f"{name}-stable": (name, settings) for name, settings in STABLE_SETTINGS.items()}

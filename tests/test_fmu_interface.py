@@ -54,3 +54,14 @@ def test_plant_coefficients_are_parameters(instance):
     bd, ad, _ = sg.cont2discrete((num, den), 1e-4, "zoh")
     ref = sg.lfilter(np.squeeze(bd), ad, u)
     assert np.max(np.abs(y - ref)) / np.max(np.abs(ref)) < 1e-9
+
+
+def test_messages_reach_the_instance_that_logged_them(fmus):
+    """fmpy's native log formatter keeps one callback per process; messages
+    must still land on the right instance (the last one created is not it)."""
+    from orchestrator.fmu import FMUError, Instance
+    with Instance(fmus["CgLp"], "first", {"gamma": 2.0}) as bad, Instance(fmus["PiezoPlant"], "second") as good:
+        with pytest.raises(FMUError, match="first: gamma = 2 must be in"):
+            bad.initialize()
+        good.initialize()
+        assert not [m for m in good.messages if m[0] != "OK"]

@@ -34,6 +34,9 @@ def test_cosimulation_equals_monolithic_loop(fmus, topology, published):
     y, u_p = simulate(topology, len(res.signals["time"]), plant={"seed": 3}, cglp=cglp)
     assert rel(res.signals["y"], y) < 1e-9
     assert rel(res.signals["u_p"], u_p) < 1e-9
+    d_hat = res.signals["u"] - res.signals["u_p"]
+    assert np.allclose(res.signals["d_hat"], d_hat, rtol=0, atol=1e-12 * np.max(np.abs(res.signals["u"])))
+    assert (topology == "hinf") == (not np.any(res.signals["d_hat"]))
 
 
 def closed_loop_reference(n, amplitude=0.2, frequency=30.0):

@@ -1,0 +1,100 @@
+"""`rdob run` from the command line: results, divergence, bad input."""
+import json
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import pytest
+
+
+def rdob(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=300)
+
+
+def one_line_error(proc):
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stdout + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+@pytest.fixture
+def fmu_dir(fmus, tmp_path):
+    folder = tmp_path / "fmus"
+    folder.mkdir()
+    for path in fmus.values():
+        shutil.copy(path, folder)
+    return folder
+
+
+def test_run_writes_csv_and_json_and_reports_divergence(fmu_dir, tmp_path):
+    out = tmp_path / "out"
+    proc = rdob("run", "--topology", "rdob1", "--stop-time", "0.05", "--fmu-dir", str(fmu_dir),
+                "--out", str(out))
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip() == ("rdob run: rdob1 diverged at t = 0.0140 s: cglp.y = 3799 (bound 3500); "
+                                   "results kept up to then")
+    header = (out / "rdob1.csv").read_text().splitlines()[0]
+    assert header == "time,r,y,e,u,u_p,d_hat,displacement,reset_count"
+    assert len((out / "rdob1.csv").read_text().splitlines()) == 1 + 141
+    record = json.loads((out / "rdob1.json").read_text())
+    assert record["status"] == "diverged" and record["signal"] == "cglp.y"
+    assert record["seed"] == 0 and record["instances"]["cglp"]["parameters"]["omega_r"] == pytest.approx(628.3185307)
+    assert record["instances"]["plant"]["guid"].startswith("{")
+    assert record["versions"]["fmpy"] and "wall_time" in record
+    assert not list(out.glob(".*"))                  # no temporary files left
+
+
+def test_stable_run_prints_the_table(fmu_dir, tmp_path):
+    proc = rdob("run", "--topology", "rdob2-stable", "--stop-time", "0.2", "--fmu-dir", str(fmu_dir),
+                "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    header, row = proc.stdout.splitlines()[:2]
+    assert header.split()[:4] == ["topology", "status", "RMS", "e"]
+    assert row.split()[:2] == ["rdob2-stable", "ok"]
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--topology", "nope"], "invalid choice: 'nope'"),
+    (["--set", "cglp.bogus=1", "--topology", "rdob1"], "no variable 'bogus'"),
+    (["--set", "nothere.gamma=1", "--topology", "rdob1"], "no instance 'nothere'"),
+    (["--stop-time", "-1"], "stop time = -1 must be > 0"),
+    (["--stop-time", "abc"], "invalid float value: 'abc'"),
+    (["--set", "cglp.gamma=abc"], "'abc' in 'cglp.gamma=abc' is not a number"),
+    (["--noise=-1e-4"], "noise = -0.0001 must be >= 0"),
+    (["--step", "1.5e-4"], "not a positive integer multiple of Ts"),
+    (["--set", "cglp.gamma=2", "--topology", "rdob1"], "gamma = 2 must be in [-1, 1]"),
+])
+def test_bad_input_gives_one_line(fmu_dir, tmp_path, args, says):
+    line = one_line_error(rdob("run", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir),
+                               "--out", str(tmp_path), *args))
+    assert line.startswith("rdob") and says in line
+
+
+def test_corrupt_and_unsafe_fmus_give_one_line(fmu_dir, tmp_path):
+    (fmu_dir / "HinfController.fmu").write_bytes(b"this is no zip")
+    line = one_line_error(rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir)))
+    assert "HinfController.fmu: not an FMU" in line
+    evil = fmu_dir / "HinfController.fmu"
+    with zipfile.ZipFile(evil, "w") as z:
+        z.writestr("modelDescription.xml", "<fmiModelDescription/>")
+        z.writestr("../../escaped.txt", "gotcha")
+    line = one_line_error(rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir)))
+    assert "unsafe path in archive" in line
+    assert not (tmp_path / "escaped.txt").exists()
+
+
+def test_missing_fmus_are_built_and_an_unwritable_folder_is_one_line(tmp_path):
+    fresh = tmp_path / "fresh"
+    proc = rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fresh),
+                "--out", str(tmp_path / "o"))
+    assert proc.returncode == 0, proc.stderr
+    assert len(list(fresh.glob("*.fmu"))) == 6
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    line = one_line_error(rdob("run", "--topology", "hinf", "--stop-time", "0.01",
+                               "--fmu-dir", str(blocker / "fmus")))
+    assert line.startswith("rdob run:")
