@@ -102,3 +102,15 @@ def test_jacobi_delays_each_feedthrough_link_by_one_step(fmus):
         C.update(c_in)
         plant.step(p_in, 1e-4)
     assert rel(res.signals["y"], np.array(ys)) < 1e-12
+
+
+@pytest.mark.parametrize("topology", ["dob", "rdob1-stable", "rdob2-stable"])
+def test_sum_fmus_give_the_same_loop_as_junctions(fmus, topology):
+    """Every topology is also pure FMU connections (for export): with the Sum
+    FMU in place of the master's junctions the Gauss-Seidel run is identical."""
+    a = run(topology, stop_time=0.05, fmu_dir=fmu_dir(fmus))
+    b = run(topology, stop_time=0.05, fmu_dir=fmu_dir(fmus), junctions=False)
+    assert set(b.status["instances"]) == set(a.status["instances"])
+    assert b.status["instances"]["up"].get("computed_as") is None
+    for column in ("y", "u_p", "d_hat", "e"):
+        assert np.array_equal(a.signals[column], b.signals[column])
