@@ -4,7 +4,7 @@ Reports, all measured in this one run (the machines are shared and noisy,
 so read the ratios, not the absolute times):
   1. real-time factor of the rdob1 run after start-up (target >= 2),
   2. the orchestrator's own overhead beside the time inside FMI calls
-     (a second, instrumented run; its timer cost is measured and removed),
+     (a second run with every FMI call of the loop replaced by a no-op),
   3. the cost per FMU step beside fmpy's simulate_fmu driving one of the
      same FMUs (HinfController) over the same 1 s at 1e-4 s.
 As published, RDOB-1 leaves the +-3500 V bound at 14 ms (README), which
@@ -14,11 +14,9 @@ which it runs (CgLp gamma = 0.9) so that a full second is simulated.
     python benchmarks/bench_rdob1.py [--fmu-dir fmus]
 """
 import argparse
-import ctypes
 import subprocess
 import sys
 import time
-from collections import Counter
 
 import numpy as np
 from fmpy import simulate_fmu
@@ -31,45 +29,21 @@ SETTINGS = {"cglp": {"gamma": 0.9}}
 STOP, TS = 1.0, 1e-4
 
 
-def timed_run(paths):
-    """rdob1 with FMI calls timed one by one: (wall, FMI time, calls, steps)."""
-    clock, spent, calls = time.perf_counter, Counter(), Counter()
+def stub_run(paths):
+    """rdob1 with every FMI call of the 10 kHz loop replaced by a no-op: the
+    orchestrator's own time per step (plus a Python call per FMI call)."""
+    def noop(*args):
+        return 0
 
-    def calls_(plan, sig):
-        for function, comp, vrs, n, values, pairs, setter in plan:
-            if setter:
-                for i, s in pairs:
-                    values[i] = sig[s]
-            t0 = clock()
-            function(comp, vrs, n, values)
-            spent["fmi"] += clock() - t0
-            calls["fmi"] += 1
-            if not setter:
-                for i, s in pairs:
-                    sig[s] = values[i]
-
-    def steps_(plan, t, h):
-        t, h, one = ctypes.c_double(t), ctypes.c_double(h), ctypes.c_int(1)
-        for do_step, comp, _ in plan:
-            t0 = clock()
-            do_step(comp, t, h, one)
-            spent["fmi"] += clock() - t0
-            calls["fmi"] += 1
-
-    saved = master._calls, master._steps
-    master._calls, master._steps = calls_, steps_
+    saved = master._raw_function
+    master._raw_function = lambda dll, name: noop
     try:
         sim = master.CoSimulation(TOPOLOGIES["rdob1"](), paths, overrides=_overrides("rdob1"))
         _, status = sim.run(STOP, TS)
         sim.close()
     finally:
-        master._calls, master._steps = saved
-    t0 = clock()
-    for _ in range(100000):
-        clock()
-    timer = (clock() - t0) / 100000                      # one perf_counter call
-    fmi = spent["fmi"] - 2 * timer * calls["fmi"] / 2    # two reads bracket each call; one counts
-    return status["wall_time"], fmi, calls["fmi"], status["steps"]
+        master._raw_function = saved
+    return status["wall_time"], status["steps"]
 
 
 def _overrides(name):
@@ -104,12 +78,12 @@ def main():
     print(f"  `rdob run --topology rdob1 --stop-time 1 --set cglp.gamma=0.9`, whole process: "
           f"{time.perf_counter() - t0:.2f} s")
 
-    # 2. overhead split
-    twall, fmi, ncalls, tsteps = timed_run(paths)
-    per = 1e6 / tsteps
-    print(f"  instrumented run: {twall * per:.1f} us/step = {fmi * per:.1f} us inside {ncalls / tsteps:.0f} "
-          f"FMI calls ({fmi / ncalls * 1e6:.2f} us per call) + {(twall - fmi) * per:.1f} us orchestrator "
-          f"({100 * (twall - fmi) / twall:.0f} %)")
+    # 2. overhead split: the same loop with no-op FMI calls
+    own, own_steps = stub_run(paths)
+    per_step, own_per_step = wall / steps * 1e6, own / own_steps * 1e6
+    print(f"  per step {per_step:.1f} us = {per_step - own_per_step:.1f} us inside FMI calls "
+          f"({100 * (1 - own_per_step / per_step):.0f} %) + {own_per_step:.1f} us orchestrator "
+          f"({100 * own_per_step / per_step:.0f} %; measured with every FMI call replaced by a no-op)")
 
     # 3. per FMU step, ours vs fmpy.simulate_fmu on the same FMU
     ours = wall / (steps * n_fmus)
