@@ -46,9 +46,17 @@ class _Progress:
         sys.stderr.flush()
         self.shown = True
 
+    def step(self, i, n, name):
+        """Progress by named stages (always shown on a terminal)."""
+        if self.tty:
+            done = int(30 * i / n)
+            sys.stderr.write(f"\r  [{'#' * done}{'.' * (30 - done)}] {i}/{n} {name:<28}")
+            sys.stderr.flush()
+            self.shown = True
+
     def close(self):
         if self.shown:
-            sys.stderr.write("\r" + " " * 60 + "\r")
+            sys.stderr.write("\r" + " " * 80 + "\r")
 
 
 def _run(args):
@@ -82,6 +90,21 @@ def _run(args):
     if args.out:
         print(f"results in {args.out}/<topology>.csv and .json")
     return 1 if failed else 0
+
+
+def _report(args):
+    from .report import build
+    progress = _Progress("report")
+    try:
+        summary = build(args.out, fmu_dir=args.fmu_dir,
+                        progress=lambda i, n, name: progress.step(i, n, name))
+    except (ValueError, OSError) as exc:
+        raise CliError(str(exc)) from None
+    finally:
+        progress.close()
+    print(f"report written to {args.out}/README.md, {args.out}/summary.json and its figures "
+          f"({summary['report_seconds']:.0f} s)")
+    return 0
 
 
 def _table(results):
@@ -153,6 +176,11 @@ def _parser():
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
     p.add_argument("--out", default="out", help="folder for <topology>.csv/.json (default out/)")
     p.set_defaults(func=_run)
+    p = sub.add_parser("report", help="regenerate the paper's analysis and results (figures, summary.json, "
+                                      "README.md with the claims table)")
+    p.add_argument("--out", default="report", help="output folder (default report/)")
+    p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
+    p.set_defaults(func=_report)
     return parser
 
 

@@ -110,7 +110,17 @@ def rdob2():
                     _signals(reset_count="cglp.reset_count"))
 
 
-TOPOLOGIES = {t.__name__: t for t in (hinf, dob, rdob1, rdob2)}
+def openloop():
+    """The free actuator: a 100 V sine into the plant (paper Figs. fig:hyst1, fig:CPSD1)."""
+    blocks = {"reference": Block("Reference", {"amplitude": 100.0, "frequency": 10.0}),
+              "plant": Block("PiezoPlant")}
+    return Topology("openloop", "Plant alone, driven by the reference in volts (Fig. fig:hyst1)", blocks,
+                    (("reference.y", "plant.u"),),
+                    {"r": "reference.y", "y": "plant.y", "e": None, "u": "reference.y", "u_p": "reference.y",
+                     "d_hat": None, "displacement": "plant.displacement"})
+
+
+TOPOLOGIES = {t.__name__: t for t in (hinf, dob, rdob1, rdob2, openloop)}
 
 # As published, both RDOBs leave the +-3500 V bound on this plant within
 # 15 ms (README: "RDOB as published"). These are the documented settings

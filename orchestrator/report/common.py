@@ -1,0 +1,53 @@
+"""What every report section hands back, and the figure conventions."""
+from dataclasses import dataclass, field
+
+import matplotlib
+
+matplotlib.use("Agg")                       # files only, no display needed
+import matplotlib.pyplot as plt            # noqa: E402
+
+HOLDS, FAILS, NOT_COMPARABLE = "holds", "does not hold", "not comparable"
+
+
+@dataclass
+class Claim:
+    """One row of the report's table: the paper's claim beside this project's number."""
+    claim: str        # what the paper says, with its figure/equation label
+    paper: str        # the paper's number as printed ("" if it gives none)
+    ours: str         # this project's number, computed in this run
+    verdict: str      # HOLDS, FAILS or NOT_COMPARABLE
+    why: str = ""     # one sentence: how compared, or why not comparable
+
+
+@dataclass
+class Section:
+    title: str
+    summary: dict                                  # merged into summary.json
+    claims: list = field(default_factory=list)
+    figures: list = field(default_factory=list)    # (file name, caption)
+    notes: list = field(default_factory=list)      # paragraphs: settings and choices
+
+
+def verdict(ok):
+    return HOLDS if ok else FAILS
+
+
+def save(fig, out_dir, name):
+    """Write ``fig`` as out_dir/name (PNG, 130 dpi) and close it; returns name."""
+    fig.tight_layout()
+    fig.savefig(out_dir / name, dpi=130)
+    plt.close(fig)
+    return name
+
+
+def bode_axes(title):
+    """Figure with magnitude [dB] and phase [deg] axes over frequency [Hz]."""
+    fig, (mag, ph) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
+    mag.set_title(title)
+    mag.set_ylabel("magnitude [dB]")
+    ph.set_ylabel("phase [deg]")
+    ph.set_xlabel("frequency [Hz]")
+    for ax in (mag, ph):
+        ax.set_xscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+    return fig, mag, ph

@@ -1,0 +1,210 @@
+"""Item 6: the simulated piezo experiment of section 5.6, from co-simulations.
+
+Open loop: the plant FMU alone, 100 V sine at 10 and 50 Hz (Figs. fig:hyst1,
+fig:CPSD1). Closed loop: the 30 Hz reference (1 um) through hinf, dob and
+the RDOBs (Figs. fig:CPSD2, fig:set_1_CPSD, fig:hyst4a). The RDOBs run in
+the settings under which they run on this plant (the '-stable' runs); as
+published they diverge, which is reported too. Noise attenuation is measured
+apart, with hysteresis off and a zero reference, so that e is the sensor
+noise's way through each loop.
+"""
+import numpy as np
+
+from components.paper import SENSOR_GAIN, TS
+from orchestrator.run import run
+from orchestrator.topologies import STABLE_SETTINGS
+
+from .common import FAILS, HOLDS, NOT_COMPARABLE, Claim, Section, plt, save, verdict
+
+LOOPS = ("hinf", "dob", "rdob1", "rdob2")
+NM_PER_V = 1e3 / SENSOR_GAIN
+
+
+def cpsd(e_nm, Ts=TS):
+    """(f [Hz], cumulative PSD [nm^2]) of a signal in nm; its last value is the mean square."""
+    spectrum = np.abs(np.fft.rfft(e_nm - np.mean(e_nm))) ** 2 / e_nm.size ** 2
+    spectrum[1:] *= 2.0
+    return np.fft.rfftfreq(e_nm.size, Ts), np.cumsum(spectrum)
+
+
+def loop_opening(x, y, points=201):
+    """Widest vertical distance between the rising and falling branches of y(x)."""
+    rising = np.gradient(x) > 0
+    grid = np.linspace(np.min(x), np.max(x), points)[5:-5]
+    branch = []
+    for part in (rising, ~rising):
+        order = np.argsort(x[part])
+        branch.append(np.interp(grid, x[part][order], y[part][order]))
+    return float(np.max(np.abs(branch[0] - branch[1])))
+
+
+def last_period(signals, f):
+    n = int(round(1.0 / (f * TS)))
+    return {k: v[-n:] for k, v in signals.items()}
+
+
+def section(out_dir, fmu_dir="fmus", progress=None):
+    figures, claims, notes = [], [], []
+    tick = progress or (lambda: None)
+
+    # --- open loop: Figs. fig:hyst1 and fig:CPSD1 ---------------------------
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    openings = {}
+    for f in (10.0, 50.0):
+        res = run("openloop", stop_time=4.0 / f, ref_amp=100.0, ref_freq=f, fmu_dir=fmu_dir)
+        p = last_period(res.signals, f)
+        openings[f] = loop_opening(p["u"], p["displacement"]) / np.ptp(p["displacement"])
+        ax.plot(p["u"], p["displacement"], label=f"{f:.0f} Hz (opening {100 * openings[f]:.1f} % of p-p)")
+        if f == 10.0:
+            ol = res
+        tick()
+    ax.set_xlabel("amplifier voltage u [V]")
+    ax.set_ylabel("displacement [um]")
+    ax.set_title("Open-loop hysteresis, 100 V sine (Fig. fig:hyst1)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    figures.append((save(fig, out_dir, "fig_hyst1_openloop.png"), "Fig. fig:hyst1: open-loop hysteresis at 10 and 50 Hz"))
+    claims.append(Claim("The piezo's hysteresis is frequency dependent (Fig. fig:hyst1)", "",
+                        f"loop opening {100 * openings[10.0]:.1f} % (10 Hz) vs {100 * openings[50.0]:.1f} % (50 Hz)",
+                        verdict(openings[50.0] > 1.05 * openings[10.0]),
+                        "here through P_n's lag only: the Bouc-Wen model itself is rate independent"))
+    claims.append(Claim("... and asymmetric (Fig. fig:hyst1)", "", "symmetric with the default asymmetry = 0",
+                        NOT_COMPARABLE, "a modelling choice: the PiezoPlant parameter 'asymmetry' makes it so"))
+    # open-loop error: what the plant does beyond its nominal linear model
+    import scipy.signal as sg
+    from components.designs import p_nd
+    linear = sg.lfilter(*_ba(p_nd()), ol.signals["u"])
+    e_ol = (ol.signals["y"] - linear) * NM_PER_V
+    f_ol, c_ol = cpsd(e_ol[-int(round(3 / (10.0 * TS))):])      # the last three whole periods
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.semilogx(f_ol[1:], c_ol[1:])
+    for k in range(1, 10):
+        ax.axvline(10 * k, color="grey", lw=0.5, ls=":")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("cumulative PSD of open-loop error [nm^2]")
+    ax.set_title("Open-loop error y - P_n u at 10 Hz actuation (Fig. fig:CPSD1)")
+    ax.grid(True, which="both", alpha=0.3)
+    figures.append((save(fig, out_dir, "fig_CPSD1_openloop.png"), "Fig. fig:CPSD1: CPSD of the open-loop error, 10 Hz"))
+    spectrum = np.diff(np.r_[0.0, c_ol])
+    harmonic = (np.abs(f_ol - 10.0 * np.round(f_ol / 10.0)) < 0.5 * (f_ol[1] - f_ol[0])) & (f_ol > 0)
+    share = float(spectrum[harmonic].sum() / spectrum.sum())
+    claims.append(Claim("Open-loop error: power at integer multiples of 10 Hz (Fig. fig:CPSD1)", "",
+                        f"{100 * share:.1f} % of the error power at multiples of 10 Hz",
+                        verdict(share > 0.9), "error = y - P_nd u (what the nominal model misses)"))
+    tick()
+
+    # --- closed loop at 30 Hz -------------------------------------------------
+    results, published = {}, {}
+    for name in LOOPS:
+        label = name if name in ("hinf", "dob") else f"{name}-stable"
+        results[name] = run(label, stop_time=1.0, fmu_dir=fmu_dir)
+        tick()
+        if name not in ("hinf", "dob"):
+            published[name] = run(name, stop_time=1.0, fmu_dir=fmu_dir).status
+    spectra, distortion = {}, {}
+    for name, res in results.items():
+        e = res.signals["e"][-int(round(27 / (30.0 * TS))):] * NM_PER_V     # 27 whole periods
+        spectra[name] = f, c = cpsd(e)
+        power = np.diff(np.r_[0.0, c])
+        k = np.round(f / 30.0)
+        overtone = (np.abs(f - 30.0 * k) < 0.5 * (f[1] - f[0])) & (k >= 2)
+        distortion[name] = float(power[overtone].sum())     # hysteresis residual: harmonics of 30 Hz
+    for fname, names, title in (("fig_CPSD2_hinf_dob.png", ("hinf", "dob"), "Fig. fig:CPSD2: H-inf with and without DOB"),
+                                ("fig_set_1_CPSD.png", ("dob", "rdob1", "rdob2"), "Fig. fig:set_1_CPSD: DOB, RDOB-1, RDOB-2")):
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for name in names:
+            f, c = spectra[name]
+            ax.loglog(f[1:], c[1:], label=_label(name))
+        ax.axvline(228, color="grey", ls=":", label="Q corner 228 Hz")
+        ax.set_xlabel("frequency [Hz]")
+        ax.set_ylabel("cumulative PSD of error [nm^2]")
+        ax.set_title(title + " (30 Hz reference)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+        figures.append((save(fig, out_dir, fname), title))
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    widths = {}
+    for name, res in results.items():
+        p = last_period(res.signals, 30.0)
+        ref_um = p["r"] / SENSOR_GAIN
+        widths[name] = loop_opening(ref_um, p["displacement"])
+        if name != "hinf":
+            ax.plot(ref_um, p["displacement"], label=f"{_label(name)} (opening {1e3 * widths[name]:.1f} nm)")
+    ax.set_xlabel("reference [um]")
+    ax.set_ylabel("displacement [um]")
+    ax.set_title("Closed-loop hysteresis at 30 Hz (Fig. fig:hyst4a)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    figures.append((save(fig, out_dir, "fig_hyst4a_closedloop.png"),
+                    "Fig. fig:hyst4a: displacement against reference at 30 Hz"))
+
+    # --- noise alone ------------------------------------------------------------
+    noise_rms = {}
+    for name in LOOPS:
+        label = name if name in ("hinf", "dob") else f"{name}-stable"
+        res = run(label, stop_time=1.0, fmu_dir=fmu_dir, hysteresis=False, ref_amp=0.0)
+        moved = res.signals["displacement"][res.signals["time"] >= 0.1] * 1e3
+        noise_rms[name] = float(np.sqrt(np.mean(moved ** 2)))    # true motion caused by sensor noise
+        tick()
+
+    m = {name: res.metrics for name, res in results.items()}
+    low = {n: m[n]["error_energy_below_200hz_nm2"] for n in LOOPS}
+    high = {n: m[n]["error_energy_above_200hz_nm2"] for n in LOOPS}
+    claims += [
+        Claim("Linear DOB better than H-inf alone below Q's corner (Fig. fig:CPSD2)", "",
+              f"error energy < 200 Hz: dob {low['dob']:.0f} vs hinf {low['hinf']:.0f} nm^2",
+              verdict(low["dob"] < low["hinf"])),
+        Claim("... and worse than H-inf alone above it", "",
+              f"> 200 Hz: dob {high['dob']:.1f} vs hinf {high['hinf']:.1f} nm^2", verdict(high["dob"] > high["hinf"])),
+        Claim("RDOB-1 clearly better than the linear DOB above 200 Hz (Fig. fig:set_1_CPSD)", "",
+              f"> 200 Hz: rdob1 {high['rdob1']:.1f} vs dob {high['dob']:.1f} nm^2", verdict(high["rdob1"] < high["dob"]),
+              "RDOB-1 in its stable setting; its reset harmonics land above 200 Hz"),
+        Claim("RDOB-1 slightly worse or better than the DOB up to 200 Hz", "",
+              f"< 200 Hz: rdob1 {low['rdob1']:.0f} vs dob {low['dob']:.0f} nm^2",
+              verdict(abs(low["rdob1"] / low["dob"] - 1) < 0.25), "'slightly' read as within 25 %"),
+        Claim("RDOB-2 greatly better than the DOB at higher frequencies", "",
+              f"> 200 Hz: rdob2 {high['rdob2']:.1f} vs dob {high['dob']:.1f} nm^2", verdict(high["rdob2"] < high["dob"])),
+        Claim("RDOB-1 compensates hysteresis better (than RDOB-2 and the DOB; Fig. fig:hyst4a)", "",
+              ", ".join(f"{_label(n)} {distortion[n]:.2f} nm^2" for n in ("dob", "rdob1", "rdob2")),
+              verdict(distortion["rdob1"] < min(distortion["rdob2"], distortion["dob"])),
+              "error power at the overtones of 30 Hz (2nd..): what hysteresis leaves; the loop openings "
+              + ", ".join(f"{_label(n)} {1e3 * widths[n]:.0f} nm" for n in ("dob", "rdob1", "rdob2"))
+              + " are dominated by the loop's linear lag at 30 Hz"),
+        Claim("RDOB-2 attenuates noise better (section 5.6, conclusions)", "",
+              ", ".join(f"{_label(n)} {noise_rms[n]:.3f} nm" for n in LOOPS),
+              verdict(noise_rms["rdob2"] < min(noise_rms["rdob1"], noise_rms["dob"])),
+              "RMS displacement caused by the 0.5 nm sensor noise (hysteresis off, zero reference)"),
+        Claim("Both RDOBs perform better than the linear DOB (conclusions)", "",
+              ", ".join(f"{_label(n)} {m[n]['rms_error_nm']:.1f} nm RMS" for n in ("dob", "rdob1", "rdob2")),
+              verdict(max(m["rdob1"]["rms_error_nm"], m["rdob2"]["rms_error_nm"]) < m["dob"]["rms_error_nm"])),
+    ]
+    for name, st in published.items():
+        claims.append(Claim(f"{_label(name)} as published runs on the piezo (section 5.6)", "",
+                            f"diverges at {1e3 * st['time']:.1f} ms ({st['signal']} = {st['value']:.3g})"
+                            if st["status"] != "ok" else "runs", verdict(st["status"] == "ok"),
+                            "co-simulation, 10 kHz, default plant"))
+    notes.append("Closed-loop runs: 1 s, 30 Hz reference of 0.2 V = 1 um, sensor noise 1e-4 V (0.5 nm), default "
+                 "Bouc-Wen hysteresis, seed 0, Gauss-Seidel master; metrics after 0.1 s. RDOB settings: "
+                 + "; ".join(f"{n}: {s}" for n, s in STABLE_SETTINGS.items())
+                 + " (as published they diverge: " + ", ".join(
+                     f"{n} at {1e3 * st['time']:.1f} ms" for n, st in published.items() if st["status"] != "ok") + ").")
+    piezo = {name: {"rms_error": m[name]["rms_error_nm"], "error_energy_below_200hz": low[name],
+                    "error_energy_above_200hz": high[name], "hysteresis_loop_width_um": widths[name],
+                    "overtone_error_energy": distortion[name],
+                    "noise_displacement_rms": noise_rms[name],
+                    "settings": STABLE_SETTINGS.get(name, {}),
+                    "published_status": published.get(name, {"status": "ok"})["status"]} for name in LOOPS}
+    piezo["units"] = {"rms_error": "nm", "error_energy_below_200hz": "nm^2", "error_energy_above_200hz": "nm^2",
+                      "hysteresis_loop_width_um": "um", "noise_displacement_rms": "nm",
+                      "overtone_error_energy": "nm^2"}
+    piezo["openloop_opening_fraction"] = {"10hz": openings[10.0], "50hz": openings[50.0]}
+    return Section("6. Simulated piezo experiment (section 5.6)", {"piezo": piezo}, claims, figures, notes)
+
+
+def _label(name):
+    return {"hinf": "H-inf", "dob": "DOB", "rdob1": "RDOB-1", "rdob2": "RDOB-2"}[name]
+
+
+def _ba(num_den):
+    from components.lti import z_inverse
+    return z_inverse(*num_den)

@@ -1,0 +1,55 @@
+"""Frequency-response helpers shared by the report's design sections."""
+import numpy as np
+import scipy.signal as sg
+from scipy.optimize import minimize_scalar
+
+
+def db(x):
+    return 20.0 * np.log10(np.abs(x))
+
+
+def deg(x):
+    return np.degrees(np.unwrap(np.angle(x)))
+
+
+def refine_peak(fun, grid, i):
+    """(x, |fun|) at the local maximum of |fun| near grid[i], refined between its neighbours."""
+    at_i = float(np.abs(fun(grid[i:i + 1]))[0])
+    if i in (0, grid.size - 1):
+        return float(grid[i]), at_i
+    res = minimize_scalar(lambda lx: -abs(fun(np.array([np.exp(lx)]))[0]),
+                          bounds=(np.log(grid[i - 1]), np.log(grid[i + 1])), method="bounded",
+                          options={"xatol": 1e-10})
+    return (float(np.exp(res.x)), float(-res.fun)) if -res.fun >= at_i else (float(grid[i]), at_i)
+
+
+def peak(fun, grid):
+    """(x, max |fun|) over a log grid, refined between the argmax's neighbours."""
+    return refine_peak(fun, grid, int(np.argmax(np.abs(fun(grid)))))
+
+
+def local_peaks(fun, grid, x_max=np.inf):
+    """All interior local maxima of |fun| below x_max, refined: [(x, |fun|), ...]."""
+    idx = sg.argrelmax(np.abs(fun(grid)))[0]
+    return [refine_peak(fun, grid, int(i)) for i in idx if grid[i] < x_max]
+
+
+def magnitude_axes(ax, title, unit):
+    ax.set_xscale("log")
+    ax.set_xlabel(f"frequency [{unit}]")
+    ax.set_ylabel("magnitude [dB]")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+
+
+def overall_sensitivity_figure(out_dir, name, x, curves, title, unit, ylim):
+    """|S S_c| [dB] of several loops over x; ``curves`` = {legend: complex values}. Returns the file name."""
+    from .common import plt, save
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for label, values in curves.items():
+        ax.plot(x, db(values), label=label)
+    ax.axhline(0.0, c="grey", lw=0.8, ls=":")
+    ax.set_ylim(*ylim)
+    magnitude_axes(ax, title, unit)
+    return save(fig, out_dir, name)

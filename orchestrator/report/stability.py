@@ -1,0 +1,437 @@
+"""Stability of RDOB-1 and RDOB-2 by the paper's sinusoidal-input test.
+
+Paper section 3.3, eq. resetstab (Guo et al. 2009): a loop with a reset
+element, driven by sin(omega t), has a globally asymptotically stable
+periodic solution iff its base linear system is stable and
+
+    |lambda(A_rho e^{A pi/omega})| < 1   for every omega > 0,
+
+A the closed-loop state matrix, A_rho diagonal with 0 (gamma for a partial
+reset) on the reset states and 1 elsewhere. Section 4.3 assembles A for
+RDOB-1 (eq. A_2) and RDOB-2 (eq. A_3); section 5 plots max |lambda|
+(Fig. fig:stabplots) and states "The eigenvalues satisfy the stability
+condition".
+
+Here A is built from what this project implements (components.designs),
+with a small generic interconnection of SISO state-space blocks, twice:
+
+* continuous time: the plant P_n(s) itself, the CgLp of eq. Arhocglp
+  (components.cglp.cglp_matrices) and, for the discrete filters (C, Q_co,
+  C_rest, Q P_nd^-1, -Q, Q1 z^-1 P_nd^-1, -Q1 z^-1, Q2' = z Q/Q1), their
+  bilinear (Tustin) equivalents. Tustin is used because it is the exact
+  inverse of a substitution (s = (2/T)(z-1)/(z+1)): it maps the unit disc
+  onto the left half-plane, so a stable discrete filter has a stable
+  equivalent, and products of filters map to products (Q1 z^-1 . Q2' has
+  the equivalent of Q). ZOH has no proper inverse for the biproper blocks.
+  The paper's matrices carry P_n^-1 as if it were a proper system; it is
+  not (P_n has relative degree 2). We use the implemented, proper blocks:
+  Q P_nd^-1 and Q1 z^-1 P_nd^-1 are biproper in discrete time and their
+  Tustin equivalents are proper.
+* discrete time (the 10 kHz implementation that runs): P_nd = ZOH{P_n},
+  the discrete filters as implemented and the CgLp as discretised in
+  components.cglp: the SORE by its triangle-hold (FOH) equivalent, the lead
+  by its bilinear equivalent. scipy's FOH state is xi(k) = x(k) - G1 e(k);
+  at the reset instants e = 0, so resetting xi is resetting x.
+  Discrete counterpart of eq. resetstab: the half period must be N whole
+  samples (f = 1/(2 N Ts)), and the condition is |lambda(A_rho Ad^N)| < 1.
+"""
+import math
+import time
+from collections import namedtuple
+
+import numpy as np
+import scipy.linalg
+import scipy.signal as sg
+
+from components import cglp, designs, paper
+from components.lti import z_inverse
+from orchestrator.topologies import STABLE_SETTINGS
+
+from .common import Claim, Section, save, verdict, plt
+
+TS = paper.TS
+F_CONT = np.logspace(0.0, math.log10(5000.0), 400)          # Hz, continuous grid
+F_CONT[[0, -1]] = 1.0, 5000.0
+N_DISC = np.arange(1, 5001)                                  # half period in samples
+F_DISC = 1.0 / (2.0 * N_DISC * TS)                           # 5 kHz .. 1 Hz
+
+Loop = namedtuple("Loop", "A B slices")
+
+
+# ---------------------------------------------------------------- LTI algebra
+def _ss(A, B, C, D):
+    A = np.atleast_2d(np.asarray(A, float))
+    n = A.shape[0] if A.size else 0
+    return (A.reshape(n, n), np.asarray(B, float).reshape(n), np.asarray(C, float).reshape(n),
+            float(np.squeeze(D)))
+
+
+def interconnect(blocks, connections, inputs=()):
+    """Close a loop of SISO blocks (continuous or discrete: same algebra).
+
+    blocks: {name: (A, B, C, D)}; connections: (source, destination, sign),
+    a block's input being the signed sum of its sources; inputs: external
+    (input name, destination, sign). With y = C x + D u, u = M y + E w, the
+    feedthrough is solved as y = (I - D M)^-1 (C x + D E w). Returns
+    Loop(A, B, slices): closed-loop state matrix, input matrix (columns in
+    first-appearance order of the input names) and {block: state slice}.
+    Raises ValueError for an unknown name or an ill-posed loop.
+    """
+    names = list(blocks)
+    idx = {name: i for i, name in enumerate(names)}
+    mats = [_ss(*blocks[name]) for name in names]
+    offs = np.concatenate([[0], np.cumsum([m[0].shape[0] for m in mats])]).astype(int)
+    n, m = offs[-1], len(names)
+    A, B, C, D = np.zeros((n, n)), np.zeros((n, m)), np.zeros((m, n)), np.zeros((m, m))
+    slices = {}
+    for i, (a, b, c, d) in enumerate(mats):
+        s = slices[names[i]] = slice(offs[i], offs[i + 1])
+        A[s, s], B[s, i], C[i, s], D[i, i] = a, b, c, d
+    ext = list(dict.fromkeys(w for w, _, _ in inputs))
+    M, E = np.zeros((m, m)), np.zeros((m, len(ext)))
+    for src, dst, sign in connections:
+        if src not in idx or dst not in idx:
+            raise ValueError(f"connection {src} -> {dst}: unknown block")
+        M[idx[dst], idx[src]] += sign
+    for w, dst, sign in inputs:
+        if dst not in idx:
+            raise ValueError(f"input {w} -> {dst}: unknown block")
+        E[idx[dst], ext.index(w)] += sign
+    L = np.eye(m) - D @ M
+    if np.linalg.cond(L) > 1e12:
+        raise ValueError("ill-posed interconnection: I - D M is singular (algebraic loop of gain 1)")
+    Y = np.linalg.solve(L, np.hstack([C, D @ E]))        # y = Y [x; w]
+    BM = B @ M
+    return Loop(A + BM @ Y[:, :n], BM @ Y[:, n:] + B @ E, slices)
+
+
+def ztf_ss(b, a):
+    """State space (A, B, C, D) of an lfilter-convention (b, a) in z^-1."""
+    n = max(len(b), len(a))
+    b, a = np.pad(np.asarray(b, float), (0, n - len(b))), np.pad(np.asarray(a, float), (0, n - len(a)))
+    num = np.trim_zeros(b, "f")           # descending powers of z; b0 = 0: strictly proper
+    return sg.tf2ss(num if num.size else [0.0], a)
+
+
+def d2c_tustin_ss(Ad, Bd, Cd, Dd, Ts=TS):
+    """Inverse of scipy's bilinear discretisation: Ac = (2/T)(Ad + I)^-1 (Ad - I),
+    Bc = (2/T)(Ad + I)^-1 Bd, Cc = 2 Cd (Ad + I)^-1, Dc = Dd - Cd (Ad + I)^-1 Bd."""
+    Ad, Bd, Cd = np.atleast_2d(Ad), np.atleast_2d(Bd).reshape(len(Ad), -1), np.atleast_2d(Cd)
+    P = np.linalg.inv(Ad + np.eye(len(Ad)))
+    return (2.0 / Ts) * P @ (Ad - np.eye(len(Ad))), (2.0 / Ts) * P @ Bd, 2.0 * Cd @ P, \
+        np.atleast_2d(Dd) - Cd @ P @ Bd
+
+
+def d2c_tustin(b, a, Ts=TS):
+    """(num, den) in descending powers of s of the lfilter (b, a): substitute
+    z^-1 = (c - s)/(c + s), c = 2/Ts, and clear the (c + s)^n denominators."""
+    n = max(len(b), len(a)) - 1
+    c = 2.0 / Ts
+
+    def poly(coef):
+        out = np.zeros(n + 1)
+        for i, v in enumerate(coef):
+            out = np.polyadd(out, v * np.polymul(_power([-1.0, c], i), _power([1.0, c], n - i)))
+        return out
+    num, den = poly(b), poly(a)
+    return num / den[0], den / den[0]
+
+
+def _power(p, k):
+    out = np.array([1.0])
+    for _ in range(k):
+        out = np.polymul(out, p)
+    return out
+
+
+# ------------------------------------------------------------------ the loops
+def cglp_continuous(omega_r, zeta_r, omega_f, alpha):
+    A, B, C, D, _ = cglp.cglp_matrices(omega_r, zeta_r, omega_f, alpha)
+    return {"cglp": (A, B, C, D)}, "cglp"
+
+
+def cglp_discrete(omega_r, zeta_r, omega_f, alpha, Ts=TS):
+    """SORE by FOH (scipy 'foh') and lead by bilinear, as components.cglp.CgLp."""
+    A, B, C, D = cglp.sore_matrices(omega_r, zeta_r)
+    sore = sg.cont2discrete((A, B[:, None], C[None, :], [[D]]), Ts, method="foh")[:4]
+    b, a, _ = sg.cont2discrete(cglp.lead_tf(omega_r, zeta_r, omega_f, alpha), Ts, method="bilinear")
+    return {"sore": sore, "lead": ztf_ss(np.squeeze(b), a)}, "sore"
+
+
+def _filters(kind, tfs):
+    """{name: ss} of lfilter (b, a) blocks, Tustin equivalents when continuous."""
+    out = {}
+    for name, (b, a) in tfs.items():
+        ss = ztf_ss(b, a)
+        out[name] = d2c_tustin_ss(*ss) if kind == "continuous" else ss
+    return out
+
+
+def _plant(kind):
+    if kind == "continuous":
+        return sg.tf2ss(*paper.plant_nominal())
+    return sg.tf2ss(*designs.p_nd())
+
+
+def _cglp_params(config, overrides):
+    base = {**(paper.CGLP_CONFIG1 if config == "rdob1" else paper.CGLP_CONFIG2),
+            "alpha": paper.CGLP_ALPHA, "gamma": 0.0}
+    return {**base, **overrides}
+
+
+def augmented_system(config, kind, omega_r, zeta_r, omega_f, alpha, gamma=0.0):
+    """(A, A_rho) of RDOB-1 (eq. A_2) or RDOB-2 (eq. A_3), closed by r = 0.
+
+    kind: "continuous" or "discrete". A is the base linear closed loop (CgLp
+    without reset); A_rho = 1 except gamma on the two SORE states.
+    """
+    if kind not in ("continuous", "discrete"):
+        raise ValueError(f"kind = {kind!r}")
+    cg, sore = (cglp_continuous if kind == "continuous" else cglp_discrete)(omega_r, zeta_r, omega_f, alpha)
+    cg_in, cg_out = sore, ("cglp" if kind == "continuous" else "lead")
+    chain = [] if kind == "continuous" else [("sore", "lead", 1.0)]
+    blocks = {"plant": _plant(kind), **cg}
+    if config == "rdob1":
+        f, fb = designs.rdob1_front()
+        blocks |= _filters(kind, {"C": paper_c(), "F": f, "Fb": fb, "Q2": designs.q2_advanced()})
+        conns = [("plant", "C", -1.0), ("plant", "F", 1.0), ("C", "Fb", 1.0), ("Q2", "Fb", -1.0),
+                 ("F", cg_in, 1.0), ("Fb", cg_in, 1.0), (cg_out, "Q2", 1.0),
+                 ("C", "plant", 1.0), ("Q2", "plant", -1.0)] + chain
+        inputs = [("r", "C", 1.0)]
+    elif config == "rdob2":
+        (f, fb), (q_co, c_rest) = designs.dob_estimator(), designs.controller_split()
+        blocks |= _filters(kind, {"Qco": q_co, "Crest": c_rest, "F": f, "Fb": fb})
+        conns = [("plant", "Qco", -1.0), ("Qco", cg_in, 1.0), (cg_out, "Crest", 1.0),
+                 ("plant", "F", 1.0), ("Crest", "Fb", 1.0), ("F", "Fb", -1.0), ("Fb", "Fb", -1.0),
+                 ("Crest", "plant", 1.0), ("F", "plant", -1.0), ("Fb", "plant", -1.0)] + chain
+        inputs = [("r", "Qco", 1.0)]
+    else:
+        raise ValueError(f"config = {config!r}")
+    loop = interconnect(blocks, conns, inputs)
+    rho = np.ones(len(loop.A))
+    rho[loop.slices[sore]] = gamma
+    return loop.A, np.diag(rho)
+
+
+def paper_c():
+    """C(z), eq. eq_controller1, in lfilter convention (the HinfController FMU's default)."""
+    return z_inverse(*paper.hinf_controller())
+
+
+# --------------------------------------------------------- the reset condition
+def _balanced(A, A_rho):
+    """Diagonal balancing T^-1 A T: commutes with the diagonal A_rho, so the
+    eigenvalues of A_rho e^{At} and A_rho Ad^N are unchanged, their rounding less."""
+    if not np.allclose(A_rho, np.diag(np.diag(A_rho))):
+        return A
+    return scipy.linalg.matrix_balance(A, permute=False)[0]
+
+
+def reset_condition(A, A_rho, freqs_hz):
+    """max |lambda(A_rho expm(A pi/omega))| for omega = 2 pi f (continuous)."""
+    A = _balanced(np.asarray(A, float), A_rho)
+    t = 0.5 / np.asarray(freqs_hz, float)
+    E = scipy.linalg.expm(A[None] * t[:, None, None])
+    return np.abs(np.linalg.eigvals(A_rho[None] @ E)).max(axis=1)
+
+
+def discrete_powers(Ad, n_max):
+    """Ad^1 .. Ad^n_max, shape (n_max, k, k), by repeated multiplication."""
+    out = np.empty((n_max,) + Ad.shape)
+    P = np.eye(len(Ad))
+    for i in range(n_max):
+        P = Ad @ P
+        out[i] = P
+    return out
+
+
+def reset_condition_discrete(Ad, A_rho, n_samples):
+    """max |lambda(A_rho Ad^N)| for each half period N [samples] (discrete)."""
+    n_samples = np.asarray(n_samples, int)
+    Ad = _balanced(np.asarray(Ad, float), A_rho)
+    powers = discrete_powers(Ad, int(n_samples.max()))[n_samples - 1]
+    return np.abs(np.linalg.eigvals(A_rho[None] @ powers)).max(axis=1)
+
+
+def base_margin(A, kind):
+    """max Re(lambda) (continuous) or max |lambda| (discrete) of the base loop."""
+    lam = np.linalg.eigvals(A)
+    return float(lam.real.max()) if kind == "continuous" else float(np.abs(lam).max())
+
+
+def analyse(config, overrides=None):
+    """Both time domains of one configuration and setting: dict of floats/bools/curves."""
+    p = _cglp_params(config, overrides or {})
+    out = {"settings": {k: float(v) for k, v in p.items()}}
+    for kind in ("continuous", "discrete"):
+        A, A_rho = augmented_system(config, kind, **p)
+        base = base_margin(A, kind)
+        base_ok = base < 0.0 if kind == "continuous" else base < 1.0
+        if kind == "continuous":
+            curve, freqs = reset_condition(A, A_rho, F_CONT), F_CONT
+        else:
+            curve, freqs = reset_condition_discrete(A, A_rho, N_DISC), F_DISC
+        lam = np.linalg.eigvals(A)       # A_rho = I: the base loop's own contraction
+        linear = (np.exp(lam.real.max() * 0.5 / freqs) if kind == "continuous"
+                  else np.abs(lam).max() ** N_DISC.astype(float))
+        i = int(np.argmax(curve))
+        out[kind] = {"base": base, "base_stable": bool(base_ok), "max": float(curve[i]),
+                     "f_max_hz": float(freqs[i]), "stable": bool(base_ok and curve[i] < 1.0),
+                     "reset_excess": float(np.max(curve - linear)),
+                     "curve": curve, "linear": linear, "freqs": freqs, "states": int(len(A))}
+    return out
+
+
+# ------------------------------------------------------------------ the section
+COSIM = {"rdob1": "published: CgLp output leaves the 3.5 kV bound at 14 ms, bounded oscillation "
+                  "with the bound lifted; gamma 0.9: runs",
+         "rdob2": "published: unstable (grows without bound, also with hysteresis off); "
+                  "gamma 0.9, omega_f 2pi 1250: runs"}
+COSIM_STABLE = {"rdob1": (False, True), "rdob2": (False, True)}   # (published, stable settings) run?
+
+
+def _entry(res):
+    c, d = res["continuous"], res["discrete"]
+    return {"max_abs_eig": c["max"], "stable": c["stable"], "f_max_hz": c["f_max_hz"],
+            "discrete_max_abs_eig": d["max"], "discrete_stable": d["stable"],
+            "discrete_f_max_hz": d["f_max_hz"],
+            "reset_excess": c["reset_excess"], "discrete_reset_excess": d["reset_excess"],
+            "base_linear_max_real_eig": c["base"], "base_linear_discrete_max_abs_eig": d["base"],
+            "base_linear_stable": bool(c["base_stable"] and d["base_stable"]),
+            "continuous_discrete_agree": bool(c["stable"] == d["stable"])}
+
+
+def _figure(results, out_dir):
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    styles = {("published", "continuous"): ("C0", "-"), ("published", "discrete"): ("C0", "--"),
+              ("stable", "continuous"): ("C2", "-"), ("stable", "discrete"): ("C2", "--")}
+    for ax, config in zip(axes, ("rdob1", "rdob2")):
+        for setting in ("published", "stable"):
+            res = results[config][setting]
+            for kind in ("continuous", "discrete"):
+                r = res[kind]
+                color, ls = styles[setting, kind]
+                label = (f"{setting} (gamma {res['settings']['gamma']:g}"
+                         f"{', omega_f 2pi ' + format(res['settings']['omega_f'] / 2 / math.pi, '.0f') if setting == 'stable' and config == 'rdob2' else ''}), {kind}")
+                ax.plot(r["freqs"], r["curve"], color=color, ls=ls, label=label)
+        pub = results[config]["published"]
+        ax.plot(pub["continuous"]["freqs"], pub["continuous"]["linear"], color="0.5", ls=":",
+                label="published, no reset (A_rho = I), continuous")
+        ax.axhline(1.0, color="k", lw=1.0, label="|lambda| = 1")
+        ax.set_xscale("log")
+        ax.set_ylim(0.0, 1.05)
+        ax.set_xlabel("input frequency f = omega / 2 pi [Hz]")
+        ax.set_title(f"{config.upper()}: eq. resetstab")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("max |lambda(A_rho e^{A pi/omega})| [-]")
+    name = save(fig, out_dir, "stability_resetstab.png")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.0), sharey=True)
+    for ax, config in zip(axes, ("rdob1", "rdob2")):
+        for setting in ("published", "stable"):
+            for kind in ("continuous", "discrete"):
+                r = results[config][setting][kind]
+                color, ls = styles[setting, kind]
+                ax.plot(r["freqs"], r["curve"] - r["linear"], color=color, ls=ls, label=f"{setting}, {kind}")
+        ax.axhline(0.0, color="k", lw=1.0)
+        ax.set_xscale("log")
+        ax.set_xlabel("input frequency f = omega / 2 pi [Hz]")
+        ax.set_title(f"{config.upper()}: effect of the reset")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("max|lambda(A_rho E)| - max|lambda(E)| [-]")
+    return [name, save(fig, out_dir, "stability_reset_effect.png")]
+
+
+def section(out_dir):
+    t0 = time.perf_counter()
+    results = {c: {"published": analyse(c), "stable": analyse(c, STABLE_SETTINGS[c]["cglp"])}
+               for c in ("rdob1", "rdob2")}
+    summary = {}
+    claims = []
+    for config in ("rdob1", "rdob2"):
+        pub, stab = results[config]["published"], results[config]["stable"]
+        entry = _entry(pub)
+        entry["stable_settings"] = {**_entry(stab), "settings": stab["settings"]}
+        entry["cosim_runs"] = {"published": COSIM_STABLE[config][0], "stable_settings": COSIM_STABLE[config][1]}
+        entry["agrees_with_cosim"] = {
+            "continuous": bool(pub["continuous"]["stable"] == COSIM_STABLE[config][0]
+                               and stab["continuous"]["stable"] == COSIM_STABLE[config][1]),
+            "discrete": bool(pub["discrete"]["stable"] == COSIM_STABLE[config][0]
+                             and stab["discrete"]["stable"] == COSIM_STABLE[config][1])}
+        summary[config] = entry
+        c, d = pub["continuous"], pub["discrete"]
+        label = "config-1 (RDOB-1, eq. A_2)" if config == "rdob1" else "config-2 (RDOB-2, eq. A_3)"
+        claims.append(Claim(
+            f"§5 'The eigenvalues satisfy the stability condition' (eq. resetstab, Fig. fig:stabplots), {label}",
+            "max |lambda| < 1 (no number)",
+            f"max |lambda| = {c['max']:.4g} at {c['f_max_hz']:.4g} Hz (continuous), "
+            f"{d['max']:.4g} at {d['f_max_hz']:.4g} Hz (discrete, 10 kHz)",
+            verdict(c["stable"]),
+            f"continuous A of the implemented blocks (Tustin equivalents, P_n, eq. Arhocglp) over "
+            f"1 Hz..5 kHz; discrete {'agrees' if c['stable'] == d['stable'] else 'disagrees'}; "
+            f"co-simulation {'agrees' if entry['agrees_with_cosim']['continuous'] else 'disagrees'} "
+            f"({COSIM[config]})."))
+    bases = {cfg: results[cfg]["published"] for cfg in results}
+    base_ok = all(r[k]["base_stable"] for r in bases.values() for k in ("continuous", "discrete"))
+    claims.insert(0, Claim(
+        "§4.3 / eq. resetstab premise: the base linear closed loops (CgLp without reset) are stable",
+        "", "; ".join(f"{cfg}: max Re(lambda) = {r['continuous']['base']:.4g} 1/s, "
+                      f"max |z| = {r['discrete']['base']:.6f}" for cfg, r in bases.items()),
+        verdict(base_ok), "eigenvalues of the closed loops, published CgLp designs with gamma = 1 "
+        "(continuous and 10 kHz discrete)."))
+    figs = _figure(results, out_dir)
+    runtime = time.perf_counter() - t0
+    notes = [
+        "Augmented systems (eqs. A_2, A_3) are built from the blocks this project implements "
+        "(components.designs), closed by a generic SISO interconnection with the direct "
+        "feedthrough solved as (I - D M)^-1; the controller loop e = r - y is closed for both "
+        "configurations (the printed A_2 treats u as an external input).",
+        "Continuous time: plant P_n(s), CgLp of eq. Arhocglp, and the bilinear (Tustin) equivalents "
+        "of the discrete filters (exact inverse of the substitution; stable maps to stable, products "
+        "to products). The paper's matrices treat P_n^-1 as proper; it is not. We use the implemented "
+        "proper blocks instead: Q P_nd^-1 and Q1 z^-1 P_nd^-1 are biproper in discrete time and their "
+        "Tustin equivalents are proper.",
+        "Discrete time (10 kHz, what runs): P_nd = ZOH{P_n}, the filters as implemented, the SORE by "
+        "its triangle-hold (FOH) equivalent and the lead by its bilinear equivalent, as in "
+        "components/cglp.py. The half period must be N samples: f = 5000/N Hz, N = 1..5000, "
+        "condition max |lambda(A_rho Ad^N)| < 1.",
+        f"Grid: continuous 400 log-spaced frequencies 1 Hz..5 kHz; A_rho = 1 except gamma on the two "
+        f"SORE states. Verdict 'stable per eq. resetstab' = base linear loop stable and max < 1.",
+        "Agreement: " + "; ".join(
+            f"{cfg} published {'stable' if s['stable'] else 'unstable'} (continuous) / "
+            f"{'stable' if s['discrete_stable'] else 'unstable'} (discrete), stable settings "
+            f"{'stable' if s['stable_settings']['stable'] else 'unstable'} / "
+            f"{'stable' if s['stable_settings']['discrete_stable'] else 'unstable'}; co-simulation: "
+            f"{COSIM[cfg]}" for cfg, s in summary.items()) + ".",
+        "Where the maximum sits: at the top of the grid (5 kHz) in every case, set by the slowest "
+        "closed-loop mode, the lightly damped P_n zero pair (-219.9 +- 4392j rad/s) that the "
+        "estimator's P_nd^-1 cancels and so keeps as a hidden mode (discrete |z| = 0.97825, "
+        "continuous Re = -228/-229 1/s): max |lambda| follows e^{Re(lambda) pi/omega}. As omega -> "
+        "infinity A_rho e^{A pi/omega} -> A_rho, whose eigenvalue is 1, so the supremum over all "
+        "omega is 1 for any loop and the strict inequality can only be checked on a bounded grid.",
+        "What the reset changes (second figure): RDOB-1 nothing, to 1e-12 in discrete time: with "
+        "the nominal plant F P_nd + F_b = Q1 z^-1 (P_nd^-1 P_nd - 1) = 0, so the CgLp of RDOB-1 "
+        "sits in a loop of zero linear gain and its resets cannot move any eigenvalue (continuous: "
+        "only the small P_n / Tustin mismatch couples it). RDOB-2: the reset raises max |lambda| "
+        f"by up to {summary['rdob2']['discrete_reset_excess']:.3g} (discrete) / "
+        f"{summary['rdob2']['reset_excess']:.3g} (continuous) near 5 kHz, still below 1.",
+        "Why the test and the co-simulation disagree for the published designs: eq. resetstab "
+        "fixes the reset instants at t_k = k pi/omega, the zero crossings of an exogenous sinusoid, "
+        "and asks whether the forced periodic response is attractive. In both RDOBs the CgLp "
+        "resets on its own input (a loop signal), so its reset instants depend on the state, and "
+        "the run also has the hysteresis, the sensor noise and the amplifier limit. For RDOB-1 "
+        "these are all that drive the CgLp: its input Q1 z^-1 (P_nd^-1 y - u_p) is the filtered "
+        "disturbance estimate. RDOB-2 diverges even without hysteresis, which leaves the "
+        "state-dependent resets and the amplifier limit as what the test omits. The test is therefore not a stability test of "
+        "the loops that run; it passes for all four settings and cannot tell the published "
+        "designs (which fail in the co-simulation) from the stable settings (which run).",
+        f"Section computed in {runtime:.1f} s.",
+    ]
+    return Section("Stability of the RDOB configurations (eq. resetstab)", {"stability": summary},
+                   claims, [(figs[0], "max |lambda(A_rho e^{A pi/omega})| (continuous, solid) and "
+                                      "max |lambda(A_rho Ad^N)| (discrete, dashed) against the input "
+                                      "frequency, published and stable CgLp settings; dotted: no "
+                                      "reset (A_rho = I) (paper Fig. fig:stabplots)."),
+                            (figs[1], "What the reset adds: max |lambda| with A_rho minus max |lambda| "
+                                      "with A_rho = I (E = e^{A pi/omega}, discrete Ad^N).")], notes)
