@@ -107,6 +107,22 @@ def _report(args):
     return 0
 
 
+def _export_ssp(args):
+    from .fmu import FMUError
+    from .info import FMUFileError
+    from .ssp import export_ssp
+    out = args.out or f"{args.topology}.ssp"
+    try:
+        path = export_ssp(args.topology, out, stop_time=args.stop_time, fmu_dir=args.fmu_dir,
+                          overrides=args.set)
+    except (ValueError, FMUError, FMUFileError) as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
+    print(f"wrote {path}")
+    return 0
+
+
 def _table(results):
     head = ("topology", "status", "RMS e [nm]", "max|e| [nm]", "E<200Hz [nm2]", "E>200Hz [nm2]",
             "resets", "wall [s]", "RTF")
@@ -176,6 +192,14 @@ def _parser():
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
     p.add_argument("--out", default="out", help="folder for <topology>.csv/.json (default out/)")
     p.set_defaults(func=_run)
+    p = sub.add_parser("export-ssp", help="write a topology as an SSP 1.0 archive (Sum FMUs for the junctions)")
+    p.add_argument("--topology", required=True, choices=TOPOLOGY_CHOICES[:-1])
+    p.add_argument("--out", default=None, help="archive path (default <topology>.ssp)")
+    p.add_argument("--stop-time", type=float, default=1.0, metavar="S", help="default experiment stop time [s]")
+    p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
+                   help="override an instance parameter (repeatable)")
+    p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
+    p.set_defaults(func=_export_ssp)
     p = sub.add_parser("report", help="regenerate the paper's analysis and results (figures, summary.json, "
                                       "README.md with the claims table)")
     p.add_argument("--out", default="report", help="output folder (default report/)")

@@ -34,6 +34,17 @@ class RunResult:
     metrics: dict
 
 
+def resolve(name, overrides=None):
+    """(Topology, overrides) for a topology name or a '-stable' variant of one."""
+    if name in VARIANTS:
+        name, settings = VARIANTS[name]
+        overrides = {**settings, **(overrides or {})}
+    if name not in TOPOLOGIES:
+        raise ValueError(f"unknown topology '{name}' "
+                         f"(choose from {', '.join(list(TOPOLOGIES) + list(VARIANTS))})")
+    return TOPOLOGIES[name](), overrides
+
+
 def ensure_fmus(fmu_dir):
     """{model: path}, building the FMUs into fmu_dir if any is missing."""
     fmu_dir = Path(fmu_dir)
@@ -76,14 +87,9 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     limit; ``progress(k, n)`` is called every 1000 steps.
     """
     label = topology
-    if topology in VARIANTS:
-        topology, settings = VARIANTS[topology]
-        overrides = {**settings, **(overrides or {})}
-    if topology not in TOPOLOGIES:
-        raise ValueError(f"unknown topology '{topology}' "
-                         f"(choose from {', '.join(list(TOPOLOGIES) + list(VARIANTS))})")
+    topo, overrides = resolve(topology, overrides)
+    topology = topo.name
     _check(stop_time, ref_freq, ref_amp, noise, seed, step)
-    topo = TOPOLOGIES[topology]()
     params = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
     paths = ensure_fmus(fmu_dir)
     bound = 10 * paper.AMPLIFIER_LIMIT if bound is None else positive("bound", bound)
