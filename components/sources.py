@@ -7,6 +7,8 @@ from .validation import finite, in_range, non_negative
 class Sum:
     """y = sum_i sign_i * u_i with each sign in {-1, 0, +1} (up to 4 inputs)."""
 
+    DEFAULT_SIGNS = (1.0, -1.0, 0.0, 0.0)      # e = u1 - u2: the feedback junction
+
     def __init__(self, signs):
         if not 1 <= len(signs) <= 4:
             raise ValueError(f"Sum takes 1 to 4 inputs, got {len(signs)}")

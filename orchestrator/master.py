@@ -4,8 +4,8 @@ Gauss-Seidel (default): at each communication point the outputs that
 depend on no input (ModelStructure) are read first; then the instances are
 visited in an order derived from the declared output -> input dependencies,
 each getting the inputs its dependent outputs need before those outputs
-are read; then the remaining inputs are set and every instance steps. The co-simulation then equals the monolithic
-discrete-time loop. Jacobi (``mode="jacobi"``): read every output, set
+are read; then the remaining inputs are set and every instance steps.
+The co-simulation then equals the monolithic discrete-time loop. Jacobi (``mode="jacobi"``): read every output, set
 every input, step every instance, as libcosim- and ecos-style masters do;
 each feedthrough link then lags one step.
 
@@ -18,6 +18,8 @@ import math
 import time as clock
 
 import numpy as np
+
+from components.sources import Sum
 
 from .fmu import FMUError, Instance
 
@@ -55,8 +57,9 @@ class CoSimulation:
             for name, block in topology.blocks.items():
                 node = self.nodes[name] = _Node(name, block)
                 params = {**block.parameters, **overrides.get(name, {})}
-                if junctions and block.model == "Sum":
-                    node.signs = [params.get(f"sign{i}", d) for i, d in enumerate((1.0, -1.0, 0, 0), 1)]
+                if junctions and block.model == "Sum":     # the Sum core checks the signs
+                    node.signs = Sum([params.get(f"sign{i}", d)
+                                      for i, d in enumerate(Sum.DEFAULT_SIGNS, 1)]).signs
                     continue
                 self.instances[name] = Instance(fmu_paths[block.model], name, params, logging=logging)
             self._wire()

@@ -144,8 +144,7 @@ class SumSlave(RdobSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        defaults = (1.0, -1.0, 0.0, 0.0)
-        for i, s in enumerate(defaults, start=1):
+        for i, s in enumerate(Sum.DEFAULT_SIGNS, start=1):
             self.parameter(f"sign{i}", s, None, f"Weight of input u{i} (+1, -1 or 0)")
         for i in range(1, 5):
             self.input(f"u{i}", "V", f"Summand {i}")
