@@ -100,23 +100,27 @@ class Instance:
             reason = " | ".join(m for s, _, m in new if s != "OK") or str(exc)
             raise FMUError(reason if reason.startswith(self.name) else f"{self.name}: {reason}") from None
 
-    def vr(self, name):
+    def variable(self, name):
+        """The model variable ``name``, or FMUError listing the ones there are."""
         try:
-            return self.variables[name].valueReference
+            return self.variables[name]
         except KeyError:
             raise FMUError(f"{self.name}: no variable '{name}' in {self.description.modelName} "
                            f"(has: {', '.join(self.variables)})") from None
 
+    def vr(self, name):
+        return self.variable(name).valueReference
+
     def set(self, values):
         """Set variables by name; types follow the model description."""
         for name, value in values.items():
-            var = self.variables.get(name) or self.vr(name)
+            var = self.variable(name)
             setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
                       "Boolean": self.fmu.setBoolean}[var.type]
             self.call(setter, [var.valueReference], [value])
 
     def get(self, name):
-        var = self.variables.get(name) or self.vr(name)
+        var = self.variable(name)
         getter = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger,
                   "Boolean": self.fmu.getBoolean}[var.type]
         return self.call(getter, [var.valueReference])[0]

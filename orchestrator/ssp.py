@@ -23,6 +23,9 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
 for _prefix, _uri in NS.items():
     register_namespace(_prefix, _uri)
 _TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean"}
+PARAMETER_SET = "parameters"
+"""Name of every component's ParameterSet: engines that apply one named set
+to all components (ecos: init(parameter_set=...)) then get every value."""
 
 
 def _q(tag):
@@ -69,7 +72,7 @@ def system_structure(topology, parameters, paths, stop_time, name=None):
             SubElement(connector, _q(f"ssc:{_TYPES[variables[var].type]}"))
         binding = SubElement(SubElement(component, _q("ssd:ParameterBindings")), _q("ssd:ParameterBinding"))
         pset = SubElement(SubElement(binding, _q("ssd:ParameterValues")), _q("ssv:ParameterSet"),
-                          version="1.0", name=name)
+                          version="1.0", name=PARAMETER_SET)
         params = SubElement(pset, _q("ssv:Parameters"))
         for pname, value in values.items():
             var = variables[pname]

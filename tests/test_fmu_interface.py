@@ -65,3 +65,27 @@ def test_messages_reach_the_instance_that_logged_them(fmus):
             bad.initialize()
         good.initialize()
         assert not [m for m in good.messages if m[0] != "OK"]
+
+
+def test_parameters_set_in_initialisation_mode_take_effect(fmus):
+    """Engines such as ecos set parameters inside initialisation mode and read
+    outputs there; the core must follow (it is rebuilt when a parameter changed)."""
+    from orchestrator.fmu import Instance
+    with Instance(fmus["Reference"], "ref") as ref:
+        ref.fmu.setupExperiment(startTime=0.0)
+        ref.fmu.enterInitializationMode()
+        ref.set({"offset": 0.5})
+        assert ref.get("y") == 0.5
+        ref.fmu.exitInitializationMode()
+        assert ref.get("y") == 0.5
+
+
+def test_start_values_keep_every_digit(fmus):
+    """modelDescription start values round-trip exactly (pythonfmu writes 16 digits)."""
+    from components import paper
+    from components.lti import z_inverse
+    from orchestrator.info import read_description
+    md = read_description(fmus["HinfController"])
+    start = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"}
+    b, a = z_inverse(*paper.hinf_controller())
+    assert [start[f"a[{i}]"] for i in range(len(a))] == [float(x) for x in a]

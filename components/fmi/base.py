@@ -107,6 +107,7 @@ class RdobSlave(Fmi2Slave):
         self._depends = {}
         self._getters, self._setters = {}, {}      # value reference -> accessor
         self._step = (None, 0)                       # last (step size, samples) accepted
+        self._stale = False                          # a parameter changed since the core was made
         self.core = None
         self.start_time = 0.0
         self.k = 0                      # whole samples taken since start
@@ -125,9 +126,14 @@ class RdobSlave(Fmi2Slave):
     def parameter(self, name, start, unit=None, description=None, store=None):
         """A fixed parameter; ``store`` is (getter, setter), default attribute ``name``."""
         kind = _TYPES[type(start)]
-        getter, setter = store or (None, None)
         if store is None:
             setattr(self, name, start)
+            store = (lambda: getattr(self, name)), (lambda v: setattr(self, name, v))
+        getter, assign = store
+
+        def setter(value):
+            assign(value)
+            self._stale = True          # the core is rebuilt before its next use
         self._register(kind(name, start=start, causality=Fmi2Causality.parameter,
                             variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
                             description=description, getter=getter, setter=setter), unit)
@@ -169,6 +175,7 @@ class RdobSlave(Fmi2Slave):
             self.core = self.make_core()
         except ValueError as exc:
             raise Refused(f"{self.instance_name}: {exc}") from None
+        self._stale = False
 
     def exit_initialization_mode(self):
         self._remake_core()
@@ -181,6 +188,8 @@ class RdobSlave(Fmi2Slave):
     # with the reference give-back inline.
     def get_real(self, vrs):
         try:
+            if self._stale:                 # e.g. parameters set inside initialisation mode
+                self._remake_core()
             getters = self._getters
             return [getters[vr]() for vr in vrs]
         except BaseException:
@@ -189,6 +198,8 @@ class RdobSlave(Fmi2Slave):
 
     def get_integer(self, vrs):
         try:
+            if self._stale:
+                self._remake_core()
             getters = self._getters
             return [int(getters[vr]()) for vr in vrs]
         except BaseException:
@@ -206,6 +217,8 @@ class RdobSlave(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         try:
+            if self._stale:
+                self._remake_core()
             if step_size != self._step[0]:
                 try:
                     n = step_count(step_size, self.Ts) if self.discrete else step_size
@@ -238,6 +251,8 @@ class RdobSlave(Fmi2Slave):
             unit = self._units.get(sv.get("name"))
             if unit:
                 sv[0].set("unit", unit)
+            if sv[0].tag == "Real" and "start" in sv[0].attrib:    # pythonfmu writes 16 digits
+                sv[0].set("start", repr(float(self._getters[int(sv.get("valueReference"))]())))
         if self._units:
             defs = Element("UnitDefinitions")
             for unit in sorted(set(self._units.values())):
