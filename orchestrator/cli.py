@@ -14,8 +14,10 @@ class CliError(Exception):
 
 def _build(args):
     from components.build import build_all
-    for path in build_all(args.out):
+    for path in build_all(args.out, cross_check=args.cross_check):
         print(f"built {path}")
+    if args.cross_check:
+        print(f"FMI cross-check files in {args.out}/cross-check/ (fmus/2.0/cs/linux64/...)")
     return 0
 
 
@@ -123,6 +125,15 @@ def _export_ssp(args):
     return 0
 
 
+def _host_env(args):
+    from .hostenv import HostEnvError, format_env, host_env
+    try:
+        print(format_env(host_env(), args.format))
+    except HostEnvError as exc:
+        raise CliError(str(exc)) from None
+    return 0
+
+
 def _table(results):
     head = ("topology", "status", "RMS e [nm]", "max|e| [nm]", "E<200Hz [nm2]", "E>200Hz [nm2]",
             "resets", "wall [s]", "RTF")
@@ -168,6 +179,9 @@ def _parser():
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("build", help="build all component FMUs")
     p.add_argument("--out", default="fmus", help="output folder (default: fmus/)")
+    p.add_argument("--cross-check", action="store_true",
+                   help="also write FMI Cross-Check files per FMU (reference input, reference result "
+                        "from fmpy, options, README) under <out>/cross-check/")
     p.set_defaults(func=_build)
     p = sub.add_parser("info", help="print an FMU's inputs, outputs and parameters")
     p.add_argument("fmu", nargs="+", help="FMU file(s)")
@@ -205,6 +219,18 @@ def _parser():
     p.add_argument("--out", default="report", help="output folder (default report/)")
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
     p.set_defaults(func=_report)
+    p = sub.add_parser("host-env", help="print the environment a non-Python FMI host (ecos, cosim, a C "
+                                        "program) needs to run the FMUs: libpython preloaded, PYTHONHOME, "
+                                        "PYTHONPATH of this interpreter",
+                       description="Print, one per line, the variables a host process that is not Python "
+                                   "needs for these FMUs: pythonfmu's runtime calls libpython without "
+                                   "linking it. Set them for the host only, e.g. "
+                                   "(eval \"$(rdob host-env)\"; ecos simulate --path x.ssp --stepSize 1e-4) "
+                                   "or env $(rdob host-env --format env) ecos simulate ... (paths without "
+                                   "spaces); PYTHONHOME set for a whole shell would break other Pythons.")
+    p.add_argument("--format", default="sh", choices=("sh", "env", "cmd"),
+                   help="sh: export K='v' (default); env: K=v (env files, env(1)); cmd: set K=v (Windows)")
+    p.set_defaults(func=_host_env)
     return parser
 
 

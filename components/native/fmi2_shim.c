@@ -6,7 +6,19 @@
  * status error); this layer forwards every call to the runtime, shipped
  * beside it as pythonfmu-export.so, and reports such refusals as fmi2Error.
  * It also loads the runtime with RTLD_NOW, so a host without libpython gets
- * a readable message from fmi2Instantiate instead of a crash later.
+ * a readable message from fmi2Instantiate instead of a crash later, and
+ * answers calls on the NULL instance such a host may go on with (ecos does)
+ * with fmi2Error instead of dereferencing it.
+ *
+ * In a host that is not itself Python (libpython preloaded, `rdob host-env`)
+ * pythonfmu's runtime would start the interpreter and run Py_Finalize when it
+ * is unloaded. Finalising an interpreter that imported scipy corrupts the
+ * heap (scipy's _uarray module frees memory that the final garbage
+ * collection still reads): an intermittent segfault at exit, after the
+ * results are written. So this front starts the interpreter itself
+ * (without signal handlers) before the runtime's first fmi2Instantiate; the
+ * runtime then finds it running and never finalises it. It lives until the
+ * process exits.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
@@ -40,6 +52,7 @@ static struct {
 } R;
 static void *runtime = NULL;
 static char load_error[1024] = "";
+static void start_python(void);
 
 static int load_runtime(void) {
     if (runtime) return 1;
@@ -65,7 +78,28 @@ static int load_runtime(void) {
     FUNCTIONS(LOAD)
 #undef LOAD
     runtime = lib;
+    start_python();
     return 1;
+}
+
+/* Start the interpreter unless the host already runs one (see the top). */
+static void start_python(void) {
+    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    void (*initialize)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "Py_InitializeEx");
+    void *(*release_gil)(void) = (void *(*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+    if (!is_initialized || !initialize || !release_gil || is_initialized()) return;
+    initialize(0);     /* 0: leave the host's signal handlers (Ctrl-C) alone */
+    release_gil();     /* as the runtime does: its calls take the GIL per call */
+}
+
+/* A call on the NULL instance that a failed fmi2Instantiate returned. */
+static fmi2Status no_instance(const char *function) {
+    static int told = 0;
+    if (!told++)
+        fprintf(stderr, "FMU: %s called on the NULL instance of a failed fmi2Instantiate; this and every "
+                "further call return fmi2Error, outputs are not computed%s%s\n", function,
+                load_error[0] ? ". Cause: " : "", load_error);
+    return fmi2Error;
 }
 
 /* fmpy and most importers unload an FMU's binary when its instance is freed;
@@ -122,14 +156,15 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
 
 FMI2_Export void fmi2FreeInstance(fmi2Component c) {
     Shim *s = (Shim *)c;
-    if (!s) return;
+    if (!s || !runtime) return;
     R.FreeInstance(s->inner);
     free(s);
 }
 
 #define WRAP(name, params, args) \
     FMI2_Export fmi2Status fmi2##name params { \
-        Shim *s = (Shim *)c; s->refused = 0; return settle(s, R.name args); }
+        Shim *s = (Shim *)c; if (!s) return no_instance("fmi2" #name); \
+        s->refused = 0; return settle(s, R.name args); }
 
 WRAP(SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (s->inner, on, n, cat))
 WRAP(SetupExperiment, (fmi2Component c, fmi2Boolean td, fmi2Real tol, fmi2Real t0, fmi2Boolean sd, fmi2Real t1),

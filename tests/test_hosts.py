@@ -1,0 +1,293 @@
+"""The FMUs in hosts that are not Python: a small C program, and ecos's CLI.
+
+pythonfmu's runtime calls libpython without linking it. Without libpython in
+the process the C front (components/native/fmi2_shim.c) must make
+fmi2Instantiate log a readable message and return NULL, and answer calls on
+that NULL instance with fmi2Error instead of crashing; with the environment
+of `rdob host-env` the FMUs must run, and the process must exit cleanly (the
+front keeps pythonfmu's runtime from finalising the interpreter, which
+corrupts the heap once scipy is imported).
+"""
+import csv
+import importlib.util
+import os
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+from components import paper
+from components.lti import z_inverse
+from orchestrator.hostenv import format_env, host_env
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="the C front and LD_PRELOAD are Linux-only")
+
+HOST_C = r"""
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "fmi2Functions.h"
+
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
+                   fmi2String category, fmi2String message, ...) {
+    va_list args;
+    va_start(args, message);
+    printf("LOG [%d] %s: ", (int)status, category ? category : "");
+    vprintf(message, args);
+    printf("\n");
+    va_end(args);
+    fflush(stdout);
+}
+
+#define GET(f) f##TYPE *f = (f##TYPE *)dlsym(lib, #f); if (!f) { printf("missing " #f "\n"); return 3; }
+
+/* host SO RESOURCES GUID VR_IN VALUE VR_OUT STEPS REPEAT MODE
+ * MODE "stop": return after a NULL instance; "continue": go on with it, as ecos does. */
+int main(int argc, char **argv) {
+    if (argc != 10) { fprintf(stderr, "usage\n"); return 2; }
+    for (int r = 0; r < atoi(argv[8]); r++) {
+        void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+        if (!lib) { printf("dlopen failed: %s\n", dlerror()); return 4; }
+        GET(fmi2Instantiate) GET(fmi2FreeInstance) GET(fmi2SetupExperiment)
+        GET(fmi2EnterInitializationMode) GET(fmi2ExitInitializationMode) GET(fmi2SetReal)
+        GET(fmi2GetReal) GET(fmi2DoStep) GET(fmi2Terminate)
+        fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+        fmi2Component c = fmi2Instantiate("host", fmi2CoSimulation, argv[3], argv[2], &cb, fmi2False,
+                                          fmi2True);
+        fmi2ValueReference vin = (fmi2ValueReference)atoi(argv[4]), vout = (fmi2ValueReference)atoi(argv[6]);
+        fmi2Real u = atof(argv[5]), y = 0.0;
+        if (!c) {
+            printf("fmi2Instantiate returned NULL\n");
+            if (strcmp(argv[9], "continue") == 0) {
+                printf("fmi2SetupExperiment -> %d\n", (int)fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0));
+                printf("fmi2SetReal -> %d\n", (int)fmi2SetReal(c, &vin, 1, &u));
+                printf("fmi2GetReal -> %d\n", (int)fmi2GetReal(c, &vout, 1, &y));
+                printf("fmi2DoStep -> %d\n", (int)fmi2DoStep(c, 0.0, 1e-4, fmi2True));
+                fmi2FreeInstance(c);
+            }
+            dlclose(lib);
+            return 0;
+        }
+        if (fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning) return 5;
+        if (fmi2EnterInitializationMode(c) > fmi2Warning || fmi2ExitInitializationMode(c) > fmi2Warning)
+            return 6;
+        for (int k = 0; k < atoi(argv[7]); k++) {
+            if (fmi2SetReal(c, &vin, 1, &u) > fmi2Warning) return 7;
+            if (fmi2GetReal(c, &vout, 1, &y) > fmi2Warning) return 8;
+            printf("y %d %d %.17g\n", r, k, y);
+            if (fmi2DoStep(c, k * 1e-4, 1e-4, fmi2True) > fmi2Warning) return 9;
+        }
+        fmi2Terminate(c);
+        fmi2FreeInstance(c);
+        dlclose(lib);
+    }
+    printf("done\n");
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def host(tmp_path_factory):
+    cc = shutil.which(os.environ.get("CC", "cc"))
+    if cc is None:
+        pytest.skip("no C compiler (cc) to build the test host")
+    import fmpy
+    folder = tmp_path_factory.mktemp("host")
+    (folder / "host.c").write_text(HOST_C)
+    subprocess.run([cc, "-O1", "-I", str(Path(fmpy.__file__).parent / "c-code"), str(folder / "host.c"),
+                    "-o", str(folder / "host"), "-ldl"], check=True, capture_output=True, text=True)
+    return folder / "host"
+
+
+@pytest.fixture(scope="module")
+def unzipped(fmus, tmp_path_factory):
+    """model -> (binary, resources URI, GUID, {variable: value reference})."""
+    out = {}
+    for model in ("HinfController", "Sum"):
+        folder = tmp_path_factory.mktemp(model)
+        with zipfile.ZipFile(fmus[model]) as archive:
+            archive.extractall(folder)
+        md = read_model_description(str(fmus[model]))
+        vrs = {v.name: v.valueReference for v in md.modelVariables}
+        out[model] = (folder / "binaries" / "linux64" / f"{model}.so", (folder / "resources").as_uri(),
+                      md.guid, vrs)
+    return out
+
+
+def bare_env():
+    """The environment without any Python of ours: what a plain C host has."""
+    return {k: v for k, v in os.environ.items()
+            if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH") and not k.startswith("PYTHON")}
+
+
+def run_host(host, fmu, u, output, steps, env, repeat=1, mode="stop", input="u"):
+    binary, resources, guid, vrs = fmu
+    return subprocess.run([str(host), str(binary), resources, guid, str(vrs[input]), repr(u),
+                           str(vrs[output]), str(steps), str(repeat), mode],
+                          env=env, capture_output=True, text=True, timeout=120)
+
+
+def outputs(stdout):
+    return np.array([float(line.split()[3]) for line in stdout.splitlines() if line.startswith("y ")])
+
+
+def test_without_libpython_instantiate_explains_and_returns_null(host, unzipped):
+    proc = run_host(host, unzipped["HinfController"], 1.0, "y", 3, bare_env())
+    assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr)
+    assert "fmi2Instantiate returned NULL" in proc.stdout
+    log = next(line for line in proc.stdout.splitlines() if line.startswith("LOG"))
+    assert log.startswith("LOG [4]")                                   # fmi2Fatal
+    assert "needs libpython loaded in the host process" in log and "rdob host-env" in log
+    assert "undefined symbol" in log                                    # dlopen's own reason
+
+
+def test_calls_on_the_null_instance_return_error_instead_of_crashing(host, unzipped):
+    """ecos 0.7.2 ignores the NULL and calls fmi2SetupExperiment on it (it segfaulted there)."""
+    proc = run_host(host, unzipped["HinfController"], 1.0, "y", 3, bare_env(), mode="continue")
+    assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr)
+    for function in ("fmi2SetupExperiment", "fmi2SetReal", "fmi2GetReal", "fmi2DoStep"):
+        assert f"{function} -> 3" in proc.stdout                         # fmi2Error
+    assert proc.stderr.count("NULL instance") == 1 and "libpython" in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def python_env():
+    """bare_env() plus what `rdob host-env --format env` prints."""
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "host-env", "--format", "env"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    env = bare_env()
+    for line in proc.stdout.splitlines():
+        key, value = line.split("=", 1)
+        env[key] = value
+    assert set(env) >= {"LD_PRELOAD", "PYTHONHOME", "PYTHONPATH"}
+    return env
+
+
+def test_host_env_names_this_interpreter():
+    env = host_env()
+    assert Path(env["LD_PRELOAD"]).is_file() and "libpython" in Path(env["LD_PRELOAD"]).name
+    assert env["PYTHONHOME"].split(os.pathsep)[0] == sys.base_prefix
+    import numpy, scipy
+    for module in (numpy, scipy):
+        assert any(Path(module.__file__).resolve().is_relative_to(p) for p in env["PYTHONPATH"].split(os.pathsep))
+    sh = format_env(env, "sh").splitlines()
+    assert [line.split("=", 1)[0] for line in sh] == [f"export {k}" for k in env]
+    # shell-ready: a POSIX shell reads back exactly the values
+    script = "\n".join(sh) + '\nprintf "%s\\n" "$LD_PRELOAD" "$PYTHONHOME" "$PYTHONPATH"\n'
+    if shutil.which("sh"):
+        out = subprocess.run(["sh", "-c", script], capture_output=True, text=True, env={}).stdout
+        assert out.splitlines() == [env["LD_PRELOAD"], env["PYTHONHOME"], env["PYTHONPATH"]]
+
+
+def test_with_host_env_the_controller_runs_and_matches_its_transfer_function(host, unzipped, python_env):
+    from scipy.signal import lfilter
+    proc = run_host(host, unzipped["HinfController"], 1.0, "y", 20, python_env, repeat=2)
+    assert proc.returncode == 0, (proc.returncode, proc.stdout[-2000:], proc.stderr[-2000:])
+    assert proc.stdout.rstrip().endswith("done")
+    y = outputs(proc.stdout)
+    b, a = z_inverse(*paper.hinf_controller())
+    expected = lfilter(b, a, np.ones(20))
+    # loaded, run, unloaded and loaded again in one process: same numbers both times
+    np.testing.assert_allclose(y[:20], expected, rtol=1e-12)
+    np.testing.assert_allclose(y[20:], expected, rtol=1e-12)
+
+
+def test_with_host_env_the_process_exits_cleanly_every_time(host, unzipped, python_env):
+    """pythonfmu's runtime would Py_Finalize at unload: heap corruption (scipy), a segfault
+    in about a third of the runs before the front started the interpreter itself."""
+    for _ in range(5):
+        proc = run_host(host, unzipped["Sum"], 1.5, "y", 3, python_env, input="u1")
+        assert proc.returncode == 0, (proc.returncode, proc.stderr[-2000:])
+        assert np.array_equal(outputs(proc.stdout), [1.5, 1.5, 1.5])   # y = u1 - u2, u2 = 0
+
+
+# --- ecos's command-line runner (shipped inside ecospy; not a dependency) -----------------------
+
+def _ecos_binary(tmp_path):
+    spec = importlib.util.find_spec("ecospy")
+    if spec is None:
+        pytest.skip("ecospy is not installed (pip install ecospy) for its ecos CLI")
+    binary = Path(spec.origin).parent / "binaries" / "ecos"
+    if not binary.is_file():
+        pytest.skip(f"no ecos binary in {binary.parent}")
+    copy = tmp_path / "ecos"                    # the wheel installs it without the x bit
+    shutil.copyfile(binary, copy)
+    copy.chmod(copy.stat().st_mode | stat.S_IXUSR)
+    if subprocess.run([str(copy), "--version"], capture_output=True).returncode != 0:
+        pytest.skip("the ecos binary does not run here (needs libtbb12)")
+    return copy
+
+
+def _ecos_like_reference(fmu_dir, stop, h=1e-4):
+    """plant.y of hinf under ecos's master: Jacobi (step every instance, then pass every
+    output on), with the inputs at t = 0 propagated to a fixed point first."""
+    from orchestrator.fmu import Instance
+    from orchestrator.run import experiment_overrides, resolve
+    topo, extra = resolve("hinf")
+    params = experiment_overrides(topo, 30.0, 0.2, 1e-4, True, 0, extra)
+    inst = {n: Instance(Path(fmu_dir) / f"{b.model}.fmu", n, {**b.parameters, **params.get(n, {})})
+            for n, b in topo.blocks.items()}
+    try:
+        for i in inst.values():
+            i.initialize(0.0)
+
+        def transfer():
+            values = {src: inst[src.split(".")[0]].get(src.split(".", 1)[1]) for src, _ in topo.connections}
+            for src, dst in topo.connections:
+                name, var = dst.split(".", 1)
+                inst[name].set({var: values[src]})
+        for _ in range(len(inst)):
+            transfer()
+        y = []
+        for k in range(int(round(stop / h))):
+            y.append(inst["plant"].get("y"))
+            for i in inst.values():
+                i.step(k * h, h)
+            transfer()
+        return np.array(y)
+    finally:
+        for i in inst.values():
+            i.close()
+
+
+def _ecos_csv(path):
+    with open(path) as f:
+        rows = list(csv.reader(f, skipinitialspace=True))
+    names = [name.split("[")[0] for name in rows[0]]
+    data = np.array([[float(x) for x in row] for row in rows[1:]])
+    return {name: data[:, i] for i, name in enumerate(names)}
+
+
+def test_ecos_cli_runs_the_hinf_ssp_with_host_env(fmus, tmp_path, python_env):
+    from orchestrator.ssp import export_ssp
+    ecos = _ecos_binary(tmp_path)
+    fmu_dir = next(iter(fmus.values())).parent
+    ssp = export_ssp("hinf", tmp_path / "hinf.ssp", stop_time=0.05, fmu_dir=fmu_dir)
+    command = [str(ecos), "simulate", "--path", str(ssp), "--stepSize", "1e-4", "--stopTime", "0.05"]
+    # without libpython: a readable message, no crash (ecos 0.7.2 carries on and writes zeros)
+    bare = {**bare_env(), "TMPDIR": str(tmp_path)}         # ecos leaves its unpacked SSPs in TMPDIR
+    proc = subprocess.run(command, cwd=tmp_path, env=bare, capture_output=True, text=True, timeout=120)
+    assert proc.returncode != -signal.SIGSEGV
+    assert "needs libpython loaded in the host process" in proc.stderr and "rdob host-env" in proc.stderr
+    (tmp_path / "hinf.csv").unlink(missing_ok=True)
+    # with it: runs, writes every variable every step
+    proc = subprocess.run(command, cwd=tmp_path, env={**python_env, "TMPDIR": str(tmp_path)},
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, (proc.returncode, proc.stderr[-2000:])
+    result = _ecos_csv(tmp_path / "hinf.csv")
+    assert len(result["time"]) == 500 and all(np.isfinite(v).all() for v in result.values())
+    y = result["plant::y"]
+    assert 0.01 < np.max(np.abs(y)) < 10.0
+    # the CSV has 6 decimals: equal to an ecos-style master driving the same FMUs from Python
+    np.testing.assert_allclose(y, _ecos_like_reference(fmu_dir, 0.05), rtol=0, atol=1e-6)
