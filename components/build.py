@@ -135,11 +135,8 @@ def write_atomically(path, data):
         raise
 
 
-def build_all(out_dir="fmus", cross_check=False):
-    """Build every component FMU into ``out_dir``; returns the paths.
-
-    With ``cross_check``, also write FMI Cross-Check files for each FMU under
-    ``<out_dir>/cross-check`` (see components/crosscheck.py)."""
+def build_all(out_dir="fmus"):
+    """Build every component FMU into ``out_dir``; returns the paths."""
     from .fmi import SLAVES
     with tempfile.TemporaryDirectory() as tmp:
         shim = compile_shim(tmp)
@@ -151,7 +148,4 @@ def build_all(out_dir="fmus", cross_check=False):
         path = Path(out_dir) / f"{name}.fmu"
         write_atomically(path, fmu_bytes(cls, shim))
         paths.append(path)
-    if cross_check:
-        from .crosscheck import write_all
-        write_all(paths, out_dir)
     return paths

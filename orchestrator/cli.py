@@ -14,9 +14,12 @@ class CliError(Exception):
 
 def _build(args):
     from components.build import build_all
-    for path in build_all(args.out, cross_check=args.cross_check):
+    paths = build_all(args.out)
+    for path in paths:
         print(f"built {path}")
-    if args.cross_check:
+    if args.cross_check:                 # simulates each FMU with fmpy: orchestrator side
+        from .crosscheck import write_all
+        write_all(paths, args.out)
         print(f"FMI cross-check files in {args.out}/cross-check/ (fmus/2.0/cs/linux64/...)")
     return 0
 

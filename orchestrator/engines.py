@@ -26,6 +26,8 @@ from xml.etree.ElementTree import fromstring
 
 import numpy as np
 
+from components.validation import positive, step_count
+
 HINTS = {"libcosim": "pip install libcosimpy",
          "ecos": "pip install ecospy; apt-get install libtbb12"}
 _SSD = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -74,12 +76,8 @@ def read_ssd(ssp_path):
 
 
 def _steps(stop_time, step):
-    if not (step > 0 and math.isfinite(step) and stop_time > 0 and math.isfinite(stop_time)):
-        raise ValueError(f"stop time {stop_time!r} and step {step!r} must be finite and > 0")
-    n = round(stop_time / step)
-    if n < 1 or abs(n * step - stop_time) > 1e-9 * stop_time:
-        raise ValueError(f"stop time {stop_time} s is not a whole number of {step} s steps")
-    return n
+    """Number of steps of ``step`` in ``stop_time`` (a whole number, or ValueError)."""
+    return step_count(stop_time, positive("step", step))
 
 
 def _split(port):

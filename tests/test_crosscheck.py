@@ -13,7 +13,7 @@ from fmpy.util import read_csv, read_ref_opt_file
 from scipy.signal import lfilter
 
 from components import paper
-from components.crosscheck import FMI_DIR, TOOL, _tool_version, write_all
+from orchestrator.crosscheck import FMI_DIR, TOOL, _tool_version, write_all
 from components.fmi import SLAVES
 from components.lti import z_inverse
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import paper
+from components import paper
 
 TOOL = "rdob-cosim"
 STEP = paper.TS
