@@ -18,7 +18,6 @@ The FMUs are pythonfmu FMUs. The engine loads them into this Python
 process, which has libpython loaded already, as pythonfmu's runtime needs.
 """
 import ctypes
-import math
 import tempfile
 import zipfile
 from pathlib import Path
