@@ -20,13 +20,12 @@ def rel(a, b):
     return np.max(np.abs(a - b)) / np.max(np.abs(b))
 
 
-@pytest.mark.parametrize("topology", ["hinf", "dob", "rdob1", "rdob2"])
-@pytest.mark.parametrize("published", [True, False])
+@pytest.mark.parametrize("topology, published", [("hinf", True), ("dob", True), ("dob", False),
+                                                  ("rdob1", True), ("rdob1", False),
+                                                  ("rdob2", True), ("rdob2", False)])
 def test_cosimulation_equals_monolithic_loop(fmus, topology, published):
     """Hysteresis and noise on; the RDOBs both as published (a large bound
     lets the run go on through their oscillation) and in stable settings."""
-    if topology == "hinf" and not published:
-        pytest.skip("hinf has no RDOB settings")
     overrides = {} if published else STABLE.get(topology, {})
     stop = 0.05 if published else 0.2
     res = run(topology, stop_time=stop, fmu_dir=fmu_dir(fmus), overrides=overrides, bound=1e12, seed=3)
