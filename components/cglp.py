@@ -36,7 +36,7 @@ from scipy.linalg import expm
 
 from . import paper, reset
 from .lti import DiscreteTF
-from .validation import finite, greater, in_range, positive
+from .validation import greater, in_range, positive
 
 
 def sore_matrices(omega_r, zeta_r):

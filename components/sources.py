@@ -1,7 +1,7 @@
 """Stateless blocks: the signed summing junction and the reference source."""
 import math
 
-from .validation import finite, in_range, non_negative
+from .validation import finite, non_negative
 
 
 class Sum:

@@ -5,7 +5,6 @@ runs the master and (with ``out``) writes <out>/<topology>.csv and .json.
 """
 import math
 import sys
-import time as clock
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path

@@ -2,7 +2,6 @@
 reference is reproduced from the files alone."""
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -1,9 +1,5 @@
 """FMUs of the discrete blocks: transfer functions (Q, Q1, Q2, Q*P_n^-1, C),
 the CgLp reset element, the signed sum and the reference source."""
-import math
-
-import numpy as np
-
 from .. import paper
 from ..cglp import CgLp
 from ..lti import DiscreteTF, z_inverse

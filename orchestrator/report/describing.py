@@ -2,7 +2,7 @@
 Figs. fig:GFORE and fig:CgLp), with the higher harmonics beside them."""
 import numpy as np
 
-from components import paper, reset
+from components import reset
 from components.cglp import CgLp, sore_matrices
 
 from .common import Claim, Section, bode_axes, plt, save, verdict

@@ -14,7 +14,7 @@ from components.paper import SENSOR_GAIN, TS
 from orchestrator.run import run
 from orchestrator.topologies import STABLE_SETTINGS
 
-from .common import FAILS, HOLDS, NOT_COMPARABLE, Claim, Section, plt, save, verdict
+from .common import NOT_COMPARABLE, Claim, Section, plt, save, verdict
 
 LOOPS = ("hinf", "dob", "rdob1", "rdob2")
 NM_PER_V = 1e3 / SENSOR_GAIN

@@ -396,8 +396,8 @@ def section(out_dir):
         "its triangle-hold (FOH) equivalent and the lead by its bilinear equivalent, as in "
         "components/cglp.py. The half period must be N samples: f = 5000/N Hz, N = 1..5000, "
         "condition max |lambda(A_rho Ad^N)| < 1.",
-        f"Grid: continuous 400 log-spaced frequencies 1 Hz..5 kHz; A_rho = 1 except gamma on the two "
-        f"SORE states. Verdict 'stable per eq. resetstab' = base linear loop stable and max < 1.",
+        "Grid: continuous 400 log-spaced frequencies 1 Hz..5 kHz; A_rho = 1 except gamma on the two "
+        "SORE states. Verdict 'stable per eq. resetstab' = base linear loop stable and max < 1.",
         "Agreement: " + "; ".join(
             f"{cfg} published {'stable' if s['stable'] else 'unstable'} (continuous) / "
             f"{'stable' if s['discrete_stable'] else 'unstable'} (discrete), stable settings "
