@@ -187,8 +187,8 @@ def run_libcosim(ssp_path, stop_time, step=1e-4, record=("plant.y",), initial_in
         out.setdefault("time", np.arange(n + 1) * step)
         return out
     finally:
-        del execution          # frees the FMU instances before the observer and manipulator go
-        del observer, manipulator
+        execution = None       # frees the FMU instances before the observer and manipulator go
+        observer = manipulator = None
 
 
 def run_ecos(ssp_path, stop_time, step=1e-4, record=("plant.y",), initial_inputs=None,
