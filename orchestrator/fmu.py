@@ -91,14 +91,23 @@ class Instance:
         self.logged += 1
 
     def call(self, function, *args, **kwargs):
-        """Run one fmpy call; on failure raise FMUError with the FMU's last message."""
+        """Run one fmpy call; on failure raise FMUError with the FMU's messages."""
         before = self.logged
         try:
             return function(*args, **kwargs)
         except Exception as exc:
-            new = list(self.messages)[len(self.messages) - min(self.logged - before, len(self.messages)):]
-            reason = " | ".join(m for s, _, m in new if s != "OK") or str(exc)
-            raise FMUError(reason if reason.startswith(self.name) else f"{self.name}: {reason}") from None
+            raise self.failure(str(exc), since=before) from None
+
+    def failure(self, default, since=None):
+        """FMUError naming this instance and the reason it logged: the non-OK
+        messages after message count ``since``, or the last one, or ``default``."""
+        recent = list(self.messages)
+        if since is not None:
+            recent = recent[len(recent) - min(self.logged - since, len(recent)):]
+        else:
+            recent = [m for m in recent if m[0] != "OK"][-1:]
+        reason = " | ".join(m for s, _, m in recent if s != "OK") or default
+        return FMUError(reason if reason.startswith(self.name) else f"{self.name}: {reason}")
 
     def variable(self, name):
         """The model variable ``name``, or FMUError listing the ones there are."""

@@ -21,7 +21,7 @@ import numpy as np
 
 from components.sources import Sum
 
-from .fmu import FMUError, Instance
+from .fmu import Instance
 
 
 class AlgebraicLoop(Exception):
@@ -141,7 +141,7 @@ class CoSimulation:
             def call(function, pairs, ctype):
                 vrs = (ctypes.c_uint * len(pairs))(*[inst.vr(v) for v, _ in pairs])
                 return (raw[function], comp, vrs, ctypes.c_size_t(len(pairs)), (ctype * len(pairs))(),
-                        tuple(enumerate(s for _, s in pairs)), function == "fmi2SetReal")
+                        tuple(enumerate(s for _, s in pairs)), function == "fmi2SetReal", inst)
 
             def outs(dependent):
                 pairs = [(v, s) for v, s in node.outputs.items() if (v in node.dependent) == dependent]
@@ -210,7 +210,7 @@ class CoSimulation:
                 if k + 1 < n:
                     failed = _steps(steps, t, step)
                     if failed:
-                        self.instances[failed].call(_raise_status, "fmi2DoStep")
+                        raise self.instances[failed].failure("fmi2DoStep failed")
                 if progress is not None and k % 1000 == 0:
                     progress(k, n)
         except _Diverged as d:
@@ -240,18 +240,14 @@ class _Diverged(Exception):
         self.t, self.signal, self.value = t, signal, value
 
 
-def _raise_status(function):
-    raise FMUError(f"{function} failed")
-
-
 def _calls(calls, sig):
     """Run prepared FMI calls: setters copy signals in, getters copy them out."""
-    for function, comp, vrs, n, values, pairs, setter in calls:
+    for function, comp, vrs, n, values, pairs, setter, inst in calls:
         if setter:
             for i, s in pairs:
                 values[i] = sig[s]
         if function(comp, vrs, n, values) > 1:
-            raise FMUError(f"{function.__name__} failed")
+            raise inst.failure(f"{function.__name__} failed")
         if not setter:
             for i, s in pairs:
                 sig[s] = values[i]
