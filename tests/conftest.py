@@ -36,3 +36,11 @@ def drive(inst, inputs, outputs=("y",), Ts=1e-4):
         result[k] = [inst.get(name) for name in outputs]
         inst.step(k * Ts, Ts)
     return result
+
+
+@pytest.fixture(scope="session")
+def native_fmus(tmp_path_factory):
+    """{model name: path} of freshly built self-contained (C) FMUs."""
+    from components.native_build import build_native
+    out = tmp_path_factory.mktemp("native")
+    return {p.stem: p for p in build_native(out)}
