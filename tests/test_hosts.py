@@ -16,112 +16,30 @@ import signal
 import stat
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import read_model_description
 
+import c_host
 from components import paper
 from components.lti import z_inverse
 from orchestrator.hostenv import format_env, host_env
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="the C front and LD_PRELOAD are Linux-only")
 
-HOST_C = r"""
-#include <dlfcn.h>
-#include <stdarg.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <string.h>
-#include "fmi2Functions.h"
-
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
-                   fmi2String category, fmi2String message, ...) {
-    va_list args;
-    va_start(args, message);
-    printf("LOG [%d] %s: ", (int)status, category ? category : "");
-    vprintf(message, args);
-    printf("\n");
-    va_end(args);
-    fflush(stdout);
-}
-
-#define GET(f) f##TYPE *f = (f##TYPE *)dlsym(lib, #f); if (!f) { printf("missing " #f "\n"); return 3; }
-
-/* host SO RESOURCES GUID VR_IN VALUE VR_OUT STEPS REPEAT MODE
- * MODE "stop": return after a NULL instance; "continue": go on with it, as ecos does. */
-int main(int argc, char **argv) {
-    if (argc != 10) { fprintf(stderr, "usage\n"); return 2; }
-    for (int r = 0; r < atoi(argv[8]); r++) {
-        void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
-        if (!lib) { printf("dlopen failed: %s\n", dlerror()); return 4; }
-        GET(fmi2Instantiate) GET(fmi2FreeInstance) GET(fmi2SetupExperiment)
-        GET(fmi2EnterInitializationMode) GET(fmi2ExitInitializationMode) GET(fmi2SetReal)
-        GET(fmi2GetReal) GET(fmi2DoStep) GET(fmi2Terminate)
-        fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-        fmi2Component c = fmi2Instantiate("host", fmi2CoSimulation, argv[3], argv[2], &cb, fmi2False,
-                                          fmi2True);
-        fmi2ValueReference vin = (fmi2ValueReference)atoi(argv[4]), vout = (fmi2ValueReference)atoi(argv[6]);
-        fmi2Real u = atof(argv[5]), y = 0.0;
-        if (!c) {
-            printf("fmi2Instantiate returned NULL\n");
-            if (strcmp(argv[9], "continue") == 0) {
-                printf("fmi2SetupExperiment -> %d\n", (int)fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0));
-                printf("fmi2SetReal -> %d\n", (int)fmi2SetReal(c, &vin, 1, &u));
-                printf("fmi2GetReal -> %d\n", (int)fmi2GetReal(c, &vout, 1, &y));
-                printf("fmi2DoStep -> %d\n", (int)fmi2DoStep(c, 0.0, 1e-4, fmi2True));
-                fmi2FreeInstance(c);
-            }
-            dlclose(lib);
-            return 0;
-        }
-        if (fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) > fmi2Warning) return 5;
-        if (fmi2EnterInitializationMode(c) > fmi2Warning || fmi2ExitInitializationMode(c) > fmi2Warning)
-            return 6;
-        for (int k = 0; k < atoi(argv[7]); k++) {
-            if (fmi2SetReal(c, &vin, 1, &u) > fmi2Warning) return 7;
-            if (fmi2GetReal(c, &vout, 1, &y) > fmi2Warning) return 8;
-            printf("y %d %d %.17g\n", r, k, y);
-            if (fmi2DoStep(c, k * 1e-4, 1e-4, fmi2True) > fmi2Warning) return 9;
-        }
-        fmi2Terminate(c);
-        fmi2FreeInstance(c);
-        dlclose(lib);
-    }
-    printf("done\n");
-    return 0;
-}
-"""
-
 
 @pytest.fixture(scope="module")
 def host(tmp_path_factory):
-    cc = shutil.which(os.environ.get("CC", "cc"))
-    if cc is None:
-        pytest.skip("no C compiler (cc) to build the test host")
-    import fmpy
-    folder = tmp_path_factory.mktemp("host")
-    (folder / "host.c").write_text(HOST_C)
-    subprocess.run([cc, "-O1", "-I", str(Path(fmpy.__file__).parent / "c-code"), str(folder / "host.c"),
-                    "-o", str(folder / "host"), "-ldl"], check=True, capture_output=True, text=True)
-    return folder / "host"
+    """The shared C test host (tests/hosts/fmi2_host.c)."""
+    return c_host.build_host(tmp_path_factory.mktemp("host"))
 
 
 @pytest.fixture(scope="module")
 def unzipped(fmus, tmp_path_factory):
-    """model -> (binary, resources URI, GUID, {variable: value reference})."""
-    out = {}
-    for model in ("HinfController", "Sum"):
-        folder = tmp_path_factory.mktemp(model)
-        with zipfile.ZipFile(fmus[model]) as archive:
-            archive.extractall(folder)
-        md = read_model_description(str(fmus[model]))
-        vrs = {v.name: v.valueReference for v in md.modelVariables}
-        out[model] = (folder / "binaries" / "linux64" / f"{model}.so", (folder / "resources").as_uri(),
-                      md.guid, vrs)
-    return out
+    """model -> c_host.Unzipped (binary, resources URI, GUID, value references)."""
+    return {model: c_host.Unzipped(fmus[model], tmp_path_factory.mktemp(model))
+            for model in ("HinfController", "Sum")}
 
 
 def bare_env():
@@ -131,14 +49,16 @@ def bare_env():
 
 
 def run_host(host, fmu, u, output, steps, env, repeat=1, mode="stop", input="u"):
-    binary, resources, guid, vrs = fmu
-    return subprocess.run([str(host), str(binary), resources, guid, str(vrs[input]), repr(u),
-                           str(vrs[output]), str(steps), str(repeat), mode],
-                          env=env, capture_output=True, text=True, timeout=120)
+    """Set ``input`` to ``u``, read ``output``, step; ``mode``: what to do with a NULL instance
+    ("stop": return after it; "continue": go on with it, as ecos does)."""
+    job = c_host.write_job(host.parent / f"{fmu.model}-{os.getpid()}.job", fmu.binary(), fmu.resources,
+                           fmu.guid, [fmu.vrs[input]], [fmu.vrs[output]], [[u]], steps=steps,
+                           repeat=repeat, strict=False, null=mode, logging=True)
+    return c_host.run(host, job, env)
 
 
 def outputs(stdout):
-    return np.array([float(line.split()[3]) for line in stdout.splitlines() if line.startswith("y ")])
+    return c_host.outputs(stdout)[:, 0]
 
 
 def test_without_libpython_instantiate_explains_and_returns_null(host, unzipped):
@@ -147,8 +67,14 @@ def test_without_libpython_instantiate_explains_and_returns_null(host, unzipped)
     assert "fmi2Instantiate returned NULL" in proc.stdout
     log = next(line for line in proc.stdout.splitlines() if line.startswith("LOG"))
     assert log.startswith("LOG [4]")                                   # fmi2Fatal
-    assert "needs libpython loaded in the host process" in log and "rdob host-env" in log
-    assert "undefined symbol" in log                                    # dlopen's own reason
+    message = log.split(": ", 1)[1]
+    assert "needs libpython loaded in the host process" in message
+    # what to set, for a recipient who does not have rdob: one line, the variables by name
+    assert "\n" not in message and "\r" not in message and message.isprintable()
+    for variable in ("LD_PRELOAD=<path to libpython3.x.so", "PYTHONHOME=<", "PYTHONPATH=<"):
+        assert variable in message
+    assert "(rdob host-env prints them)" in message and message.count("rdob") == 1
+    assert "undefined symbol" in message                                # dlopen's own reason
 
 
 def test_calls_on_the_null_instance_return_error_instead_of_crashing(host, unzipped):

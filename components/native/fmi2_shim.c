@@ -6,7 +6,8 @@
  * status error); this layer forwards every call to the runtime, shipped
  * beside it as pythonfmu-export.so, and reports such refusals as fmi2Error.
  * It also loads the runtime with RTLD_NOW, so a host without libpython gets
- * a readable message from fmi2Instantiate instead of a crash later, and
+ * a readable message from fmi2Instantiate instead of a crash later (naming
+ * the variables to set, since the FMU's recipient may not have rdob), and
  * answers calls on the NULL instance such a host may go on with (ecos does)
  * with fmi2Error instead of dereferencing it.
  *
@@ -51,7 +52,7 @@ static struct {
 #undef FIELD
 } R;
 static void *runtime = NULL;
-static char load_error[1024] = "";
+static char load_error[2048] = "";
 static void start_python(void);
 
 static int load_runtime(void) {
@@ -69,8 +70,10 @@ static int load_runtime(void) {
     void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!lib) {
         snprintf(load_error, sizeof load_error,
-                 "this FMU runs Python code and needs libpython loaded in the host process "
-                 "(run `rdob host-env` for the LD_PRELOAD line): %s", dlerror());
+                 "this FMU runs Python code and needs libpython loaded in the host process: set "
+                 "LD_PRELOAD=<path to libpython3.x.so of a Python with numpy and scipy>, "
+                 "PYTHONHOME=<that Python's prefix>, PYTHONPATH=<its site-packages> "
+                 "(rdob host-env prints them). %s", dlerror());
         return 0;
     }
 #define LOAD(name) R.name = (fmi2##name##TYPE *)dlsym(lib, "fmi2" #name); \

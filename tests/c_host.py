@@ -1,0 +1,100 @@
+"""The C test host tests/hosts/fmi2_host.c: build it, write its job files, read its output.
+
+Shared by tests/test_hosts.py (pythonfmu FMUs under a C host) and tests/test_native_hosts.py
+(self-contained C FMUs: empty environment, and the Windows DLLs under wine).
+"""
+import os
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+
+SOURCE = Path(__file__).parent / "hosts" / "fmi2_host.c"
+
+
+def fmi_headers():
+    import fmpy
+    return Path(fmpy.__file__).parent / "c-code"
+
+
+def build_host(folder, compiler=None, windows=False):
+    """Compile the host into ``folder``; skips the test when there is no such compiler."""
+    if windows:
+        cc = shutil.which(compiler or "x86_64-w64-mingw32-gcc")
+        if cc is None:
+            pytest.skip("no x86_64-w64-mingw32-gcc to build the Windows test host")
+        out = Path(folder) / "fmi2_host.exe"
+        flags = ["-static"]                      # no mingw runtime DLLs needed beside it
+    else:
+        cc = shutil.which(compiler or os.environ.get("CC", "cc"))
+        if cc is None:
+            pytest.skip("no C compiler (cc) to build the test host")
+        out = Path(folder) / "fmi2_host"
+        flags = ["-ldl"]
+    proc = subprocess.run([cc, "-O1", "-Wall", "-I", str(fmi_headers()), str(SOURCE), "-o", str(out),
+                           *flags, "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+class Unzipped:
+    """An FMU extracted into a folder: binaries, resources URI, GUID, value references."""
+
+    def __init__(self, fmu, folder):
+        self.fmu = Path(fmu)
+        self.folder = Path(folder)
+        with zipfile.ZipFile(fmu) as archive:
+            archive.extractall(folder)
+        self.md = read_model_description(str(fmu))
+        self.model = self.md.coSimulation.modelIdentifier
+        self.guid = self.md.guid
+        self.vrs = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input" and v.type == "Real"]
+        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output" and v.type == "Real"]
+
+    def binary(self, platform="linux64"):
+        ext = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}[platform]
+        return self.folder / "binaries" / platform / f"{self.model}{ext}"
+
+    @property
+    def resources(self):
+        return (self.folder / "resources").as_uri()
+
+
+def wine_path(path):
+    """A Linux path as wine's Z: drive sees it."""
+    return "Z:" + str(Path(path).resolve()).replace("/", "\\")
+
+
+def write_job(path, library, resources, guid, inputs=(), outputs=(), u=None, steps=1000, step=1e-4,
+              repeat=1, strict=True, null="fail", logging=False):
+    """A job file for the host. ``inputs``/``outputs``: value references; ``u``: rows of input
+    values per step (the last row is held), one row for constant inputs."""
+    lines = [f"library {library}", f"resources {resources}", f"guid {guid}", f"steps {steps}",
+             f"step {step!r}", f"repeat {repeat}", f"strict {int(bool(strict))}", f"null {null}",
+             f"logging {int(bool(logging))}",
+             "inputs " + " ".join(str(int(v)) for v in inputs),
+             "outputs " + " ".join(str(int(v)) for v in outputs)]
+    if inputs:
+        rows = np.atleast_2d(np.asarray(u, dtype=float))
+        assert rows.shape[1] == len(inputs), (rows.shape, inputs)
+        lines += ["u " + " ".join(repr(float(x)) for x in row) for row in rows]
+    Path(path).write_text("\n".join(lines) + "\n")
+    return Path(path)
+
+
+def run(host, job, env, timeout=120, command=()):
+    """Run ``[*command, host, job]`` (command: e.g. ["wine"])."""
+    return subprocess.run([*map(str, command), str(host), str(job)], env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def outputs(stdout, repeat=None):
+    """The "y R K v..." lines as an array (steps x outputs); of one repetition if ``repeat``."""
+    rows = [line.split() for line in stdout.splitlines() if line.startswith("y ")]
+    rows = [r for r in rows if repeat is None or int(r[1]) == repeat]
+    return np.array([[float(x) for x in r[3:]] for r in rows])
