@@ -99,6 +99,22 @@ def test_linux_binary_links_no_python(unzipped, model):
 
 
 @pytest.mark.parametrize("model", MODELS)
+def test_win64_dll_imports_only_windows_itself(unzipped, model):
+    """No Python, and no mingw runtime DLL (libgcc_s_seh-1, libwinpthread-1) that a Windows
+    machine does not have."""
+    dll = unzipped[model].binary("win64")
+    assert dll.is_file(), f"no binaries/win64/{model}.dll in the FMU"
+    objdump = shutil.which("x86_64-w64-mingw32-objdump") or shutil.which("objdump")
+    if objdump is None:
+        pytest.skip("no objdump to list the DLL's imports")
+    headers = subprocess.run([objdump, "-p", str(dll)], capture_output=True, text=True, check=True).stdout
+    imports = re.findall(r"DLL Name: (\S+)", headers)
+    assert imports, headers[:2000]
+    system = re.compile(r"(kernel32|msvcrt|ucrtbase|api-ms-win-[\w-]+|ntdll|user32|advapi32)\.dll", re.I)
+    assert [name for name in imports if not system.fullmatch(name)] == [], imports
+
+
+@pytest.mark.parametrize("model", MODELS)
 def test_runs_in_an_empty_environment(unzipped, linux_host, tmp_path, model):
     """1000 steps of 1e-4 s, the cross-check inputs set every step, every status fmi2OK."""
     fmu = unzipped[model]
