@@ -1,10 +1,9 @@
-"""Which settings make the published RDOB designs run on this plant?
+"""What do the CgLp's reset factor and lead termination do to the RDOBs on this plant?
 
-As published (CgLp gamma = 0, omega_f = 2 pi 5 kHz) both RDOBs leave the
-+-3500 V bound within 15 ms. This sweeps the reset factor gamma and the
-lead termination omega_f of the CgLp (hysteresis and noise on, 30 Hz
-reference, 0.5 s) and prints status and RMS error beside the hinf and dob
-baselines; the README quotes its output.
+Sweeps gamma and omega_f of the CgLp (hysteresis and noise on, 30 Hz
+reference, 0.5 s by default) and prints each run's status (orchestrator.outcome)
+with its metrics, beside the hinf and dob baselines; the README quotes its
+output. A status is a result: every run is printed with all its numbers.
 
     python benchmarks/rdob_settings_sweep.py [--stop-time 0.5] [--fmu-dir fmus]
 """
@@ -14,25 +13,31 @@ import math
 
 from orchestrator import run
 
+GAMMAS = (0.0, 0.15, 0.3, 0.45, 0.6, 0.75, 0.9)
+LEAD_ENDS_HZ = (5000.0, 2500.0, 1250.0)
+
+
+def row(name, gamma, f_f, r):
+    m, s = r.metrics, r.status
+    big = m["largest_internal"]
+    return (f"{name:<6} {gamma:>5} {f_f:>8}  {s['status']:<9} {m['rms_error_nm']:10.1f} "
+            f"{m['error_energy_above_200hz_nm2']:10.1f} {100 * m['clip_fraction']:7.1f} "
+            f"{m['max_abs_u_p_v']:12.4g} {m.get('reset_count', '-'):>6}  {big['signal']} {big['value_v']:.4g}")
+
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stop-time", type=float, default=0.5)
     parser.add_argument("--fmu-dir", default="fmus")
     args = parser.parse_args()
-    print(f"{'run':<10} {'gamma':>5} {'f_f [Hz]':>8}  {'status':<9} {'RMS e [nm]':>10} {'detail'}")
+    print(f"{'run':<6} {'gamma':>5} {'f_f [Hz]':>8}  {'status':<9} {'RMS e [nm]':>10} {'E>200 [nm2]':>10} "
+          f"{'clip [%]':>7} {'max|u_p| [V]':>12} {'resets':>6}  largest signal [V]")
     for name in ("hinf", "dob"):
-        r = run(name, stop_time=args.stop_time, fmu_dir=args.fmu_dir)
-        print(f"{name:<10} {'':>5} {'':>8}  {r.status['status']:<9} {r.metrics['rms_error_nm']:10.1f}")
-    for name, gamma, f_f in itertools.product(("rdob1", "rdob2"), (0.0, 0.3, 0.6, 0.9),
-                                              (5000.0, 2500.0, 1250.0)):
+        print(row(name, "", "", run(name, stop_time=args.stop_time, fmu_dir=args.fmu_dir)))
+    for name, gamma, f_f in itertools.product(("rdob1", "rdob2"), GAMMAS, LEAD_ENDS_HZ):
         r = run(name, stop_time=args.stop_time, fmu_dir=args.fmu_dir,
                 overrides={"cglp": {"gamma": gamma, "omega_f": 2 * math.pi * f_f}})
-        s = r.status
-        detail = (f"{s['signal']} = {s['value']:.3g} at {s['time'] * 1e3:.1f} ms"
-                  if s["status"] == "diverged" else f"{r.metrics.get('reset_count', 0)} resets")
-        rms = r.metrics["rms_error_nm"] if s["status"] == "ok" else float("nan")
-        print(f"{name:<10} {gamma:5.1f} {f_f:8.0f}  {s['status']:<9} {rms:10.1f} {detail}")
+        print(row(name, f"{gamma:.2f}", f"{f_f:.0f}", r))
 
 
 if __name__ == "__main__":

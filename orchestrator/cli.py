@@ -2,10 +2,10 @@
 import argparse
 import sys
 
-from components import paper
 
-TOPOLOGY_CHOICES = ("hinf", "dob", "rdob1", "rdob2", "rdob1-stable", "rdob2-stable", "all")
-ALL = ("hinf", "dob", "rdob1", "rdob2", "rdob1-stable", "rdob2-stable")
+from .outcome import CRITERIA, STATUSES
+from .run import DEFAULTS
+from .topologies import CHOICES, MAIN_JOB
 
 
 class CliError(Exception):
@@ -69,15 +69,15 @@ def _run(args):
     from .fmu import FMUError
     from .info import FMUFileError
     from .run import run
-    names = ALL if args.topology == "all" else (args.topology,)
-    rows, failed = [], []
+    names = MAIN_JOB if args.topology == "all" else (args.topology,)
+    rows = []
     for name in names:
         progress = _Progress(name)
         try:
             result = run(name, stop_time=args.stop_time, ref_freq=args.ref_freq, ref_amp=args.ref_amp,
                          noise=args.noise, hysteresis=not args.no_hysteresis, seed=args.seed,
                          master=args.master, step=args.step, out=args.out, fmu_dir=args.fmu_dir,
-                         overrides=args.set, progress=progress)
+                         overrides=args.set, bound=args.bound, progress=progress)
         except (ValueError, FMUError, FMUFileError, AlgebraicLoop) as exc:
             raise CliError(str(exc)) from None
         except OSError as exc:                     # e.g. an FMU folder that cannot be written
@@ -85,16 +85,18 @@ def _run(args):
         finally:
             progress.close()
         rows.append(result)
-        if result.status["status"] != "ok":
-            failed.append(result)
     _table(rows)
-    for r in failed:
+    for r in rows:
         s = r.status
-        print(f"rdob run: {r.topology} diverged at t = {s['time']:.4f} s: {s['signal']} = {s['value']:.4g} "
-              f"(bound {s.get('bound', 10 * paper.AMPLIFIER_LIMIT):g}); results kept up to then", file=sys.stderr)
+        if s["status"] == "diverged":
+            print(f"{r.topology}: diverged at t = {s['time']:.4f} s: {s['signal']} = {s['value']:.4g} "
+                  f"(bound {s['bound']:g} V); results kept up to then")
     if args.out:
         print(f"results in {args.out}/<topology>.csv and .json")
-    return 1 if failed else 0
+    failing = [r.topology for r in rows if r.status["status"] in args.fail_on]
+    if failing:
+        print(f"rdob run: --fail-on {','.join(sorted(args.fail_on))}: {', '.join(failing)}", file=sys.stderr)
+    return 1 if failing else 0
 
 
 def _report(args):
@@ -137,20 +139,43 @@ def _host_env(args):
     return 0
 
 
+TABLE = (   # heading, metric key, format
+    ("RMS e [nm]", "rms_error_nm", ".2f"), ("max|e| [nm]", "max_abs_error_nm", ".2f"),
+    ("E<200Hz [nm2]", "error_energy_below_200hz_nm2", ".1f"),
+    ("E>200Hz [nm2]", "error_energy_above_200hz_nm2", ".1f"), ("resets", "reset_count", "d"),
+    ("clip [%]", "clip_fraction", ".1%"), ("max|u_p| [V]", "max_abs_u_p_v", ".4g"),
+)
+
+
 def _table(results):
-    head = ("topology", "status", "RMS e [nm]", "max|e| [nm]", "E<200Hz [nm2]", "E>200Hz [nm2]",
-            "resets", "wall [s]", "RTF")
+    """Every metric of every run, whatever its status; wall time and RTF last."""
+    head = ("topology", "status") + tuple(h for h, _, _ in TABLE) + ("largest signal [V]", "wall [s]", "RTF")
     lines = [head]
     for r in results:
         m, s = r.metrics, r.status
+
         def num(key, fmt):
-            return "-" if m[key] != m[key] else format(m[key], fmt)      # NaN: no settled data
-        lines.append((r.topology, s["status"], num("rms_error_nm", ".2f"), num("max_abs_error_nm", ".2f"),
-                      num("error_energy_below_200hz_nm2", ".1f"), num("error_energy_above_200hz_nm2", ".1f"),
-                      str(m.get("reset_count", "-")), f"{s['wall_time']:.2f}", f"{s['real_time_factor']:.2f}"))
+            value = m.get(key)
+            if value is None or value != value:            # not applicable, or no settled data
+                return "-"
+            return format(value, fmt).replace("%", "")
+        big = m["largest_internal"]
+        lines.append((r.topology, s["status"]) + tuple(num(k, f) for _, k, f in TABLE)
+                     + (f"{big['signal']} {big['value_v']:.4g}", f"{s['wall_time']:.2f}",
+                        f"{s['real_time_factor']:.2f}"))
     widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
     for row in lines:
         print("  ".join(cell.rjust(w) if i else cell.ljust(w) for i, (cell, w) in enumerate(zip(row, widths))))
+
+
+def _statuses(text):
+    """--fail-on: comma-separated statuses."""
+    chosen = {t.strip() for t in text.split(",") if t.strip()}
+    unknown = chosen - set(STATUSES)
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown status {', '.join(sorted(unknown))} "
+                                         f"(statuses: {', '.join(STATUSES)})")
+    return chosen
 
 
 def _assignment(text):
@@ -189,30 +214,42 @@ def _parser():
     p = sub.add_parser("info", help="print an FMU's inputs, outputs and parameters")
     p.add_argument("fmu", nargs="+", help="FMU file(s)")
     p.set_defaults(func=_info)
-    p = sub.add_parser("run", help="co-simulate the paper's set-ups (default: all, 30 Hz reference)")
-    p.add_argument("--topology", default="all", choices=TOPOLOGY_CHOICES,
-                   help="'all' runs the four set-ups as published and the RDOBs in the settings "
-                        "under which they run on this plant (-stable)")
-    p.add_argument("--stop-time", type=float, default=1.0, metavar="S", help="simulated time [s] (default 1)")
-    p.add_argument("--ref-freq", type=float, default=30.0, metavar="HZ", help="reference frequency [Hz] (default 30)")
-    p.add_argument("--ref-amp", type=float, default=0.2, metavar="V",
-                   help="reference amplitude [sensor V] (default 0.2 V = 1 um)")
-    p.add_argument("--noise", type=float, default=1e-4, metavar="STD",
-                   help="sensor noise std [V] (default 1e-4 V = 0.5 nm)")
+    p = sub.add_parser("run", help="co-simulate the paper's set-ups (default: all, 30 Hz reference)",
+                       description="Co-simulate and label each run by what happened: "
+                                   + "; ".join(f"{k}: {v}" for k, v in CRITERIA.items())
+                                   + ". Exit status 0 whatever the statuses, unless --fail-on names them.")
+    p.add_argument("--topology", default="all", choices=CHOICES + ("all",),
+                   help="'all' runs the four set-ups as published and the RDOBs with partial reset: "
+                        + ", ".join(MAIN_JOB))
+    p.add_argument("--stop-time", type=float, default=DEFAULTS["stop_time"], metavar="S",
+                   help="simulated time [s] (default %(default)g)")
+    p.add_argument("--ref-freq", type=float, default=DEFAULTS["ref_freq"], metavar="HZ",
+                   help="reference frequency [Hz] (default %(default)g)")
+    p.add_argument("--ref-amp", type=float, default=DEFAULTS["ref_amp"], metavar="V",
+                   help="reference amplitude [sensor V] (default %(default)g V = 1 um)")
+    p.add_argument("--noise", type=float, default=DEFAULTS["noise"], metavar="STD",
+                   help="sensor noise std [V] (default %(default)g V = 0.5 nm)")
     p.add_argument("--no-hysteresis", action="store_true", help="linear plant (Bouc-Wen off)")
-    p.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
-    p.add_argument("--master", default="gauss-seidel", choices=("gauss-seidel", "jacobi"))
-    p.add_argument("--step", type=float, default=paper.TS, metavar="S",
-                   help="communication step [s], a multiple of Ts = 1e-4 (default 1e-4)")
+    p.add_argument("--seed", type=int, default=DEFAULTS["seed"], help="sensor noise seed (default %(default)d)")
+    p.add_argument("--master", default=DEFAULTS["master"], choices=("gauss-seidel", "jacobi"))
+    p.add_argument("--step", type=float, default=DEFAULTS["step"], metavar="S",
+                   help="communication step [s], a multiple of Ts = 1e-4 (default %(default)g)")
+    p.add_argument("--bound", type=float, default=DEFAULTS["bound"], metavar="V",
+                   help="runaway bound [V] on every signal declared in volts: beyond it the run stops "
+                        "as diverged (default %(default)g)")
+    p.add_argument("--fail-on", type=_statuses, default=set(), metavar="STATUSES",
+                   help="exit 1 if a run ends with one of these statuses, e.g. diverged,growing "
+                        f"(statuses: {', '.join(STATUSES)}; default: never)")
     p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
                    help="override an instance parameter, e.g. cglp.gamma=0.5 (repeatable)")
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
     p.add_argument("--out", default="out", help="folder for <topology>.csv/.json (default out/)")
     p.set_defaults(func=_run)
     p = sub.add_parser("export-ssp", help="write a topology as an SSP 1.0 archive (Sum FMUs for the junctions)")
-    p.add_argument("--topology", required=True, choices=TOPOLOGY_CHOICES[:-1])
+    p.add_argument("--topology", required=True, choices=CHOICES)
     p.add_argument("--out", default=None, help="archive path (default <topology>.ssp)")
-    p.add_argument("--stop-time", type=float, default=1.0, metavar="S", help="default experiment stop time [s]")
+    p.add_argument("--stop-time", type=float, default=DEFAULTS["stop_time"], metavar="S",
+                   help="default experiment stop time [s]")
     p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
                    help="override an instance parameter (repeatable)")
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")

@@ -15,6 +15,7 @@ functions with preallocated argument arrays: no per-step allocation.
 """
 import ctypes
 import math
+import operator
 import time as clock
 
 import numpy as np
@@ -22,6 +23,8 @@ import numpy as np
 from components.sources import Sum
 
 from .fmu import Instance
+from .info import read_description
+from .outcome import RUNAWAY_BOUND_V
 
 
 class AlgebraicLoop(Exception):
@@ -53,6 +56,7 @@ class CoSimulation:
             raise ValueError(f"no instance {', '.join(sorted(unknown))} in topology "
                              f"'{topology.name}' (has: {', '.join(topology.blocks)})")
         self.nodes, self.instances = {}, {}
+        self._junction_model = None                       # Sum's description: the junctions' units
         try:
             for name, block in topology.blocks.items():
                 node = self.nodes[name] = _Node(name, block)
@@ -60,6 +64,8 @@ class CoSimulation:
                 if junctions and block.model == "Sum":     # the Sum core checks the signs
                     node.signs = Sum([params.get(f"sign{i}", d)
                                       for i, d in enumerate(Sum.DEFAULT_SIGNS, 1)]).signs
+                    if self._junction_model is None:
+                        self._junction_model = read_description(fmu_paths["Sum"])
                     continue
                 self.instances[name] = Instance(fmu_paths[block.model], name, params, logging=logging)
             self._wire()
@@ -91,6 +97,7 @@ class CoSimulation:
                 self.nodes[name].outputs[var] = self.slots[port]
             if port:
                 self.columns[column] = port
+        self.units = {port: self._unit(port) for port in self.slots}
         for name, node in self.nodes.items():
             inst = self.instances.get(name)
             if inst is None:                              # junction: y depends on every input
@@ -102,6 +109,15 @@ class CoSimulation:
                     else set(node.inputs) for u in inst.description.outputs}
             node.dependent = {v for v in node.outputs if deps.get(v)}
             node.feedthrough = set().union(*(deps[v] for v in node.dependent)) & set(node.inputs)
+
+    def _unit(self, port):
+        """The unit an FMU declares for ``port`` ("inst.var"); junctions are Sum's ``y``."""
+        name, var = port.split(".", 1)
+        inst = self.instances.get(name)
+        variables = inst.variables if inst is not None else \
+            {v.name: v for v in self._junction_model.modelVariables}
+        variable = variables.get(var)
+        return getattr(variable, "unit", None)
 
     def _order(self):
         """Topological order over feedthrough edges; a cycle is an AlgebraicLoop."""
@@ -159,11 +175,14 @@ class CoSimulation:
                            "all_in": sets(ins), "step": (raw["fmi2DoStep"], comp, name)}
         return plans
 
-    def run(self, stop_time, step=1e-4, bound=3500.0, progress=None):
+    def run(self, stop_time, step=1e-4, bound=RUNAWAY_BOUND_V, progress=None):
         """Simulate [0, stop_time]; returns (columns, status dict).
 
-        Stops early, keeping what it has, when a signal is non-finite or
-        leaves +-bound (status 'diverged' with the time and the signal).
+        Stops early, keeping what it has, when a signal is non-finite or a
+        signal declared in volts leaves +-bound [V] (status 'diverged' with
+        the time and the signal); counters and other units are never
+        compared with the bound. Any other run goes to its end ('ok'; the
+        caller labels it further, orchestrator.outcome).
         """
         n = int(round(stop_time / step)) + 1
         for inst in self.instances.values():
@@ -185,6 +204,9 @@ class CoSimulation:
             late = [c for p in plans.values() for c in p["all_in"]]
         steps = [p["step"] for p in plans.values()]
         held = {id(ops): [0.0] * len(sig) for kind, ops in ordered if kind == "held"}
+        volts = [slot for port, slot in self.slots.items() if self.units.get(port) == "V"]
+        # itemgetter of 2+ slots returns a tuple: the first slot twice keeps one slot a tuple too
+        voltages = operator.itemgetter(*volts, volts[0]) if volts else (lambda sig: (0.0,))
         inf = math.inf
         status = {"status": "ok"}
         start = clock.perf_counter()
@@ -204,8 +226,10 @@ class CoSimulation:
                 _calls(late, sig)
                 record[k] = sig
                 total = sum(sig)              # NaN/Inf anywhere makes the sum non-finite
-                if not (-bound < min(sig) and max(sig) < bound and -inf < total < inf):
-                    slot = next(i for i, v in enumerate(sig) if not -bound < v < bound)
+                v = voltages(sig)
+                if not (-bound < min(v) and max(v) < bound and -inf < total < inf):
+                    slot = next(i for i, x in enumerate(sig) if not math.isfinite(x)
+                                or (i in volts and not -bound < x < bound))
                     raise _Diverged(t, names[slot], sig[slot])
                 if k + 1 < n:
                     failed = _steps(steps, t, step)

@@ -9,10 +9,10 @@ import numpy as np
 from components.build import write_atomically
 from components.paper import SENSOR_GAIN
 
+from .outcome import SETTLE_S
+
 SPLIT_HZ = 200.0
 """Band split of the error energy: the paper's CPSDs are read around Q's 228 Hz corner."""
-SETTLE_S = 0.1
-"""Metrics skip the first 0.1 s (start-up transient of the loop)."""
 
 
 def error_metrics(time, e, Ts):

@@ -16,13 +16,15 @@ from components.build import build_all
 from components.fmi import SLAVES
 from components.validation import finite, non_negative, positive, step_count
 
+from . import outcome
 from .master import CoSimulation
 from .results import error_metrics, write_csv, write_json
 from .topologies import COLUMNS, TOPOLOGIES, VARIANTS
 
 DEFAULTS = dict(stop_time=1.0, ref_freq=30.0, ref_amp=0.2, noise=1e-4, hysteresis=True, seed=0,
-                master="gauss-seidel", step=paper.TS)
-"""Paper defaults: 30 Hz reference (section 5.6), 0.2 V = 1 um amplitude, 0.5 nm sensor noise, 10 kHz."""
+                master="gauss-seidel", step=paper.TS, bound=outcome.RUNAWAY_BOUND_V)
+"""Paper defaults: 30 Hz reference (section 5.6), 0.2 V = 1 um amplitude, 0.5 nm sensor noise,
+10 kHz; the runaway bound [V] of orchestrator.outcome."""
 
 
 @dataclass
@@ -34,7 +36,7 @@ class RunResult:
 
 
 def resolve(name, overrides=None):
-    """(Topology, overrides) for a topology name or a '-stable' variant of one."""
+    """(Topology, overrides) for a topology name or a variant of one (topologies.VARIANTS)."""
     if name in VARIANTS:
         name, settings = VARIANTS[name]
         overrides = {**settings, **(overrides or {})}
@@ -78,12 +80,14 @@ def _check(stop_time, ref_freq, ref_amp, noise, seed, step):
 def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["ref_freq"],
         ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=True, seed=0,
         master="gauss-seidel", step=paper.TS, out=None, fmu_dir="fmus", overrides=None,
-        junctions=True, bound=None, progress=None):
+        junctions=True, bound=DEFAULTS["bound"], progress=None):
     """Co-simulate one topology; returns a RunResult (and writes files with ``out``).
 
     ``overrides`` = {instance: {parameter: value}} on top of the topology's
-    and the experiment's values; ``bound`` [V] defaults to 10x the amplifier
-    limit; ``progress(k, n)`` is called every 1000 steps.
+    and the experiment's values; ``bound`` [V] is the runaway bound on every
+    voltage; ``progress(k, n)`` is called every 1000 steps. The run's
+    ``status`` (ok, saturated, growing, diverged) and its criteria are in
+    the record; every metric is computed whatever the status.
     """
     label = topology
     topo, overrides = resolve(topology, overrides)
@@ -91,7 +95,7 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     _check(stop_time, ref_freq, ref_amp, noise, seed, step)
     params = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
     paths = ensure_fmus(fmu_dir)
-    bound = 10 * paper.AMPLIFIER_LIMIT if bound is None else positive("bound", bound)
+    bound = positive("bound", bound)
     sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
     try:
         raw, status = sim.run(stop_time, step=step, bound=bound, progress=progress)
@@ -105,12 +109,27 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     metrics = error_metrics(signals["time"], signals["e"], step)
     if "reset_count" in signals:
         metrics["reset_count"] = int(signals["reset_count"][-1])
-    record["metrics"] = metrics
+    _label_outcome(record, metrics, signals, raw, sim.units)
     record["run"] = label
     if out is not None:
         write_csv(Path(out) / f"{label}.csv", signals)
         write_json(Path(out) / f"{label}.json", record)
     return RunResult(label, signals, record, metrics)
+
+
+def _label_outcome(record, metrics, signals, raw, units):
+    """Status (orchestrator.outcome) and the metrics behind it, into record and metrics."""
+    plants = [e for e in record["instances"].values() if e["model"] == "PiezoPlant"]
+    u_max = plants[0]["parameters"]["u_max"] if plants else math.inf
+    status, evidence = outcome.classify(record["status"], signals["time"], signals["e"],
+                                        signals["u_p"], u_max)
+    record["status"] = status
+    record["status_criteria"] = {"bound_v": record["bound"], "u_max_v": u_max, **outcome.CRITERIA}
+    u_p = np.abs(signals["u_p"])
+    metrics.update(clip_fraction=evidence["clip_fraction"], growth_ratio=evidence["growth_ratio"],
+                   max_abs_u_p_v=float(u_p.max()) if u_p.size else 0.0,
+                   largest_internal=outcome.largest_voltage(raw["time"], raw, units))
+    record["metrics"] = metrics
 
 
 def _record(topo, sim, params, master, step, stop_time, seed, status):

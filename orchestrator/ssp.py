@@ -89,7 +89,7 @@ def system_structure(topology, parameters, paths, stop_time, name=None):
 
 def export_ssp(topology, out, stop_time=1.0, fmu_dir="fmus", ref_freq=30.0, ref_amp=0.2, noise=1e-4,
                hysteresis=True, seed=0, overrides=None):
-    """Write ``out`` (.ssp) for a topology name (or a '-stable' variant); returns the path."""
+    """Write ``out`` (.ssp) for a topology name (or a variant, topologies.VARIANTS); returns the path."""
     topo, overrides = resolve(topology, overrides)
     parameters = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
     paths = ensure_fmus(fmu_dir)

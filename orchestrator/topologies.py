@@ -122,12 +122,34 @@ def openloop():
 
 TOPOLOGIES = {t.__name__: t for t in (hinf, dob, rdob1, rdob2, openloop)}
 
-# As published, both RDOBs leave the +-3500 V bound on this plant within
-# 15 ms (README: "RDOB as published"). These are the documented settings
-# under which they run, found with benchmarks/rdob_settings_sweep.py; the
-# '-stable' variants run them beside the published ones.
-STABLE_SETTINGS = {
+# Partial-reset settings documented beside the published designs (README,
+# "RDOB-1 and RDOB-2 as published"; benchmarks/rdob_settings_sweep.py).
+# As published RDOB-1 is bounded but rings with its reset harmonics and
+# RDOB-2 holds the amplifier in saturation; these settings are the ones
+# the README compares. A variant's name says what it changes.
+PARTIAL_RESET_SETTINGS = {
     "rdob1": {"cglp": {"gamma": 0.9}},
     "rdob2": {"cglp": {"gamma": 0.9, "omega_f": 2 * math.pi * 1250.0}},
 }
-VARIANTS = {f"{name}-stable": (name, settings) for name, settings in STABLE_SETTINGS.items()}
+
+_SHORT = {"gamma": ("gamma", 1.0), "omega_f": ("wf", 1 / (2 * math.pi)), "omega_r": ("wr", 1 / (2 * math.pi))}
+"""CgLp parameter -> (name in a variant label, factor): omega in the label is in Hz."""
+
+
+def variant_name(topology, settings):
+    """'rdob2-gamma0.9-wf1250' for rdob2 with cglp gamma 0.9 and omega_f = 2 pi 1250 rad/s."""
+    parts = []
+    for instance, params in settings.items():
+        for key, value in params.items():
+            label, factor = _SHORT.get(key, (f"{instance}.{key}", 1.0))
+            parts.append(f"{label}{value * factor:.6g}")
+    return "-".join([topology] + parts)
+
+
+VARIANTS = {variant_name(name, settings): (name, settings) for name, settings in PARTIAL_RESET_SETTINGS.items()}
+"""Variant name -> (topology, {instance: {parameter: value}})."""
+
+MAIN_JOB = ("hinf", "dob", "rdob1", "rdob2") + tuple(VARIANTS)
+"""What ``rdob run`` runs by default: the paper's four set-ups as published, then the variants."""
+CHOICES = tuple(TOPOLOGIES) + tuple(VARIANTS)
+"""Every name ``rdob run`` and ``rdob export-ssp`` accept."""

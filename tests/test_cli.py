@@ -30,31 +30,29 @@ def fmu_dir(fmus, tmp_path):
     return folder
 
 
-def test_run_writes_csv_and_json_and_reports_divergence(fmu_dir, tmp_path):
+def test_run_writes_csv_and_json(fmu_dir, tmp_path):
     out = tmp_path / "out"
     proc = rdob("run", "--topology", "rdob1", "--stop-time", "0.05", "--fmu-dir", str(fmu_dir),
                 "--out", str(out))
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr
-    assert proc.stderr.strip() == ("rdob run: rdob1 diverged at t = 0.0140 s: cglp.y = 3799 (bound 3500); "
-                                   "results kept up to then")
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     header = (out / "rdob1.csv").read_text().splitlines()[0]
     assert header == "time,r,y,e,u,u_p,d_hat,displacement,reset_count"
-    assert len((out / "rdob1.csv").read_text().splitlines()) == 1 + 141
+    assert len((out / "rdob1.csv").read_text().splitlines()) == 1 + 501
     record = json.loads((out / "rdob1.json").read_text())
-    assert record["status"] == "diverged" and record["signal"] == "cglp.y"
+    assert record["status"] == "ok" and record["metrics"]["clip_fraction"] == 0.0
     assert record["seed"] == 0 and record["instances"]["cglp"]["parameters"]["omega_r"] == pytest.approx(628.3185307)
     assert record["instances"]["plant"]["guid"].startswith("{")
     assert record["versions"]["fmpy"] and "wall_time" in record
     assert not list(out.glob(".*"))                  # no temporary files left
 
 
-def test_stable_run_prints_the_table(fmu_dir, tmp_path):
-    proc = rdob("run", "--topology", "rdob2-stable", "--stop-time", "0.2", "--fmu-dir", str(fmu_dir),
+def test_partial_reset_run_prints_the_table(fmu_dir, tmp_path):
+    proc = rdob("run", "--topology", "rdob2-gamma0.9-wf1250", "--stop-time", "0.2", "--fmu-dir", str(fmu_dir),
                 "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     header, row = proc.stdout.splitlines()[:2]
     assert header.split()[:4] == ["topology", "status", "RMS", "e"]
-    assert row.split()[:2] == ["rdob2-stable", "ok"]
+    assert row.split()[:2] == ["rdob2-gamma0.9-wf1250", "ok"]
 
 
 @pytest.mark.parametrize("args, says", [

@@ -3,7 +3,7 @@
 Reference: the orchestrator's master in mode="jacobi" with junctions=False
 (Sum FMUs, as in the SSP), the paper's experiment (30 Hz, hysteresis on,
 sensor noise 1e-4 V, seed 0) and plant.y at every 1e-4 s step over 0.2 s.
-For rdob1 we use the variant 'rdob1-stable' over 0.2 s, and the published
+For rdob1 we use the variant 'rdob1-gamma0.9' over 0.2 s, and the published
 rdob1 over [0, 13 ms]: our Jacobi run leaves its bound at 13.1 ms, and the
 engines have no bound.
 
@@ -23,7 +23,7 @@ from orchestrator.master import CoSimulation
 from orchestrator.run import DEFAULTS, ensure_fmus, experiment_overrides, resolve, run
 from orchestrator.ssp import export_ssp
 
-CASES = {"hinf": 0.2, "dob": 0.2, "rdob1-stable": 0.2, "rdob1": 0.013}   # topology: stop time [s]
+CASES = {"hinf": 0.2, "dob": 0.2, "rdob1-gamma0.9": 0.2, "rdob1": 0.013}   # topology: stop time [s]
 TOL = 1e-9
 RUNNERS = {"libcosim": run_libcosim, "ecos": run_ecos}
 
@@ -97,15 +97,15 @@ def test_residue_is_parameter_text_and_step_rounding(fmus, cases, tmp_path):
     SSP's values and ecos is bit-identical; also make the step a binary
     fraction (2**-9 s, all Ts with it) and libcosim is bit-identical too."""
     fmu_dir = next(iter(fmus.values())).parent
-    ssp, _ = cases["rdob1-stable"]
+    ssp, _ = cases["rdob1-gamma0.9"]
     values = ssp_values(ssp)
-    ours = jacobi("rdob1-stable", fmu_dir, CASES["rdob1-stable"], overrides=values)
+    ours = jacobi("rdob1-gamma0.9", fmu_dir, CASES["rdob1-gamma0.9"], overrides=values)
     for name, runner in RUNNERS.items():
         try:
             require(name)
         except ImportError:
             continue
-        got = runner(ssp, CASES["rdob1-stable"], initial_inputs=ours["initial_inputs"])["plant.y"]
+        got = runner(ssp, CASES["rdob1-gamma0.9"], initial_inputs=ours["initial_inputs"])["plant.y"]
         if name == "ecos":
             np.testing.assert_array_equal(got, ours["plant.y"])
         else:

@@ -15,7 +15,7 @@ def fmu_dir(fmus):
     return next(iter(fmus.values())).parent
 
 
-@pytest.mark.parametrize("topology", ["hinf", "dob", "rdob1", "rdob2", "rdob1-stable"])
+@pytest.mark.parametrize("topology", ["hinf", "dob", "rdob1", "rdob2", "rdob1-gamma0.9"])
 def test_export_validates_and_wires_the_topology(fmus, tmp_path, topology):
     out = tmp_path / f"{topology}.ssp"
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "export-ssp", "--topology", topology,

@@ -6,10 +6,7 @@ import scipy.signal as sg
 from monolithic import simulate
 from orchestrator import run
 from orchestrator.master import AlgebraicLoop, CoSimulation
-from orchestrator.topologies import Block, Topology
-
-# RDOB settings under which the published designs stay bounded (README, issue 3)
-STABLE = {"rdob1": {"cglp": {"gamma": 0.9}}, "rdob2": {"cglp": {"gamma": 0.9, "omega_f": 2 * np.pi * 1250}}}
+from orchestrator.topologies import PARTIAL_RESET_SETTINGS as PARTIAL, Block, Topology
 
 
 def fmu_dir(fmus):
@@ -25,8 +22,8 @@ def rel(a, b):
                                                   ("rdob2", True), ("rdob2", False)])
 def test_cosimulation_equals_monolithic_loop(fmus, topology, published):
     """Hysteresis and noise on; the RDOBs both as published (a large bound
-    lets the run go on through their oscillation) and in stable settings."""
-    overrides = {} if published else STABLE.get(topology, {})
+    lets the run go on through their oscillation) and with partial reset."""
+    overrides = {} if published else PARTIAL.get(topology, {})
     stop = 0.05 if published else 0.2
     res = run(topology, stop_time=stop, fmu_dir=fmu_dir(fmus), overrides=overrides, bound=1e12, seed=3)
     cglp = {k: v for k, v in overrides.get("cglp", {}).items()}
@@ -60,18 +57,6 @@ def test_nominal_plant_gives_the_outer_complementary_sensitivity(fmus, topology)
     assert rel(res.signals["y"], closed_loop_reference(len(res.signals["y"]))) < 1e-8
 
 
-def test_published_rdobs_diverge_and_stable_settings_run(fmus):
-    """As published, both RDOBs leave the +-3500 V bound on this plant; with
-    the documented settings they run (README)."""
-    for topology, signal in (("rdob1", "cglp.y"), ("rdob2", "controller.y")):
-        res = run(topology, stop_time=0.2, fmu_dir=fmu_dir(fmus))
-        assert res.status["status"] == "diverged" and res.status["signal"] == signal
-        assert res.status["time"] < 0.05
-        assert len(res.signals["time"]) == round(res.status["time"] / 1e-4) + 1   # kept what it had
-        ok = run(topology, stop_time=0.2, fmu_dir=fmu_dir(fmus), overrides=STABLE[topology])
-        assert ok.status["status"] == "ok"
-
-
 def test_algebraic_loop_is_refused_with_the_cycle(fmus):
     topo = Topology("loop", "C in a loop with itself", {"controller": Block("HinfController"),
                     "sum": Block("Sum")}, (("controller.y", "sum.u1"), ("sum.y", "controller.u")), {})
@@ -103,7 +88,7 @@ def test_jacobi_delays_each_feedthrough_link_by_one_step(fmus):
     assert rel(res.signals["y"], np.array(ys)) < 1e-12
 
 
-@pytest.mark.parametrize("topology", ["dob", "rdob1-stable", "rdob2-stable"])
+@pytest.mark.parametrize("topology", ["dob", "rdob1-gamma0.9", "rdob2-gamma0.9-wf1250"])
 def test_sum_fmus_give_the_same_loop_as_junctions(fmus, topology):
     """Every topology is also pure FMU connections (for export): with the Sum
     FMU in place of the master's junctions the Gauss-Seidel run is identical."""

@@ -12,7 +12,7 @@ SECTIONS = (      # (issue item, label, module, co-simulates); module.section(ou
     ("1-2", "describing functions", "describing", False),
     ("3", "introductory example", "intro_example", False),
     ("4", "piezo designs", "piezo_design", False),
-    ("5", "stability", "stability", False),
+    ("5", "stability", "stability", True),
     ("6", "co-simulated experiment", "experiment", True),
 )
 SUMMARY_KEYS = ("describing_function", "intro_example", "stability", "piezo")

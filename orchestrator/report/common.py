@@ -51,3 +51,15 @@ def bode_axes(title):
         ax.set_xscale("log")
         ax.grid(True, which="both", alpha=0.3)
     return fig, mag, ph
+
+
+_RUNS = {}
+
+
+def cosimulate(name, fmu_dir, **settings):
+    """orchestrator.run(name, ...) once per report: sections that need the same run share it."""
+    from orchestrator.run import run
+    key = (name, str(fmu_dir), repr(sorted(settings.items())))
+    if key not in _RUNS:
+        _RUNS[key] = run(name, fmu_dir=fmu_dir, **settings)
+    return _RUNS[key]

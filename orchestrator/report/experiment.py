@@ -2,9 +2,9 @@
 
 Open loop: the plant FMU alone, 100 V sine at 10 and 50 Hz (Figs. fig:hyst1,
 fig:CPSD1). Closed loop: the 30 Hz reference (1 um) through hinf, dob and
-the RDOBs (Figs. fig:CPSD2, fig:set_1_CPSD, fig:hyst4a). The RDOBs run in
-the settings under which they run on this plant (the '-stable' runs); as
-published they diverge, which is reported too. Noise attenuation is measured
+the RDOBs (Figs. fig:CPSD2, fig:set_1_CPSD, fig:hyst4a). The RDOBs are
+compared in their partial-reset settings (topologies.PARTIAL_RESET_SETTINGS);
+the published designs' outcomes (status and metrics) are reported too. Noise attenuation is measured
 apart, with hysteresis off and a zero reference, so that e is the sensor
 noise's way through each loop.
 """
@@ -12,9 +12,9 @@ import numpy as np
 
 from components.paper import SENSOR_GAIN, TS
 from orchestrator.run import run
-from orchestrator.topologies import STABLE_SETTINGS
+from orchestrator.topologies import PARTIAL_RESET_SETTINGS, variant_name
 
-from .common import NOT_COMPARABLE, Claim, Section, plt, save, verdict
+from .common import NOT_COMPARABLE, Claim, Section, cosimulate, plt, save, verdict
 
 LOOPS = ("hinf", "dob", "rdob1", "rdob2")
 NM_PER_V = 1e3 / SENSOR_GAIN
@@ -96,11 +96,10 @@ def section(out_dir, fmu_dir="fmus", progress=None):
     # --- closed loop at 30 Hz -------------------------------------------------
     results, published = {}, {}
     for name in LOOPS:
-        label = name if name in ("hinf", "dob") else f"{name}-stable"
-        results[name] = run(label, stop_time=1.0, fmu_dir=fmu_dir)
+        results[name] = cosimulate(_variant(name), fmu_dir, stop_time=1.0)
         tick()
-        if name not in ("hinf", "dob"):
-            published[name] = run(name, stop_time=1.0, fmu_dir=fmu_dir).status
+        if name in PARTIAL_RESET_SETTINGS:
+            published[name] = cosimulate(name, fmu_dir, stop_time=1.0)
     spectra, distortion = {}, {}
     for name, res in results.items():
         e = res.signals["e"][-int(round(27 / (30.0 * TS))):] * NM_PER_V     # 27 whole periods
@@ -141,8 +140,7 @@ def section(out_dir, fmu_dir="fmus", progress=None):
     # --- noise alone ------------------------------------------------------------
     noise_rms = {}
     for name in LOOPS:
-        label = name if name in ("hinf", "dob") else f"{name}-stable"
-        res = run(label, stop_time=1.0, fmu_dir=fmu_dir, hysteresis=False, ref_amp=0.0)
+        res = run(_variant(name), stop_time=1.0, fmu_dir=fmu_dir, hysteresis=False, ref_amp=0.0)
         moved = res.signals["displacement"][res.signals["time"] >= 0.1] * 1e3
         noise_rms[name] = float(np.sqrt(np.mean(moved ** 2)))    # true motion caused by sensor noise
         tick()
@@ -158,7 +156,7 @@ def section(out_dir, fmu_dir="fmus", progress=None):
               f"> 200 Hz: dob {high['dob']:.1f} vs hinf {high['hinf']:.1f} nm^2", verdict(high["dob"] > high["hinf"])),
         Claim("RDOB-1 clearly better than the linear DOB above 200 Hz (Fig. fig:set_1_CPSD)", "",
               f"> 200 Hz: rdob1 {high['rdob1']:.1f} vs dob {high['dob']:.1f} nm^2", verdict(high["rdob1"] < high["dob"]),
-              "RDOB-1 in its stable setting; its reset harmonics land above 200 Hz"),
+              "RDOB-1 with partial reset; its reset harmonics land above 200 Hz"),
         Claim("RDOB-1 slightly worse or better than the DOB up to 200 Hz", "",
               f"< 200 Hz: rdob1 {low['rdob1']:.0f} vs dob {low['dob']:.0f} nm^2",
               verdict(abs(low["rdob1"] / low["dob"] - 1) < 0.25), "'slightly' read as within 25 %"),
@@ -178,27 +176,45 @@ def section(out_dir, fmu_dir="fmus", progress=None):
               ", ".join(f"{_label(n)} {m[n]['rms_error_nm']:.1f} nm RMS" for n in ("dob", "rdob1", "rdob2")),
               verdict(max(m["rdob1"]["rms_error_nm"], m["rdob2"]["rms_error_nm"]) < m["dob"]["rms_error_nm"])),
     ]
-    for name, st in published.items():
+    for name, res in published.items():
+        st, pm = res.status, res.metrics
         claims.append(Claim(f"{_label(name)} as published runs on the piezo (section 5.6)", "",
-                            f"diverges at {1e3 * st['time']:.1f} ms ({st['signal']} = {st['value']:.3g})"
-                            if st["status"] != "ok" else "runs", verdict(st["status"] == "ok"),
-                            "co-simulation, 10 kHz, default plant"))
+                            f"{_outcome(res)}; RMS e {pm['rms_error_nm']:.1f} nm, "
+                            f"> 200 Hz {pm['error_energy_above_200hz_nm2']:.0f} nm^2",
+                            verdict(st["status"] == "ok"),
+                            "co-simulation, 10 kHz, default plant; 'runs' read as status ok (bounded, "
+                            "amplifier clipping < 1 % of the samples)"))
     notes.append("Closed-loop runs: 1 s, 30 Hz reference of 0.2 V = 1 um, sensor noise 1e-4 V (0.5 nm), default "
-                 "Bouc-Wen hysteresis, seed 0, Gauss-Seidel master; metrics after 0.1 s. RDOB settings: "
-                 + "; ".join(f"{n}: {s}" for n, s in STABLE_SETTINGS.items())
-                 + " (as published they diverge: " + ", ".join(
-                     f"{n} at {1e3 * st['time']:.1f} ms" for n, st in published.items() if st["status"] != "ok") + ").")
+                 "Bouc-Wen hysteresis, seed 0, Gauss-Seidel master; metrics after 0.1 s. RDOBs compared in "
+                 "their partial-reset settings: " + "; ".join(_variant(n) for n in PARTIAL_RESET_SETTINGS)
+                 + ". As published: " + "; ".join(f"{n} {_outcome(r)}" for n, r in published.items()) + ".")
     piezo = {name: {"rms_error": m[name]["rms_error_nm"], "error_energy_below_200hz": low[name],
                     "error_energy_above_200hz": high[name], "hysteresis_loop_width_um": widths[name],
                     "overtone_error_energy": distortion[name],
                     "noise_displacement_rms": noise_rms[name],
-                    "settings": STABLE_SETTINGS.get(name, {}),
-                    "published_status": published.get(name, {"status": "ok"})["status"]} for name in LOOPS}
+                    "settings": PARTIAL_RESET_SETTINGS.get(name, {}),
+                    "published_status": published[name].status["status"] if name in published else "ok"}
+             for name in LOOPS}
     piezo["units"] = {"rms_error": "nm", "error_energy_below_200hz": "nm^2", "error_energy_above_200hz": "nm^2",
                       "hysteresis_loop_width_um": "um", "noise_displacement_rms": "nm",
                       "overtone_error_energy": "nm^2"}
     piezo["openloop_opening_fraction"] = {"10hz": openings[10.0], "50hz": openings[50.0]}
     return Section("6. Simulated piezo experiment (section 5.6)", {"piezo": piezo}, claims, figures, notes)
+
+
+def _variant(name):
+    """The run compared for a loop: the partial-reset variant of an RDOB, else the loop itself."""
+    settings = PARTIAL_RESET_SETTINGS.get(name)
+    return variant_name(name, settings) if settings else name
+
+
+def _outcome(res):
+    """'saturated (clip 100.0 %, max |u_p| 4.85e+06 V)' or 'diverged at 14.0 ms (cglp.y)'."""
+    st, m = res.status, res.metrics
+    if st["status"] == "diverged":
+        return f"diverged at {1e3 * st['time']:.1f} ms ({st['signal']} = {st['value']:.3g} V)"
+    return (f"{st['status']} (clip {100 * m['clip_fraction']:.1f} %, max |u_p| {m['max_abs_u_p_v']:.3g} V, "
+            f"largest {m['largest_internal']['signal']} {m['largest_internal']['value_v']:.3g} V)")
 
 
 def _label(name):

@@ -45,8 +45,9 @@ import scipy.signal as sg
 
 from components import cglp, designs, paper
 from components.lti import z_inverse
-from orchestrator.topologies import STABLE_SETTINGS
+from orchestrator.topologies import PARTIAL_RESET_SETTINGS
 
+from . import outcomes
 from .common import Claim, Section, save, verdict, plt
 
 TS = paper.TS
@@ -283,13 +284,6 @@ def analyse(config, overrides=None):
 
 
 # ------------------------------------------------------------------ the section
-COSIM = {"rdob1": "published: CgLp output leaves the 3.5 kV bound at 14 ms, bounded oscillation "
-                  "with the bound lifted; gamma 0.9: runs",
-         "rdob2": "published: unstable (grows without bound, also with hysteresis off); "
-                  "gamma 0.9, omega_f 2pi 1250: runs"}
-COSIM_STABLE = {"rdob1": (False, True), "rdob2": (False, True)}   # (published, stable settings) run?
-
-
 def _entry(res):
     c, d = res["continuous"], res["discrete"]
     return {"max_abs_eig": c["max"], "stable": c["stable"], "f_max_hz": c["f_max_hz"],
@@ -304,15 +298,14 @@ def _entry(res):
 def _figure(results, out_dir):
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
     styles = {("published", "continuous"): ("C0", "-"), ("published", "discrete"): ("C0", "--"),
-              ("stable", "continuous"): ("C2", "-"), ("stable", "discrete"): ("C2", "--")}
+              ("partial reset", "continuous"): ("C2", "-"), ("partial reset", "discrete"): ("C2", "--")}
     for ax, config in zip(axes, ("rdob1", "rdob2")):
-        for setting in ("published", "stable"):
+        for setting in ("published", "partial reset"):
             res = results[config][setting]
             for kind in ("continuous", "discrete"):
                 r = res[kind]
                 color, ls = styles[setting, kind]
-                label = (f"{setting} (gamma {res['settings']['gamma']:g}"
-                         f"{', omega_f 2pi ' + format(res['settings']['omega_f'] / 2 / math.pi, '.0f') if setting == 'stable' and config == 'rdob2' else ''}), {kind}")
+                label = f"{setting} ({outcomes.describe_settings(res['changed'])}), {kind}"
                 ax.plot(r["freqs"], r["curve"], color=color, ls=ls, label=label)
         pub = results[config]["published"]
         ax.plot(pub["continuous"]["freqs"], pub["continuous"]["linear"], color="0.5", ls=":",
@@ -328,7 +321,7 @@ def _figure(results, out_dir):
     name = save(fig, out_dir, "stability_resetstab.png")
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.0), sharey=True)
     for ax, config in zip(axes, ("rdob1", "rdob2")):
-        for setting in ("published", "stable"):
+        for setting in ("published", "partial reset"):
             for kind in ("continuous", "discrete"):
                 r = results[config][setting][kind]
                 color, ls = styles[setting, kind]
@@ -343,22 +336,38 @@ def _figure(results, out_dir):
     return [name, save(fig, out_dir, "stability_reset_effect.png")]
 
 
-def section(out_dir):
+def _hidden_mode(config, kind):
+    """The slowest closed-loop mode of the base loop and where it comes from (for the notes)."""
+    p = _cglp_params(config, {})
+    A, _ = augmented_system(config, kind, **p)
+    lam = np.linalg.eigvals(A)
+    return lam[np.argmax(lam.real)] if kind == "continuous" else lam[np.argmax(np.abs(lam))]
+
+
+def section(out_dir, fmu_dir="fmus", settings=PARTIAL_RESET_SETTINGS):
+    """eq. resetstab for the published and the partial-reset ``settings``, beside the
+    co-simulated outcome of the same settings (report.outcomes)."""
     t0 = time.perf_counter()
-    results = {c: {"published": analyse(c), "stable": analyse(c, STABLE_SETTINGS[c]["cglp"])}
-               for c in ("rdob1", "rdob2")}
+    results = {}
+    for c in ("rdob1", "rdob2"):
+        results[c] = {"published": analyse(c), "partial reset": analyse(c, settings[c]["cglp"])}
+        results[c]["published"]["changed"] = {}
+        results[c]["partial reset"]["changed"] = settings[c]["cglp"]
+    cosim = outcomes.outcomes(fmu_dir, settings)
     summary = {}
     claims = []
     for config in ("rdob1", "rdob2"):
-        pub, stab = results[config]["published"], results[config]["stable"]
+        pub, part = results[config]["published"], results[config]["partial reset"]
+        runs = cosim[config]
         entry = _entry(pub)
-        entry["stable_settings"] = {**_entry(stab), "settings": stab["settings"]}
-        entry["cosim_runs"] = {"published": COSIM_STABLE[config][0], "stable_settings": COSIM_STABLE[config][1]}
+        entry["partial_reset"] = {**_entry(part), "settings": part["settings"]}
+        entry["cosim"] = runs
+        ok = {"published": runs["published"]["status"] == "ok",
+              "partial_reset": runs["partial reset"]["status"] == "ok"}
+        entry["cosim_ok"] = ok
         entry["agrees_with_cosim"] = {
-            "continuous": bool(pub["continuous"]["stable"] == COSIM_STABLE[config][0]
-                               and stab["continuous"]["stable"] == COSIM_STABLE[config][1]),
-            "discrete": bool(pub["discrete"]["stable"] == COSIM_STABLE[config][0]
-                             and stab["discrete"]["stable"] == COSIM_STABLE[config][1])}
+            kind: bool(pub[kind]["stable"] == ok["published"] and part[kind]["stable"] == ok["partial_reset"])
+            for kind in ("continuous", "discrete")}
         summary[config] = entry
         c, d = pub["continuous"], pub["discrete"]
         label = "config-1 (RDOB-1, eq. A_2)" if config == "rdob1" else "config-2 (RDOB-2, eq. A_3)"
@@ -371,7 +380,8 @@ def section(out_dir):
             f"continuous A of the implemented blocks (Tustin equivalents, P_n, eq. Arhocglp) over "
             f"1 Hz..5 kHz; discrete {'agrees' if c['stable'] == d['stable'] else 'disagrees'}; "
             f"co-simulation {'agrees' if entry['agrees_with_cosim']['continuous'] else 'disagrees'} "
-            f"({COSIM[config]})."))
+            f"(published: {runs['published']['status']}; {outcomes.describe_settings(settings[config]['cglp'])}: "
+            f"{runs['partial reset']['status']})."))
     bases = {cfg: results[cfg]["published"] for cfg in results}
     base_ok = all(r[k]["base_stable"] for r in bases.values() for k in ("continuous", "discrete"))
     claims.insert(0, Claim(
@@ -381,6 +391,14 @@ def section(out_dir):
         verdict(base_ok), "eigenvalues of the closed loops, published CgLp designs with gamma = 1 "
         "(continuous and 10 kHz discrete)."))
     figs = _figure(results, out_dir)
+    zeros = np.roots(paper.P_N_ZEROS[0])
+    zero = zeros[np.argmax(zeros.imag)]
+    modes = {cfg: (_hidden_mode(cfg, "continuous"), _hidden_mode(cfg, "discrete")) for cfg in results}
+    resetstab = {cfg: {"published": pub_stable, "published, hysteresis off": pub_stable,
+                       "partial reset": results[cfg]["partial reset"]["continuous"]["stable"]}
+                 for cfg in results for pub_stable in [results[cfg]["published"]["continuous"]["stable"]]}
+    disagree = [f"{cfg} {case}" for cfg in cosim for case, row in cosim[cfg].items()
+                if (row["status"] == "ok") != resetstab[cfg][case]]
     runtime = time.perf_counter() - t0
     notes = [
         "Augmented systems (eqs. A_2, A_3) are built from the blocks this project implements "
@@ -398,40 +416,42 @@ def section(out_dir):
         "condition max |lambda(A_rho Ad^N)| < 1.",
         "Grid: continuous 400 log-spaced frequencies 1 Hz..5 kHz; A_rho = 1 except gamma on the two "
         "SORE states. Verdict 'stable per eq. resetstab' = base linear loop stable and max < 1.",
-        "Agreement: " + "; ".join(
-            f"{cfg} published {'stable' if s['stable'] else 'unstable'} (continuous) / "
-            f"{'stable' if s['discrete_stable'] else 'unstable'} (discrete), stable settings "
-            f"{'stable' if s['stable_settings']['stable'] else 'unstable'} / "
-            f"{'stable' if s['stable_settings']['discrete_stable'] else 'unstable'}; co-simulation: "
-            f"{COSIM[cfg]}" for cfg, s in summary.items()) + ".",
-        "Where the maximum sits: at the top of the grid (5 kHz) in every case, set by the slowest "
-        "closed-loop mode, the lightly damped P_n zero pair (-219.9 +- 4392j rad/s) that the "
-        "estimator's P_nd^-1 cancels and so keeps as a hidden mode (discrete |z| = 0.97825, "
-        "continuous Re = -228/-229 1/s): max |lambda| follows e^{Re(lambda) pi/omega}. As omega -> "
-        "infinity A_rho e^{A pi/omega} -> A_rho, whose eigenvalue is 1, so the supremum over all "
-        "omega is 1 for any loop and the strict inequality can only be checked on a bounded grid.",
-        "What the reset changes (second figure): RDOB-1 nothing, to 1e-12 in discrete time: with "
-        "the nominal plant F P_nd + F_b = Q1 z^-1 (P_nd^-1 P_nd - 1) = 0, so the CgLp of RDOB-1 "
-        "sits in a loop of zero linear gain and its resets cannot move any eigenvalue (continuous: "
-        "only the small P_n / Tustin mismatch couples it). RDOB-2: the reset raises max |lambda| "
-        f"by up to {summary['rdob2']['discrete_reset_excess']:.3g} (discrete) / "
-        f"{summary['rdob2']['reset_excess']:.3g} (continuous) near 5 kHz, still below 1.",
-        "Why the test and the co-simulation disagree for the published designs: eq. resetstab "
-        "fixes the reset instants at t_k = k pi/omega, the zero crossings of an exogenous sinusoid, "
-        "and asks whether the forced periodic response is attractive. In both RDOBs the CgLp "
-        "resets on its own input (a loop signal), so its reset instants depend on the state, and "
-        "the run also has the hysteresis, the sensor noise and the amplifier limit. For RDOB-1 "
-        "these are all that drive the CgLp: its input Q1 z^-1 (P_nd^-1 y - u_p) is the filtered "
-        "disturbance estimate. RDOB-2 diverges even without hysteresis, which leaves the "
-        "state-dependent resets and the amplifier limit as what the test omits. The test is therefore not a stability test of "
-        "the loops that run; it passes for all four settings and cannot tell the published "
-        "designs (which fail in the co-simulation) from the stable settings (which run).",
+        "Co-simulated outcomes of the same settings (1 s, the main job's experiment: 30 Hz reference "
+        "of 1 um, default hysteresis, 0.5 nm sensor noise, seed 0), computed in this run, beside eq. "
+        "resetstab's continuous verdict:\n\n" + outcomes.markdown(cosim, resetstab) + "\n\n"
+        + outcomes.criteria_note(),
+        "Where the maximum sits: " + "; ".join(
+            f"{cfg} at {r['continuous']['f_max_hz']:.4g} Hz (continuous) / {r['discrete']['f_max_hz']:.4g} Hz "
+            f"(discrete)" for cfg, r in bases.items())
+        + ". The slowest closed-loop modes are " + "; ".join(
+            f"{cfg}: {m[0].real:.4g} {'+-' if m[0].imag else ''}{abs(m[0].imag):.4g}j rad/s continuous, "
+            f"|z| = {abs(m[1]):.6f} discrete" for cfg, m in modes.items())
+        + f", beside the lightly damped P_n zero pair ({zero.real:.4g} +- {zero.imag:.4g}j rad/s) that the "
+        "estimator's P_nd^-1 cancels and so keeps as a hidden mode; max |lambda| follows "
+        "e^{Re(lambda) pi/omega}. As omega -> infinity A_rho e^{A pi/omega} -> A_rho, whose eigenvalue is 1, "
+        "so the supremum over all omega is 1 for any loop and the strict inequality can only be checked "
+        "on a bounded grid.",
+        "What the reset changes (second figure): RDOB-1 "
+        f"{summary['rdob1']['discrete_reset_excess']:.3g} (discrete) / {summary['rdob1']['reset_excess']:.3g} "
+        "(continuous) at most: with the nominal plant F P_nd + F_b = Q1 z^-1 (P_nd^-1 P_nd - 1) = 0, so "
+        "the CgLp of RDOB-1 sits in a loop of zero linear gain and its resets cannot move an eigenvalue "
+        "in discrete time (continuous: only the small P_n / Tustin mismatch couples it). RDOB-2: the "
+        f"reset raises max |lambda| by up to {summary['rdob2']['discrete_reset_excess']:.3g} (discrete) / "
+        f"{summary['rdob2']['reset_excess']:.3g} (continuous).",
+        "Test and co-simulation: eq. resetstab fixes the reset instants at t_k = k pi/omega, the zero "
+        "crossings of an exogenous sinusoid, and asks whether the forced periodic response is "
+        "attractive. In both RDOBs the CgLp resets on its own input (a loop signal), so its reset "
+        "instants depend on the state, and the run also has the hysteresis, the sensor noise and the "
+        "amplifier limit; for RDOB-1 these are all that drive the CgLp (its input is the filtered "
+        "disturbance estimate). 'stable' by the test is compared with status ok in the co-simulation: "
+        + (("they disagree for " + ", ".join(disagree)) if disagree else "they agree for every run")
+        + ".",
         f"Section computed in {runtime:.1f} s.",
     ]
     return Section("Stability of the RDOB configurations (eq. resetstab)", {"stability": summary},
                    claims, [(figs[0], "max |lambda(A_rho e^{A pi/omega})| (continuous, solid) and "
                                       "max |lambda(A_rho Ad^N)| (discrete, dashed) against the input "
-                                      "frequency, published and stable CgLp settings; dotted: no "
+                                      "frequency, published and partial-reset CgLp settings; dotted: no "
                                       "reset (A_rho = I) (paper Fig. fig:stabplots)."),
                             (figs[1], "What the reset adds: max |lambda| with A_rho minus max |lambda| "
                                       "with A_rho = I (E = e^{A pi/omega}, discrete Ad^N).")], notes)
