@@ -161,11 +161,23 @@ def read_omsimulator_csv(path):
     return names, data[last]
 
 
-def fmpy_reference(fmu_path, names, stop=0.1):
+def fmpy_reference(fmu_path, names, stop=0.1, start_values=None):
     """fmpy's simulation of the FMU with its default (start) inputs, one row per step."""
     from fmpy import simulate_fmu
     return simulate_fmu(str(fmu_path), start_time=0.0, stop_time=stop, step_size=H, output_interval=H,
-                        output=list(names))
+                        output=list(names), start_values=start_values or {})
+
+
+def assert_equal_to_fmpy(model, names, rows, reference, what="OMSimulator"):
+    """Every column of an OMSimulator result (12 significant digits) equals fmpy's to 1e-10."""
+    assert len(reference) == len(rows)
+    for i, name in enumerate(names[1:], start=1):
+        expected = np.asarray(reference[name.split(".")[-1]], dtype=float)
+        scale = np.abs(expected).max()
+        difference = np.abs(rows[:, i] - expected)
+        print(f"{model}.{name}: max |{what} - fmpy| = {difference.max():.3g}, max |fmpy| = {scale:.3g}"
+              + (f", relative {difference.max() / scale:.3g}" if scale else ""))
+        np.testing.assert_allclose(rows[:, i], expected, rtol=1e-10, atol=1e-10 * scale, err_msg=name)
 
 
 @pytest.mark.slow
@@ -186,15 +198,46 @@ def test_omsimulator_runs_it_and_agrees_with_fmpy(omsimulator, native, unzipped,
     np.testing.assert_allclose(rows[:, 0], np.arange(STEPS + 1) * H, rtol=0, atol=1e-12)
     assert np.isfinite(rows).all()
     # the same FMU, the same default inputs, in fmpy: equal to the CSV's 12 significant digits
-    reference = fmpy_reference(native[model], names[1:])
-    assert len(reference) == STEPS + 1
-    for i, name in enumerate(names[1:], start=1):
-        expected = np.asarray(reference[name], dtype=float)
-        scale = np.abs(expected).max()
-        difference = np.abs(rows[:, i] - expected)
-        print(f"{model}.{name}: max |OMSimulator - fmpy| = {difference.max():.3g}, max |fmpy| = {scale:.3g}"
-              + (f", relative {difference.max() / scale:.3g}" if scale else ""))
-        np.testing.assert_allclose(rows[:, i], expected, rtol=1e-10, atol=1e-10 * scale, err_msg=name)
+    assert_equal_to_fmpy(model, names, rows, fmpy_reference(native[model], names[1:]))
+
+
+LUA = """oms_setCommandLineOption("--suppressPath=true")
+oms_newModel("m")
+oms_addSystem("m.root", oms_system_wc)
+oms_addSubModel("m.root.c", "{fmu}")
+oms_setFixedStepSize("m.root", {h!r})
+oms_setResultFile("m", "{model}.csv")
+oms_setStopTime("m", 0.1)
+oms_instantiate("m")
+{inputs}
+oms_initialize("m")
+oms_simulate("m")
+oms_terminate("m")
+oms_delete("m")
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["PiezoPlant", "HinfController", "LinearFilter", "CgLp"])
+def test_omsimulator_with_constant_inputs_agrees_with_fmpy(omsimulator, native, unzipped, tmp_path, model):
+    """The stateful blocks' default inputs are 0 (and so are their outputs): a step instead,
+    through an OMSimulator Lua script, each input at half the amplitude of its cross-check input."""
+    fmu = unzipped[model]
+    _, inputs = crosscheck_inputs(model)
+    values = {name: 0.5 * float(np.abs(inputs[name]).max()) for name in fmu.inputs}
+    script = LUA.format(fmu=native[model], h=H, model=model,
+                        inputs="\n".join(f'oms_setReal("m.root.c.{n}", {v!r})' for n, v in values.items()))
+    (tmp_path / "run.lua").write_text(script)
+    proc = subprocess.run([str(omsimulator), "run.lua"], cwd=tmp_path, env=PLAIN_PATH, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, (proc.returncode, proc.stdout[-3000:], proc.stderr[-3000:])
+    assert not re.search(r"^(error|warning):", proc.stdout + proc.stderr, re.M), proc.stdout[-3000:]
+    names, rows = read_omsimulator_csv(tmp_path / f"{model}.csv")
+    assert rows.shape[0] == STEPS + 1
+    reference = fmpy_reference(native[model], [n.split(".")[-1] for n in names[1:]], start_values=values)
+    outputs = [i for i, n in enumerate(names) if n.split(".")[-1] in fmu.outputs]
+    assert outputs and all(np.ptp(rows[:, i]) > 0 for i in outputs if names[i].endswith(".y"))
+    assert_equal_to_fmpy(model, names, rows, reference)
 
 
 # --- 3. FMU Compliance Checker -----------------------------------------------------------------
