@@ -8,6 +8,8 @@ from pathlib import Path
 
 from components.build import write_atomically
 
+from . import common
+
 SECTIONS = (      # (issue item, label, module, co-simulates); module.section(out_dir[, fmu_dir])
     ("1-2", "describing functions", "describing", False),
     ("3", "introductory example", "intro_example", False),
@@ -24,6 +26,7 @@ def build(out_dir="report", fmu_dir="fmus", progress=None):
     out.mkdir(parents=True, exist_ok=True)
     sections, summary = [], {}
     started = time.perf_counter()
+    common._RUNS.clear()
     for i, (item, name, module, cosimulates) in enumerate(SECTIONS):
         if progress:
             progress(i, len(SECTIONS), name)
@@ -34,6 +37,7 @@ def build(out_dir="report", fmu_dir="fmus", progress=None):
     missing = [k for k in SUMMARY_KEYS if k not in summary]
     if missing:
         raise RuntimeError(f"report sections left out summary keys {missing}")
+    common._RUNS.clear()
     summary["report_seconds"] = time.perf_counter() - started
     write_atomically(out / "summary.json", (json.dumps(summary, indent=2, default=float) + "\n").encode())
     write_atomically(out / "README.md", render(sections, summary).encode())

@@ -54,6 +54,7 @@ def bode_axes(title):
 
 
 _RUNS = {}
+"""Runs of the report being built (report.build empties it before and after)."""
 
 
 def cosimulate(name, fmu_dir, **settings):
