@@ -13,8 +13,18 @@ class CliError(Exception):
 
 
 def _build(args):
-    from components.build import build_all
-    paths = build_all(args.out)
+    if args.native:
+        from components.native_build import NativeBuildError, build_native
+        out = args.out or "fmus/native"
+        try:
+            paths = build_native(out)
+        except NativeBuildError as exc:
+            raise CliError(str(exc)) from None
+    else:
+        from components.build import build_all
+        out = args.out or "fmus"
+        paths = build_all(out)
+    args.out = out
     for path in paths:
         print(f"built {path}")
     if args.cross_check:                 # simulates each FMU with fmpy: orchestrator side
@@ -65,6 +75,7 @@ class _Progress:
 
 
 def _run(args):
+    from components.native_build import NativeBuildError
     from .master import AlgebraicLoop
     from .fmu import FMUError
     from .info import FMUFileError
@@ -77,8 +88,8 @@ def _run(args):
             result = run(name, stop_time=args.stop_time, ref_freq=args.ref_freq, ref_amp=args.ref_amp,
                          noise=args.noise, hysteresis=not args.no_hysteresis, seed=args.seed,
                          master=args.master, step=args.step, out=args.out, fmu_dir=args.fmu_dir,
-                         overrides=args.set, bound=args.bound, progress=progress)
-        except (ValueError, FMUError, FMUFileError, AlgebraicLoop) as exc:
+                         overrides=args.set, bound=args.bound, progress=progress, native=args.native)
+        except (ValueError, FMUError, FMUFileError, AlgebraicLoop, NativeBuildError) as exc:
             raise CliError(str(exc)) from None
         except OSError as exc:                     # e.g. an FMU folder that cannot be written
             raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
@@ -115,14 +126,15 @@ def _report(args):
 
 
 def _export_ssp(args):
+    from components.native_build import NativeBuildError
     from .fmu import FMUError
     from .info import FMUFileError
     from .ssp import export_ssp
     out = args.out or f"{args.topology}.ssp"
     try:
         path = export_ssp(args.topology, out, stop_time=args.stop_time, fmu_dir=args.fmu_dir,
-                          overrides=args.set)
-    except (ValueError, FMUError, FMUFileError) as exc:
+                          overrides=args.set, native=args.native)
+    except (ValueError, FMUError, FMUFileError, NativeBuildError) as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
         raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
@@ -206,7 +218,10 @@ def _parser():
     parser = _Parser(prog="rdob", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("build", help="build all component FMUs")
-    p.add_argument("--out", default="fmus", help="output folder (default: fmus/)")
+    p.add_argument("--out", default=None, help="output folder (default: fmus/, with --native fmus/native/)")
+    p.add_argument("--native", action="store_true",
+                   help="self-contained FMUs compiled from C (no Python needed by the importer; "
+                        "linux64, and win64 when x86_64-w64-mingw32-gcc is installed)")
     p.add_argument("--cross-check", action="store_true",
                    help="also write FMI Cross-Check files per FMU (reference input, reference result "
                         "from fmpy, options, README) under <out>/cross-check/")
@@ -243,6 +258,8 @@ def _parser():
     p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
                    help="override an instance parameter, e.g. cglp.gamma=0.5 (repeatable)")
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
+    p.add_argument("--native", action="store_true",
+                   help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
     p.add_argument("--out", default="out", help="folder for <topology>.csv/.json (default out/)")
     p.set_defaults(func=_run)
     p = sub.add_parser("export-ssp", help="write a topology as an SSP 1.0 archive (Sum FMUs for the junctions)")
@@ -253,6 +270,8 @@ def _parser():
     p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
                    help="override an instance parameter (repeatable)")
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
+    p.add_argument("--native", action="store_true",
+                   help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
     p.set_defaults(func=_export_ssp)
     p = sub.add_parser("report", help="regenerate the paper's analysis and results (figures, summary.json, "
                                       "README.md with the claims table)")

@@ -46,9 +46,13 @@ def resolve(name, overrides=None):
     return TOPOLOGIES[name](), overrides
 
 
-def ensure_fmus(fmu_dir):
-    """{model: path}, building the FMUs into fmu_dir if any is missing."""
+def ensure_fmus(fmu_dir, native=False):
+    """{model: path}: the pythonfmu FMUs in fmu_dir, built if any is missing, or with
+    ``native`` the self-contained C FMUs in fmu_dir/native, built when missing or stale."""
     fmu_dir = Path(fmu_dir)
+    if native:
+        from components.native_build import ensure_native
+        return {p.stem: p for p in ensure_native(fmu_dir / "native")}
     paths = {name: fmu_dir / f"{name}.fmu" for name in SLAVES}
     if not all(p.exists() for p in paths.values()):
         build_all(fmu_dir)
@@ -80,12 +84,13 @@ def _check(stop_time, ref_freq, ref_amp, noise, seed, step):
 def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["ref_freq"],
         ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=True, seed=0,
         master="gauss-seidel", step=paper.TS, out=None, fmu_dir="fmus", overrides=None,
-        junctions=True, bound=DEFAULTS["bound"], progress=None):
+        junctions=True, bound=DEFAULTS["bound"], progress=None, native=False):
     """Co-simulate one topology; returns a RunResult (and writes files with ``out``).
 
     ``overrides`` = {instance: {parameter: value}} on top of the topology's
     and the experiment's values; ``bound`` [V] is the runaway bound on every
-    voltage; ``progress(k, n)`` is called every 1000 steps. The run's
+    voltage; ``progress(k, n)`` is called every 1000 steps; ``native`` runs the
+    self-contained C FMUs (fmu_dir/native) instead of the pythonfmu ones. The run's
     ``status`` (ok, saturated, growing, diverged) and its criteria are in
     the record; every metric is computed whatever the status.
     """
@@ -94,12 +99,13 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     topology = topo.name
     _check(stop_time, ref_freq, ref_amp, noise, seed, step)
     params = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
-    paths = ensure_fmus(fmu_dir)
+    paths = ensure_fmus(fmu_dir, native)
     bound = positive("bound", bound)
     sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
     try:
         raw, status = sim.run(stop_time, step=step, bound=bound, progress=progress)
         record = _record(topo, sim, params, master, step, stop_time, seed, status)
+        record["fmu_kind"] = "native" if native else "pythonfmu"
     finally:
         sim.close()
     signals = {"time": raw["time"]}

@@ -13,13 +13,15 @@ from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
 
 from components.build import write_atomically
+from components.paper import TS
 
 from .info import read_description
-from .run import experiment_overrides, ensure_fmus, resolve
+from .run import DEFAULTS, ensure_fmus, experiment_overrides, resolve
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
+      "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+      "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"}
 for _prefix, _uri in NS.items():
     register_namespace(_prefix, _uri)
 _TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean"}
@@ -41,8 +43,8 @@ def _value(variable, value):
     return repr(float(value))
 
 
-def system_structure(topology, parameters, paths, stop_time, name=None):
-    """The SystemStructure.ssd element tree of ``topology``."""
+def system_structure(topology, parameters, paths, stop_time, name=None, step=TS):
+    """The SystemStructure.ssd element tree of ``topology``; ``step`` [s] for OMSimulator."""
     root = Element(_q("ssd:SystemStructureDescription"), version="1.0", name=name or topology.name)
     system = SubElement(root, _q("ssd:System"), name=name or topology.name)
     elements = SubElement(system, _q("ssd:Elements"))
@@ -83,16 +85,30 @@ def system_structure(topology, parameters, paths, stop_time, name=None):
         (se, sc), (ee, ec) = src.split(".", 1), dst.split(".", 1)
         SubElement(connections, _q("ssd:Connection"), startElement=se, startConnector=sc,
                    endElement=ee, endConnector=ec)
+    _openmodelica_master(system, step)
     SubElement(root, _q("ssd:DefaultExperiment"), startTime="0", stopTime=repr(float(stop_time)))
     return root
 
 
-def export_ssp(topology, out, stop_time=1.0, fmu_dir="fmus", ref_freq=30.0, ref_amp=0.2, noise=1e-4,
-               hysteresis=True, seed=0, overrides=None):
-    """Write ``out`` (.ssp) for a topology name (or a variant, topologies.VARIANTS); returns the path."""
+def _openmodelica_master(system, step):
+    """OMSimulator's command line refuses a top-level system without its fixed-step
+    master annotation ("[NewSystem] internal error"); SSP allows tool annotations,
+    and other engines ignore this one."""
+    annotation = SubElement(SubElement(system, _q("ssd:Annotations")), _q("ssc:Annotation"),
+                            type="org.openmodelica")
+    info = SubElement(SubElement(annotation, _q("oms:Annotations")), _q("oms:SimulationInformation"))
+    SubElement(info, _q("oms:FixedStepMaster"), description="oms-ma", stepSize=repr(float(step)),
+               relativeTolerance="0.0001")
+
+
+def export_ssp(topology, out, stop_time=DEFAULTS["stop_time"], fmu_dir="fmus", ref_freq=DEFAULTS["ref_freq"],
+               ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=DEFAULTS["hysteresis"],
+               seed=DEFAULTS["seed"], overrides=None, native=False):
+    """Write ``out`` (.ssp) for a topology name (or a variant, topologies.VARIANTS); returns the path.
+    ``native``: pack the self-contained C FMUs (built into <fmu_dir>/native when stale)."""
     topo, overrides = resolve(topology, overrides)
     parameters = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
-    paths = ensure_fmus(fmu_dir)
+    paths = ensure_fmus(fmu_dir, native)
     ssd = b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(
         system_structure(topo, parameters, paths, stop_time, name=topology), encoding="unicode").encode()
     buffer = io.BytesIO()
