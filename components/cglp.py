@@ -17,7 +17,7 @@ discrete element is built to keep both factors:
   reset is applied at the interpolated zero-crossing instant inside the
   sample interval, not at the next sample.
 * L acts on the samples of R's output through its bilinear (Tustin)
-  equivalent, whose frequency response is L's at a warped frequency (0.1
+  equivalent (closed form, ``lead_tustin``), whose frequency response is L's at a warped frequency (0.1
   deg off at 500 Hz). A zero-order-hold L is dominated by aliases of its
   64 dB high-frequency gain and misses the describing function by more than
   an order of magnitude (tests/test_cglp.py measures this).
@@ -27,11 +27,9 @@ from the sign of the last non-zero input sample. An exact zero is no sign:
 0 -> +1 after -1 is one reset, placed at the zero sample; touching zero and
 returning to the same sign (+1, 0, +1) does not reset.
 """
-import cmath
 import math
 
 import numpy as np
-import scipy.signal as sg
 from scipy.linalg import expm
 
 from . import paper, reset
@@ -50,6 +48,25 @@ def lead_tf(omega_r, zeta_r, omega_f, alpha):
     w_ra = alpha * omega_r
     num = (omega_f / w_ra) ** 2 * np.array([1.0, 2.0 * zeta_r * w_ra, w_ra ** 2])
     return num, np.array([1.0, 2.0 * omega_f, omega_f ** 2])
+
+
+def lead_tustin(omega_r, zeta_r, omega_f, alpha, Ts):
+    """(b, a) in z^-1 of L's bilinear (Tustin) equivalent at Ts, in closed form.
+
+    L(s) = (n0 s^2 + n1 s + n2) / (s^2 + d1 s + d2) from lead_tf; with
+    s = K (1 - z^-1)/(1 + z^-1), K = 2/Ts, and multiplied by (1 + z^-1)^2:
+    b = (n0 K^2 + n1 K + n2, 2 (n2 - n0 K^2), n0 K^2 - n1 K + n2), a alike.
+    Equals scipy.signal.cont2discrete(lead_tf(...), Ts, "bilinear") to
+    rounding (tests/test_native_fmus.py); unnormalised (DiscreteTF divides
+    by a[0]). components/native/cglp.c computes the same expressions.
+    """
+    (n0, n1, n2), (d0, d1, d2) = lead_tf(omega_r, zeta_r, omega_f, alpha)
+    K = 2.0 / Ts
+    K2 = K * K
+
+    def bilinear(c0, c1, c2):
+        return [float(c0 * K2 + c1 * K + c2), float(2.0 * (c2 - c0 * K2)), float(c0 * K2 - c1 * K + c2)]
+    return bilinear(n0, n1, n2), bilinear(d0, d1, d2)
 
 
 def cglp_matrices(omega_r, zeta_r, omega_f, alpha, gamma=0.0):
@@ -83,11 +100,15 @@ def sore_ramp_propagator(A, B, h):
     A reset inside a sample needs the propagator over a fraction of Ts; a
     scipy expm costs tens of microseconds, this a few. With
     M_j = int_0^h e^{As} s^j ds B: G0 = M1/h, G1 = M0 - M1/h. For
-    h*|A| < 1 (always, at 10 kHz) the Taylor series of Phi, M0, M1 is summed
-    to rounding; beyond, Cayley-Hamilton's closed form
-    e^{Ah} = e^{sh} (cosh(qh) I + sinh(qh)/q (A - sI)) with
-    M0 = A^-1 (Phi - I) B and M1 = A^-1 (h Phi B - M0), whose cancellation
-    is harmless there.
+    h*|A| < 1 (short fractions of a sample) the Taylor series of Phi, M0, M1
+    is summed to rounding; beyond (the full 10 kHz sample of config-1 has
+    h*|A| ~ 40), Cayley-Hamilton's closed form
+    e^{Ah} = e^{sh} (ch I + sh (A - sI)), s = tr(A)/2, q^2 = s^2 - det(A),
+    with ch = cosh(qh), sh = sinh(qh)/q for q^2 > 0, ch = cos(wh),
+    sh = sin(wh)/w with w^2 = -q^2 for q^2 < 0 (SORE's underdamped poles) and
+    ch = 1, sh = h at q = 0; M0 = A^-1 (Phi - I) B and M1 = A^-1 (h Phi B - M0),
+    whose cancellation is harmless there. Real arithmetic only, in an order
+    components/native/sore.c repeats bit for bit.
     """
     (a, b), (c, d) = A
     b0, b1 = B
@@ -114,12 +135,18 @@ def sore_ramp_propagator(A, B, h):
     else:
         s = 0.5 * (a + d)
         det = a * d - b * c
-        q = cmath.sqrt(s * s - det)
-        ch = cmath.cosh(q * h)
-        sh = cmath.sinh(q * h) / q if q != 0 else h
+        q2 = s * s - det
+        if q2 > 0.0:
+            q = math.sqrt(q2)
+            ch, sh = math.cosh(q * h), math.sinh(q * h) / q
+        elif q2 < 0.0:
+            w = math.sqrt(-q2)
+            ch, sh = math.cos(w * h), math.sin(w * h) / w
+        else:
+            ch, sh = 1.0, h
         es = math.exp(s * h)
-        p00, p01 = (es * (ch + sh * (a - s))).real, (es * sh * b).real
-        p10, p11 = (es * sh * c).real, (es * (ch + sh * (d - s))).real
+        p00, p01 = es * (ch + sh * (a - s)), es * sh * b
+        p10, p11 = es * sh * c, es * (ch + sh * (d - s))
 
         def solve(r0, r1):          # A^-1 r
             return (d * r0 - b * r1) / det, (a * r1 - c * r0) / det
@@ -150,9 +177,7 @@ class CgLp:
         self._A, self._B, _, _ = sore_matrices(self.omega_r, self.zeta_r)
         self._AB = (tuple(map(tuple, self._A.tolist())), tuple(self._B.tolist()))
         self._full = sore_ramp_propagator(*self._AB, self.Ts)
-        num, den = lead_tf(self.omega_r, self.zeta_r, self.omega_f, self.alpha)
-        b, a, _ = sg.cont2discrete((num, den), self.Ts, method="bilinear")
-        self._lead_ba = (np.squeeze(b), a)
+        self._lead_ba = lead_tustin(self.omega_r, self.zeta_r, self.omega_f, self.alpha, self.Ts)
         self.reset()
 
     def reset(self):

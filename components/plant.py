@@ -33,15 +33,74 @@ with no accumulated rounding, and a varying step is summed.
 import math
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
 
 from . import paper
 from .hysteresis import BoucWen
+from .lti import companion_ss, expm
 from .validation import finite, non_negative, positive
 
 NOISE_BLOCK = 4096
-"""Noise samples drawn per block; block b is the b-th spawn of SeedSequence(seed)."""
+"""Noise samples computed together (a cache only: sample k depends on (seed, k) alone)."""
+
+_GOLDEN = 0x9E3779B97F4A7C15
+_MASK = (1 << 64) - 1
+
+
+def splitmix64(x):
+    """Vigna's SplitMix64 output function of a 64-bit word x (mod 2^64)."""
+    z = (x + _GOLDEN) & _MASK
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+    return z ^ (z >> 31)
+
+
+def _splitmix64_array(x):
+    """splitmix64 over a numpy uint64 array (wrapping arithmetic)."""
+    z = x + np.uint64(_GOLDEN)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+def gaussian(w1, w2):
+    """Standard normal sample from two 64-bit words (Box-Muller, cosine branch)."""
+    u1 = ((w1 >> 11) + 1) * 2.0 ** -53          # (0, 1]: log(u1) is finite
+    u2 = (w2 >> 11) * 2.0 ** -53                 # [0, 1)
+    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+def standard_normal(seed, k):
+    """Sample k >= 0 of the unit sensor-noise stream of ``seed`` >= 0.
+
+    Counter-based, so a pure function of (seed, k): with SplitMix64's
+    state after n steps s + n*0x9E3779B97F4A7C15 (mod 2^64), the words
+    w1 = splitmix64(seed + 2k*G), w2 = splitmix64(seed + (2k+1)*G) (G the
+    golden gamma; i.e. outputs 2k+1 and 2k+2 of SplitMix64 seeded with
+    ``seed``) give u1 = ((w1 >> 11) + 1) 2^-53 in (0, 1] and
+    u2 = (w2 >> 11) 2^-53 in [0, 1), and the sample is
+    sqrt(-2 ln u1) cos(2 pi u2). components/native/noise.c is the same.
+    """
+    base = (seed + 2 * k * _GOLDEN) & _MASK
+    return gaussian(splitmix64(base), splitmix64((base + _GOLDEN) & _MASK))
+
+
+def standard_normal_block(seed, start, count):
+    """[standard_normal(seed, k) for k in range(start, start + count)], faster:
+    the integer part vectorised, the transform with math.* (glibc's libm,
+    as in C; numpy's own log/cos may round differently)."""
+    k = np.arange(start, start + count, dtype=np.uint64)
+    base = np.uint64(seed) + np.uint64(2) * k * np.uint64(_GOLDEN)
+    w1 = _splitmix64_array(base).tolist()
+    w2 = _splitmix64_array(base + np.uint64(_GOLDEN)).tolist()
+    return [gaussian(a, b) for a, b in zip(w1, w2)]
+
+
+def nominal_tf(K, z1, z0, a1, a0, b1, b0):
+    """(num, den) of K (s^2 + z1 s + z0) / ((s^2 + a1 s + a0)(s^2 + b1 s + b0)),
+    eq. plantnominal, multiplied out in a fixed order (paper.plant_nominal's
+    numpy.polymul may sum differently; the native plant uses this order)."""
+    return ([K, K * z1, K * z0],
+            [1.0, a1 + b1, (b0 + a1 * b1) + a0, a1 * b0 + a0 * b1, a0 * b0])
 
 
 class PiezoPlant:
@@ -53,7 +112,9 @@ class PiezoPlant:
         alpha [-], beta [1/V], gamma [1/V], asymmetry [-]
                         Bouc-Wen parameters, see components.hysteresis.
         noise_std [V]   sensor noise standard deviation, >= 0.
-        seed (int)      >= 0; noise sample k is a function of (seed, k) only.
+        seed (int)      >= 0; noise sample k is noise_std * standard_normal(seed, k),
+                        a function of (seed, k) only (counter-based SplitMix64 and
+                        Box-Muller, see ``standard_normal``).
         nominal         (num, den) of P_n(s); default eq. plantnominal.
         sensor_gain     [V/um] sensor sensitivity, > 0 (paper 0.2).
     """
@@ -77,9 +138,10 @@ class PiezoPlant:
         if np.max(np.roots(den).real) >= 0.0:
             raise ValueError(f"P_n poles {np.roots(den)} are not all in the left half-plane")
         self.sensor_gain = positive("sensor_gain", sensor_gain)
-        A, B, C, D = scipy.signal.tf2ss(num, den)
+        # scipy.signal.tf2ss's realisation, in closed form (components.lti)
+        A, B, C, _ = companion_ss(num, den)
         self._A, self._B = A, B
-        self._C = tuple(C[0].tolist())
+        self._C = tuple(C)
         self._propagators = {}
         self._block = (-1, None)
         self.reset()
@@ -101,9 +163,10 @@ class PiezoPlant:
         if ad_bd is None:
             if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
                 raise ValueError(f"step size dt = {dt!r} must be a finite number > 0")
-            M = np.zeros((5, 5))
-            M[:4, :4], M[:4, 4:] = self._A, self._B
-            ad_bd = tuple(scipy.linalg.expm(M * dt)[:4].ravel().tolist())
+            # expm([[A, B], [0, 0]] dt) by components.lti.expm, which the native
+            # plant repeats bit for bit (scipy.linalg.expm agrees to ~1e-15)
+            M = [[v * dt for v in row] + [b * dt] for row, b in zip(self._A, self._B)]
+            ad_bd = tuple(v for row in expm(M + [[0.0] * 5])[:4] for v in row)
             self._propagators[dt] = ad_bd
         return ad_bd
 
@@ -113,9 +176,7 @@ class PiezoPlant:
             return 0.0
         b, i = divmod(k, NOISE_BLOCK)
         if self._block[0] != b:
-            seq = np.random.SeedSequence(self.seed, spawn_key=(b,))
-            block = np.random.Generator(np.random.PCG64(seq)).standard_normal(NOISE_BLOCK)
-            self._block = (b, block.tolist())
+            self._block = (b, standard_normal_block(self.seed, b * NOISE_BLOCK, NOISE_BLOCK))
         return self.noise_std * self._block[1][i]
 
     def _input(self, u):

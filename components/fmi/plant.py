@@ -4,7 +4,7 @@ import inspect
 import re
 
 from .. import paper
-from ..plant import PiezoPlant
+from ..plant import PiezoPlant, nominal_tf
 from .base import RdobSlave
 
 _DEFAULTS = {name: p.default for name, p in inspect.signature(PiezoPlant).parameters.items()}
@@ -64,8 +64,8 @@ class PiezoPlantSlave(RdobSlave):
 
     def make_core(self):
         try:
-            nominal = paper.plant_nominal(self.Pn_K, ([1.0, self.Pn_z1, self.Pn_z0],),
-                                          ([1.0, self.Pn_a1, self.Pn_a0], [1.0, self.Pn_b1, self.Pn_b0]))
+            nominal = nominal_tf(self.Pn_K, self.Pn_z1, self.Pn_z0, self.Pn_a1, self.Pn_a0,
+                                 self.Pn_b1, self.Pn_b0)
             core = PiezoPlant(nominal=nominal, sensor_gain=self.sensor_gain,
                               **{key: getattr(self, name) for name, (key, *_) in PARAMETERS.items()})
         except ValueError as exc:     # the core says 'alpha', the FMU's parameter is 'bw_alpha'
