@@ -112,6 +112,11 @@ def fmu_bytes(slave_cls, shim=None):
     for path in _sources(PYTHONFMU_DIR):
         entries[f"resources/pythonfmu/{path.relative_to(PYTHONFMU_DIR).as_posix()}"] = path.read_bytes()
     entries.update(binaries(model, shim))
+    return archive_bytes(entries)
+
+
+def archive_bytes(entries):
+    """A reproducible zip of {name: bytes}: sorted entries, fixed timestamps and modes."""
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
         for name in sorted(entries):

@@ -1,0 +1,21 @@
+/* The paper's discrete H-infinity controller C(z), eq. eq_controller1, as the
+ * transfer function y = b(z^-1)/a(z^-1) u (components/fmi/blocks.py). */
+#include "df2t.h"
+
+struct ModelState { Df2t c; };
+const size_t model_state_size = sizeof(struct ModelState);
+
+int model_setup(Instance *inst) {
+    return df2t_setup(inst, &state_of(inst)->c, vars(inst) + VR_b_0, vars(inst) + VR_a_0,
+                      DF2T_MAX_COEFFICIENTS, "b", "a", "u path");
+}
+
+void model_outputs(Instance *inst) {
+    vars(inst)[VR_y] = df2t_output(&state_of(inst)->c, vars(inst)[VR_u]);
+}
+
+int model_step(Instance *inst, long long n, double h) {
+    (void)h;
+    for (long long i = 0; i < n; i++) df2t_update(&state_of(inst)->c, vars(inst)[VR_u]);
+    return 1;
+}

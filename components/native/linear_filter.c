@@ -1,0 +1,37 @@
+/* y = F(z) u + F_b(z) u_b (components/fmi/blocks.py LinearFilterSlave): Q, Q1,
+ * Q2 = Q/Q1 (eq. Q-filter, eq. Qfilter) and the DOB estimate
+ * d_hat = Q P_nd^-1 y - Q u_p, whose u_b path is strictly proper. */
+#include "checks.h"
+#include "df2t.h"
+
+struct ModelState { Df2t f, f_b; };
+const size_t model_state_size = sizeof(struct ModelState);
+
+int model_setup(Instance *inst) {
+    ModelState *m = state_of(inst);
+    const double *v = vars(inst);
+    if (!df2t_setup(inst, &m->f, v + VR_b_0, v + VR_a_0, DF2T_MAX_COEFFICIENTS, "b", "a", "u path"))
+        return 0;
+    if (v[VR_b_b_0] != 0.0)
+        return refuse(inst, "b_b[0] = %g must be 0, the u_b path has no direct feedthrough "
+                      "(it closes the DOB loop)", v[VR_b_b_0]);
+    return df2t_setup(inst, &m->f_b, v + VR_b_b_0, v + VR_a_b_0, DF2T_MAX_COEFFICIENTS, "b_b",
+                      "a_b", "u_b path");
+}
+
+void model_outputs(Instance *inst) {
+    const ModelState *m = state_of(inst);
+    double *v = vars(inst);
+    v[VR_y] = df2t_output(&m->f, v[VR_u]) + df2t_output(&m->f_b, v[VR_u_b]);
+}
+
+int model_step(Instance *inst, long long n, double h) {
+    ModelState *m = state_of(inst);
+    const double *v = vars(inst);
+    (void)h;
+    for (long long i = 0; i < n; i++) {
+        df2t_update(&m->f, v[VR_u]);
+        df2t_update(&m->f_b, v[VR_u_b]);
+    }
+    return 1;
+}
