@@ -24,6 +24,7 @@ import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.dom.minidom import parseString
 
@@ -224,10 +225,13 @@ def build_native(out_dir="fmus/native", windows=None):
     the compiler's output when a compile fails.
     """
     windows = _want_windows(windows)
+    models = list(_slaves())
+    with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1)) as pool:
+        built = list(pool.map(lambda model: fmu_entries(model, windows), models))   # compilers in parallel
     paths = []
-    for model in _slaves():
+    for model, entries in zip(models, built):
         path = Path(out_dir) / f"{model}.fmu"
-        write_atomically(path, archive_bytes(fmu_entries(model, windows)))
+        write_atomically(path, archive_bytes(entries))
         paths.append(path)
     return paths
 

@@ -72,13 +72,16 @@ def gaussian(w1, w2):
 def standard_normal(seed, k):
     """Sample k >= 0 of the unit sensor-noise stream of ``seed`` >= 0.
 
-    Counter-based, so a pure function of (seed, k): with SplitMix64's
-    state after n steps s + n*0x9E3779B97F4A7C15 (mod 2^64), the words
-    w1 = splitmix64(seed + 2k*G), w2 = splitmix64(seed + (2k+1)*G) (G the
-    golden gamma; i.e. outputs 2k+1 and 2k+2 of SplitMix64 seeded with
-    ``seed``) give u1 = ((w1 >> 11) + 1) 2^-53 in (0, 1] and
-    u2 = (w2 >> 11) 2^-53 in [0, 1), and the sample is
-    sqrt(-2 ln u1) cos(2 pi u2). components/native/noise.c is the same.
+    Counter-based, so a pure function of (seed, k), computed alike in
+    components/native/noise.c. With G = 0x9E3779B97F4A7C15 and all sums
+    and products mod 2^64, mix(z) = SplitMix64's output function
+    (z ^= z >> 30; z *= 0xBF58476D1CE4E5B9; z ^= z >> 27;
+    z *= 0x94D049BB133111EB; z ^= z >> 31):
+    w1 = mix(seed + (2k+1) G) and w2 = mix(seed + (2k+2) G), i.e. outputs
+    2k+1 and 2k+2 of Vigna's SplitMix64 generator seeded with ``seed``;
+    u1 = ((w1 >> 11) + 1) 2^-53 in (0, 1], u2 = (w2 >> 11) 2^-53 in [0, 1);
+    the sample is sqrt(-2 ln u1) cos(2 pi u2) (Box-Muller, cosine branch),
+    with the C library's sqrt, log and cos (glibc's from Python and C alike).
     """
     base = (seed + 2 * k * _GOLDEN) & _MASK
     return gaussian(splitmix64(base), splitmix64((base + _GOLDEN) & _MASK))
