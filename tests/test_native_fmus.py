@@ -399,3 +399,17 @@ def test_noise_stream_is_splitmix64_box_muller_and_pure():
     ks = [99_999, 5, 70_000, 0, 4096, 4095]
     assert [standard_normal(3, k) for k in ks] == [z[k] for k in ks]          # any order, same samples
     assert standard_normal_block(4, 0, 10) != standard_normal_block(3, 0, 10)
+
+
+@pytest.mark.parametrize("model,parameters", [("CgLp", {"gamma": 0.5}), ("LinearFilter", None),
+                                              ("PiezoPlant", {"seed": 11})])
+def test_steps_of_several_samples_equal_pythonfmu(model, parameters, fmus, native_fmus):
+    """Communication step 3 Ts: the discrete blocks hold the input over 3 samples, the plant over 3e-4 s."""
+    t = np.arange(0, 600) * 3 * STEP
+    u = np.sin(2 * math.pi * 100.0 * t + 0.3)
+    names = ["u"] + (["u_b"] if model == "LinearFilter" else [])
+    signals = _structured(t, {name: u for name in names})
+    runs = [simulate_fmu(str(path), start_time=0.0, stop_time=t[-1], step_size=3 * STEP,
+                         output_interval=3 * STEP, input=signals, start_values=parameters or {})
+            for path in (fmus[model], native_fmus[model])]
+    assert max_relative(*runs) <= 1e-12
