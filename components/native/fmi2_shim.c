@@ -52,8 +52,24 @@ static struct {
 #undef FIELD
 } R;
 static void *runtime = NULL;
+static void (*finalize_runtime)(void) = NULL;
 static char load_error[2048] = "";
 static void start_python(void);
+
+/* pythonfmu 0.7.0's runtime keeps its interpreter state in a namespace-scope
+ * std::shared_ptr and resets it again from a destructor function
+ * (finalizePythonInterpreter, run by _dl_fini). Its C++ libraries make it
+ * unloadable (it stays mapped after dlclose), so at exit the C++ static
+ * destructors destroy that shared_ptr first and _dl_fini then resets the
+ * destroyed one: a reference count decremented in freed memory, which
+ * corrupts the heap ("corrupted double-linked list" in libgfortran's fini,
+ * about 1 exit in 60 under load). Resetting it ourselves while it is alive
+ * -- when this front is unloaded, and from an atexit handler registered
+ * after the runtime was loaded, so that it runs before the runtime's static
+ * destructors -- leaves both later resets a no-op on an empty pointer. */
+static void release_runtime_state(void) {
+    if (finalize_runtime) finalize_runtime();
+}
 
 static int load_runtime(void) {
     if (runtime) return 1;
@@ -81,6 +97,8 @@ static int load_runtime(void) {
     FUNCTIONS(LOAD)
 #undef LOAD
     runtime = lib;
+    finalize_runtime = (void (*)(void))dlsym(lib, "finalizePythonInterpreter");
+    atexit(release_runtime_state);
     start_python();
     return 1;
 }
@@ -108,6 +126,8 @@ static fmi2Status no_instance(const char *function) {
 /* fmpy and most importers unload an FMU's binary when its instance is freed;
  * take the runtime with it, or every instance leaves a copy mapped. */
 __attribute__((destructor)) static void unload_runtime(void) {
+    release_runtime_state();
+    finalize_runtime = NULL;
     if (runtime) dlclose(runtime);
     runtime = NULL;
 }
