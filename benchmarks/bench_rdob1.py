@@ -1,15 +1,17 @@
-"""Benchmark: `rdob run --topology rdob1 --stop-time 1` at 10 kHz, every signal recorded.
+"""Benchmark: `rdob run --topology rdob1-gamma0.9 --stop-time 1` at 10 kHz, every
+signal recorded, on the pythonfmu FMUs and on the native (C) FMUs, in one run.
 
 Reports, all measured in this one run (the machines are shared and noisy,
-so read the ratios, not the absolute times):
-  1. real-time factor of the rdob1 run after start-up (target >= 2),
-  2. the orchestrator's own overhead beside the time inside FMI calls
-     (a second run with every FMI call of the loop replaced by a no-op),
-  3. the cost per FMU step beside fmpy's simulate_fmu driving one of the
-     same FMUs (HinfController) over the same 1 s at 1e-4 s.
-As published, RDOB-1 leaves the +-3500 V bound at 14 ms (README), which
-would end the run there; the benchmark uses the documented setting under
-which it runs (CgLp gamma = 0.9) so that a full second is simulated.
+so read the ratios, not the absolute times), for each FMU kind:
+  1. the real-time factor of the loop after start-up, and of the whole
+     `rdob run` process, start-up and CSV included;
+  2. the split of a step into the time inside FMI calls and the
+     orchestrator's own time (a second run with every FMI call of the loop
+     replaced by a no-op), and from it the cost of one FMI call;
+then the native/pythonfmu ratios, and (pythonfmu kind) the cost per FMU
+step beside fmpy's simulate_fmu driving the same HinfController FMU.
+RDOB-1 runs with partial reset (gamma = 0.9), the variant the README
+compares; as published it runs too (status ok), with more resets.
 
     python benchmarks/bench_rdob1.py [--fmu-dir fmus]
 """
@@ -22,86 +24,91 @@ import numpy as np
 from fmpy import simulate_fmu
 
 import orchestrator.master as master
-from orchestrator.run import ensure_fmus, experiment_overrides
-from orchestrator.topologies import Block, Topology, TOPOLOGIES
+from orchestrator.run import DEFAULTS, ensure_fmus, experiment_overrides, resolve
+from orchestrator.topologies import Block, Topology
 
-SETTINGS = {"cglp": {"gamma": 0.9}}
-STOP, TS = 1.0, 1e-4
+RUN = "rdob1-gamma0.9"
+STOP, TS = 1.0, DEFAULTS["step"]
 
 
-def stub_run(paths):
-    """rdob1 with every FMI call of the 10 kHz loop replaced by a no-op: the
-    orchestrator's own time per step (plus a Python call per FMI call)."""
-    def noop(*args):
-        return 0
+def _loop(paths, noop=False):
+    """(loop wall time [s], steps, FMI calls per step) of RUN; with ``noop`` every FMI
+    call of the 10 kHz loop is a no-op (the orchestrator's own time)."""
+    calls = [0]
 
+    def counted(dll, name, real=master._raw_function):
+        function = real(dll, name)
+
+        def call(*args):
+            calls[0] += 1
+            return 0 if noop else function(*args)
+        return call
+    topo, extra = resolve(RUN)
+    params = experiment_overrides(topo, DEFAULTS["ref_freq"], DEFAULTS["ref_amp"], DEFAULTS["noise"],
+                                  DEFAULTS["hysteresis"], DEFAULTS["seed"], extra)
+    sim = master.CoSimulation(topo, paths, overrides=params)
     saved = master._raw_function
-    master._raw_function = lambda dll, name: noop
+    if noop:
+        master._raw_function = counted
     try:
-        sim = master.CoSimulation(TOPOLOGIES["rdob1"](), paths, overrides=_overrides("rdob1"))
         _, status = sim.run(STOP, TS)
-        sim.close()
     finally:
         master._raw_function = saved
-    return status["wall_time"], status["steps"]
+        sim.close()
+    return status["wall_time"], status["steps"], calls[0] / status["steps"] if noop else None
 
 
-def _overrides(name):
-    topo = TOPOLOGIES[name]()
-    return experiment_overrides(topo, 30.0, 0.2, 1e-4, True, 0, SETTINGS if name == "rdob1" else None)
+def _cli(fmu_dir, native):
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "--topology", RUN, "--stop-time", str(STOP),
+                    "--fmu-dir", fmu_dir, "--out", "benchmarks/out"] + (["--native"] if native else []),
+                   check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def measure(fmu_dir, native):
+    paths = ensure_fmus(fmu_dir, native)
+    wall, steps, _ = _loop(paths)
+    own, own_steps, calls = _loop(paths, noop=True)
+    per_step, own_per_step = wall / steps * 1e6, own / own_steps * 1e6
+    return {"rtf": STOP / wall, "cli_rtf": STOP / _cli(fmu_dir, native), "per_step_us": per_step,
+            "fmi_us": per_step - own_per_step, "own_us": own_per_step, "calls": calls,
+            "per_call_us": (per_step - own_per_step) / calls, "paths": paths, "wall": wall, "steps": steps}
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fmu-dir", default="fmus")
     args = parser.parse_args()
-    paths = ensure_fmus(args.fmu_dir)
+    kinds = {"pythonfmu": measure(args.fmu_dir, False), "native": measure(args.fmu_dir, True)}
+    print(f"{RUN}, {STOP:g} s at {1 / TS:.0f} Hz, every signal recorded:")
+    print(f"  {'kind':<10} {'loop RTF':>8} {'rdob run RTF':>12} {'step [us]':>9} {'in FMI [us]':>11} "
+          f"{'own [us]':>8} {'calls/step':>10} {'per call [us]':>13}")
+    for kind, m in kinds.items():
+        print(f"  {kind:<10} {m['rtf']:8.2f} {m['cli_rtf']:12.2f} {m['per_step_us']:9.1f} {m['fmi_us']:11.1f} "
+              f"{m['own_us']:8.1f} {m['calls']:10.0f} {m['per_call_us']:13.2f}")
+    p, n = kinds["pythonfmu"], kinds["native"]
+    print(f"  native / pythonfmu: loop {n['rtf'] / p['rtf']:.2f}x faster, whole command "
+          f"{n['cli_rtf'] / p['cli_rtf']:.2f}x, per FMI call {p['per_call_us'] / n['per_call_us']:.1f}x cheaper")
 
-    # 1. the run itself (start-up measured apart)
-    t0 = time.perf_counter()
-    sim = master.CoSimulation(TOPOLOGIES["rdob1"](), paths, overrides=_overrides("rdob1"))
-    startup = time.perf_counter() - t0
-    _, status = sim.run(STOP, TS)
-    n_fmus = len(sim.instances)
-    sim.close()
-    wall, steps = status["wall_time"], status["steps"]
-    print(f"rdob1, {STOP:g} s at {1 / TS:.0f} Hz, {n_fmus} FMUs + 2 junctions, every signal recorded "
-          f"(settings {SETTINGS}):")
-    print(f"  start-up {startup:.2f} s; run {wall:.3f} s -> real-time factor {STOP / wall:.2f} "
-          f"(target >= 2): {'met' if STOP / wall >= 2 else 'NOT met'}; status {status['status']}")
-
-    # the CLI form, start-up included
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "--topology", "rdob1", "--stop-time",
-                    str(STOP), "--set", "cglp.gamma=0.9", "--fmu-dir", args.fmu_dir, "--out",
-                    "benchmarks/out"], check=False, capture_output=True)
-    print(f"  `rdob run --topology rdob1 --stop-time 1 --set cglp.gamma=0.9`, whole process: "
-          f"{time.perf_counter() - t0:.2f} s")
-
-    # 2. overhead split: the same loop with no-op FMI calls
-    own, own_steps = stub_run(paths)
-    per_step, own_per_step = wall / steps * 1e6, own / own_steps * 1e6
-    print(f"  per step {per_step:.1f} us = {per_step - own_per_step:.1f} us inside FMI calls "
-          f"({100 * (1 - own_per_step / per_step):.0f} %) + {own_per_step:.1f} us orchestrator "
-          f"({100 * own_per_step / per_step:.0f} %; measured with every FMI call replaced by a no-op)")
-
-    # 3. per FMU step, ours vs fmpy.simulate_fmu on the same FMU
-    ours = wall / (steps * n_fmus)
+    # per FMU step, ours vs fmpy.simulate_fmu on the same (pythonfmu) FMU
+    n_fmus = len([b for b in resolve(RUN)[0].blocks.values() if b.model != "Sum"])
+    ours = p["wall"] / (p["steps"] * n_fmus)
     t = np.arange(0, STOP + TS / 2, TS)
     signal = np.array(list(zip(t, 1e-3 * np.sin(2 * np.pi * 30 * t))), dtype=[("time", float), ("u", float)])
     t0 = time.perf_counter()
-    simulate_fmu(str(paths["HinfController"]), stop_time=STOP, output_interval=TS, input=signal,
+    simulate_fmu(str(p["paths"]["HinfController"]), stop_time=STOP, output_interval=TS, input=signal,
                  output=["y"], validate=False)
     fmpy_step = (time.perf_counter() - t0) / len(t)
     chain = Topology("chain", "reference -> controller", {"reference": Block("Reference"),
                      "controller": Block("HinfController")}, (("reference.y", "controller.u"),),
                      {"u": "controller.y"})
-    sim = master.CoSimulation(chain, paths)
+    sim = master.CoSimulation(chain, p["paths"])
     _, st = sim.run(STOP, TS)
     sim.close()
     chain_step = st["wall_time"] / (st["steps"] * 2)
-    print(f"  per FMU step: rdob1 {ours * 1e6:.2f} us, reference->controller chain {chain_step * 1e6:.2f} us, "
-          f"fmpy.simulate_fmu(HinfController) {fmpy_step * 1e6:.2f} us "
+    print(f"  per FMU step (pythonfmu): rdob1 {ours * 1e6:.2f} us, reference->controller chain "
+          f"{chain_step * 1e6:.2f} us, fmpy.simulate_fmu(HinfController) {fmpy_step * 1e6:.2f} us "
           f"-> fmpy/ours = {fmpy_step / ours:.1f}x (rdob1), {fmpy_step / chain_step:.1f}x (chain)")
 
 

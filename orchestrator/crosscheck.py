@@ -50,7 +50,7 @@ def _chirp(t, f0, f1, amplitude):
     return amplitude * np.sin(2 * math.pi * (f0 * t + (f1 - f0) * t * t / (2 * T)) + 0.3)
 
 
-def _steps(t, hold, amplitude, seed):
+def _random_levels(t, hold, amplitude, seed):
     """Random steps: a new uniform level in [-amplitude, amplitude] every ``hold`` samples."""
     rng = np.random.default_rng(seed)
     levels = rng.uniform(-amplitude, amplitude, size=len(t) // hold + 1)
@@ -74,7 +74,7 @@ def reference_inputs(model):
             "50 nm), phase 0.3 rad.")
     if model == "LinearFilter":
         t = _time(0.1)
-        return 0.1, {"u": _chirp(t, 10.0, 2000.0, 1.0), "u_b": _steps(t, 50, 1.0, seed=4)}, (
+        return 0.1, {"u": _chirp(t, 10.0, 2000.0, 1.0), "u_b": _random_levels(t, 50, 1.0, seed=4)}, (
             "u: linear chirp 10 Hz -> 2 kHz over 0.1 s, amplitude 1 V, phase 0.3 rad; u_b: random "
             "steps (new level in [-1, 1] V every 5 ms). With the default parameters F = Q "
             "(eq. Q-filter) and F_b = 0, so u_b does not reach y.")
@@ -87,7 +87,7 @@ def reference_inputs(model):
     if model == "Sum":
         t = _time(0.05)
         zero = np.zeros_like(t)
-        return 0.05, {"u1": 0.5 * np.sin(2 * math.pi * 50.0 * t), "u2": _steps(t, 37, 1.0, seed=2),
+        return 0.05, {"u1": 0.5 * np.sin(2 * math.pi * 50.0 * t), "u2": _random_levels(t, 37, 1.0, seed=2),
                       "u3": zero, "u4": zero}, (
             "u1: 0.5 V sine at 50 Hz; u2: random steps (new level in [-1, 1] V every 3.7 ms); "
             "u3 = u4 = 0. Default signs +1, -1, 0, 0: y = u1 - u2.")

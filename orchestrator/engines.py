@@ -74,7 +74,7 @@ def read_ssd(ssp_path):
     return types, connections, sets
 
 
-def _steps(stop_time, step):
+def _step_total(stop_time, step):
     """Number of steps of ``step`` in ``stop_time`` (a whole number, or ValueError)."""
     return step_count(stop_time, positive("step", step))
 
@@ -123,7 +123,7 @@ def run_libcosim(ssp_path, stop_time, step=1e-4, record=("plant.y",), initial_in
     """
     CosimEnums, CosimExecution, CosimLogging, CosimManipulator, CosimObserver, internal = require("libcosim")
     REAL, INTEGER = CosimEnums.CosimVariableType.REAL, CosimEnums.CosimVariableType.INTEGER
-    n = _steps(stop_time, step)
+    n = _step_total(stop_time, step)
     step_ns = round(step * 1e9)
     if step_ns < 1 or abs(step_ns * 1e-9 - step) > 1e-12 * step:
         raise ValueError(f"libcosim's step is whole nanoseconds; {step} s is not")
@@ -232,7 +232,7 @@ def run_ecos(ssp_path, stop_time, step=1e-4, record=("plant.y",), initial_inputs
           process.
     """
     ecospy = require("ecos")
-    n = _steps(stop_time, step)
+    n = _step_total(stop_time, step)
     types, _, sets = read_ssd(ssp_path)
     ecospy.EcosLib.set_log_level(log_level)
     getters = {"Real": "get_real", "Integer": "get_integer", "Boolean": "get_bool"}

@@ -14,17 +14,14 @@ False (then they run as Sum FMUs). The 10 kHz loop uses fmpy's raw ctypes
 functions with preallocated argument arrays: no per-step allocation.
 """
 import ctypes
-import math
-import operator
 import time as clock
-
-import numpy as np
 
 from components.sources import Sum
 
 from .fmu import Instance
 from .info import read_description
 from .outcome import RUNAWAY_BOUND_V
+from .plan import Diverged, DoStep, Exchange, Junction, Record, Runaway, StepPlan, do_steps, execute
 
 
 class AlgebraicLoop(Exception):
@@ -141,11 +138,10 @@ class CoSimulation:
             visit(name, [])
         return order
 
-    # --- run -----------------------------------------------------------------
-    def _plans(self):
-        """Per instance: raw ctypes calls with preallocated arrays, as tuples
-        (function, component, vrs, n, values, ((index, slot), ...))."""
-        plans = {}
+    # --- the step plan ----------------------------------------------------------
+    def _exchanges(self):
+        """Per instance, its prepared FMI calls (plan.Exchange) and its DoStep."""
+        prepared = {}
         for name, inst in self.instances.items():
             node = self.nodes[name]
             # Fresh function objects without fmpy's argtypes: with preconverted
@@ -156,25 +152,46 @@ class CoSimulation:
 
             def call(function, pairs, ctype):
                 vrs = (ctypes.c_uint * len(pairs))(*[inst.vr(v) for v, _ in pairs])
-                return (raw[function], comp, vrs, ctypes.c_size_t(len(pairs)), (ctype * len(pairs))(),
-                        tuple(enumerate(s for _, s in pairs)), function == "fmi2SetReal", inst)
+                return Exchange(raw[function], comp, vrs, ctypes.c_size_t(len(pairs)), (ctype * len(pairs))(),
+                                tuple(enumerate(s for _, s in pairs)), function == "fmi2SetReal", inst)
 
             def outs(dependent):
                 pairs = [(v, s) for v, s in node.outputs.items() if (v in node.dependent) == dependent]
                 real = [(v, s) for v, s in pairs if inst.variables[v].type == "Real"]
                 other = [(v, s) for v, s in pairs if inst.variables[v].type != "Real"]
                 return [c for c in (call("fmi2GetReal", real, ctypes.c_double),
-                                    call("fmi2GetInteger", other, ctypes.c_int)) if c[3].value]
+                                    call("fmi2GetInteger", other, ctypes.c_int)) if c.count.value]
             ins = sorted(node.inputs.items())
 
             def sets(pairs):
                 return [call("fmi2SetReal", pairs, ctypes.c_double)] if pairs else []
-            plans[name] = {"free": outs(False), "bound": outs(True),
-                           "early": sets([(v, s) for v, s in ins if v in node.feedthrough]),
-                           "late": sets([(v, s) for v, s in ins if v not in node.feedthrough]),
-                           "all_in": sets(ins), "step": (raw["fmi2DoStep"], comp, name)}
-        return plans
+            prepared[name] = {"free": outs(False), "bound": outs(True),
+                              "early": sets([(v, s) for v, s in ins if v in node.feedthrough]),
+                              "late": sets([(v, s) for v, s in ins if v not in node.feedthrough]),
+                              "all_in": sets(ins), "step": DoStep(raw["fmi2DoStep"], comp, name)}
+        return prepared
 
+    def _junction(self, name, held):
+        node = self.nodes[name]
+        terms = tuple((node.signs[i - 1], slot) for i in range(1, 5)
+                      if (slot := node.inputs.get(f"u{i}")) is not None and node.signs[i - 1])
+        return Junction(terms, tuple(node.outputs.values()), [0.0] * len(self.slots), held)
+
+    def plan(self):
+        """The StepPlan of this master mode (instances must be instantiated)."""
+        p = self._exchanges()
+        free = [c for x in p.values() for c in x["free"]]
+        if self.mode == "gauss-seidel":
+            ordered = [self._junction(name, held=False) if name not in p else
+                       p[name]["early"] + p[name]["bound"] for name in self.order]
+            late = [c for x in p.values() for c in x["late"]]
+        else:                 # Jacobi: every output first, a junction sees last step's inputs
+            free += [c for x in p.values() for c in x["bound"]]
+            ordered = [self._junction(name, held=True) for name in self.order if name not in p]
+            late = [c for x in p.values() for c in x["all_in"]]
+        return StepPlan(free, ordered, late, [x["step"] for x in p.values()])
+
+    # --- run -----------------------------------------------------------------
     def run(self, stop_time, step=1e-4, bound=RUNAWAY_BOUND_V, progress=None):
         """Simulate [0, stop_time]; returns (columns, status dict).
 
@@ -188,70 +205,28 @@ class CoSimulation:
         for inst in self.instances.values():
             inst.initialize(0.0)
         sig = [0.0] * len(self.slots)
-        names = {slot: port for port, slot in self.slots.items()}
-        record = np.zeros((n, len(sig)))
-        plans = self._plans()
-        # The step, as flat lists of calls (no lookups in the 10 kHz loop):
-        free = [c for p in plans.values() for c in p["free"]]
-        if self.mode == "gauss-seidel":
-            ordered = [("junction", self._junction_plan(self.nodes[name])) if name not in plans else
-                       ("fmu", plans[name]["early"] + plans[name]["bound"]) for name in self.order]
-            late = [c for p in plans.values() for c in p["late"]]
-        else:
-            free += [c for p in plans.values() for c in p["bound"]]
-            ordered = [("held", self._junction_plan(self.nodes[name])) for name in self.order
-                       if name not in plans]
-            late = [c for p in plans.values() for c in p["all_in"]]
-        steps = [p["step"] for p in plans.values()]
-        held = {id(ops): [0.0] * len(sig) for kind, ops in ordered if kind == "held"}
-        volts = [slot for port, slot in self.slots.items() if self.units.get(port) == "V"]
-        # itemgetter of 2+ slots returns a tuple: the first slot twice keeps one slot a tuple too
-        voltages = operator.itemgetter(*volts, volts[0]) if volts else (lambda sig: (0.0,))
-        inf = math.inf
+        record = Record(n, len(sig))
+        plan = self.plan()
+        runaway = Runaway(self.slots, self.units, bound)
         status = {"status": "ok"}
         start = clock.perf_counter()
-        k = 0
         try:
             for k in range(n):
                 t = k * step
-                _calls(free, sig)
-                for kind, ops in ordered:
-                    if kind == "fmu":
-                        _calls(ops, sig)
-                    elif kind == "junction":
-                        _junction(ops, sig, sig)
-                    else:                    # Jacobi: a junction sees last step's inputs
-                        _junction(ops, held[id(ops)], sig)
-                        held[id(ops)] = list(sig)
-                _calls(late, sig)
-                record[k] = sig
-                total = sum(sig)              # NaN/Inf anywhere makes the sum non-finite
-                v = voltages(sig)
-                if not (-bound < min(v) and max(v) < bound and -inf < total < inf):
-                    slot = next(i for i, x in enumerate(sig) if not math.isfinite(x)
-                                or (i in volts and not -bound < x < bound))
-                    raise _Diverged(t, names[slot], sig[slot])
+                execute(plan, sig)
+                record.write(k, sig)
+                runaway.check(t, sig)
                 if k + 1 < n:
-                    failed = _steps(steps, t, step)
+                    failed = do_steps(plan.steps, t, step)
                     if failed:
                         raise self.instances[failed].failure("fmi2DoStep failed")
                 if progress is not None and k % 1000 == 0:
                     progress(k, n)
-        except _Diverged as d:
+        except Diverged as d:
             status = {"status": "diverged", "time": d.t, "signal": d.signal, "value": d.value}
-            record = record[:k + 1]
         wall = clock.perf_counter() - start
-        columns = {"time": np.arange(len(record)) * step}
-        for port, slot in self.slots.items():
-            columns[port] = record[:, slot]
-        status.update(wall_time=wall, steps=len(record), bound=bound)
-        return columns, status
-
-    @staticmethod
-    def _junction_plan(node):
-        terms = tuple((node.signs[i - 1], slot) for i in range(1, 5)
-                      if (slot := node.inputs.get(f"u{i}")) is not None and node.signs[i - 1])
-        return terms, tuple(node.outputs.values())
+        status.update(wall_time=wall, steps=record.count, bound=bound)
+        return record.columns(self.slots, step), status
 
     def close(self):
         for inst in self.instances.values():
@@ -259,46 +234,7 @@ class CoSimulation:
         self.instances = {}
 
 
-class _Diverged(Exception):
-    def __init__(self, t, signal, value):
-        self.t, self.signal, self.value = t, signal, value
-
-
-def _calls(calls, sig):
-    """Run prepared FMI calls: setters copy signals in, getters copy them out."""
-    for function, comp, vrs, n, values, pairs, setter, inst in calls:
-        if setter:
-            for i, s in pairs:
-                values[i] = sig[s]
-        if function(comp, vrs, n, values) > 1:
-            raise inst.failure(f"{function.__name__} failed")
-        if not setter:
-            for i, s in pairs:
-                sig[s] = values[i]
-
-
 def _raw_function(dll, name):
     function = dll[name]                 # indexing gives a new object: fmpy's stays as it is
     function.restype = ctypes.c_int
     return function
-
-
-_TRUE = ctypes.c_int(1)
-
-
-def _steps(steps, t, h):
-    """doStep on every instance; the name of the first that fails, else None."""
-    t, h = ctypes.c_double(t), ctypes.c_double(h)
-    for do_step, comp, name in steps:
-        if do_step(comp, t, h, _TRUE) > 1:
-            return name
-    return None
-
-
-def _junction(plan, inputs, out):
-    terms, outputs = plan
-    total = 0.0
-    for sign, slot in terms:
-        total += sign * inputs[slot]
-    for slot in outputs:
-        out[slot] = total
