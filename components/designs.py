@@ -12,9 +12,9 @@ from . import paper
 from .lti import z_inverse
 
 
-def p_nd(Ts=paper.TS):
-    """(num, den) in powers of z of P_nd = ZOH{P_n} (eq. plantnominal)."""
-    b, a, _ = sg.cont2discrete(paper.plant_nominal(), Ts, method="zoh")
+def p_nd(Ts=paper.TS, nominal=None):
+    """(num, den) in powers of z of P_nd = ZOH{P_n} (eq. plantnominal, or ``nominal`` = (num, den) in s)."""
+    b, a, _ = sg.cont2discrete(paper.plant_nominal() if nominal is None else nominal, Ts, method="zoh")
     return np.trim_zeros(np.squeeze(b), "f"), a
 
 

@@ -5,8 +5,12 @@ powers of z^-1, so H(z) = (b0 + b1 z^-1 + ...) / (a0 + a1 z^-1 + ...).
 """
 import math
 
-import numpy as np
+from collections import namedtuple
 
+import numpy as np
+import scipy.signal as sg
+
+from .paper import TS
 from .validation import finite
 
 
@@ -203,3 +207,92 @@ def expm(M):
     for _ in range(s):
         E = _matmul(E, E)
     return [[E[i][j] * d[i] / d[j] for j in range(n)] for i in range(n)]
+
+
+# ------------------------------------------------ interconnection and Tustin inverse
+Loop = namedtuple("Loop", "A B slices")
+"""A closed loop: state matrix, input matrix and {block: its state slice}."""
+
+def _ss(A, B, C, D):
+    A = np.atleast_2d(np.asarray(A, float))
+    n = A.shape[0] if A.size else 0
+    return (A.reshape(n, n), np.asarray(B, float).reshape(n), np.asarray(C, float).reshape(n),
+            float(np.squeeze(D)))
+
+
+def interconnect(blocks, connections, inputs=()):
+    """Close a loop of SISO blocks (continuous or discrete: same algebra).
+
+    blocks: {name: (A, B, C, D)}; connections: (source, destination, sign),
+    a block's input being the signed sum of its sources; inputs: external
+    (input name, destination, sign). With y = C x + D u, u = M y + E w, the
+    feedthrough is solved as y = (I - D M)^-1 (C x + D E w). Returns
+    Loop(A, B, slices): closed-loop state matrix, input matrix (columns in
+    first-appearance order of the input names) and {block: state slice}.
+    Raises ValueError for an unknown name or an ill-posed loop.
+    """
+    names = list(blocks)
+    idx = {name: i for i, name in enumerate(names)}
+    mats = [_ss(*blocks[name]) for name in names]
+    offs = np.concatenate([[0], np.cumsum([m[0].shape[0] for m in mats])]).astype(int)
+    n, m = offs[-1], len(names)
+    A, B, C, D = np.zeros((n, n)), np.zeros((n, m)), np.zeros((m, n)), np.zeros((m, m))
+    slices = {}
+    for i, (a, b, c, d) in enumerate(mats):
+        s = slices[names[i]] = slice(offs[i], offs[i + 1])
+        A[s, s], B[s, i], C[i, s], D[i, i] = a, b, c, d
+    ext = list(dict.fromkeys(w for w, _, _ in inputs))
+    M, E = np.zeros((m, m)), np.zeros((m, len(ext)))
+    for src, dst, sign in connections:
+        if src not in idx or dst not in idx:
+            raise ValueError(f"connection {src} -> {dst}: unknown block")
+        M[idx[dst], idx[src]] += sign
+    for w, dst, sign in inputs:
+        if dst not in idx:
+            raise ValueError(f"input {w} -> {dst}: unknown block")
+        E[idx[dst], ext.index(w)] += sign
+    L = np.eye(m) - D @ M
+    if np.linalg.cond(L) > 1e12:
+        raise ValueError("ill-posed interconnection: I - D M is singular (algebraic loop of gain 1)")
+    Y = np.linalg.solve(L, np.hstack([C, D @ E]))        # y = Y [x; w]
+    BM = B @ M
+    return Loop(A + BM @ Y[:, :n], BM @ Y[:, n:] + B @ E, slices)
+
+
+def ztf_ss(b, a):
+    """State space (A, B, C, D) of an lfilter-convention (b, a) in z^-1."""
+    n = max(len(b), len(a))
+    b, a = np.pad(np.asarray(b, float), (0, n - len(b))), np.pad(np.asarray(a, float), (0, n - len(a)))
+    num = np.trim_zeros(b, "f")           # descending powers of z; b0 = 0: strictly proper
+    return sg.tf2ss(num if num.size else [0.0], a)
+
+
+def d2c_tustin_ss(Ad, Bd, Cd, Dd, Ts=TS):
+    """Inverse of scipy's bilinear discretisation: Ac = (2/T)(Ad + I)^-1 (Ad - I),
+    Bc = (2/T)(Ad + I)^-1 Bd, Cc = 2 Cd (Ad + I)^-1, Dc = Dd - Cd (Ad + I)^-1 Bd."""
+    Ad, Bd, Cd = np.atleast_2d(Ad), np.atleast_2d(Bd).reshape(len(Ad), -1), np.atleast_2d(Cd)
+    P = np.linalg.inv(Ad + np.eye(len(Ad)))
+    return (2.0 / Ts) * P @ (Ad - np.eye(len(Ad))), (2.0 / Ts) * P @ Bd, 2.0 * Cd @ P, \
+        np.atleast_2d(Dd) - Cd @ P @ Bd
+
+
+def d2c_tustin(b, a, Ts=TS):
+    """(num, den) in descending powers of s of the lfilter (b, a): substitute
+    z^-1 = (c - s)/(c + s), c = 2/Ts, and clear the (c + s)^n denominators."""
+    n = max(len(b), len(a)) - 1
+    c = 2.0 / Ts
+
+    def poly(coef):
+        out = np.zeros(n + 1)
+        for i, v in enumerate(coef):
+            out = np.polyadd(out, v * np.polymul(_power([-1.0, c], i), _power([1.0, c], n - i)))
+        return out
+    num, den = poly(b), poly(a)
+    return num / den[0], den / den[0]
+
+
+def _power(p, k):
+    out = np.array([1.0])
+    for _ in range(k):
+        out = np.polymul(out, p)
+    return out

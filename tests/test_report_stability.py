@@ -6,9 +6,11 @@ import pytest
 import scipy.signal as sg
 from scipy.optimize import linear_sum_assignment
 
-from components import cglp, designs, paper
+from components import cglp, designs, lti, paper
 from components.lti import z_inverse
+from orchestrator import linear_model
 from orchestrator.report import stability as st
+from orchestrator.topologies import TOPOLOGIES
 
 
 def _same_polynomial(eigs, char, tol, per_coefficient=False):
@@ -32,7 +34,7 @@ def _match(eigs, roots, tol):
 # ------------------------------------------------------------- interconnect
 def test_interconnect_two_first_order_feedback():
     k1, a1, k2, a2 = 3.0, 2.0, 5.0, 0.5
-    loop = st.interconnect({"g1": ([[-a1]], [k1], [1.0], 0.0), "g2": ([[-a2]], [k2], [1.0], 0.0)},
+    loop = lti.interconnect({"g1": ([[-a1]], [k1], [1.0], 0.0), "g2": ([[-a2]], [k2], [1.0], 0.0)},
                            [("g1", "g2", 1.0), ("g2", "g1", -1.0)], [("r", "g1", 1.0)])
     char = np.polyadd(np.polymul([1, a1], [1, a2]), [k1 * k2])      # (s+a1)(s+a2) + k1 k2
     _match(np.linalg.eigvals(loop.A), np.roots(char), 1e-12)
@@ -44,13 +46,13 @@ def test_interconnect_direct_feedthrough_and_algebraic_loop():
     # g1 = k1/(s+a1), g2 = (s+b)/(s+a2) = 1 + (b-a2)/(s+a2) (biproper), negative feedback
     k1, a1, a2, b = 2.0, 1.0, 3.0, 7.0
     g2 = sg.tf2ss([1.0, b], [1.0, a2])
-    loop = st.interconnect({"g1": ([[-a1]], [k1], [1.0], 0.0), "g2": g2},
+    loop = lti.interconnect({"g1": ([[-a1]], [k1], [1.0], 0.0), "g2": g2},
                            [("g1", "g2", 1.0), ("g2", "g1", -1.0)])
     char = np.polyadd(np.polymul([1, a1], [1, a2]), np.polymul([k1], [1, b]))
     _match(np.linalg.eigvals(loop.A), np.roots(char), 1e-12)
     # an algebraic loop of gain 0.5 is resolved: y2 = 0.5 (y1 + y2) -> self-loop through D
     g3 = ([[-1.0]], [1.0], [1.0], 0.5)
-    loop = st.interconnect({"g1": ([[-a1]], [k1], [1.0], 0.0), "g3": g3},
+    loop = lti.interconnect({"g1": ([[-a1]], [k1], [1.0], 0.0), "g3": g3},
                            [("g1", "g3", 1.0), ("g3", "g3", 1.0), ("g3", "g1", -1.0)])
     # g3 closed on itself: (1/(s+1) + 0.5)/(1 - 1/(s+1) - 0.5) = (0.5 s + 1.5)/(0.5 s - 0.5)
     char = np.polyadd(np.polymul([1, a1], [0.5, -0.5]), np.polymul([k1], [0.5, 1.5]))
@@ -60,9 +62,9 @@ def test_interconnect_direct_feedthrough_and_algebraic_loop():
 def test_interconnect_refuses_ill_posed_loop():
     gain = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), 1.0)
     with pytest.raises(ValueError, match="ill-posed"):
-        st.interconnect({"a": gain, "b": gain}, [("a", "b", 1.0), ("b", "a", 1.0)])
+        lti.interconnect({"a": gain, "b": gain}, [("a", "b", 1.0), ("b", "a", 1.0)])
     with pytest.raises(ValueError, match="unknown"):
-        st.interconnect({"a": gain}, [("a", "nope", 1.0)])
+        lti.interconnect({"a": gain}, [("a", "nope", 1.0)])
 
 
 # --------------------------------------------------------------- Tustin inverse
@@ -85,13 +87,13 @@ def _normalised(b, a):
 @pytest.mark.parametrize("name", list(_discrete_blocks()))
 def test_d2c_tustin_round_trip(name):
     b, a = _normalised(*_discrete_blocks()[name])
-    num, den = st.d2c_tustin(b, a)
+    num, den = lti.d2c_tustin(b, a)
     bd, ad, _ = sg.cont2discrete((num, den), paper.TS, method="bilinear")
     bd, ad = _normalised(np.squeeze(bd), ad)
     scale = max(1.0, np.abs(b).max())
     assert np.abs(bd - b).max() / scale < 1e-9 and np.abs(ad - a).max() < 1e-9
     # the state-space inverse: same round trip, and the same continuous transfer function
-    ss = st.d2c_tustin_ss(*st.ztf_ss(b, a))
+    ss = lti.d2c_tustin_ss(*lti.ztf_ss(b, a))
     Ad, Bd, Cd, Dd, _ = sg.cont2discrete(ss, paper.TS, method="bilinear")
     nb, na = sg.ss2tf(Ad, Bd, Cd, Dd)
     nb, na = _normalised(np.squeeze(nb), na)
@@ -106,10 +108,10 @@ def test_d2c_tustin_round_trip(name):
 # ------------------------------------------------------- CgLp as implemented
 def test_discrete_cglp_matches_implementation_when_linear():
     p = {**paper.CGLP_CONFIG2, "alpha": paper.CGLP_ALPHA}
-    blocks, _ = st.cglp_discrete(p["omega_r"], p["zeta_r"], p["omega_f"], p["alpha"])
-    loop = st.interconnect(blocks, [("sore", "lead", 1.0)], [("e", "sore", 1.0)])
+    blocks, first, last, _ = linear_model._cglp("cglp", p, "discrete")
+    loop = lti.interconnect(blocks, [(first, last, 1.0)], [("e", first, 1.0)])
     # output of the cascade: lead's y = C_l x_l + D_l C_s x_s + D_l D_s e
-    (As, Bs, Cs, Ds), (Al, Bl, Cl, Dl) = blocks["sore"], blocks["lead"]
+    (As, Bs, Cs, Ds), (Al, Bl, Cl, Dl) = blocks[first], blocks[last]
     Cout = np.hstack([Dl @ Cs, Cl])
     Dout = (Dl @ Ds).item()
     rng = np.random.default_rng(1)
@@ -173,8 +175,8 @@ def test_base_linear_rdob2_continuous_matches_polynomial_algebra():
     A4, B4, C4, D4, _ = cglp.cglp_matrices(p["omega_r"], p["zeta_r"], p["omega_f"], p["alpha"])
     ncg, dcg = sg.ss2tf(A4, B4[:, None], C4[None, :], [[D4]])
     npl, dpl = paper.plant_nominal()
-    (nf, df), (nb, db) = (st.d2c_tustin(*_normalised(*tf)) for tf in designs.dob_estimator())
-    (nqc, dqc), (ncr, dcr) = (st.d2c_tustin(*_normalised(*tf)) for tf in designs.controller_split())
+    (nf, df), (nb, db) = (lti.d2c_tustin(*_normalised(*tf)) for tf in designs.dob_estimator())
+    (nqc, dqc), (ncr, dcr) = (lti.d2c_tustin(*_normalised(*tf)) for tf in designs.controller_split())
     w = 1e4                                   # scale s -> w s' for well-conditioned roots
 
     def sc(poly):
@@ -208,7 +210,7 @@ def test_clegg_integrator_with_first_order_plant():
     e^{-t/2} |cos(wt) - sin(wt)/sqrt(3)|, w = sqrt(3)/2, t = pi/omega: < 1,
     stable for every omega, as known for this example.
     """
-    loop = st.interconnect({"ci": ([[0.0]], [1.0], [1.0], 0.0), "p": ([[-1.0]], [1.0], [1.0], 0.0)},
+    loop = lti.interconnect({"ci": ([[0.0]], [1.0], [1.0], 0.0), "p": ([[-1.0]], [1.0], [1.0], 0.0)},
                            [("p", "ci", -1.0), ("ci", "p", 1.0)])
     A_rho = np.diag([0.0, 1.0])
     f = np.logspace(-3, 2, 50)
@@ -268,3 +270,28 @@ def test_section_runs(tmp_path, fmus):
         assert type(entry["discrete_max_abs_eig"]) is float and entry["base_linear_stable"] is True
     assert len(sec.claims) == 3
     assert all(c.verdict in (st.verdict(True), st.verdict(False)) for c in sec.claims)
+
+
+# --------------------------------------------- the model derived from the topology
+@pytest.mark.parametrize("kind", ["continuous", "discrete"])
+def test_only_the_sore_states_reset(kind):
+    """eq. Arhocglp: A_rho = diag(gamma, gamma, 1, 1) on CgLp, 1 on every other state."""
+    for config in ("rdob1", "rdob2"):
+        A, A_rho = st.augmented_system(config, kind, **st._cglp_params(config, {"gamma": 0.3}))
+        rho = np.diag(A_rho)
+        assert np.sum(rho == 0.3) == 2 and np.sum(rho == 1.0) == len(A) - 2
+
+
+def test_sensitivities_from_the_topologies_equal_the_hand_written_ones():
+    """Fixed witness: S S_c, S_nl S_c and S S_c_nl written out by hand from the blocks
+    against report.piezo_design's, which come from the topologies' frequency model
+    (d at the plant input -> y, over P_nd; CgLp by its describing function)."""
+    from orchestrator.report import piezo_design as pd
+    f = np.logspace(0, np.log10(5000), 300)
+    r = {name: pd.response(ba, f) for name, ba in pd.blocks().items()}
+    S, S_c = 1 - r["Q"], 1 / (1 + r["P_nd"] * r["C"])
+    S_nl = 1 - r["Q1"] * pd.cglp1_df(f) * r["Q2"]
+    S_c_nl = 1 / (1 + r["P_nd"] * r["Q_co"] * pd.cglp2_df(f) * r["C_rest"])
+    fn = pd.functions()
+    for name, by_hand in (("dob", S * S_c), ("rdob1", S_nl * S_c), ("rdob2", S * S_c_nl)):
+        assert np.max(np.abs(fn[name](f) / by_hand - 1)) < 1e-9, name

@@ -15,6 +15,8 @@ from scipy.optimize import brentq
 from components import designs, paper
 from components.cglp import CgLp
 from components.lti import z_inverse
+from orchestrator import linear_model
+from orchestrator.topologies import TOPOLOGIES
 
 from . import frequency
 from .common import NOT_COMPARABLE, Claim, Section, bode_axes, plt, save, verdict
@@ -73,10 +75,16 @@ def functions(B=None):
     }
     fn["S_nl"] = lambda f: 1.0 - fn["Q_nl"](f)
     fn["S_c_nl"] = lambda f: 1.0 / (1.0 + P(f) * fn["C_nl"](f))
-    fn["dob"] = lambda f: fn["S"](f) * fn["S_c"](f)
-    fn["rdob1"] = lambda f: fn["S_nl"](f) * fn["S_c"](f)
-    fn["rdob2"] = lambda f: fn["S"](f) * fn["S_c_nl"](f)
+    for loop in ("dob", "rdob1", "rdob2"):      # the loops' overall sensitivities, from their topologies
+        fn[loop] = lambda f, loop=loop: overall_sensitivity(loop, f, P)
     return fn
+
+
+def overall_sensitivity(loop, f, P=None):
+    """(d -> y) / P_nd of a topology's frequency model: S S_c for the DOB, S_nl S_c for
+    RDOB-1, S S_c_nl for RDOB-2 (CgLp by its describing function)."""
+    P = P or (lambda f: response(blocks()["P_nd"], f))
+    return linear_model.frequency_response(TOPOLOGIES[loop](), f, "plant.u", "plant.y") / P(f)
 
 
 def peak(fun, grid=F):

@@ -37,15 +37,13 @@ with a small generic interconnection of SISO state-space blocks, twice:
 """
 import math
 import time
-from collections import namedtuple
 
 import numpy as np
 import scipy.linalg
-import scipy.signal as sg
 
-from components import cglp, designs, paper
-from components.lti import z_inverse
-from orchestrator.topologies import PARTIAL_RESET_SETTINGS
+from components import paper
+from orchestrator import linear_model
+from orchestrator.topologies import PARTIAL_RESET_SETTINGS, TOPOLOGIES
 
 from . import outcomes
 from .common import Claim, Section, save, verdict, plt
@@ -56,124 +54,9 @@ F_CONT[[0, -1]] = 1.0, 5000.0
 N_DISC = np.arange(1, 5001)                                  # half period in samples
 F_DISC = 1.0 / (2.0 * N_DISC * TS)                           # 5 kHz .. 1 Hz
 
-Loop = namedtuple("Loop", "A B slices")
-
-
-# ---------------------------------------------------------------- LTI algebra
-def _ss(A, B, C, D):
-    A = np.atleast_2d(np.asarray(A, float))
-    n = A.shape[0] if A.size else 0
-    return (A.reshape(n, n), np.asarray(B, float).reshape(n), np.asarray(C, float).reshape(n),
-            float(np.squeeze(D)))
-
-
-def interconnect(blocks, connections, inputs=()):
-    """Close a loop of SISO blocks (continuous or discrete: same algebra).
-
-    blocks: {name: (A, B, C, D)}; connections: (source, destination, sign),
-    a block's input being the signed sum of its sources; inputs: external
-    (input name, destination, sign). With y = C x + D u, u = M y + E w, the
-    feedthrough is solved as y = (I - D M)^-1 (C x + D E w). Returns
-    Loop(A, B, slices): closed-loop state matrix, input matrix (columns in
-    first-appearance order of the input names) and {block: state slice}.
-    Raises ValueError for an unknown name or an ill-posed loop.
-    """
-    names = list(blocks)
-    idx = {name: i for i, name in enumerate(names)}
-    mats = [_ss(*blocks[name]) for name in names]
-    offs = np.concatenate([[0], np.cumsum([m[0].shape[0] for m in mats])]).astype(int)
-    n, m = offs[-1], len(names)
-    A, B, C, D = np.zeros((n, n)), np.zeros((n, m)), np.zeros((m, n)), np.zeros((m, m))
-    slices = {}
-    for i, (a, b, c, d) in enumerate(mats):
-        s = slices[names[i]] = slice(offs[i], offs[i + 1])
-        A[s, s], B[s, i], C[i, s], D[i, i] = a, b, c, d
-    ext = list(dict.fromkeys(w for w, _, _ in inputs))
-    M, E = np.zeros((m, m)), np.zeros((m, len(ext)))
-    for src, dst, sign in connections:
-        if src not in idx or dst not in idx:
-            raise ValueError(f"connection {src} -> {dst}: unknown block")
-        M[idx[dst], idx[src]] += sign
-    for w, dst, sign in inputs:
-        if dst not in idx:
-            raise ValueError(f"input {w} -> {dst}: unknown block")
-        E[idx[dst], ext.index(w)] += sign
-    L = np.eye(m) - D @ M
-    if np.linalg.cond(L) > 1e12:
-        raise ValueError("ill-posed interconnection: I - D M is singular (algebraic loop of gain 1)")
-    Y = np.linalg.solve(L, np.hstack([C, D @ E]))        # y = Y [x; w]
-    BM = B @ M
-    return Loop(A + BM @ Y[:, :n], BM @ Y[:, n:] + B @ E, slices)
-
-
-def ztf_ss(b, a):
-    """State space (A, B, C, D) of an lfilter-convention (b, a) in z^-1."""
-    n = max(len(b), len(a))
-    b, a = np.pad(np.asarray(b, float), (0, n - len(b))), np.pad(np.asarray(a, float), (0, n - len(a)))
-    num = np.trim_zeros(b, "f")           # descending powers of z; b0 = 0: strictly proper
-    return sg.tf2ss(num if num.size else [0.0], a)
-
-
-def d2c_tustin_ss(Ad, Bd, Cd, Dd, Ts=TS):
-    """Inverse of scipy's bilinear discretisation: Ac = (2/T)(Ad + I)^-1 (Ad - I),
-    Bc = (2/T)(Ad + I)^-1 Bd, Cc = 2 Cd (Ad + I)^-1, Dc = Dd - Cd (Ad + I)^-1 Bd."""
-    Ad, Bd, Cd = np.atleast_2d(Ad), np.atleast_2d(Bd).reshape(len(Ad), -1), np.atleast_2d(Cd)
-    P = np.linalg.inv(Ad + np.eye(len(Ad)))
-    return (2.0 / Ts) * P @ (Ad - np.eye(len(Ad))), (2.0 / Ts) * P @ Bd, 2.0 * Cd @ P, \
-        np.atleast_2d(Dd) - Cd @ P @ Bd
-
-
-def d2c_tustin(b, a, Ts=TS):
-    """(num, den) in descending powers of s of the lfilter (b, a): substitute
-    z^-1 = (c - s)/(c + s), c = 2/Ts, and clear the (c + s)^n denominators."""
-    n = max(len(b), len(a)) - 1
-    c = 2.0 / Ts
-
-    def poly(coef):
-        out = np.zeros(n + 1)
-        for i, v in enumerate(coef):
-            out = np.polyadd(out, v * np.polymul(_power([-1.0, c], i), _power([1.0, c], n - i)))
-        return out
-    num, den = poly(b), poly(a)
-    return num / den[0], den / den[0]
-
-
-def _power(p, k):
-    out = np.array([1.0])
-    for _ in range(k):
-        out = np.polymul(out, p)
-    return out
 
 
 # ------------------------------------------------------------------ the loops
-def cglp_continuous(omega_r, zeta_r, omega_f, alpha):
-    A, B, C, D, _ = cglp.cglp_matrices(omega_r, zeta_r, omega_f, alpha)
-    return {"cglp": (A, B, C, D)}, "cglp"
-
-
-def cglp_discrete(omega_r, zeta_r, omega_f, alpha, Ts=TS):
-    """SORE by FOH (scipy 'foh') and lead by bilinear, as components.cglp.CgLp."""
-    A, B, C, D = cglp.sore_matrices(omega_r, zeta_r)
-    sore = sg.cont2discrete((A, B[:, None], C[None, :], [[D]]), Ts, method="foh")[:4]
-    b, a, _ = sg.cont2discrete(cglp.lead_tf(omega_r, zeta_r, omega_f, alpha), Ts, method="bilinear")
-    return {"sore": sore, "lead": ztf_ss(np.squeeze(b), a)}, "sore"
-
-
-def _filters(kind, tfs):
-    """{name: ss} of lfilter (b, a) blocks, Tustin equivalents when continuous."""
-    out = {}
-    for name, (b, a) in tfs.items():
-        ss = ztf_ss(b, a)
-        out[name] = d2c_tustin_ss(*ss) if kind == "continuous" else ss
-    return out
-
-
-def _plant(kind):
-    if kind == "continuous":
-        return sg.tf2ss(*paper.plant_nominal())
-    return sg.tf2ss(*designs.p_nd())
-
-
 def _cglp_params(config, overrides):
     base = {**(paper.CGLP_CONFIG1 if config == "rdob1" else paper.CGLP_CONFIG2),
             "alpha": paper.CGLP_ALPHA, "gamma": 0.0}
@@ -181,42 +64,18 @@ def _cglp_params(config, overrides):
 
 
 def augmented_system(config, kind, omega_r, zeta_r, omega_f, alpha, gamma=0.0):
-    """(A, A_rho) of RDOB-1 (eq. A_2) or RDOB-2 (eq. A_3), closed by r = 0.
+    """(A, A_rho) of RDOB-1 (eq. A_2) or RDOB-2 (eq. A_3), closed by r = 0, derived from
+    the topology that runs (orchestrator.linear_model) with these CgLp parameters.
 
     kind: "continuous" or "discrete". A is the base linear closed loop (CgLp
-    without reset); A_rho = 1 except gamma on the two SORE states.
+    without reset); A_rho = 1 except gamma on the two SORE states (eq. Arhocglp).
     """
     if kind not in ("continuous", "discrete"):
         raise ValueError(f"kind = {kind!r}")
-    cg, sore = (cglp_continuous if kind == "continuous" else cglp_discrete)(omega_r, zeta_r, omega_f, alpha)
-    cg_in, cg_out = sore, ("cglp" if kind == "continuous" else "lead")
-    chain = [] if kind == "continuous" else [("sore", "lead", 1.0)]
-    blocks = {"plant": _plant(kind), **cg}
-    if config == "rdob1":
-        f, fb = designs.rdob1_front()
-        blocks |= _filters(kind, {"C": paper_c(), "F": f, "Fb": fb, "Q2": designs.q2_advanced()})
-        conns = [("plant", "C", -1.0), ("plant", "F", 1.0), ("C", "Fb", 1.0), ("Q2", "Fb", -1.0),
-                 ("F", cg_in, 1.0), ("Fb", cg_in, 1.0), (cg_out, "Q2", 1.0),
-                 ("C", "plant", 1.0), ("Q2", "plant", -1.0)] + chain
-        inputs = [("r", "C", 1.0)]
-    elif config == "rdob2":
-        (f, fb), (q_co, c_rest) = designs.dob_estimator(), designs.controller_split()
-        blocks |= _filters(kind, {"Qco": q_co, "Crest": c_rest, "F": f, "Fb": fb})
-        conns = [("plant", "Qco", -1.0), ("Qco", cg_in, 1.0), (cg_out, "Crest", 1.0),
-                 ("plant", "F", 1.0), ("Crest", "Fb", 1.0), ("F", "Fb", -1.0), ("Fb", "Fb", -1.0),
-                 ("Crest", "plant", 1.0), ("F", "plant", -1.0), ("Fb", "plant", -1.0)] + chain
-        inputs = [("r", "Qco", 1.0)]
-    else:
+    if config not in ("rdob1", "rdob2"):
         raise ValueError(f"config = {config!r}")
-    loop = interconnect(blocks, conns, inputs)
-    rho = np.ones(len(loop.A))
-    rho[loop.slices[sore]] = gamma
-    return loop.A, np.diag(rho)
-
-
-def paper_c():
-    """C(z), eq. eq_controller1, in lfilter convention (the HinfController FMU's default)."""
-    return z_inverse(*paper.hinf_controller())
+    cg = dict(omega_r=omega_r, zeta_r=zeta_r, omega_f=omega_f, alpha=alpha, gamma=gamma)
+    return linear_model.state_space(TOPOLOGIES[config](), kind, overrides={"cglp": cg})
 
 
 # --------------------------------------------------------- the reset condition
