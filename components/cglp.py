@@ -20,7 +20,7 @@ discrete element is built to keep both factors:
   equivalent (closed form, ``lead_tustin``), whose frequency response is L's at a warped frequency (0.1
   deg off at 500 Hz). A zero-order-hold L is dominated by aliases of its
   64 dB high-frequency gain and misses the describing function by more than
-  an order of magnitude (tests/test_cglp.py measures this).
+  an order of magnitude (tests/test_fmu_numerics.py measures this).
 
 Reset rule for samples: the element resets when the input's sign differs
 from the sign of the last non-zero input sample. An exact zero is no sign:

@@ -14,6 +14,18 @@ from .paper import TS
 from .validation import finite
 
 
+MAX_ORDER = 8
+"""Highest filter order an FMU parameter set can hold (MAX_ORDER + 1 coefficients)."""
+
+
+def padded(coefficients):
+    """Coefficients zero-padded to MAX_ORDER + 1 entries, as Python floats."""
+    c = [float(v) for v in coefficients]
+    if len(c) > MAX_ORDER + 1:
+        raise ValueError(f"order {len(c) - 1} exceeds the FMU's maximum order {MAX_ORDER}")
+    return c + [0.0] * (MAX_ORDER + 1 - len(c))
+
+
 def z_inverse(num, den):
     """Convert num(z)/den(z) (descending powers of z) to lfilter's (b, a).
 

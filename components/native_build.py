@@ -28,7 +28,8 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.dom.minidom import parseString
 
-from .build import archive_bytes, model_description, write_atomically
+from .build import model_description
+from .files import archive_bytes, write_atomically
 
 NATIVE_DIR = Path(__file__).resolve().parent / "native"
 _GUID_NAMESPACE = uuid.UUID("3f0c2b1e-93a4-4c36-9a8e-6d1f0b8e2a71")   # not build.py's

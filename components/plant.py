@@ -123,7 +123,7 @@ class PiezoPlant:
     """
 
     def __init__(self, *, u_max=paper.AMPLIFIER_LIMIT, hysteresis=True, alpha=0.315,
-                 beta=0.006, gamma=0.004, asymmetry=0.0, noise_std=1e-4, seed=0,
+                 beta=0.006, gamma=0.004, asymmetry=0.0, noise_std=paper.SENSOR_NOISE_STD, seed=0,
                  nominal=None, sensor_gain=paper.SENSOR_GAIN):
         self.u_max = positive("u_max", u_max)
         if hysteresis not in (True, False):

@@ -1,6 +1,7 @@
 """Stateless blocks: the signed summing junction and the reference source."""
 import math
 
+from . import paper
 from .validation import finite, non_negative
 
 
@@ -30,15 +31,15 @@ class Reference:
     """
 
     PARAMETERS = (
-        ("amplitude", 0.2, "V", "Sine amplitude (sensor volts; 0.2 V = 1 um)"),
-        ("frequency", 30.0, "Hz", "Sine frequency"),
+        ("amplitude", paper.REFERENCE_AMPLITUDE, "V", "Sine amplitude (sensor volts; 0.2 V = 1 um)"),
+        ("frequency", paper.REFERENCE_FREQUENCY, "Hz", "Sine frequency"),
         ("offset", 0.0, "V", "Constant offset"),
         ("phase", 0.0, "rad", "Sine phase at t = 0"),
         ("step_height", 0.0, "V", "Height of an added step"),
         ("step_time", 0.0, "s", "Time at which the step starts"),
     )
 
-    def __init__(self, amplitude=0.2, frequency=30.0, offset=0.0, phase=0.0,
+    def __init__(self, amplitude=paper.REFERENCE_AMPLITUDE, frequency=paper.REFERENCE_FREQUENCY, offset=0.0, phase=0.0,
                  step_height=0.0, step_time=0.0):
         self.amplitude = finite("amplitude", amplitude)
         self.frequency = non_negative("frequency", frequency)

@@ -4,8 +4,8 @@ import sys
 
 
 from .outcome import CRITERIA, STATUSES
-from .run import DEFAULTS
-from .topologies import CHOICES, MAIN_JOB
+from .defaults import DEFAULTS
+from .topologies import MAIN_JOB, choices
 
 
 class CliError(Exception):
@@ -233,7 +233,7 @@ def _parser():
                        description="Co-simulate and label each run by what happened: "
                                    + "; ".join(f"{k}: {v}" for k, v in CRITERIA.items())
                                    + ". Exit status 0 whatever the statuses, unless --fail-on names them.")
-    p.add_argument("--topology", default="all", choices=CHOICES + ("all",),
+    p.add_argument("--topology", default="all", choices=choices() + ("all",),
                    help="'all' runs the four set-ups as published and the RDOBs with partial reset: "
                         + ", ".join(MAIN_JOB))
     p.add_argument("--stop-time", type=float, default=DEFAULTS["stop_time"], metavar="S",
@@ -263,7 +263,7 @@ def _parser():
     p.add_argument("--out", default="out", help="folder for <topology>.csv/.json (default out/)")
     p.set_defaults(func=_run)
     p = sub.add_parser("export-ssp", help="write a topology as an SSP 1.0 archive (Sum FMUs for the junctions)")
-    p.add_argument("--topology", required=True, choices=CHOICES)
+    p.add_argument("--topology", required=True, choices=choices())
     p.add_argument("--out", default=None, help="archive path (default <topology>.ssp)")
     p.add_argument("--stop-time", type=float, default=DEFAULTS["stop_time"], metavar="S",
                    help="default experiment stop time [s]")

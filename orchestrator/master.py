@@ -210,12 +210,17 @@ class CoSimulation:
         runaway = Runaway(self.slots, self.units, bound)
         status = {"status": "ok"}
         start = clock.perf_counter()
+        k, buf, i = 0, record.buffer(), 0
         try:
             for k in range(n):
                 t = k * step
                 execute(plan, sig)
-                record.write(k, sig)
+                buf[i] = sig
+                i += 1
                 runaway.check(t, sig)
+                if i == len(buf):
+                    record.commit(i)
+                    buf, i = record.buffer(), 0
                 if k + 1 < n:
                     failed = do_steps(plan.steps, t, step)
                     if failed:
@@ -224,6 +229,8 @@ class CoSimulation:
                     progress(k, n)
         except Diverged as d:
             status = {"status": "diverged", "time": d.t, "signal": d.signal, "value": d.value}
+        finally:
+            record.commit(i)
         wall = clock.perf_counter() - start
         status.update(wall_time=wall, steps=record.count, bound=bound)
         return record.columns(self.slots, step), status

@@ -99,15 +99,21 @@ def execute(plan, sig):
 
 
 class Record:
-    """Every step's signals, preallocated; ``columns`` names them by port."""
+    """Every step's signals, in memory. The loop fills ``buffer()`` (a block of rows,
+    here a view into the preallocated array) and hands it back with ``commit(m)``;
+    a sink that streams to a file can offer the same two calls."""
+
+    CHUNK = 1000
 
     def __init__(self, n, width):
         self.rows = np.zeros((n, width))
         self.count = 0
 
-    def write(self, k, sig):
-        self.rows[k] = sig
-        self.count = k + 1
+    def buffer(self):
+        return self.rows[self.count:self.count + self.CHUNK]
+
+    def commit(self, m):
+        self.count += m
 
     def columns(self, slots, step):
         kept = self.rows[:self.count]

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from components.build import write_atomically
+from components.files import write_atomically
 from components.paper import SENSOR_GAIN
 
 from .outcome import SETTLE_S

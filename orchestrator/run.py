@@ -12,19 +12,14 @@ from pathlib import Path
 import numpy as np
 
 from components import paper
-from components.build import build_all
-from components.fmi import SLAVES
 from components.validation import finite, non_negative, positive, step_count
 
 from . import outcome
+from .defaults import DEFAULTS
 from .master import CoSimulation
 from .results import error_metrics, write_csv, write_json
 from .topologies import COLUMNS, TOPOLOGIES, VARIANTS
 
-DEFAULTS = dict(stop_time=1.0, ref_freq=30.0, ref_amp=0.2, noise=1e-4, hysteresis=True, seed=0,
-                master="gauss-seidel", step=paper.TS, bound=outcome.RUNAWAY_BOUND_V)
-"""Paper defaults: 30 Hz reference (section 5.6), 0.2 V = 1 um amplitude, 0.5 nm sensor noise,
-10 kHz; the runaway bound [V] of orchestrator.outcome."""
 
 
 @dataclass
@@ -53,6 +48,8 @@ def ensure_fmus(fmu_dir, native=False):
     if native:
         from components.native_build import ensure_native
         return {p.stem: p for p in ensure_native(fmu_dir / "native")}
+    from components.build import build_all        # here: the analysis imports run without pythonfmu
+    from components.fmi import SLAVES
     paths = {name: fmu_dir / f"{name}.fmu" for name in SLAVES}
     if not all(p.exists() for p in paths.values()):
         build_all(fmu_dir)
@@ -82,8 +79,8 @@ def _check(stop_time, ref_freq, ref_amp, noise, seed, step):
 
 
 def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["ref_freq"],
-        ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=True, seed=0,
-        master="gauss-seidel", step=paper.TS, out=None, fmu_dir="fmus", overrides=None,
+        ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=DEFAULTS["hysteresis"],
+        seed=DEFAULTS["seed"], master=DEFAULTS["master"], step=DEFAULTS["step"], out=None, fmu_dir="fmus", overrides=None,
         junctions=True, bound=DEFAULTS["bound"], progress=None, native=False):
     """Co-simulate one topology; returns a RunResult (and writes files with ``out``).
 

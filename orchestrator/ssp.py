@@ -12,7 +12,7 @@ import zipfile
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
 
-from components.build import write_atomically
+from components.files import write_atomically
 from components.paper import TS
 
 from .info import read_description

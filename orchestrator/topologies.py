@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass, field
 
 from components import designs, paper
-from components.fmi.blocks import padded
+from components.lti import padded
 
 COLUMNS = ("r", "y", "e", "u", "u_p", "d_hat", "displacement")
 
@@ -151,5 +151,6 @@ VARIANTS = {variant_name(name, settings): (name, settings) for name, settings in
 
 MAIN_JOB = ("hinf", "dob", "rdob1", "rdob2") + tuple(VARIANTS)
 """What ``rdob run`` runs by default: the paper's four set-ups as published, then the variants."""
-CHOICES = tuple(TOPOLOGIES) + tuple(VARIANTS)
-"""Every name ``rdob run`` and ``rdob export-ssp`` accept."""
+def choices():
+    """Every name ``rdob run`` and ``rdob export-ssp`` accept: the topologies, then the variants."""
+    return tuple(TOPOLOGIES) + tuple(VARIANTS)

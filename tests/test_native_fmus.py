@@ -20,7 +20,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.validation import validate_fmu
 
 from components import paper
-from components.build import archive_bytes
+from components.files import archive_bytes
 from components.cglp import lead_tf, lead_tustin
 from components.lti import companion_ss, expm
 from components.native_build import FMI_HEADERS, NativeBuildError, fmi_include_dir, native_up_to_date

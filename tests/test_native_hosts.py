@@ -1,4 +1,4 @@
-"""The self-contained (native C) FMUs in hosts and tools that are not ours (issue 9, items 3-5).
+"""The self-contained (native C) FMUs in hosts and tools that are not ours.
 
 1. A C host (tests/hosts/fmi2_host.c) runs each FMU's linux64 binary in an empty environment
    (no variables at all): nothing of Python is needed, and the binary links no libpython.

@@ -2,21 +2,9 @@
 the CgLp reset element, the signed sum and the reference source."""
 from .. import paper
 from ..cglp import CgLp
-from ..lti import DiscreteTF, z_inverse
+from ..lti import MAX_ORDER, DiscreteTF, padded, z_inverse
 from ..sources import Reference, Sum
 from .base import RdobSlave
-
-MAX_ORDER = 8
-"""Highest filter order an FMU parameter set can hold (MAX_ORDER + 1 coefficients)."""
-
-
-def padded(coefficients):
-    """Coefficients zero-padded to MAX_ORDER + 1 entries, as Python floats."""
-    c = [float(v) for v in coefficients]
-    if len(c) > MAX_ORDER + 1:
-        raise ValueError(f"order {len(c) - 1} exceeds the FMU's maximum order {MAX_ORDER}")
-    return c + [0.0] * (MAX_ORDER + 1 - len(c))
-
 
 class TransferFunctionSlave(RdobSlave):
     """y = F(z) u  (+ F_b(z) u_b when ``second_input``), F = b(z^-1)/a(z^-1).

@@ -6,7 +6,7 @@ import json
 import time
 from pathlib import Path
 
-from components.build import write_atomically
+from components.files import write_atomically
 
 from . import common
 

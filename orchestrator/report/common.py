@@ -57,10 +57,14 @@ _RUNS = {}
 """Runs of the report being built (report.build empties it before and after)."""
 
 
-def cosimulate(name, fmu_dir, **settings):
-    """orchestrator.run(name, ...) once per report: sections that need the same run share it."""
-    from orchestrator.run import run
-    key = (name, str(fmu_dir), repr(sorted(settings.items())))
+def cosimulate(name, fmu_dir, overrides=None, **settings):
+    """orchestrator.run(name, ...) once per report: sections that need the same run share it
+    (a variant and its topology with the same overrides are the same run)."""
+    from orchestrator.defaults import DEFAULTS
+    from orchestrator.run import resolve, run
+    topology, merged = resolve(name, overrides)
+    key = (topology.name, str(fmu_dir), repr(sorted((merged or {}).items())),
+           repr(sorted({**DEFAULTS, **settings}.items())))
     if key not in _RUNS:
-        _RUNS[key] = run(name, fmu_dir=fmu_dir, **settings)
+        _RUNS[key] = run(name, fmu_dir=fmu_dir, overrides=overrides, **settings)
     return _RUNS[key]

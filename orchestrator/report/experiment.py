@@ -11,12 +11,14 @@ noise's way through each loop.
 import numpy as np
 
 from components.paper import SENSOR_GAIN, TS
+from orchestrator.defaults import DEFAULTS
 from orchestrator.run import run
 from orchestrator.topologies import PARTIAL_RESET_SETTINGS, variant_name
 
 from .common import NOT_COMPARABLE, Claim, Section, cosimulate, plt, save, verdict
 
 LOOPS = ("hinf", "dob", "rdob1", "rdob2")
+F_REF = DEFAULTS["ref_freq"]          # Hz, the closed-loop reference
 NM_PER_V = 1e3 / SENSOR_GAIN
 
 
@@ -96,17 +98,17 @@ def section(out_dir, fmu_dir="fmus", progress=None):
     # --- closed loop at 30 Hz -------------------------------------------------
     results, published = {}, {}
     for name in LOOPS:
-        results[name] = cosimulate(_variant(name), fmu_dir, stop_time=1.0)
+        results[name] = cosimulate(_variant(name), fmu_dir)
         tick()
         if name in PARTIAL_RESET_SETTINGS:
-            published[name] = cosimulate(name, fmu_dir, stop_time=1.0)
+            published[name] = cosimulate(name, fmu_dir)
     spectra, distortion = {}, {}
     for name, res in results.items():
-        e = res.signals["e"][-int(round(27 / (30.0 * TS))):] * NM_PER_V     # 27 whole periods
+        e = res.signals["e"][-int(round(27 / (F_REF * TS))):] * NM_PER_V     # 27 whole periods
         spectra[name] = f, c = cpsd(e)
         power = np.diff(np.r_[0.0, c])
-        k = np.round(f / 30.0)
-        overtone = (np.abs(f - 30.0 * k) < 0.5 * (f[1] - f[0])) & (k >= 2)
+        k = np.round(f / F_REF)
+        overtone = (np.abs(f - F_REF * k) < 0.5 * (f[1] - f[0])) & (k >= 2)
         distortion[name] = float(power[overtone].sum())     # hysteresis residual: harmonics of 30 Hz
     for fname, names, title in (("fig_CPSD2_hinf_dob.png", ("hinf", "dob"), "Fig. fig:CPSD2: H-inf with and without DOB"),
                                 ("fig_set_1_CPSD.png", ("dob", "rdob1", "rdob2"), "Fig. fig:set_1_CPSD: DOB, RDOB-1, RDOB-2")):
@@ -124,7 +126,7 @@ def section(out_dir, fmu_dir="fmus", progress=None):
     fig, ax = plt.subplots(figsize=(6.5, 5))
     widths = {}
     for name, res in results.items():
-        p = last_period(res.signals, 30.0)
+        p = last_period(res.signals, F_REF)
         ref_um = p["r"] / SENSOR_GAIN
         widths[name] = loop_opening(ref_um, p["displacement"])
         if name != "hinf":
@@ -140,7 +142,7 @@ def section(out_dir, fmu_dir="fmus", progress=None):
     # --- noise alone ------------------------------------------------------------
     noise_rms = {}
     for name in LOOPS:
-        res = run(_variant(name), stop_time=1.0, fmu_dir=fmu_dir, hysteresis=False, ref_amp=0.0)
+        res = run(_variant(name), fmu_dir=fmu_dir, hysteresis=False, ref_amp=0.0)
         moved = res.signals["displacement"][res.signals["time"] >= 0.1] * 1e3
         noise_rms[name] = float(np.sqrt(np.mean(moved ** 2)))    # true motion caused by sensor noise
         tick()

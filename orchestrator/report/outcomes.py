@@ -1,7 +1,7 @@
 """The co-simulated outcome of each RDOB setting, as the report states it.
 
 Runs RDOB-1 and RDOB-2 as published, as published without hysteresis, and
-in the given partial-reset settings (1 s, the main job's experiment), and
+in the given partial-reset settings (the main job's experiment, orchestrator.defaults), and
 tabulates each run's status (orchestrator.outcome) with the metrics behind
 it. Nothing here is typed in: change a setting and the table changes.
 """
@@ -10,7 +10,6 @@ import math
 from orchestrator.outcome import CRITERIA
 
 CONFIGS = ("rdob1", "rdob2")
-STOP_S = 1.0
 
 
 def outcomes(fmu_dir, settings):
@@ -22,8 +21,7 @@ def outcomes(fmu_dir, settings):
         from .common import cosimulate
         table[config] = {}
         for case, (overrides, hysteresis) in cases.items():
-            res = cosimulate(config, fmu_dir, stop_time=STOP_S, hysteresis=hysteresis,
-                             overrides=overrides or None)
+            res = cosimulate(config, fmu_dir, overrides=overrides or None, hysteresis=hysteresis)
             s, m = res.status, res.metrics
             table[config][case] = {
                 "settings": overrides.get("cglp", {}), "status": s["status"],
