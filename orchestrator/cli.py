@@ -110,6 +110,17 @@ def _run(args):
     return 1 if failing else 0
 
 
+def _sweep(args):
+    from .sweep import SpecError, sweep
+    try:
+        return sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                     fmu_dir=args.fmu_dir, metric=args.metric)
+    except SpecError as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
+
+
 def _report(args):
     from .report import build
     progress = _Progress("report")
@@ -273,6 +284,26 @@ def _parser():
     p.add_argument("--native", action="store_true",
                    help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
     p.set_defaults(func=_export_ssp)
+    p = sub.add_parser("sweep", help="run every point of a TOML spec (grid, random draws) on Dask; "
+                                     "results table, figures; resumable",
+                       description="Run the points of SPEC (TOML: topology or topologies, experiment "
+                                   "settings as top-level keys, [set] fixed INST.PAR overrides, [grid] "
+                                   "lists, [random] n, draw_seed and {low, high, log} ranges, metrics) "
+                                   "on a local Dask cluster or on --scheduler. Writes DIR/results.csv, "
+                                   "DIR/results.parquet, DIR/sweep.json and a heat map per swept pair; "
+                                   "a rerun into the same DIR skips the points already done.")
+    p.add_argument("spec", metavar="SPEC.toml", help="the sweep spec")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (resumes what is in it)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster, "
+                        "one worker process per core, started and stopped here)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="local cluster size (default: one per core; ignored with --scheduler)")
+    p.add_argument("--metric", default="rms_error_nm",
+                   help="metric of the heat maps (default %(default)s)")
+    p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing); the client "
+                                                     "sends them to the workers")
+    p.set_defaults(func=_sweep)
     p = sub.add_parser("report", help="regenerate the paper's analysis and results (figures, summary.json, "
                                       "README.md with the claims table)")
     p.add_argument("--out", default="report", help="output folder (default report/)")
