@@ -23,11 +23,10 @@ import numpy as np
 import scipy.signal as sg
 
 from components import cglp, designs, paper
+from components.cores import CGLP_PARAMETERS, DEFAULT_TF
 from components.lti import check_coefficients, d2c_tustin_ss, interconnect, z_inverse, ztf_ss
 
-DEFAULT_TF = {"HinfController": z_inverse(*paper.hinf_controller()), "LinearFilter": z_inverse(*paper.q_filter())}
-"""The filter FMUs' default coefficients (lfilter convention), as components/fmi/blocks.py sets them."""
-CGLP_DEFAULTS = {**paper.CGLP_CONFIG1, "alpha": paper.CGLP_ALPHA, "gamma": 0.0}
+CGLP_DEFAULTS = {name: default for name, (default, *_) in CGLP_PARAMETERS.items()}
 STATIC = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), 1.0)
 
 

@@ -1,10 +1,10 @@
 """FMUs of the discrete blocks: transfer functions (Q, Q1, Q2, Q*P_n^-1, C),
 the CgLp reset element, the signed sum and the reference source."""
-from .. import paper
-from ..cglp import CgLp
-from ..lti import MAX_ORDER, DiscreteTF, padded, z_inverse
+from ..cores import CGLP_PARAMETERS, DEFAULT_TF, make_cglp, make_filters
+from ..lti import MAX_ORDER, padded
 from ..sources import Reference, Sum
 from .base import RdobSlave
+
 
 class TransferFunctionSlave(RdobSlave):
     """y = F(z) u  (+ F_b(z) u_b when ``second_input``), F = b(z^-1)/a(z^-1).
@@ -48,14 +48,7 @@ class TransferFunctionSlave(RdobSlave):
         return (lambda: values[i]), setter
 
     def make_core(self):
-        c = self.coefficients
-        main = DiscreteTF(c["b"], c["a"], name=f"{self.instance_name} (u path)")
-        if not self.second_input:
-            return (main,)
-        if c["b_b"][0] != 0.0:
-            raise ValueError(f"{self.instance_name}: b_b[0] = {c['b_b'][0]:g} must be 0, the u_b "
-                             f"path has no direct feedthrough (it closes the DOB loop)")
-        return main, DiscreteTF(c["b_b"], c["a_b"], name=f"{self.instance_name} (u_b path)")
+        return make_filters(self.coefficients, self.instance_name, self.second_input)
 
     def _y(self):
         y = self.core[0].output(self.u)
@@ -76,7 +69,7 @@ class LinearFilterSlave(TransferFunctionSlave):
     model_description = ("Discrete transfer function y = F(z) u + F_b(z) u_b; default F = Q of "
                          "eq. Q-filter, F_b = 0. Serves Q, Q1 (eq. Qfilter), Q2 = Q/Q1 and the "
                          "DOB estimate d_hat = Q P_nd^-1 y - Q u_p.")
-    defaults = z_inverse(*paper.q_filter())
+    defaults = DEFAULT_TF["LinearFilter"]
     second_input = True
 
 
@@ -84,7 +77,7 @@ class HinfControllerSlave(TransferFunctionSlave):
     model_name = "HinfController"
     model_description = ("The paper's discrete H-infinity controller C(z), eq. eq_controller1 "
                          "(gain 777.9, six zeros, six poles, 10 kHz); biproper.")
-    defaults = z_inverse(*paper.hinf_controller())
+    defaults = DEFAULT_TF["HinfController"]
 
 
 class CgLpSlave(RdobSlave):
@@ -95,12 +88,7 @@ class CgLpSlave(RdobSlave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for name, unit, text in (("omega_r", "rad/s", "SORE corner frequency"),
-                                 ("zeta_r", None, "SORE damping"),
-                                 ("omega_f", "rad/s", "Lead termination frequency"),
-                                 ("alpha", None, "Lead zero offset, omega_ra = alpha*omega_r"),
-                                 ("gamma", None, "Reset factor: x_R -> gamma*x_R (0 = full reset)")):
-            default = paper.CGLP_CONFIG1.get(name, {"alpha": paper.CGLP_ALPHA, "gamma": 0.0}.get(name))
+        for name, (default, unit, text) in CGLP_PARAMETERS.items():
             self.parameter(name, float(default), unit, text)
         self.input("u", "V", "Reset element input (resets when it changes sign)")
         self.output("y", lambda: self.core.output(self.u), "V", "Element output", depends_on=("u",))
@@ -109,8 +97,7 @@ class CgLpSlave(RdobSlave):
         self.core = self.make_core()
 
     def make_core(self):
-        return CgLp(omega_r=self.omega_r, omega_f=self.omega_f, zeta_r=self.zeta_r,
-                    alpha=self.alpha, gamma=self.gamma, Ts=self.Ts)
+        return make_cglp({name: getattr(self, name) for name in CGLP_PARAMETERS}, self.Ts)
 
     def advance(self, n):
         for _ in range(n):
