@@ -6,7 +6,10 @@ import scipy.signal as sg
 from monolithic import simulate
 from orchestrator import run
 from orchestrator.master import AlgebraicLoop, CoSimulation
-from orchestrator.topologies import PARTIAL_RESET_SETTINGS as PARTIAL, Block, Topology
+from orchestrator import core_loop
+from orchestrator.defaults import DEFAULTS
+from orchestrator.run import experiment_overrides, resolve
+from orchestrator.topologies import MAIN_JOB, Block, Topology
 
 
 def fmu_dir(fmus):
@@ -17,22 +20,37 @@ def rel(a, b):
     return np.max(np.abs(a - b)) / np.max(np.abs(b))
 
 
-@pytest.mark.parametrize("topology, published", [("hinf", True), ("dob", True), ("dob", False),
-                                                  ("rdob1", True), ("rdob1", False),
-                                                  ("rdob2", True), ("rdob2", False)])
-def test_cosimulation_equals_monolithic_loop(fmus, topology, published):
-    """Hysteresis and noise on; the RDOBs both as published (a large bound
-    lets the run go on through their oscillation) and with partial reset."""
-    overrides = {} if published else PARTIAL.get(topology, {})
-    stop = 0.05 if published else 0.2
-    res = run(topology, stop_time=stop, fmu_dir=fmu_dir(fmus), overrides=overrides, bound=1e12, seed=3)
-    cglp = {k: v for k, v in overrides.get("cglp", {}).items()}
-    y, u_p = simulate(topology, len(res.signals["time"]), plant={"seed": 3}, cglp=cglp)
-    assert rel(res.signals["y"], y) < 1e-9
-    assert rel(res.signals["u_p"], u_p) < 1e-9
-    d_hat = res.signals["u"] - res.signals["u_p"]
-    assert np.allclose(res.signals["d_hat"], d_hat, rtol=0, atol=1e-12 * np.max(np.abs(res.signals["u"])))
-    assert (topology == "hinf") == (not np.any(res.signals["d_hat"]))
+def derived_reference(name, n, seed=3):
+    """The loop evaluated on the numeric cores (orchestrator.core_loop), from the same description."""
+    topo, overrides = resolve(name)
+    params = experiment_overrides(topo, DEFAULTS["ref_freq"], DEFAULTS["ref_amp"], DEFAULTS["noise"],
+                                  DEFAULTS["hysteresis"], seed, overrides)
+    return topo, core_loop.simulate(topo, n, params)
+
+
+@pytest.mark.parametrize("topology", MAIN_JOB + ("openloop",))
+def test_cosimulation_equals_the_loop_derived_from_the_topology(fmus, topology):
+    """Hysteresis and noise on, seed 3; the RDOBs both as published and with partial reset."""
+    res = run(topology, stop_time=0.05, fmu_dir=fmu_dir(fmus), seed=3)
+    topo, ref = derived_reference(topology, len(res.signals["time"]))
+    for column, port in topo.signals.items():
+        if port:
+            port = {dst: src for src, dst in topo.connections}.get(port, port)
+            assert rel(res.signals[column], ref[port]) < 1e-9, column
+    if topology != "openloop":
+        d_hat = res.signals["u"] - res.signals["u_p"]
+        assert np.allclose(res.signals["d_hat"], d_hat, rtol=0, atol=1e-12 * np.max(np.abs(res.signals["u"])))
+        assert (topology == "hinf") == (not np.any(res.signals["d_hat"]))
+
+
+@pytest.mark.parametrize("topology", MAIN_JOB)
+def test_hand_written_witnesses_agree_with_the_derived_loop(topology):
+    """Fixed witnesses: one loop per set-up written out by hand (tests/monolithic.py)."""
+    topo, ref = derived_reference(topology, 2000)
+    overrides = resolve(topology)[1] or {}
+    y, u_p = simulate(topo.name, 2000, plant={"seed": 3}, cglp=overrides.get("cglp", {}))
+    assert rel(ref["plant.y"], y) < 1e-9
+    assert rel(ref[{dst: src for src, dst in topo.connections}["plant.u"]], u_p) < 1e-9
 
 
 def closed_loop_reference(n, amplitude=0.2, frequency=30.0):
