@@ -188,20 +188,45 @@ class ReferenceCore(_Core):
         self.k += self.samples(dt)
 
 
-def parameter_names(model):
-    """The FMI parameter names of ``model`` (what ``make`` accepts)."""
-    names = {
-        "PiezoPlant": tuple(plant_defaults()),
-        "CgLp": tuple(CGLP_PARAMETERS) + ("Ts",),
-        "Sum": tuple(f"sign{i}" for i in range(1, 5)) + ("Ts",),
-        "Reference": tuple(name for name, *_ in Reference.PARAMETERS) + ("Ts",),
-    }
-    for filter_model in DEFAULT_TF:
-        paths = ("b", "a", "b_b", "a_b") if filter_model == "LinearFilter" else ("b", "a")
-        names[filter_model] = tuple(f"{c}[{i}]" for c in paths for i in range(MAX_ORDER + 1)) + ("Ts",)
-    if model not in names:
-        raise ValueError(f"no numeric core for model {model}")
-    return names[model]
+def parameter_defaults(model):
+    """{FMI parameter name: default} of ``model``; the default's type (bool, int, float)
+    is the parameter's FMI type (Boolean, Integer, Real)."""
+    ts = {"Ts": paper.TS}
+    if model == "PiezoPlant":
+        return plant_defaults()
+    if model == "CgLp":
+        return {**{n: float(d) for n, (d, *_) in CGLP_PARAMETERS.items()}, **ts}
+    if model == "Sum":
+        return {**{f"sign{i}": s for i, s in enumerate(Sum.DEFAULT_SIGNS, start=1)}, **ts}
+    if model == "Reference":
+        return {**{name: float(default) for name, default, *_ in Reference.PARAMETERS}, **ts}
+    if model in DEFAULT_TF:
+        b, a = DEFAULT_TF[model]
+        paths = {"b": b, "a": a}
+        if model == "LinearFilter":
+            paths.update(b_b=[0.0], a_b=[1.0])
+        return {**{f"{c}[{i}]": v for c, values in paths.items() for i, v in enumerate(padded(values))}, **ts}
+    raise ValueError(f"no numeric core for model {model}")
+
+
+INT32 = (-2 ** 31, 2 ** 31 - 1)
+"""An FMI 2.0 Integer is a C int: a value outside cannot be set, so it is refused, never wrapped."""
+
+
+def check_types(model, parameters, name=None):
+    """Refuse a value whose type is not the parameter's (a Boolean for a Real, 1.5 for an Integer)."""
+    defaults = parameter_defaults(model)
+    for key, value in parameters.items():
+        kind = type(defaults.get(key, 0.0))
+        ok = (type(value) is bool) if kind is bool else (
+            type(value) is int or (type(value) is float and value.is_integer())) if kind is int else (
+            type(value) in (int, float))
+        if not ok:
+            raise ValueError(f"{name or model}.{key} = {value!r} must be "
+                             f"{ {bool: 'true or false', int: 'an integer', float: 'a number'}[kind] }")
+        if kind is int and not INT32[0] <= value <= INT32[1]:
+            raise ValueError(f"{name or model}.{key} = {value!r} is outside the FMI Integer range "
+                             f"[{INT32[0]}, {INT32[1]}]")
 
 
 def make(model, parameters=None, name=None):
@@ -209,11 +234,16 @@ def make(model, parameters=None, name=None):
     Raises ValueError naming the parameter for an unknown name or an invalid value."""
     p = dict(parameters or {})
     name = name or model
-    unknown = sorted(set(p) - set(parameter_names(model)))
+    unknown = sorted(set(p) - set(parameter_defaults(model)))
     if unknown:
         raise ValueError(f"{name}: no parameter {', '.join(unknown)} in {model}")
-    if model == "PiezoPlant":
-        return PlantCore({**plant_defaults(), **p})
-    if model in DEFAULT_TF:
-        return FilterCore(model, p, name)
-    return {"CgLp": CgLpCore, "Sum": SumCore, "Reference": ReferenceCore}[model](p)
+    check_types(model, p, name)
+    try:
+        if model == "PiezoPlant":
+            return PlantCore({**plant_defaults(), **p})
+        if model in DEFAULT_TF:
+            return FilterCore(model, p, name)
+        return {"CgLp": CgLpCore, "Sum": SumCore, "Reference": ReferenceCore}[model](p)
+    except ValueError as exc:
+        message = str(exc)
+        raise ValueError(message if message.startswith(name) else f"{name}: {message}") from None

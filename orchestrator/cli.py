@@ -13,6 +13,13 @@ class CliError(Exception):
 
 
 def _build(args):
+    try:
+        return _build_kind(args)
+    except OSError as exc:                 # e.g. an --out folder that cannot be written
+        raise CliError(f"{exc.filename or args.out}: {exc.strerror or exc}") from None
+
+
+def _build_kind(args):
     if args.native:
         from components.native_build import NativeBuildError, build_native
         out = args.out or "fmus/native"

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from components import paper
+from components import cores, paper
 from components.validation import finite, non_negative, positive, step_count
 
 from . import outcome
@@ -68,14 +68,29 @@ def experiment_overrides(topology, ref_freq, ref_amp, noise, hysteresis, seed, o
     return merged
 
 
-def _check(stop_time, ref_freq, ref_amp, noise, seed, step):
+def check_experiment(stop_time, ref_freq, ref_amp, noise, seed, step):
+    """Refuse, in one line, an experiment setting that cannot be run as asked."""
+    step_count(step, paper.TS)
     positive("stop time", stop_time)
-    non_negative("reference frequency", ref_freq)
+    try:
+        step_count(stop_time, step)
+    except ValueError:
+        raise ValueError(f"stop time = {stop_time:g} s is not a whole number of steps of {step:g} s") from None
+    nyquist = 0.5 / step
+    if not non_negative("reference frequency", ref_freq) < nyquist:
+        raise ValueError(f"reference frequency = {ref_freq:g} Hz must be below the Nyquist frequency "
+                         f"{nyquist:g} Hz of the {step:g} s step")
     finite("reference amplitude", ref_amp)
     non_negative("noise", noise)
-    if int(finite("seed", seed)) != seed or seed < 0:
-        raise ValueError(f"seed = {seed!r} must be an integer >= 0")
-    step_count(step, paper.TS)
+    if type(seed) is bool or int(finite("seed", seed)) != seed or not 0 <= seed <= cores.INT32[1]:
+        raise ValueError(f"seed = {seed!r} must be an integer in [0, {cores.INT32[1]}] (an FMI Integer)")
+
+
+def check_parameters(topology, parameters):
+    """Every instance's parameters (topology, experiment and overrides merged): names, types
+    and values, checked by building its numeric core (components.cores) before anything runs."""
+    for name, block in topology.blocks.items():
+        cores.make(block.model, {**block.parameters, **parameters.get(name, {})}, name)
 
 
 def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["ref_freq"],
@@ -94,8 +109,9 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     label = topology
     topo, overrides = resolve(topology, overrides)
     topology = topo.name
-    _check(stop_time, ref_freq, ref_amp, noise, seed, step)
+    check_experiment(stop_time, ref_freq, ref_amp, noise, seed, step)
     params = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
+    check_parameters(topo, params)
     paths = ensure_fmus(fmu_dir, native)
     bound = positive("bound", bound)
     sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)

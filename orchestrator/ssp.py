@@ -16,7 +16,7 @@ from components.files import write_atomically
 from components.paper import TS
 
 from .info import read_description
-from .run import DEFAULTS, ensure_fmus, experiment_overrides, resolve
+from .run import DEFAULTS, check_experiment, check_parameters, ensure_fmus, experiment_overrides, resolve
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -107,7 +107,9 @@ def export_ssp(topology, out, stop_time=DEFAULTS["stop_time"], fmu_dir="fmus", r
     """Write ``out`` (.ssp) for a topology name (or a variant, topologies.VARIANTS); returns the path.
     ``native``: pack the self-contained C FMUs (built into <fmu_dir>/native when stale)."""
     topo, overrides = resolve(topology, overrides)
+    check_experiment(stop_time, ref_freq, ref_amp, noise, seed, DEFAULTS["step"])
     parameters = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
+    check_parameters(topo, parameters)
     paths = ensure_fmus(fmu_dir, native)
     ssd = b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(
         system_structure(topo, parameters, paths, stop_time, name=topology), encoding="unicode").encode()

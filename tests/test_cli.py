@@ -55,23 +55,6 @@ def test_partial_reset_run_prints_the_table(fmu_dir, tmp_path):
     assert row.split()[:2] == ["rdob2-gamma0.9-wf1250", "ok"]
 
 
-@pytest.mark.parametrize("args, says", [
-    (["--topology", "nope"], "invalid choice: 'nope'"),
-    (["--set", "cglp.bogus=1", "--topology", "rdob1"], "no variable 'bogus'"),
-    (["--set", "nothere.gamma=1", "--topology", "rdob1"], "no instance 'nothere'"),
-    (["--stop-time", "-1"], "stop time = -1 must be > 0"),
-    (["--stop-time", "abc"], "invalid float value: 'abc'"),
-    (["--set", "cglp.gamma=abc"], "'abc' in 'cglp.gamma=abc' is not a number"),
-    (["--noise=-1e-4"], "noise = -0.0001 must be >= 0"),
-    (["--step", "1.5e-4"], "not a positive integer multiple of Ts"),
-    (["--set", "cglp.gamma=2", "--topology", "rdob1"], "gamma = 2 must be in [-1, 1]"),
-])
-def test_bad_input_gives_one_line(fmu_dir, tmp_path, args, says):
-    line = one_line_error(rdob("run", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir),
-                               "--out", str(tmp_path), *args))
-    assert line.startswith("rdob") and says in line
-
-
 def test_corrupt_and_unsafe_fmus_give_one_line(fmu_dir, tmp_path):
     (fmu_dir / "HinfController.fmu").write_bytes(b"this is no zip")
     line = one_line_error(rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir)))

@@ -119,3 +119,20 @@ def test_no_import_cycles():
         state[m] = "done"
     for m in sorted(edges):
         visit(m, [])
+
+
+def test_the_cores_know_every_fmu_parameter_with_its_default(fmus):
+    """components.cores is the one place of names and defaults: it matches both kinds' FMUs."""
+    from fmpy import read_model_description
+
+    from components import cores
+    for model, path in fmus.items():
+        md = read_model_description(str(path))
+        declared = {v.name: v for v in md.modelVariables if v.causality == "parameter"}
+        defaults = cores.parameter_defaults(model)
+        assert set(declared) == set(defaults), model
+        for name, v in declared.items():
+            kind = {"Real": float, "Integer": int, "Boolean": bool}[v.type]
+            assert type(defaults[name]) is kind, (model, name)
+            start = v.start in (True, "true", "1", 1) if kind is bool else kind(v.start)
+            assert start == defaults[name], (model, name)
