@@ -6,20 +6,25 @@ visited in an order derived from the declared output -> input dependencies,
 each getting the inputs its dependent outputs need before those outputs
 are read; then the remaining inputs are set and every instance steps.
 The co-simulation then equals the monolithic discrete-time loop. Jacobi (``mode="jacobi"``): read every output, set
-every input, step every instance, as libcosim- and ecos-style masters do;
+every input, step every instance, as libcosim- and ecos-style masters do,
+after propagating the initial values as they do (orchestrator.initial_values);
 each feedthrough link then lags one step.
 
 Sum blocks are computed by the master as junctions unless ``junctions`` is
-False (then they run as Sum FMUs). The 10 kHz loop uses fmpy's raw ctypes
-functions with preallocated argument arrays: no per-step allocation.
+False (then they run as Sum FMUs). The step is a plan (orchestrator.plan),
+executed by the compiled loop of orchestrator.executor when a C compiler is
+there, else by ``CoSimulation._loop`` (fmpy's raw ctypes functions with
+preallocated argument arrays: no per-step allocation); both give the same bits.
 """
 import ctypes
 import time as clock
 
 from components.sources import Sum
 
+from .executor import choose as choose_executor, run_c
 from .fmu import Instance
 from .info import read_description
+from .initial_values import propagate
 from .outcome import RUNAWAY_BOUND_V
 from .plan import Diverged, DoStep, Exchange, Junction, Record, Runaway, StepPlan, do_steps, execute
 
@@ -192,25 +197,46 @@ class CoSimulation:
         return StepPlan(free, ordered, late, [x["step"] for x in p.values()])
 
     # --- run -----------------------------------------------------------------
-    def run(self, stop_time, step=1e-4, bound=RUNAWAY_BOUND_V, progress=None):
+    def run(self, stop_time, step=1e-4, bound=RUNAWAY_BOUND_V, progress=None, record=None, executor="auto"):
         """Simulate [0, stop_time]; returns (columns, status dict).
+        ``record`` is the sink of the rows (default: a plan.Record in memory;
+        orchestrator.sink.Stream streams them to a file).
 
         Stops early, keeping what it has, when a signal is non-finite or a
         signal declared in volts leaves +-bound [V] (status 'diverged' with
         the time and the signal); counters and other units are never
         compared with the bound. Any other run goes to its end ('ok'; the
-        caller labels it further, orchestrator.outcome).
+        caller labels it further, orchestrator.outcome). ``executor``: 'c'
+        (the compiled loop, orchestrator.executor), 'python' (``_loop``) or
+        'auto' (C when a C compiler is there); both give the same bits, and
+        the status says which ran.
         """
+        which = choose_executor(executor)
         n = int(round(stop_time / step)) + 1
         for inst in self.instances.values():
             inst.initialize(0.0)
-        sig = [0.0] * len(self.slots)
-        record = Record(n, len(sig))
+        record = Record(n, len(self.slots)) if record is None else record
         plan = self.plan()
+        if self.mode == "jacobi":                 # as libcosim and ecos do before their first step
+            propagate(plan, len(self.slots), len(self.nodes) + 1)
         runaway = Runaway(self.slots, self.units, bound)
         status = {"status": "ok"}
         start = clock.perf_counter()
-        k, buf, i = 0, record.buffer(), 0
+        try:
+            if which == "c":
+                run_c(plan, len(self.slots), record, runaway, n, step, progress, self.instances)
+            else:
+                self._loop(plan, record, runaway, n, step, progress)
+        except Diverged as d:
+            status = {"status": "diverged", "time": d.t, "signal": d.signal, "value": d.value}
+        wall = clock.perf_counter() - start
+        status.update(wall_time=wall, steps=record.count, bound=bound, executor=which)
+        return record.columns(self.slots, step), status
+
+    def _loop(self, plan, record, runaway, n, step, progress):
+        """The Python executor of ``plan``: n communication points into ``record``."""
+        sig = [0.0] * len(self.slots)
+        buf, i = record.buffer(), 0
         try:
             for k in range(n):
                 t = k * step
@@ -227,13 +253,8 @@ class CoSimulation:
                         raise self.instances[failed].failure("fmi2DoStep failed")
                 if progress is not None and k % 1000 == 0:
                     progress(k, n)
-        except Diverged as d:
-            status = {"status": "diverged", "time": d.t, "signal": d.signal, "value": d.value}
         finally:
             record.commit(i)
-        wall = clock.perf_counter() - start
-        status.update(wall_time=wall, steps=record.count, bound=bound)
-        return record.columns(self.slots, step), status
 
     def close(self):
         for inst in self.instances.values():
