@@ -4,15 +4,13 @@ record chosen variables at every communication point.
 
 While stepping, both engines use the same master as our
 ``mode="jacobi"``: every instance steps with the inputs of the previous
-communication point, then every connection is transferred. But both first
+communication point, then every connection is transferred. Both first
 *propagate the initial values*: before the first step they get outputs and
 set inputs once per instance, so at t = 0 every input already holds the
 consistent value of its source (a Gauss-Seidel pass at t = 0). Our Jacobi
-master reads the outputs at t = 0 before setting any input (the inputs are
-still at their start values). So wherever a source is non-zero at t = 0
-(the plant's sensor-noise sample), the engines start from other inputs
-than ours. ``initial_inputs`` puts given values on inputs for the first
-step only; that reproduces our start exactly (tests/test_engines.py).
+master does the same (orchestrator.initial_values), so an exported SSP
+reproduces it as exported (tests/test_engines.py). ``initial_inputs`` puts
+given values on inputs for the first step only (a tool for experiments).
 
 The FMUs are pythonfmu FMUs. The engine loads them into this Python
 process, which has libpython loaded already, as pythonfmu's runtime needs.

@@ -1,4 +1,4 @@
-"""The exported SSPs in libcosim and ecos reproduce our Jacobi master.
+"""The exported SSPs in libcosim and ecos reproduce our Jacobi master, as exported.
 
 Reference: the orchestrator's master in mode="jacobi" with junctions=False
 (Sum FMUs, as in the SSP), the paper's experiment (30 Hz, hysteresis on,
@@ -7,24 +7,25 @@ For rdob1 we use the variant 'rdob1-gamma0.9' over 0.2 s, and the published
 rdob1 over [0, 13 ms]: our Jacobi run leaves its bound at 13.1 ms, and the
 engines have no bound.
 
-Accounting (orchestrator/engines.py): the engines propagate initial values
-before the first step, and our Jacobi master does not. The plant's noise
-sample at t = 0 therefore reaches the first step's inputs in the engines
-(differences of 0.07-23 % without accounting) but not in ours. Giving each
-engine our inputs for the first step (``initial_inputs``) leaves ~1e-12.
-That residue is explained in test_residue_is_parameter_text_and_step_rounding.
+Like both engines, our Jacobi master propagates the initial values before
+its first step (orchestrator.initial_values), so nothing is adjusted here:
+ecos gives the same bits, and libcosim agrees to ~3e-12 relative. That
+residue is libcosim's step h = t_{k+1} - t_k computed in doubles (not exactly
+1e-4); with a binary-fraction step libcosim gives the same bits too
+(test_libcosim_residue_is_step_rounding).
 """
 import numpy as np
 import pytest
 
 from components import paper
 from orchestrator.engines import HINTS, read_ssd, require, run_ecos, run_libcosim
+from orchestrator.initial_values import propagate
 from orchestrator.master import CoSimulation
 from orchestrator.run import DEFAULTS, ensure_fmus, experiment_overrides, resolve, run
 from orchestrator.ssp import export_ssp
 
 CASES = {"hinf": 0.2, "dob": 0.2, "rdob1-gamma0.9": 0.2, "rdob1": 0.013}   # topology: stop time [s]
-TOL = 1e-9
+TOL = {"ecos": 0.0, "libcosim": 1e-11}   # max |difference| / max |plant.y|; libcosim: its h rounding
 RUNNERS = {"libcosim": run_libcosim, "ecos": run_ecos}
 
 
@@ -34,7 +35,7 @@ def engine(request):
         require(request.param)
     except ImportError as exc:
         pytest.skip(str(exc))
-    return RUNNERS[request.param]
+    return request.param
 
 
 def jacobi(topology, fmu_dir, stop_time, overrides=None):
@@ -48,9 +49,6 @@ def jacobi(topology, fmu_dir, stop_time, overrides=None):
     finally:
         sim.close()
     assert status["status"] == "ok", status
-    # What our Jacobi master put on every input at t = 0: each source's output
-    # read before any input was set.
-    raw["initial_inputs"] = {dst: raw[src][0] for src, dst in topo.connections}
     return raw
 
 
@@ -77,47 +75,53 @@ def relative(a, b):
 def test_engine_matches_our_jacobi(engine, cases, topology):
     ssp, ours = cases[topology]
     n = len(ours["time"])
-    accounted = engine(ssp, CASES[topology], initial_inputs=ours["initial_inputs"])
-    assert len(accounted["plant.y"]) == n
-    np.testing.assert_allclose(accounted["time"], ours["time"], rtol=0, atol=1e-12)
-    assert relative(accounted["plant.y"], ours["plant.y"]) < TOL
-    # Without the accounting the engine's propagated start shows: the same
-    # trajectory is not reproduced (noise sample 0 reached the first inputs).
-    plain = engine(ssp, CASES[topology])
-    assert plain["plant.y"][0] == ours["plant.y"][0]              # t = 0: the same noise sample
-    assert relative(plain["plant.y"], ours["plant.y"]) > 1e-4
+    theirs = RUNNERS[engine](ssp, CASES[topology])                 # as exported: no adjustment
+    assert len(theirs["plant.y"]) == n
+    np.testing.assert_allclose(theirs["time"], ours["time"], rtol=0, atol=1e-12)
+    assert relative(theirs["plant.y"], ours["plant.y"]) <= TOL[engine]
 
 
-def test_residue_is_parameter_text_and_step_rounding(fmus, cases, tmp_path):
-    """The ~1e-12 left after the accounting has two causes, both removable:
-    the SSP binds the start values of modelDescription.xml, which pythonfmu
-    writes with 16 significant digits (a[1] = -2.6237899999999996 inside
-    the controller, "-2.62379" in the file); and libcosim's step
-    h = t_{k+1} - t_k in doubles is not exactly 1e-4. Give our run the
-    SSP's values and ecos is bit-identical; also make the step a binary
-    fraction (2**-9 s, all Ts with it) and libcosim is bit-identical too."""
+@pytest.mark.parametrize("topology", ["dob", "rdob1"])
+def test_jacobi_propagates_initial_values(fmus, topology):
+    """Before the first Jacobi step every input holds its source's output at
+    t = 0 (the plant's noise sample has reached the whole loop), a fixed point:
+    one more pass changes nothing."""
     fmu_dir = next(iter(fmus.values())).parent
-    ssp, _ = cases["rdob1-gamma0.9"]
-    values = ssp_values(ssp)
-    ours = jacobi("rdob1-gamma0.9", fmu_dir, CASES["rdob1-gamma0.9"], overrides=values)
-    for name, runner in RUNNERS.items():
-        try:
-            require(name)
-        except ImportError:
-            continue
-        got = runner(ssp, CASES["rdob1-gamma0.9"], initial_inputs=ours["initial_inputs"])["plant.y"]
-        if name == "ecos":
-            np.testing.assert_array_equal(got, ours["plant.y"])
-        else:
-            assert relative(got, ours["plant.y"]) < 1e-10            # libcosim's h rounding
+    topo, extra = resolve(topology)
+    params = experiment_overrides(topo, DEFAULTS["ref_freq"], DEFAULTS["ref_amp"], DEFAULTS["noise"],
+                                  DEFAULTS["hysteresis"], DEFAULTS["seed"], extra)
+    sim = CoSimulation(topo, ensure_fmus(fmu_dir), mode="jacobi", junctions=False, overrides=params)
+    try:
+        for inst in sim.instances.values():
+            inst.initialize(0.0)
+        plan = sim.plan()
+        assert propagate(plan, len(sim.slots), len(sim.nodes) + 1) > 2        # a chain of feedthrough
+        assert propagate(plan, len(sim.slots), len(sim.nodes) + 1) == 2       # read, and nothing changes
+
+        def value(port):
+            name, var = port.split(".", 1)
+            return sim.instances[name].get(var)
+        assert value("plant.y") != 0.0
+        for src, dst in topo.connections:
+            assert value(dst) == value(src), (src, dst)
+    finally:
+        sim.close()
+
+
+def test_libcosim_residue_is_step_rounding(fmus, tmp_path):
+    """libcosim's step h = t_{k+1} - t_k in doubles is not exactly 1e-4. With a
+    step that is a binary fraction (2**-9 s, all Ts with it) libcosim gives our
+    Jacobi master's bits, with nothing adjusted."""
     try:
         require("libcosim")
     except ImportError as exc:
         pytest.skip(str(exc))
+    fmu_dir = next(iter(fmus.values())).parent
     h = 2.0 ** -9
     topo, _ = resolve("hinf")
     ts = {name: {"Ts": h} for name, block in topo.blocks.items() if block.model != "PiezoPlant"}
-    binary = export_ssp("hinf", tmp_path / "binary.ssp", stop_time=100 * h, fmu_dir=fmu_dir, overrides=ts)
+    # the SSP's default stop time is a whole number of 1e-4 s steps; libcosim runs 100 h below
+    binary = export_ssp("hinf", tmp_path / "binary.ssp", stop_time=0.2, fmu_dir=fmu_dir, overrides=ts)
     values = ssp_values(binary)
     params = experiment_overrides(topo, DEFAULTS["ref_freq"], DEFAULTS["ref_amp"], DEFAULTS["noise"],
                                   DEFAULTS["hysteresis"], DEFAULTS["seed"], values)
@@ -126,8 +130,7 @@ def test_residue_is_parameter_text_and_step_rounding(fmus, cases, tmp_path):
         raw, status = sim.run(100 * h, step=h, bound=1e9)
     finally:
         sim.close()
-    got = run_libcosim(binary, 100 * h, step=h,
-                       initial_inputs={dst: raw[src][0] for src, dst in topo.connections})
+    got = run_libcosim(binary, 100 * h, step=h)
     np.testing.assert_array_equal(got["plant.y"], raw["plant.y"])
 
 
