@@ -5,6 +5,7 @@ import sys
 
 from .outcome import CRITERIA, STATUSES
 from .defaults import DEFAULTS
+from .executor import CHOICES as EXECUTORS
 from .topologies import MAIN_JOB, choices
 
 
@@ -34,6 +35,9 @@ def _build_kind(args):
     args.out = out
     for path in paths:
         print(f"built {path}")
+    from .executor import compile_executor
+    library = compile_executor()
+    print(f"step executor {library}" if library else "rdob build: no C compiler, `rdob run` uses the Python loop")
     if args.cross_check:                 # simulates each FMU with fmpy: orchestrator side
         from .crosscheck import write_all
         write_all(paths, args.out)
@@ -84,6 +88,7 @@ class _Progress:
 def _run(args):
     from components.native_build import NativeBuildError
     from .master import AlgebraicLoop
+    from .executor import ExecutorUnavailable
     from .fmu import FMUError
     from .info import FMUFileError
     from .run import run
@@ -95,8 +100,9 @@ def _run(args):
             result = run(name, stop_time=args.stop_time, ref_freq=args.ref_freq, ref_amp=args.ref_amp,
                          noise=args.noise, hysteresis=not args.no_hysteresis, seed=args.seed,
                          master=args.master, step=args.step, out=args.out, fmu_dir=args.fmu_dir,
-                         overrides=args.set, bound=args.bound, progress=progress, native=args.native)
-        except (ValueError, FMUError, FMUFileError, AlgebraicLoop, NativeBuildError) as exc:
+                         overrides=args.set, bound=args.bound, progress=progress, native=args.native,
+                         executor=args.executor)
+        except (ValueError, FMUError, FMUFileError, AlgebraicLoop, NativeBuildError, ExecutorUnavailable) as exc:
             raise CliError(str(exc)) from None
         except OSError as exc:                     # e.g. an FMU folder that cannot be written
             raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
@@ -278,6 +284,8 @@ def _parser():
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
     p.add_argument("--native", action="store_true",
                    help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
+    p.add_argument("--executor", default="auto", choices=EXECUTORS,
+                   help="step loop: the compiled one (c), the Python one, or auto (c when a C compiler is there)")
     p.add_argument("--out", default="out", help="folder for <topology>.csv/.json (default out/)")
     p.set_defaults(func=_run)
     p = sub.add_parser("export-ssp", help="write a topology as an SSP 1.0 archive (Sum FMUs for the junctions)")

@@ -96,13 +96,14 @@ def check_parameters(topology, parameters):
 def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["ref_freq"],
         ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=DEFAULTS["hysteresis"],
         seed=DEFAULTS["seed"], master=DEFAULTS["master"], step=DEFAULTS["step"], out=None, fmu_dir="fmus", overrides=None,
-        junctions=True, bound=DEFAULTS["bound"], progress=None, native=False):
+        junctions=True, bound=DEFAULTS["bound"], progress=None, native=False, executor="auto"):
     """Co-simulate one topology; returns a RunResult (and writes files with ``out``).
 
     ``overrides`` = {instance: {parameter: value}} on top of the topology's
     and the experiment's values; ``bound`` [V] is the runaway bound on every
     voltage; ``progress(k, n)`` is called every 1000 steps; ``native`` runs the
-    self-contained C FMUs (fmu_dir/native) instead of the pythonfmu ones. The run's
+    self-contained C FMUs (fmu_dir/native) instead of the pythonfmu ones; ``executor``
+    'auto', 'c' or 'python' picks the step loop (CoSimulation.run). The run's
     ``status`` (ok, saturated, growing, diverged) and its criteria are in
     the record; every metric is computed whatever the status.
     """
@@ -116,7 +117,7 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     bound = positive("bound", bound)
     sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
     try:
-        raw, status = sim.run(stop_time, step=step, bound=bound, progress=progress)
+        raw, status = sim.run(stop_time, step=step, bound=bound, progress=progress, executor=executor)
         record = _record(topo, sim, params, master, step, stop_time, seed, status)
         record["fmu_kind"] = "native" if native else "pythonfmu"
     finally:

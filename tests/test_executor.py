@@ -120,3 +120,11 @@ def test_the_library_is_compiled_once_into_the_cache(monkeypatch, tmp_path):
     assert path is not None and path.parent == tmp_path and path.name.startswith("step_executor-")
     stamp = path.stat().st_mtime_ns
     assert executor.compile_executor() == path and path.stat().st_mtime_ns == stamp
+
+
+def test_rdob_run_chooses_the_executor():
+    from orchestrator.cli import _parser
+    assert _parser().parse_args(["run"]).executor == "auto"
+    assert _parser().parse_args(["run", "--executor", "python"]).executor == "python"
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["run", "--executor", "fast"])
