@@ -18,6 +18,7 @@ the inputs of _in.csv, one row per communication point (see README_TEXT for
 what that means for the discrete blocks).
 """
 import math
+import platform
 import shutil
 from importlib import metadata
 from pathlib import Path
@@ -100,10 +101,7 @@ README_TEXT = """# {model} (rdob-cosim {version})
 
 {description}
 
-FMI 2.0 co-simulation FMU built by rdob-cosim (`rdob build --cross-check`) with
-pythonfmu 0.7.0. It runs Python code: the importing process needs a CPython
-({python}) with numpy and scipy, and on Linux libpython loaded (`rdob host-env`
-prints the LD_PRELOAD/PYTHONHOME/PYTHONPATH lines for hosts that are not Python).
+{kind}
 
 ## Input
 
@@ -156,12 +154,24 @@ def _structured(t, columns):
     return signals
 
 
+def _kind(md):
+    """What the FMU needs from its importer, by its kind."""
+    if md.coSimulation.needsExecutionTool:
+        python = f"tested with {platform.python_implementation()} {platform.python_version()}"
+        return ("FMI 2.0 co-simulation FMU built by rdob-cosim (`rdob build --cross-check`) with\n"
+                "pythonfmu 0.7.0. It runs Python code: the importing process needs a CPython\n"
+                f"({python}) with numpy and scipy, and on Linux libpython loaded (LD_PRELOAD,\n"
+                "PYTHONHOME and PYTHONPATH; `rdob host-env` prints them).")
+    return ("Self-contained FMI 2.0 co-simulation FMU built by rdob-cosim from C\n"
+            "(`rdob build --native --cross-check`): its binaries need only libc and libm, and\n"
+            "sources/ holds the C sources for a build on another platform.")
+
+
 def write_model(fmu_path, root):
     """Write one FMU's cross-check folder under ``root`` (the cross-check repository root)."""
     import fmpy
     from fmpy import read_model_description, simulate_fmu
     from fmpy.util import write_csv
-    import platform
 
     fmu_path = Path(fmu_path)
     model = read_model_description(str(fmu_path)).modelName
@@ -185,8 +195,7 @@ def write_model(fmu_path, root):
     md = read_model_description(str(fmu_copy))
     (folder / "README.md").write_text(README_TEXT.format(
         model=model, version=version, description=md.description or "",
-        inputs=description, fmpy_version=fmpy.__version__,
-        python=f"tested with {platform.python_implementation()} {platform.python_version()}"))
+        inputs=description, fmpy_version=fmpy.__version__, kind=_kind(md)))
     return folder
 
 

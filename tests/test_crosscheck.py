@@ -17,11 +17,12 @@ from components.fmi import SLAVES
 from components.lti import z_inverse
 
 
-@pytest.fixture(scope="module")
-def xc(fmus, tmp_path_factory):
-    """The cross-check repository root and {model: folder}."""
+@pytest.fixture(scope="module", params=["pythonfmu", "native"])
+def xc(request, tmp_path_factory):
+    """The cross-check repository root and {model: folder}, for each FMU kind."""
+    kind_fmus = request.getfixturevalue("fmus" if request.param == "pythonfmu" else "native_fmus")
     out = tmp_path_factory.mktemp("xc")
-    folders = write_all(list(fmus.values()), out)
+    folders = write_all(list(kind_fmus.values()), out)
     return out / "cross-check", {f.name: f for f in folders}
 
 
@@ -115,11 +116,15 @@ def test_plant_reference_shows_the_hysteresis(xc):
     assert 0.5 < np.max(np.abs(ref["displacement"])) < 1.2
 
 
-def test_cli_build_cross_check(tmp_path):
+@pytest.mark.parametrize("native", [False, True])
+def test_cli_build_cross_check(tmp_path, native):
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "build", "--out", str(tmp_path),
-                           "--cross-check"], capture_output=True, text=True, timeout=300)
+                           "--cross-check"] + (["--native"] if native else []),
+                          capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "cross-check" in proc.stdout
     assert sorted(p.name for p in tmp_path.glob("*.fmu")) == sorted(f"{m}.fmu" for m in SLAVES)
     base = tmp_path / "cross-check" / FMI_DIR / TOOL / _tool_version()
     assert sorted(p.name for p in base.iterdir()) == sorted(SLAVES)
+    readme = (base / "CgLp" / "README.md").read_text()
+    assert ("need only libc and libm" in readme) == native and ("pythonfmu" in readme) != native
