@@ -32,8 +32,9 @@ STOP, TS = 1.0, DEFAULTS["step"]
 
 
 def _loop(paths, noop=False):
-    """(loop wall time [s], steps, FMI calls per step) of RUN; with ``noop`` every FMI
-    call of the 10 kHz loop is a no-op (the orchestrator's own time)."""
+    """(loop wall time [s], steps, FMI calls per step) of RUN in the Python loop (the
+    compiled one: benchmarks/bench_executor.py); with ``noop`` every FMI call of the
+    10 kHz loop is a no-op (the orchestrator's own time)."""
     calls = [0]
 
     def counted(dll, name, real=master._raw_function):
@@ -51,7 +52,7 @@ def _loop(paths, noop=False):
     if noop:
         master._raw_function = counted
     try:
-        _, status = sim.run(STOP, TS)
+        _, status = sim.run(STOP, TS, executor="python")
     finally:
         master._raw_function = saved
         sim.close()
@@ -104,7 +105,7 @@ def main():
                      "controller": Block("HinfController")}, (("reference.y", "controller.u"),),
                      {"u": "controller.y"})
     sim = master.CoSimulation(chain, p["paths"])
-    _, st = sim.run(STOP, TS)
+    _, st = sim.run(STOP, TS, executor="python")
     sim.close()
     chain_step = st["wall_time"] / (st["steps"] * 2)
     print(f"  per FMU step (pythonfmu): rdob1 {ours * 1e6:.2f} us, reference->controller chain "
