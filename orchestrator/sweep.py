@@ -183,11 +183,11 @@ def read_done(path):
 class Progress:
     """Points done, failed and the estimated time left, on one stderr line (a terminal only)."""
 
-    def __init__(self, total, skipped, stream=sys.stderr):
-        self.total, self.skipped, self.stream = total, skipped, stream
+    def __init__(self, total, skipped, stream=None):
+        self.total, self.skipped, self.stream = total, skipped, stream or sys.stderr
         self.done = self.failed = 0
         self.start = time.monotonic()
-        self.tty = stream.isatty()
+        self.tty = self.stream.isatty()
 
     def update(self, failed):
         self.done += 1
@@ -214,8 +214,10 @@ def _duration(seconds):
 
 
 def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="rms_error_nm",
-          stream=sys.stdout):
-    """Run the spec into ``out``; returns the exit status (0, or 1 when some point failed)."""
+          stream=None):
+    """Run the spec into ``out``; returns the exit status (0, or 1 when some point failed).
+    The summary line goes to ``stream`` (stdout), the progress bar to stderr on a terminal."""
+    stream = stream or sys.stdout
     if metric not in METRICS and metric != "wall_time":
         raise SpecError(f"--metric: unknown metric {metric!r} (metrics: {', '.join(METRICS)})")
     spec, todo_points, files, met = prepare(spec_path, fmu_dir)
@@ -226,6 +228,7 @@ def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="
     todo = [p for p in todo_points if p.point_id not in done]
     progress = Progress(len(todo_points), len(todo_points) - len(todo))
     started = time.monotonic()
+    timing = {"cluster_seconds": 0.0, "points_seconds": 0.0}
     try:
         if todo:
             with journal.open("a") as sink:
@@ -235,7 +238,7 @@ def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="
                     sink.flush()
                     done[point.point_id] = row
                     progress.update(row["status"] == FAILED)
-                execute(todo, files, record, scheduler=scheduler, workers=workers)
+                timing = execute(todo, files, record, scheduler=scheduler, workers=workers)
     finally:
         progress.close()
         rows = [done.get(p.point_id) or table_row(spec, p, {"error": "not run (sweep interrupted)"}, 0)
@@ -244,7 +247,8 @@ def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="
     from .sweep_figures import heat_maps
     figures = heat_maps(out, spec, rows, metric, met)
     failed = sum(r["status"] == FAILED for r in rows)
-    write_json_record(out, spec, spec_path, rows, scheduler, time.monotonic() - started, figures)
+    write_json_record(out, spec, spec_path, rows, scheduler, {"seconds": time.monotonic() - started,
+                                                              "points_run": len(todo), **timing}, figures)
     statuses = {}
     for r in rows:
         statuses[r["status"]] = statuses.get(r["status"], 0) + 1
@@ -282,13 +286,15 @@ def _json_default(value):
 
 # --- Dask ------------------------------------------------------------------------------
 def execute(todo, files, record, scheduler=None, workers=None):
-    """Run the points on Dask; ``record(point, result, attempts)`` for each, as they finish."""
+    """Run the points on Dask; ``record(point, result, attempts)`` for each, as they finish.
+    Returns {'cluster_seconds': start-up and connection, 'points_seconds': the points}."""
     import dask
     from distributed import Client, LocalCluster
     quiet = logging.getLogger("distributed")
     level = quiet.level
     quiet.setLevel(logging.ERROR)
     cluster = None
+    begin = time.monotonic()
     try:
         if scheduler is None:
             # the local scheduler runs here: a point that kills its worker is tried on one more
@@ -300,7 +306,10 @@ def execute(todo, files, record, scheduler=None, workers=None):
         else:
             client = Client(scheduler, timeout="30s")
         with client:
+            ready = time.monotonic()
+            n = len(client.scheduler_info()["workers"])
             _submit_all(client, todo, files, record)
+            return {"workers": n, "cluster_seconds": ready - begin, "points_seconds": time.monotonic() - ready}
     finally:
         if cluster is not None:
             cluster.close()
@@ -413,13 +422,13 @@ def versions():
     return out
 
 
-def write_json_record(out, spec, spec_path, rows, scheduler, seconds, figures):
+def write_json_record(out, spec, spec_path, rows, scheduler, timing, figures):
     statuses = {}
     for r in rows:
         statuses[r["status"]] = statuses.get(r["status"], 0) + 1
     record = {"spec": spec.raw, "spec_file": str(spec_path), "points": len(rows), "statuses": statuses,
               "columns": columns(spec, rows), "engine": {"scheduler": scheduler or "LocalCluster"},
-              "seconds": seconds, "figures": figures, "versions": versions(),
+              "timing": timing, "figures": figures, "versions": versions(),
               "python": sys.version.split()[0]}
     write_atomically(out / "sweep.json", (json.dumps(record, indent=2, default=_json_default) + "\n").encode())
 

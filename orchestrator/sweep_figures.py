@@ -168,9 +168,7 @@ def _grid(fig, ax, rows, a, b, metric, variables):
 
 def matplotlib_cmap():
     import matplotlib
-    cmap = matplotlib.colormaps["viridis"].copy()
-    cmap.set_bad("0.85")
-    return cmap
+    return matplotlib.colormaps["viridis"].with_extremes(bad="0.85")
 
 
 def _scatter(fig, ax, rows, a, b, metric, variables):
