@@ -16,6 +16,9 @@ import subprocess
 import sys
 import tempfile
 import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import tostring
@@ -54,11 +57,14 @@ def _sources(root, pattern="*.py"):
 
 
 def _digest(model):
+    """sha256 over everything that goes into the FMU of ``model``: the bundled
+    Python sources, the C front and the builders (which decide the entry
+    module, the variable table and the compile)."""
     h = hashlib.sha256(model.encode())
-    for root in (PACKAGE_DIR, PYTHONFMU_DIR):
-        for path in _sources(root) + [SHIM_SOURCE]:
-            h.update(path.name.encode())
-            h.update(path.read_bytes())
+    paths = _sources(PACKAGE_DIR) + _sources(PYTHONFMU_DIR) + [SHIM_SOURCE]
+    for path in paths + [PACKAGE_DIR / name for name in BUILD_TIME]:
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
     return h.hexdigest()
 
 
@@ -70,16 +76,43 @@ def model_description(slave_cls, guid):
     return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
 
 
-def compile_shim(out_dir):
-    """Compile native/fmi2_shim.c (needs a C compiler); None if that is impossible."""
+class BuildError(RuntimeError):
+    """The C front did not compile; the message carries the compiler's output."""
+
+
+def find_compiler():
+    """The C compiler ($CC, default cc) on Linux, else None (FMUs then ship without the front)."""
     cc = shutil.which(os.environ.get("CC", "cc"))
-    if sys.platform != "linux" or cc is None:
+    return cc if sys.platform == "linux" and cc else None
+
+
+def guid(model):
+    """The GUID of the pythonfmu FMU of ``model``: a digest of everything bundled."""
+    return str(uuid.uuid5(_GUID_NAMESPACE, _digest(model)))
+
+
+def compile_shim(out_dir, model, cc=None):
+    """Compile native/fmi2_shim.c for ``model`` (its variable table and GUID compiled in);
+    the shared object's bytes. None without a C compiler; BuildError with the
+    compiler's output when the compile fails."""
+    cc = cc or find_compiler()
+    if cc is None:
         return None
-    import fmpy
-    target = Path(out_dir) / "fmi2_shim.so"
-    result = subprocess.run([cc, "-O2", "-shared", "-fPIC", "-I", str(Path(fmpy.__file__).parent / "c-code"),
-                             str(SHIM_SOURCE), "-o", str(target), "-ldl"], capture_output=True, text=True)
-    return target.read_bytes() if result.returncode == 0 else None
+    from .native_build import fmi_include_dir, variables_header
+    folder = Path(out_dir) / model
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "variables.h").write_text(variables_header(model, guid(model)))
+    target = folder / "fmi2_shim.so"
+    command = [cc, "-std=gnu99", "-O2", "-Wall", "-Wextra", "-shared", "-fPIC", "-I", str(folder),
+               "-I", str(fmi_include_dir()), str(SHIM_SOURCE), "-o", str(target), "-ldl", "-lm"]
+    try:
+        result = subprocess.run(command, capture_output=True, text=True)
+    except OSError as exc:
+        raise BuildError(f"cannot run the C compiler {cc!r}: {exc}") from None
+    output = (result.stdout + result.stderr).strip()
+    if result.returncode != 0 or output:       # warnings are errors: the source is kept clean
+        raise BuildError(f"{' '.join(command)} {'failed' if result.returncode else 'warned'}:\n{output}")
+    return target.read_bytes()
 
 
 def binaries(model, shim):
@@ -118,17 +151,50 @@ def fmu_bytes(slave_cls, shim=None):
     return archive_bytes(entries)
 
 
-def build_all(out_dir="fmus"):
-    """Build every component FMU into ``out_dir``; returns the paths."""
+def built_guid(path):
+    """The GUID in the modelDescription of the FMU at ``path``; None if unreadable."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return ET.fromstring(archive.read("modelDescription.xml")).get("guid")
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
+        return None
+
+
+def stale_models(out_dir="fmus"):
+    """Models whose FMU in ``out_dir`` is missing or was built from other sources
+    (its GUID, a digest of the bundled sources, differs from the current one)."""
     from .fmi import SLAVES
-    with tempfile.TemporaryDirectory() as tmp:
-        shim = compile_shim(tmp)
-    if shim is None:
-        print("rdob build: no C compiler, FMUs use pythonfmu's runtime directly "
-              "(refusals then report fmi2Fatal/fmi2Discard instead of fmi2Error)", file=sys.stderr)
+    return [name for name in SLAVES
+            if built_guid(Path(out_dir) / f"{name}.fmu") != "{%s}" % guid(name)]
+
+
+def build_all(out_dir="fmus", models=None):
+    """Build the component FMUs (all, or those in ``models``) into ``out_dir``;
+    returns the paths. Raises BuildError with the compiler's output when the
+    C front does not compile."""
+    from .fmi import SLAVES
+    models = list(SLAVES) if models is None else list(models)
+    cc = find_compiler()
+    if cc is None:
+        print("rdob build: no C compiler, FMUs use pythonfmu's runtime directly (the FMI state "
+              "machine is then not enforced, refusals report fmi2Fatal/fmi2Discard instead of "
+              "fmi2Error)", file=sys.stderr)
+    with tempfile.TemporaryDirectory(prefix="rdob-shim-") as tmp:
+        with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1) or 1) as pool:
+            shims = list(pool.map(lambda m: compile_shim(tmp, m, cc) if cc else None, models))
     paths = []
-    for name, cls in SLAVES.items():
+    for name, shim in zip(models, shims):
         path = Path(out_dir) / f"{name}.fmu"
-        write_atomically(path, fmu_bytes(cls, shim))
+        write_atomically(path, fmu_bytes(SLAVES[name], shim))
         paths.append(path)
     return paths
+
+
+def ensure_built(out_dir="fmus"):
+    """The paths of every component FMU in ``out_dir``, rebuilding first exactly
+    those that are missing or stale (stale_models: GUID vs source digest)."""
+    from .fmi import SLAVES
+    stale = stale_models(out_dir)
+    if stale:
+        build_all(out_dir, stale)
+    return [Path(out_dir) / f"{name}.fmu" for name in SLAVES]

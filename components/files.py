@@ -22,12 +22,32 @@ def archive_bytes(entries):
     return buffer.getvalue()
 
 
-def write_atomically(path, data):
+def umask():
+    """The process's file-creation mask. Read from /proc where there is one:
+    os.umask can only read it by setting it, which would race with threads
+    creating files meanwhile."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def write_atomically(path, data, mode=0o666):
+    """Write ``data`` to ``path`` through a temporary file in the same folder, then
+    rename it into place. The file gets ``mode`` less the umask, as open() gives
+    (mkstemp's 0600 would make results and FMUs unreadable to the group)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
         with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), mode & ~umask())
             f.write(data)
         os.replace(tmp, path)
     except BaseException:

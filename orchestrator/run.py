@@ -42,18 +42,15 @@ def resolve(name, overrides=None):
 
 
 def ensure_fmus(fmu_dir, native=False):
-    """{model: path}: the pythonfmu FMUs in fmu_dir, built if any is missing, or with
-    ``native`` the self-contained C FMUs in fmu_dir/native, built when missing or stale."""
+    """{model: path}: the pythonfmu FMUs in fmu_dir, each rebuilt alone when missing or
+    stale (source digest), or with ``native`` the self-contained C FMUs in
+    fmu_dir/native, built when missing or stale."""
     fmu_dir = Path(fmu_dir)
     if native:
         from components.native_build import ensure_native
         return {p.stem: p for p in ensure_native(fmu_dir / "native")}
-    from components.build import build_all        # here: the analysis imports run without pythonfmu
-    from components.fmi import SLAVES
-    paths = {name: fmu_dir / f"{name}.fmu" for name in SLAVES}
-    if not all(p.exists() for p in paths.values()):
-        build_all(fmu_dir)
-    return paths
+    from components.build import ensure_built     # here: the analysis imports run without pythonfmu
+    return {p.stem: p for p in ensure_built(fmu_dir)}
 
 
 def experiment_overrides(topology, ref_freq, ref_amp, noise, hysteresis, seed, overrides=None):

@@ -37,9 +37,17 @@ UNITS = {
 _TYPES = {float: Real, int: Integer, bool: Boolean}
 
 
+REFUSAL_MARK = "rdob-refused: "
+"""Start of a refusal's repr: pythonfmu's runtime logs the repr of every exception
+it catches, and the C front (native/fmi2_shim.c) tells a refusal from a bug by it."""
+
+
 class Refused(ValueError):
-    """A deliberate refusal (bad parameter or input); the shim in front of
-    pythonfmu's runtime reports it as fmi2Error instead of fmi2Fatal."""
+    """A deliberate refusal (bad parameter, input or result); the C front in
+    front of pythonfmu's runtime reports it as fmi2Error with this message alone."""
+
+    def __repr__(self):
+        return REFUSAL_MARK + " ".join(str(self).split())
 
 
 class InputError(Refused):
@@ -106,6 +114,8 @@ class RdobSlave(Fmi2Slave):
         self._units = {}
         self._depends = {}
         self._getters, self._setters = {}, {}      # value reference -> accessor
+        self._names = {}                             # value reference -> variable name
+        self._inputs = []                            # names of the inputs
         self._step = (None, 0)                       # last (step size, samples) accepted
         self._stale = False                          # a parameter changed since the core was made
         self.core = None
@@ -122,6 +132,7 @@ class RdobSlave(Fmi2Slave):
             self._units[var.name] = unit
         self._getters[var.value_reference] = var.getter
         self._setters[var.value_reference] = var.setter
+        self._names[var.value_reference] = var.name
 
     def parameter(self, name, start, unit=None, description=None, store=None):
         """A fixed parameter; ``store`` is (getter, setter), default attribute ``name``."""
@@ -141,6 +152,7 @@ class RdobSlave(Fmi2Slave):
     def input(self, name, unit=None, description=None):
         """A Real input, start 0, checked for finiteness when set."""
         setattr(self, name, 0.0)
+        self._inputs.append(name)
 
         def setter(value, name=name):
             if not math.isfinite(value):
@@ -190,8 +202,13 @@ class RdobSlave(Fmi2Slave):
         try:
             if self._stale:                 # e.g. parameters set inside initialisation mode
                 self._remake_core()
-            getters = self._getters
-            return [getters[vr]() for vr in vrs]
+            getters, isfinite = self._getters, math.isfinite
+            values = [getters[vr]() for vr in vrs]
+            for vr, value in zip(vrs, values):
+                if not isfinite(value):
+                    raise Refused(f"{self.instance_name}: output '{self._names[vr]}' = {value} is "
+                                  f"not finite with {self._input_text()} at t = {self.time:.6g} s")
+            return values
         except BaseException:
             _give_back_references(self)
             raise
@@ -226,11 +243,35 @@ class RdobSlave(Fmi2Slave):
                     self.log(f"{self.instance_name}: {exc}", Fmi2Status.error)
                     return False
                 self._step = (step_size, n)
+            saved = self.snapshot()
             self.advance(self._step[1])
+            if saved is not None:
+                bad = self.nonfinite_state()
+                if bad:
+                    self.restore(saved)
+                    raise Refused(f"{self.instance_name}: a step of {step_size:g} s with "
+                                  f"{self._input_text()} would make {bad} not finite; refused, the "
+                                  f"state is kept at t = {self.time:.6g} s")
             return True
         except BaseException:
             _give_back_references(self)
             raise
+
+    def _input_text(self):
+        return ", ".join(f"{name} = {getattr(self, name)!r}" for name in self._inputs) or "no inputs"
+
+    # A block with a state that an input can drive to Inf/NaN (a filter fed 1e308)
+    # saves it before each step and restores it when the step made it non-finite.
+    def snapshot(self):
+        """Everything ``advance`` changes, or None (nothing to check)."""
+        return None
+
+    def restore(self, saved):
+        raise NotImplementedError
+
+    def nonfinite_state(self):
+        """The name of a state that is not finite, or None."""
+        return None
 
     def make_core(self):
         raise NotImplementedError

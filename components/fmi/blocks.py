@@ -1,5 +1,7 @@
 """FMUs of the discrete blocks: transfer functions (Q, Q1, Q2, Q*P_n^-1, C),
 the CgLp reset element, the signed sum and the reference source."""
+import math
+
 from ..cores import CGLP_PARAMETERS, DEFAULT_TF, make_cglp, make_filters
 from ..lti import MAX_ORDER, padded
 from ..sources import Reference, Sum
@@ -63,6 +65,21 @@ class TransferFunctionSlave(RdobSlave):
                 self.core[1].update(self.u_b)
         self.k += n
 
+    def snapshot(self):
+        return self.k, [list(f.state) for f in self.core]
+
+    def restore(self, saved):
+        self.k, states = saved
+        for f, state in zip(self.core, states):
+            f.state[:] = state
+
+    def nonfinite_state(self):
+        for f, path in zip(self.core, ("u", "u_b")):
+            for i, x in enumerate(f.state):
+                if not math.isfinite(x):
+                    return f"the state x[{i}] of the {path} path (= {x})"
+        return None
+
 
 class LinearFilterSlave(TransferFunctionSlave):
     model_name = "LinearFilter"
@@ -107,6 +124,21 @@ class CgLpSlave(RdobSlave):
                 self.log(f"{self.instance_name}: reset #{self.core.reset_count} at "
                          f"t = {self.time:.6f} s (input {self.u:.4g})", category="logEvents")
             self.k += 1
+
+    def snapshot(self):
+        return self.k, dict(vars(self.core)), list(self.core.lead.state)
+
+    def restore(self, saved):
+        self.k, fields, lead = saved
+        self.core.__dict__.update(fields)
+        self.core.lead.state[:] = lead
+
+    def nonfinite_state(self):
+        for name, values in (("SORE state x", self.core.x), ("lead state", self.core.lead.state)):
+            for i, x in enumerate(values):
+                if not math.isfinite(x):
+                    return f"the {name}[{i}] (= {x})"
+        return None
 
 
 class SumSlave(RdobSlave):
