@@ -105,6 +105,7 @@ def heat_maps(out, spec, rows, metric="rms_error_nm", variables=None):
             if others:
                 title += f"\nmedian over {', '.join(others)}; worst status shown"
             ax.set_title(title, fontsize=10)
+            fig.text(0.01, 0.01, "status ok unless named", fontsize=7, color="0.4")
             fig.tight_layout()
             fig.savefig(Path(out) / name, dpi=110)
             plt.close(fig)
@@ -129,7 +130,7 @@ def _norm(values):
     if not finite:
         return Normalize(0, 1)
     low, high = min(finite), max(finite)
-    if low > 0 and high / low > 100:
+    if low > 0 and high / low > 20:
         return LogNorm(low, high)
     return Normalize(low, high if high > low else low + 1)
 
@@ -152,7 +153,7 @@ def _grid(fig, ax, rows, a, b, metric, variables):
     for j in range(len(ys)):
         for i in range(len(xs)):
             value = z[j, i]
-            text = "" if math.isnan(value) else f"{value:.3g}"
+            text = "" if math.isnan(value) else _cell(value)
             if status[j][i] != "ok":
                 text += ("\n" if text else "") + status[j][i]
             shade = 0.5 if math.isnan(value) else norm(value)
@@ -164,6 +165,10 @@ def _grid(fig, ax, rows, a, b, metric, variables):
     ax.set_xlabel(label(a, variables))
     ax.set_ylabel(label(b, variables))
     fig.colorbar(image, ax=ax, label=METRIC_LABELS.get(metric, metric))
+
+
+def _cell(value):
+    return f"{value:.0f}" if 1e3 <= abs(value) < 1e6 else f"{value:.3g}"
 
 
 def matplotlib_cmap():
