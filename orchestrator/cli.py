@@ -87,6 +87,7 @@ class _Progress:
 
 def _run(args):
     from components.native_build import NativeBuildError
+    from . import interrupt, output, scratch
     from .master import AlgebraicLoop
     from .executor import ExecutorUnavailable
     from .fmu import FMUError
@@ -94,29 +95,45 @@ def _run(args):
     from .run import run
     names = MAIN_JOB if args.topology == "all" else (args.topology,)
     rows = []
-    for name in names:
-        progress = _Progress(name)
-        try:
-            result = run(name, stop_time=args.stop_time, ref_freq=args.ref_freq, ref_amp=args.ref_amp,
-                         noise=args.noise, hysteresis=not args.no_hysteresis, seed=args.seed,
-                         master=args.master, step=args.step, out=args.out, fmu_dir=args.fmu_dir,
-                         overrides=args.set, bound=args.bound, progress=progress, native=args.native,
-                         executor=args.executor)
-        except (ValueError, FMUError, FMUFileError, AlgebraicLoop, NativeBuildError, ExecutorUnavailable) as exc:
-            raise CliError(str(exc)) from None
-        except OSError as exc:                     # e.g. an FMU folder that cannot be written
-            raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
-        finally:
-            progress.close()
-        rows.append(result)
+    restore = interrupt.install()            # SIGINT/SIGTERM end the run at its next chunk, never in FMU code
+    try:
+        scratch.per_process_root()           # FMU extraction folders: removed at exit, on signals, after a kill
+        with output.folder(args.out):        # one job, one lock: a second run on this --out fails at once
+            for name in names:
+                if interrupt.received():
+                    break
+                progress = _Progress(name)
+                try:
+                    result = run(name, stop_time=args.stop_time, ref_freq=args.ref_freq, ref_amp=args.ref_amp,
+                                 noise=args.noise, hysteresis=not args.no_hysteresis, seed=args.seed,
+                                 master=args.master, step=args.step, out=args.out, fmu_dir=args.fmu_dir,
+                                 overrides=args.set, bound=args.bound, progress=progress, native=args.native,
+                                 executor=args.executor, record_every=args.record_every,
+                                 record_columns=args.record, data_format=args.format)
+                finally:
+                    progress.close()
+                rows.append(result)
+    except (ValueError, FMUError, FMUFileError, AlgebraicLoop, NativeBuildError, ExecutorUnavailable,
+            output.OutputBusy) as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:                     # e.g. an FMU folder that cannot be written, a full disk
+        raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
+    finally:
+        restore()
     _table(rows)
     for r in rows:
         s = r.status
         if s["status"] == "diverged":
             print(f"{r.topology}: diverged at t = {s['time']:.4f} s: {s['signal']} = {s['value']:.4g} "
                   f"(bound {s['bound']:g} V); results kept up to then")
-    if args.out:
-        print(f"results in {args.out}/<topology>.csv and .json")
+    if rows:
+        print(f"results in {args.out}/<topology>.{args.format} and .json")
+    stopped = interrupt.received()
+    if stopped:
+        kept = [f"{r.topology} ({r.status['steps']} steps)" for r in rows if r.status["status"] == "interrupted"]
+        print(f"rdob run: interrupted by {stopped}" + (f"; partial results kept: {', '.join(kept)}" if kept else ""),
+              file=sys.stderr)
+        return interrupt.EXIT_CODES.get(stopped, 130)
     failing = [r.topology for r in rows if r.status["status"] in args.fail_on]
     if failing:
         print(f"rdob run: --fail-on {','.join(sorted(args.fail_on))}: {', '.join(failing)}", file=sys.stderr)
@@ -286,7 +303,16 @@ def _parser():
                    help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
     p.add_argument("--executor", default="auto", choices=EXECUTORS,
                    help="step loop: the compiled one (c), the Python one, or auto (c when a C compiler is there)")
-    p.add_argument("--out", default="out", help="folder for <topology>.csv/.json (default out/)")
+    p.add_argument("--out", default="out",
+                   help="folder for <topology>.csv (or .parquet) and .json, written as one pair under a lock "
+                        "on the folder (default out/)")
+    p.add_argument("--record-every", type=int, default=1, metavar="N",
+                   help="keep every N-th step in the data file (default 1: every step); "
+                        "the metrics use every step whatever is kept")
+    p.add_argument("--record", default=None, metavar="COLUMNS",
+                   help="comma-separated columns to keep after time, e.g. y,e,u_p (default: all)")
+    p.add_argument("--format", default="csv", choices=("csv", "parquet"),
+                   help="data file format; the rows stream to it during the run (default csv)")
     p.set_defaults(func=_run)
     p = sub.add_parser("export-ssp", help="write a topology as an SSP 1.0 archive (Sum FMUs for the junctions)")
     p.add_argument("--topology", required=True, choices=choices())

@@ -1,10 +1,12 @@
 """``orchestrator.run``: one topology, end to end, returning arrays.
 
 Builds missing FMUs, applies the experiment settings to the instances,
-runs the master and (with ``out``) writes <out>/<topology>.csv and .json.
+runs the master and (with ``out``) streams <out>/<run>.csv (or .parquet) and
+writes <out>/<run>.json, the pair moved into place as one unit.
 """
 import math
 import sys
+import time as clock
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -14,10 +16,10 @@ import numpy as np
 from components import cores, paper
 from components.validation import finite, non_negative, positive, step_count
 
-from . import outcome
+from . import interrupt, outcome, output, sink
 from .defaults import DEFAULTS
 from .master import CoSimulation
-from .results import error_metrics, write_csv, write_json
+from .results import error_metrics
 from .topologies import COLUMNS, TOPOLOGIES, VARIANTS
 
 
@@ -93,7 +95,8 @@ def check_parameters(topology, parameters):
 def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["ref_freq"],
         ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=DEFAULTS["hysteresis"],
         seed=DEFAULTS["seed"], master=DEFAULTS["master"], step=DEFAULTS["step"], out=None, fmu_dir="fmus", overrides=None,
-        junctions=True, bound=DEFAULTS["bound"], progress=None, native=False, executor="auto"):
+        junctions=True, bound=DEFAULTS["bound"], progress=None, native=False,
+        executor="auto", record_every=1, record_columns=None, data_format="csv"):
     """Co-simulate one topology; returns a RunResult (and writes files with ``out``).
 
     ``overrides`` = {instance: {parameter: value}} on top of the topology's
@@ -101,8 +104,17 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     voltage; ``progress(k, n)`` is called every 1000 steps; ``native`` runs the
     self-contained C FMUs (fmu_dir/native) instead of the pythonfmu ones; ``executor``
     'auto', 'c' or 'python' picks the step loop (CoSimulation.run). The run's
-    ``status`` (ok, saturated, growing, diverged) and its criteria are in
-    the record; every metric is computed whatever the status.
+    ``status`` (ok, saturated, growing, diverged; interrupted by SIGINT/SIGTERM
+    in a streamed run) and its criteria are in the record; every metric is
+    computed whatever the status, from every step, whatever is recorded.
+
+    ``record_every`` N keeps rows 0, N, 2N, ... and ``record_columns`` the named
+    columns (after time; default all). With ``out`` the rows stream to
+    <out>/<run>.csv (``data_format`` 'csv') or .parquet during the run
+    (orchestrator.sink), and the pair with <run>.json is moved into place as
+    one unit under the folder's lock (orchestrator.output); ``signals`` is
+    then empty. Without ``out`` they are returned in ``signals``. A run whose
+    record would not fit in memory is refused before it starts.
     """
     label = topology
     topo, overrides = resolve(topology, overrides)
@@ -110,8 +122,87 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     check_experiment(stop_time, ref_freq, ref_amp, noise, seed, step)
     params = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
     check_parameters(topo, params)
+    names = recorded_columns(topo, record_columns)
+    every = record_every_n(record_every)
+    if data_format not in sink.WRITERS:
+        raise ValueError(f"format '{data_format}' is not one of {', '.join(sink.WRITERS)}")
+    n = int(round(stop_time / step)) + 1
+    check_memory(stop_time, n, len(topo.connections) + len(topo.signals), streamed=out is not None)
     paths = ensure_fmus(fmu_dir, native)
     bound = positive("bound", bound)
+    if out is None:
+        return _in_memory(label, topo, paths, params, master, junctions, stop_time, step, bound, progress,
+                          seed, native, names, every, executor)
+    with output.folder(out):
+        staged = output.Staged(out, label, data_format)
+        try:
+            return _streamed(label, topo, paths, params, master, junctions, stop_time, step, bound, progress,
+                             seed, native, names, every, n, staged, executor)
+        finally:
+            staged.discard()
+
+
+def recorded_columns(topo, chosen=None):
+    """The CSV columns after time: all of the topology's (COLUMNS first), or ``chosen`` in its order."""
+    every = list(COLUMNS) + [c for c in topo.signals if c not in COLUMNS]
+    if chosen is None:
+        return every
+    chosen = [c.strip() for c in chosen.split(",")] if isinstance(chosen, str) else list(chosen)
+    picked = list(dict.fromkeys(c for c in chosen if c and c != "time"))
+    unknown = [c for c in picked if c not in every]
+    if unknown:
+        raise ValueError(f"--record: no column {', '.join(unknown)} in '{topo.name}' "
+                         f"(has: time, {', '.join(every)})")
+    return picked
+
+
+def record_every_n(every):
+    if type(every) is bool or int(finite("--record-every", every)) != every or every < 1:
+        raise ValueError(f"--record-every = {every!r} must be an integer >= 1")
+    return int(every)
+
+
+def available_memory():
+    """Bytes this process may still allocate: MemAvailable, and the address-space and data limits
+    (ulimit -v / -d) less what is in use; None where unknown."""
+    limits = []
+    try:
+        with open("/proc/meminfo") as f:
+            info = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in f if len(line.split()) > 1}
+        limits.append(info["MemAvailable"])
+        with open("/proc/self/status") as f:
+            status = {line.split(":")[0]: int(line.split()[1]) * 1024 for line in f
+                      if line.startswith(("VmSize", "VmData"))}
+    except (OSError, KeyError, ValueError):
+        return None
+    import resource
+    for which, used in ((resource.RLIMIT_AS, "VmSize"), (resource.RLIMIT_DATA, "VmData")):
+        soft = resource.getrlimit(which)[0]
+        if soft != resource.RLIM_INFINITY and used in status:
+            limits.append(max(soft - status[used], 0))
+    return min(limits)
+
+
+def check_memory(stop_time, n, width, streamed):
+    """Refuse, before the run, a record that would not fit in memory (one line naming --stop-time)."""
+    per_step = sink.BYTES_PER_STEP if streamed else 8 * (3 * width + 8)
+    what = "e and u_p at every step for the metrics" if streamed else \
+        "every signal at every step, in memory; --out streams them to a file"
+    need, free = n * per_step, available_memory()
+    if free is not None and need > free:
+        raise ValueError(f"--stop-time {stop_time:g}: the run would need {_size(need)} of memory ({what}), "
+                         f"and {_size(free)} are available")
+
+
+def _size(count):
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if count < 1024 or unit == "TiB":
+            return f"{count:.3g} {unit}"
+        count /= 1024
+
+
+def _in_memory(label, topo, paths, params, master, junctions, stop_time, step, bound, progress, seed, native,
+               names, every, executor):
     sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
     try:
         raw, status = sim.run(stop_time, step=step, bound=bound, progress=progress, executor=executor)
@@ -126,26 +217,78 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     metrics = error_metrics(signals["time"], signals["e"], step)
     if "reset_count" in signals:
         metrics["reset_count"] = int(signals["reset_count"][-1])
-    _label_outcome(record, metrics, signals, raw, sim.units)
+    _label_outcome(record, metrics, signals, outcome.largest_voltage(raw["time"], raw, sim.units))
     record["run"] = label
-    if out is not None:
-        write_csv(Path(out) / f"{label}.csv", signals)
-        write_json(Path(out) / f"{label}.json", record)
-    return RunResult(label, signals, record, metrics)
+    kept = {"time": signals["time"][::every], **{c: signals[c][::every] for c in names}}
+    return RunResult(label, kept, record, metrics)
 
 
-def _label_outcome(record, metrics, signals, raw, units):
-    """Status (orchestrator.outcome) and the metrics behind it, into record and metrics."""
+class _Guarded:
+    """The data file's writer, its OSErrors naming the final file (orchestrator.output.Staged.guard)."""
+
+    def __init__(self, rows, staged):
+        self.rows, self.staged = rows, staged
+
+    def write(self, block):
+        self.staged.guard(self.staged.out / self.staged.data_name, self.rows.write, block)
+
+    def close(self):
+        self.staged.guard(self.staged.out / self.staged.data_name, self.rows.close)
+
+
+def _streamed(label, topo, paths, params, master, junctions, stop_time, step, bound, progress, seed, native,
+              names, every, n, staged, executor):
+    sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
+    stream = None
+    try:
+        def slot(column):
+            port = sim.columns.get(column)
+            return sim.slots[port] if port else None
+        rows = staged.guard(staged.out / staged.data_name, sink.WRITERS[staged.fmt], staged.data,
+                            ["time"] + names, staged.run_id)
+        stream = sink.Stream(n, len(sim.slots), step, [(c, slot(c)) for c in names], every,
+                             slot("e"), slot("u_p"), slot("reset_count") if "reset_count" in topo.signals else None,
+                             [(p, s) for p, s in sim.slots.items() if sim.units.get(p) == "V"],
+                             _Guarded(rows, staged))
+        start = clock.perf_counter()
+        try:
+            _, status = sim.run(stop_time, step=step, bound=bound, progress=progress, record=stream,
+                                executor=executor)
+        except interrupt.Interrupted as stop:
+            status = {"status": "interrupted", "signal": stop.signal,
+                      "time": (stream.count - 1) * step if stream.count else None,
+                      "wall_time": clock.perf_counter() - start, "steps": stream.count, "bound": bound}
+        record = _record(topo, sim, params, master, step, stop_time, seed, status)
+        record["fmu_kind"] = "native" if native else "pythonfmu"
+    finally:
+        sim.close()
+        if stream is not None:
+            stream.close()
+    kept = stream.metric_signals()
+    metrics = error_metrics(kept["time"], kept["e"], step)
+    if "reset_count" in topo.signals:
+        metrics["reset_count"] = stream.reset
+    _label_outcome(record, metrics, kept, stream.largest_voltage())
+    record["run"] = label
+    record["run_id"] = staged.run_id
+    record["data"] = staged.data_entry(stream.written, ["time"] + names, every)
+    staged.commit(record)
+    return RunResult(label, {}, record, metrics)
+
+
+def _label_outcome(record, metrics, signals, largest):
+    """Status (orchestrator.outcome) and the metrics behind it, into record and metrics;
+    ``signals`` holds time, e and u_p at every step, ``largest`` the largest voltage."""
     plants = [e for e in record["instances"].values() if e["model"] == "PiezoPlant"]
     u_max = plants[0]["parameters"]["u_max"] if plants else math.inf
     status, evidence = outcome.classify(record["status"], signals["time"], signals["e"],
                                         signals["u_p"], u_max)
-    record["status"] = status
+    if record["status"] != "interrupted":
+        record["status"] = status
     record["status_criteria"] = {"bound_v": record["bound"], "u_max_v": u_max, **outcome.CRITERIA}
     u_p = np.abs(signals["u_p"])
     metrics.update(clip_fraction=evidence["clip_fraction"], growth_ratio=evidence["growth_ratio"],
-                   max_abs_u_p_v=float(u_p.max()) if u_p.size else 0.0,
-                   largest_internal=outcome.largest_voltage(raw["time"], raw, units))
+                   max_abs_u_p_v=float(u_p.max()) if u_p.size else 0.0, largest_internal=largest)
     record["metrics"] = metrics
 
 
@@ -167,7 +310,7 @@ def _record(topo, sim, params, master, step, stop_time, seed, status):
         else:
             entry["computed_as"] = "junction"
         instances[name] = entry
-    simulated = (status["steps"] - 1) * step
+    simulated = max(status["steps"] - 1, 0) * step
     return {"topology": topo.name, "description": topo.description, "master": master,
             "step_s": step, "stop_time_s": stop_time, "seed": seed, "instances": instances,
             "connections": [list(c) for c in topo.connections], "versions": versions,

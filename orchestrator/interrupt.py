@@ -1,0 +1,51 @@
+"""SIGINT and SIGTERM end a run cleanly instead of landing inside FMU code.
+
+``install()`` (rdob run) replaces Python's KeyboardInterrupt by a flag: a
+signal is only noted, and the run ends at its next check
+(``check()``: the streaming sink checks at every chunk of 1000 steps, the
+command between runs), never in the middle of an FMI call. The run then
+keeps what it has (status 'interrupted', its pair of files written) and
+the command exits 130 (SIGINT) or 143 (SIGTERM). A second SIGINT raises
+KeyboardInterrupt at once, for a run that no longer reaches a check.
+"""
+import signal
+
+EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
+_received = []                 # names of the signals received since install()
+
+
+class Interrupted(Exception):
+    """A run was ended by a signal; ``signal`` is its name."""
+
+    def __init__(self, name):
+        super().__init__(f"interrupted by {name}")
+        self.signal = name
+
+
+def _note(signum, frame):
+    name = signal.Signals(signum).name
+    if name == "SIGINT" and "SIGINT" in _received:
+        raise KeyboardInterrupt
+    _received.append(name)
+
+
+def install():
+    """Note SIGINT and SIGTERM instead of acting on them; returns a function that restores the handlers."""
+    previous = {s: signal.signal(s, _note) for s in (signal.SIGINT, signal.SIGTERM)}
+    _received.clear()
+
+    def restore():
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return restore
+
+
+def received():
+    """The first signal received since install(), or None."""
+    return _received[0] if _received else None
+
+
+def check():
+    """Raise Interrupted if a signal was received."""
+    if _received:
+        raise Interrupted(_received[0])
