@@ -91,21 +91,24 @@ def heat_maps(out, spec, rows, metric="rms_error_nm", variables=None):
         pairs = [(a, b) for i, a in enumerate(swept) for b in swept[i + 1:]]
         for a, b in pairs or ([(swept[0], None)] if swept else []):
             fig, ax = plt.subplots(figsize=(7.2, 5.0))
+            others = [n for n in swept if n not in (a, b)]
+            grid = b is None or (a in spec.grid and b in spec.grid)
             if b is None:
                 _line(ax, mine, a, metric, variables)
                 name = f"sweep_{_safe(topology)}_{_safe(a)}.png"
-            elif a in spec.grid and b in spec.grid:
+            elif grid:
                 _grid(fig, ax, mine, a, b, metric, variables)
                 name = f"sweep_{_safe(topology)}_{_safe(a)}_{_safe(b)}.png"
             else:
                 _scatter(fig, ax, mine, a, b, metric, variables)
                 name = f"sweep_{_safe(topology)}_{_safe(a)}_{_safe(b)}.png"
-            others = [n for n in swept if n not in (a, b)]
             title = f"{_topology_title(topology)}: {METRIC_LABELS.get(metric, metric)}"
             if others:
-                title += f"\nmedian over {', '.join(others)}; worst status shown"
+                title += (f"\nmedian over {', '.join(others)}; worst status shown" if grid
+                          else f"\nevery point (also swept: {', '.join(others)})")
             ax.set_title(title, fontsize=10)
-            fig.text(0.01, 0.01, "status ok unless named", fontsize=7, color="0.4")
+            if grid:
+                fig.text(0.01, 0.01, "status ok unless named", fontsize=7, color="0.4")
             fig.tight_layout()
             fig.savefig(Path(out) / name, dpi=110)
             plt.close(fig)

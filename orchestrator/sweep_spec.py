@@ -259,6 +259,8 @@ def parameter_names(spec):
     names = []
     for section, table in (("set", spec.fixed), ("grid", spec.grid), ("random", spec.ranges)):
         for name in table:
+            if "." not in name:                   # an experiment setting
+                continue
             instance, parameter = name.split(".", 1)
             names.append((f"{section}.{name}", instance, parameter))
     return names
