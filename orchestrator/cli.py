@@ -86,8 +86,10 @@ class _Progress:
 
 
 def _run(args):
+    from . import interrupt
+    restore = interrupt.install()            # SIGINT/SIGTERM end the run at its next chunk, never in FMU code
     from components.native_build import NativeBuildError
-    from . import interrupt, output, scratch
+    from . import output, scratch
     from .master import AlgebraicLoop
     from .executor import ExecutorUnavailable
     from .fmu import FMUError
@@ -95,7 +97,6 @@ def _run(args):
     from .run import run
     names = MAIN_JOB if args.topology == "all" else (args.topology,)
     rows = []
-    restore = interrupt.install()            # SIGINT/SIGTERM end the run at its next chunk, never in FMU code
     try:
         scratch.per_process_root()           # FMU extraction folders: removed at exit, on signals, after a kill
         with output.folder(args.out):        # one job, one lock: a second run on this --out fails at once

@@ -1,0 +1,174 @@
+"""`rdob run` under faults: SIGKILL and SIGINT at random moments, SIGTERM, a
+second run on the same --out, a full disk (issue 12, Must-show 4).
+
+Signals are sent once the command has begun (its temporary folder exists:
+before that, Python is still importing the package, and a SIGINT there is
+Python's own KeyboardInterrupt). After every fault each output folder holds only complete pairs: a JSON whose
+``data`` names a file with its sha256 (the CSV of the same run_id), either a
+new pair or the previous one. No FMU extraction folder is left in TMPDIR.
+"""
+import hashlib
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from orchestrator import output
+from orchestrator.topologies import MAIN_JOB
+
+STOP = "0.1"
+
+
+@pytest.fixture
+def env(fmus, tmp_path):
+    folder = tmp_path / "fmus"
+    folder.mkdir()
+    for path in fmus.values():
+        shutil.copy(path, folder)
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    return folder, tmp, {**os.environ, "TMPDIR": str(tmp)}
+
+
+def start(fmu_dir, out, environ, *extra):
+    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "--stop-time", STOP,
+                             "--fmu-dir", str(fmu_dir), "--out", str(out), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environ)
+
+
+def pairs(out):
+    """{run: (run_id, status, steps)} of a folder that must hold only complete, matching pairs."""
+    found, data_files = {}, set()
+    for path in out.iterdir():
+        if path.name.startswith("."):
+            assert path.name.startswith(output.STAGING), path      # a killed run's staging folder
+            continue
+        if path.suffix == ".json":
+            record = json.loads(path.read_text())
+            data = out / record["data"]["file"]
+            assert hashlib.sha256(data.read_bytes()).hexdigest() == record["data"]["sha256"], path
+            rows = len(data.read_text().splitlines()) - 1
+            assert rows == record["data"]["rows"] == record["steps"], path
+            found[path.stem] = (record["run_id"], record["status"], record["steps"])
+            data_files.add(data.name)
+    assert {p.name for p in out.iterdir() if p.suffix == ".csv"} == data_files
+    return found
+
+
+def no_extraction_left(tmp, within=10.0):
+    deadline = time.monotonic() + within          # after a SIGKILL the watchdog removes it
+    while list(tmp.iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not list(tmp.iterdir())
+
+
+def begun(proc, tmp):
+    """When the command has begun (its temporary folder exists)."""
+    deadline = time.monotonic() + 60
+    while not list(tmp.iterdir()) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.005)
+    return time.monotonic()
+
+
+@pytest.mark.slow
+def test_kill_and_interrupt_at_random_moments_leave_complete_pairs(env, tmp_path):
+    fmu_dir, tmp, environ = env
+    out = tmp_path / "out"
+    first = start(fmu_dir, out, environ)
+    began = begun(first, tmp)
+    assert first.wait(300) == 0, first.stderr.read()
+    duration = time.monotonic() - began              # from the command's start to its end
+    previous = pairs(out)
+    assert set(previous) == set(MAIN_JOB)
+    no_extraction_left(tmp)
+    seen_ids = {rid for rid, _, _ in previous.values()}
+    rng = random.Random(12)
+    interrupted = 0
+    for trial in range(20):
+        sig = signal.SIGKILL if trial % 2 == 0 else signal.SIGINT
+        proc = start(fmu_dir, out, environ)
+        begun(proc, tmp)
+        time.sleep(rng.uniform(0.0, 0.8 * duration))
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=120)
+        now = pairs(out)
+        assert set(now) == set(MAIN_JOB)                      # every pair complete: new or previous
+        new = {run: v for run, v in now.items() if v[0] not in seen_ids}
+        seen_ids |= {rid for rid, _, _ in now.values()}
+        if sig == signal.SIGINT:
+            assert proc.returncode == 130, stderr
+            assert "Traceback" not in stderr and "Fatal" not in stderr, stderr
+            statuses = [status for _, status, _ in new.values()]
+            assert statuses.count("interrupted") <= 1
+            interrupted += statuses.count("interrupted")
+        else:
+            assert proc.returncode == -signal.SIGKILL
+        no_extraction_left(tmp)
+    assert interrupted >= 5                                   # most SIGINTs land inside a run
+    rerun = start(fmu_dir, out, environ)
+    assert rerun.wait(300) == 0, rerun.stderr.read()
+    final = pairs(out)
+    assert all(v[0] not in seen_ids and v[1] != "interrupted" for v in final.values())
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # staging folders recovered
+    no_extraction_left(tmp)
+
+
+def test_sigterm_ends_the_run_with_its_partial_pair(env, tmp_path):
+    fmu_dir, tmp, environ = env
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "--topology", "dob",
+                             "--stop-time", "30", "--fmu-dir", str(fmu_dir), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environ)
+    deadline = time.monotonic() + 60
+    while not list(out.glob(output.STAGING + "*/dob.csv")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 143, stderr
+    assert stderr.strip().splitlines()[-1].startswith("rdob run: interrupted by SIGTERM")
+    (run_id, status, steps), = pairs(out).values()
+    assert status == "interrupted" and 0 < steps < 300001
+    no_extraction_left(tmp)
+
+
+def test_a_second_run_on_the_same_out_fails_in_one_line(env, tmp_path):
+    fmu_dir, _, environ = env
+    out = tmp_path / "out"
+    with output.folder(out):                       # another run holds the lock
+        proc = start(fmu_dir, out, environ, "--topology", "hinf")
+        _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 2
+    assert stderr.strip().splitlines() == [f"rdob run: --out {out}: in use by another rdob run (it holds the "
+                                           "folder's lock); wait for it to end or choose another --out"]
+    assert not out.exists()                        # nothing written (the holder made the folder, and removed it)
+
+
+def test_disk_full_names_the_file_and_keeps_the_previous_pair(env, tmp_path):
+    fmu_dir, _, environ = env
+    out = tmp_path / "small"
+    out.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(out)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip() or 'not permitted'}")
+    try:
+        proc = start(fmu_dir, out, environ, "--topology", "hinf", "--stop-time", "0.05")
+        assert proc.wait(120) == 0, proc.stderr.read()
+        before = {p.name: p.read_bytes() for p in out.iterdir()}
+        (out / "filler").write_bytes(b"\0" * (len(before["hinf.csv"]) // 2))
+        proc = start(fmu_dir, out, environ, "--topology", "hinf", "--stop-time", "1")
+        _, stderr = proc.communicate(timeout=120)
+        assert proc.returncode == 2
+        assert stderr.strip().splitlines() == [f"rdob run: {out / 'hinf.csv'}: No space left on device; "
+                                               "nothing replaced"]
+        (out / "filler").unlink()
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before    # no staging folder either
+    finally:
+        subprocess.run(["umount", str(out)], check=True)
