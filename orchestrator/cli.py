@@ -37,7 +37,8 @@ def _build_kind(args):
         print(f"built {path}")
     from .executor import compile_executor
     library = compile_executor()
-    print(f"step executor {library}" if library else "rdob build: no C compiler, `rdob run` uses the Python loop")
+    print(f"rdob build: step executor in {library}" if library else
+          "rdob build: no C compiler, `rdob run` uses the Python loop", file=sys.stderr)
     if args.cross_check:                 # simulates each FMU with fmpy: orchestrator side
         from .crosscheck import write_all
         write_all(paths, args.out)
