@@ -301,7 +301,7 @@ def execute(todo, files, record, scheduler=None, workers=None):
             with dask.config.set({"distributed.scheduler.allowed-failures": TRIES - 1}):
                 cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                        processes=True, host="127.0.0.1", dashboard_address=None,
-                                       silence_logs=logging.ERROR)
+                                       silence_logs=logging.CRITICAL)   # shutdown races log ERRORs
             client = Client(cluster)
         else:
             client = Client(scheduler, timeout="30s")
