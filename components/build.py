@@ -20,12 +20,11 @@ import xml.etree.ElementTree as ET
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from xml.dom.minidom import parseString
-from xml.etree.ElementTree import tostring
 
 import pythonfmu
 
 from .files import archive_bytes, write_atomically
+from .fmi.description import model_description
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 SHIM_SOURCE = PACKAGE_DIR / "native" / "fmi2_shim.c"
@@ -66,14 +65,6 @@ def _digest(model):
         h.update(path.name.encode())
         h.update(path.read_bytes())
     return h.hexdigest()
-
-
-def model_description(slave_cls, guid):
-    """modelDescription.xml bytes of ``slave_cls`` with the given GUID."""
-    slave = slave_cls(instance_name="modelDescription", resources=None)
-    root = slave.to_xml()
-    root.set("guid", "{%s}" % guid)
-    return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
 
 
 class BuildError(RuntimeError):

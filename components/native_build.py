@@ -9,7 +9,7 @@ FMI 2.0 header set.
 One definition of the interface: the variable table (value references,
 names, types, causalities, start values) and modelDescription.xml are both
 derived from the pythonfmu slave classes (components/fmi/*) through
-components.build.model_description, changing only what differs for native
+components.fmi.description.model_description, changing only what differs for native
 code: needsExecutionTool, canGetAndSetFMUstate, canSerializeFMUstate, the
 <SourceFiles>, generationTool and the GUID, derived from a digest of everything that goes
 into the FMU (``source_digest``). ``native_up_to_date`` compares that GUID
@@ -28,7 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.dom.minidom import parseString
 
-from .build import model_description
+from .fmi.description import model_description
 from .files import archive_bytes, write_atomically
 
 NATIVE_DIR = Path(__file__).resolve().parent / "native"

@@ -51,9 +51,12 @@ class Instance:
     """An instantiated co-simulation FMU.
 
     ``messages`` keeps the last (status, category, text) the FMU logged.
-    FMI logging is always on, because pythonfmu's runtime drops even error
-    messages otherwise; ``logging`` decides whether event messages (CgLp
-    resets, category logEvents) are kept too.
+    ``logging`` turns FMI logging on, for event messages (CgLp resets,
+    category logEvents). Our FMUs deliver errors with logging off as well,
+    so it stays off otherwise: each reset message through fmpy's Python
+    logger costs ~15 us. Only a pythonfmu FMU without our C front (built
+    where no C compiler was found) drops errors with logging off, so it
+    always logs.
     """
 
     def __init__(self, path, name, parameters=None, logging=False):
@@ -76,12 +79,19 @@ class Instance:
                              modelIdentifier=self.description.coSimulation.modelIdentifier,
                              instanceName=name)
         try:
-            self.call(self.fmu.instantiate, callbacks=self._callbacks, loggingOn=True)
+            self.call(self.fmu.instantiate, callbacks=self._callbacks,
+                      loggingOn=logging or not self._delivers_errors_unlogged())
         except Exception:
             self.close()
             raise
         self.parameters = dict(parameters or {})
         self.set(self.parameters)
+
+    def _delivers_errors_unlogged(self):
+        """True unless this is a pythonfmu FMU without the C front (components/native/fmi2_shim.c)."""
+        if not self.description.coSimulation.needsExecutionTool:
+            return True
+        return os.path.exists(os.path.join(str(self._unzipped), "binaries", "linux64", "pythonfmu-export.so"))
 
     def _log(self, status, category, message):
         category = (category or b"").decode(errors="replace")

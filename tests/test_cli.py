@@ -56,16 +56,24 @@ def test_partial_reset_run_prints_the_table(fmu_dir, tmp_path):
 
 
 def test_corrupt_and_unsafe_fmus_give_one_line(fmu_dir, tmp_path):
-    (fmu_dir / "HinfController.fmu").write_bytes(b"this is no zip")
-    line = one_line_error(rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir)))
-    assert "HinfController.fmu: not an FMU" in line
-    evil = fmu_dir / "HinfController.fmu"
+    """An FMU file handed to rdob is refused in one line; one in the FMU folder that rdob
+    manages is stale (its digest does not match) and rebuilt, the others kept."""
+    corrupt = tmp_path / "HinfController.fmu"
+    corrupt.write_bytes(b"this is no zip")
+    assert "HinfController.fmu: not an FMU" in one_line_error(rdob("info", str(corrupt)))
+    evil = tmp_path / "evil.fmu"
     with zipfile.ZipFile(evil, "w") as z:
         z.writestr("modelDescription.xml", "<fmiModelDescription/>")
         z.writestr("../../escaped.txt", "gotcha")
-    line = one_line_error(rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir)))
-    assert "unsafe path in archive" in line
-    assert not (tmp_path / "escaped.txt").exists()
+    assert "unsafe path in archive" in one_line_error(rdob("info", str(evil)))
+    assert not (tmp_path.parent / "escaped.txt").exists()
+    plant = (fmu_dir / "PiezoPlant.fmu").stat().st_mtime_ns
+    (fmu_dir / "HinfController.fmu").write_bytes(b"this is no zip")
+    proc = rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir),
+                "--out", str(tmp_path / "out"))
+    assert proc.returncode == 0, proc.stderr
+    assert zipfile.is_zipfile(fmu_dir / "HinfController.fmu")
+    assert (fmu_dir / "PiezoPlant.fmu").stat().st_mtime_ns == plant
 
 
 def test_missing_fmus_are_built_and_an_unwritable_folder_is_one_line(tmp_path):

@@ -1,5 +1,5 @@
 """`rdob run` under faults: SIGKILL and SIGINT at random moments, SIGTERM, a
-second run on the same --out, a full disk (issue 12, Must-show 4).
+second run on the same --out, a full disk.
 
 Signals are sent once the command has begun (its temporary folder exists:
 before that, Python is still importing the package, and a SIGINT there is

@@ -1,4 +1,4 @@
-"""One FMI 2.0 state machine for both FMU kinds (issue 12, must-show 3).
+"""One FMI 2.0 state machine for both FMU kinds.
 
 Each out-of-order call, wrong GUID, ModelExchange request, invalid value
 reference, wrong type, communication-point jump, post-initialisation
@@ -169,9 +169,7 @@ def test_both_kinds_declare_a_variable_step_size_and_accept_whole_samples(kind, 
         assert cs.canHandleVariableCommunicationStepSize, model
 
 
-@pytest.mark.parametrize("kind", ["pythonfmu", pytest.param("native", marks=pytest.mark.xfail(
-    strict=True, reason="issue 12, open for the native kind: fmi2_glue.c does not yet refuse a "
-                        "step whose state becomes non-finite"))])
+@pytest.mark.parametrize("kind", ["pythonfmu", "native"])
 def test_an_input_of_1e308_is_refused_and_the_filter_state_stays_finite(kind, fmus, native_fmus, tmp_path):
     from orchestrator.fmu import FMUError, Instance
     paths = fmus if kind == "pythonfmu" else native_fmus

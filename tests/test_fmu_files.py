@@ -1,4 +1,4 @@
-"""FMU files (issue 12, must-show 5): rebuilt exactly when missing or stale by
+"""FMU files: rebuilt exactly when missing or stale by
 source digest, a failing compile of the C front shows the compiler's message,
 written files follow the umask."""
 import os

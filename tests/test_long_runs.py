@@ -1,4 +1,4 @@
-"""Long runs in bounded memory (issue 13 item 2, issue 12 Must-show 6): rows
+"""Long runs in bounded memory: rows
 stream to the output file, what is kept is chosen, the metrics are those of
 the in-memory run to the bit, and a record that cannot fit is refused."""
 import json
@@ -88,7 +88,7 @@ def peak_mb(*command):
                    "15359: pocketfft's Bluestein plan) adds ~87 MB at the end; the streamed loop itself adds "
                    "~20 MB (e, u_p and the time axis). Exact metrics and < 50 MB need another spectral method")
 def test_peak_rss_of_a_60_s_run(fmu_dir, tmp_path):
-    """Issue 13 Must-show 3: --stop-time 60 --record-every 10 against --stop-time 1."""
+    """--stop-time 60 --record-every 10 against --stop-time 1."""
     def command(stop):
         return (sys.executable, "-m", "orchestrator.cli", "run", "--topology", "dob", "--stop-time", stop,
                 "--record-every", "10", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / stop))

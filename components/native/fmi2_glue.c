@@ -107,6 +107,7 @@ struct Instance {
     int categories[N_CATEGORIES];
     Machine m;
     ModelState *model;
+    ModelState *before_step;          /* the state a refused step rolls back to (fmi2DoStep) */
     char text[1024], escaped[2048];   /* message buffers, so logging allocates nothing */
 };
 
@@ -334,14 +335,17 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     }
     Instance *inst = (Instance *)calloc(1, sizeof(Instance));
     ModelState *model = (ModelState *)calloc(1, model_state_size ? model_state_size : 1);
-    if (!inst || !model) {
+    ModelState *before_step = (ModelState *)calloc(1, model_state_size ? model_state_size : 1);
+    if (!inst || !model || !before_step) {
         free(inst);
         free(model);
+        free(before_step);
         refuse(&probe, "fmi2Instantiate: out of memory");
         return NULL;
     }
     *inst = probe;
     inst->model = model;
+    inst->before_step = before_step;
     inst->logging_on = loggingOn != fmi2False;
     for (int j = 0; j < N_CATEGORIES; j++) inst->categories[j] = 1;
     rest(&inst->m, 0.0);
@@ -354,6 +358,7 @@ void fmi2FreeInstance(fmi2Component c) {
     Instance *inst = (Instance *)c;
     if (!inst) return;
     free(inst->model);
+    free(inst->before_step);
     free(inst);
 }
 
@@ -659,6 +664,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         m->step_size = h;
         m->step_n = n;
     }
+    /* A step whose state overflows (a finite input of 1e308 through a filter) is
+     * refused and rolled back, so the instance stays usable: the outputs it would
+     * give at the next point are checked, and the state restored if one is not finite. */
+    Machine saved = *m;
+    memcpy(inst->before_step, inst->model, model_state_size);
     if (!model_step(inst, n, h)) return fmi2Error;
 #if MODEL_DISCRETE
     m->k += n;
@@ -670,6 +680,22 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     m->k += 1;
 #endif
-    m->outputs_valid = 0;
+    model_outputs(inst);
+    for (size_t vr = 0; vr < N_VARIABLES; vr++) {
+        if (VARIABLES[vr].causality == OUTPUT && !isfinite(m->v[vr])) {
+            char inputs[256] = "";
+            size_t used = 0;
+            for (size_t i = 0; i < N_VARIABLES && used < sizeof inputs; i++)
+                if (VARIABLES[i].causality == INPUT)
+                    used += (size_t)snprintf(inputs + used, sizeof inputs - used, "%s%s = %g",
+                                             used ? ", " : "", VARIABLES[i].name, saved.v[i]);
+            double value = m->v[vr];
+            *m = saved;
+            memcpy(inst->model, inst->before_step, model_state_size);
+            return refuse(inst, "the step with %s makes output '%s' not finite (%g); the state is "
+                          "kept as it was before the step", inputs, VARIABLES[vr].name, value), fmi2Error;
+        }
+    }
+    m->outputs_valid = 1;
     return fmi2OK;
 }

@@ -1,0 +1,12 @@
+"""The modelDescription.xml of a slave class: what both FMU builders start from
+(components/build.py for the pythonfmu kind, components/native_build.py for the C kind)."""
+from xml.dom.minidom import parseString
+from xml.etree.ElementTree import tostring
+
+
+def model_description(slave_cls, guid):
+    """modelDescription.xml bytes of ``slave_cls`` with the given GUID."""
+    slave = slave_cls(instance_name="modelDescription", resources=None)
+    root = slave.to_xml()
+    root.set("guid", "{%s}" % guid)
+    return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
