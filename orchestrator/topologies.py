@@ -123,7 +123,7 @@ def openloop():
 TOPOLOGIES = {t.__name__: t for t in (hinf, dob, rdob1, rdob2, openloop)}
 
 # Partial-reset settings documented beside the published designs (README,
-# "RDOB-1 and RDOB-2 as published"; benchmarks/rdob_settings_sweep.py).
+# "RDOB-1 and RDOB-2 as published"; benchmarks/rdob_settings_sweep.toml, run with rdob sweep).
 # As published RDOB-1 is bounded but rings with its reset harmonics and
 # RDOB-2 holds the amplifier in saturation; these settings are the ones
 # the README compares. A variant's name says what it changes.

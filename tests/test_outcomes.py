@@ -124,10 +124,11 @@ def main_job(fmu_dir, tmp_path_factory):
     return cwd, rdob("run", cwd=cwd)
 
 
-def table_rows(stdout):
-    """{run: [cells]} of `rdob run`'s table, wall time and RTF dropped; cells split on 2+ spaces."""
-    lines = [x for x in stdout.splitlines() if re.match(r"^\S+\s{2,}", x)]
-    return {cells[0]: cells[:-2] for cells in (re.split(r"\s{2,}", x.strip()) for x in lines)}
+def table_rows(text, drop=2):
+    """{run: [cells]} of `rdob run`'s table, the last ``drop`` cells (wall time and RTF) dropped;
+    cells split on 2+ spaces."""
+    lines = [x for x in text.splitlines() if re.match(r"^\S+\s{2,}", x)]
+    return {cells[0]: cells[:len(cells) - drop] for cells in (re.split(r"\s{2,}", x.strip()) for x in lines)}
 
 
 def test_main_job_exits_0_with_every_metric_of_every_run(main_job):
@@ -149,7 +150,7 @@ def test_readme_shows_the_table_the_main_job_prints(main_job):
     _, proc = main_job
     readme = (ROOT / "README.md").read_text()
     block = readme.split("<!-- main-job-table -->")[1].split("```")[1]
-    assert table_rows(block) == table_rows(proc.stdout)
+    assert table_rows(block, drop=0) == table_rows(proc.stdout)
 
 
 def test_fail_on_turns_chosen_statuses_into_exit_1(fmu_dir, tmp_path):
