@@ -2,14 +2,14 @@
 
 1. A C host (tests/hosts/fmi2_host.c) runs each FMU's linux64 binary in an empty environment
    (no variables at all): nothing of Python is needed, and the binary links no libpython.
-2. OMSimulator (OpenModelica's co-simulation engine, /work/shared/tools) runs each FMU; its
+2. OMSimulator (OpenModelica's co-simulation engine, ../shared/tools) runs each FMU; its
    result equals fmpy's simulation of the same FMU.
 3. The FMU Compliance Checker reports no warning and no error, with and without the FMI
    Cross-Check input files (orchestrator/crosscheck.py).
 4. The win64 DLLs under wine, driven by the same C host cross-compiled with mingw-w64 through the
    cross-check inputs, give the linux64 binaries' numbers.
 
-The external tools are looked up in /work/shared/tools (RDOB_TOOLS overrides); a missing tool
+The external tools are looked up in ../shared/tools beside the project (RDOB_TOOLS overrides); a missing tool
 skips its tests with the reason.
 """
 import csv
@@ -32,7 +32,7 @@ from orchestrator import crosscheck
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux hosts and tools (wine for win64)")
 
 MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
-TOOLS = Path(os.environ.get("RDOB_TOOLS", "/work/shared/tools"))
+TOOLS = Path(os.environ.get("RDOB_TOOLS", Path(__file__).resolve().parents[2] / "shared" / "tools"))
 H = 1e-4
 STEPS = 1000
 PLAIN_PATH = {"PATH": "/usr/bin:/bin"}
