@@ -28,6 +28,7 @@ from .fmi.description import model_description
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 SHIM_SOURCE = PACKAGE_DIR / "native" / "fmi2_shim.c"
+SHIM_HEADER = PACKAGE_DIR / "native" / "fmi2_states.h"     # the state machine it shares with the native glue
 PYTHONFMU_DIR = Path(pythonfmu.__file__).resolve().parent
 _GUID_NAMESPACE = uuid.UUID("8a4c3a52-5d0e-4d4b-9f53-1f2d7c3e6b10")
 
@@ -60,7 +61,7 @@ def _digest(model):
     Python sources, the C front and the builders (which decide the entry
     module, the variable table and the compile)."""
     h = hashlib.sha256(model.encode())
-    paths = _sources(PACKAGE_DIR) + _sources(PYTHONFMU_DIR) + [SHIM_SOURCE]
+    paths = _sources(PACKAGE_DIR) + _sources(PYTHONFMU_DIR) + [SHIM_SOURCE, SHIM_HEADER]
     for path in paths + [PACKAGE_DIR / name for name in BUILD_TIME]:
         h.update(path.name.encode())
         h.update(path.read_bytes())
@@ -95,7 +96,7 @@ def compile_shim(out_dir, model, cc=None):
     (folder / "variables.h").write_text(variables_header(model, guid(model)))
     target = folder / "fmi2_shim.so"
     command = [cc, "-std=gnu99", "-O2", "-Wall", "-Wextra", "-shared", "-fPIC", "-I", str(folder),
-               "-I", str(fmi_include_dir()), str(SHIM_SOURCE), "-o", str(target), "-ldl", "-lm"]
+               "-I", str(SHIM_HEADER.parent), "-I", str(fmi_include_dir()), str(SHIM_SOURCE), "-o", str(target), "-ldl", "-lm"]
     try:
         result = subprocess.run(command, capture_output=True, text=True)
     except OSError as exc:

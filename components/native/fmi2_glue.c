@@ -21,6 +21,7 @@
 
 #include "fmi2Functions.h"
 #include "checks.h"
+#include "fmi2_states.h"
 #include "model.h"
 
 /* --- variables (generated table) -------------------------------------------- */
@@ -42,48 +43,7 @@ static const Variable VARIABLES[N_VARIABLES] = {
 
 static const char *const TYPE_NAMES[] = {"Real", "Integer", "Boolean"};
 
-/* --- states and the calls allowed in each (FMI 2.0, section 4.2.4) ---------- */
-
-typedef enum {
-    StartAndEnd = 1 << 0,
-    Instantiated = 1 << 1,
-    InitializationMode = 1 << 2,
-    StepComplete = 1 << 3,
-    StepFailed = 1 << 4,
-    Terminated = 1 << 5,
-    Error = 1 << 6
-} State;
-
-#define ANY_LIVE (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | Error)
-#define MASK_SetDebugLogging ANY_LIVE
-#define MASK_SetupExperiment Instantiated
-#define MASK_EnterInitializationMode Instantiated
-#define MASK_ExitInitializationMode InitializationMode
-#define MASK_Terminate (StepComplete | StepFailed)
-#define MASK_Reset ANY_LIVE
-#define MASK_Get (InitializationMode | StepComplete | StepFailed | Terminated | Error)
-#define MASK_Set (Instantiated | InitializationMode | StepComplete)
-#define MASK_SetFixed (Instantiated | InitializationMode)
-#define MASK_FMUstate ANY_LIVE
-#define MASK_DoStep StepComplete
-
-static const char *state_name(int state) {
-    switch (state) {
-    case Instantiated: return "instantiated";
-    case InitializationMode: return "initialization mode";
-    case StepComplete: return "step complete (initialised)";
-    case StepFailed: return "step failed";
-    case Terminated: return "terminated";
-    default: return "error";
-    }
-}
-
-/* --- the instance ------------------------------------------------------------- */
-
-enum { LOG_WARNING, LOG_DISCARD, LOG_ERROR, LOG_FATAL, LOG_ALL, LOG_EVENTS, N_CATEGORIES };
-static const char *const CATEGORIES[N_CATEGORIES] = {
-    "logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll",
-    "logEvents"};
+/* --- states, allowed calls and log categories: fmi2_states.h ------------------- */
 
 /* Everything an FMU state holds: a plain struct, copied as it is. */
 typedef struct {
