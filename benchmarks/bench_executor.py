@@ -6,9 +6,9 @@ the ratios; each figure is the median of --repeat interleaved runs):
   1. the real-time factor of the simulation alone (CoSimulation.run's wall
      time: plan, tables, loop, record) with the C executor and the Python loop,
      with the master's junctions and with Sum FMUs, and with the FMUs' logging
-     off: Instance keeps FMI logging on, and each CgLp reset event then goes
-     through the Python logger callback (fmpy's proxy, orchestrator.fmu) only to
-     be dropped, ~15 us per event;
+     switched off explicitly (orchestrator.fmu.Instance already instantiates
+     with logging off unless events are asked for: with it on, each CgLp reset
+     event goes through the Python logger callback, ~15 us per event);
   2. the split of a C-executor step: FMU computation (real run - no-op FMI
      functions), call overhead (no-op functions - no calls), recording into the
      buffer (no calls - no calls and no recording) and the executor itself (no
