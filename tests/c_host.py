@@ -98,3 +98,19 @@ def outputs(stdout, repeat=None):
     rows = [line.split() for line in stdout.splitlines() if line.startswith("y ")]
     rows = [r for r in rows if repeat is None or int(r[1]) == repeat]
     return np.array([[float(x) for x in r[3:]] for r in rows])
+
+
+CTYPES_FMU = r'''
+lib = ctypes.CDLL(so)
+LOG = CFUNCTYPE(None, c_void_p, c_char_p, c_int, c_char_p, c_char_p)
+seen = []
+logger = LOG(lambda env, name, status, cat, msg: seen.append((status, msg.decode())))
+class Callbacks(ctypes.Structure):
+    _fields_ = [("logger", LOG), ("allocateMemory", c_void_p), ("freeMemory", c_void_p),
+                ("stepFinished", c_void_p), ("componentEnvironment", c_void_p)]
+cb = Callbacks(logger, None, None, None, None)
+lib.fmi2Instantiate.restype = c_void_p
+lib.fmi2Instantiate.argtypes = [c_char_p, c_int, c_char_p, c_char_p, POINTER(Callbacks), c_int, c_int]
+'''
+"""Lines a test's subprocess script runs after setting ``so``: the FMU's library as ``lib``, a
+logger that appends (status, message) to ``seen``, callbacks ``cb``, fmi2Instantiate's types."""

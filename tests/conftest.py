@@ -44,3 +44,14 @@ def native_fmus(tmp_path_factory):
     from components.native_build import build_native
     out = tmp_path_factory.mktemp("native")
     return {p.stem: p for p in build_native(out)}
+
+
+@pytest.fixture
+def fmu_dir(fmus, tmp_path):
+    """A private copy of the pythonfmu FMUs in tmp_path/fmus (a test may change or rebuild them)."""
+    import shutil
+    folder = tmp_path / "fmus"
+    folder.mkdir()
+    for path in fmus.values():
+        shutil.copy(path, folder)
+    return folder

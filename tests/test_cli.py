@@ -1,6 +1,5 @@
 """`rdob run` from the command line: results, divergence, bad input."""
 import json
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -19,15 +18,6 @@ def one_line_error(proc):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
     return lines[0]
-
-
-@pytest.fixture
-def fmu_dir(fmus, tmp_path):
-    folder = tmp_path / "fmus"
-    folder.mkdir()
-    for path in fmus.values():
-        shutil.copy(path, folder)
-    return folder
 
 
 def test_run_writes_csv_and_json(fmu_dir, tmp_path):

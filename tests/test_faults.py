@@ -11,12 +11,10 @@ import hashlib
 import json
 import os
 import random
-import shutil
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
@@ -27,11 +25,8 @@ STOP = "0.1"
 
 
 @pytest.fixture
-def env(fmus, tmp_path):
-    folder = tmp_path / "fmus"
-    folder.mkdir()
-    for path in fmus.values():
-        shutil.copy(path, folder)
+def env(fmu_dir, tmp_path):
+    folder = fmu_dir
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     return folder, tmp, {**os.environ, "TMPDIR": str(tmp)}

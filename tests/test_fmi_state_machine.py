@@ -16,6 +16,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
+
+import c_host
 from fmpy import extract, read_model_description
 
 # (output Real, fixed Real parameter, Real input or None) per model
@@ -28,17 +30,7 @@ import ctypes, math, sys
 from ctypes import c_char_p, c_double, c_int, c_uint, c_size_t, c_void_p, POINTER, CFUNCTYPE
 so, guid, resources, logging_on, native = sys.argv[1], sys.argv[2].encode(), sys.argv[3].encode(), int(sys.argv[4]), int(sys.argv[5])
 vr_out, vr_param, vr_in, reps = int(sys.argv[6]), int(sys.argv[7]), int(sys.argv[8]), int(sys.argv[9])
-lib = ctypes.CDLL(so)
-LOG = CFUNCTYPE(None, c_void_p, c_char_p, c_int, c_char_p, c_char_p)
-seen = []
-logger = LOG(lambda env, name, status, cat, msg: seen.append((status, msg.decode())))
-class Callbacks(ctypes.Structure):
-    _fields_ = [("logger", LOG), ("allocateMemory", c_void_p), ("freeMemory", c_void_p),
-                ("stepFinished", c_void_p), ("componentEnvironment", c_void_p)]
-cb = Callbacks(logger, None, None, None, None)
-lib.fmi2Instantiate.restype = c_void_p
-lib.fmi2Instantiate.argtypes = [c_char_p, c_int, c_char_p, c_char_p, POINTER(Callbacks), c_int, c_int]
-lib.fmi2DoStep.argtypes = [c_void_p, c_double, c_double, c_int]
+''' + c_host.CTYPES_FMU + r'''lib.fmi2DoStep.argtypes = [c_void_p, c_double, c_double, c_int]
 lib.fmi2SetupExperiment.argtypes = [c_void_p, c_int, c_double, c_double, c_int, c_double]
 for f in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset"):
     getattr(lib, f).argtypes = [c_void_p]

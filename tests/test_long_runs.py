@@ -2,7 +2,6 @@
 stream to the output file, what is kept is chosen, the metrics are those of
 the in-memory run to the bit, and a record that cannot fit is refused."""
 import json
-import shutil
 import subprocess
 import sys
 
@@ -16,15 +15,6 @@ from orchestrator.run import run
 def rdob(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=600)
-
-
-@pytest.fixture
-def fmu_dir(fmus, tmp_path):
-    folder = tmp_path / "fmus"
-    folder.mkdir()
-    for path in fmus.values():
-        shutil.copy(path, folder)
-    return folder
 
 
 @pytest.mark.parametrize("topology, master", [("dob", "gauss-seidel"), ("rdob1", "gauss-seidel"),

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+import c_host
 import scipy.linalg
 import scipy.signal as sg
 from fmpy import extract, read_model_description, simulate_fmu
@@ -254,17 +256,7 @@ STATE_MACHINE = r'''
 import ctypes, sys
 from ctypes import c_char_p, c_double, c_int, c_uint, c_size_t, c_void_p, POINTER, CFUNCTYPE
 so, guid, vr_real, vr_param = sys.argv[1], sys.argv[2].encode(), int(sys.argv[3]), int(sys.argv[4])
-lib = ctypes.CDLL(so)
-LOG = CFUNCTYPE(None, c_void_p, c_char_p, c_int, c_char_p, c_char_p)
-seen = []
-logger = LOG(lambda env, name, status, cat, msg: seen.append((status, msg.decode())))
-class Callbacks(ctypes.Structure):
-    _fields_ = [("logger", LOG), ("allocateMemory", c_void_p), ("freeMemory", c_void_p),
-                ("stepFinished", c_void_p), ("componentEnvironment", c_void_p)]
-cb = Callbacks(logger, None, None, None, None)
-lib.fmi2Instantiate.restype = c_void_p
-lib.fmi2Instantiate.argtypes = [c_char_p, c_int, c_char_p, c_char_p, POINTER(Callbacks), c_int, c_int]
-for f in ("fmi2DoStep",):
+''' + c_host.CTYPES_FMU + r'''for f in ("fmi2DoStep",):
     getattr(lib, f).argtypes = [c_void_p, c_double, c_double, c_int]
 lib.fmi2SetupExperiment.argtypes = [c_void_p, c_int, c_double, c_double, c_int, c_double]
 for f in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset"):
