@@ -14,8 +14,12 @@ class CliError(Exception):
 
 
 def _build(args):
+    from components.build import BuildError
+    from components.native_build import NativeBuildError
     try:
         return _build_kind(args)
+    except (BuildError, NativeBuildError) as exc:       # the compiler's output, in one message
+        raise CliError(str(exc)) from None
     except OSError as exc:                 # e.g. an --out folder that cannot be written
         raise CliError(f"{exc.filename or args.out}: {exc.strerror or exc}") from None
 

@@ -246,9 +246,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     NEED_ARRAY(categories, nCategories, "categories");
     int chosen[N_CATEGORIES] = {0};
     for (size_t i = 0; i < nCategories; i++) {
-        int found = -1;
-        for (int j = 0; j < N_CATEGORIES; j++)
-            if (categories[i] && strcmp(categories[i], CATEGORIES[j]) == 0) found = j;
+        int found = category_index(categories[i]);
         if (found < 0) {
             refuse(inst, "fmi2SetDebugLogging: unknown log category '%s'",
                    categories[i] ? categories[i] : "(null)");

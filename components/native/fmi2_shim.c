@@ -211,12 +211,6 @@ static int refuse(Shim *s, const char *format, ...) {
     return 0;
 }
 
-static int category_index(const char *category) {
-    for (int j = 0; j < N_CATEGORIES; j++)
-        if (category && strcmp(category, CATEGORIES[j]) == 0) return j;
-    return LOG_ALL;
-}
-
 /* Every message of the runtime (and the slave's log queue) passes here. */
 static void shim_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                         fmi2String category, fmi2String message, ...) {
@@ -247,6 +241,7 @@ static void shim_logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Statu
     if (status == fmi2Fatal) s->fatal = 1;
     if (status == fmi2OK || status == fmi2Pending) {   /* debug and event messages: on request */
         int j = category_index(category);
+        if (j < 0) j = LOG_ALL;               /* a runtime category we do not list */
         if (!s->logging_on || !(s->categories[j] || s->categories[LOG_ALL])) return;
     }
     emit(s, status, category ? category : "", s->text);
@@ -323,9 +318,7 @@ FMI2_Export fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingO
     NEED_ARRAY(categories, n, "categories");
     int chosen[N_CATEGORIES] = {0};
     for (size_t i = 0; i < n; i++) {
-        int found = -1;
-        for (int j = 0; j < N_CATEGORIES; j++)
-            if (categories[i] && strcmp(categories[i], CATEGORIES[j]) == 0) found = j;
+        int found = category_index(categories[i]);
         if (found < 0)
             return refuse(s, "fmi2SetDebugLogging: unknown log category '%s'",
                           categories[i] ? categories[i] : "(null)"), fmi2Error;

@@ -5,6 +5,8 @@
 #ifndef RDOB_FMI2_STATES_H
 #define RDOB_FMI2_STATES_H
 
+#include <string.h>
+
 typedef enum {
     StartAndEnd = 1 << 0,
     Instantiated = 1 << 1,
@@ -45,5 +47,12 @@ enum { LOG_WARNING, LOG_DISCARD, LOG_ERROR, LOG_FATAL, LOG_ALL, LOG_EVENTS, N_CA
 static const char *const CATEGORIES[N_CATEGORIES] = {
     "logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll",
     "logEvents"};
+
+/* The index of a log category name, or -1 for a name this FMU does not know. */
+static inline int category_index(const char *name) {
+    for (int j = 0; j < N_CATEGORIES; j++)
+        if (name && strcmp(name, CATEGORIES[j]) == 0) return j;
+    return -1;
+}
 
 #endif
