@@ -9,7 +9,8 @@ Signal path (paper Fig. fig:DOB, section 5.1):
 
 P_n is propagated exactly over each step with the input held (zero-order
 hold): x(k+1) = Ad x(k) + Bd u_eff(k), Ad = expm(A dt) and Bd from
-expm([[A, B], [0, 0]] dt), cached per step length. With the hysteresis off
+expm([[A, B], [0, 0]] dt), cached per step length (rounded to 12
+significant digits, components.validation.snapped_step). With the hysteresis off
 and no noise the output is the ZOH discretisation of P_n to rounding.
 
 Default hysteresis (alpha = 0.315, beta = 0.006 1/V, gamma = 0.004 1/V,
@@ -37,7 +38,7 @@ import numpy as np
 from . import paper
 from .hysteresis import BoucWen
 from .lti import companion_ss, expm
-from .validation import finite, non_negative, positive
+from .validation import finite, non_negative, positive, snapped_step
 
 NOISE_BLOCK = 4096
 """Noise samples computed together (a cache only: sample k depends on (seed, k) alone)."""
@@ -204,6 +205,7 @@ class PiezoPlant:
 
     def step(self, u, dt):
         """Commit the jump to u(k) and hold u_eff = u_sat - h over dt [s]."""
+        dt = snapped_step(dt)     # steps that differ in the last bits share one propagator
         a = self.propagator(dt)
         u = self._input(u)
         if self.hysteresis:

@@ -49,6 +49,26 @@ def greater(name, value, other_name, other):
     return value
 
 
+def snapped_step(dt):
+    """dt [s] rounded to 12 significant digits, for a continuous block's propagator.
+
+    A master that keeps time on its own grid hands over steps that differ
+    from the nominal one in the last bits (libcosim's h = t_{k+1} - t_k on
+    its nanosecond clock is 1e-4 s +- 1 ulp); those steps share one
+    propagator, so the result does not depend on the master's time
+    arithmetic. Plain arithmetic (no libm) in an order
+    components/native/checks.c repeats bit for bit: scale by an exact power
+    of ten into [1e11, 1e12), round half to even, divide back. Steps outside
+    [1e-10, 1e11) s are returned as they are.
+    """
+    if not 1e-10 <= dt < 1e11:
+        return dt
+    scale = 1.0
+    while dt * scale < 1e11:      # at most 21 times: every power of ten up to 1e22 is exact
+        scale *= 10.0
+    return round(dt * scale) / scale
+
+
 def step_count(step_size, Ts, rel_tol=1e-9):
     """Number of samples of period ``Ts`` in one communication step.
 

@@ -9,23 +9,25 @@ engines have no bound.
 
 Like both engines, our Jacobi master propagates the initial values before
 its first step (orchestrator.initial_values), so nothing is adjusted here:
-ecos gives the same bits, and libcosim agrees to ~3e-12 relative. That
-residue is libcosim's step h = t_{k+1} - t_k computed in doubles (not exactly
-1e-4); with a binary-fraction step libcosim gives the same bits too
-(test_libcosim_residue_is_step_rounding).
+both engines give the same bits. libcosim's step h = t_{k+1} - t_k, computed
+in doubles on its nanosecond clock, is 1e-4 s +- 1 ulp; the plant rounds a
+step to 12 significant digits before choosing its propagator
+(components.validation.snapped_step), so those steps give our bits too
+(test_plant_ignores_last_bits_of_the_step checks the rounding alone).
 """
 import numpy as np
 import pytest
 
 from components import paper
-from orchestrator.engines import HINTS, read_ssd, require, run_ecos, run_libcosim
+from orchestrator.engines import HINTS, require, run_ecos, run_libcosim
 from orchestrator.initial_values import propagate
+from orchestrator.fmu import Instance
 from orchestrator.master import CoSimulation
 from orchestrator.run import DEFAULTS, ensure_fmus, experiment_overrides, resolve, run
 from orchestrator.ssp import export_ssp
 
 CASES = {"hinf": 0.2, "dob": 0.2, "rdob1-gamma0.9": 0.2, "rdob1": 0.013}   # topology: stop time [s]
-TOL = {"ecos": 0.0, "libcosim": 1e-11}   # max |difference| / max |plant.y|; libcosim: its h rounding
+TOL = {"ecos": 0.0, "libcosim": 0.0}   # max |difference| / max |plant.y|
 RUNNERS = {"libcosim": run_libcosim, "ecos": run_ecos}
 
 
@@ -108,41 +110,28 @@ def test_jacobi_propagates_initial_values(fmus, topology):
         sim.close()
 
 
-def test_libcosim_residue_is_step_rounding(fmus, tmp_path):
-    """libcosim's step h = t_{k+1} - t_k in doubles is not exactly 1e-4. With a
-    step that is a binary fraction (2**-9 s, all Ts with it) libcosim gives our
-    Jacobi master's bits, with nothing adjusted."""
-    try:
-        require("libcosim")
-    except ImportError as exc:
-        pytest.skip(str(exc))
-    fmu_dir = next(iter(fmus.values())).parent
-    h = 2.0 ** -9
-    topo, _ = resolve("hinf")
-    ts = {name: {"Ts": h} for name, block in topo.blocks.items() if block.model != "PiezoPlant"}
-    # the SSP's default stop time is a whole number of 1e-4 s steps; libcosim runs 100 h below
-    binary = export_ssp("hinf", tmp_path / "binary.ssp", stop_time=0.2, fmu_dir=fmu_dir, overrides=ts)
-    values = ssp_values(binary)
-    params = experiment_overrides(topo, DEFAULTS["ref_freq"], DEFAULTS["ref_amp"], DEFAULTS["noise"],
-                                  DEFAULTS["hysteresis"], DEFAULTS["seed"], values)
-    sim = CoSimulation(topo, ensure_fmus(fmu_dir), mode="jacobi", junctions=False, overrides=params)
-    try:
-        raw, status = sim.run(100 * h, step=h, bound=1e9)
-    finally:
-        sim.close()
-    got = run_libcosim(binary, 100 * h, step=h)
-    np.testing.assert_array_equal(got["plant.y"], raw["plant.y"])
+@pytest.mark.parametrize("kind", ["pythonfmu", "native"])
+def test_plant_ignores_last_bits_of_the_step(kind, request):
+    """Steps of 1e-4 s +- 1 ulp, as libcosim's clock gives them, drive the plant
+    exactly like steps of 1e-4 s (components.validation.snapped_step), and a
+    step that differs in the 12th digit does not."""
+    paths = request.getfixturevalue("fmus" if kind == "pythonfmu" else "native_fmus")
+    h = paper.TS
+    jitter = [np.nextafter(h, 1.0), np.nextafter(h, 0.0), h]
 
-
-def ssp_values(ssp):
-    """{instance: {parameter: value}} bound in an .ssp."""
-    convert = {"Real": float, "Integer": int, "Boolean": lambda text: text == "true"}
-    values = {}
-    for parameters in read_ssd(ssp)[2].values():
-        for port, (kind, text) in parameters.items():
-            instance, name = port.split(".", 1)
-            values.setdefault(instance, {})[name] = convert[kind](text)
-    return values
+    def outputs(steps):
+        with Instance(paths["PiezoPlant"], "plant") as plant:
+            plant.initialize()
+            t, ys = 0.0, []
+            for k, dt in enumerate(steps):
+                plant.set({"u": 100.0 * np.sin(2 * np.pi * 30.0 * k * h)})
+                ys.append(plant.get("y"))
+                plant.step(t, dt)
+                t += dt
+            return np.array(ys)
+    nominal = outputs([h] * 300)
+    np.testing.assert_array_equal(outputs([jitter[k % 3] for k in range(300)]), nominal)
+    assert not np.array_equal(outputs([h * (1 + 1e-11)] * 300), nominal)
 
 
 def test_missing_engine_says_how_to_install(monkeypatch):

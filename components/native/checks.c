@@ -36,3 +36,10 @@ int check_greater(Instance *inst, const char *name, double value, const char *ot
     if (value > other) return 1;
     return refuse(inst, "%s = %g must be > %s = %g", name, value, other_name, other);
 }
+
+double snapped_step(double dt) {
+    if (!(dt >= 1e-10 && dt < 1e11)) return dt;
+    double scale = 1.0;
+    while (dt * scale < 1e11) scale *= 10.0;
+    return nearbyint(dt * scale) / scale;    /* half to even, as Python's round() */
+}

@@ -13,6 +13,9 @@ int check_in_range(Instance *inst, const char *name, double value, double low, d
 int check_greater(Instance *inst, const char *name, double value, const char *other_name,
                   double other);
 
+/* dt rounded to 12 significant digits (components.validation.snapped_step). */
+double snapped_step(double dt);
+
 /* Python's repr of a non-finite float ("nan", "inf", "-inf"); glibc may print "-nan". */
 const char *nonfinite_text(double value);
 

@@ -114,6 +114,7 @@ void model_outputs(Instance *inst) {
 int model_step(Instance *inst, long long n, double dt) {
     ModelState *m = state_of(inst);
     (void)n;
+    dt = snapped_step(dt);                    /* steps a master rounded differently share one propagator */
     if (dt != m->dt) propagator(m, dt);       /* no allocation: fixed-size work arrays */
     const double *a = m->ad_bd;
     double u = saturate(m, vars(inst)[VR_u]);
