@@ -22,18 +22,20 @@ discrete element is built to keep both factors:
   64 dB high-frequency gain and misses the describing function by more than
   an order of magnitude (tests/test_fmu_numerics.py measures this).
 
-Reset rule for samples: the element resets when the input's sign differs
-from the sign of the last non-zero input sample. An exact zero is no sign:
-0 -> +1 after -1 is one reset, placed at the zero sample; touching zero and
-returning to the same sign (+1, 0, +1) does not reset.
+The reset machinery (triggers: zero crossing, reset band, dwell time, fixed
+instants, an external trigger signal; and method 1, the sampled trapezoidal
+implementation a real-time target runs) is components/reset_element.py's,
+written once for any (A, B, C, D, A_rho). Default rule: the element resets
+when the input's sign differs from the sign of the last non-zero input
+sample. An exact zero is no sign: 0 -> +1 after -1 is one reset, placed at
+the zero sample; touching zero and returning to the same sign (+1, 0, +1)
+does not reset.
 """
-import math
-
 import numpy as np
-from scipy.linalg import expm
 
 from . import paper, reset
 from .lti import DiscreteTF
+from .reset_element import ResetElement, ramp_propagator, sore_ramp_propagator  # noqa: F401 (re-exported)
 from .validation import greater, in_range, positive
 
 
@@ -83,158 +85,75 @@ def cglp_matrices(omega_r, zeta_r, omega_f, alpha, gamma=0.0):
     return A, B, C, 0.0, np.diag([gamma, gamma, 1.0, 1.0])
 
 
-def ramp_propagator(A, B, h):
-    """(Phi, G0, G1): x(h) = Phi x(0) + G0 e(0) + G1 e(h) for e linear on [0, h]."""
-    n = A.shape[0]
-    M = np.zeros((n + 2, n + 2))
-    M[:n, :n] = A * h
-    M[:n, n] = B * h
-    M[n, n + 1] = 1.0
-    E = expm(M)
-    return E[:n, :n], E[:n, n] - E[:n, n + 1], E[:n, n + 1]
-
-
-def sore_ramp_propagator(A, B, h):
-    """``ramp_propagator`` for a 2x2 A in plain floats (no expm).
-
-    A reset inside a sample needs the propagator over a fraction of Ts; a
-    scipy expm costs tens of microseconds, this a few. With
-    M_j = int_0^h e^{As} s^j ds B: G0 = M1/h, G1 = M0 - M1/h. For
-    h*|A| < 1 (short fractions of a sample) the Taylor series of Phi, M0, M1
-    is summed to rounding; beyond (the full 10 kHz sample of config-1 has
-    h*|A| ~ 40), Cayley-Hamilton's closed form
-    e^{Ah} = e^{sh} (ch I + sh (A - sI)), s = tr(A)/2, q^2 = s^2 - det(A),
-    with ch = cosh(qh), sh = sinh(qh)/q for q^2 > 0, ch = cos(wh),
-    sh = sin(wh)/w with w^2 = -q^2 for q^2 < 0 (SORE's underdamped poles) and
-    ch = 1, sh = h at q = 0; M0 = A^-1 (Phi - I) B and M1 = A^-1 (h Phi B - M0),
-    whose cancellation is harmless there. Real arithmetic only, in an order
-    components/native/sore.c repeats bit for bit.
-    """
-    (a, b), (c, d) = A
-    b0, b1 = B
-    if h * (abs(a) + abs(b) + abs(c) + abs(d)) < 1.0:
-        # term_k = (A h)^k / k!: Phi = sum term_k, M0 = h sum term_k B/(k+1),
-        # M1 = h^2 sum term_k B/(k+2)
-        t00, t01, t10, t11 = 1.0, 0.0, 0.0, 1.0
-        p00, p01, p10, p11 = 1.0, 0.0, 0.0, 1.0
-        m0 = [b0, b1]
-        m1 = [0.5 * b0, 0.5 * b1]
-        for k in range(1, 40):
-            t00, t01, t10, t11 = ((a * t00 + b * t10) * h / k, (a * t01 + b * t11) * h / k,
-                                  (c * t00 + d * t10) * h / k, (c * t01 + d * t11) * h / k)
-            tb0, tb1 = t00 * b0 + t01 * b1, t10 * b0 + t11 * b1
-            p00, p01, p10, p11 = p00 + t00, p01 + t01, p10 + t10, p11 + t11
-            m0[0] += tb0 / (k + 1)
-            m0[1] += tb1 / (k + 1)
-            m1[0] += tb0 / (k + 2)
-            m1[1] += tb1 / (k + 2)
-            if abs(t00) + abs(t01) + abs(t10) + abs(t11) < 1e-18:
-                break
-        m0 = (h * m0[0], h * m0[1])
-        m1 = (h * h * m1[0], h * h * m1[1])
-    else:
-        s = 0.5 * (a + d)
-        det = a * d - b * c
-        q2 = s * s - det
-        if q2 > 0.0:
-            q = math.sqrt(q2)
-            ch, sh = math.cosh(q * h), math.sinh(q * h) / q
-        elif q2 < 0.0:
-            w = math.sqrt(-q2)
-            ch, sh = math.cos(w * h), math.sin(w * h) / w
-        else:
-            ch, sh = 1.0, h
-        es = math.exp(s * h)
-        p00, p01 = es * (ch + sh * (a - s)), es * sh * b
-        p10, p11 = es * sh * c, es * (ch + sh * (d - s))
-
-        def solve(r0, r1):          # A^-1 r
-            return (d * r0 - b * r1) / det, (a * r1 - c * r0) / det
-        m0 = solve(p00 * b0 + p01 * b1 - b0, p10 * b0 + p11 * b1 - b1)
-        m1 = solve(h * (p00 * b0 + p01 * b1) - m0[0], h * (p10 * b0 + p11 * b1) - m0[1])
-    g0 = (m1[0] / h, m1[1] / h)
-    return ((p00, p01), (p10, p11)), g0, (m0[0] - g0[0], m0[1] - g0[1])
-
-
 class CgLp:
-    """Discrete CgLp reset element; see the module docstring for the method.
+    """Discrete CgLp: R = ResetElement(SORE, A_rho = gamma*I) then L by Tustin.
 
     Parameters: omega_r, omega_f [rad/s], zeta_r [-], alpha [-] (lead offset,
-    paper 1.25), gamma [-] (reset factor, 0 = full reset, 1 = linear), Ts [s].
-    Defaults: the paper's config-1 design (section 5.4).
-    Per sample: ``output(e)`` gives y(k) for input e(k) without committing;
-    ``update(e)`` commits sample k and returns y(k).
+    paper 1.25), gamma [-] (reset factor, 0 = full reset, 1 = linear), Ts [s];
+    the trigger (reset_band [V], dwell_time, reset_period, reset_phase [s],
+    external_reset: the trigger watches the second input r) and ``method``
+    (0 exact, 1 sampled) as components.reset_element describes them.
+    Defaults: the paper's config-1 design (section 5.4), zero-crossing resets.
+    Per sample: ``output(e, r)`` gives y(k) for input e(k) without committing;
+    ``update(e, r)`` commits sample k and returns y(k).
     """
 
     def __init__(self, omega_r=paper.CGLP_CONFIG1["omega_r"], omega_f=paper.CGLP_CONFIG1["omega_f"],
-                 zeta_r=paper.CGLP_CONFIG1["zeta_r"], alpha=paper.CGLP_ALPHA, gamma=0.0, Ts=paper.TS):
+                 zeta_r=paper.CGLP_CONFIG1["zeta_r"], alpha=paper.CGLP_ALPHA, gamma=0.0, Ts=paper.TS,
+                 reset_band=0.0, dwell_time=0.0, reset_period=0.0, reset_phase=0.0,
+                 external_reset=False, method=0):
         self.omega_r = positive("omega_r", omega_r)
         self.zeta_r = positive("zeta_r", zeta_r)
         self.alpha = positive("alpha", alpha)
         self.omega_f = greater("omega_f", omega_f, "omega_r", self.omega_r)
         self.gamma = in_range("gamma", gamma, -1.0, 1.0)
         self.Ts = positive("Ts", Ts)
-        self._A, self._B, _, _ = sore_matrices(self.omega_r, self.zeta_r)
-        self._AB = (tuple(map(tuple, self._A.tolist())), tuple(self._B.tolist()))
-        self._full = sore_ramp_propagator(*self._AB, self.Ts)
+        self.external_reset = bool(external_reset)
+        self.R = ResetElement(*sore_matrices(self.omega_r, self.zeta_r), self.gamma, self.Ts, method=method,
+                              reset_band=reset_band, dwell_time=dwell_time, reset_period=reset_period,
+                              reset_phase=reset_phase)
         self._lead_ba = lead_tustin(self.omega_r, self.zeta_r, self.omega_f, self.alpha, self.Ts)
         self.reset()
 
     def reset(self):
         """Back to rest: zero states, no input history, no resets counted."""
         self.lead = DiscreteTF(*self._lead_ba, name="CgLp lead")
-        self.x = [0.0, 0.0]
-        self.e_prev = 0.0
-        self.last_sign = 0.0
-        self.reset_count = 0
-        self._pending = None
+        self.R.reset()
 
-    def _advance(self, e):
-        """R's state at the current sample for input e, and whether it reset."""
-        if self._pending is not None and self._pending[0] == e:
-            return self._pending[1], self._pending[2]
-        sign = (e > 0.0) - (e < 0.0)
-        crossed = sign != 0 and self.last_sign != 0 and sign != self.last_sign
-        x0, e0 = self.x, self.e_prev
-        if crossed:
-            theta = e0 / (e0 - e) if e0 != 0.0 else 0.0
-            x = self._propagate(x0, e0, 0.0, theta * self.Ts)
-            x = [self.gamma * x[0], self.gamma * x[1]]
-            x = self._propagate(x, 0.0, e, (1.0 - theta) * self.Ts)
-        else:
-            (p00, p01), (p10, p11) = self._full[0]
-            g0, g1 = self._full[1], self._full[2]
-            x = [p00 * x0[0] + p01 * x0[1] + g0[0] * e0 + g1[0] * e,
-                 p10 * x0[0] + p11 * x0[1] + g0[1] * e0 + g1[1] * e]
-        self._pending = (e, x, crossed)
-        return x, crossed
+    @property
+    def reset_count(self):
+        return self.R.reset_count
 
-    def _propagate(self, x, e0, e1, h):
-        if h <= 0.0:
-            return list(x)
-        ((p00, p01), (p10, p11)), g0, g1 = sore_ramp_propagator(*self._AB, h)
-        return [p00 * x[0] + p01 * x[1] + g0[0] * e0 + g1[0] * e1,
-                p10 * x[0] + p11 * x[1] + g0[1] * e0 + g1[1] * e1]
+    @property
+    def x(self):
+        """R's state x_R."""
+        return self.R.x
 
-    def pending_resets(self, e):
-        """reset_count as it stands once sample e is taken (0 or 1 added)."""
-        return self.reset_count + int(self._advance(e)[1])
+    def _trigger_input(self, r):
+        return r if self.external_reset else None
 
-    def output(self, e):
-        return self.lead.output(self._advance(e)[0][0])
+    def pending_resets(self, e, r=0.0):
+        """reset_count as it stands once sample e is taken."""
+        return self.R.pending_resets(e, self._trigger_input(r))
 
-    def update(self, e):
-        x, crossed = self._advance(e)
-        y = self.lead.update(x[0])
-        self.x, self.e_prev = x, e
-        if e != 0.0:
-            self.last_sign = math.copysign(1.0, e)
-        self.reset_count += int(crossed)
-        self._pending = None
+    def output(self, e, r=0.0):
+        return self.lead.output(self.R.state(e, self._trigger_input(r))[0])
+
+    def update(self, e, r=0.0):
+        r = self._trigger_input(r)
+        y = self.lead.update(self.R.state(e, r)[0])      # R's output C_r x_R = x_R[0]
+        self.R.update(e, r)
         return y
 
+    def snapshot(self):
+        return self.R.snapshot(), list(self.lead.state)
+
+    def restore(self, saved):
+        self.R.restore(saved[0])
+        self.lead.state[:] = saved[1]
+
     def describing_function(self, omega, harmonics=(1,)):
-        """Continuous-time DF (eq. eq:tf) and odd HOSIDF of this design."""
+        """Continuous-time DF (eq. eq:tf) and odd HOSIDF of this design (zero-crossing resets)."""
         A, B, C, D, A_rho = cglp_matrices(self.omega_r, self.zeta_r, self.omega_f,
                                           self.alpha, self.gamma)
         return reset.describing_function(omega, A, B, C, D, A_rho, harmonics)

@@ -32,6 +32,13 @@ CGLP_PARAMETERS = {   # FMI name -> (default, unit, description); the paper's co
     "omega_f": (paper.CGLP_CONFIG1["omega_f"], "rad/s", "Lead termination frequency"),
     "alpha": (paper.CGLP_ALPHA, None, "Lead zero offset, omega_ra = alpha*omega_r"),
     "gamma": (0.0, None, "Reset factor: x_R -> gamma*x_R (0 = full reset)"),
+    # the trigger and the discretisation (components/reset_element.py); 0 / false: off
+    "reset_band": (0.0, "V", "Reset band delta: reset when the input enters [-delta, delta] (0: zero crossing)"),
+    "dwell_time": (0.0, "s", "No reset less than dwell_time after the last reset"),
+    "reset_period": (0.0, "s", "Fixed-instant resets every reset_period (0: off; else >= Ts)"),
+    "reset_phase": (0.0, "s", "First fixed reset instant, from the start time"),
+    "external_reset": (False, None, "The trigger watches input u_reset instead of u"),
+    "method": (0, None, "0: exact between samples, resets inside the sample; 1: sampled (trapezoid)"),
 }
 
 _PLANT_DEFAULTS = {name: p.default for name, p in inspect.signature(PiezoPlant).parameters.items()}
@@ -44,6 +51,13 @@ PLANT_PARAMETERS = {   # FMI name -> (core keyword, unit, description)
     "asymmetry": ("asymmetry", None, "Loop asymmetry: alpha*(1 +- asymmetry) rising/falling"),
     "noise_std": ("noise_std", "V", "Sensor noise standard deviation (1e-4 V = 0.5 nm)"),
     "seed": ("seed", None, "Seed of the sensor noise"),
+    # the amplifier and the plant mismatch (components/plant.py); 0: off, the paper's plant
+    "amp_bandwidth": ("amp_bandwidth", "Hz", "Amplifier bandwidth: pole 2 pi amp_bandwidth rad/s (0: ideal)"),
+    "slew_rate": ("slew_rate", "V/s", "Amplifier slew-rate limit on the clipped command (0: unlimited)"),
+    "gain_error": ("gain_error", None, "Plant gain error: P = (1 + gain_error) P_n M, > -1"),
+    "mode_frequency": ("mode_frequency", "Hz", "Extra mode M(s) not in P_n: its frequency"),
+    "mode_damping": ("mode_damping", None, "Extra mode M(s): damping of its poles"),
+    "mode_gain": ("mode_gain", None, "Extra mode M(s): peak |M| = 1 + mode_gain at mode_frequency (0: off)"),
 }
 # P_n of eq. plantnominal, as printed: K (s^2 + z1 s + z0) / ((s^2 + a1 s + a0)(s^2 + b1 s + b0))
 PLANT_NOMINAL = {   # FMI name -> (default, unit, description)
@@ -87,9 +101,13 @@ def make_filters(coefficients, name, second_input):
     return main, DiscreteTF(coefficients["b_b"], coefficients["a_b"], name=f"{name} (u_b path)")
 
 
+def cglp_defaults():
+    """{FMI name: default} of CgLp, typed (bool, int, float) as its FMI type."""
+    return {n: d if type(d) in (bool, int) else float(d) for n, (d, *_) in CGLP_PARAMETERS.items()}
+
+
 def make_cglp(p, Ts):
-    return CgLp(omega_r=p["omega_r"], omega_f=p["omega_f"], zeta_r=p["zeta_r"], alpha=p["alpha"],
-                gamma=p["gamma"], Ts=Ts)
+    return CgLp(Ts=Ts, **{n: p[n] for n in CGLP_PARAMETERS})
 
 
 # ------------------------------------------------------------------ stepping
@@ -105,13 +123,15 @@ class _Core:
 
 
 class PlantCore(_Core):
-    inputs, outputs = ("u",), ("y", "displacement", "h")
-    feedthrough = {"y": (), "displacement": (), "h": ("u",)}
+    inputs, outputs = ("u",), ("y", "displacement", "h", "u_amp")
+    feedthrough = {"y": (), "displacement": (), "h": ("u",), "u_amp": ("u",)}
 
     def __init__(self, p):
         self.core = make_plant(p)
 
     def output(self, name, u):
+        if name == "u_amp":
+            return self.core.amplifier(u.get("u", 0.0))
         return self.core.outputs(u.get("u", 0.0))[self.outputs.index(name)]
 
     def advance(self, u, dt):
@@ -145,20 +165,20 @@ class FilterCore(_Core):
 
 
 class CgLpCore(_Core):
-    inputs, outputs = ("u",), ("y", "reset_count")
-    feedthrough = {"y": ("u",), "reset_count": ("u",)}
+    inputs, outputs = ("u", "u_reset"), ("y", "reset_count")
+    feedthrough = {"y": inputs, "reset_count": inputs}
 
     def __init__(self, p):
         super().__init__(p.get("Ts", paper.TS))
         self.core = make_cglp({n: p.get(n, d) for n, (d, *_) in CGLP_PARAMETERS.items()}, self.Ts)
 
     def output(self, name, u):
-        e = u.get("u", 0.0)
-        return self.core.output(e) if name == "y" else self.core.pending_resets(e)
+        e, r = u.get("u", 0.0), u.get("u_reset", 0.0)
+        return self.core.output(e, r) if name == "y" else self.core.pending_resets(e, r)
 
     def advance(self, u, dt):
         for _ in range(self.samples(dt)):
-            self.core.update(u.get("u", 0.0))
+            self.core.update(u.get("u", 0.0), u.get("u_reset", 0.0))
 
 
 class SumCore(_Core):
@@ -195,7 +215,7 @@ def parameter_defaults(model):
     if model == "PiezoPlant":
         return plant_defaults()
     if model == "CgLp":
-        return {**{n: float(d) for n, (d, *_) in CGLP_PARAMETERS.items()}, **ts}
+        return {**cglp_defaults(), **ts}
     if model == "Sum":
         return {**{f"sign{i}": s for i, s in enumerate(Sum.DEFAULT_SIGNS, start=1)}, **ts}
     if model == "Reference":

@@ -69,7 +69,7 @@ def describing_function(omega, A, B, C, D, A_rho, harmonics=(1,)):
     return out
 
 
-def steady_state_harmonics(omega, A, B, C, D, A_rho, harmonics=(1,), samples=4096):
+def steady_state_harmonics(omega, A, B, C, D, A_rho, harmonics=(1,), samples=4096, reset_phase=0.0):
     """First and higher harmonics of the exact periodic steady state.
 
     Independent of eq. eq:tf: iterates the reset map over half periods until
@@ -77,13 +77,15 @@ def steady_state_harmonics(omega, A, B, C, D, A_rho, harmonics=(1,), samples=409
     contraction is slow), then evaluates the exact trajectory
     x(t) = x_lin(t) + e^{A t} (x(0+) - x_lin(0)) on a fine grid over one half
     period and projects y onto sin/cos by the trapezoid rule. Scalar omega.
+    Resets at w t = k pi - reset_phase (0: the zero crossings); t is counted
+    from a reset, the input there is sin(w t - reset_phase).
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float).reshape(-1)
     C = np.asarray(C, float).reshape(-1)
     A_rho = np.asarray(A_rho, float)
     n = A.shape[0]
-    G = np.linalg.solve(1j * omega * np.eye(n) - A, B)       # x_lin = Im(G e^{jwt})
+    G = np.linalg.solve(1j * omega * np.eye(n) - A, B) * np.exp(-1j * reset_phase)  # x_lin = Im(G e^{jwt})
     half = np.pi / omega
     E = expm(A * half)
     x0_lin = G.imag
@@ -103,11 +105,74 @@ def steady_state_harmonics(omega, A, B, C, D, A_rho, harmonics=(1,), samples=409
     for i in range(1, t.size):
         dev[i] = step @ dev[i - 1]
     xlin = np.imag(G[None, :] * np.exp(1j * omega * t)[:, None])
-    y = (xlin + dev) @ C + float(np.squeeze(D)) * np.sin(omega * t)
+    wt = omega * t - reset_phase                              # the input's phase
+    y = (xlin + dev) @ C + float(np.squeeze(D)) * np.sin(wt)
     out = []
     for h in harmonics:
         # half-wave antisymmetry: odd harmonics = 2x the half-period integral
-        s = np.trapezoid(y * np.sin(h * omega * t), t) * 2 * omega / np.pi
-        c = np.trapezoid(y * np.cos(h * omega * t), t) * 2 * omega / np.pi
+        s = np.trapezoid(y * np.sin(h * wt), t) * 2 * omega / np.pi
+        c = np.trapezoid(y * np.cos(h * wt), t) * 2 * omega / np.pi
         out.append((s + 1j * c) if h % 2 else 0j)
     return np.array(out)
+
+
+def shifted_describing_function(omega, A, B, C, D, A_rho, phi, harmonics=(1,)):
+    """DF and odd HOSIDF for the input sin(wt) with resets at w t = k pi - phi.
+
+    eq. eq:tf's derivation with the resets moved by phi: in tau = t + phi/w
+    the input is sin(w tau - phi), x_lin = Im(G' e^{jw tau}) with
+    G' = (jwI - A)^-1 B e^{-j phi}, resets at tau = k pi/w, and
+
+        delta = -(I + A_rho E)^-1 (I - A_rho) Im(G'),   E = e^{A pi/w},
+        H_n = e^{j n phi} j (2w/pi) C (j n w I - A)^-1 (I + E) delta
+              + [n == 1] (C (jwI - A)^-1 B + D).
+
+    phi = 0 is ``describing_function``. Shape (len(harmonics), len(omega)).
+    """
+    omega = np.atleast_1d(np.asarray(omega, float))
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(-1)
+    C = np.asarray(C, float).reshape(-1)
+    A_rho = np.asarray(A_rho, float)
+    eye = np.eye(A.shape[0])
+    out = np.zeros((len(harmonics), omega.size), complex)
+    for col, w in enumerate(omega):
+        G = np.linalg.solve(1j * w * eye - A, B)
+        E = expm(A * np.pi / w)
+        delta = -np.linalg.solve(eye + A_rho @ E, (eye - A_rho) @ (G * np.exp(-1j * phi)).imag)
+        for row, h in enumerate(harmonics):
+            if h % 2 == 0:
+                continue
+            jump = C @ np.linalg.solve(1j * h * w * eye - A, (eye + E) @ delta)
+            out[row, col] = np.exp(1j * h * phi) * 2j * w / np.pi * jump
+            if h == 1:
+                out[row, col] += C @ G + float(np.squeeze(D))
+    return out
+
+
+def band_describing_function(omega, amplitude, delta, A, B, C, D, A_rho, harmonics=(1,)):
+    """DF with a reset band [-delta, delta] for the input amplitude*sin(wt).
+
+    The sinusoid enters the band at w t = k pi - arcsin(delta/amplitude):
+    ``shifted_describing_function`` with that phase, amplitude dependent. At
+    delta >= amplitude the input never leaves the band: no reset, linear.
+    """
+    if delta >= amplitude:
+        return shifted_describing_function(omega, A, B, C, D, np.eye(np.shape(A)[0]), 0.0, harmonics)
+    return shifted_describing_function(omega, A, B, C, D, A_rho, np.arcsin(delta / amplitude), harmonics)
+
+
+def measured_harmonics(element, omega, Ts, amplitude=1.0, harmonics=(1,), settle=0.2, periods=20):
+    """H_n measured in the time domain: y ~ sum |H_n| amplitude sin(n w t + arg H_n).
+
+    ``element`` (anything with reset() and update(e) -> y) is stepped from
+    rest on amplitude*sin(w k Ts) for ``settle`` seconds, then y is projected
+    onto e^{-j n w t} over ``periods`` periods (exact when a period is a whole
+    number of samples). For the triggers without a describing function.
+    """
+    element.reset()
+    start = int(round(settle / Ts))
+    n = int(round(periods * 2 * np.pi / (omega * Ts)))
+    t = np.arange(start + n) * Ts
+    y = np.array([element.update(float(v)) for v in amplitude * np.sin(omega * t)])[start:]
+    return np.array([2j * np.mean(y * np.exp(-1j * h * omega * t[start:])) / amplitude for h in harmonics])

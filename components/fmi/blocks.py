@@ -2,7 +2,7 @@
 the CgLp reset element, the signed sum and the reference source."""
 import math
 
-from ..cores import CGLP_PARAMETERS, DEFAULT_TF, make_cglp, make_filters
+from ..cores import CGLP_PARAMETERS, DEFAULT_TF, cglp_defaults, make_cglp, make_filters
 from ..lti import MAX_ORDER, padded
 from ..sources import Reference, Sum
 from .base import RdobSlave
@@ -101,16 +101,22 @@ class CgLpSlave(RdobSlave):
     model_name = "CgLp"
     model_description = ("Constant-gain Lead-phase reset element (section 3.4): SORE R "
                          "(eq. Reset-lag) in series with the lead L (eq. Linear-lead); defaults "
-                         "are the paper's config-1 design.")
+                         "are the paper's config-1 design with zero-crossing resets. Other "
+                         "triggers: reset band, dwell time, fixed instants, external signal "
+                         "u_reset; method 1 is the sampled (trapezoid) implementation.")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        for name, (default, unit, text) in CGLP_PARAMETERS.items():
-            self.parameter(name, float(default), unit, text)
+        defaults = cglp_defaults()
+        for name, (_, unit, text) in CGLP_PARAMETERS.items():
+            self.parameter(name, defaults[name], unit, text)
         self.input("u", "V", "Reset element input (resets when it changes sign)")
-        self.output("y", lambda: self.core.output(self.u), "V", "Element output", depends_on=("u",))
-        self.output("reset_count", lambda: self.core.pending_resets(self.u), None,
-                    "Number of resets so far", depends_on=("u",), kind=int)
+        self.input("u_reset", "V", "Reset trigger signal, watched instead of u when external_reset")
+        inputs = ("u", "u_reset")
+        self.output("y", lambda: self.core.output(self.u, self.u_reset), "V", "Element output",
+                    depends_on=inputs)
+        self.output("reset_count", lambda: self.core.pending_resets(self.u, self.u_reset), None,
+                    "Number of resets so far", depends_on=inputs, kind=int)
         self.core = self.make_core()
 
     def make_core(self):
@@ -119,19 +125,18 @@ class CgLpSlave(RdobSlave):
     def advance(self, n):
         for _ in range(n):
             count = self.core.reset_count
-            self.core.update(self.u)
-            if self.core.reset_count != count:
-                self.log(f"{self.instance_name}: reset #{self.core.reset_count} at "
+            self.core.update(self.u, self.u_reset)
+            for number in range(count + 1, self.core.reset_count + 1):
+                self.log(f"{self.instance_name}: reset #{number} at "
                          f"t = {self.time:.6f} s (input {self.u:.4g})", category="logEvents")
             self.k += 1
 
     def snapshot(self):
-        return self.k, dict(vars(self.core)), list(self.core.lead.state)
+        return self.k, self.core.snapshot()
 
     def restore(self, saved):
-        self.k, fields, lead = saved
-        self.core.__dict__.update(fields)
-        self.core.lead.state[:] = lead
+        self.k, core = saved
+        self.core.restore(core)
 
     def nonfinite_state(self):
         for name, values in (("SORE state x", self.core.x), ("lead state", self.core.lead.state)):

@@ -1,19 +1,29 @@
 /* CgLp reset element (paper section 3.4): SORE R (eq. Reset-lag) with its
- * states reset at the interpolated zero crossing of the input (x_R -> gamma x_R,
- * A_rho of eq. Arhocglp), in series with the Tustin lead L (eq. Linear-lead).
- * Same operations as components/cglp.py CgLp; see its docstrings for why. */
+ * states reset (x_R -> gamma x_R, A_rho of eq. Arhocglp) at the instants the
+ * trigger gives, in series with the Tustin lead L (eq. Linear-lead).
+ * Same operations as components/reset_element.py ResetElement and Trigger and
+ * components/cglp.py CgLp; see their docstrings for the rules and why. */
 #include <math.h>
 
 #include "checks.h"
 #include "df2t.h"
 #include "sore.h"
 
+#define TOL 1e-9          /* [samples] reset_element.TOL */
+#define MAX_INSTANTS 4    /* reset_element.MAX_INSTANTS */
+
+typedef struct { double last_sign, last_reset, next_j; } TriggerState;   /* Trigger.state */
+typedef struct { double theta, level; int exact; } Instant;               /* exact: level known */
+
 struct ModelState {
     Sore sore;                            /* SORE's A and B, sore_matrices */
-    RampPropagator full;                  /* over a whole sample */
+    RampPropagator full;                  /* over a whole sample: exact (method 0) or trapezoid */
     Df2t lead;
-    double gamma, Ts;
-    double x[2], e_prev, last_sign;
+    double gamma, Ts, band, dwell, period, phase;   /* dwell in samples */
+    int external, method;
+    double x[2], e_prev, r_prev;
+    TriggerState trigger;
+    long long k;
     int reset_count;
 };
 const size_t model_state_size = sizeof(struct ModelState);
@@ -25,6 +35,20 @@ static void bilinear(double c0, double c1, double c2, double K, double K2, doubl
     out[2] = c0 * K2 - c1 * K + c2;
 }
 
+static int check_trigger(Instance *inst, const double *v, double Ts) {
+    double period = v[VR_reset_period], method = v[VR_method];
+    if (!check_non_negative(inst, "reset_band", v[VR_reset_band]) ||
+        !check_non_negative(inst, "dwell_time", v[VR_dwell_time]) ||
+        !check_non_negative(inst, "reset_period", period))
+        return 0;
+    if (period > 0.0 && period < Ts)
+        return refuse(inst, "reset_period = %g must be 0 (off) or >= Ts = %g", period, Ts);
+    if (!check_non_negative(inst, "reset_phase", v[VR_reset_phase])) return 0;
+    if (method != 0.0 && method != 1.0)
+        return refuse(inst, "method = %g must be 0 (exact) or 1 (sampled)", method);
+    return 1;
+}
+
 int model_setup(Instance *inst) {
     ModelState *m = state_of(inst);
     const double *v = vars(inst);
@@ -33,21 +57,32 @@ int model_setup(Instance *inst) {
     if (!check_positive(inst, "omega_r", omega_r) || !check_positive(inst, "zeta_r", zeta_r) ||
         !check_positive(inst, "alpha", alpha) ||
         !check_greater(inst, "omega_f", omega_f, "omega_r", omega_r) ||
-        !check_in_range(inst, "gamma", gamma, -1.0, 1.0) || !check_positive(inst, "Ts", Ts))
+        !check_in_range(inst, "gamma", gamma, -1.0, 1.0) || !check_positive(inst, "Ts", Ts) ||
+        !check_trigger(inst, v, Ts))
         return 0;
     Sore sore = {0.0, 1.0, -pow(omega_r, 2.0), -2.0 * zeta_r * omega_r, 0.0, pow(omega_r, 2.0)};
     m->sore = sore;
-    m->full = sore_ramp_propagator(&m->sore, Ts);
+    m->method = (int)v[VR_method];
+    m->full = m->method == 0 ? sore_ramp_propagator(&m->sore, Ts) : sore_trapezoid(&m->sore, Ts);
     double w_ra = alpha * omega_r, g = pow(omega_f / w_ra, 2.0);
     double K = 2.0 / Ts, K2 = K * K, b[3], a[3];
     bilinear(g * 1.0, g * (2.0 * zeta_r * w_ra), g * pow(w_ra, 2.0), K, K2, b);
     bilinear(1.0, 2.0 * omega_f, pow(omega_f, 2.0), K, K2, a);
     if (!df2t_setup(inst, &m->lead, b, a, 3, "lead b", "lead a", "CgLp lead")) return 0;
     m->x[0] = m->x[1] = 0.0;
-    m->e_prev = m->last_sign = 0.0;
+    m->e_prev = m->r_prev = 0.0;
+    m->trigger.last_sign = 0.0;
+    m->trigger.last_reset = -INFINITY;
+    m->trigger.next_j = 0.0;
+    m->k = 0;
     m->reset_count = 0;
     m->gamma = gamma;
     m->Ts = Ts;
+    m->band = v[VR_reset_band];
+    m->dwell = v[VR_dwell_time] / Ts;
+    m->period = v[VR_reset_period];
+    m->phase = v[VR_reset_phase];
+    m->external = v[VR_external_reset] != 0.0;
     return 1;
 }
 
@@ -58,54 +93,114 @@ static void apply(const RampPropagator *r, const double x0[2], double e0, double
     x[1] = y1;
 }
 
-/* R over a fraction h of the sample (CgLp._propagate). */
+/* R over a fraction h of the sample (ResetElement._propagate). */
 static void propagate(const ModelState *m, double x[2], double e0, double e1, double h) {
     if (h <= 0.0) return;
     RampPropagator r = sore_ramp_propagator(&m->sore, h);
     apply(&r, x, e0, e1, x);
 }
 
-/* R's state at the next sample for input e (CgLp._advance); returns whether it
- * resets: e's sign differs from that of the last non-zero input sample. The
- * reset is placed at the zero crossing of the interpolated input. */
-static int advance(const ModelState *m, double e, double x[2]) {
-    int sign = (e > 0.0) - (e < 0.0);
-    int crossed = sign != 0 && m->last_sign != 0.0 && (double)sign != m->last_sign;
+static double snap(double s) {
+    double r = floor(s + 0.5);
+    return fabs(s - r) <= TOL ? r : s;
+}
+
+/* Trigger._candidates + Trigger.instants for the interval (k-1, k] with trigger
+ * input e0 at k-1 and e1 at k: the accepted resets, the trigger state after. */
+static int instants(const ModelState *m, double e0, double e1, Instant out[], TriggerState *t) {
+    Instant found[MAX_INSTANTS];
+    int n_found = 0, n = 0;
+    double k = (double)m->k;
+    *t = m->trigger;
+    if (m->period > 0.0) {
+        while (n_found < MAX_INSTANTS) {
+            double pos = snap((m->phase + t->next_j * m->period) / m->Ts);
+            if (pos > k) break;
+            Instant at = {pos - (double)(m->k - 1), 0.0, 0};
+            found[n_found++] = at;
+            t->next_j += 1.0;
+        }
+    } else if (m->band > 0.0) {
+        double d = m->band;
+        if (fabs(e0) > d && (fabs(e1) <= d || (e0 > 0.0) != (e1 > 0.0))) {
+            double level = e0 > 0.0 ? d : -d;
+            Instant at = {(e0 - level) / (e0 - e1), level, 1};
+            found[n_found++] = at;
+        }
+    } else {
+        int sign = (e1 > 0.0) - (e1 < 0.0);
+        if (sign != 0 && t->last_sign != 0.0 && (double)sign != t->last_sign) {
+            Instant at = {e0 != 0.0 ? e0 / (e0 - e1) : 0.0, 0.0, 1};
+            found[n_found++] = at;
+        }
+    }
+    for (int i = 0; i < n_found; i++) {
+        if (m->method == 1) found[i].theta = 1.0;
+        double pos = (double)(m->k - 1) + found[i].theta;
+        if (pos - t->last_reset < m->dwell - TOL) continue;     /* time regularisation */
+        out[n++] = found[i];
+        t->last_reset = pos;
+    }
+    if (e1 != 0.0) t->last_sign = copysign(1.0, e1);
+    return n;
+}
+
+/* R's state at the next sample for input e and trigger input r
+ * (ResetElement._advance); returns the number of resets. */
+static int advance(const ModelState *m, double e, double r, double x[2], TriggerState *t) {
+    Instant at[MAX_INSTANTS];
+    int n = instants(m, m->r_prev, m->external ? r : e, at, t);
     double e0 = m->e_prev;
-    if (crossed) {
-        double theta = e0 != 0.0 ? e0 / (e0 - e) : 0.0;
-        x[0] = m->x[0];
-        x[1] = m->x[1];
-        propagate(m, x, e0, 0.0, theta * m->Ts);
+    if (n == 0 || m->method == 1) {
+        apply(&m->full, m->x, e0, e, x);
+        for (int i = 0; i < n; i++) {
+            x[0] = m->gamma * x[0];
+            x[1] = m->gamma * x[1];
+        }
+        return n;
+    }
+    double start = 0.0, e_start = e0;
+    x[0] = m->x[0];
+    x[1] = m->x[1];
+    for (int i = 0; i < n; i++) {
+        double theta = at[i].theta;
+        /* u at the instant: the trigger's exact level when it watches u, else interpolated */
+        double e_at = at[i].exact && !m->external ? at[i].level
+                      : theta == 1.0 ? e : e0 + theta * (e - e0);
+        propagate(m, x, e_start, e_at, (theta - start) * m->Ts);
         x[0] = m->gamma * x[0];
         x[1] = m->gamma * x[1];
-        propagate(m, x, 0.0, e, (1.0 - theta) * m->Ts);
-    } else {
-        apply(&m->full, m->x, e0, e, x);
+        start = theta;
+        e_start = e_at;
     }
-    return crossed;
+    propagate(m, x, e_start, e, (1.0 - start) * m->Ts);
+    return n;
 }
 
 void model_outputs(Instance *inst) {
     ModelState *m = state_of(inst);
     double *v = vars(inst), x[2];
-    int crossed = advance(m, v[VR_u], x);
+    TriggerState t;
+    int resets = advance(m, v[VR_u], v[VR_u_reset], x, &t);
     v[VR_y] = df2t_output(&m->lead, x[0]);
-    v[VR_reset_count] = (double)(m->reset_count + crossed);
+    v[VR_reset_count] = (double)(m->reset_count + resets);
 }
 
 int model_step(Instance *inst, long long n, double h) {
     ModelState *m = state_of(inst);
-    double e = vars(inst)[VR_u], x[2];
+    double e = vars(inst)[VR_u], r = vars(inst)[VR_u_reset], x[2];
     (void)h;
     for (long long i = 0; i < n; i++) {
-        int crossed = advance(m, e, x);
+        TriggerState t;
+        int resets = advance(m, e, r, x, &t);
         df2t_update(&m->lead, x[0]);
         m->x[0] = x[0];
         m->x[1] = x[1];
         m->e_prev = e;
-        if (e != 0.0) m->last_sign = copysign(1.0, e);
-        if (crossed) {
+        m->r_prev = m->external ? r : e;
+        m->trigger = t;
+        m->k += 1;
+        for (int j = 0; j < resets; j++) {
             m->reset_count += 1;
             log_event(inst, "reset #%d at t = %.6f s (input %.4g)", m->reset_count, time_at(inst, i), e);
         }

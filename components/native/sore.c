@@ -1,5 +1,5 @@
 /* SORE ramp propagator: the Taylor series for h|A| < 1, Cayley-Hamilton's closed
- * form in real arithmetic beyond; see components/cglp.py sore_ramp_propagator,
+ * form in real arithmetic beyond; see components/reset_element.py sore_ramp_propagator,
  * whose operations (and their order) this repeats so both give the same bits. */
 #include <math.h>
 
@@ -58,5 +58,20 @@ RampPropagator sore_ramp_propagator(const Sore *sys, double h) {
     RampPropagator r = {p00, p01, p10, p11, {m1[0] / h, m1[1] / h}, {0.0, 0.0}};
     r.g1[0] = m0[0] - r.g0[0];
     r.g1[1] = m0[1] - r.g0[1];
+    return r;
+}
+
+RampPropagator sore_trapezoid(const Sore *sys, double h) {
+    double a = sys->a, b = sys->b, c = sys->c, d = sys->d, q = 0.5 * h;
+    double m00 = 1.0 - q * a, m01 = -q * b, m10 = -q * c, m11 = 1.0 - q * d;
+    double det = m00 * m11 - m01 * m10;
+    double i00 = m11 / det, i01 = -m01 / det, i10 = -m10 / det, i11 = m00 / det;
+    double n00 = 1.0 + q * a, n01 = q * b, n10 = q * c, n11 = 1.0 + q * d;
+    RampPropagator r = {i00 * n00 + i01 * n10, i00 * n01 + i01 * n11,
+                        i10 * n00 + i11 * n10, i10 * n01 + i11 * n11,
+                        {q * (i00 * sys->b0 + i01 * sys->b1), q * (i10 * sys->b0 + i11 * sys->b1)},
+                        {0.0, 0.0}};
+    r.g1[0] = r.g0[0];
+    r.g1[1] = r.g0[1];
     return r;
 }
