@@ -6,7 +6,7 @@ import sys
 from .outcome import CRITERIA, STATUSES
 from .defaults import DEFAULTS
 from .executor import CHOICES as EXECUTORS
-from .topologies import MAIN_JOB, choices
+from .topologies import DOB_INPUTS, MAIN_JOB, choices
 
 
 class CliError(Exception):
@@ -115,7 +115,8 @@ def _run(args):
                                  master=args.master, step=args.step, out=args.out, fmu_dir=args.fmu_dir,
                                  overrides=args.set, bound=args.bound, progress=progress, native=args.native,
                                  executor=args.executor, record_every=args.record_every,
-                                 record_columns=args.record, data_format=args.format)
+                                 record_columns=args.record, data_format=args.format,
+                                 dob_input=args.dob_input)
                 finally:
                     progress.close()
                 rows.append(result)
@@ -181,7 +182,7 @@ def _export_ssp(args):
     out = args.out or f"{args.topology}.ssp"
     try:
         path = export_ssp(args.topology, out, stop_time=args.stop_time, fmu_dir=args.fmu_dir,
-                          overrides=args.set, native=args.native)
+                          overrides=args.set, native=args.native, dob_input=args.dob_input)
     except (ValueError, FMUError, FMUFileError, NativeBuildError) as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
@@ -262,6 +263,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
+def _dob_input_option(p):
+    p.add_argument("--dob-input", default=DOB_INPUTS[0], choices=DOB_INPUTS,
+                   help="what the DOB takes besides y: the commanded u_p (the paper's) or the amplifier's "
+                        "output plant.u_amp, clipped at +-u_max (a run so changed is named <topology>-clipped; "
+                        "topologies without a DOB are unchanged; default %(default)s)")
+
+
 def _parser():
     parser = _Parser(prog="rdob", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -293,6 +301,7 @@ def _parser():
     p.add_argument("--noise", type=float, default=DEFAULTS["noise"], metavar="STD",
                    help="sensor noise std [V] (default %(default)g V = 0.5 nm)")
     p.add_argument("--no-hysteresis", action="store_true", help="linear plant (Bouc-Wen off)")
+    _dob_input_option(p)
     p.add_argument("--seed", type=int, default=DEFAULTS["seed"], help="sensor noise seed (default %(default)d)")
     p.add_argument("--master", default=DEFAULTS["master"], choices=("gauss-seidel", "jacobi"))
     p.add_argument("--step", type=float, default=DEFAULTS["step"], metavar="S",
@@ -328,6 +337,7 @@ def _parser():
                    help="default experiment stop time [s]")
     p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
                    help="override an instance parameter (repeatable)")
+    _dob_input_option(p)
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
     p.add_argument("--native", action="store_true",
                    help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")

@@ -8,7 +8,13 @@ topology's own signed connections; nothing is written out per loop:
 * HinfController, LinearFilter: their transfer functions from the block's
   coefficients (LinearFilter: pieces F on u and F_b on u_b, summed).
 * PiezoPlant: P_n (eq. plantnominal) in continuous time, P_nd = ZOH{P_n} at
-  Ts in discrete time; saturation, hysteresis and noise are outside it.
+  Ts in discrete time; saturation, slew limit, hysteresis and noise are
+  outside it. With a plant mismatch or an amplifier pole (components.plant)
+  the plant's own realisation of (1 + gain_error) P_n M(s) w_a/(s + w_a),
+  ZOH-exact in discrete time as simulated; its output u_amp (when connected)
+  a second piece on plant.u, w_a/(s + w_a) or 1 (ZOH of the pole alone: both
+  pieces hold plant.u, so in discrete time the pole appears twice, once
+  unobservable).
 * CgLp: eq. Arhocglp in continuous time, its reset states the SORE's two; in
   discrete time the SORE by FOH and the lead by Tustin, as components.cglp
   implements them; in the frequency domain its describing function (eq. eq:tf).
@@ -23,7 +29,7 @@ import numpy as np
 import scipy.signal as sg
 
 from components import cglp, designs, paper
-from components.cores import CGLP_PARAMETERS, DEFAULT_TF
+from components.cores import CGLP_PARAMETERS, DEFAULT_TF, make_plant, plant_defaults
 from components.lti import check_coefficients, d2c_tustin_ss, interconnect, z_inverse, ztf_ss
 
 CGLP_DEFAULTS = {name: default for name, (default, *_) in CGLP_PARAMETERS.items()}
@@ -53,7 +59,26 @@ def _tf(b, a, kind):
     return d2c_tustin_ss(*ss) if kind == "continuous" else ss
 
 
+def _ss(ss, kind):
+    """A continuous (A, B, C, D) as a piece of ``kind``: itself, ZOH at Ts, or the ZOH's response."""
+    if kind == "continuous":
+        return ss
+    A, B, C, D = (np.atleast_2d(m) for m in ss)
+    Ad, Bd, Cd, Dd, _ = sg.cont2discrete((A, B.reshape(-1, 1), C.reshape(1, -1), D), paper.TS, method="zoh")
+    if kind == "discrete":
+        return Ad, Bd, Cd, Dd
+
+    def response(f):
+        z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f, float)) * paper.TS)
+        eye = np.eye(len(Ad))
+        return np.array([(Cd @ np.linalg.solve(zk * eye - Ad, Bd))[0, 0] + Dd[0, 0] for zk in z])
+    return response
+
+
 def _plant(params, kind):
+    plant = make_plant({**plant_defaults(), **params})
+    if plant.state_space()[0].shape != (4, 4) or plant.gain_error:    # mismatch or amplifier pole
+        return _ss(plant.state_space(), kind)
     nominal = paper.plant_nominal(params.get("Pn_K", paper.P_N_GAIN),
                                   ([1.0, params.get("Pn_z1", paper.P_N_ZEROS[0][1]),
                                     params.get("Pn_z0", paper.P_N_ZEROS[0][2])],),
@@ -118,6 +143,11 @@ def pieces(topology, kind, overrides=None):
             blocks[name] = _plant(params, kind)
             inputs_of[f"{name}.u"] = [(name, 1.0)]
             outputs[f"{name}.y"] = name
+            if any(src == f"{name}.u_amp" for src, _ in topology.connections):
+                amplifier = make_plant({**plant_defaults(), **params}).amplifier_state_space()
+                blocks[f"{name}/u_amp"] = _ss(amplifier, kind) if len(amplifier[0]) else static
+                inputs_of[f"{name}.u"].append((f"{name}/u_amp", 1.0))
+                outputs[f"{name}.u_amp"] = f"{name}/u_amp"
         elif model == "CgLp":
             parts, first, last, reset = _cglp(name, params, kind)
             blocks.update(parts)
@@ -151,6 +181,21 @@ def state_space(topology, kind, overrides=None):
                        **(overrides or {}).get(piece.split("/")[0], {})}.get("gamma", CGLP_DEFAULTS["gamma"]))
         rho[loop.slices[piece].start + np.asarray(states)] = gamma
     return loop.A, np.diag(rho)
+
+
+def response(topology, kind, output="plant.y", overrides=None):
+    """(A, B, C) of the closed loop from its external inputs (columns in order of first
+    appearance) to ``output`` ("instance.output", a strictly proper piece's): in discrete
+    time x(k+1) = A x(k) + B w(k), y(k) = C x(k)."""
+    p = pieces(topology, kind, overrides)
+    loop = interconnect(p.blocks, p.connections, p.inputs)
+    piece = p.outputs[output]
+    _, _, c, d = p.blocks[piece]
+    if np.any(np.asarray(d) != 0.0):
+        raise ValueError(f"{output} has direct feedthrough: no (A, B, C) of it alone")
+    C = np.zeros(len(loop.A))
+    C[loop.slices[piece]] = np.ravel(c)
+    return loop.A, loop.B, C
 
 
 def frequency_response(topology, f, inject, output, overrides=None):

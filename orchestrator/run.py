@@ -20,7 +20,7 @@ from . import interrupt, outcome, output, sink
 from .defaults import DEFAULTS
 from .master import CoSimulation
 from .results import error_metrics
-from .topologies import COLUMNS, TOPOLOGIES, VARIANTS
+from .topologies import COLUMNS, TOPOLOGIES, VARIANTS, with_dob_input
 
 
 
@@ -32,15 +32,16 @@ class RunResult:
     metrics: dict
 
 
-def resolve(name, overrides=None):
-    """(Topology, overrides) for a topology name or a variant of one (topologies.VARIANTS)."""
+def resolve(name, overrides=None, dob_input="commanded"):
+    """(Topology, overrides) for a topology name or a variant of one (topologies.VARIANTS), its
+    DOB fed ``dob_input`` (topologies.with_dob_input)."""
     if name in VARIANTS:
         name, settings = VARIANTS[name]
         overrides = {**settings, **(overrides or {})}
     if name not in TOPOLOGIES:
         raise ValueError(f"unknown topology '{name}' "
                          f"(choose from {', '.join(list(TOPOLOGIES) + list(VARIANTS))})")
-    return TOPOLOGIES[name](), overrides
+    return with_dob_input(TOPOLOGIES[name](), dob_input), overrides
 
 
 def ensure_fmus(fmu_dir, native=False):
@@ -96,7 +97,7 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
         ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=DEFAULTS["hysteresis"],
         seed=DEFAULTS["seed"], master=DEFAULTS["master"], step=DEFAULTS["step"], out=None, fmu_dir="fmus", overrides=None,
         junctions=True, bound=DEFAULTS["bound"], progress=None, native=False,
-        executor="auto", record_every=1, record_columns=None, data_format="csv"):
+        executor="auto", record_every=1, record_columns=None, data_format="csv", dob_input="commanded"):
     """Co-simulate one topology; returns a RunResult (and writes files with ``out``).
 
     ``overrides`` = {instance: {parameter: value}} on top of the topology's
@@ -114,10 +115,12 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     (orchestrator.sink), and the pair with <run>.json is moved into place as
     one unit under the folder's lock (orchestrator.output); ``signals`` is
     then empty. Without ``out`` they are returned in ``signals``. A run whose
-    record would not fit in memory is refused before it starts.
+    record would not fit in memory is refused before it starts. ``dob_input`` 'clipped' feeds
+    the DOB the amplifier output plant.u_amp instead of u_p (topologies.with_dob_input; the
+    run's name gets '-clipped' where that changes the loop).
     """
-    label = topology
-    topo, overrides = resolve(topology, overrides)
+    topo, overrides = resolve(topology, overrides, dob_input)
+    label = topology if topo.signals.get("u_amp") is None else f"{topology}-clipped"
     topology = topo.name
     check_experiment(stop_time, ref_freq, ref_amp, noise, seed, step)
     params = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)

@@ -103,10 +103,11 @@ def _openmodelica_master(system, step):
 
 def export_ssp(topology, out, stop_time=DEFAULTS["stop_time"], fmu_dir="fmus", ref_freq=DEFAULTS["ref_freq"],
                ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=DEFAULTS["hysteresis"],
-               seed=DEFAULTS["seed"], overrides=None, native=False):
+               seed=DEFAULTS["seed"], overrides=None, native=False, dob_input="commanded"):
     """Write ``out`` (.ssp) for a topology name (or a variant, topologies.VARIANTS); returns the path.
-    ``native``: pack the self-contained C FMUs (built into <fmu_dir>/native when stale)."""
-    topo, overrides = resolve(topology, overrides)
+    ``native``: pack the self-contained C FMUs (built into <fmu_dir>/native when stale);
+    ``dob_input``: what the DOB takes on u_b (topologies.with_dob_input)."""
+    topo, overrides = resolve(topology, overrides, dob_input)
     check_experiment(stop_time, ref_freq, ref_amp, noise, seed, DEFAULTS["step"])
     parameters = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
     check_parameters(topo, parameters)

@@ -122,6 +122,30 @@ def openloop():
 
 TOPOLOGIES = {t.__name__: t for t in (hinf, dob, rdob1, rdob2, openloop)}
 
+DOB_INPUTS = ("commanded", "clipped")
+"""What the DOB's estimator takes on u_b: the commanded u_p (the paper's, up.y) or the
+amplifier output the plant reports (plant.u_amp: clipped, slew-limited, band-limited)."""
+
+
+def with_dob_input(topology, dob_input="commanded"):
+    """``topology`` with its DOB estimator's u_b fed by ``dob_input`` (DOB_INPUTS).
+
+    'clipped' rewires every connection up.y -> <estimator>.u_b to plant.u_amp ->
+    <estimator>.u_b and records u_amp; a topology without a DOB (hinf, openloop) is
+    returned as it is. The estimator's u_b path is strictly proper (F_b(0) = 0,
+    components.cores.make_filters), so plant.u_amp, which depends on plant.u
+    directly, closes no algebraic loop: the master orders plant after up and
+    the estimator reads u_b after the step's direct links.
+    """
+    if dob_input not in DOB_INPUTS:
+        raise ValueError(f"dob input '{dob_input}' is not one of {', '.join(DOB_INPUTS)}")
+    rewired = tuple(("plant.u_amp", dst) if src == "up.y" and dst.endswith(".u_b") else (src, dst)
+                    for src, dst in topology.connections)
+    if dob_input == "commanded" or rewired == topology.connections:
+        return topology
+    return Topology(topology.name, f"{topology.description}; the DOB takes the amplifier output plant.u_amp",
+                    topology.blocks, rewired, {**topology.signals, "u_amp": "plant.u_amp"})
+
 # Partial-reset settings documented beside the published designs (README,
 # "RDOB-1 and RDOB-2 as published"; benchmarks/rdob_settings_sweep.toml, run with rdob sweep).
 # As published RDOB-1 is bounded but rings with its reset harmonics and

@@ -25,6 +25,7 @@ from ..validation import step_count
 # SI decomposition of every unit used, for <UnitDefinitions>.
 UNITS = {
     "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
     "um": {"m": 1, "factor": 1e-6},
     "s": {"s": 1},
     "Hz": {"s": -1},

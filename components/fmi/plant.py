@@ -1,5 +1,6 @@
 """FMU of the piezo plant: P_n (eq. plantnominal) with Bouc-Wen hysteresis,
-amplifier saturation and sensor noise (components.plant)."""
+amplifier saturation and sensor noise, optionally the amplifier's bandwidth and
+slew limit and a mismatched plant (components.plant)."""
 from ..cores import PLANT_NOMINAL, PLANT_PARAMETERS, make_plant, plant_defaults
 from .base import RdobSlave
 
@@ -11,7 +12,8 @@ class PiezoPlantSlave(RdobSlave):
     model_name = "PiezoPlant"
     model_description = ("Piezo-actuator: nominal model P_n (eq. plantnominal, amplifier V -> "
                          "sensor V, 0.2 V/um) propagated exactly per step, Bouc-Wen hysteresis "
-                         "as input disturbance u_eff = u - h, +-350 V saturation, sensor noise.")
+                         "as input disturbance u_eff = u - h, +-350 V saturation, sensor noise; "
+                         "optional amplifier bandwidth and slew limit, gain error and extra mode.")
     discrete = False
 
     def __init__(self, **kwargs):
@@ -26,6 +28,9 @@ class PiezoPlantSlave(RdobSlave):
         self.output("displacement", lambda: self._outputs()[1], "um", "Displacement, without noise")
         self.output("h", lambda: self._outputs()[2], "V", "Hysteresis disturbance over the coming step",
                     depends_on=("u",))
+        self.output("u_amp", lambda: self.core.amplifier(self.u), "V",
+                    "Amplifier output voltage at t_k: clipped, slew-limited, after its pole (what a DOB "
+                    "measures)", depends_on=("u",))
         self.core = self.make_core()
 
     @property

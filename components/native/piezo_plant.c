@@ -1,6 +1,8 @@
 /* Piezo plant (paper section 5.1, components/plant.py PiezoPlant):
- * u -> clip to +-u_max -> u_eff = u_sat - h (Bouc-Wen) -> P_n(s) (eq. plantnominal,
- * ZOH-exact per step) -> y = C x + sensor noise. Same operations as the Python core. */
+ * u -> clip to +-u_max -> slew limit -> amplifier pole (optional) -> v ->
+ * u_eff = v - h (Bouc-Wen of v(t_k)) -> (1 + gain_error) P_n(s) M(s) (eq. plantnominal and
+ * the optional extra mode, ZOH-exact per step) -> y = C x + sensor noise.
+ * Same operations as the Python core, in the same order. */
 #include <math.h>
 #include <stdint.h>
 
@@ -9,15 +11,23 @@
 #include "expm.h"
 #include "noise.h"
 
+#define PI 3.141592653589793     /* Python's math.pi */
+#define STATES_MAX 7             /* P_n 4, the extra mode 2, the amplifier pole 1 */
+#define INPUTS_MAX 2             /* u_eff; or u_c and -h with the pole */
+
 struct ModelState {
-    double A[4][4], B[4], C[4];      /* scipy.signal.tf2ss's companion form of P_n */
-    double u_max, noise_std, sensor_gain;
+    double A[STATES_MAX][STATES_MAX];    /* components/plant.py augmented() */
+    double B[INPUTS_MAX][STATES_MAX];    /* input columns */
+    double C[4];                         /* (1 + gain_error) C_P on x_P */
+    int n, inputs, pole;                 /* states, input columns, amplifier pole on */
+    double u_max, noise_std, sensor_gain, slew_rate;
     int hysteresis;
     uint64_t seed;
     BoucWen bw;
-    double x[4];
-    double dt;                       /* step length of ad_bd (0: none yet) */
-    double ad_bd[20];                /* [Ad | Bd] rows, expm([[A, B], [0, 0]] dt) */
+    double x[STATES_MAX];
+    double u_last, elapsed;              /* the slew limiter's previous sample and its age [s] */
+    double dt;                           /* step length of ad_bd (0: none yet) */
+    double ad_bd[STATES_MAX * (STATES_MAX + INPUTS_MAX)];   /* [Ad | Bd] rows of expm */
 };
 const size_t model_state_size = sizeof(struct ModelState);
 
@@ -29,16 +39,53 @@ static int hurwitz(const double c[5]) {
     return c1 > 0.0 && c2 > 0.0 && c3 > 0.0 && c4 > 0.0 && d2 > 0.0 && d2 * c3 - c1 * c1 * c4 > 0.0;
 }
 
+/* expm([[A, B], [0, 0]] dt): its first n rows are [Ad | Bd] (PiezoPlant.propagator). */
 static void propagator(ModelState *m, double dt) {
-    double M[25], E[25];
-    for (int i = 0; i < 4; i++) {
-        for (int j = 0; j < 4; j++) M[5 * i + j] = m->A[i][j] * dt;
-        M[5 * i + 4] = m->B[i] * dt;
+    int n = m->n, w = m->n + m->inputs;
+    double M[EXPM_MAX * EXPM_MAX], E[EXPM_MAX * EXPM_MAX];
+    for (int i = 0; i < w * w; i++) M[i] = 0.0;
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < n; j++) M[w * i + j] = m->A[i][j] * dt;
+        for (int q = 0; q < m->inputs; q++) M[w * i + n + q] = m->B[q][i] * dt;
     }
-    for (int j = 0; j < 5; j++) M[20 + j] = 0.0;
-    expm(5, M, E);
-    for (int i = 0; i < 20; i++) m->ad_bd[i] = E[i];
+    expm(w, M, E);
+    for (int i = 0; i < n * w; i++) m->ad_bd[i] = E[i];
     m->dt = dt;
+}
+
+/* components/plant.py augmented(): P_n's companion form, the mode at its input,
+ * the pole in front. */
+static void augment(ModelState *m, double gain_error, int mode, double w_m, double zeta, double g,
+                    double w_a) {
+    int n = 4 + (mode ? 2 : 0) + (w_a != 0.0 ? 1 : 0);
+    double into[STATES_MAX];
+    for (int i = 0; i < STATES_MAX; i++) {
+        into[i] = i < 4 ? m->B[0][i] : 0.0;
+        for (int j = 0; j < STATES_MAX; j++)
+            if (i >= 4 || j >= 4) m->A[i][j] = 0.0;
+    }
+    if (mode) {
+        m->A[4][4] = -2.0 * zeta * w_m;
+        m->A[4][5] = -w_m * w_m;
+        m->A[5][4] = 1.0;
+        for (int i = 0; i < 4; i++) m->A[i][4] = m->B[0][i] * (2.0 * zeta * w_m * g);
+        into[4] = 1.0;
+    }
+    for (int i = 0; i < 4; i++) m->C[i] = m->C[i] * (1.0 + gain_error);
+    m->n = n;
+    m->pole = w_a != 0.0;
+    if (!m->pole) {
+        for (int i = 0; i < n; i++) m->B[0][i] = into[i];
+        m->inputs = 1;
+        return;
+    }
+    for (int i = 0; i < n - 1; i++) m->A[i][n - 1] = into[i];
+    m->A[n - 1][n - 1] = -w_a;
+    for (int i = 0; i < n; i++) {
+        m->B[0][i] = i == n - 1 ? w_a : 0.0;
+        m->B[1][i] = into[i];
+    }
+    m->inputs = 2;
 }
 
 int model_setup(Instance *inst) {
@@ -69,14 +116,28 @@ int model_setup(Instance *inst) {
         return refuse(inst, "P_n poles are not all in the left half-plane (Routh-Hurwitz test on "
                       "s^4 + %g s^3 + %g s^2 + %g s + %g)", den[1], den[2], den[3], den[4]);
     if (!check_positive(inst, "sensor_gain", v[VR_sensor_gain])) return 0;
+    /* the amplifier and the mismatch, checked in PiezoPlant's order */
+    double gain_error = v[VR_gain_error];
+    if (!check_non_negative(inst, "amp_bandwidth", v[VR_amp_bandwidth]) ||
+        !check_non_negative(inst, "slew_rate", v[VR_slew_rate]) ||
+        !check_finite(inst, "gain_error", gain_error))
+        return 0;
+    if (gain_error <= -1.0) return refuse(inst, "gain_error = %g must be > -1", gain_error);
+    if (!check_positive(inst, "mode_frequency", v[VR_mode_frequency]) ||
+        !check_positive(inst, "mode_damping", v[VR_mode_damping]) ||
+        !check_non_negative(inst, "mode_gain", v[VR_mode_gain]))
+        return 0;
     int lead = 2;                     /* leading zeros of num are dropped, as companion_ss does */
     while (lead < 5 && num[lead] == 0.0) num[lead++] = 0.0;
     for (int i = 0; i < 4; i++) {
         for (int j = 0; j < 4; j++) m->A[i][j] = i == 0 ? -den[j + 1] : (j == i - 1 ? 1.0 : 0.0);
-        m->B[i] = i == 0 ? 1.0 : 0.0;
+        m->B[0][i] = i == 0 ? 1.0 : 0.0;
         m->C[i] = num[i + 1] - num[0] * den[i + 1];
     }
+    augment(m, gain_error, v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency], v[VR_mode_damping],
+            v[VR_mode_gain], 2.0 * PI * v[VR_amp_bandwidth]);
     m->u_max = v[VR_u_max];
+    m->slew_rate = v[VR_slew_rate];
     m->hysteresis = v[VR_hysteresis] != 0.0;
     m->noise_std = v[VR_noise_std];
     m->seed = (uint64_t)v[VR_seed];
@@ -86,21 +147,35 @@ int model_setup(Instance *inst) {
     m->bw.beta = beta;
     m->bw.gamma = gamma;
     m->bw.h = m->bw.u_last = 0.0;
-    for (int i = 0; i < 4; i++) m->x[i] = 0.0;
+    for (int i = 0; i < STATES_MAX; i++) m->x[i] = 0.0;
+    m->u_last = 0.0;
+    m->elapsed = MODEL_DEFAULT_STEP;       /* PiezoPlant.reset: Ts before the first step */
     propagator(m, MODEL_DEFAULT_STEP);     /* the usual step, ready before the first doStep */
     return 1;
 }
 
-/* u saturated at +-u_max: Python's min(max(u, -u_max), u_max). */
-static double saturate(const ModelState *m, double u) {
+/* u_c(k): u saturated at +-u_max (Python's min(max(u, -u_max), u_max)), then
+ * slew-limited against the previous sample (PiezoPlant._input). */
+static double command(const ModelState *m, double u) {
     double v = -m->u_max > u ? -m->u_max : u;
-    return m->u_max < v ? m->u_max : v;
+    v = m->u_max < v ? m->u_max : v;
+    if (m->slew_rate != 0.0) {
+        double limit = m->slew_rate * m->elapsed;
+        if (v - m->u_last > limit) return m->u_last + limit;
+        if (v - m->u_last < -limit) return m->u_last - limit;
+    }
+    return v;
+}
+
+/* v(t_k): the pole's state, or u_c without it (PiezoPlant._voltage). */
+static double voltage(const ModelState *m, double u_c) {
+    return m->pole ? m->x[m->n - 1] : u_c;
 }
 
 void model_outputs(Instance *inst) {
     const ModelState *m = state_of(inst);
     double *v = vars(inst);
-    double u = saturate(m, v[VR_u]);
+    double u = voltage(m, command(m, v[VR_u]));
     const double *c = m->C, *x = m->x;
     double s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
     double noise = 0.0;
@@ -108,21 +183,35 @@ void model_outputs(Instance *inst) {
     v[VR_y] = s + noise;
     v[VR_displacement] = s / m->sensor_gain;
     v[VR_h] = m->hysteresis ? bouc_wen_peek(&m->bw, u) : 0.0;
+    v[VR_u_amp] = u;
 }
 
-/* Commit the jump to u(k) and hold u_eff = u_sat - h over dt (PiezoPlant.step). */
+/* Commit the jump to u(k) and hold the inputs over dt (PiezoPlant.step). */
 int model_step(Instance *inst, long long n, double dt) {
     ModelState *m = state_of(inst);
     (void)n;
     dt = snapped_step(dt);                    /* steps a master rounded differently share one propagator */
     if (dt != m->dt) propagator(m, dt);       /* no allocation: fixed-size work arrays */
     const double *a = m->ad_bd;
-    double u = saturate(m, vars(inst)[VR_u]);
-    if (m->hysteresis) u -= bouc_wen_commit(&m->bw, u);
-    double x0 = m->x[0], x1 = m->x[1], x2 = m->x[2], x3 = m->x[3];
-    m->x[0] = a[0] * x0 + a[1] * x1 + a[2] * x2 + a[3] * x3 + a[4] * u;
-    m->x[1] = a[5] * x0 + a[6] * x1 + a[7] * x2 + a[8] * x3 + a[9] * u;
-    m->x[2] = a[10] * x0 + a[11] * x1 + a[12] * x2 + a[13] * x3 + a[14] * u;
-    m->x[3] = a[15] * x0 + a[16] * x1 + a[17] * x2 + a[18] * x3 + a[19] * u;
+    double u = command(m, vars(inst)[VR_u]), w[INPUTS_MAX];
+    m->u_last = u;
+    m->elapsed = dt;
+    if (m->pole) {
+        w[0] = u;
+        w[1] = -(m->hysteresis ? bouc_wen_commit(&m->bw, m->x[m->n - 1]) : 0.0);
+    } else {
+        if (m->hysteresis) u -= bouc_wen_commit(&m->bw, u);
+        w[0] = u;
+    }
+    int states = m->n, width = m->n + m->inputs;
+    double x[STATES_MAX];
+    for (int i = 0; i < states; i++) x[i] = m->x[i];
+    for (int i = 0; i < states; i++) {        /* each row left to right, as Python sums it */
+        const double *row = a + i * width;
+        double acc = row[0] * x[0];
+        for (int j = 1; j < states; j++) acc += row[j] * x[j];
+        for (int q = 0; q < m->inputs; q++) acc += row[states + q] * w[q];
+        m->x[i] = acc;
+    }
     return 1;
 }
