@@ -140,10 +140,7 @@ class CgLp:
         return self.lead.output(self.R.state(e, self._trigger_input(r))[0])
 
     def update(self, e, r=0.0):
-        r = self._trigger_input(r)
-        y = self.lead.update(self.R.state(e, r)[0])      # R's output C_r x_R = x_R[0]
-        self.R.update(e, r)
-        return y
+        return self.lead.update(self.R.commit(e, self._trigger_input(r))[0])   # R's output C_r x_R = x_R[0]
 
     def snapshot(self):
         return self.R.snapshot(), list(self.lead.state)

@@ -151,6 +151,10 @@ def _tuples(P):
 def _apply(P, x, e0, e1):
     """Phi x + G0 e0 + G1 e1, summed left to right as sore.c's apply."""
     phi, g0, g1 = P
+    if len(x) == 2:           # SORE, the 10 kHz path: the same sums, unrolled
+        (p00, p01), (p10, p11) = phi
+        return [p00 * x[0] + p01 * x[1] + g0[0] * e0 + g1[0] * e1,
+                p10 * x[0] + p11 * x[1] + g0[1] * e0 + g1[1] * e1]
     out = []
     for row, a, b in zip(phi, g0, g1):
         s = row[0] * x[0]
@@ -213,6 +217,12 @@ class Trigger:
     def instants(self, k, e0, e1):
         last_sign, last, j = self.state
         found, j = self._candidates(k, e0, e1, last_sign, j)
+        if e1 != 0.0:
+            sign_after = math.copysign(1.0, e1)
+        else:
+            sign_after = last_sign
+        if not found:
+            return (), (sign_after, last, j)
         accepted = []
         for theta, level in found:
             if self.sampled:
@@ -222,9 +232,7 @@ class Trigger:
                 continue
             accepted.append((theta, level))
             last = pos
-        if e1 != 0.0:
-            last_sign = math.copysign(1.0, e1)
-        return accepted, (last_sign, last, j)
+        return accepted, (sign_after, last, j)
 
 
 class ResetElement:
@@ -233,7 +241,7 @@ class ResetElement:
     ``method`` 0 exact, 1 sampled; trigger options as ``Trigger``. Per sample:
     ``state(e, r)``/``output(e, r)``/``pending_resets(e, r)`` for input e(k)
     (and trigger input r(k); None: the trigger watches e) without committing;
-    ``update(e, r)`` commits sample k and returns y(k) = C x(k) + D e(k).
+    ``update(e, r)`` commits sample k and returns y(k) = C x(k) + D e(k), ``commit`` x(k).
     """
 
     def __init__(self, A, B, C, D, A_rho, Ts, method=0, **trigger):
@@ -306,13 +314,18 @@ class ResetElement:
         x = self._advance(e, r)[0]
         return sum(c * v for c, v in zip(self.C, x)) + self.D * e
 
-    def update(self, e, r=None):
-        y = self.output(e, r)
+    def commit(self, e, r=None):
+        """Take sample k; returns x(k)."""
         self.x, count, self.trigger.state = self._advance(e, r)
         self.reset_count += count
         self.e_prev, self.r_prev = e, e if r is None else r
         self.k += 1
         self._pending = None
+        return self.x
+
+    def update(self, e, r=None):
+        y = self.output(e, r)
+        self.commit(e, r)
         return y
 
     def snapshot(self):
