@@ -8,7 +8,8 @@ by a linear lead; ``fore`` and ``clegg`` are two more.
 Time is counted in samples from the first one (sample 0; the interval before
 it runs from a virtual sample -1 with zero input). Sample k closes the
 interval (k-1, k]; a reset at position k-1 + theta, 0 <= theta <= 1, counts
-in reset_count from sample k on.
+in reset_count from sample k on (theta = 0, a zero crossing whose previous
+sample is the zero, is only known at sample k).
 
 method 0 (exact): x is propagated exactly for the linearly interpolated input
 (``ramp_propagator``; ``sore_ramp_propagator``, the 2x2 closed form, for

@@ -110,7 +110,7 @@ class CgLpSlave(RdobSlave):
         defaults = cglp_defaults()
         for name, (_, unit, text) in CGLP_PARAMETERS.items():
             self.parameter(name, defaults[name], unit, text)
-        self.input("u", "V", "Reset element input (resets when it changes sign)")
+        self.input("u", "V", "Reset element input; the trigger watches it unless external_reset")
         self.input("u_reset", "V", "Reset trigger signal, watched instead of u when external_reset")
         inputs = ("u", "u_reset")
         self.output("y", lambda: self.core.output(self.u, self.u_reset), "V", "Element output",
