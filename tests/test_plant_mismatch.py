@@ -239,3 +239,17 @@ def test_clipped_dob_input_is_a_rewiring_of_the_description():
     A0, _ = linear_model.state_space(topologies.dob(), "discrete")
     A1, _ = linear_model.state_space(topologies.with_dob_input(topologies.dob(), "clipped"), "discrete")
     assert np.allclose(np.sort_complex(np.linalg.eigvals(A0)), np.sort_complex(np.linalg.eigvals(A1)))
+
+
+def test_dob_input_from_the_cli_run_and_export_ssp(fmus, tmp_path):
+    import zipfile
+    fmu_dir = str(next(iter(fmus.values())).parent)
+    assert main(["run", "--topology", "dob", "--dob-input", "clipped", "--stop-time", "0.01", "--fmu-dir", fmu_dir,
+                 "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "dob-clipped.csv").read_text().splitlines()[0].endswith(",displacement,u_amp")
+    path = tmp_path / "dob.ssp"
+    assert main(["export-ssp", "--topology", "dob", "--dob-input", "clipped", "--fmu-dir", fmu_dir,
+                 "--out", str(path)]) == 0
+    with zipfile.ZipFile(path) as archive:
+        ssd = archive.read("SystemStructure.ssd").decode()
+    assert 'startElement="plant" startConnector="u_amp" endElement="dob" endConnector="u_b"' in ssd
