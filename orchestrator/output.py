@@ -8,13 +8,14 @@ the other unseen, possibly hours later. The lock's first holder also finishes
 or removes what a killed run left (see below).
 
 ``Staged`` is one run's pair: the data file (<run>.csv or .parquet,
-streamed during the run) and <run>.json are written into a hidden staging
+streamed during the run) and <run>.json, with the run's other files
+(``extra``: <run>.cpsd.csv, named with its sha256 in the JSON), are written into a hidden staging
 folder <out>/.rdob-staging-*, which is on the same file system, and are
 then moved into place. The JSON carries the ``run_id`` (uuid4) and the data
 file's name, format and sha256 (a Parquet file carries the run id in its
 metadata too; the CSV keeps ``time,r,y,...`` as its first line for
 existing readers). The commit: both files fsynced, a ``COMMITTED`` marker
-written into the staging folder, data then JSON renamed over the old pair,
+written into the staging folder, data, extras then JSON renamed over the old set,
 the staging folder removed. A run killed before the marker leaves only a
 staging folder, removed by the next run on <out>; one killed after the
 marker (during the two renames, microseconds) is finished by the next run.
@@ -127,6 +128,14 @@ class Staged:
         self.data_name, self.json_name = f"{label}.{fmt}", f"{label}.json"
         self.dir = Path(self.guard(self.out / self.data_name, tempfile.mkdtemp, prefix=STAGING, dir=out))
         self.data = self.dir / self.data_name
+        self.extras = []
+
+    def extra(self, name, data):
+        """Stage another file of the run (bytes), committed with the pair before the JSON;
+        returns its entry for the JSON ({file, sha256})."""
+        self.guard(self.out / name, write_atomically, self.dir / name, data)
+        self.extras.append(name)
+        return {"file": name, "sha256": hashlib.sha256(data).hexdigest()}
 
     def guard(self, final, function, *args, **kwargs):
         """Run a write; an OSError names the final file (and says nothing was replaced)."""
@@ -143,15 +152,16 @@ class Staged:
                 "rows": rows, "columns": columns, "record_every": every}
 
     def commit(self, record):
-        """Write the JSON, then move the pair into place (data first, then JSON)."""
+        """Write the JSON, then move the set into place (data first, the extras, then JSON)."""
         final_json = self.out / self.json_name
         text = (json.dumps(record, indent=2, sort_keys=True, default=float) + "\n").encode()
         self.guard(final_json, write_atomically, self.dir / self.json_name, text)
-        for name in (self.data_name, self.json_name):
+        names = (self.data_name, *self.extras, self.json_name)
+        for name in names:
             self.guard(self.out / name, _fsync, self.dir / name)
-        self.guard(final_json, write_atomically, self.dir / MARKER, f"{self.data_name}\n{self.json_name}\n".encode())
+        self.guard(final_json, write_atomically, self.dir / MARKER, "".join(f"{n}\n" for n in names).encode())
         _fsync(self.dir)
-        for name in (self.data_name, self.json_name):
+        for name in names:
             os.replace(self.dir / name, self.out / name)
         _fsync(self.out)
         self.discard()

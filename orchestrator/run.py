@@ -2,7 +2,8 @@
 
 Builds missing FMUs, applies the experiment settings to the instances,
 runs the master and (with ``out``) streams <out>/<run>.csv (or .parquet) and
-writes <out>/<run>.json, the pair moved into place as one unit.
+writes <out>/<run>.json and <out>/<run>.cpsd.csv (the error's cumulative PSD,
+orchestrator.results), the set moved into place as one unit.
 """
 import math
 import sys
@@ -19,7 +20,7 @@ from components.validation import finite, non_negative, positive, step_count
 from . import interrupt, outcome, output, sink
 from .defaults import DEFAULTS
 from .master import CoSimulation
-from .results import error_metrics
+from .results import CPSD_COLUMNS, cpsd_bytes, harmonic_count, spectral_analysis
 from .topologies import COLUMNS, TOPOLOGIES, VARIANTS, with_dob_input
 
 
@@ -30,6 +31,7 @@ class RunResult:
     signals: dict          # column -> array; time [s], signals in V (displacement um)
     status: dict           # 'status' ok|diverged, wall_time, ... (the JSON record)
     metrics: dict
+    cpsd: tuple = None     # (f [Hz], cumulative error power [nm^2]) as in <run>.cpsd.csv
 
 
 def resolve(name, overrides=None, dob_input="commanded"):
@@ -130,19 +132,38 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     if data_format not in sink.WRITERS:
         raise ValueError(f"format '{data_format}' is not one of {', '.join(sink.WRITERS)}")
     n = int(round(stop_time / step)) + 1
+    f0 = reference_frequency(topo, params)
     check_memory(stop_time, n, len(topo.connections) + len(topo.signals), streamed=out is not None)
     paths = ensure_fmus(fmu_dir, native)
     bound = positive("bound", bound)
     if out is None:
         return _in_memory(label, topo, paths, params, master, junctions, stop_time, step, bound, progress,
-                          seed, native, names, every, executor)
+                          seed, native, names, every, executor, f0)
     with output.folder(out):
         staged = output.Staged(out, label, data_format)
         try:
             return _streamed(label, topo, paths, params, master, junctions, stop_time, step, bound, progress,
-                             seed, native, names, every, n, staged, executor)
+                             seed, native, names, every, n, staged, executor, f0)
         finally:
             staged.discard()
+
+
+def reference_frequency(topo, params):
+    """f0 [Hz] whose harmonics the metrics report: the Reference instance's frequency, 0 (none) for a
+    topology without an error signal (openloop: the reference is in volts, into the plant)."""
+    if topo.signals.get("e") is None or "reference" not in topo.blocks:
+        return 0.0
+    reference = {**topo.blocks["reference"].parameters, **params.get("reference", {})}
+    return float(reference.get("frequency", 0.0))
+
+
+def _spectra(record, time, e, step, f0):
+    """(metrics, cpsd) of the error (results.spectral_analysis); record['spectra'] says how they were made."""
+    record["spectra"] = {"reference_frequency_hz": f0, "harmonics": harmonic_count(f0, step),
+                         "harmonics_estimator": "joint least squares of e on a constant and cos/sin at every "
+                                                "harmonic k f0 below Nyquist; power (a^2 + b^2)/2 [nm^2]",
+                         "cpsd": "one-sided periodogram of e [nm] after settling, summed from 0 Hz up [nm^2]"}
+    return spectral_analysis(time, e, step, f0)
 
 
 def recorded_columns(topo, chosen=None):
@@ -205,7 +226,7 @@ def _size(count):
 
 
 def _in_memory(label, topo, paths, params, master, junctions, stop_time, step, bound, progress, seed, native,
-               names, every, executor):
+               names, every, executor, f0):
     sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
     try:
         raw, status = sim.run(stop_time, step=step, bound=bound, progress=progress, executor=executor)
@@ -217,13 +238,13 @@ def _in_memory(label, topo, paths, params, master, junctions, stop_time, step, b
     for column in tuple(COLUMNS) + tuple(c for c in topo.signals if c not in COLUMNS):
         port = sim.columns.get(column)
         signals[column] = raw[port] if port else np.zeros_like(raw["time"])
-    metrics = error_metrics(signals["time"], signals["e"], step)
+    metrics, cpsd = _spectra(record, signals["time"], signals["e"], step, f0)
     if "reset_count" in signals:
         metrics["reset_count"] = int(signals["reset_count"][-1])
     _label_outcome(record, metrics, signals, outcome.largest_voltage(raw["time"], raw, sim.units))
     record["run"] = label
     kept = {"time": signals["time"][::every], **{c: signals[c][::every] for c in names}}
-    return RunResult(label, kept, record, metrics)
+    return RunResult(label, kept, record, metrics, cpsd)
 
 
 class _Guarded:
@@ -240,7 +261,7 @@ class _Guarded:
 
 
 def _streamed(label, topo, paths, params, master, junctions, stop_time, step, bound, progress, seed, native,
-              names, every, n, staged, executor):
+              names, every, n, staged, executor, f0):
     sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
     stream = None
     try:
@@ -268,7 +289,9 @@ def _streamed(label, topo, paths, params, master, junctions, stop_time, step, bo
         if stream is not None:
             stream.close()
     kept = stream.metric_signals()
-    metrics = error_metrics(kept["time"], kept["e"], step)
+    metrics, cpsd = _spectra(record, kept["time"], kept["e"], step, f0)
+    record["spectra"]["cpsd_file"] = {**staged.extra(f"{label}.cpsd.csv", cpsd_bytes(*cpsd)),
+                                      "rows": len(cpsd[0]), "columns": list(CPSD_COLUMNS)}
     if "reset_count" in topo.signals:
         metrics["reset_count"] = stream.reset
     _label_outcome(record, metrics, kept, stream.largest_voltage())
@@ -276,7 +299,7 @@ def _streamed(label, topo, paths, params, master, junctions, stop_time, step, bo
     record["run_id"] = staged.run_id
     record["data"] = staged.data_entry(stream.written, ["time"] + names, every)
     staged.commit(record)
-    return RunResult(label, {}, record, metrics)
+    return RunResult(label, {}, record, metrics, cpsd)
 
 
 def _label_outcome(record, metrics, signals, largest):

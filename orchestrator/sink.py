@@ -25,7 +25,9 @@ from . import interrupt
 
 BYTES_PER_STEP = 8 * 8
 """Memory a streamed run needs per step, for the metrics: e and u_p kept (2 x 8 bytes), and at the
-end the time axis and the spectrum's temporaries (about 6 arrays of 8 bytes) in error_metrics."""
+end the time axis and the spectrum's temporaries (about 6 arrays of 8 bytes) in
+results.spectral_analysis; its harmonic fit's block copy of e comes after the spectrum's are freed,
+and the CPSD it keeps is at most results.CPSD_MAX_ROWS rows, whatever the run's length."""
 
 
 class CsvRows:
@@ -152,7 +154,7 @@ class Stream:
         return {"time": np.arange(self.count) * step}
 
     def metric_signals(self):
-        """time, e and u_p of every committed step: what error_metrics and outcome.classify read."""
+        """time, e and u_p of every committed step: what results.spectral_analysis and outcome.classify read."""
         return {"time": np.arange(self.count) * self.step, "e": self.e[:self.count], "u_p": self.u_p[:self.count]}
 
     def largest_voltage(self):

@@ -37,6 +37,9 @@ from .sweep_spec import METRICS, SpecError, check_parameters, load, points
 
 EVENT_TOPIC = "rdob-sweep"
 FAILED = "failed"
+HARMONICS = "harmonics_nm2"
+"""The nested metric {k: power}: one column per harmonic in the table, harmonics_nm2.1, .2, ... (as many as
+the row with the most; empty where a point has fewer, e.g. at a higher reference frequency)."""
 TRIES = 2
 """Attempts per point: the first and one retry."""
 
@@ -123,12 +126,14 @@ def run_point(point, key, token):
 
 
 def outcome_columns(result):
-    """A RunResult as table columns: status, every metric (largest_internal flattened),
-    wall_time, guid_<model>."""
+    """A RunResult as table columns: status, every metric (largest_internal flattened as
+    largest_internal_<key>, harmonics_nm2 as harmonics_nm2.<k>), wall_time, guid_<model>."""
     row = {"status": result.status["status"]}
     for name, value in result.metrics.items():
         if name == "largest_internal":
             row |= {f"largest_internal_{k}": v for k, v in value.items()}
+        elif name == HARMONICS:
+            row |= {f"{HARMONICS}.{k}": v for k, v in value.items()}
         else:
             row[name] = value
     row["wall_time"] = result.status["wall_time"]
@@ -267,7 +272,7 @@ def table_row(spec, point, result, attempts):
         row["status"] = outcome["status"]
         row |= {m: outcome.get(m) for m in spec.metrics}
         row["wall_time"] = outcome["wall_time"]
-        row |= {k: v for k, v in outcome.items() if k.startswith("guid_")}
+        row |= {k: v for k, v in outcome.items() if k.startswith(("guid_", HARMONICS + "."))}
         error = None
     else:
         row["status"] = FAILED
@@ -366,11 +371,13 @@ def _submit_all(client, todo, files, record):
 
 # --- tables ----------------------------------------------------------------------------
 def columns(spec, rows):
-    """Column order: point_id, topology, the spec's names, status, metrics, wall_time, GUIDs,
-    worker, attempts, error."""
+    """Column order: point_id, topology, the spec's names, status, metrics, the harmonics' powers
+    (harmonics_nm2.1, .2, ...), wall_time, GUIDs, worker, attempts, error."""
     guids = sorted({k for r in rows for k in r if k.startswith("guid_")})
-    return (["point_id", "topology"] + spec.columns + ["status"] + list(spec.metrics) + ["wall_time"]
-            + guids + ["worker", "attempts", "error"])
+    order = max((int(k.split(".")[1]) for r in rows for k in r if k.startswith(HARMONICS + ".")), default=0)
+    harmonics = [f"{HARMONICS}.{k}" for k in range(1, order + 1)]
+    return (["point_id", "topology"] + spec.columns + ["status"] + list(spec.metrics) + harmonics
+            + ["wall_time"] + guids + ["worker", "attempts", "error"])
 
 
 def write_tables(out, spec, rows):

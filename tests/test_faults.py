@@ -4,8 +4,8 @@ second run on the same --out, a full disk.
 Signals are sent once the command has begun (its temporary folder exists:
 before that, Python is still importing the package, and a SIGINT there is
 Python's own KeyboardInterrupt). After every fault each output folder holds only complete pairs: a JSON whose
-``data`` names a file with its sha256 (the CSV of the same run_id), either a
-new pair or the previous one. No FMU extraction folder is left in TMPDIR.
+``data`` names a file with its sha256 (the CSV of the same run_id), as does its
+``spectra.cpsd_file`` (<run>.cpsd.csv), either a new set or the previous one. No FMU extraction folder is left in TMPDIR.
 """
 import hashlib
 import json
@@ -51,8 +51,10 @@ def pairs(out):
             assert hashlib.sha256(data.read_bytes()).hexdigest() == record["data"]["sha256"], path
             rows = len(data.read_text().splitlines()) - 1
             assert rows == record["data"]["rows"] == record["steps"], path
+            cpsd = record["spectra"]["cpsd_file"]              # the run's third file, committed with the pair
+            assert hashlib.sha256((out / cpsd["file"]).read_bytes()).hexdigest() == cpsd["sha256"], path
             found[path.stem] = (record["run_id"], record["status"], record["steps"])
-            data_files.add(data.name)
+            data_files |= {data.name, cpsd["file"]}
     assert {p.name for p in out.iterdir() if p.suffix == ".csv"} == data_files
     return found
 

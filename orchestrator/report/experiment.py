@@ -12,6 +12,7 @@ import numpy as np
 
 from components.paper import SENSOR_GAIN, TS
 from orchestrator.defaults import DEFAULTS
+from orchestrator.results import SPLIT_HZ
 from orchestrator.run import run
 from orchestrator.topologies import PARTIAL_RESET_SETTINGS, variant_name
 
@@ -27,6 +28,34 @@ def cpsd(e_nm, Ts=TS):
     spectrum = np.abs(np.fft.rfft(e_nm - np.mean(e_nm))) ** 2 / e_nm.size ** 2
     spectrum[1:] *= 2.0
     return np.fft.rfftfreq(e_nm.size, Ts), np.cumsum(spectrum)
+
+
+def cpsd_comparison(curves, title, split=SPLIT_HZ):
+    """Figure of cumulative error PSDs [(legend, f, cumulative)] (each run's RunResult.cpsd): left, 1 Hz
+    to ``split`` on log-log axes (as the paper); right, what each curve adds above ``split`` on linear axes
+    (cumulative minus its value at ``split``), where the loops differ by a few nm^2 out of thousands."""
+    fig, (low, high) = plt.subplots(1, 2, figsize=(11, 4.5), gridspec_kw={"width_ratios": [1, 1.4]})
+    for legend, f, c in curves:
+        at_split = np.interp(split, f, c)
+        part = (f > 0) & (f <= split)
+        line, = low.loglog(f[part], c[part], label=legend)
+        part = f >= split
+        high.plot(f[part], c[part] - at_split, color=line.get_color(),
+                  label=f"{legend}: {c[-1] - at_split:.2f} nm² above {split:g} Hz")
+    low.set_xlim(1.0, split)
+    low.set_ylabel("cumulative error power [nm²]")
+    low.set_title(f"up to {split:g} Hz (logarithmic axes)")
+    high.axvline(228, color="grey", ls=":", label="corner of Q, 228 Hz")
+    high.set_xlim(split, max(f[-1] for _, f, _ in curves))
+    high.set_ylabel(f"error power added above {split:g} Hz [nm²]")
+    high.set_title(f"above {split:g} Hz (linear frequency axis)")
+    for ax in (low, high):
+        ax.set_xlabel("frequency [Hz]")
+        ax.grid(True, which="both", alpha=0.3)
+    low.legend()
+    high.legend(fontsize="small")
+    fig.suptitle(title)
+    return fig
 
 
 def loop_opening(x, y, points=201):
@@ -61,8 +90,8 @@ def section(out_dir, fmu_dir="fmus", progress=None):
             ol = res
         tick()
     ax.set_xlabel("amplifier voltage u [V]")
-    ax.set_ylabel("displacement [um]")
-    ax.set_title("Open-loop hysteresis, 100 V sine (Fig. fig:hyst1)")
+    ax.set_ylabel("displacement [µm]")
+    ax.set_title("Open-loop hysteresis, 100 V sine")
     ax.grid(alpha=0.3)
     ax.legend()
     figures.append((save(fig, out_dir, "fig_hyst1_openloop.png"), "Fig. fig:hyst1: open-loop hysteresis at 10 and 50 Hz"))
@@ -83,8 +112,8 @@ def section(out_dir, fmu_dir="fmus", progress=None):
     for k in range(1, 10):
         ax.axvline(10 * k, color="grey", lw=0.5, ls=":")
     ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel("cumulative PSD of open-loop error [nm^2]")
-    ax.set_title("Open-loop error y - P_n u at 10 Hz actuation (Fig. fig:CPSD1)")
+    ax.set_ylabel("cumulative PSD of open-loop error [nm²]")
+    ax.set_title("Open-loop error y - P_n u at 10 Hz actuation: cumulative PSD")
     ax.grid(True, which="both", alpha=0.3)
     figures.append((save(fig, out_dir, "fig_CPSD1_openloop.png"), "Fig. fig:CPSD1: CPSD of the open-loop error, 10 Hz"))
     spectrum = np.diff(np.r_[0.0, c_ol])
@@ -102,27 +131,22 @@ def section(out_dir, fmu_dir="fmus", progress=None):
         tick()
         if name in PARTIAL_RESET_SETTINGS:
             published[name] = cosimulate(name, fmu_dir)
-    spectra, distortion = {}, {}
+    distortion = {}
     for name, res in results.items():
         e = res.signals["e"][-int(round(27 / (F_REF * TS))):] * NM_PER_V     # 27 whole periods
-        spectra[name] = f, c = cpsd(e)
+        f, c = cpsd(e)
         power = np.diff(np.r_[0.0, c])
         k = np.round(f / F_REF)
         overtone = (np.abs(f - F_REF * k) < 0.5 * (f[1] - f[0])) & (k >= 2)
         distortion[name] = float(power[overtone].sum())     # hysteresis residual: harmonics of 30 Hz
-    for fname, names, title in (("fig_CPSD2_hinf_dob.png", ("hinf", "dob"), "Fig. fig:CPSD2: H-inf with and without DOB"),
-                                ("fig_set_1_CPSD.png", ("dob", "rdob1", "rdob2"), "Fig. fig:set_1_CPSD: DOB, RDOB-1, RDOB-2")):
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        for name in names:
-            f, c = spectra[name]
-            ax.loglog(f[1:], c[1:], label=_label(name))
-        ax.axvline(228, color="grey", ls=":", label="Q corner 228 Hz")
-        ax.set_xlabel("frequency [Hz]")
-        ax.set_ylabel("cumulative PSD of error [nm^2]")
-        ax.set_title(title + " (30 Hz reference)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend()
-        figures.append((save(fig, out_dir, fname), title))
+    for fname, names, title, caption in (
+            ("fig_CPSD2_hinf_dob.png", ("hinf", "dob"), "H-infinity control with and without the DOB",
+             "Fig. fig:CPSD2: H-inf with and without DOB"),
+            ("fig_set_1_CPSD.png", ("dob", "rdob1", "rdob2"), "Linear DOB against the two resetting DOBs",
+             "Fig. fig:set_1_CPSD: DOB, RDOB-1, RDOB-2")):
+        fig = cpsd_comparison([(results[n].status["run"], *results[n].cpsd) for n in names],
+                              f"{title}: cumulative PSD of the tracking error, 30 Hz reference of 1 µm")
+        figures.append((save(fig, out_dir, fname), caption))
     fig, ax = plt.subplots(figsize=(6.5, 5))
     widths = {}
     for name, res in results.items():
@@ -130,10 +154,10 @@ def section(out_dir, fmu_dir="fmus", progress=None):
         ref_um = p["r"] / SENSOR_GAIN
         widths[name] = loop_opening(ref_um, p["displacement"])
         if name != "hinf":
-            ax.plot(ref_um, p["displacement"], label=f"{_label(name)} (opening {1e3 * widths[name]:.1f} nm)")
-    ax.set_xlabel("reference [um]")
-    ax.set_ylabel("displacement [um]")
-    ax.set_title("Closed-loop hysteresis at 30 Hz (Fig. fig:hyst4a)")
+            ax.plot(ref_um, p["displacement"], label=f"{res.status['run']} (opening {1e3 * widths[name]:.1f} nm)")
+    ax.set_xlabel("reference [µm]")
+    ax.set_ylabel("displacement [µm]")
+    ax.set_title("Closed-loop hysteresis at 30 Hz")
     ax.grid(alpha=0.3)
     ax.legend()
     figures.append((save(fig, out_dir, "fig_hyst4a_closedloop.png"),
