@@ -10,6 +10,7 @@ feedthrough, declared through ``depends_on``); ``do_step`` only advances.
 import ctypes
 import functools
 import math
+import sys
 from xml.etree.ElementTree import Element, SubElement
 
 import pythonfmu
@@ -72,6 +73,31 @@ _RUNTIME_ENTRY_POINTS = (
     "set_integer", "set_real", "set_boolean", "set_string", "_get_fmu_state", "_set_fmu_state")
 
 
+class EntryNamespace:
+    """What an FMU's entry file (components/build.py ENTRY) hands pythonfmu 0.7.0's
+    findClass at each fmi2Instantiate: ``marker``, a class whose MRO is <class 'm.K'>,
+    <class 'm.Fmi2Slave'>, <class 'object'> (the runtime keeps every repr of it, so the
+    shortest), and ``give_back()``, the reference to the module's dict that the runtime
+    releases without having taken it."""
+
+    def __init__(self, namespace):
+        self.marker = type("K", (type("Fmi2Slave", (), {"__module__": "m"}),), {"__module__": "m"})
+        self._namespace = ctypes.py_object(namespace)
+
+    def give_back(self):
+        if _RUNTIME_STEALS_REFERENCES:
+            ctypes.pythonapi.Py_IncRef(self._namespace)
+
+
+def _drop_repeated_path(resources):
+    """pythonfmu's runtime puts the resources folder at the front of sys.path at every
+    fmi2Instantiate and never takes it off: keep its first entry only, so that a host
+    instantiating an FMU a thousand times does not search it a thousand times per import."""
+    if resources and sys.path.count(resources) > 1:
+        first = sys.path.index(resources)
+        sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != resources]
+
+
 def _give_back_references(slave):
     if _RUNTIME_STEALS_REFERENCES:
         for obj in (type(slave), slave, slave.log_queue):
@@ -108,6 +134,7 @@ class RdobSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        _drop_repeated_path(kwargs.get("resources"))
         self.modelName = self.model_name
         self.description = self.model_description
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0,
