@@ -9,6 +9,7 @@ the installed numeric cores, never from the FMU under test itself.
 """
 import contextlib
 import gc
+import json
 import math
 import os
 import re
@@ -373,6 +374,61 @@ def test_long_step_equals_samples_with_input_held(instance, model):
 
 
 # --- 6. repeated instantiation ----------------------------------------------------------
+CYCLES_SCRIPT = r"""
+import gc, json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+def resident_mb():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096 / 2 ** 20
+
+growth = {}
+for path in sys.argv[2:]:
+    md = read_model_description(path)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), instanceName="cycled",
+                    modelIdentifier=md.coSimulation.modelIdentifier)   # loaded once, as a host does
+
+    def cycle():
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.doStep(0.0, 1e-4)
+        fmu.terminate()
+        fmu.fmi2FreeInstance(fmu.component)
+
+    cycles = int(sys.argv[1])
+    for _ in range(cycles):          # warm-up: caches, lazily touched pages
+        cycle()
+    gc.collect()
+    before = resident_mb()
+    for _ in range(cycles):
+        cycle()
+    gc.collect()
+    growth[md.modelName] = resident_mb() - before
+print(json.dumps(growth))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["pythonfmu", "native"])
+def test_instantiate_free_cycles_add_less_than_a_megabyte(kind, request):
+    """1000 fmi2Instantiate/fmi2FreeInstance cycles of each FMU, after 1000 of warm-up,
+    in a fresh process with the FMU's binary loaded once: < 1 MB resident memory each.
+    Before the entry file stopped defining a class per instantiation (components/build.py
+    ENTRY), pythonfmu's runtime kept ~6.3 MB per 1000 cycles."""
+    paths = request.getfixturevalue("fmus" if kind == "pythonfmu" else "native_fmus")
+    proc = subprocess.run([sys.executable, "-c", CYCLES_SCRIPT, "1000", *map(str, paths.values())],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    growth = json.loads(proc.stdout.splitlines()[-1])
+    print(f"\n{kind}: resident memory added by 1000 cycles [MB]: "
+          + ", ".join(f"{m} {g:.2f}" for m, g in growth.items()))
+    assert set(growth) == set(MODELS)
+    assert all(g < 1.0 for g in growth.values()), growth
+
+
 def test_many_lifecycles_in_one_process(fmus):
     def cycle():
         for model, path in fmus.items():

@@ -9,6 +9,7 @@ feedthrough, declared through ``depends_on``); ``do_step`` only advances.
 """
 import ctypes
 import functools
+import gc
 import math
 import sys
 from xml.etree.ElementTree import Element, SubElement
@@ -73,29 +74,59 @@ _RUNTIME_ENTRY_POINTS = (
     "set_integer", "set_real", "set_boolean", "set_string", "_get_fmu_state", "_set_fmu_state")
 
 
+class _Marker(type):
+    """Metaclass of EntryNamespace's marker: its MRO as findClass reads it, and reprs
+    made once. The runtime keeps the list of ``__mro__`` and a UTF-8 copy of each
+    repr at every fmi2Instantiate: one-character reprs have no copy (CPython shares
+    single-byte bytes), the one that must read <class '....Fmi2Slave'> has one."""
+    __mro__ = property(lambda cls: cls.findclass_mro)
+
+    def __repr__(cls):
+        return cls.findclass_repr
+
+
 class EntryNamespace:
     """What an FMU's entry file (components/build.py ENTRY) hands pythonfmu 0.7.0's
-    findClass at each fmi2Instantiate: ``marker``, a class whose MRO is <class 'm.K'>,
-    <class 'm.Fmi2Slave'>, <class 'object'> (the runtime keeps every repr of it, so the
-    shortest), and ``give_back()``, the reference to the module's dict that the runtime
-    releases without having taken it."""
+    findClass at each fmi2Instantiate: ``marker``, a class whose ``__mro__`` reads
+    (marker, a class whose repr is <class 'm.Fmi2Slave'>), and ``give_back()``, the
+    reference to the module's dict that the runtime releases without having taken it."""
 
     def __init__(self, namespace):
-        self.marker = type("K", (type("Fmi2Slave", (), {"__module__": "m"}),), {"__module__": "m"})
+        base = _Marker("Fmi2Slave", (), {"findclass_repr": "<class 'm.Fmi2Slave'>"})
+        self.marker = _Marker("K", (base,), {"findclass_repr": "K"})
+        base.findclass_mro = self.marker.findclass_mro = (self.marker, base)
         self._namespace = ctypes.py_object(namespace)
+        _ENTRIES.append(self)
 
     def give_back(self):
         if _RUNTIME_STEALS_REFERENCES:
             ctypes.pythonapi.Py_IncRef(self._namespace)
 
 
-def _drop_repeated_path(resources):
-    """pythonfmu's runtime puts the resources folder at the front of sys.path at every
-    fmi2Instantiate and never takes it off: keep its first entry only, so that a host
-    instantiating an FMU a thousand times does not search it a thousand times per import."""
+_ENTRIES = []
+
+
+def _release_runtime_leaks(resources):
+    """Free what pythonfmu 0.7.0's fmi2Instantiate has just leaked, before the slave's
+    __init__ runs: the copy of the resources folder it put on sys.path (the first stays),
+    and findClass's list of the marker's __mro__, still among the youngest objects.
+    Each is released only when the runtime's is the one reference left."""
+    if not _RUNTIME_STEALS_REFERENCES:
+        return
     if resources and sys.path.count(resources) > 1:
         first = sys.path.index(resources)
+        repeated = [p for p in sys.path[first + 1:] if p == resources]
         sys.path[first + 1:] = [p for p in sys.path[first + 1:] if p != resources]
+        for p in repeated:
+            if sys.getrefcount(p) == 4:         # repeated, p, the argument, the runtime's
+                ctypes.pythonapi.Py_DecRef(ctypes.py_object(p))
+        del p, repeated
+    mros = {entry.marker.findclass_mro for entry in _ENTRIES}
+    young = gc.get_objects(generation=0)
+    for obj in young:
+        if type(obj) is list and len(obj) == 2 and tuple(obj) in mros and sys.getrefcount(obj) == 4:
+            ctypes.pythonapi.Py_DecRef(ctypes.py_object(obj))   # young, obj, the argument, the runtime's
+    del young
 
 
 def _give_back_references(slave):
@@ -134,7 +165,7 @@ class RdobSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        _drop_repeated_path(kwargs.get("resources"))
+        _release_runtime_leaks(kwargs.get("resources"))
         self.modelName = self.model_name
         self.description = self.model_description
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0,
