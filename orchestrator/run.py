@@ -39,7 +39,8 @@ def resolve(name, overrides=None, dob_input="commanded"):
     DOB fed ``dob_input`` (topologies.with_dob_input)."""
     if name in VARIANTS:
         name, settings = VARIANTS[name]
-        overrides = {**settings, **(overrides or {})}
+        extra = overrides or {}     # per parameter: --set cglp.reset_band on a variant keeps its gamma
+        overrides = {inst: {**settings.get(inst, {}), **extra.get(inst, {})} for inst in {**settings, **extra}}
     if name not in TOPOLOGIES:
         raise ValueError(f"unknown topology '{name}' "
                          f"(choose from {', '.join(list(TOPOLOGIES) + list(VARIANTS))})")

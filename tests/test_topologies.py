@@ -116,3 +116,11 @@ def test_sum_fmus_give_the_same_loop_as_junctions(fmus, topology):
     assert b.status["instances"]["up"].get("computed_as") is None
     for column in ("y", "u_p", "d_hat", "e"):
         assert np.array_equal(a.signals[column], b.signals[column])
+
+
+def test_a_variants_settings_survive_an_override_of_another_parameter():
+    """--set cglp.reset_band=... on rdob1-gamma0.9 keeps gamma 0.9 (merged per parameter, not per instance)."""
+    _, overrides = resolve("rdob2-gamma0.9-wf1250", {"cglp": {"reset_band": 1e-4}, "plant": {"gain_error": 0.2}})
+    assert overrides["cglp"] == {"gamma": 0.9, "omega_f": 2 * np.pi * 1250.0, "reset_band": 1e-4}
+    assert overrides["plant"] == {"gain_error": 0.2}
+    assert resolve("rdob1-gamma0.9", {"cglp": {"gamma": 0.5}})[1] == {"cglp": {"gamma": 0.5}}

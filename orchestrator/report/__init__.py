@@ -16,8 +16,9 @@ SECTIONS = (      # (issue item, label, module, co-simulates); module.section(ou
     ("4", "piezo designs", "piezo_design", False),
     ("5", "stability", "stability", True),
     ("6", "co-simulated experiment", "experiment", True),
+    ("11.4", "what beats the DOB", "what_beats_dob", True),
 )
-SUMMARY_KEYS = ("describing_function", "intro_example", "stability", "piezo")
+SUMMARY_KEYS = ("describing_function", "intro_example", "stability", "piezo", "beats_dob")
 
 
 def build(out_dir="report", fmu_dir="fmus", progress=None):
