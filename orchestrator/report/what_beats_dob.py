@@ -180,6 +180,19 @@ def answer(study):
         statuses = ", ".join(sorted({r["status"] for r in mine}))
         text.append(f"{loop} is {statuses} " + ("in every setting." if every else
                     "with " + ", ".join(r["setting"] for r in mine) + "."))
+    parts = []
+    for loop in LOOPS:
+        mine = [r for r in rows if r["loop"] == loop]
+        zc = next(r for r in mine if r["setting"] == "zero crossing")
+        fine = [r for r in mine if r["status"] == "ok"]
+        if fine:
+            b = min(fine, key=lambda r: r["above_200hz_nm2"])
+            parts.append(f"{loop} {b['setting']} {b['above_200hz_nm2']:.3g} nm² (zero crossing "
+                         f"{zc['above_200hz_nm2']:.3g})")
+        else:
+            parts.append(f"{loop}: no run ok")
+    text.append("Lowest E > 200 Hz of each loop: " + "; ".join(parts) + ". The DOB under the models: "
+                + ", ".join(f"{m} {d['above_200hz_nm2']:.3g}" for m, d in study["dob"].items()) + " nm².")
     text.append("The paper reports RDOB-1 clearly and RDOB-2 greatly better than the DOB above 200 Hz "
                 "(Fig. fig:set_1_CPSD); in this model every trigger and option leaves them worse there.")
     return " ".join(text)
