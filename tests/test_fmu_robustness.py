@@ -454,3 +454,15 @@ def test_many_lifecycles_in_one_process(fmus):
     # a freed instance must not leave its binaries loaded (pythonfmu pins one runtime)
     assert libraries <= warm_libraries
     assert growth < 50.0
+
+
+def test_releasing_the_runtime_leaks_leaves_other_young_lists_alone():
+    """The slave's __init__ frees findClass's [marker, base] list (components.fmi.base); any
+    other young two-element list, hashable or not, is left as it was."""
+    from components.fmi import base
+    base.EntryNamespace({})
+    others = [[[1], [2]], [{}, set()], ["a", "b"]]
+    before = [sys.getrefcount(o) for o in others]
+    base._release_runtime_leaks(None)
+    assert [sys.getrefcount(o) for o in others] == before
+    assert others == [[[1], [2]], [{}, set()], ["a", "b"]]

@@ -121,11 +121,12 @@ def _release_runtime_leaks(resources):
             if sys.getrefcount(p) == 4:         # repeated, p, the argument, the runtime's
                 ctypes.pythonapi.Py_DecRef(ctypes.py_object(p))
         del p, repeated
-    mros = {entry.marker.findclass_mro for entry in _ENTRIES}
+    mros = {id(entry.marker): entry.marker.findclass_mro for entry in _ENTRIES}
     young = gc.get_objects(generation=0)
     for obj in young:
-        if type(obj) is list and len(obj) == 2 and tuple(obj) in mros and sys.getrefcount(obj) == 4:
-            ctypes.pythonapi.Py_DecRef(ctypes.py_object(obj))   # young, obj, the argument, the runtime's
+        if type(obj) is list and len(obj) == 2 and obj[1] is mros.get(id(obj[0]), (None, False))[1] \
+                and sys.getrefcount(obj) == 4:     # young, obj, the argument, the runtime's
+            ctypes.pythonapi.Py_DecRef(ctypes.py_object(obj))
     del young
 
 
