@@ -55,7 +55,8 @@ class ParquetRows:
         import pyarrow.parquet as pq
         self.pa, self.path, self.names = pa, path, names
         schema = pa.schema([(name, pa.float64()) for name in names], metadata={"rdob.run_id": run_id})
-        self.writer = pq.ParquetWriter(str(path), schema)
+        # no dictionary encoding: float signals rarely repeat, and it took 3/4 of the write time
+        self.writer = pq.ParquetWriter(str(path), schema, use_dictionary=False)
         self.pending, self.count = [], 0
 
     def write(self, rows):
