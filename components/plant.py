@@ -318,7 +318,8 @@ class PiezoPlant:
 
     def step(self, u, dt):
         """Commit the jump to u(k) and hold u_eff = u_sat - h over dt [s]."""
-        dt = snapped_step(dt)     # steps that differ in the last bits share one propagator
+        if dt != self._dt:        # steps that differ in the last bits share one propagator
+            dt = snapped_step(dt)
         a = self.propagator(dt)
         u = self._input(u)
         self._u_last, self._elapsed = u, dt

@@ -196,6 +196,21 @@ static int check_vr(Instance *inst, fmi2ValueReference vr, VarType type, const c
     return 1;
 }
 
+/* The value references of the outputs (found once: the table is constant), so that a
+ * step checks its one to three outputs, not every variable. */
+static size_t output_vrs(const size_t **vrs) {
+    static size_t list[N_VARIABLES];
+    static long count = -1;
+    if (count < 0) {
+        long found = 0;
+        for (size_t vr = 0; vr < N_VARIABLES; vr++)
+            if (VARIABLES[vr].causality == OUTPUT) list[found++] = vr;
+        count = found;
+    }
+    *vrs = list;
+    return (size_t)count;
+}
+
 static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size_t nvr,
                              VarType type, const char *call, void *out) {
     NEED_ARRAY(vr, nvr, "vr");
@@ -229,7 +244,7 @@ static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double
     } else {
         if (!isfinite(value))
             return refuse(inst, "input '%s' = %s is not finite", var->name, nonfinite_text(value));
-        inst->m.outputs_valid = 0;
+        if (inst->m.v[vr] != value) inst->m.outputs_valid = 0;   /* an unchanged input keeps them */
     }
     inst->m.v[vr] = value;
     return 1;
@@ -625,7 +640,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     /* A step whose state overflows (a finite input of 1e308 through a filter) is
      * refused and rolled back, so the instance stays usable: the outputs it would
      * give at the next point are checked, and the state restored if one is not finite. */
-    Machine saved = *m;
+    long long k = m->k, k_base = m->k_base;
+    double t_base = m->t_base, h_last = m->h_last;
     memcpy(inst->before_step, inst->model, model_state_size);
     if (!model_step(inst, n, h)) return fmi2Error;
 #if MODEL_DISCRETE
@@ -639,17 +655,20 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     m->k += 1;
 #endif
     model_outputs(inst);
-    for (size_t vr = 0; vr < N_VARIABLES; vr++) {
-        if (VARIABLES[vr].causality == OUTPUT && !isfinite(m->v[vr])) {
+    const size_t *outputs;
+    for (size_t o = 0, count = output_vrs(&outputs); o < count; o++) {
+        size_t vr = outputs[o];
+        if (!isfinite(m->v[vr])) {
             char inputs[256] = "";
             size_t used = 0;
             for (size_t i = 0; i < N_VARIABLES && used < sizeof inputs; i++)
-                if (VARIABLES[i].causality == INPUT)
+                if (VARIABLES[i].causality == INPUT)   /* a step leaves the inputs as they were */
                     used += (size_t)snprintf(inputs + used, sizeof inputs - used, "%s%s = %g",
-                                             used ? ", " : "", VARIABLES[i].name, saved.v[i]);
+                                             used ? ", " : "", VARIABLES[i].name, m->v[i]);
             double value = m->v[vr];
-            *m = saved;
+            m->k = k, m->k_base = k_base, m->t_base = t_base, m->h_last = h_last;
             memcpy(inst->model, inst->before_step, model_state_size);
+            m->outputs_valid = 0;            /* recomputed from the restored state when asked */
             return refuse(inst, "the step with %s makes output '%s' not finite (%g); the state is "
                           "kept as it was before the step", inputs, VARIABLES[vr].name, value), fmi2Error;
         }

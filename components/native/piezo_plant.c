@@ -28,6 +28,8 @@ struct ModelState {
     double u_last, elapsed;              /* the slew limiter's previous sample and its age [s] */
     double dt;                           /* step length of ad_bd (0: none yet) */
     double ad_bd[STATES_MAX * (STATES_MAX + INPUTS_MAX)];   /* [Ad | Bd] rows of expm */
+    long long noise_k;                   /* the step whose noise sample is in noise (-1: none) */
+    double noise;                        /* outputs are asked for twice a step: draw it once */
 };
 const size_t model_state_size = sizeof(struct ModelState);
 
@@ -149,6 +151,7 @@ int model_setup(Instance *inst) {
     m->bw.h = m->bw.u_last = 0.0;
     for (int i = 0; i < STATES_MAX; i++) m->x[i] = 0.0;
     m->u_last = 0.0;
+    m->noise_k = -1;
     m->elapsed = MODEL_DEFAULT_STEP;       /* PiezoPlant.reset: Ts before the first step */
     propagator(m, MODEL_DEFAULT_STEP);     /* the usual step, ready before the first doStep */
     return 1;
@@ -173,14 +176,17 @@ static double voltage(const ModelState *m, double u_c) {
 }
 
 void model_outputs(Instance *inst) {
-    const ModelState *m = state_of(inst);
+    ModelState *m = state_of(inst);
     double *v = vars(inst);
     double u = voltage(m, command(m, v[VR_u]));
     const double *c = m->C, *x = m->x;
     double s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
-    double noise = 0.0;
-    if (m->noise_std != 0.0) noise = m->noise_std * standard_normal(m->seed, (uint64_t)steps_taken(inst));
-    v[VR_y] = s + noise;
+    long long k = steps_taken(inst);
+    if (m->noise_k != k) {
+        m->noise = m->noise_std != 0.0 ? m->noise_std * standard_normal(m->seed, (uint64_t)k) : 0.0;
+        m->noise_k = k;
+    }
+    v[VR_y] = s + m->noise;
     v[VR_displacement] = s / m->sensor_gain;
     v[VR_h] = m->hysteresis ? bouc_wen_peek(&m->bw, u) : 0.0;
     v[VR_u_amp] = u;
@@ -190,8 +196,10 @@ void model_outputs(Instance *inst) {
 int model_step(Instance *inst, long long n, double dt) {
     ModelState *m = state_of(inst);
     (void)n;
-    dt = snapped_step(dt);                    /* steps a master rounded differently share one propagator */
-    if (dt != m->dt) propagator(m, dt);       /* no allocation: fixed-size work arrays */
+    if (dt != m->dt) {                        /* rounding takes ~15 multiplications: new lengths only */
+        dt = snapped_step(dt);                /* steps a master rounded differently share one propagator */
+        if (dt != m->dt) propagator(m, dt);   /* no allocation: fixed-size work arrays */
+    }
     const double *a = m->ad_bd;
     double u = command(m, vars(inst)[VR_u]), w[INPUTS_MAX];
     m->u_last = u;
