@@ -46,12 +46,57 @@ def settled_nm(time, e):
 
 
 def power_spectrum(e_nm, Ts):
-    """(f [Hz], power [nm^2] per bin): the one-sided periodogram of one rfft, summing to mean(e^2)."""
-    spectrum = np.abs(np.fft.rfft(e_nm)) ** 2 / e_nm.size ** 2
+    """(f [Hz], power [nm^2] per bin): the one-sided periodogram of one DFT, summing to mean(e^2)."""
+    dft = rdft(e_nm)
+    spectrum = np.square(dft.real)
+    spectrum += np.square(dft.imag)
+    del dft
+    spectrum /= e_nm.size ** 2
     spectrum[1:] *= 2.0                                   # one-sided; sums to mean(e^2)
     if e_nm.size % 2 == 0:
         spectrum[-1] /= 2.0
     return np.fft.rfftfreq(e_nm.size, Ts), spectrum
+
+
+FFT_DIRECT = 2 ** 17
+"""Lengths up to this go to numpy.fft.rfft as they are."""
+SMOOTH_PRIME = 100
+"""Lengths whose prime factors are all up to this go to numpy.fft.rfft too: no Bluestein there."""
+
+
+def rdft(x):
+    """numpy.fft.rfft(x) to rounding, in memory of about one complex copy of x.
+
+    A long window's length rarely factors into small primes (60 s at 10 kHz
+    settles to 599001 = 3 x 13 x 15359), and pocketfft then runs Bluestein's
+    algorithm at the next fast length above 2N: ~87 MB for that window. With
+    N = P M, M the largest prime factor, the four-step Cooley-Tukey
+    decomposition X[q M + m] = sum_r w_P^(r q) [w_N^(r m) DFT_M(x[r::P])[m]]
+    needs only DFTs of length M (its Bluestein scratch is small), row by row,
+    and of length P in place. The same exact DFT, another order of rounding (~1e-15)."""
+    x = np.asarray(x, float)
+    n = x.size
+    m = _largest_prime_factor(n)
+    p = n // m
+    if n <= FFT_DIRECT or p == 1 or m <= SMOOTH_PRIME:
+        return np.fft.rfft(x)
+    t = np.empty((p, m), complex)
+    k = np.arange(m)
+    for r in range(p):                 # row r: DFT_M of x[r::P], times the twiddles w_N^(r m) (phase mod N)
+        t[r] = np.fft.fft(x[r::p])
+        if r:
+            t[r] *= np.exp(-2j * np.pi * ((r * k) % n) / n)
+    np.fft.fft(t, axis=0, out=t)
+    return t.reshape(-1)[:n // 2 + 1]                     # index q M + m
+
+
+def _largest_prime_factor(n):
+    largest, f = 1, 2
+    while f * f <= n:
+        while n % f == 0:
+            largest, n = f, n // f
+        f += 1
+    return max(largest, n) if n > 1 else largest
 
 
 def harmonic_count(f0, Ts):

@@ -74,11 +74,10 @@ def peak_mb(*command):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the error energies' one FFT over the settled 599001 samples (3 x 13 x "
-                   "15359: pocketfft's Bluestein plan) adds ~87 MB at the end; the streamed loop itself adds "
-                   "~20 MB (e, u_p and the time axis). Exact metrics and < 50 MB need another spectral method")
 def test_peak_rss_of_a_60_s_run(fmu_dir, tmp_path):
-    """--stop-time 60 --record-every 10 against --stop-time 1."""
+    """--stop-time 60 --record-every 10 against --stop-time 1: < 50 MB more. The exact
+    periodogram of the settled 599001 samples is computed by orchestrator.results.rdft
+    (~28 MB; numpy's rfft of that length needs ~87 MB)."""
     def command(stop):
         return (sys.executable, "-m", "orchestrator.cli", "run", "--topology", "dob", "--stop-time", stop,
                 "--record-every", "10", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / stop))

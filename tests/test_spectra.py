@@ -198,3 +198,12 @@ def test_sweep_table_flattens_the_harmonics():
     names = columns(spec, [{"harmonics_nm2.1": 1.0, "harmonics_nm2.3": 2.0}, {"harmonics_nm2.2": 3.0}])
     i = names.index("overtone_power_nm2")
     assert names[i + 1:i + 5] == ["harmonics_nm2.1", "harmonics_nm2.2", "harmonics_nm2.3", "wall_time"]
+
+
+@pytest.mark.parametrize("n", [599001, 3 * 99991, 2 ** 17 + 3, 600000, 1000])
+def test_rdft_is_numpys_rfft(n):
+    """The memory-bounded DFT of long windows equals numpy.fft.rfft to rounding."""
+    from orchestrator.results import rdft
+    x = np.random.default_rng(n).standard_normal(n)
+    expected = np.fft.rfft(x)
+    assert np.max(np.abs(rdft(x) - expected)) <= 1e-13 * np.max(np.abs(expected))
