@@ -81,10 +81,11 @@ def reference_inputs(model):
             "(eq. Q-filter) and F_b = 0, so u_b does not reach y.")
     if model == "CgLp":
         t = _time(0.05)
-        return 0.05, {"u": np.sin(2 * math.pi * 100.0 * t + 0.3)}, (
+        return 0.05, {"u": np.sin(2 * math.pi * 100.0 * t + 0.3), "u_reset": _random_levels(t, 25, 1.0, seed=5)}, (
             "u: 1 V sine at 100 Hz, five periods (0.05 s), phase 0.3 rad so that no sample is "
-            "exactly zero. Each sign change is a reset: reset_count climbs to 10. Default "
-            "parameters: config-1 CgLp, full reset (gamma = 0).")
+            "exactly zero. Each sign change is a reset: reset_count climbs to 10. u_reset: random "
+            "steps (new level in [-1, 1] V every 2 ms), which the default trigger ignores "
+            "(external_reset = false). Default parameters: config-1 CgLp, full reset (gamma = 0).")
     if model == "Sum":
         t = _time(0.05)
         zero = np.zeros_like(t)
