@@ -92,14 +92,18 @@ def test_kill_and_interrupt_at_random_moments_leave_complete_pairs(env, tmp_path
         sig = signal.SIGKILL if trial % 2 == 0 else signal.SIGINT
         proc = start(fmu_dir, out, environ)
         begun(proc, tmp)
-        time.sleep(rng.uniform(0.0, 0.8 * duration))
-        proc.send_signal(sig)
+        time.sleep(rng.uniform(0.0, 0.7 * duration))
+        finished = proc.poll() is not None       # a warm run can be faster than the first one
+        if not finished:
+            proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=120)
         now = pairs(out)
         assert set(now) == set(MAIN_JOB)                      # every pair complete: new or previous
         new = {run: v for run, v in now.items() if v[0] not in seen_ids}
         seen_ids |= {rid for rid, _, _ in now.values()}
-        if sig == signal.SIGINT:
+        if finished:
+            assert proc.returncode == 0, stderr
+        elif sig == signal.SIGINT:
             assert proc.returncode == 130, stderr
             assert "Traceback" not in stderr and "Fatal" not in stderr, stderr
             statuses = [status for _, status, _ in new.values()]
