@@ -15,6 +15,13 @@ fork on it loads both kinds of PiezoPlant, HinfController and CgLp,
 (optionally) has NaN and Inf inputs refused by every one, steps, frees
 them and leaves through the normal exit path (Py_Finalize, atexit, every
 library's destructors), where the corruption showed.
+
+This test guards the lifecycle and the exit path; it does not reproduce the
+corruption itself: on FMUs built without the front's reset, 400 forked
+children exited cleanly too. Fresh processes that import scipy only through
+the FMUs do reproduce it (7 of 120 aborted, "corrupted double-linked list"),
+and benchmarks/heap_at_exit.py runs that check: ~1 s of CPU a process, too
+slow for CI at 400.
 """
 import json
 import subprocess
