@@ -244,7 +244,8 @@ static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double
     } else {
         if (!isfinite(value))
             return refuse(inst, "input '%s' = %s is not finite", var->name, nonfinite_text(value));
-        if (inst->m.v[vr] != value) inst->m.outputs_valid = 0;   /* an unchanged input keeps them */
+        /* an input set to the same bits keeps them (bits: -0.0 is not 0.0 to every model) */
+        if (memcmp(&inst->m.v[vr], &value, sizeof value) != 0) inst->m.outputs_valid = 0;
     }
     inst->m.v[vr] = value;
     return 1;
