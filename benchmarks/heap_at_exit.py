@@ -13,22 +13,14 @@ shared_ptr). About 1 s of CPU per process.
 """
 import argparse
 import json
-import re
 import subprocess
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-TEST = Path(__file__).resolve().parents[1] / "tests" / "test_heap_at_exit.py"
+DRIVER = Path(__file__).resolve().parents[1] / "tests" / "hosts" / "lifecycles.py"
 MODELS = ("PiezoPlant", "HinfController", "CgLp")
-
-
-def single_lifecycle_script():
-    """The test's driver, for one lifecycle in this process: no scipy beforehand, no fork."""
-    driver = re.search(r'DRIVER = r"""(.*?)"""', TEST.read_text(), re.S).group(1)
-    return (driver.replace("import numpy, scipy.linalg, scipy.signal", "pass")
-            .replace("pid = os.fork()", "pid = 0").replace("running[pid] = refuse", "pass"))
 
 
 def main():
@@ -38,11 +30,10 @@ def main():
     args = parser.parse_args()
     from orchestrator.run import ensure_fmus
     paths = [str(ensure_fmus(args.fmu_dir, native)[m]) for native in (False, True) for m in MODELS]
-    script = single_lifecycle_script()
 
     def one(i):
-        jobs = "1" if i % 2 == 0 else "2"    # the driver pops its last job: of 1, a refusing one; of 2, not
-        proc = subprocess.run([sys.executable, "-c", script, json.dumps(paths), jobs, "1"],
+        proc = subprocess.run([sys.executable, str(DRIVER), json.dumps(paths), "--fresh",
+                               "refuse" if i % 2 == 0 else "plain"],
                               capture_output=True, text=True)
         return i % 2 == 0, proc.returncode, proc.stderr.strip().splitlines()[-1:] if proc.returncode else []
 

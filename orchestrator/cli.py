@@ -134,7 +134,7 @@ def _run(args):
             print(f"{r.topology}: diverged at t = {s['time']:.4f} s: {s['signal']} = {s['value']:.4g} "
                   f"(bound {s['bound']:g} V); results kept up to then")
     if rows:
-        print(f"results in {args.out}/<topology>.{args.format} and .json")
+        print(f"results in {args.out}/<topology>.{args.format}, .json and .cpsd.csv")
     stopped = interrupt.received()
     if stopped:
         kept = [f"{r.topology} ({r.status['steps']} steps)" for r in rows if r.status["status"] == "interrupted"]

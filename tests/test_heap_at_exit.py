@@ -26,61 +26,11 @@ slow for CI at 400.
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-DRIVER = r"""
-import json, math, os, sys
-import numpy, scipy.linalg, scipy.signal            # the FMUs' imports, loaded once before forking
-from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2Error
-
-fmus = [(p, extract(p), read_model_description(p)) for p in json.loads(sys.argv[1])]
-jobs = [i % 2 == 0 for i in range(int(sys.argv[2]))]     # alternately with and without refusals
-parallel = int(sys.argv[3])
-
-
-def lifecycle(refuse):
-    loaded = []
-    for path, folder, md in fmus:
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder, instanceName=md.modelName.lower(),
-                        modelIdentifier=md.coSimulation.modelIdentifier)
-        fmu.instantiate()
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        u = [v.valueReference for v in md.modelVariables if v.name == "u"]
-        if refuse:
-            for bad in (math.nan, math.inf):
-                try:
-                    fmu.setReal(u, [bad])
-                except FMICallException as refusal:
-                    if refusal.status != fmi2Error:
-                        raise
-                else:
-                    raise SystemExit(f"{md.modelName}: u = {bad} was accepted")
-        for k in range(10):
-            fmu.setReal(u, [0.1])
-            fmu.doStep(k * 1e-4, 1e-4)
-        loaded.append(fmu)
-    for fmu in loaded:
-        fmu.terminate()
-        fmu.freeInstance()
-
-running, outcomes = {}, []
-while jobs or running:
-    while jobs and len(running) < parallel:
-        refuse = jobs.pop()
-        pid = os.fork()
-        if pid == 0:
-            lifecycle(refuse)
-            sys.exit(0)                 # the normal exit path: Py_Finalize, atexit, destructors
-        running[pid] = refuse
-    pid, status = os.wait()
-    outcomes.append([running.pop(pid), status])
-print(json.dumps(outcomes))
-"""
+DRIVER = Path(__file__).parent / "hosts" / "lifecycles.py"
 
 
 @pytest.mark.slow
@@ -89,7 +39,7 @@ def test_400_lifecycles_under_load_never_abort(fmus, native_fmus):
     paths = [str(kinds[m]) for kinds in (fmus, native_fmus) for m in ("PiezoPlant", "HinfController", "CgLp")]
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
-        proc = subprocess.run([sys.executable, "-c", DRIVER, json.dumps(paths), "400", "8"],
+        proc = subprocess.run([sys.executable, str(DRIVER), json.dumps(paths), "400", "8"],
                               capture_output=True, text=True, timeout=1200)
     finally:
         for p in busy:
