@@ -47,8 +47,10 @@ MODEL_SOURCES = {
 COMMON_SOURCES = ("fmi2_glue.c", "checks.c")
 
 # -ffp-contract=off: no fused multiply-add, so every operation rounds as Python's does (-O3
-# reorders no floating-point operation without -ffast-math; it made the loop ~10 % faster)
-CFLAGS = ("-std=c99", "-O3", "-ffp-contract=off", "-Wall", "-Wextra")
+# reorders no floating-point operation without -ffast-math; it made the loop ~10 % faster).
+# -flto: the glue and the model are optimised as one, so vars() and state_of() inline and
+# the rollback copy of fmi2DoStep has a constant size (the loop ran ~1.25x faster with it)
+CFLAGS = ("-std=c99", "-O3", "-flto", "-ffp-contract=off", "-Wall", "-Wextra")
 LINUX_FLAGS = ("-fPIC", "-shared", "-fvisibility=hidden", "-s")
 WINDOWS_FLAGS = ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp")
 MINGW = "x86_64-w64-mingw32-gcc"

@@ -187,3 +187,50 @@ def test_an_input_of_1e308_is_refused_and_the_filter_state_stays_finite(kind, fm
             if t == 1e-4:                                 # refused at once: goes on from there
                 inst.step(t, 1e-4)
                 assert math.isfinite(inst.get("y"))
+
+
+def _go_on(inst, inputs, t):
+    """Outputs (hex) of steps with these inputs from t on, "refused" where a step is."""
+    from orchestrator.fmu import FMUError
+    seen = []
+    for u in inputs:
+        inst.set({"u": u})
+        try:
+            seen.append(inst.get("y").hex())
+            inst.step(t, 1e-4)
+            t += 1e-4
+        except FMUError:
+            seen.append("refused")
+    return seen
+
+
+@pytest.mark.parametrize("kind", ["pythonfmu", "native"])
+def test_a_refused_step_leaves_the_state_it_found(kind, fmus, native_fmus):
+    """After the step that overflows is refused, the instance goes on exactly (to the
+    bit, refusals included) as a second instance that was given the same accepted
+    steps and never the refused one: the rollback restores every part of the state
+    that a step changes (native: the part from model_mutable_offset on, model.h)."""
+    from orchestrator.fmu import FMUError, Instance
+    paths = fmus if kind == "pythonfmu" else native_fmus
+    settle = [0.5 * math.sin(0.3 * k) for k in range(30)]       # crosses zero: CgLp resets
+    after = [0.25 * math.cos(0.2 * k) for k in range(30)]
+    for model in ("LinearFilter", "HinfController", "CgLp"):
+        accepted = []
+        with Instance(paths[model], model.lower()) as inst:
+            inst.initialize()
+            for u in settle + [1e308] * 40:
+                inst.set({"u": u})
+                try:
+                    inst.step(1e-4 * len(accepted), 1e-4)
+                except FMUError:
+                    break
+                accepted.append(u)
+            assert len(accepted) < len(settle) + 40, f"{kind} {model}: an input of 1e308 was accepted"
+            ours = _go_on(inst, after, 1e-4 * len(accepted))
+        with Instance(paths[model], model.lower() + "_again") as inst:
+            inst.initialize()
+            replay = _go_on(inst, accepted, 0.0)
+            assert "refused" not in replay
+            theirs = _go_on(inst, after, 1e-4 * len(accepted))
+        assert ours == theirs, f"{kind} {model}"
+        assert any(v != "refused" for v in ours), f"{kind} {model}: nothing after the refusal to compare"

@@ -15,18 +15,30 @@
 typedef struct { double last_sign, last_reset, next_j; } TriggerState;   /* Trigger.state */
 typedef struct { double theta, level; int exact; } Instant;               /* exact: level known */
 
+/* advance() at the inputs e, r from the state as it is: the outputs need it and
+ * the step that follows commits it (Python's CgLp._pending) */
+typedef struct {
+    int valid, resets;
+    double e, r, x[2];
+    TriggerState trigger;
+} Pending;
+
 struct ModelState {
     Sore sore;                            /* SORE's A and B, sore_matrices */
     RampPropagator full;                  /* over a whole sample: exact (method 0) or trapezoid */
     Df2t lead;
     double gamma, Ts, band, dwell, period, phase;   /* dwell in samples */
     int external, method;
+    /* what a step changes (model_mutable_offset) */
+    Df2tState lead_x;
     double x[2], e_prev, r_prev;
     TriggerState trigger;
     long long k;
     int reset_count;
+    Pending pending;
 };
 const size_t model_state_size = sizeof(struct ModelState);
+const size_t model_mutable_offset = offsetof(struct ModelState, lead_x);
 
 /* lead_tf + lead_tustin: L's bilinear equivalent, unnormalised. */
 static void bilinear(double c0, double c1, double c2, double K, double K2, double out[3]) {
@@ -177,29 +189,41 @@ static int advance(const ModelState *m, double e, double r, double x[2], Trigger
     return n;
 }
 
+/* advance(e, r), computed once for the outputs and the step after them */
+static const Pending *pending(ModelState *m, double e, double r) {
+    Pending *p = &m->pending;
+    if (!(p->valid && same_bits(p->e, e) && same_bits(p->r, r))) {
+        p->resets = advance(m, e, r, p->x, &p->trigger);
+        p->e = e;
+        p->r = r;
+        p->valid = 1;
+    }
+    return p;
+}
+
 void model_outputs(Instance *inst) {
     ModelState *m = state_of(inst);
-    double *v = vars(inst), x[2];
-    TriggerState t;
-    int resets = advance(m, v[VR_u], v[VR_u_reset], x, &t);
-    v[VR_y] = df2t_output(&m->lead, x[0]);
-    v[VR_reset_count] = (double)(m->reset_count + resets);
+    double *v = vars(inst);
+    const Pending *p = pending(m, v[VR_u], v[VR_u_reset]);
+    v[VR_y] = df2t_output(&m->lead, &m->lead_x, p->x[0]);
+    v[VR_reset_count] = (double)(m->reset_count + p->resets);
 }
 
 int model_step(Instance *inst, long long n, double h) {
     ModelState *m = state_of(inst);
-    double e = vars(inst)[VR_u], r = vars(inst)[VR_u_reset], x[2];
+    double e = vars(inst)[VR_u], r = vars(inst)[VR_u_reset];
     (void)h;
     for (long long i = 0; i < n; i++) {
-        TriggerState t;
-        int resets = advance(m, e, r, x, &t);
-        df2t_update(&m->lead, x[0]);
-        m->x[0] = x[0];
-        m->x[1] = x[1];
+        const Pending *p = pending(m, e, r);
+        int resets = p->resets;
+        df2t_update(&m->lead, &m->lead_x, p->x[0]);
+        m->x[0] = p->x[0];
+        m->x[1] = p->x[1];
         m->e_prev = e;
         m->r_prev = m->external ? r : e;
-        m->trigger = t;
+        m->trigger = p->trigger;
         m->k += 1;
+        m->pending.valid = 0;             /* the state it was computed from has moved on */
         for (int j = 0; j < resets; j++) {
             m->reset_count += 1;
             log_event(inst, "reset #%d at t = %.6f s (input %.4g)", m->reset_count, time_at(inst, i), e);

@@ -57,13 +57,13 @@ int df2t_setup(Instance *inst, Df2t *f, const double *b, const double *a, int n,
     return 1;
 }
 
-double df2t_output(const Df2t *f, double u) {
-    return f->b[0] * u + (f->order ? f->s[0] : 0.0);
+double df2t_output(const Df2t *f, const Df2tState *x, double u) {
+    return f->b[0] * u + (f->order ? x->s[0] : 0.0);
 }
 
-double df2t_update(Df2t *f, double u) {
-    double y = df2t_output(f, u);
-    for (int i = 0; i < f->order - 1; i++) f->s[i] = f->s[i + 1] + f->b[i + 1] * u - f->a[i + 1] * y;
-    if (f->order) f->s[f->order - 1] = f->b[f->order] * u - f->a[f->order] * y;
+double df2t_update(const Df2t *f, Df2tState *x, double u) {
+    double y = df2t_output(f, x, u), *s = x->s;
+    for (int i = 0; i < f->order - 1; i++) s[i] = s[i + 1] + f->b[i + 1] * u - f->a[i + 1] * y;
+    if (f->order) s[f->order - 1] = f->b[f->order] * u - f->a[f->order] * y;
     return y;
 }

@@ -244,8 +244,8 @@ static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double
     } else {
         if (!isfinite(value))
             return refuse(inst, "input '%s' = %s is not finite", var->name, nonfinite_text(value));
-        /* an input set to the same bits keeps them (bits: -0.0 is not 0.0 to every model) */
-        if (memcmp(&inst->m.v[vr], &value, sizeof value) != 0) inst->m.outputs_valid = 0;
+        /* an input set to the same bits keeps the outputs */
+        if (!same_bits(inst->m.v[vr], value)) inst->m.outputs_valid = 0;
     }
     inst->m.v[vr] = value;
     return 1;
@@ -643,7 +643,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
      * give at the next point are checked, and the state restored if one is not finite. */
     long long k = m->k, k_base = m->k_base;
     double t_base = m->t_base, h_last = m->h_last;
-    memcpy(inst->before_step, inst->model, model_state_size);
+    size_t from = model_mutable_offset, changing = model_state_size - from;
+    memcpy((char *)inst->before_step + from, (const char *)inst->model + from, changing);
     if (!model_step(inst, n, h)) return fmi2Error;
 #if MODEL_DISCRETE
     m->k += n;
@@ -668,7 +669,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                                              used ? ", " : "", VARIABLES[i].name, m->v[i]);
             double value = m->v[vr];
             m->k = k, m->k_base = k_base, m->t_base = t_base, m->h_last = h_last;
-            memcpy(inst->model, inst->before_step, model_state_size);
+            memcpy((char *)inst->model + from, (const char *)inst->before_step + from, changing);
             m->outputs_valid = 0;            /* recomputed from the restored state when asked */
             return refuse(inst, "the step with %s makes output '%s' not finite (%g); the state is "
                           "kept as it was before the step", inputs, VARIABLES[vr].name, value), fmi2Error;

@@ -2,8 +2,9 @@
  * transfer function y = b(z^-1)/a(z^-1) u (components/fmi/blocks.py). */
 #include "df2t.h"
 
-struct ModelState { Df2t c; };
+struct ModelState { Df2t c; Df2tState x; };
 const size_t model_state_size = sizeof(struct ModelState);
+const size_t model_mutable_offset = offsetof(struct ModelState, x);
 
 int model_setup(Instance *inst) {
     return df2t_setup(inst, &state_of(inst)->c, vars(inst) + VR_b_0, vars(inst) + VR_a_0,
@@ -11,11 +12,13 @@ int model_setup(Instance *inst) {
 }
 
 void model_outputs(Instance *inst) {
-    vars(inst)[VR_y] = df2t_output(&state_of(inst)->c, vars(inst)[VR_u]);
+    const ModelState *m = state_of(inst);
+    vars(inst)[VR_y] = df2t_output(&m->c, &m->x, vars(inst)[VR_u]);
 }
 
 int model_step(Instance *inst, long long n, double h) {
+    ModelState *m = state_of(inst);
     (void)h;
-    for (long long i = 0; i < n; i++) df2t_update(&state_of(inst)->c, vars(inst)[VR_u]);
+    for (long long i = 0; i < n; i++) df2t_update(&m->c, &m->x, vars(inst)[VR_u]);
     return 1;
 }

@@ -4,8 +4,9 @@
 #include "checks.h"
 #include "df2t.h"
 
-struct ModelState { Df2t f, f_b; };
+struct ModelState { Df2t f, f_b; Df2tState x, x_b; };
 const size_t model_state_size = sizeof(struct ModelState);
+const size_t model_mutable_offset = offsetof(struct ModelState, x);
 
 int model_setup(Instance *inst) {
     ModelState *m = state_of(inst);
@@ -22,7 +23,7 @@ int model_setup(Instance *inst) {
 void model_outputs(Instance *inst) {
     const ModelState *m = state_of(inst);
     double *v = vars(inst);
-    v[VR_y] = df2t_output(&m->f, v[VR_u]) + df2t_output(&m->f_b, v[VR_u_b]);
+    v[VR_y] = df2t_output(&m->f, &m->x, v[VR_u]) + df2t_output(&m->f_b, &m->x_b, v[VR_u_b]);
 }
 
 int model_step(Instance *inst, long long n, double h) {
@@ -30,8 +31,8 @@ int model_step(Instance *inst, long long n, double h) {
     const double *v = vars(inst);
     (void)h;
     for (long long i = 0; i < n; i++) {
-        df2t_update(&m->f, v[VR_u]);
-        df2t_update(&m->f_b, v[VR_u_b]);
+        df2t_update(&m->f, &m->x, v[VR_u]);
+        df2t_update(&m->f_b, &m->x_b, v[VR_u_b]);
     }
     return 1;
 }

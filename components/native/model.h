@@ -13,7 +13,9 @@
 #ifndef RDOB_MODEL_H
 #define RDOB_MODEL_H
 
-#include <stddef.h>
+#include <stddef.h>   /* size_t, offsetof */
+#include <stdint.h>
+#include <string.h>
 
 #include "variables.h"
 
@@ -51,9 +53,26 @@ void log_event(Instance *inst, const char *format, ...)
 #endif
     ;
 
+/* a and b have the same bits (-0.0 is not 0.0 to every model; a NaN is itself),
+ * compared as integers: inline code where memcmp is a library call. */
+static inline int same_bits(double a, double b) {
+    uint64_t x, y;
+    memcpy(&x, &a, sizeof x);
+    memcpy(&y, &b, sizeof y);
+    return x == y;
+}
+
 /* --- provided by each model file ----------------------------------------- */
 
 extern const size_t model_state_size;
+
+/* The bytes of the state from this offset to its end are all that model_step
+ * changes; those before it are fixed by model_setup (or a cache that stays
+ * consistent by itself, such as the plant's propagator of its step length).
+ * fmi2DoStep keeps a copy of this part alone for the rollback of a refused step;
+ * FMU states copy the whole. offsetof(struct ModelState, first changing field),
+ * or model_state_size for a model without state. */
+extern const size_t model_mutable_offset;
 
 /* Validate the parameters in vars() and set the core up at rest (the
  * Python slave's make_core). Returns 0 after refuse(). */

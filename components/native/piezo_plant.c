@@ -23,15 +23,18 @@ struct ModelState {
     double u_max, noise_std, sensor_gain, slew_rate;
     int hysteresis;
     uint64_t seed;
+    /* a cache, consistent by itself: a rolled-back step need not restore it */
+    double dt;                           /* step length of ad_bd (0: none yet) */
+    double ad_bd[STATES_MAX * (STATES_MAX + INPUTS_MAX)];   /* [Ad | Bd] rows of expm */
+    /* what a step changes (model_mutable_offset) */
     BoucWen bw;
     double x[STATES_MAX];
     double u_last, elapsed;              /* the slew limiter's previous sample and its age [s] */
-    double dt;                           /* step length of ad_bd (0: none yet) */
-    double ad_bd[STATES_MAX * (STATES_MAX + INPUTS_MAX)];   /* [Ad | Bd] rows of expm */
     long long noise_k;                   /* the step whose noise sample is in noise (-1: none) */
     double noise;                        /* outputs are asked for twice a step: draw it once */
 };
 const size_t model_state_size = sizeof(struct ModelState);
+const size_t model_mutable_offset = offsetof(struct ModelState, bw);
 
 /* Routh-Hurwitz for s^4 + c1 s^3 + c2 s^2 + c3 s + c4: all poles in the open left
  * half-plane (Python: max real part of numpy.roots < 0). */

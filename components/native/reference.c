@@ -8,6 +8,7 @@
 
 struct ModelState { double amplitude, w, offset, phase, step_height, step_time; };
 const size_t model_state_size = sizeof(struct ModelState);
+const size_t model_mutable_offset = sizeof(struct ModelState);   /* a function of time only */
 
 int model_setup(Instance *inst) {
     ModelState *m = state_of(inst);

@@ -6,6 +6,7 @@
 
 struct ModelState { double sign[4]; };
 const size_t model_state_size = sizeof(struct ModelState);
+const size_t model_mutable_offset = sizeof(struct ModelState);   /* stateless */
 
 static const int SIGNS[4] = {VR_sign1, VR_sign2, VR_sign3, VR_sign4};
 static const int INPUTS[4] = {VR_u1, VR_u2, VR_u3, VR_u4};
