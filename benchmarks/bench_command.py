@@ -3,18 +3,24 @@ recorded, as a user starts it (a new process each time: imports, FMU checks, loo
 metrics, output files).
 
 The real-time factor is taken on the 2 s between a 1 s and a 3 s run, so that the
-start-up (interpreter, imports, loading the FMUs) cancels: RTF = 2 s / (t_3s - t_1s),
-with t the median wall time of --repeat runs of each, 1 s and 3 s runs interleaved
-(the machines are shared and noisy), and the same from the processes' CPU time (user +
-system, from wait4), which other jobs on the machine disturb less. Three set-ups: native FMUs with Parquet output,
-native with CSV (the default format) and pythonfmu FMUs with CSV. When the 2 s cost
-less than the runs' scatter (native FMUs), the medians can even come out in the wrong
-order ("inf"); the RTF on the 10 s between a 1 s and an 11 s run (native, Parquet) is
-printed too, for a resolved figure.
+start-up (interpreter, imports, loading the FMUs, about 1.2-1.4 s) cancels:
+RTF = 2 s / (t_3s - t_1s). The runs come in pairs, a 1 s and a 3 s run one after the
+other (in alternating order, so that a drift of the machine's load cancels), and the
+figure is the median of the pairs' differences, with a distribution-free 90 %
+confidence interval for that median (order statistics of the binomial): the machines
+are shared and noisy, and with native FMUs the 2 s cost less than the scatter of one
+start-up, so a single pair proves nothing. Three times of each run: the process's wall
+time; the wall time of the CLI's main() in it (everything `rdob run` does: FMU checks
+and loading, the loop, metrics, files; only the interpreter's start and the imports
+before main() are left out, which are the same for both runs and scatter most); and the
+process's CPU time (user + system, from wait4). Three set-ups:
+native FMUs with Parquet output, native with CSV (the default format) and pythonfmu
+FMUs with CSV; then native with Parquet on the 10 s between a 1 s and an 11 s run.
 
-    python benchmarks/bench_command.py [--repeat 7] [--out benchmarks/out/command]
+    python benchmarks/bench_command.py [--repeat 15] [--out benchmarks/out/command]
 """
 import argparse
+import math
 import os
 import statistics
 import subprocess
@@ -26,46 +32,78 @@ SETUPS = {"native, parquet": ["--native", "--format", "parquet"], "native, csv":
           "pythonfmu, csv": []}
 
 
+# `rdob` as its console script starts it, timing main() itself: the imports before it
+# cost the same in a 1 s and a 3 s run, and their scatter is most of a process's
+DRIVER = ("import sys, time\n"
+          "from orchestrator.cli import main\n"
+          "t0 = time.perf_counter()\n"
+          "code = main(sys.argv[1:])\n"
+          "print(f'main() took {time.perf_counter() - t0!r} s', file=sys.stderr)\n"
+          "sys.exit(code)\n")
+
+
 def measure(stop, options, out):
-    """(wall time, CPU time) [s] of one `rdob run`."""
+    """(wall time of the process, of main() in it, CPU time of the process) [s] of one `rdob run`."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "--topology", RUN,
+    proc = subprocess.Popen([sys.executable, "-c", DRIVER, "run", "--topology", RUN,
                              "--stop-time", str(stop), "--out", out, *options],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    err = proc.stderr.read()
     _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    if proc.returncode:
-        raise SystemExit(f"rdob run {' '.join(options)} --stop-time {stop} exited {proc.returncode}")
-    return time.perf_counter() - t0, usage.ru_utime + usage.ru_stime
+    wall = time.perf_counter() - t0
+    if os.waitstatus_to_exitcode(status):
+        raise SystemExit(f"rdob run {' '.join(options)} --stop-time {stop} failed:\n{err}")
+    main_time = float(err.rstrip().rsplit("\n", 1)[-1].split()[2])
+    return wall, main_time, usage.ru_utime + usage.ru_stime
 
 
-def rtf(t1, t3, span=2.0):
-    return span / (t3 - t1) if t3 > t1 else float("inf")
+def rtf(dt, span):
+    return span / dt if dt > 0 else float("inf")
+
+
+def median_interval(values, level=0.90):
+    """(median, low, high): a distribution-free confidence interval for the median,
+    [x_(k), x_(n+1-k)] with the largest k whose binomial tail keeps the level."""
+    x, n = sorted(values), len(values)
+    k = 0
+    while k + 1 <= n // 2 and 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n <= 1 - level:
+        k += 1
+    return statistics.median(x), x[max(k - 1, 0)], x[n - max(k, 1)]
+
+
+def differences(options, stops, repeat, out):
+    """Per pair: each of measure()'s times of the long run minus the short one."""
+    diffs = []
+    for i in range(repeat):
+        order = stops if i % 2 == 0 else stops[::-1]
+        got = {stop: measure(stop, options, out) for stop in order}
+        diffs.append(tuple(b - a for a, b in zip(got[stops[0]], got[stops[1]])))
+    return diffs
+
+
+def report(name, diffs, span):
+    cells = []
+    for column in zip(*diffs):
+        mid, low, high = median_interval(column)
+        cells.append(f"{1e3 * mid:7.1f} ms [{1e3 * low:6.1f}, {1e3 * high:6.1f}] "
+                     f"RTF {rtf(mid, span):6.1f} [{rtf(high, span):6.1f}, {rtf(low, span):6.1f}]")
+    print(f"  {name:<24} " + "   ".join(cells))
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--repeat", type=int, default=15)
     parser.add_argument("--out", default="benchmarks/out/command")
     args = parser.parse_args()
     for options in SETUPS.values():      # builds what is missing, warms the file cache
         measure(1, options, args.out)
-    times = {name: {1: [], 3: []} for name in SETUPS}
-    for _ in range(args.repeat):
-        for name, options in SETUPS.items():
-            for stop in (1, 3):
-                times[name][stop].append(measure(stop, options, args.out))
-    print(f"`rdob run --topology {RUN}`, whole command, medians of {args.repeat} interleaved runs:")
-    print(f"  {'set-up':<16} {'1 s run [s]':>11} {'3 s run [s]':>11} {'RTF, wall':>9} "
-          f"{'1 s CPU [s]':>11} {'3 s CPU [s]':>11} {'RTF, CPU':>8}")
-    for name, t in times.items():
-        (w1, c1), (w3, c3) = ([statistics.median(x) for x in zip(*t[stop])] for stop in (1, 3))
-        print(f"  {name:<16} {w1:11.3f} {w3:11.3f} {rtf(w1, w3):9.1f} {c1:11.3f} {c3:11.3f} {rtf(c1, c3):8.1f}")
-    options = SETUPS["native, parquet"]
-    pairs = [(measure(1, options, args.out), measure(11, options, args.out)) for _ in range(args.repeat)]
-    (w1, c1), (w11, c11) = ([statistics.median(x) for x in zip(*runs)] for runs in zip(*pairs))
-    print(f"  native, parquet: 1 s run {w1:.3f} s, 11 s run {w11:.3f} s: RTF on the 10 s between "
-          f"{rtf(w1, w11, 10.0):.1f} (wall), {rtf(c1, c11, 10.0):.1f} (CPU)")
+    print(f"`rdob run --topology {RUN}`, whole command: the extra time of the longer run, median of "
+          f"{args.repeat} pairs [90 % interval], and RTF = span / that [its interval]")
+    print(f"  {'set-up':<24} " + "   ".join(f"{c:^52}" for c in ("process, wall", "main(), wall",
+                                                                  "process, CPU (user + system)")))
+    for name, options in SETUPS.items():
+        report(f"{name}, 1->3 s", differences(options, (1, 3), args.repeat, args.out), 2.0)
+    report("native, parquet, 1->11 s", differences(SETUPS["native, parquet"], (1, 11), args.repeat, args.out), 10.0)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,8 @@ the ratios; each figure is the median of --repeat interleaved runs):
      functions), call overhead (no-op functions - no calls), recording into the
      buffer (no calls - no calls and no recording) and the executor itself (no
      calls, no recording: copies, junctions, runaway check, chunk returns);
-     then the output files per step (orchestrator.results.write_csv, Parquet);
+     then the output files per step (orchestrator.results.write_csv, and sink.ParquetRows
+     as `rdob run --format parquet` writes them);
   3. the same loop in libcosim on the exported native SSP, every port recorded
      (its start-up taken out: the time of a 1 s run minus that of a 0.01 s run),
      and the time per FMU step of fmpy.simulate_fmu on one FMU (HinfController)
@@ -38,6 +39,7 @@ from orchestrator import executor as X               # noqa: E402
 from orchestrator.master import CoSimulation         # noqa: E402
 from orchestrator.plan import Record, Runaway        # noqa: E402
 from orchestrator.results import write_csv           # noqa: E402
+from orchestrator.sink import ParquetRows            # noqa: E402
 from orchestrator.run import DEFAULTS, ensure_fmus, experiment_overrides, resolve   # noqa: E402
 
 RUN = "rdob1-gamma0.9"
@@ -89,14 +91,19 @@ def median(measure, repeat):
 
 
 def output_times(columns):
-    """Per-step time [us] of writing the columns as CSV (results.write_csv) and as Parquet."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    """Per-step time [us] of writing the columns as CSV (results.write_csv) and as Parquet
+    (sink.ParquetRows, the writer of `rdob run --format parquet`)."""
+    rows = np.column_stack([np.asarray(v) for v in columns.values()])
     with tempfile.TemporaryDirectory() as tmp:
+        warm = ParquetRows(Path(tmp) / "warm.parquet", ["x"], "warm-up")    # pyarrow's first call
+        warm.write(np.zeros((3, 1)))
+        warm.close()
         t0 = time.perf_counter()
         write_csv(Path(tmp) / "r.csv", columns)
         t1 = time.perf_counter()
-        pq.write_table(pa.table({k: np.asarray(v) for k, v in columns.items()}), Path(tmp) / "r.parquet")
+        parquet = ParquetRows(Path(tmp) / "r.parquet", list(columns), "benchmark")
+        parquet.write(rows)
+        parquet.close()
         t2 = time.perf_counter()
     return (t1 - t0) / N * 1e6, (t2 - t1) / N * 1e6
 

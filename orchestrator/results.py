@@ -227,11 +227,15 @@ def read_cpsd(path):
     return data[:, 0], data[:, 1]
 
 
+def csv_lines(data):
+    """CSV lines of rows of floats, as csv.writer writes them (Python's float repr), 1.6x
+    faster: numbers need no quoting."""
+    return "".join(",".join(map(repr, row)) + "\n" for row in np.asarray(data, float).tolist())
+
+
 def _csv_bytes(names, data):
-    """CSV text of a header and rows of floats, as csv.writer writes them (Python's float repr),
-    1.6x faster: the names are plain identifiers, nothing needs quoting."""
-    rows = np.asarray(data, float).tolist()
-    return (",".join(names) + "\n" + "".join(",".join(map(repr, row)) + "\n" for row in rows)).encode()
+    """CSV text of a header and rows of floats; the names are plain identifiers."""
+    return (",".join(names) + "\n" + csv_lines(data)).encode()
 
 
 def write_csv(path, columns):

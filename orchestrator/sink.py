@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from . import interrupt
+from .results import csv_lines
 
 BYTES_PER_STEP = 8 * 8
 """Memory a streamed run needs per step, for the metrics: e and u_p kept (2 x 8 bytes), and at the
@@ -35,11 +36,10 @@ class CsvRows:
 
     def __init__(self, path, names, run_id):
         self.path, self.file = path, open(path, "w", newline="")
-        self.writer = csv.writer(self.file, lineterminator="\n")
-        self.writer.writerow(names)
+        csv.writer(self.file, lineterminator="\n").writerow(names)     # quoted where a name needs it
 
     def write(self, rows):
-        self.writer.writerows(rows.tolist())
+        self.file.write(csv_lines(rows))
 
     def close(self):
         self.file.close()

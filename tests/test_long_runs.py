@@ -1,6 +1,7 @@
 """Long runs in bounded memory: rows
 stream to the output file, what is kept is chosen, the metrics are those of
 the in-memory run to the bit, and a record that cannot fit is refused."""
+import csv
 import json
 import subprocess
 import sys
@@ -20,13 +21,19 @@ def rdob(*args, cwd=None):
 @pytest.mark.parametrize("topology, master", [("dob", "gauss-seidel"), ("rdob1", "gauss-seidel"),
                                               ("rdob2", "gauss-seidel"), ("rdob1", "jacobi")])
 def test_streamed_run_equals_the_in_memory_run(fmu_dir, tmp_path, topology, master):
-    """Same CSV bytes as results.write_csv of the in-memory signals, same metrics and status
-    (rdob1 with Jacobi and a 20 V bound diverges: the partial record)."""
+    """Same CSV bytes as results.write_csv of the in-memory signals and as Python's csv.writer
+    of them, same metrics and status (rdob1 with Jacobi and a 20 V bound diverges: the
+    partial record)."""
     kw = dict(stop_time=0.2, fmu_dir=fmu_dir, master=master, bound=20.0 if master == "jacobi" else 1e9)
     memory = run(topology, **kw)
     streamed = run(topology, out=tmp_path, **kw)
     write_csv(tmp_path / "reference.csv", memory.signals)
-    assert (tmp_path / f"{topology}.csv").read_bytes() == (tmp_path / "reference.csv").read_bytes()
+    with open(tmp_path / "csv_module.csv", "w", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(list(memory.signals))
+        writer.writerows(np.column_stack([np.asarray(v, float) for v in memory.signals.values()]).tolist())
+    ours = (tmp_path / f"{topology}.csv").read_bytes()
+    assert ours == (tmp_path / "reference.csv").read_bytes() == (tmp_path / "csv_module.csv").read_bytes()
     assert json.dumps(streamed.metrics, sort_keys=True) == json.dumps(memory.metrics, sort_keys=True)
     assert streamed.status["status"] == memory.status["status"]
     assert (memory.status["status"] == "diverged") == (master == "jacobi")
@@ -84,3 +91,14 @@ def test_peak_rss_of_a_60_s_run(fmu_dir, tmp_path):
     short, long = peak_mb(*command("1")), peak_mb(*command("60"))
     print(f"peak RSS: 1 s {short:.0f} MB, 60 s {long:.0f} MB, difference {long - short:.0f} MB")
     assert long - short < 50
+
+
+def test_csv_lines_write_what_the_csv_module_writes():
+    """results.csv_lines (both CSV writers' row formatting) against csv.writer, on values
+    whose text is easy to get wrong: -0.0, a subnormal, 1e22, 0.1 + 0.2, 1/3, inf, nan."""
+    import io
+    from orchestrator.results import csv_lines
+    rows = np.array([[-0.0, 5e-324, 1e22, 0.1 + 0.2], [1 / 3, -np.inf, np.nan, 3.0]])
+    text = io.StringIO()
+    csv.writer(text, lineterminator="\n").writerows(rows.tolist())
+    assert csv_lines(rows) == text.getvalue()
