@@ -48,7 +48,9 @@ class CsvRows:
 class ParquetRows:
     """Rows to a Parquet file (pyarrow), one row group per ``GROUP`` rows; the run id in its metadata."""
 
-    GROUP = 65536
+    GROUP = 8192
+    """Rows per row group: 64 KB a column. Groups of 65536 made each write touch fresh memory
+    (in a new process, 20000 more rows cost 17 ms instead of 1.6 ms: benchmarks/bench_command.py)."""
 
     def __init__(self, path, names, run_id):
         import pyarrow as pa
