@@ -16,7 +16,7 @@ typedef struct { double last_sign, last_reset, next_j; } TriggerState;   /* Trig
 typedef struct { double theta, level; int exact; } Instant;               /* exact: level known */
 
 /* advance() at the inputs e, r from the state as it is: the outputs need it and
- * the step that follows commits it (Python's CgLp._pending) */
+ * the step that follows commits it (components/reset_element.py ResetElement._pending) */
 typedef struct {
     int valid, resets;
     double e, r, x[2];
