@@ -358,7 +358,8 @@ def _parser():
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local cluster size (default: one per core; ignored with --scheduler)")
     p.add_argument("--metric", default="rms_error_nm",
-                   help="metric of the heat maps (default %(default)s)")
+                   help="metric of the heat maps: a metric column, wall_time or harmonics_nm2.K, the "
+                        "error power at the K-th harmonic of the reference (default %(default)s)")
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing); the client "
                                                      "sends them to the workers")
     p.set_defaults(func=_sweep)

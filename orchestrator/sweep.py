@@ -218,13 +218,22 @@ def _duration(seconds):
     return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"
 
 
+def check_metric(metric):
+    """A metric the heat maps can show: a metric column, wall_time, or harmonics_nm2.<k> (the
+    error power at the k-th harmonic of the reference; empty cells where a run has none)."""
+    kind, _, k = metric.partition(".")
+    if metric in METRICS or metric == "wall_time" or (kind == HARMONICS and k.isdigit() and int(k) >= 1):
+        return
+    raise SpecError(f"--metric: unknown metric {metric!r} (metrics: {', '.join(METRICS)}, wall_time, "
+                    f"{HARMONICS}.<k> for k = 1, 2, ...)")
+
+
 def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="rms_error_nm",
           stream=None):
     """Run the spec into ``out``; returns the exit status (0, or 1 when some point failed).
     The summary line goes to ``stream`` (stdout), the progress bar to stderr on a terminal."""
     stream = stream or sys.stdout
-    if metric not in METRICS and metric != "wall_time":
-        raise SpecError(f"--metric: unknown metric {metric!r} (metrics: {', '.join(METRICS)})")
+    check_metric(metric)
     spec, todo_points, files, met = prepare(spec_path, fmu_dir)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -9,6 +9,8 @@ import math
 import re
 from pathlib import Path
 
+from .sweep import HARMONICS
+
 STATUS_ORDER = ("ok", "saturated", "growing", "diverged", "failed")
 MARKERS = {"ok": "o", "saturated": "s", "growing": "^", "diverged": "X", "failed": "x"}
 
@@ -25,6 +27,13 @@ METRIC_LABELS = {
     "largest_internal_time_s": "time of the largest internal signal [s]",
     "wall_time": "wall time per point [s]",
 }
+
+
+def metric_label(metric):
+    kind, _, k = metric.partition(".")
+    if kind == HARMONICS:
+        return f"tracking error power at harmonic {k} of the reference [nm²]"
+    return METRIC_LABELS.get(metric, metric)
 SETTING_LABELS = {
     "stop_time": "simulated time [s]", "ref_freq": "reference frequency [Hz]",
     "ref_amp": "reference amplitude [V]", "noise": "sensor noise std [V]", "seed": "noise seed",
@@ -102,7 +111,7 @@ def heat_maps(out, spec, rows, metric="rms_error_nm", variables=None):
             else:
                 _scatter(fig, ax, mine, a, b, metric, variables)
                 name = f"sweep_{_safe(topology)}_{_safe(a)}_{_safe(b)}.png"
-            title = f"{_topology_title(topology)}: {METRIC_LABELS.get(metric, metric)}"
+            title = f"{_topology_title(topology)}: {metric_label(metric)}"
             if others:
                 title += (f"\nmedian over {', '.join(others)}; worst status shown" if grid
                           else f"\nevery point (also swept: {', '.join(others)})")
@@ -167,7 +176,7 @@ def _grid(fig, ax, rows, a, b, metric, variables):
     ax.set_yticks(range(len(ys)), [_tick(y, b, variables) for y in ys], fontsize=8)
     ax.set_xlabel(label(a, variables))
     ax.set_ylabel(label(b, variables))
-    fig.colorbar(image, ax=ax, label=METRIC_LABELS.get(metric, metric))
+    fig.colorbar(image, ax=ax, label=metric_label(metric))
 
 
 def _cell(value):
@@ -204,7 +213,7 @@ def _scatter(fig, ax, rows, a, b, metric, variables):
     ax.set_ylabel(label(b, variables))
     ax.legend(title="status", fontsize=8)
     if image is not None:
-        fig.colorbar(image, ax=ax, label=METRIC_LABELS.get(metric, metric))
+        fig.colorbar(image, ax=ax, label=metric_label(metric))
 
 
 def _range_of(rows, name):
@@ -227,4 +236,4 @@ def _line(ax, rows, a, metric, variables):
     if not numeric:
         ax.set_xticks(positions, [_tick(x, a, variables) for x in xs])
     ax.set_xlabel(label(a, variables))
-    ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+    ax.set_ylabel(metric_label(metric))

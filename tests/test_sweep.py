@@ -184,6 +184,30 @@ def test_rerun_skips_every_point_done(local_sweep, fmus, capsys):
 
 
 @pytest.mark.slow
+def test_heat_map_of_a_harmonic(local_sweep, fmus, tmp_path, capsys):
+    """--metric harmonics_nm2.K draws the table's column harmonics_nm2.K (no point runs again);
+    a --metric that is no column fails in one line before anything runs."""
+    import matplotlib.image
+    spec, out = local_sweep
+    from orchestrator.sweep import read_table
+    table = read_table(out / "results.parquet")
+    assert all(v > 0 for v in table["harmonics_nm2.3"])        # the column the figure shows
+    figure = out / "sweep_rdob1_cglp.gamma_cglp.omega_f.png"
+    before = matplotlib.image.imread(figure)
+    capsys.readouterr()
+    assert sweep_cli(spec, out, fmus, "--metric", "harmonics_nm2.3") == 0
+    assert "6 already done, 0 run" in capsys.readouterr().out
+    after = matplotlib.image.imread(figure)
+    assert before.shape != after.shape or (before != after).any()   # redrawn with the other metric
+    assert sweep_cli(spec, out, fmus) == 0                            # the default again, for the others
+    for bad in ("harmonics_nm2.0", "harmonics_nm2.x", "harmonics", "rms"):
+        assert sweep_cli(spec, tmp_path / "none", fmus, "--metric", bad) == 2
+        err = capsys.readouterr().err.splitlines()
+        assert len(err) == 1 and f"--metric: unknown metric '{bad}'" in err[0], err
+        assert not (tmp_path / "none").exists()
+
+
+@pytest.mark.slow
 def test_failing_point_is_retried_once_recorded_and_retried_on_rerun(tmp_path, fmus, capsys):
     spec = write(tmp_path, 'topology = "rdob1"\nstop_time = 0.05\n[grid]\n"cglp.omega_r" = [628.0, -1.0]\n')
     out = tmp_path / "out"
