@@ -49,8 +49,9 @@ class ParquetRows:
     """Rows to a Parquet file (pyarrow), one row group per ``GROUP`` rows; the run id in its metadata."""
 
     GROUP = 8192
-    """Rows per row group: 64 KB a column. Groups of 65536 made each write touch fresh memory
-    (in a new process, 20000 more rows cost 17 ms instead of 1.6 ms: benchmarks/bench_command.py)."""
+    """Rows per row group: 64 KB a column. Groups of 65536 made each write touch fresh memory:
+    in a new process, 20000 more rows cost 17 ms instead of 1.6 ms (medians of 7 processes), and
+    benchmarks/bench_command.py's native Parquet figure went from RTF 61 to 125."""
 
     def __init__(self, path, names, run_id):
         import pyarrow as pa
