@@ -33,13 +33,10 @@ from pathlib import Path
 
 from components.files import write_atomically
 
-from .sweep_spec import METRICS, SpecError, check_parameters, load, points
+from .sweep_spec import HARMONICS, METRICS, SpecError, check_parameters, load, points
 
 EVENT_TOPIC = "rdob-sweep"
 FAILED = "failed"
-HARMONICS = "harmonics_nm2"
-"""The nested metric {k: power}: one column per harmonic in the table, harmonics_nm2.1, .2, ... (as many as
-the row with the most; empty where a point has fewer, e.g. at a higher reference frequency)."""
 TRIES = 2
 """Attempts per point: the first and one retry."""
 

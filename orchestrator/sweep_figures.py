@@ -9,7 +9,7 @@ import math
 import re
 from pathlib import Path
 
-from .sweep import HARMONICS
+from .sweep_spec import HARMONICS
 
 STATUS_ORDER = ("ok", "saturated", "growing", "diverged", "failed")
 MARKERS = {"ok": "o", "saturated": "s", "growing": "^", "diverged": "X", "failed": "x"}

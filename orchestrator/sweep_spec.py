@@ -88,6 +88,10 @@ METRICS = ("rms_error_nm", "max_abs_error_nm", "error_energy_below_200hz_nm2", "
 """The metric columns (a run's ``metrics``, largest_internal flattened); the harmonics' powers
 (harmonics_nm2) are columns harmonics_nm2.<k> of every table besides (orchestrator.sweep.columns)."""
 
+HARMONICS = "harmonics_nm2"
+"""The nested metric {k: power}: one column per harmonic in the table, harmonics_nm2.1, .2, ... (as many as
+the row with the most; empty where a point has fewer, e.g. at a higher reference frequency)."""
+
 TOP_KEYS = {"topology", "topologies", "set", "grid", "random", "metrics"} | set(SETTINGS)
 RANDOM_KEYS = {"n", "draw_seed"}
 RANGE_KEYS = {"low", "high", "log"}
