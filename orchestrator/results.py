@@ -228,8 +228,8 @@ def read_cpsd(path):
 
 
 def csv_lines(data):
-    """CSV lines of rows of floats, as csv.writer writes them (Python's float repr), 1.6x
-    faster: numbers need no quoting."""
+    """CSV lines of rows of floats, as csv.writer writes them (Python's float repr; numbers
+    need no quoting): the one formatter of write_csv and the streamed sink.CsvRows."""
     return "".join(",".join(map(repr, row)) + "\n" for row in np.asarray(data, float).tolist())
 
 

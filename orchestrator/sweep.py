@@ -33,7 +33,7 @@ from pathlib import Path
 
 from components.files import write_atomically
 
-from .sweep_spec import HARMONICS, METRICS, SpecError, check_parameters, load, points
+from .sweep_spec import HARMONICS, METRICS, SpecError, check_parameters, harmonic_column, harmonic_of, load, points
 
 EVENT_TOPIC = "rdob-sweep"
 FAILED = "failed"
@@ -130,7 +130,7 @@ def outcome_columns(result):
         if name == "largest_internal":
             row |= {f"largest_internal_{k}": v for k, v in value.items()}
         elif name == HARMONICS:
-            row |= {f"{HARMONICS}.{k}": v for k, v in value.items()}
+            row |= {harmonic_column(k): v for k, v in value.items()}
         else:
             row[name] = value
     row["wall_time"] = result.status["wall_time"]
@@ -218,8 +218,7 @@ def _duration(seconds):
 def check_metric(metric):
     """A metric the heat maps can show: a metric column, wall_time, or harmonics_nm2.<k> (the
     error power at the k-th harmonic of the reference; empty cells where a run has none)."""
-    kind, _, k = metric.partition(".")
-    if metric in METRICS or metric == "wall_time" or (kind == HARMONICS and k.isdigit() and int(k) >= 1):
+    if metric in METRICS or metric == "wall_time" or harmonic_of(metric) is not None:
         return
     raise SpecError(f"--metric: unknown metric {metric!r} (metrics: {', '.join(METRICS)}, wall_time, "
                     f"{HARMONICS}.<k> for k = 1, 2, ...)")
@@ -278,7 +277,7 @@ def table_row(spec, point, result, attempts):
         row["status"] = outcome["status"]
         row |= {m: outcome.get(m) for m in spec.metrics}
         row["wall_time"] = outcome["wall_time"]
-        row |= {k: v for k, v in outcome.items() if k.startswith(("guid_", HARMONICS + "."))}
+        row |= {k: v for k, v in outcome.items() if k.startswith("guid_") or harmonic_of(k) is not None}
         error = None
     else:
         row["status"] = FAILED
@@ -380,8 +379,8 @@ def columns(spec, rows):
     """Column order: point_id, topology, the spec's names, status, metrics, the harmonics' powers
     (harmonics_nm2.1, .2, ...), wall_time, GUIDs, worker, attempts, error."""
     guids = sorted({k for r in rows for k in r if k.startswith("guid_")})
-    order = max((int(k.split(".")[1]) for r in rows for k in r if k.startswith(HARMONICS + ".")), default=0)
-    harmonics = [f"{HARMONICS}.{k}" for k in range(1, order + 1)]
+    order = max((harmonic_of(k) or 0 for r in rows for k in r), default=0)
+    harmonics = [harmonic_column(k) for k in range(1, order + 1)]
     return (["point_id", "topology"] + spec.columns + ["status"] + list(spec.metrics) + harmonics
             + ["wall_time"] + guids + ["worker", "attempts", "error"])
 

@@ -9,7 +9,7 @@ import math
 import re
 from pathlib import Path
 
-from .sweep_spec import HARMONICS
+from .sweep_spec import harmonic_of
 
 STATUS_ORDER = ("ok", "saturated", "growing", "diverged", "failed")
 MARKERS = {"ok": "o", "saturated": "s", "growing": "^", "diverged": "X", "failed": "x"}
@@ -30,8 +30,8 @@ METRIC_LABELS = {
 
 
 def metric_label(metric):
-    kind, _, k = metric.partition(".")
-    if kind == HARMONICS:
+    k = harmonic_of(metric)
+    if k is not None:
         return f"tracking error power at harmonic {k} of the reference [nm²]"
     return METRIC_LABELS.get(metric, metric)
 SETTING_LABELS = {

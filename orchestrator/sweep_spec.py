@@ -92,6 +92,16 @@ HARMONICS = "harmonics_nm2"
 """The nested metric {k: power}: one column per harmonic in the table, harmonics_nm2.1, .2, ... (as many as
 the row with the most; empty where a point has fewer, e.g. at a higher reference frequency)."""
 
+
+def harmonic_column(k):
+    return f"{HARMONICS}.{k}"
+
+
+def harmonic_of(column):
+    """k of a column harmonics_nm2.<k> (k >= 1), else None."""
+    kind, _, k = column.partition(".")
+    return int(k) if kind == HARMONICS and k.isdigit() and int(k) >= 1 else None
+
 TOP_KEYS = {"topology", "topologies", "set", "grid", "random", "metrics"} | set(SETTINGS)
 RANDOM_KEYS = {"n", "draw_seed"}
 RANGE_KEYS = {"low", "high", "log"}
