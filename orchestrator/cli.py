@@ -403,5 +403,19 @@ def main(argv=None):
         return 130
 
 
+def entry():
+    """The ``rdob`` command (and ``python -m orchestrator.cli``): main() in a process of its own."""
+    from . import interrupt
+    interrupt.keep_installed()              # a SIGINT after the run's last check is noted, not raised
+    code = 130
+    try:
+        code = main()
+    except KeyboardInterrupt:               # a second SIGINT between main's return and ignore()
+        pass
+    finally:
+        interrupt.ignore()                  # results committed and reported: nothing left to interrupt
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

@@ -7,11 +7,18 @@ command between runs), never in the middle of an FMI call. The run then
 keeps what it has (status 'interrupted', its pair of files written) and
 the command exits 130 (SIGINT) or 143 (SIGTERM). A second SIGINT raises
 KeyboardInterrupt at once, for a run that no longer reaches a check.
+
+In the ``rdob`` process itself (``cli.entry``) what install() sets up stays
+to the end (``keep_installed()``), and once the exit code is known the
+signals are ignored (``ignore()``): a late one has nothing left to
+interrupt, and must neither kill the exit handlers that remove the FMU
+extraction folders nor end the process by SIGINT instead of its exit code.
 """
 import signal
 
 EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
 _received = []                 # names of the signals received since install()
+_kept = False                  # True once keep_installed(): restore() leaves the handlers in place
 
 
 class Interrupted(Exception):
@@ -35,9 +42,23 @@ def install():
     _received.clear()
 
     def restore():
-        for s, handler in previous.items():
+        for s, handler in () if _kept else previous.items():
             signal.signal(s, handler)
     return restore
+
+
+def keep_installed():
+    """From now on, restore() keeps install()'s handlers (the command's own process, up to ignore())."""
+    global _kept
+    _kept = True
+
+
+def ignore():
+    """Ignore SIGINT and SIGTERM from now on: the process is exiting with a known code.
+
+    SIG_IGN, unlike a Python handler, is not reset to SIG_DFL by the interpreter's finalization."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
 
 
 def received():

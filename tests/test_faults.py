@@ -3,7 +3,8 @@ second run on the same --out, a full disk.
 
 Signals are sent once the command has begun (its temporary folder exists:
 before that, Python is still importing the package, and a SIGINT there is
-Python's own KeyboardInterrupt). After every fault each output folder holds only complete pairs: a JSON whose
+Python's own KeyboardInterrupt). A SIGINT after the command's last check
+finds the run complete and is ignored (exit 0, cli.entry). After every fault each output folder holds only complete pairs: a JSON whose
 ``data`` names a file with its sha256 (the CSV of the same run_id), as does its
 ``spectra.cpsd_file`` (<run>.cpsd.csv), either a new set or the previous one. No FMU extraction folder is left in TMPDIR.
 """
@@ -101,16 +102,19 @@ def test_kill_and_interrupt_at_random_moments_leave_complete_pairs(env, tmp_path
         assert set(now) == set(MAIN_JOB)                      # every pair complete: new or previous
         new = {run: v for run, v in now.items() if v[0] not in seen_ids}
         seen_ids |= {rid for rid, _, _ in now.values()}
-        if finished:
+        late = proc.returncode == 0          # the signal came once the work was done (a SIGINT: ignored at exit)
+        if finished or late:
             assert proc.returncode == 0, stderr
+            assert "results in" in stdout and not [v for v in new.values() if v[1] == "interrupted"]
         elif sig == signal.SIGINT:
-            assert proc.returncode == 130, stderr
-            assert "Traceback" not in stderr and "Fatal" not in stderr, stderr
+            assert proc.returncode == 130, stderr                 # never killed by it (-2) on the way out
             statuses = [status for _, status, _ in new.values()]
             assert statuses.count("interrupted") <= 1
             interrupted += statuses.count("interrupted")
         else:
             assert proc.returncode == -signal.SIGKILL
+        if sig == signal.SIGINT:
+            assert "Traceback" not in stderr and "Fatal" not in stderr, stderr
         no_extraction_left(tmp)
     assert interrupted >= 5                                   # most SIGINTs land inside a run
     rerun = start(fmu_dir, out, environ)
@@ -119,6 +123,31 @@ def test_kill_and_interrupt_at_random_moments_leave_complete_pairs(env, tmp_path
     assert all(v[0] not in seen_ids and v[1] != "interrupted" for v in final.values())
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # staging folders recovered
     no_extraction_left(tmp)
+
+
+LATE_SIGNALS = """
+import atexit, os, signal
+from orchestrator import cli, interrupt
+
+def finished_run(argv=None):             # a run past its last check, as cli._run leaves it
+    interrupt.install()()
+    os.kill(os.getpid(), signal.SIGINT)
+    return 0
+
+def exit_handler():                      # like scratch's removal of the extraction folders
+    os.kill(os.getpid(), signal.SIGINT)
+    print("exit handler ran to its end", flush=True)
+
+atexit.register(exit_handler)
+cli.main = finished_run
+cli.entry()
+"""
+
+
+def test_a_signal_once_the_work_is_done_neither_kills_the_exit_nor_changes_its_code():
+    done = subprocess.run([sys.executable, "-c", LATE_SIGNALS], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr                   # not 130, not killed by SIGINT (-2)
+    assert done.stdout == "exit handler ran to its end\n" and done.stderr == ""
 
 
 def test_sigterm_ends_the_run_with_its_partial_pair(env, tmp_path):
