@@ -13,8 +13,9 @@ the ratios; each figure is the median of --repeat interleaved runs):
      functions), call overhead (no-op functions - no calls), recording into the
      buffer (no calls - no calls and no recording) and the executor itself (no
      calls, no recording: copies, junctions, runaway check, chunk returns);
-     then the output files per step (orchestrator.results.write_csv, and sink.ParquetRows
-     as `rdob run --format parquet` writes them);
+     then the output files per step (orchestrator.results.write_csv, sink.ParquetRows
+     as `rdob run --format parquet` writes them, and csv.writer's float repr, the CSV
+     text before results.csv_lines wrote pyarrow's);
   3. the same loop in libcosim on the exported native SSP, every port recorded
      (its start-up taken out: the time of a 1 s run minus that of a 0.01 s run),
      and the time per FMU step of fmpy.simulate_fmu on one FMU (HinfController)
@@ -27,6 +28,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")    # idle BLAS threads spin on the 2nd core otherwise
 
 import argparse                                      # noqa: E402
+import csv                                           # noqa: E402
 import statistics                                    # noqa: E402
 import tempfile                                      # noqa: E402
 import time                                          # noqa: E402
@@ -91,8 +93,9 @@ def median(measure, repeat):
 
 
 def output_times(columns):
-    """Per-step time [us] of writing the columns as CSV (results.write_csv) and as Parquet
-    (sink.ParquetRows, the writer of `rdob run --format parquet`)."""
+    """Per-step time [us] of writing the columns as CSV (results.write_csv), as Parquet
+    (sink.ParquetRows, the writer of `rdob run --format parquet`), and as CSV by Python's
+    csv.writer (float repr: the formatter results.csv_lines replaced; same doubles)."""
     rows = np.column_stack([np.asarray(v) for v in columns.values()])
     with tempfile.TemporaryDirectory() as tmp:
         warm = ParquetRows(Path(tmp) / "warm.parquet", ["x"], "warm-up")    # pyarrow's first call
@@ -105,7 +108,12 @@ def output_times(columns):
         parquet.write(rows)
         parquet.close()
         t2 = time.perf_counter()
-    return (t1 - t0) / N * 1e6, (t2 - t1) / N * 1e6
+        with open(Path(tmp) / "repr.csv", "w", newline="") as f:
+            writer = csv.writer(f, lineterminator="\n")
+            writer.writerow(list(columns))
+            writer.writerows(rows.tolist())
+        t3 = time.perf_counter()
+    return (t1 - t0) / N * 1e6, (t2 - t1) / N * 1e6, (t3 - t2) / N * 1e6
 
 
 LIBCOSIM_STOP = 0.5
@@ -162,15 +170,15 @@ def main():
 
     print("\n2. per-step split of the C executor [us]")
     print(f"  {'FMUs':<10} {'total':>7} {'FMU computation':>15} {'call overhead':>13} {'recording':>9} "
-          f"{'executor':>8} | {'CSV out':>7} {'Parquet out':>11}")
+          f"{'executor':>8} | {'CSV out':>7} {'Parquet out':>11} {'CSV by float repr':>17}")
     for kind, paths in kinds.items():
         repeat = args.repeat if kind == "native" else max(1, args.repeat // 2)
         t = {name: median(lambda: split_time(paths, *how), repeat) / N * 1e6 for name, how in SPLIT.items()}
-        csv_us, parquet_us = output_times(run_time(paths, "c")[1])
+        csv_us, parquet_us, repr_us = output_times(run_time(paths, "c")[1])
         print(f"  {kind:<10} {t['real']:7.3f} {t['real'] - t['no-op FMI functions']:15.3f} "
               f"{t['no-op FMI functions'] - t['no FMI calls']:13.3f} "
               f"{t['no FMI calls'] - t['no calls, no recording']:9.3f} {t['no calls, no recording']:8.3f} | "
-              f"{csv_us:7.2f} {parquet_us:11.3f}")
+              f"{csv_us:7.2f} {parquet_us:11.3f} {repr_us:17.2f}")
 
     print("\n3. the same loop elsewhere")
     ports = list(_simulation(kinds["native"], junctions=False).slots)

@@ -217,7 +217,7 @@ CPSD_COLUMNS = ("frequency_hz", "cumulative_power_nm2")
 
 
 def cpsd_bytes(f, cumulative):
-    """The CPSD file's text: a header, then frequency [Hz] and cumulative power [nm^2] (Python's float repr)."""
+    """The CPSD file's text: a header, then frequency [Hz] and cumulative power [nm^2] (csv_lines)."""
     return _csv_bytes(CPSD_COLUMNS, np.column_stack([f, cumulative]))
 
 
@@ -228,9 +228,20 @@ def read_cpsd(path):
 
 
 def csv_lines(data):
-    """CSV lines of rows of floats, as csv.writer writes them (Python's float repr; numbers
-    need no quoting): the one formatter of write_csv and the streamed sink.CsvRows."""
-    return "".join(",".join(map(repr, row)) + "\n" for row in np.asarray(data, float).tolist())
+    """CSV lines of rows of floats, each number in the shortest text that reads back as the
+    same double (pyarrow's CSV writer: '0.1', '12', '-0', '1e-8', 'nan', 'inf'); the one
+    formatter of write_csv and the streamed sink.CsvRows. Python's repr writes the same
+    doubles ('12.0', '1e-08') at about a third of the speed, which capped a 10 kHz run's
+    CSV output near RTF 15 (benchmarks/bench_executor.py)."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+    data = np.asarray(data, float)
+    if not data.size:
+        return ""
+    table = pa.table([data[:, i] for i in range(data.shape[1])], names=[f"c{i}" for i in range(data.shape[1])])
+    text = pa.BufferOutputStream()
+    pa_csv.write_csv(table, text, pa_csv.WriteOptions(include_header=False))
+    return text.getvalue().to_pybytes().decode("ascii")
 
 
 def _csv_bytes(names, data):

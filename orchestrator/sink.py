@@ -32,7 +32,7 @@ and the CPSD it keeps is at most results.CPSD_MAX_ROWS rows, whatever the run's 
 
 
 class CsvRows:
-    """Rows to a CSV file as ``results.write_csv`` writes them (header first, Python's float repr)."""
+    """Rows to a CSV file as ``results.write_csv`` writes them (header first, results.csv_lines)."""
 
     def __init__(self, path, names, run_id):
         self.path, self.file = path, open(path, "w", newline="")

@@ -2,6 +2,7 @@
 stream to the output file, what is kept is chosen, the metrics are those of
 the in-memory run to the bit, and a record that cannot fit is refused."""
 import csv
+import io
 import json
 import subprocess
 import sys
@@ -21,19 +22,18 @@ def rdob(*args, cwd=None):
 @pytest.mark.parametrize("topology, master", [("dob", "gauss-seidel"), ("rdob1", "gauss-seidel"),
                                               ("rdob2", "gauss-seidel"), ("rdob1", "jacobi")])
 def test_streamed_run_equals_the_in_memory_run(fmu_dir, tmp_path, topology, master):
-    """Same CSV bytes as results.write_csv of the in-memory signals and as Python's csv.writer
-    of them, same metrics and status (rdob1 with Jacobi and a 20 V bound diverges: the
-    partial record)."""
+    """Same CSV bytes as results.write_csv of the in-memory signals, read back by Python's csv
+    and float() as the same doubles to the bit under csv.writer's header, same metrics and
+    status (rdob1 with Jacobi and a 20 V bound diverges: the partial record)."""
     kw = dict(stop_time=0.2, fmu_dir=fmu_dir, master=master, bound=20.0 if master == "jacobi" else 1e9)
     memory = run(topology, **kw)
     streamed = run(topology, out=tmp_path, **kw)
     write_csv(tmp_path / "reference.csv", memory.signals)
-    with open(tmp_path / "csv_module.csv", "w", newline="") as f:
-        writer = csv.writer(f, lineterminator="\n")
-        writer.writerow(list(memory.signals))
-        writer.writerows(np.column_stack([np.asarray(v, float) for v in memory.signals.values()]).tolist())
     ours = (tmp_path / f"{topology}.csv").read_bytes()
-    assert ours == (tmp_path / "reference.csv").read_bytes() == (tmp_path / "csv_module.csv").read_bytes()
+    assert ours == (tmp_path / "reference.csv").read_bytes()
+    header, *rows = csv.reader(io.StringIO(ours.decode()))
+    assert header == list(memory.signals)
+    assert_same_doubles(rows, np.column_stack([np.asarray(v, float) for v in memory.signals.values()]))
     assert json.dumps(streamed.metrics, sort_keys=True) == json.dumps(memory.metrics, sort_keys=True)
     assert streamed.status["status"] == memory.status["status"]
     assert (memory.status["status"] == "diverged") == (master == "jacobi")
@@ -93,12 +93,21 @@ def test_peak_rss_of_a_60_s_run(fmu_dir, tmp_path):
     assert long - short < 50
 
 
-def test_csv_lines_write_what_the_csv_module_writes():
-    """results.csv_lines (both CSV writers' row formatting) against csv.writer, on values
-    whose text is easy to get wrong: -0.0, a subnormal, 1e22, 0.1 + 0.2, 1/3, inf, nan."""
-    import io
+def assert_same_doubles(text_rows, data):
+    """Rows of number texts, read by Python's float(), are the doubles of ``data`` bit for bit."""
+    read = np.array([[float(x) for x in row] for row in text_rows]).reshape(data.shape)
+    np.testing.assert_array_equal(read.view(np.uint64), np.asarray(data, float).view(np.uint64))
+
+
+def test_csv_lines_read_back_as_the_same_doubles():
+    """results.csv_lines (both CSV writers' row formatting), read by csv and float(), on values
+    whose text is easy to get wrong: -0.0, a subnormal, the largest double, 1e22, 0.1 + 0.2,
+    1/3, 1e-5, inf, nan, a small integer; and 20000 random doubles over 600 decades."""
     from orchestrator.results import csv_lines
-    rows = np.array([[-0.0, 5e-324, 1e22, 0.1 + 0.2], [1 / 3, -np.inf, np.nan, 3.0]])
-    text = io.StringIO()
-    csv.writer(text, lineterminator="\n").writerows(rows.tolist())
-    assert csv_lines(rows) == text.getvalue()
+    rows = np.array([[-0.0, 5e-324, np.finfo(float).max, 1e22, 0.1 + 0.2],
+                     [1 / 3, 1e-5, -np.inf, np.nan, 3.0]])
+    assert_same_doubles(csv.reader(io.StringIO(csv_lines(rows))), rows)
+    rng = np.random.default_rng(7)
+    wide = rng.standard_normal((4000, 5)) * 10.0 ** rng.uniform(-300, 300, (4000, 5))
+    assert_same_doubles(csv.reader(io.StringIO(csv_lines(wide))), wide)
+    assert csv_lines(np.zeros((0, 3))) == ""
