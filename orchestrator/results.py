@@ -15,6 +15,7 @@ FFT bins at k f0. Its normal equations are built in closed form (the sums
 of cos/sin products are Dirichlet kernels) and e is projected block by
 block, so memory stays O(K^2 + N) and time O(N K).
 """
+import csv
 import io
 import json
 import math
@@ -238,15 +239,22 @@ def csv_lines(data):
     data = np.asarray(data, float)
     if not data.size:
         return ""
-    table = pa.table([data[:, i] for i in range(data.shape[1])], names=[f"c{i}" for i in range(data.shape[1])])
+    table = pa.table([data[:, i] for i in range(data.shape[1])], names=list(map(str, range(data.shape[1]))))
     text = pa.BufferOutputStream()
     pa_csv.write_csv(table, text, pa_csv.WriteOptions(include_header=False))
     return text.getvalue().to_pybytes().decode("ascii")
 
 
+def csv_header(names):
+    """The header line of write_csv and sink.CsvRows: the names, quoted where one needs it."""
+    text = io.StringIO()
+    csv.writer(text, lineterminator="\n").writerow(names)
+    return text.getvalue()
+
+
 def _csv_bytes(names, data):
-    """CSV text of a header and rows of floats; the names are plain identifiers."""
-    return (",".join(names) + "\n" + csv_lines(data)).encode()
+    """CSV text of a header and rows of floats."""
+    return (csv_header(names) + csv_lines(data)).encode()
 
 
 def write_csv(path, columns):

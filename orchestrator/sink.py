@@ -16,13 +16,12 @@ the bit, whatever is written. ``commit`` and ``buffer`` also end the run
 when a SIGINT/SIGTERM was received (``interrupt.Interrupted``): the rows
 committed so far are kept, later commits are ignored.
 """
-import csv
 import math
 
 import numpy as np
 
 from . import interrupt
-from .results import csv_lines
+from .results import csv_header, csv_lines
 
 BYTES_PER_STEP = 8 * 8
 """Memory a streamed run needs per step, for the metrics: e and u_p kept (2 x 8 bytes), and at the
@@ -32,11 +31,11 @@ and the CPSD it keeps is at most results.CPSD_MAX_ROWS rows, whatever the run's 
 
 
 class CsvRows:
-    """Rows to a CSV file as ``results.write_csv`` writes them (header first, results.csv_lines)."""
+    """Rows to a CSV file as ``results.write_csv`` writes them (results.csv_header, then csv_lines)."""
 
     def __init__(self, path, names, run_id):
         self.path, self.file = path, open(path, "w", newline="")
-        csv.writer(self.file, lineterminator="\n").writerow(names)     # quoted where a name needs it
+        self.file.write(csv_header(names))
 
     def write(self, rows):
         self.file.write(csv_lines(rows))

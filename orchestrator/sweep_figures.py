@@ -27,6 +27,12 @@ METRIC_LABELS = {
     "largest_internal_time_s": "time of the largest internal signal [s]",
     "wall_time": "wall time per point [s]",
 }
+SETTING_LABELS = {
+    "stop_time": "simulated time [s]", "ref_freq": "reference frequency [Hz]",
+    "ref_amp": "reference amplitude [V]", "noise": "sensor noise std [V]", "seed": "noise seed",
+    "step": "communication step [s]", "bound": "runaway bound [V]", "hysteresis": "hysteresis",
+    "native": "native FMUs", "master": "master algorithm",
+}
 
 
 def metric_label(metric):
@@ -34,12 +40,6 @@ def metric_label(metric):
     if k is not None:
         return f"tracking error power at harmonic {k} of the reference [nm²]"
     return METRIC_LABELS.get(metric, metric)
-SETTING_LABELS = {
-    "stop_time": "simulated time [s]", "ref_freq": "reference frequency [Hz]",
-    "ref_amp": "reference amplitude [V]", "noise": "sensor noise std [V]", "seed": "noise seed",
-    "step": "communication step [s]", "bound": "runaway bound [V]", "hysteresis": "hysteresis",
-    "native": "native FMUs", "master": "master algorithm",
-}
 
 
 def label(name, variables):

@@ -102,6 +102,7 @@ def harmonic_of(column):
     kind, _, k = column.partition(".")
     return int(k) if kind == HARMONICS and k.isdigit() and int(k) >= 1 else None
 
+
 TOP_KEYS = {"topology", "topologies", "set", "grid", "random", "metrics"} | set(SETTINGS)
 RANDOM_KEYS = {"n", "draw_seed"}
 RANGE_KEYS = {"low", "high", "log"}
