@@ -4,18 +4,23 @@ Every function returns (b, a) in lfilter's z^-1 convention, ready for the
 LinearFilter FMU. Names follow the paper: P_nd is the ZOH discretisation of
 P_n at Ts; Q, Q1 (eqs. Q-filter, Qfilter), Q2 = Q/Q1 (eq. div); Q_co and
 C_rest factor the H-infinity controller C = C_rest * Q_co (RDOB-2).
+
+Every coefficient is computed in plain floats with a fixed order of
+operations (components.polynomial, components.lti.zoh), so it has the same
+bits on every machine whatever its BLAS; tests/test_designs.py checks each
+against scipy's design and fixes its bits.
 """
 import numpy as np
-import scipy.signal as sg
 
 from . import paper
-from .lti import z_inverse
+from .lti import z_inverse, zoh
+from .polynomial import mul as polymul
 
 
 def p_nd(Ts=paper.TS, nominal=None):
     """(num, den) in powers of z of P_nd = ZOH{P_n} (eq. plantnominal, or ``nominal`` = (num, den) in s)."""
-    b, a, _ = sg.cont2discrete(paper.plant_nominal() if nominal is None else nominal, Ts, method="zoh")
-    return np.trim_zeros(np.squeeze(b), "f"), a
+    b, a = zoh(*(paper.plant_nominal() if nominal is None else nominal), Ts)
+    return np.trim_zeros(np.array(b), "f"), np.array(a)
 
 
 def dob_estimator():
@@ -25,7 +30,7 @@ def dob_estimator():
     1 too, so Q P_nd^-1 is biproper.
     """
     (nq, dq), (npd, dpd) = paper.q_filter(), p_nd()
-    f = z_inverse(np.polymul(nq, dpd), np.polymul(dq, npd))
+    f = z_inverse(polymul(nq, dpd), polymul(dq, npd))
     fb = z_inverse(-nq, dq)
     return f, fb
 
@@ -40,8 +45,8 @@ def rdob1_front():
     and it starts at rest), so Q1 z^-1 . CgLp . Q2' equals Q1 . CgLp . Q2.
     """
     (n1, d1), (npd, dpd) = paper.q1_filter(), p_nd()
-    z_d1 = np.polymul(d1, [1.0, 0.0])
-    f = z_inverse(np.polymul(n1, dpd), np.polymul(z_d1, npd))
+    z_d1 = polymul(d1, [1.0, 0.0])
+    f = z_inverse(polymul(n1, dpd), polymul(z_d1, npd))
     fb = z_inverse(-n1, z_d1)
     return f, fb
 
@@ -49,7 +54,7 @@ def rdob1_front():
 def q2_advanced():
     """Q2' = z Q2 = z Q / Q1 (biproper), the back end of RDOB-1."""
     (nq, dq), (n1, d1) = paper.q_filter(), paper.q1_filter()
-    return z_inverse(np.polymul(np.polymul(nq, d1), [1.0, 0.0]), np.polymul(dq, n1))
+    return z_inverse(polymul(polymul(nq, d1), [1.0, 0.0]), polymul(dq, n1))
 
 
 def controller_split():
@@ -62,10 +67,10 @@ def controller_split():
     """
     pair = np.array(paper.C_POLES[-1], float)
     dc = np.polyval(pair, 1.0)
-    q_co = z_inverse(dc * np.array([1.0, 0.0, 0.0]), pair)
+    q_co = z_inverse([dc, 0.0, 0.0], pair)
     num, _ = paper.hinf_controller()
     rest = np.array([1.0])
     for factor in paper.C_POLES[:-1]:
-        rest = np.polymul(rest, factor)
-    c_rest = z_inverse(num / dc, np.polymul(rest, [1.0, 0.0, 0.0]))
+        rest = polymul(rest, factor)
+    c_rest = z_inverse(num / dc, polymul(rest, [1.0, 0.0, 0.0]))
     return q_co, c_rest

@@ -221,6 +221,54 @@ def expm(M):
     return [[E[i][j] * d[i] / d[j] for j in range(n)] for i in range(n)]
 
 
+def characteristic_adjugate(A):
+    """(c, M) of Faddeev-LeVerrier in plain floats: det(zI - A) = sum_k c[k] z^(n-k) with
+    c[0] = 1, and adj(zI - A) = sum_k M[k] z^(n-1-k), k = 0..n-1.
+
+    M_0 = I, c_k = -tr(A M_(k-1)) / k, M_k = A M_(k-1) + c_k I: sums left to
+    right (``_matmul``), so the result has the same bits on every machine.
+    """
+    n = len(A)
+    eye = [[1.0 if i == j else 0.0 for j in range(n)] for i in range(n)]
+    c, M = [1.0], [eye]
+    for k in range(1, n + 1):
+        AM = _matmul(A, M[-1])
+        trace = 0.0
+        for i in range(n):
+            trace += AM[i][i]
+        c.append(-trace / k)
+        if k < n:
+            M.append([[AM[i][j] + (c[-1] if i == j else 0.0) for j in range(n)] for i in range(n)])
+    return c, M
+
+
+def zoh(num, den, Ts=TS):
+    """(num, den) in descending powers of z of the zero-order-hold discretisation
+    of num(s)/den(s) (what scipy.signal.cont2discrete(..., method="zoh") returns,
+    to ~1e-15), in plain floats with a fixed order of operations.
+
+    The companion realisation (``companion_ss``) is propagated exactly over Ts,
+    [Ad Bd; 0 1] = expm([A B; 0 0] Ts) (``expm``, which the native plant repeats),
+    and G(z) = C adj(zI - Ad) Bd / det(zI - Ad) + D by ``characteristic_adjugate``.
+    """
+    A, B, C, D = companion_ss(num, den)
+    n = len(A)
+    E = expm([[v * Ts for v in row] + [B[i] * Ts] for i, row in enumerate(A)] + [[0.0] * (n + 1)])
+    Ad = [row[:n] for row in E[:n]]
+    Bd = [E[i][n] for i in range(n)]
+    c, M = characteristic_adjugate(Ad)
+    out = [D]
+    for k in range(n):
+        acc = 0.0
+        for i in range(n):
+            row = 0.0
+            for j in range(n):
+                row += M[k][i][j] * Bd[j]
+            acc += C[i] * row
+        out.append(acc + D * c[k + 1])
+    return out, c
+
+
 # ------------------------------------------------ interconnection and Tustin inverse
 Loop = namedtuple("Loop", "A B slices")
 """A closed loop: state matrix, input matrix and {block: its state slice}."""

@@ -7,9 +7,10 @@ polynomials are coefficient lists in descending powers (of s or z), kept
 as the printed factors so a reader can check them against the paper.
 """
 import math
-from functools import reduce
 
 import numpy as np
+
+from .polynomial import product
 
 TS = 1e-4
 """Sampling period [s]: the paper's 10 kHz identification and control rate."""
@@ -56,7 +57,8 @@ SENSOR_NOISE_STD = 1e-4
 
 
 def _product(gain, factors):
-    return gain * reduce(np.polymul, factors, np.array([1.0]))
+    """gain * the product of the printed factors (components.polynomial: the same bits on any machine)."""
+    return np.array(product(factors, gain))
 
 
 def plant_nominal(gain=P_N_GAIN, zeros=P_N_ZEROS, poles=P_N_POLES):

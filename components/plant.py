@@ -72,7 +72,7 @@ import math
 
 import numpy as np
 
-from . import paper
+from . import paper, polynomial
 from .hysteresis import BoucWen
 from .lti import companion_ss, expm
 from .validation import finite, non_negative, positive, snapped_step
@@ -138,10 +138,9 @@ def standard_normal_block(seed, start, count):
 
 def nominal_tf(K, z1, z0, a1, a0, b1, b0):
     """(num, den) of K (s^2 + z1 s + z0) / ((s^2 + a1 s + a0)(s^2 + b1 s + b0)),
-    eq. plantnominal, multiplied out in a fixed order (paper.plant_nominal's
-    numpy.polymul may sum differently; the native plant uses this order)."""
-    return ([K, K * z1, K * z0],
-            [1.0, a1 + b1, (b0 + a1 * b1) + a0, a1 * b0 + a0 * b1, a0 * b0])
+    eq. plantnominal, multiplied out by components.polynomial (the sums
+    components/native/piezo_plant.c writes out)."""
+    return [K * v for v in (1.0, z1, z0)], polynomial.mul([1.0, a1, a0], [1.0, b1, b0])
 
 
 def augmented(A, B, C, gain_error=0.0, mode=None, w_a=0.0):

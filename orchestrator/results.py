@@ -138,25 +138,53 @@ def harmonic_fit(e_nm, Ts, f0):
     gram = np.block([[cc, cs], [cs.T, ss]])
     projection = _projections(e_nm, cycles, K)            # sum e_n exp(i k theta n), k = 0..K
     rhs = np.concatenate([projection.real, projection.imag[1:]])
-    beta = np.linalg.solve(gram, rhs)
+    beta = cholesky_solve(gram, rhs)
     a, b = beta[1:K + 1], beta[K + 1:]
     h = beta[1:]                                          # the harmonics' coefficients, the constant left out
-    removed = (2.0 * h @ rhs[1:] - h @ gram[1:, 1:] @ h) / n
+    removed = (2.0 * np.sum(h * rhs[1:]) - np.sum(h * np.sum(gram[1:, 1:] * h, axis=1))) / n
     return {k: float(0.5 * (a[k - 1] ** 2 + b[k - 1] ** 2)) for k in range(1, K + 1)}, float(removed)
 
 
 def _projections(e_nm, cycles, K):
-    """sum_n e_n exp(i 2 pi k cycles n), k = 0..K, block by block: one (blocks x L) @ (L x K+1) product."""
+    """sum_n e_n exp(i 2 pi k cycles n), k = 0..K, block by block of _BLOCK samples.
+
+    Each block's products are summed over its rows in order (numpy's reduction
+    over the first axis adds row after row), never by a BLAS matrix product, whose
+    summation order depends on the machine's kernel."""
     n = e_nm.size
-    blocks = -(-n // _BLOCK)
-    padded = np.zeros(blocks * _BLOCK)
-    padded[:n] = e_nm
-    padded = padded.reshape(blocks, _BLOCK)
     k = np.arange(K + 1)
     within = 2 * np.pi * ((np.arange(_BLOCK)[:, None] * k[None, :] * cycles) % 1.0)
-    per_block = padded @ np.cos(within) + 1j * (padded @ np.sin(within))
-    start = 2 * np.pi * ((np.arange(blocks)[:, None] * _BLOCK * k[None, :] * cycles) % 1.0)
-    return np.sum(np.exp(1j * start) * per_block, axis=0)
+    cos, sin = np.cos(within), np.sin(within)
+    total = np.zeros(K + 1, complex)
+    for start in range(0, n, _BLOCK):
+        block = e_nm[start:start + _BLOCK, None]
+        rows = block.shape[0]
+        per_block = np.sum(block * cos[:rows], axis=0) + 1j * np.sum(block * sin[:rows], axis=0)
+        total += np.exp(2j * np.pi * ((start * k * cycles) % 1.0)) * per_block
+    return total
+
+
+def cholesky_solve(G, r):
+    """x with G x = r for a symmetric positive definite G, by Cholesky in a fixed order.
+
+    numpy.linalg.solve goes through LAPACK and BLAS, whose rounding depends on
+    the machine's kernel; here every dot product is an elementwise product
+    summed by numpy's pairwise sum, so a metric has the same bits on every machine.
+    """
+    n = len(r)
+    L = np.zeros((n, n))
+    for j in range(n):
+        row = L[j, :j]
+        L[j, j] = math.sqrt(G[j, j] - np.sum(row * row))
+        if j + 1 < n:
+            L[j + 1:, j] = (G[j + 1:, j] - np.sum(L[j + 1:, :j] * row, axis=1)) / L[j, j]
+    y = np.zeros(n)
+    for i in range(n):
+        y[i] = (r[i] - np.sum(L[i, :i] * y[:i])) / L[i, i]
+    x = np.zeros(n)
+    for i in range(n - 1, -1, -1):
+        x[i] = (y[i] - np.sum(L[i + 1:, i] * x[i + 1:])) / L[i, i]
+    return x
 
 
 def spectral_analysis(time, e, Ts, ref_freq=0.0):
