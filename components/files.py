@@ -1,6 +1,8 @@
 """File helpers shared by the FMU builders and the orchestrator: reproducible
-archives and atomic writes. Plain standard library (no FMI, no pythonfmu)."""
+archives, atomic writes and strict JSON. Plain standard library (no FMI, no pythonfmu)."""
 import io
+import json
+import math
 import os
 import tempfile
 import zipfile
@@ -20,6 +22,27 @@ def archive_bytes(entries):
             info.external_attr = 0o644 << 16
             archive.writestr(info, entries[name])
     return buffer.getvalue()
+
+
+def strict_json(value, indent=None, sort_keys=False):
+    """JSON text of ``value`` that every strict parser reads (RFC 8259 has no NaN or Infinity):
+    a non-finite float becomes null (the record says why elsewhere), a numpy scalar or array
+    its Python value, anything else without a JSON form its str()."""
+    return json.dumps(_json_ready(value), indent=indent, sort_keys=sort_keys, allow_nan=False)
+
+
+def _json_ready(value):
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_ready(v) for v in value]
+    if value is None or isinstance(value, (str, int)):
+        return value
+    if hasattr(value, "tolist"):          # numpy scalars and arrays
+        return _json_ready(value.tolist())
+    return str(value)
 
 
 def umask():

@@ -189,8 +189,13 @@ def _compile(cc, flags, folder, sources, target, libs=()):
     return (Path(folder) / target).read_bytes()
 
 
+def windows_compiler():
+    """True when the win64 cross-compiler (MINGW) is on PATH."""
+    return shutil.which(MINGW) is not None
+
+
 def _want_windows(windows):
-    found = shutil.which(MINGW) is not None
+    found = windows_compiler()
     if windows and not found:
         raise NativeBuildError(f"win64 binaries requested but {MINGW} is not on PATH")
     return found if windows is None else bool(windows)

@@ -3,11 +3,16 @@ steps them at 10 kHz. ``run`` is the notebook entry point. Nothing here
 imports pythonfmu: the analysis (orchestrator.report.stability,
 orchestrator.linear_model) runs without it."""
 import os
+import sys
 
 # The co-simulation is one thread, and a sweep runs one process per core: OpenBLAS's
 # own threads only spin on the other core (one 333 x 333 solve of the harmonic fit took
 # 150 ms instead of 1.7 ms on a busy 2-core machine). Set before numpy is first imported.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+if os.path.basename(sys.argv[0]) == "rdob":       # the command (cli.entry): Ctrl-C while importing
+    from .interrupt import while_starting         # gives one line, not a traceback from an import
+    while_starting()
 
 from .run import RunResult, run                     # noqa: E402
 from .topologies import TOPOLOGIES                  # noqa: E402

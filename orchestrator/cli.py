@@ -1,5 +1,6 @@
 """The ``rdob`` command line: build and inspect the FMUs, run the paper's set-ups."""
 import argparse
+import os
 import sys
 
 
@@ -26,8 +27,13 @@ def _build(args):
 
 def _build_kind(args):
     if args.native:
-        from components.native_build import NativeBuildError, build_native
+        from components.native_build import MINGW, NativeBuildError, build_native, windows_compiler
         out = args.out or "fmus/native"
+        if not windows_compiler():
+            if args.require_win64:
+                raise CliError(f"--require-win64: no {MINGW} on PATH (Debian: apt-get install gcc-mingw-w64-x86-64)")
+            print(f"rdob build: no {MINGW} on PATH: the native FMUs carry linux64 binaries only, no win64 "
+                  f"(Debian: apt-get install gcc-mingw-w64-x86-64)", file=sys.stderr)
         try:
             paths = build_native(out)
         except NativeBuildError as exc:
@@ -103,6 +109,8 @@ def _run(args):
     names = MAIN_JOB if args.topology == "all" else (args.topology,)
     rows = []
     try:
+        if args.topology == "all":
+            _check_main_job_overrides(args.set or {})
         scratch.per_process_root()           # FMU extraction folders: removed at exit, on signals, after a kill
         with output.folder(args.out):        # one job, one lock: a second run on this --out fails at once
             for name in names:
@@ -133,6 +141,12 @@ def _run(args):
         if s["status"] == "diverged":
             print(f"{r.topology}: diverged at t = {s['time']:.4f} s: {s['signal']} = {s['value']:.4g} "
                   f"(bound {s['bound']:g} V); results kept up to then")
+    short = {}
+    for r in rows:
+        if r.status.get("too_short"):
+            short.setdefault(r.status["too_short"], []).append(r.topology)
+    for reason, names in short.items():
+        print(f"{', '.join(names)}: too-short: {reason}")
     if rows:
         print(f"results in {args.out}/<topology>.{args.format}, .json and .cpsd.csv")
     stopped = interrupt.received()
@@ -145,6 +159,22 @@ def _run(args):
     if failing:
         print(f"rdob run: --fail-on {','.join(sorted(args.fail_on))}: {', '.join(failing)}", file=sys.stderr)
     return 1 if failing else 0
+
+
+def _check_main_job_overrides(overrides):
+    """--set without --topology applies to every run of the main job, so each needs the instance."""
+    from .run import resolve
+    for instance, params in overrides.items():
+        lacking = [n for n in MAIN_JOB if instance not in resolve(n)[0].blocks]
+        if not lacking:
+            continue
+        having = [n for n in choices() if instance in resolve(n)[0].blocks]
+        setting = f"--set {instance}.{next(iter(params))}"
+        if not having:
+            raise ValueError(f"{setting}: no topology has an instance '{instance}'")
+        raise ValueError(f"{setting}: the main job runs {', '.join(MAIN_JOB)}, and {', '.join(lacking)} "
+                         f"{'has' if len(lacking) == 1 else 'have'} no instance '{instance}'; choose a run "
+                         f"with --topology (with '{instance}': {', '.join(having)})")
 
 
 def _sweep(args):
@@ -278,6 +308,9 @@ def _parser():
     p.add_argument("--native", action="store_true",
                    help="self-contained FMUs compiled from C (no Python needed by the importer; "
                         "linux64, and win64 when x86_64-w64-mingw32-gcc is installed)")
+    p.add_argument("--require-win64", action="store_true",
+                   help="with --native: fail (exit 2) instead of leaving out the win64 binaries when "
+                        "x86_64-w64-mingw32-gcc is missing")
     p.add_argument("--cross-check", action="store_true",
                    help="also write FMI Cross-Check files per FMU (reference input, reference result "
                         "from fmpy, options, README) under <out>/cross-check/")
@@ -386,14 +419,13 @@ def _parser():
 
 
 def main(argv=None):
-    parser = _parser()
-    args = parser.parse_args(argv)
-    if getattr(args, "set", None) is not None:
-        merged = {}
-        for instance, parameter, value in args.set:
-            merged.setdefault(instance, {})[parameter] = value
-        args.set = merged
     try:
+        args = _parser().parse_args(argv)
+        if getattr(args, "set", None) is not None:
+            merged = {}
+            for instance, parameter, value in args.set:
+                merged.setdefault(instance, {})[parameter] = value
+            args.set = merged
         return args.func(args)
     except CliError as exc:
         print(f"rdob {args.command}: {exc}", file=sys.stderr)
@@ -406,12 +438,16 @@ def main(argv=None):
 def entry():
     """The ``rdob`` command (and ``python -m orchestrator.cli``): main() in a process of its own."""
     from . import interrupt
+    interrupt.started()                     # imports done: a SIGINT is main()'s KeyboardInterrupt from here
     interrupt.keep_installed()              # a SIGINT after the run's last check is noted, not raised
     code = 130
     try:
         code = main()
     except KeyboardInterrupt:               # a second SIGINT between main's return and ignore()
         pass
+    except BrokenPipeError:                 # stdout's reader left (rdob info X | head): nothing to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # nor at exit's flush
+        code = 141                          # 128 + SIGPIPE, as a shell pipeline reports it
     finally:
         interrupt.ignore()                  # results committed and reported: nothing left to interrupt
     sys.exit(code)

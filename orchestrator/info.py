@@ -35,10 +35,18 @@ def read_description(path):
         raise FMUFileError(f"{path}: invalid FMU ({first})") from None
 
 
+def platforms(path):
+    """The binaries/<platform>/ folders an FMU carries (linux64, win64, ...), sorted."""
+    with zipfile.ZipFile(path) as archive:
+        return sorted({n.split("/")[1] for n in archive.namelist()
+                       if n.startswith("binaries/") and n.count("/") >= 2 and n.split("/")[2]})
+
+
 def describe(path):
     """Text table of inputs, outputs and parameters with start values and units."""
     md = read_description(path)
-    lines = [f"{md.modelName}  (FMI {md.fmiVersion} co-simulation, GUID {md.guid})"]
+    lines = [f"{md.modelName}  (FMI {md.fmiVersion} co-simulation, GUID {md.guid})",
+             f"  platforms: {', '.join(platforms(path)) or 'none (no binaries/<platform>/ folder)'}"]
     if md.description:
         lines.append(f"  {md.description}")
     for causality in ("input", "output", "parameter"):

@@ -14,6 +14,7 @@ signals are ignored (``ignore()``): a late one has nothing left to
 interrupt, and must neither kill the exit handlers that remove the FMU
 extraction folders nor end the process by SIGINT instead of its exit code.
 """
+import os
 import signal
 
 EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
@@ -34,6 +35,26 @@ def _note(signum, frame):
     if name == "SIGINT" and "SIGINT" in _received:
         raise KeyboardInterrupt
     _received.append(name)
+
+
+def while_starting():
+    """In the rdob process while its modules import (numpy, scipy, fmpy: about a second):
+    SIGINT or SIGTERM ends it at once with one line and exit 130 or 143. Nothing has run and
+    nothing is to keep; a KeyboardInterrupt there would print a traceback from inside an import."""
+    def stop(signum, frame):
+        name = signal.Signals(signum).name
+        os.write(2, f"rdob: interrupted by {name} while starting\n".encode())
+        os._exit(EXIT_CODES[name])
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, stop)
+
+
+def started():
+    """The command's modules are imported: SIGINT raises KeyboardInterrupt again (which the
+    command turns into one line and exit 130) and SIGTERM has its default action, until
+    ``install()`` notes them instead."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def install():

@@ -1,5 +1,5 @@
-"""What a run did: its status (ok, saturated, growing, diverged) and the
-metrics every status reports, from the recorded signals.
+"""What a run did: its status (ok, too-short, saturated, growing, diverged)
+and the metrics every status reports, from the recorded signals.
 
 A status is a result, not an error: the master stops a run only when a
 signal is non-finite or a voltage leaves the runaway bound (``diverged``);
@@ -20,9 +20,11 @@ GROWTH_WINDOW = 0.1
 GROWTH_FACTOR = 10.0
 """RMS e of the last window over that of the first window after settling, beyond which a run is 'growing'."""
 
-STATUSES = ("ok", "saturated", "growing", "diverged")
+STATUSES = ("ok", "too-short", "saturated", "growing", "diverged")
 CRITERIA = {
     "ok": f"finite, every voltage within +-bound, clip fraction < {SATURATED_FRACTION:g} after {SETTLE_S:g} s",
+    "too-short": f"the run ends before its metric window: less than one period of the reference (or "
+                 f"fewer than 2 samples) after the {SETTLE_S:g} s settling time; its error metrics are null",
     "saturated": f"clip fraction (samples with |u_p| > u_max after {SETTLE_S:g} s) >= {SATURATED_FRACTION:g}",
     "growing": f"RMS e over the last {GROWTH_WINDOW:.0%} of the run > {GROWTH_FACTOR:g} x RMS e over the "
                f"{GROWTH_WINDOW:.0%} of the run after {SETTLE_S:g} s (evaluated when the windows do not overlap)",
@@ -69,14 +71,31 @@ def largest_voltage(time, signals, units):
     return best
 
 
-def classify(stopped, time, e, u_p, u_max):
+def shortfall(time, step, f0):
+    """Why a run of these samples is too short for its metrics, or None: the window after
+    SETTLE_S must hold one period of the reference f0 [Hz] (the harmonic fit's least window,
+    results.harmonic_fit), or 2 samples without a reference."""
+    settled = int(np.count_nonzero(np.asarray(time) >= SETTLE_S))
+    if settled >= 2 and (f0 <= 0.0 or settled * step * f0 >= 1.0):
+        return None
+    need = f"one {f0:g} Hz period ({1.0 / f0:.4g} s)" if f0 > 0.0 else "2 samples"
+    least = SETTLE_S + (1.0 / f0 if f0 > 0.0 else step)
+    return (f"the run is too short for its metrics: they need {need} after the {SETTLE_S:g} s "
+            f"settling time (--stop-time >= {least:.4g} s)")
+
+
+def classify(stopped, time, e, u_p, u_max, step, f0=0.0):
     """(status, evidence): ``stopped`` is the master's status ('ok' or 'diverged');
-    evidence holds the clip fraction and the growth ratio behind the label."""
+    evidence holds the clip fraction, the growth ratio and, for a run too short for its
+    metrics (``shortfall``), the reason, behind the label."""
     clipped = clip_fraction(time, u_p, u_max)
     growth = growth_ratio(time, e)
-    evidence = {"clip_fraction": clipped, "growth_ratio": growth}
+    short = shortfall(time, step, f0)
+    evidence = {"clip_fraction": clipped, "growth_ratio": growth, "too_short": short}
     if stopped == "diverged":
         return "diverged", evidence
+    if short is not None:
+        return "too-short", evidence
     if growth is not None and growth > GROWTH_FACTOR:
         return "growing", evidence
     if clipped >= SATURATED_FRACTION:

@@ -26,7 +26,6 @@ previous pair stays as it was.
 import errno
 import fcntl
 import hashlib
-import json
 import os
 import shutil
 import tempfile
@@ -34,7 +33,7 @@ import uuid
 from contextlib import contextmanager
 from pathlib import Path
 
-from components.files import write_atomically
+from components.files import strict_json, write_atomically
 
 STAGING = ".rdob-staging-"
 MARKER = "COMMITTED"
@@ -154,7 +153,7 @@ class Staged:
     def commit(self, record):
         """Write the JSON, then move the set into place (data first, the extras, then JSON)."""
         final_json = self.out / self.json_name
-        text = (json.dumps(record, indent=2, sort_keys=True, default=float) + "\n").encode()
+        text = (strict_json(record, indent=2, sort_keys=True) + "\n").encode()
         self.guard(final_json, write_atomically, self.dir / self.json_name, text)
         names = (self.data_name, *self.extras, self.json_name)
         for name in names:

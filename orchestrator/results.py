@@ -17,12 +17,11 @@ block, so memory stays O(K^2 + N) and time O(N K).
 """
 import csv
 import io
-import json
 import math
 
 import numpy as np
 
-from components.files import write_atomically
+from components.files import strict_json, write_atomically
 from components.paper import SENSOR_GAIN
 
 from .outcome import SETTLE_S
@@ -292,4 +291,4 @@ def write_csv(path, columns):
 
 
 def write_json(path, record):
-    write_atomically(path, (json.dumps(record, indent=2, sort_keys=True, default=float) + "\n").encode())
+    write_atomically(path, (strict_json(record, indent=2, sort_keys=True) + "\n").encode())

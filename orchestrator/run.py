@@ -309,7 +309,8 @@ def _label_outcome(record, metrics, signals, largest):
     plants = [e for e in record["instances"].values() if e["model"] == "PiezoPlant"]
     u_max = plants[0]["parameters"]["u_max"] if plants else math.inf
     status, evidence = outcome.classify(record["status"], signals["time"], signals["e"],
-                                        signals["u_p"], u_max)
+                                        signals["u_p"], u_max, record["step_s"],
+                                        record["spectra"]["reference_frequency_hz"])
     if record["status"] != "interrupted":
         record["status"] = status
     record["status_criteria"] = {"bound_v": record["bound"], "u_max_v": u_max, **outcome.CRITERIA}
@@ -317,6 +318,25 @@ def _label_outcome(record, metrics, signals, largest):
     metrics.update(clip_fraction=evidence["clip_fraction"], growth_ratio=evidence["growth_ratio"],
                    max_abs_u_p_v=float(u_p.max()) if u_p.size else 0.0, largest_internal=largest)
     record["metrics"] = metrics
+    if evidence["too_short"]:
+        record["too_short"] = evidence["too_short"]
+    record["null_metrics"] = _null_reasons(metrics, evidence["too_short"])
+
+
+def _null_reasons(metrics, too_short):
+    """{metric: why it is null}: the metrics that are None or not finite (written as null)."""
+    reasons = {}
+    for key, value in metrics.items():
+        if value is None or (isinstance(value, float) and not math.isfinite(value)):
+            if key == "growth_ratio" and value is None:
+                reasons[key] = "the two growth windows overlap (" + outcome.CRITERIA["growing"] + ")"
+            elif key == "growth_ratio":
+                reasons[key] = "RMS e is 0 over the first growth window"
+            elif too_short:
+                reasons[key] = too_short
+            else:
+                reasons[key] = "e is not finite after the settling time (see status)"
+    return reasons
 
 
 def _record(topo, sim, params, master, step, stop_time, seed, status):

@@ -31,7 +31,7 @@ import uuid
 from importlib import metadata
 from pathlib import Path
 
-from components.files import write_atomically
+from components.files import strict_json, write_atomically
 
 from .sweep_spec import HARMONICS, METRICS, SpecError, check_parameters, harmonic_column, harmonic_of, load, points
 
@@ -244,7 +244,7 @@ def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="
             with journal.open("a") as sink:
                 def record(point, result, attempts):
                     row = table_row(spec, point, result, attempts)
-                    sink.write(json.dumps(row, default=_json_default) + "\n")
+                    sink.write(strict_json(row) + "\n")
                     sink.flush()
                     done[point.point_id] = row
                     progress.update(row["status"] == FAILED)
@@ -286,12 +286,6 @@ def table_row(spec, point, result, attempts):
         error = result["error"]
     row |= {"worker": result.get("worker"), "attempts": attempts, "error": error}
     return row
-
-
-def _json_default(value):
-    if hasattr(value, "item"):         # numpy scalars
-        return value.item()
-    return str(value)
 
 
 # --- Dask ------------------------------------------------------------------------------
@@ -442,7 +436,7 @@ def write_json_record(out, spec, spec_path, rows, scheduler, timing, figures):
               "columns": columns(spec, rows), "engine": {"scheduler": scheduler or "LocalCluster"},
               "timing": timing, "figures": figures, "versions": versions(),
               "python": sys.version.split()[0]}
-    write_atomically(out / "sweep.json", (json.dumps(record, indent=2, default=_json_default) + "\n").encode())
+    write_atomically(out / "sweep.json", (strict_json(record, indent=2) + "\n").encode())
 
 
 __all__ = ["sweep", "SpecError", "prepare", "run_point", "read_table"]

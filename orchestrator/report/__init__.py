@@ -2,11 +2,10 @@
 project's own code — figures, summary.json and a README with the claims
 table. Every number is computed in the run that writes it."""
 import importlib
-import json
 import time
 from pathlib import Path
 
-from components.files import write_atomically
+from components.files import strict_json, write_atomically
 
 from . import common
 
@@ -28,6 +27,7 @@ def build(out_dir="report", fmu_dir="fmus", progress=None):
     sections, summary = [], {}
     started = time.perf_counter()
     common._RUNS.clear()
+    common.LEGENDS.clear()
     for i, (item, name, module, cosimulates) in enumerate(SECTIONS):
         if progress:
             progress(i, len(SECTIONS), name)
@@ -39,8 +39,9 @@ def build(out_dir="report", fmu_dir="fmus", progress=None):
     if missing:
         raise RuntimeError(f"report sections left out summary keys {missing}")
     common._RUNS.clear()
+    summary["figure_legends"] = dict(common.LEGENDS)
     summary["report_seconds"] = time.perf_counter() - started
-    write_atomically(out / "summary.json", (json.dumps(summary, indent=2, default=float) + "\n").encode())
+    write_atomically(out / "summary.json", (strict_json(summary, indent=2) + "\n").encode())
     write_atomically(out / "README.md", render(sections, summary).encode())
     if progress:
         progress(len(SECTIONS), len(SECTIONS), "done")

@@ -32,10 +32,15 @@ def verdict(ok):
     return HOLDS if ok else FAILS
 
 
+LEGENDS = {}
+"""{figure file: its legend entries}, of the report being built (summary.json's figure_legends)."""
+
+
 def save(fig, out_dir, name):
-    """Write ``fig`` as out_dir/name (PNG, 130 dpi) and close it; returns name."""
+    """Write ``fig`` as out_dir/name (PNG, 130 dpi), note its legend entries and close it; returns name."""
     fig.tight_layout()
     fig.savefig(out_dir / name, dpi=130)
+    LEGENDS[name] = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
     plt.close(fig)
     return name
 
@@ -62,9 +67,14 @@ def cosimulate(name, fmu_dir, overrides=None, **settings):
     (a variant and its topology with the same overrides are the same run)."""
     from orchestrator.defaults import DEFAULTS
     from orchestrator.run import resolve, run
+    from orchestrator.topologies import VARIANTS
     topology, merged = resolve(name, overrides)
     key = (topology.name, str(fmu_dir), repr(sorted((merged or {}).items())),
            repr(sorted({**DEFAULTS, **settings}.items())))
     if key not in _RUNS:
-        _RUNS[key] = run(name, fmu_dir=fmu_dir, overrides=overrides, **settings)
+        # the run is named by what it is, whoever asks first: a documented variant's settings
+        # on its topology is that variant (rdob1 with gamma 0.9 is rdob1-gamma0.9)
+        variant = next((v for v, (t, s) in VARIANTS.items() if t == topology.name and s == merged), None)
+        _RUNS[key] = (run(variant, fmu_dir=fmu_dir, **settings) if variant else
+                      run(name, fmu_dir=fmu_dir, overrides=overrides, **settings))
     return _RUNS[key]
