@@ -10,8 +10,11 @@ import sys
 # 150 ms instead of 1.7 ms on a busy 2-core machine). Set before numpy is first imported.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-if os.path.basename(sys.argv[0]) == "rdob":       # the command (cli.entry): Ctrl-C while importing
-    from .interrupt import while_starting         # gives one line, not a traceback from an import
+# The rdob command (its console script, or python -m orchestrator.cli): a Ctrl-C while the
+# modules below import gives one line and exit 130, not a traceback from inside an import;
+# cli.entry takes over once they are in.
+if os.path.basename(sys.argv[0]) == "rdob" or sys.orig_argv[1:3] == ["-m", "orchestrator.cli"]:
+    from .interrupt import while_starting
     while_starting()
 
 from .run import RunResult, run                     # noqa: E402

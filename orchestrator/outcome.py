@@ -7,6 +7,8 @@ every other run goes to its end and is labelled here by what happened.
 """
 import numpy as np
 
+from components.paper import TS
+
 RUNAWAY_BOUND_V = 1e9
 """Runaway bound [V] on every signal whose FMU declares it in volts. It only catches a
 numerical runaway: RDOB-2 as published winds its DOB up to a bounded plateau of
@@ -84,7 +86,7 @@ def shortfall(time, step, f0):
             f"settling time (--stop-time >= {least:.4g} s)")
 
 
-def classify(stopped, time, e, u_p, u_max, step, f0=0.0):
+def classify(stopped, time, e, u_p, u_max, step=TS, f0=0.0):
     """(status, evidence): ``stopped`` is the master's status ('ok' or 'diverged');
     evidence holds the clip fraction, the growth ratio and, for a run too short for its
     metrics (``shortfall``), the reason, behind the label."""

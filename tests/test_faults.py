@@ -202,3 +202,34 @@ def test_disk_full_names_the_file_and_keeps_the_previous_pair(env, tmp_path):
         assert {p.name: p.read_bytes() for p in out.iterdir()} == before    # no staging folder either
     finally:
         subprocess.run(["umount", str(out)], check=True)
+
+
+def _catches_sigterm(pid):
+    """True once the process has a handler for SIGTERM: the rdob command's first act (Python's own
+    start-up catches only SIGINT), read from /proc/<pid>/status."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            caught = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt:"))
+    except (OSError, StopIteration):
+        return False
+    return bool(caught & (1 << (signal.SIGTERM - 1)))
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads SigCgt from /proc")
+def test_sigint_in_the_first_seconds_gives_one_line_and_130(env, tmp_path):
+    """SIGINT at 10 random moments of the first 1.5 s of `rdob run`, from its first line of code on
+    (while numpy, scipy and fmpy import, then while the FMUs load and the first run starts). Before
+    that the interpreter is still starting, which is Python's own (about 30 ms)."""
+    fmu_dir, tmp, environ = env
+    rng = random.Random(7)
+    for trial in range(10):
+        proc = start(fmu_dir, tmp_path / f"out{trial}", environ)
+        t0 = time.monotonic()
+        while not _catches_sigterm(proc.pid) and proc.poll() is None and time.monotonic() - t0 < 60:
+            time.sleep(0.0005)
+        time.sleep(max(0.0, rng.uniform(0.0, 1.5) - (time.monotonic() - t0)))
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
+        assert proc.returncode == 130, stderr
+        assert "Traceback" not in stderr and len(stderr.strip().splitlines()) == 1, stderr
+        no_extraction_left(tmp)

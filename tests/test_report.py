@@ -119,3 +119,30 @@ def test_project_readme_shows_the_beats_dob_table_and_answer_the_report_computes
     assert "**Answer.** " + summary["answer"] in text
     assert readme.split(ANSWER_MARK)[1].strip().split("\n\n")[0] == summary["answer"]
     assert (out / "fig_what_beats_dob.png").stat().st_size > 10_000
+
+
+def _refuse_constant(name):
+    raise ValueError(f"{name} is not JSON")
+
+
+def test_report_summary_is_strict_json_and_its_legends_name_the_runs_shown(report):
+    """The CPSD and closed-loop hysteresis figures show the RDOBs in their partial-reset settings:
+    their legends name those variants (rdob1-gamma0.9, not rdob1), with each run's own numbers."""
+    from orchestrator.topologies import PARTIAL_RESET_SETTINGS, variant_name
+    out, _, _ = report
+    summary = json.loads((out / "summary.json").read_text(), parse_constant=_refuse_constant)
+    legends, piezo = summary["figure_legends"], summary["piezo"]
+    shown = {"fig_set_1_CPSD.png": ("dob", "rdob1", "rdob2"), "fig_hyst4a_closedloop.png": ("dob", "rdob1", "rdob2"),
+             "fig_CPSD2_hinf_dob.png": ("hinf", "dob")}
+    for figure, loops in shown.items():
+        names = [text.split(" ")[0].rstrip(":") for text in legends[figure]]
+        for loop in loops:
+            settings = PARTIAL_RESET_SETTINGS.get(loop)
+            name = variant_name(loop, settings) if settings else loop
+            assert name in names, (figure, legends[figure])
+        assert not {"rdob1", "rdob2"} & set(names), (figure, legends[figure])
+    for loop in ("dob", "rdob1", "rdob2"):
+        settings = PARTIAL_RESET_SETTINGS.get(loop)
+        name = variant_name(loop, settings) if settings else loop
+        opening = f"{name} (opening {1e3 * piezo[loop]['hysteresis_loop_width_um']:.1f} nm)"
+        assert opening in legends["fig_hyst4a_closedloop.png"]

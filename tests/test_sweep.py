@@ -332,3 +332,21 @@ def test_killing_a_worker_mid_sweep_still_records_every_point_once(dask_cluster,
     assert all(r["attempts"] in (1, 2) for r in rows)      # 2: started on the killed worker, rerun
     lines = [json.loads(line) for line in journal.read_text().splitlines()]
     assert len(lines) == 12 and len({line["point_id"] for line in lines}) == 12        # recorded once
+
+
+def _refuse_constant(name):
+    raise ValueError(f"{name} is not JSON")
+
+
+@pytest.mark.slow
+def test_every_json_of_a_sweep_is_strict_also_with_too_short_points(tmp_path, fmus):
+    """A point shorter than its metric window has null metrics: points.jsonl and sweep.json still
+    parse with a strict parser (no NaN or Infinity)."""
+    spec = write(tmp_path, 'topology = "rdob1"\nstop_time = 0.05\n[grid]\n"cglp.gamma" = [0.0, 0.5]\n')
+    out = tmp_path / "out"
+    assert sweep_cli(spec, out, fmus, "--workers", "1") == 0
+    lines = (out / "points.jsonl").read_text().splitlines()
+    rows = [json.loads(line, parse_constant=_refuse_constant) for line in lines]
+    assert len(rows) == 2 and {r["status"] for r in rows} == {"too-short"}
+    assert all(r["rms_error_nm"] is None for r in rows)
+    json.loads((out / "sweep.json").read_text(), parse_constant=_refuse_constant)
