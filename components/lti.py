@@ -8,7 +8,6 @@ import math
 from collections import namedtuple
 
 import numpy as np
-import scipy.signal as sg
 
 from .paper import TS
 from .validation import finite
@@ -324,6 +323,7 @@ def ztf_ss(b, a):
     n = max(len(b), len(a))
     b, a = np.pad(np.asarray(b, float), (0, n - len(b))), np.pad(np.asarray(a, float), (0, n - len(a)))
     num = np.trim_zeros(b, "f")           # descending powers of z; b0 = 0: strictly proper
+    import scipy.signal as sg             # here: the FMUs and `rdob run` need no scipy.signal (1 s to import)
     return sg.tf2ss(num if num.size else [0.0], a)
 
 

@@ -21,7 +21,12 @@ A_rho = 0 but not for CgLp, where only two of four states reset;
 ``steady_state_harmonics`` (an exact piecewise simulation) is the arbiter.
 """
 import numpy as np
-from scipy.linalg import expm
+
+
+def expm(M):
+    """scipy.linalg.expm, imported when a describing function is first asked for (not by the FMUs)."""
+    from scipy.linalg import expm as scipy_expm
+    return scipy_expm(M)
 
 
 def _batch_solve(M, rhs):

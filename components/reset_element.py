@@ -37,7 +37,6 @@ components/native/cglp.c repeats all of it, operation for operation.
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from . import reset as frequency
 from .validation import non_negative, positive
@@ -53,7 +52,7 @@ def ramp_propagator(A, B, h):
     M[:n, :n] = A * h
     M[:n, n] = B * h
     M[n, n + 1] = 1.0
-    E = expm(M)
+    E = frequency.expm(M)
     return E[:n, :n], E[:n, n] - E[:n, n + 1], E[:n, n + 1]
 
 
