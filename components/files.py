@@ -32,14 +32,14 @@ def strict_json(value, indent=None, sort_keys=False):
 
 
 def _json_ready(value):
+    if value is None or isinstance(value, (str, int)):
+        return value
     if isinstance(value, float):
         return value if math.isfinite(value) else None
     if isinstance(value, dict):
         return {k: _json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_json_ready(v) for v in value]
-    if value is None or isinstance(value, (str, int)):
-        return value
     if hasattr(value, "tolist"):          # numpy scalars and arrays
         return _json_ready(value.tolist())
     return str(value)

@@ -146,3 +146,56 @@ def test_report_summary_is_strict_json_and_its_legends_name_the_runs_shown(repor
         name = variant_name(loop, settings) if settings else loop
         opening = f"{name} (opening {1e3 * piezo[loop]['hysteresis_loop_width_um']:.1f} nm)"
         assert opening in legends["fig_hyst4a_closedloop.png"]
+
+
+ANALYSIS = """
+import importlib, json, sys
+from pathlib import Path
+from components.files import strict_json
+out, fmu_dir, summary, claims = Path(sys.argv[1]), sys.argv[2], {}, []
+for name in ("describing", "intro_example", "piezo_design", "stability"):
+    module = importlib.import_module("orchestrator.report." + name)
+    section = module.section(out, fmu_dir=fmu_dir) if name == "stability" else module.section(out)
+    summary.update(section.summary)
+    claims += [c.ours for c in section.claims]
+print(strict_json({"summary": summary, "claims": claims}))
+"""
+
+
+def _close(ours, theirs, rel, where=""):
+    """ours == theirs for every string, bool and int, and to ``rel`` for every float."""
+    if isinstance(theirs, dict):
+        assert ours.keys() == theirs.keys(), where
+        for k in theirs:
+            _close(ours[k], theirs[k], rel, f"{where}.{k}")
+    elif isinstance(theirs, list):
+        assert len(ours) == len(theirs), where
+        for i, (a, b) in enumerate(zip(ours, theirs)):
+            _close(a, b, rel, f"{where}[{i}]")
+    elif isinstance(theirs, float):
+        assert ours == pytest.approx(theirs, rel=rel, abs=1e-300), where
+    else:
+        assert ours == theirs, where
+
+
+def test_report_analysis_is_the_same_under_another_blas_kernel(report, fmus, tmp_path):
+    """The analysis sections (describing functions, the introductory example, the piezo designs'
+    frequency responses, stability) go through LAPACK, whose last bits follow the BLAS kernel:
+    under another OpenBLAS kernel every number the report prints is the same, and summary.json's
+    agree to 1e-6 (an optimiser's location of a flat peak moves by ~1e-7 with the last bits)."""
+    import os
+    from test_reproducible import KERNELS, _probe
+    out, _, _ = report
+    here = _probe(dict(os.environ))
+    other = next((k for k in KERNELS if _probe({**os.environ, "OPENBLAS_CORETYPE": k}) not in (None, here)), None)
+    assert other, f"no OpenBLAS kernel other than {here}"
+    proc = subprocess.run([sys.executable, "-c", ANALYSIS, str(tmp_path), str(next(iter(fmus.values())).parent)],
+                          capture_output=True, text=True, timeout=600, env={**os.environ, "OPENBLAS_CORETYPE": other})
+    assert proc.returncode == 0, proc.stderr
+    theirs = json.loads(proc.stdout)
+    ours = json.loads((out / "summary.json").read_text())
+    for key, value in theirs["summary"].items():
+        _close(ours[key], value, 1e-6, key)
+    text = (out / "README.md").read_text()
+    for claim in theirs["claims"]:
+        assert f"| {claim.replace('|', chr(92) + '|')} |" in text, claim
