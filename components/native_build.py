@@ -12,8 +12,9 @@ derived from the pythonfmu slave classes (components/fmi/*) through
 components.fmi.description.model_description, changing only what differs for native
 code: needsExecutionTool, canGetAndSetFMUstate, canSerializeFMUstate, the
 <SourceFiles>, generationTool and the GUID, derived from a digest of everything that goes
-into the FMU (``source_digest``). ``native_up_to_date`` compares that GUID
-with the built FMUs'; ``ensure_native`` rebuilds when they differ.
+into the FMU (``source_digest``), which the generationTool names. ``native_up_to_date``
+compares that digest with the built FMUs' (components.fmu_check); ``ensure_native``
+rebuilds those that differ or are damaged.
 """
 import hashlib
 import os
@@ -21,18 +22,16 @@ import re
 import shutil
 import subprocess
 import tempfile
-import uuid
 import xml.etree.ElementTree as ET
-import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from xml.dom.minidom import parseString
 
 from .fmi.description import model_description
 from .files import archive_bytes, write_atomically
+from .fmu_check import NATIVE_BUILDER, FMUFileError, announce_rebuilds, generation_tool, guid_for, plan_builds
 
 NATIVE_DIR = Path(__file__).resolve().parent / "native"
-_GUID_NAMESPACE = uuid.UUID("3f0c2b1e-93a4-4c36-9a8e-6d1f0b8e2a71")   # not build.py's
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
 # model -> its C files besides fmi2_glue.c and checks.c (shared by all)
@@ -148,14 +147,14 @@ def source_digest(model):
 
 
 def guid(model):
-    return str(uuid.uuid5(_GUID_NAMESPACE, source_digest(model)))
+    return guid_for(NATIVE_BUILDER, source_digest(model))
 
 
-def native_model_description(model, guid_text):
-    """The pythonfmu modelDescription with what differs for the C FMU changed."""
+def native_model_description(model, digest):
+    """The pythonfmu modelDescription with what differs for the C FMU changed; ``digest`` from source_digest."""
     cls = _slaves()[model]
-    root = ET.fromstring(model_description(cls, guid_text))
-    root.set("generationTool", "rdob-cosim components/native_build.py (C99)")
+    root = ET.fromstring(model_description(cls, guid_for(NATIVE_BUILDER, digest)))
+    root.set("generationTool", generation_tool(NATIVE_BUILDER, "C99", digest))
     cs = root.find("CoSimulation")
     cs.set("needsExecutionTool", "false")
     # Stays "true" for all: the step size may change between calls (each discrete
@@ -198,15 +197,15 @@ def _want_windows(windows):
 
 def fmu_entries(model, windows=False):
     """{archive name: bytes} of one native FMU."""
-    guid_text = guid(model)
-    header = variables_header(model, guid_text)
+    digest = source_digest(model)
+    header = variables_header(model, guid_for(NATIVE_BUILDER, digest))
     files, headers = _sources(model)
     sources = {name: (NATIVE_DIR / name).read_bytes() for name in files + headers}
     sources["variables.h"] = header.encode()
     for name in FMI_HEADERS:     # the standard's headers, 2-clause BSD: free to ship
         sources[name] = (fmi_include_dir() / name).read_bytes()
     entries = {f"sources/{name}": data for name, data in sources.items()}
-    entries["modelDescription.xml"] = native_model_description(model, guid_text)
+    entries["modelDescription.xml"] = native_model_description(model, digest)
     with tempfile.TemporaryDirectory(prefix=f"rdob-native-{model}-") as folder:
         for name, data in sources.items():
             (Path(folder) / name).write_bytes(data)
@@ -221,15 +220,15 @@ def fmu_entries(model, windows=False):
     return entries
 
 
-def build_native(out_dir="fmus/native", windows=None):
-    """Build the six native FMUs into ``out_dir``; returns their paths.
+def build_native(out_dir="fmus/native", windows=None, models=None):
+    """Build the six native FMUs (or those in ``models``) into ``out_dir``; returns their paths.
 
     windows=None builds win64 binaries too when x86_64-w64-mingw32-gcc is on
     PATH, True requires it, False skips them. Raises NativeBuildError with
     the compiler's output when a compile fails.
     """
     windows = _want_windows(windows)
-    models = list(_slaves())
+    models = list(_slaves()) if models is None else list(models)
     with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1)) as pool:
         built = list(pool.map(lambda model: fmu_entries(model, windows), models))   # compilers in parallel
     paths = []
@@ -240,25 +239,27 @@ def build_native(out_dir="fmus/native", windows=None):
     return paths
 
 
-def _built_guid(path):
-    try:
-        with zipfile.ZipFile(path) as archive:
-            root = ET.fromstring(archive.read("modelDescription.xml"))
-            if f"binaries/linux64/{root.get('modelName')}.so" not in archive.namelist():
-                return None
-        return root.get("guid")
-    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
-        return None
+def native_plan(out_dir="fmus/native"):
+    """{model: (action, reason)} of the native FMUs in ``out_dir`` to build (missing) or rebuild
+    (ours, but stale or damaged: components.fmu_check.verdict); FMUFileError for a file it must
+    not replace."""
+    return plan_builds({model: Path(out_dir) / f"{model}.fmu" for model in _slaves()}, NATIVE_BUILDER,
+                       source_digest)
 
 
 def native_up_to_date(out_dir="fmus/native"):
-    """True when every native FMU in ``out_dir`` was built from the current sources."""
-    return all(_built_guid(Path(out_dir) / f"{model}.fmu") == "{%s}" % guid(model)
-               for model in _slaves())
+    """True when every native FMU in ``out_dir`` is sound and was built from the current sources."""
+    try:
+        return not native_plan(out_dir)
+    except FMUFileError:            # a file it would not replace: not up to date either
+        return False
 
 
 def ensure_native(out_dir="fmus/native", windows=None):
-    """The native FMU paths in ``out_dir``, (re)built first when missing or out of date."""
-    if not native_up_to_date(out_dir):
-        return build_native(out_dir, windows)
+    """The native FMU paths in ``out_dir``, building first those that are missing, stale or
+    damaged (native_plan), each rebuilt one named on stderr with the reason."""
+    todo = native_plan(out_dir)
+    if todo:
+        announce_rebuilds(out_dir, todo)
+        build_native(out_dir, windows, list(todo))
     return [Path(out_dir) / f"{model}.fmu" for model in _slaves()]

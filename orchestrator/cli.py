@@ -149,11 +149,12 @@ def _run(args):
 
 def _sweep(args):
     from components.native_build import NativeBuildError
+    from .info import FMUFileError
     from .sweep import SpecError, sweep
     try:
         return sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
                      fmu_dir=args.fmu_dir, metric=args.metric)
-    except (SpecError, NativeBuildError) as exc:
+    except (SpecError, NativeBuildError, FMUFileError) as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
         raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None

@@ -1,36 +1,20 @@
 """Human-readable summary of an FMU's interface (``rdob info``)."""
-import os
-import posixpath
-import zipfile
-
 from fmpy import read_model_description
 
+from components.fmu_check import FMUFileError, check_fmu_file
 
-class FMUFileError(Exception):
-    """The file is not a readable FMU; the message says why, in one line."""
+__all__ = ["FMUFileError", "read_description", "describe"]
 
 
 def read_description(path):
-    """fmpy's model description of ``path``, or FMUFileError."""
+    """fmpy's model description of ``path``, after components.fmu_check found the file sound
+    (so that nothing damaged reaches fmpy's extraction or loader); else FMUFileError."""
+    problem = check_fmu_file(path)
+    if problem is not None:
+        raise FMUFileError(f"{path}: {problem}")
     try:
-        if not os.path.exists(path):       # is_zipfile() says False, not FileNotFoundError
-            raise FMUFileError(f"{path}: no such file")
-        if not zipfile.is_zipfile(path):
-            raise FMUFileError(f"{path}: not an FMU (not a ZIP archive)")
-        with zipfile.ZipFile(path) as archive:
-            names = archive.namelist()
-            if "modelDescription.xml" not in names:
-                raise FMUFileError(f"{path}: not an FMU (no modelDescription.xml)")
-            for name in names:                  # refuse before anything is extracted
-                clean = posixpath.normpath(name.replace("\\", "/"))
-                if clean.startswith(("/", "../")) or clean == ".." or ":" in clean.split("/")[0]:
-                    raise FMUFileError(f"{path}: unsafe path in archive ({name!r} leaves the FMU folder)")
         return read_model_description(str(path), validate=True)
-    except FMUFileError:
-        raise
-    except FileNotFoundError:
-        raise FMUFileError(f"{path}: no such file") from None
-    except Exception as exc:  # fmpy raises plain Exceptions for invalid XML
+    except Exception as exc:  # fmpy raises plain Exceptions for a description its schema rejects
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise FMUFileError(f"{path}: invalid FMU ({first})") from None
 

@@ -48,9 +48,10 @@ def resolve(name, overrides=None, dob_input="commanded"):
 
 
 def ensure_fmus(fmu_dir, native=False):
-    """{model: path}: the pythonfmu FMUs in fmu_dir, each rebuilt alone when missing or
-    stale (source digest), or with ``native`` the self-contained C FMUs in
-    fmu_dir/native, built when missing or stale."""
+    """{model: path}: the pythonfmu FMUs in fmu_dir or, with ``native``, the self-contained C
+    FMUs in fmu_dir/native, each built alone when missing and rebuilt (named on stderr) when
+    stale or damaged; FMUFileError for a file that is not rdob-cosim's or cannot be told to be
+    (components.fmu_check.verdict)."""
     fmu_dir = Path(fmu_dir)
     if native:
         from components.native_build import ensure_native

@@ -4,9 +4,11 @@ from xml.dom.minidom import parseString
 from xml.etree.ElementTree import tostring
 
 
-def model_description(slave_cls, guid):
-    """modelDescription.xml bytes of ``slave_cls`` with the given GUID."""
+def model_description(slave_cls, guid, generation_tool=None):
+    """modelDescription.xml bytes of ``slave_cls`` with the given GUID (and generationTool, else pythonfmu's)."""
     slave = slave_cls(instance_name="modelDescription", resources=None)
     root = slave.to_xml()
     root.set("guid", "{%s}" % guid)
+    if generation_tool is not None:
+        root.set("generationTool", generation_tool)
     return parseString(tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
