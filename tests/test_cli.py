@@ -46,8 +46,9 @@ def test_partial_reset_run_prints_the_table(fmu_dir, tmp_path):
 
 
 def test_corrupt_and_unsafe_fmus_give_one_line(fmu_dir, tmp_path):
-    """An FMU file handed to rdob is refused in one line; one in the FMU folder that rdob
-    manages is stale (its digest does not match) and rebuilt, the others kept."""
+    """An FMU file handed to rdob is refused in one line; so is one in the FMU folder that
+    cannot be told to be rdob-cosim's (tests/test_damaged_fmus.py has every case): it is left
+    as it is, and so are the others."""
     corrupt = tmp_path / "HinfController.fmu"
     corrupt.write_bytes(b"this is no zip")
     assert "HinfController.fmu: not an FMU" in one_line_error(rdob("info", str(corrupt)))
@@ -61,8 +62,9 @@ def test_corrupt_and_unsafe_fmus_give_one_line(fmu_dir, tmp_path):
     (fmu_dir / "HinfController.fmu").write_bytes(b"this is no zip")
     proc = rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir),
                 "--out", str(tmp_path / "out"))
-    assert proc.returncode == 0, proc.stderr
-    assert zipfile.is_zipfile(fmu_dir / "HinfController.fmu")
+    assert proc.returncode == 2
+    assert f"{fmu_dir / 'HinfController.fmu'}: not an FMU (not a ZIP archive)" in one_line_error(proc)
+    assert (fmu_dir / "HinfController.fmu").read_bytes() == b"this is no zip"
     assert (fmu_dir / "PiezoPlant.fmu").stat().st_mtime_ns == plant
 
 

@@ -1,9 +1,11 @@
 """FMU files: rebuilt exactly when missing or stale by
-source digest, a failing compile of the C front shows the compiler's message,
+source digest (a stale one named on stderr), a failing compile of the C front shows the compiler's message,
 written files follow the umask."""
+import hashlib
 import os
 import shutil
 import stat
+import zipfile
 
 import pytest
 
@@ -29,6 +31,22 @@ def test_a_missing_fmu_is_rebuilt_alone_and_a_stale_one_is_detected(fmus, tmp_pa
 
 
 real_digest = build._digest
+
+
+def test_a_stale_fmu_is_rebuilt_and_named(fmus, tmp_path, monkeypatch, capsys):
+    out = tmp_path / "fmus"
+    out.mkdir()
+    for path in fmus.values():
+        shutil.copy(path, out / path.name)
+    edited = hashlib.sha256(b"edited sources").hexdigest()
+    monkeypatch.setattr(build, "_digest", lambda model: edited if model == "Sum" else real_digest(model))
+    build.ensure_built(out)
+    assert capsys.readouterr().err == f"rdob: rebuilding {out / 'Sum.fmu'}: stale (built from other sources)\n"
+    with zipfile.ZipFile(out / "Sum.fmu") as archive:
+        assert f"sources sha256:{edited}" in archive.read("modelDescription.xml").decode()
+    assert build.stale_models(out) == []
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.name != "Sum.fmu"} == \
+        {p.name: p.read_bytes() for p in fmus.values() if p.name != "Sum.fmu"}
 
 
 def test_a_failing_compile_shows_the_compiler_output(tmp_path, monkeypatch):
