@@ -358,9 +358,10 @@ def _parser():
                         "one worker process per core, started and stopped here)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local cluster size (default: one per core; ignored with --scheduler)")
-    p.add_argument("--metric", default="rms_error_nm",
-                   help="metric of the heat maps: a metric column, wall_time or harmonics_nm2.K, the "
-                        "error power at the K-th harmonic of the reference (default %(default)s)")
+    p.add_argument("--metric", default=None,
+                   help="metric of the heat maps: one of the spec's metric columns, wall_time or "
+                        "harmonics_nm2.K, the error power at the K-th harmonic of the reference "
+                        "(default rms_error_nm, or the spec's first metric when it does not ask for that)")
     p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing); the client "
                                                      "sends them to the workers")
     p.set_defaults(func=_sweep)

@@ -215,22 +215,41 @@ def _duration(seconds):
     return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"
 
 
+DEFAULT_METRIC = "rms_error_nm"
+
+
 def check_metric(metric):
-    """A metric the heat maps can show: a metric column, wall_time, or harmonics_nm2.<k> (the
-    error power at the k-th harmonic of the reference; empty cells where a run has none)."""
-    if metric in METRICS or metric == "wall_time" or harmonic_of(metric) is not None:
+    """A metric the heat maps can show (None: the default): a metric column, wall_time, or
+    harmonics_nm2.<k> (the error power at the k-th harmonic of the reference; empty cells where
+    a run has none)."""
+    if metric is None or metric in METRICS or metric == "wall_time" or harmonic_of(metric) is not None:
         return
     raise SpecError(f"--metric: unknown metric {metric!r} (metrics: {', '.join(METRICS)}, wall_time, "
                     f"{HARMONICS}.<k> for k = 1, 2, ...)")
 
 
-def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="rms_error_nm",
+def heat_map_metric(spec, metric):
+    """The metric the heat maps show: ``metric``, which must be a column of the table; by default
+    rms_error_nm, or the spec's first metric when it does not ask for that one."""
+    if metric is None:
+        if spec.wants(DEFAULT_METRIC):
+            return DEFAULT_METRIC
+        first = spec.metrics[0]
+        return harmonic_column(1) if first == HARMONICS else first
+    if metric != "wall_time" and not spec.wants(metric):
+        raise SpecError(f"--metric: {metric!r} is not among the spec's metrics ({', '.join(spec.metrics)})")
+    return metric
+
+
+def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric=None,
           stream=None):
     """Run the spec into ``out``; returns the exit status (0, or 1 when some point failed).
-    The summary line goes to ``stream`` (stdout), the progress bar to stderr on a terminal."""
+    The summary line goes to ``stream`` (stdout), the progress bar to stderr on a terminal.
+    ``metric``: the heat maps' (heat_map_metric)."""
     stream = stream or sys.stdout
     check_metric(metric)
     spec, todo_points, files, met = prepare(spec_path, fmu_dir)
+    metric = heat_map_metric(spec, metric)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     journal = out / "points.jsonl"
@@ -243,7 +262,7 @@ def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="
         if todo:
             with journal.open("a") as sink:
                 def record(point, result, attempts):
-                    row = table_row(spec, point, result, attempts)
+                    row = journal_row(point, result, attempts)
                     sink.write(json.dumps(row, default=_json_default) + "\n")
                     sink.flush()
                     done[point.point_id] = row
@@ -251,7 +270,7 @@ def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="
                 timing = execute(todo, files, record, scheduler=scheduler, workers=workers)
     finally:
         progress.close()
-        rows = [done.get(p.point_id) or table_row(spec, p, {"error": "not run (sweep interrupted)"}, 0)
+        rows = [done.get(p.point_id) or journal_row(p, {"error": "not run (sweep interrupted)"}, 0)
                 for p in todo_points]
         write_tables(out, spec, rows)
     from .sweep_figures import heat_maps
@@ -269,19 +288,21 @@ def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric="
     return 1 if failed else 0
 
 
-def table_row(spec, point, result, attempts):
-    """One row: point_id, topology, the spec's names, the outcome columns, attempts, error."""
+def journal_row(point, result, attempts):
+    """One row of the journal (points.jsonl): point_id, topology, the point's names, every outcome column,
+    attempts, error. It keeps every metric (a rerun asking for more finds them); the tables
+    take the spec's (columns)."""
     row = {"point_id": point.point_id, "topology": point.topology, **point.values}
     if "row" in result:
         outcome = result["row"]
         row["status"] = outcome["status"]
-        row |= {m: outcome.get(m) for m in spec.metrics}
+        row |= {m: outcome.get(m) for m in METRICS}
         row["wall_time"] = outcome["wall_time"]
         row |= {k: v for k, v in outcome.items() if k.startswith("guid_") or harmonic_of(k) is not None}
         error = None
     else:
         row["status"] = FAILED
-        row |= {m: None for m in spec.metrics}
+        row |= {m: None for m in METRICS}
         row["wall_time"] = None
         error = result["error"]
     row |= {"worker": result.get("worker"), "attempts": attempts, "error": error}
@@ -376,13 +397,22 @@ def _submit_all(client, todo, files, record):
 
 # --- tables ----------------------------------------------------------------------------
 def columns(spec, rows):
-    """Column order: point_id, topology, the spec's names, status, metrics, the harmonics' powers
-    (harmonics_nm2.1, .2, ...), wall_time, GUIDs, worker, attempts, error."""
+    """Column order: point_id, topology, the spec's names, status, the spec's metrics (metric_columns),
+    wall_time, GUIDs, worker, attempts, error."""
     guids = sorted({k for r in rows for k in r if k.startswith("guid_")})
-    order = max((harmonic_of(k) or 0 for r in rows for k in r), default=0)
-    harmonics = [harmonic_column(k) for k in range(1, order + 1)]
-    return (["point_id", "topology"] + spec.columns + ["status"] + list(spec.metrics) + harmonics
+    return (["point_id", "topology"] + spec.columns + ["status"] + metric_columns(spec, rows)
             + ["wall_time"] + guids + ["worker", "attempts", "error"])
+
+
+def metric_columns(spec, rows):
+    """The metrics the spec asks for, in its order; harmonics_nm2 stands for harmonics_nm2.1, .2, ...,
+    as many as the row with the most."""
+    order = max((harmonic_of(k) or 0 for r in rows for k in r), default=0)
+    names = []
+    for metric in spec.metrics:
+        group = [harmonic_column(k) for k in range(1, order + 1)] if metric == HARMONICS else [metric]
+        names += [name for name in group if name not in names]
+    return names
 
 
 def write_tables(out, spec, rows):

@@ -2,7 +2,7 @@
 
     topology = "rdob1"              # or topologies = ["dob", "rdob1"]
     stop_time = 0.5                 # any experiment setting of `rdob run` (SETTINGS)
-    metrics = ["rms_error_nm"]      # optional: the metric columns to keep (default: all)
+    metrics = ["rms_error_nm"]      # optional: the metric columns of the table (default: all)
     [set]                           # fixed overrides, as --set
     "cglp.omega_f" = 15708.0
     [grid]                          # every combination of these lists
@@ -103,6 +103,9 @@ def harmonic_of(column):
     return int(k) if kind == HARMONICS and k.isdigit() and int(k) >= 1 else None
 
 
+ALL_METRICS = METRICS + (HARMONICS,)
+"""What a spec that names no metrics gets: every metric column and every harmonic's power."""
+
 TOP_KEYS = {"topology", "topologies", "set", "grid", "random", "metrics"} | set(SETTINGS)
 RANDOM_KEYS = {"n", "draw_seed"}
 RANGE_KEYS = {"low", "high", "log"}
@@ -118,7 +121,11 @@ class Spec:
     ranges: dict = field(default_factory=dict)      # name -> (low, high, log)
     n: int = 0
     draw_seed: int = 0
-    metrics: tuple = METRICS
+    metrics: tuple = ALL_METRICS                    # as asked: METRICS names, harmonics_nm2[.k]
+
+    def wants(self, column):
+        """True when the table keeps the metric column ``column`` (harmonics_nm2 asks for every .k)."""
+        return column in self.metrics or (harmonic_of(column) is not None and HARMONICS in self.metrics)
 
     @property
     def swept(self):
@@ -222,7 +229,7 @@ def parse(raw):
             for value in (low, high):
                 SETTINGS[name](f"random.{name}", value)
 
-    metrics = raw.get("metrics", list(METRICS))
+    metrics = raw.get("metrics", list(ALL_METRICS))
     if not isinstance(metrics, list) or not metrics:
         raise SpecError("metrics: must be a non-empty list of metric names")
     wanted = []
@@ -230,8 +237,9 @@ def parse(raw):
         expanded = ([m for m in METRICS if m.startswith("largest_internal_")]
                     if name == "largest_internal" else [name])
         for m in expanded:
-            if m not in METRICS:
-                raise SpecError(f"metrics: unknown metric {name!r} (metrics: {', '.join(METRICS)})")
+            if m not in ALL_METRICS and not (isinstance(m, str) and harmonic_of(m) is not None):
+                raise SpecError(f"metrics: unknown metric {name!r} (metrics: {', '.join(METRICS)}, "
+                                f"{HARMONICS} for every harmonic's power, {HARMONICS}.<k> for one)")
             if m not in wanted:
                 wanted.append(m)
     return Spec(raw, list(topologies), settings, fixed, grid, ranges, n, draw_seed, tuple(wanted))
