@@ -19,7 +19,7 @@ import pytest
 
 from orchestrator import run
 from orchestrator.cli import main
-from orchestrator.sweep import FMUCache, digest, read_table, run_point
+from orchestrator.sweep import FMUCache, digest, metric_columns, read_table, run_point
 from orchestrator.sweep_spec import METRICS, SpecError, parse, points
 
 REPO = Path(__file__).resolve().parents[1]
@@ -109,6 +109,19 @@ def test_random_draws_are_reproducible_from_draw_seed_and_in_range():
     assert [p.values["cglp.omega_r"] for p in a[:20]] == [p.values["cglp.omega_r"] for p in a[20:]]
     other = points(parse({**raw, "random": {**raw["random"], "draw_seed": 8}}), integer={"seed"})
     assert [p.values for p in other] != [p.values for p in a]
+
+
+@pytest.mark.parametrize("asked, expected", [
+    (None, list(METRICS) + ["harmonics_nm2.1", "harmonics_nm2.2", "harmonics_nm2.3"]),
+    (["harmonics_nm2"], ["harmonics_nm2.1", "harmonics_nm2.2", "harmonics_nm2.3"]),
+    (["harmonics_nm2.2", "rms_error_nm"], ["harmonics_nm2.2", "rms_error_nm"]),
+    (["largest_internal", "reset_count"], ["largest_internal_signal", "largest_internal_value_v",
+                                           "largest_internal_time_s", "reset_count"]),
+])
+def test_the_metric_columns_are_the_ones_asked_for_in_their_order(asked, expected):
+    raw = {"topology": "rdob1", **({"metrics": asked} if asked else {})}
+    rows = [{"harmonics_nm2.1": 1.0, "harmonics_nm2.2": 2.0}, {"harmonics_nm2.3": 3.0, "rms_error_nm": 1.0}]
+    assert metric_columns(parse(raw), rows) == expected
 
 
 def test_spec_error_is_a_value_error():
@@ -220,6 +233,44 @@ def test_failing_point_is_retried_once_recorded_and_retried_on_rerun(tmp_path, f
     assert "1 failed" in capsys.readouterr().out
     assert sweep_cli(spec, out, fmus, "--workers", "1") == 1           # the failed point runs again
     assert "1 already done, 1 run" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_table_holds_the_metrics_the_spec_asks_for_and_a_rerun_asking_more_runs_nothing(
+        tmp_path, fmus, capsys):
+    """Two metrics asked: results.parquet's schema is the point's names, status, those two and the
+    bookkeeping; no harmonics_nm2.* column. A rerun that asks for a third finds it in the journal."""
+    import pyarrow.parquet as pq
+    two = 'metrics = ["rms_error_nm", "reset_count"]\n'
+    grid = '[grid]\n"cglp.gamma" = [0.0, 0.9]\n'
+    spec = write(tmp_path, 'topology = "rdob1"\nstop_time = 0.15\n' + two + grid)
+    out = tmp_path / "out"
+    assert sweep_cli(spec, out, fmus, "--workers", "1") == 0
+    names = pq.read_schema(out / "results.parquet").names
+    guids = [n for n in names if n.startswith("guid_")]
+    assert guids and names == (["point_id", "topology", "stop_time", "cglp.gamma", "status",
+                                "rms_error_nm", "reset_count", "wall_time"] + guids
+                               + ["worker", "attempts", "error"])
+    assert (out / "results.csv").read_text().splitlines()[0].split(",") == names
+    rows = rows_of(out)
+    for r in rows:
+        plain = run("rdob1", stop_time=0.15, fmu_dir=fmu_dir(fmus), overrides={"cglp": {"gamma": r["cglp.gamma"]}})
+        assert r["rms_error_nm"] == pytest.approx(plain.metrics["rms_error_nm"], rel=1e-12)
+        assert r["reset_count"] == plain.metrics["reset_count"]
+    three = 'metrics = ["rms_error_nm", "reset_count", "max_abs_error_nm"]\n'
+    write(tmp_path, 'topology = "rdob1"\nstop_time = 0.15\n' + three + grid)
+    capsys.readouterr()
+    assert sweep_cli(spec, out, fmus, "--metric", "max_abs_error_nm") == 0
+    assert "2 already done, 0 run" in capsys.readouterr().out
+    table = read_table(out / "results.parquet")
+    assert [n for n in table if n in METRICS or n.startswith("harmonics")] == \
+        ["rms_error_nm", "reset_count", "max_abs_error_nm"]
+    assert all(v > 0 for v in table["max_abs_error_nm"])
+    assert sweep_cli(spec, tmp_path / "none", fmus, "--metric", "clip_fraction") == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["rdob sweep: --metric: 'clip_fraction' is not among the spec's metrics "
+                   "(rms_error_nm, reset_count, max_abs_error_nm)"]
+    assert not (tmp_path / "none").exists()
 
 
 # --- distributed: `dask scheduler` and `dask worker` processes -----------------------------
