@@ -140,14 +140,14 @@ def _inspect_archive(archive):
     try:
         root = ET.fromstring(archive.read("modelDescription.xml"))
     except ET.ParseError as exc:
-        return Inspection(f"malformed modelDescription.xml ({exc})")
+        return Inspection(f"invalid FMU (malformed modelDescription.xml: {exc})")
     cosim = root.find("CoSimulation")
     if root.tag != "fmiModelDescription" or cosim is None or not cosim.get("modelIdentifier"):
-        return Inspection("malformed modelDescription.xml (no fmiModelDescription with a "
+        return Inspection("invalid FMU (malformed modelDescription.xml: no fmiModelDescription with a "
                           "CoSimulation modelIdentifier)")
     found = Identity(root.get("modelName") or "", cosim.get("modelIdentifier"), root.get("guid") or "",
                      root.get("generationTool") or "")
-    damaged = next((n for n in names if _damaged(archive, n)), None)
+    damaged = next((n for n in names if n != "modelDescription.xml" and _damaged(archive, n)), None)
     if damaged is not None:
         return Inspection(f"damaged: {damaged} fails its CRC check", found)
     missing = _missing_binary(names, found.model_identifier)

@@ -194,10 +194,15 @@ def test_sweep_table_flattens_the_harmonics():
                                       "largest_internal": {"signal": "up.y", "value_v": 1.0, "time_s": 0.0}})
     row = outcome_columns(result)
     assert row["harmonics_nm2.1"] == 4.0 and row["harmonics_nm2.2"] == 0.5 and "harmonics_nm2" not in row
-    spec = parse({"topology": "dob", "metrics": ["rms_error_nm", "overtone_power_nm2"]})
-    names = columns(spec, [{"harmonics_nm2.1": 1.0, "harmonics_nm2.3": 2.0}, {"harmonics_nm2.2": 3.0}])
+    rows = [{"harmonics_nm2.1": 1.0, "harmonics_nm2.3": 2.0}, {"harmonics_nm2.2": 3.0}]
+    spec = parse({"topology": "dob", "metrics": ["rms_error_nm", "overtone_power_nm2", "harmonics_nm2"]})
+    names = columns(spec, rows)
     i = names.index("overtone_power_nm2")
     assert names[i + 1:i + 5] == ["harmonics_nm2.1", "harmonics_nm2.2", "harmonics_nm2.3", "wall_time"]
+    spec = parse({"topology": "dob", "metrics": ["rms_error_nm", "overtone_power_nm2"]})   # not asked: none
+    names = columns(spec, rows)
+    i = names.index("overtone_power_nm2")
+    assert names[i + 1] == "wall_time" and not [n for n in names if n.startswith("harmonics_nm2")]
 
 
 @pytest.mark.parametrize("n", [599001, 3 * 99991, 2 ** 17 + 3, 600000, 1000])
