@@ -150,7 +150,8 @@ def _inspect_archive(archive):
         return Inspection("invalid FMU (malformed modelDescription.xml: no fmiModelDescription with a "
                           "CoSimulation modelIdentifier)")
     tool = root.get("generationTool") or ""
-    earlier = not _TOOL.match(tool) and (tool.startswith("rdob-cosim ") or any(map(_EARLIER.match, names)))
+    earlier = not _TOOL.match(tool) and (tool.startswith("rdob-cosim ") or (
+        tool.startswith("PythonFMU ") and any(map(_EARLIER.match, names))))
     found = Identity(root.get("modelName") or "", cosim.get("modelIdentifier"), root.get("guid") or "",
                      tool, earlier)
     damaged = next((n for n in names if n != "modelDescription.xml" and _damaged(archive, n)), None)

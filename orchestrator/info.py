@@ -1,4 +1,6 @@
 """Human-readable summary of an FMU's interface (``rdob info``)."""
+import zipfile
+
 from fmpy import read_model_description
 
 from components.fmu_check import FMUFileError, check_fmu_file

@@ -135,3 +135,23 @@ def test_rdob_run_rebuilds_its_own_damaged_fmus_and_refuses_the_rest(case, kind,
         assert not (tmp_path / "out" / "hinf.json").exists()
     others = {p.name: p.read_bytes() for p in folder.iterdir() if p.name != path.name}
     assert others == {p.name: p.read_bytes() for p in built.values() if p.name != path.name}
+
+
+@pytest.mark.parametrize("kind", ["pythonfmu", "native"])
+def test_an_earlier_build_of_ours_is_rebuilt_and_named(kind, fmus, native_fmus, tmp_path):
+    """An FMU rdob-cosim built before its generationTool named the source digest (pythonfmu:
+    'PythonFMU 0.7.0' with our slave module in resources/; native: 'rdob-cosim ... (C99)') is
+    stale, not foreign: `rdob run` rebuilds it and says so."""
+    from components.build import build_plan
+    from components.fmu_check import REBUILD
+    from components.native_build import native_plan
+    source = (fmus if kind == "pythonfmu" else native_fmus)[MODEL]
+    old_tool = "PythonFMU 0.7.0" if kind == "pythonfmu" else "rdob-cosim components/native_build.py (C99)"
+    for path in source.parent.glob("*.fmu"):
+        (tmp_path / path.name).write_bytes(path.read_bytes())
+    target = tmp_path / f"{MODEL}.fmu"
+    target.write_bytes(edit_description(source.read_bytes(), r'generationTool="[^"]*"', f'generationTool="{old_tool}"'))
+    plan = (build_plan if kind == "pythonfmu" else native_plan)(tmp_path)
+    assert list(plan) == [MODEL]
+    action, reason = plan[MODEL]
+    assert action == REBUILD and "did not record its source digest" in reason
