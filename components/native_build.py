@@ -118,9 +118,11 @@ def variables_header(model, guid=None):
              f'#define MODEL_NAME "{model}"',
              f'#define MODEL_GUID "{{{guid}}}"' if guid else "/* MODEL_GUID follows from the digest */",
              f"#define MODEL_DISCRETE {int(bool(cls.discrete))}",
+             f"#define MODEL_ANY_STEP {int(bool(cls.discrete and cls.any_step))}",
              f"#define MODEL_DEFAULT_STEP {step!r}"]
     rows = _variables(xml)
     lines.append(f"#define N_VARIABLES {len(rows)}")
+    lines.append(f"#define N_INPUTS {sum(row[3] == 'INPUT' for row in rows)}")
     lines += [f"#define VR_{_c_name(name)} {vr}" for vr, name, *_ in rows]
     lines.append("")
     lines.append("/* X(value reference, name, type, causality, start) */")
@@ -158,9 +160,9 @@ def native_model_description(model, guid_text):
     root.set("generationTool", "rdob-cosim components/native_build.py (C99)")
     cs = root.find("CoSimulation")
     cs.set("needsExecutionTool", "false")
-    # Stays "true" for all: the step size may change between calls (each discrete
-    # block takes any whole number of samples per step, re-counted when h changes);
-    # that it must be a multiple of Ts is a further rule FMI 2.0 has no flag for.
+    # "true" for all: the step size may change between calls. HinfController,
+    # LinearFilter and CgLp take any h > 0 (the sample instants inside it); Sum and
+    # Reference take whole samples, a further rule FMI 2.0 has no flag for.
     cs.set("canHandleVariableCommunicationStepSize", "true")
     cs.set("canGetAndSetFMUstate", "true")
     cs.set("canSerializeFMUstate", "true")

@@ -70,11 +70,11 @@ def snapped_step(dt):
 
 
 def step_count(step_size, Ts, rel_tol=1e-9):
-    """Number of samples of period ``Ts`` in one communication step.
+    """Number of whole steps of ``Ts`` in ``step_size``, or ValueError.
 
-    A discrete block accepts a step equal to Ts or an integer multiple of
-    it; anything else is refused, because holding an input over a fraction
-    of a sample has no meaning for a sampled-data block.
+    The orchestrator's grid: a master step that is a whole number of the
+    blocks' Ts, a stop time that is a whole number of master steps. (The
+    FMUs themselves count samples with ``sample_instants``.)
     """
     step_size = finite("step size", step_size)
     n = round(step_size / Ts)
@@ -82,3 +82,27 @@ def step_count(step_size, Ts, rel_tol=1e-9):
         raise ValueError(
             f"step size {step_size:g} s is not a positive integer multiple of Ts = {Ts:g} s")
     return n
+
+
+SAMPLE_TOL = 1e-9
+"""[samples] A step that ends within this of a sample instant ends on it."""
+
+
+def sample_instants(frac, h, Ts):
+    """(n, frac_end): the sample instants a communication step of h [s] reaches.
+
+    A discrete block is at sample instant k plus ``frac`` samples (0 <= frac < 1,
+    0 at the instant itself). The step ends x = frac + h/Ts samples after instant
+    k; it reaches the instants k+1 .. k+n, n = floor(x + SAMPLE_TOL), the count of
+    instants at or before its end within SAMPLE_TOL samples, and ends frac_end =
+    x - n samples after instant k+n, 0 when that is within SAMPLE_TOL (the step
+    ends on the instant). Counting from the block's own position, not from the
+    master's clock, makes h = Ts, 2 Ts, 10 Ts land on instants whatever time
+    arithmetic the master does: n is round(h/Ts) and frac_end is 0, as ever.
+    x - n is exact (Sterbenz), so frac_end is in (SAMPLE_TOL, 1 - SAMPLE_TOL) when
+    not 0. The same operations as sample_instants in components/native/fmi2_glue.c.
+    """
+    x = frac + h / Ts
+    n = math.floor(x + SAMPLE_TOL)
+    rest = x - n
+    return n, (rest if rest > SAMPLE_TOL else 0.0)

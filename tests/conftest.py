@@ -12,19 +12,31 @@ def fmus(tmp_path_factory):
     return {p.stem: p for p in build_all(out)}
 
 
-@pytest.fixture
-def instance(fmus):
-    """Factory: instance(model, parameters) -> initialised Instance, closed after the test."""
+def _instances(paths):
+    """Body of a factory fixture over {model: path}: make(model, parameters) ->
+    initialised Instance, each closed after the test."""
     made = []
 
     def make(model, parameters=None, name=None, logging=False):
-        inst = Instance(fmus[model], name or model.lower(), parameters, logging=logging)
+        inst = Instance(paths[model], name or model.lower(), parameters, logging=logging)
         inst.initialize()
         made.append(inst)
         return inst
     yield make
     for inst in made:
         inst.close()
+
+
+@pytest.fixture
+def instance(fmus):
+    """Factory: instance(model, parameters) -> initialised pythonfmu Instance, closed after the test."""
+    yield from _instances(fmus)
+
+
+@pytest.fixture
+def native_instance(native_fmus):
+    """Factory: native_instance(model, parameters) -> initialised native Instance, closed after the test."""
+    yield from _instances(native_fmus)
 
 
 def drive(inst, inputs, outputs=("y",), Ts=1e-4):

@@ -77,9 +77,9 @@ def test_a_runaway_stops_both_at_the_same_sample(kinds, kind):
 
 @pytest.mark.parametrize("junctions", (True, False))
 @pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("case, overrides", [("doStep", {"controller": {"Ts": 2e-4}}), ("setReal", OVERFLOW)])
+@pytest.mark.parametrize("case, overrides", [("doStep", {"reference": {"Ts": 2e-4}}), ("setReal", OVERFLOW)])
 def test_an_fmi_failure_gives_the_same_error(kinds, kind, junctions, case, overrides):
-    """doStep refused (h is not a multiple of the controller's Ts), and fmi2SetReal refused
+    """doStep refused (h is not a multiple of the Reference's Ts, a whole-sample block), and fmi2SetReal refused
     (an infinite reference into the junction err, or into the Sum FMU err)."""
     messages = []
     for which in ("python", "c"):

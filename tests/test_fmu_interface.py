@@ -20,7 +20,7 @@ def test_refusals_return_fmi2error_and_leave_the_instance_usable(instance):
     cglp = instance("CgLp")
     vr = (ctypes.c_uint * 1)(cglp.vr("u"))
     assert raw_status(cglp, "fmi2SetReal", vr, 1, (ctypes.c_double * 1)(float("nan"))) == FMI2_ERROR
-    assert raw_status(cglp, "fmi2DoStep", 0.0, 1.5e-4, 1) == FMI2_ERROR
+    assert raw_status(cglp, "fmi2DoStep", 1e-3, 1e-4, 1) == FMI2_ERROR     # skips time
     assert raw_status(cglp, "fmi2SetReal", vr, 1, (ctypes.c_double * 1)(0.3)) == 0
     assert raw_status(cglp, "fmi2DoStep", 0.0, 1e-4, 1) == 0
     assert np.isfinite(cglp.get("y"))

@@ -33,7 +33,6 @@ from orchestrator.fmu import FMUError, Instance
 
 TS = paper.TS
 MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
-DISCRETE = ("HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
 SIGNAL_INPUT = {"PiezoPlant": "u", "HinfController": "u", "LinearFilter": "u", "CgLp": "u",
                 "Sum": "u1"}
 """The input each FMU's output follows (the Reference has none)."""
@@ -347,8 +346,10 @@ def test_invalid_parameter_is_refused_at_initialisation(fmus, model, parameters,
         assert re.search(pattern, str(refused.value)), str(refused.value)
 
 
-@pytest.mark.parametrize("model", DISCRETE)
+@pytest.mark.parametrize("model", ("Sum", "Reference"))
 def test_step_must_be_a_whole_number_of_samples(instance, model):
+    """Sum and Reference step whole samples; the other discrete blocks take any
+    step (tests/test_any_step.py)."""
     inst = instance(model)
     if model in SIGNAL_INPUT:
         inst.set({SIGNAL_INPUT[model]: 1.0})

@@ -6,6 +6,11 @@ A subclass declares its variables in ``__init__`` with ``parameter``,
 when initialisation ends, so parameters set by the importer are used) and
 advances it in ``advance``. Outputs are computed when read (direct
 feedthrough, declared through ``depends_on``); ``do_step`` only advances.
+
+A discrete block with ``any_step`` takes any step h > 0: ``do_step`` runs the
+sample instants of the step (``validation.sample_instants``), each with the
+inputs held over the step that contains it; between instants the outputs
+hold those of the last instant, computed from the inputs it took.
 """
 import ctypes
 import functools
@@ -22,7 +27,7 @@ from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real
 
 from .. import paper
-from ..validation import step_count
+from ..validation import sample_instants
 
 # SI decomposition of every unit used, for <UnitDefinitions>.
 UNITS = {
@@ -155,6 +160,7 @@ class RdobSlave(Fmi2Slave):
     model_name = None
     model_description = None
     discrete = True            # sampled at Ts; the plant overrides this
+    any_step = False           # discrete: steps may end between sample instants (else whole samples)
     author = "rdob-cosim"
     license = "MIT"
     log_categories = dict(Fmi2Slave.log_categories,
@@ -176,11 +182,13 @@ class RdobSlave(Fmi2Slave):
         self._getters, self._setters = {}, {}      # value reference -> accessor
         self._names = {}                             # value reference -> variable name
         self._inputs = []                            # names of the inputs
-        self._step = (None, 0)                       # last (step size, samples) accepted
+        self._step = (None, (0, 0.0))                # last step size from an instant, its (n, frac)
         self._stale = False                          # a parameter changed since the core was made
         self.core = None
         self.start_time = 0.0
-        self.k = 0                      # whole samples taken since start
+        self.k = 0                      # the last sample instant reached, from the start
+        self.frac = 0.0                 # samples since instant k (0 <= frac < 1)
+        self._held = ()                 # frac > 0: the inputs instant k took, by self._inputs
         self.Ts = paper.TS
         if self.discrete:
             self.parameter("Ts", paper.TS, "s", "Sampling period of the discrete block")
@@ -236,8 +244,26 @@ class RdobSlave(Fmi2Slave):
 
     # --- FMI life cycle -------------------------------------------------
     @property
-    def time(self):
+    def sample_time(self):
+        """Time [s] of sample instant k, the last one at or before now."""
         return self.start_time + self.k * self.Ts
+
+    @property
+    def time(self):
+        return self.sample_time + self.frac * self.Ts
+
+    def _with_held(self, action, *args):
+        """``action(*args)`` with the inputs sample instant k took (frac > 0), then the
+        current inputs back: between instants the outputs are instant k's, and the
+        step that leaves it commits instant k with them."""
+        current = [getattr(self, name) for name in self._inputs]
+        for name, value in zip(self._inputs, self._held):
+            setattr(self, name, value)
+        try:
+            return action(*args)
+        finally:
+            for name, value in zip(self._inputs, current):
+                setattr(self, name, value)
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = start_time
@@ -248,6 +274,7 @@ class RdobSlave(Fmi2Slave):
         except ValueError as exc:
             raise Refused(f"{self.instance_name}: {exc}") from None
         self._stale = False
+        self.frac, self._held = 0.0, ()
 
     def exit_initialization_mode(self):
         self._remake_core()
@@ -263,7 +290,10 @@ class RdobSlave(Fmi2Slave):
             if self._stale:                 # e.g. parameters set inside initialisation mode
                 self._remake_core()
             getters, isfinite = self._getters, math.isfinite
-            values = [getters[vr]() for vr in vrs]
+            if self.frac:
+                values = self._with_held(lambda: [getters[vr]() for vr in vrs])
+            else:
+                values = [getters[vr]() for vr in vrs]
             for vr, value in zip(vrs, values):
                 if not isfinite(value):
                     raise Refused(f"{self.instance_name}: output '{self._names[vr]}' = {value} is "
@@ -278,6 +308,8 @@ class RdobSlave(Fmi2Slave):
             if self._stale:
                 self._remake_core()
             getters = self._getters
+            if self.frac:
+                return self._with_held(lambda: [int(getters[vr]()) for vr in vrs])
             return [int(getters[vr]()) for vr in vrs]
         except BaseException:
             _give_back_references(self)
@@ -296,15 +328,21 @@ class RdobSlave(Fmi2Slave):
         try:
             if self._stale:
                 self._remake_core()
-            if step_size != self._step[0]:
-                try:
-                    n = step_count(step_size, self.Ts) if self.discrete else step_size
-                except ValueError as exc:
-                    self.log(f"{self.instance_name}: {exc}", Fmi2Status.error)
+            if not self.discrete:
+                n, frac = step_size, 0.0
+            elif step_size == self._step[0] and not self.frac:    # the 10 kHz path
+                n, frac = self._step[1]
+            else:
+                n, frac = self._instants(step_size)
+                if n is None:
                     return False
-                self._step = (step_size, n)
             saved = self.snapshot()
-            self.advance(self._step[1])
+            if self.frac and n:         # instant k took its inputs in an earlier step
+                self._with_held(self.advance, 1)
+                if n > 1:
+                    self.advance(n - 1)
+            elif n:
+                self.advance(n)
             if saved is not None:
                 bad = self.nonfinite_state()
                 if bad:
@@ -312,10 +350,25 @@ class RdobSlave(Fmi2Slave):
                     raise Refused(f"{self.instance_name}: a step of {step_size:g} s with "
                                   f"{self._input_text()} would make {bad} not finite; refused, the "
                                   f"state is kept at t = {self.time:.6g} s")
+            if frac and (n or not self.frac):      # the step contains instant k + n: it takes these inputs
+                self._held = tuple(getattr(self, name) for name in self._inputs)
+            self.frac = frac
             return True
         except BaseException:
             _give_back_references(self)
             raise
+
+    def _instants(self, step_size):
+        """(n, frac) of a step from here (validation.sample_instants), or (None, None)
+        after logging the refusal of a step a whole-sample block cannot take."""
+        n, frac = sample_instants(self.frac, step_size, self.Ts)
+        if not self.any_step and (frac or n < 1):
+            self.log(f"{self.instance_name}: step size {step_size:g} s is not a positive integer "
+                     f"multiple of Ts = {self.Ts:g} s", Fmi2Status.error)
+            return None, None
+        if not self.frac:
+            self._step = (step_size, (n, frac))
+        return n, frac
 
     def _input_text(self):
         return ", ".join(f"{name} = {getattr(self, name)!r}" for name in self._inputs) or "no inputs"
@@ -337,7 +390,7 @@ class RdobSlave(Fmi2Slave):
         raise NotImplementedError
 
     def advance(self, n):
-        """Advance n samples (discrete) or n seconds (continuous) with inputs held."""
+        """Commit n samples (discrete) or advance n seconds (continuous) with the inputs held."""
         raise NotImplementedError
 
     # --- model description ------------------------------------------------

@@ -18,6 +18,7 @@ class TransferFunctionSlave(RdobSlave):
 
     defaults = None          # (b, a) in lfilter convention
     second_input = False
+    any_step = True
     unit = "V"
 
     def __init__(self, **kwargs):
@@ -104,6 +105,7 @@ class CgLpSlave(RdobSlave):
                          "are the paper's config-1 design with zero-crossing resets. Other "
                          "triggers: reset band, dwell time, fixed instants, external signal "
                          "u_reset; method 1 is the sampled (trapezoid) implementation.")
+    any_step = True
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -128,7 +130,7 @@ class CgLpSlave(RdobSlave):
             self.core.update(self.u, self.u_reset)
             for number in range(count + 1, self.core.reset_count + 1):
                 self.log(f"{self.instance_name}: reset #{number} at "
-                         f"t = {self.time:.6f} s (input {self.u:.4g})", category="logEvents")
+                         f"t = {self.sample_time:.6f} s (input {self.u:.4g})", category="logEvents")
             self.k += 1
 
     def snapshot(self):

@@ -52,12 +52,15 @@ typedef struct {
     int outputs_valid;    /* vars() outputs are those of the current inputs */
     double v[N_VARIABLES];
     double start_time;
-    long long k;          /* samples (discrete) or steps (continuous) since the start */
+    long long k;          /* discrete: the last sample instant reached; continuous: steps */
     double t_base;        /* continuous: time and k when the current step size began */
     long long k_base;
     double h_last;        /* continuous: last step size (NaN: none yet) */
-    double step_size;     /* discrete: last accepted step and its number of samples */
+    double step_size;     /* discrete: last step accepted from an instant, its n and frac */
     long long step_n;
+    double step_frac;
+    double frac;          /* discrete: samples since instant k, 0 <= frac < 1 */
+    double held[N_INPUTS > 0 ? N_INPUTS : 1];   /* frac > 0: the inputs instant k took */
 } Machine;
 
 struct Instance {
@@ -75,8 +78,8 @@ double *vars(Instance *inst) { return inst->m.v; }
 ModelState *state_of(Instance *inst) { return inst->model; }
 long long steps_taken(const Instance *inst) { return inst->m.k; }
 
-/* Time now: discrete start + k Ts (no accumulated rounding); continuous
- * t_base + (k - k_base) h, as components/plant.py keeps it. */
+/* Discrete: the time of sample instant k + i, start + (k + i) Ts (no accumulated
+ * rounding); continuous: now, t_base + (k - k_base) h, as components/plant.py keeps it. */
 double time_at(const Instance *inst, long long i) {
     const Machine *m = &inst->m;
 #if MODEL_DISCRETE
@@ -84,6 +87,15 @@ double time_at(const Instance *inst, long long i) {
 #else
     (void)i;
     return m->k == m->k_base ? m->t_base : m->t_base + (double)(m->k - m->k_base) * m->h_last;
+#endif
+}
+
+/* Time now: frac samples after instant k (RdobSlave.time). */
+static double time_now(const Instance *inst) {
+#if MODEL_DISCRETE
+    return time_at(inst, 0) + inst->m.frac * inst->m.v[VR_Ts];
+#else
+    return time_at(inst, 0);
 #endif
 }
 
@@ -120,7 +132,7 @@ int refuse(Instance *inst, const char *format, ...) {
     va_start(args, format);
     vsnprintf(message, sizeof message, format, args);
     va_end(args);
-    emitf(inst, fmi2Error, LOG_ERROR, "%s: %s (t = %.6g s)", inst->name, message, time_at(inst, 0));
+    emitf(inst, fmi2Error, LOG_ERROR, "%s: %s (t = %.6g s)", inst->name, message, time_now(inst));
     return 0;
 }
 
@@ -166,6 +178,9 @@ static void rest(Machine *m, double start_time) {
     m->h_last = NAN;
     m->step_size = NAN;
     m->step_n = 0;
+    m->step_frac = 0.0;
+    m->frac = 0.0;
+    memset(m->held, 0, sizeof m->held);
     m->outputs_valid = 0;
 }
 
@@ -211,6 +226,44 @@ static size_t output_vrs(const size_t **vrs) {
     return (size_t)count;
 }
 
+/* The value references of the inputs, in table order (Machine.held's order);
+ * a variable, not N_INPUTS, in the loops: Reference has none (i < 0 warns). */
+static const size_t n_inputs = N_INPUTS;
+static const size_t *input_vrs(void) {
+    static size_t list[N_INPUTS > 0 ? N_INPUTS : 1];
+    static int found = 0;
+    if (!found) {
+        size_t i = 0;
+        for (size_t vr = 0; vr < N_VARIABLES; vr++)
+            if (VARIABLES[vr].causality == INPUT) list[i++] = vr;
+        found = 1;
+    }
+    return list;
+}
+
+/* Exchange the current inputs with those instant k took (Machine.held); twice
+ * restores them. Between instants the outputs are instant k's, from its inputs,
+ * and the step that leaves it commits instant k with them (RdobSlave._with_held). */
+static void swap_held(Instance *inst) {
+    const size_t *inputs = input_vrs();
+    for (size_t i = 0; i < n_inputs; i++) {
+        double current = inst->m.v[inputs[i]];
+        inst->m.v[inputs[i]] = inst->m.held[i];
+        inst->m.held[i] = current;
+    }
+}
+
+/* model_outputs at the time now: from the held inputs between instants. */
+static void outputs_now(Instance *inst) {
+    if (inst->m.frac > 0.0) {
+        swap_held(inst);
+        model_outputs(inst);
+        swap_held(inst);
+    } else {
+        model_outputs(inst);
+    }
+}
+
 static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size_t nvr,
                              VarType type, const char *call, void *out) {
     NEED_ARRAY(vr, nvr, "vr");
@@ -219,7 +272,7 @@ static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size
     for (size_t i = 0; i < nvr; i++) {
         if (!check_vr(inst, vr[i], type, call)) return fmi2Error;
         if (VARIABLES[vr[i]].causality == OUTPUT && !inst->m.outputs_valid) {
-            model_outputs(inst);
+            outputs_now(inst);
             inst->m.outputs_valid = 1;
         }
         double v = inst->m.v[vr[i]];
@@ -244,8 +297,9 @@ static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double
     } else {
         if (!isfinite(value))
             return refuse(inst, "input '%s' = %s is not finite", var->name, nonfinite_text(value));
-        /* an input set to the same bits keeps the outputs */
-        if (!same_bits(inst->m.v[vr], value)) inst->m.outputs_valid = 0;
+        /* an input set to the same bits keeps the outputs, so does any input between
+         * instants: the outputs are then the last instant's */
+        if (!same_bits(inst->m.v[vr], value) && inst->m.frac == 0.0) inst->m.outputs_valid = 0;
     }
     inst->m.v[vr] = value;
     return 1;
@@ -365,7 +419,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ENTER(c, MASK_ExitInitializationMode, "ExitInitializationMode");
     if (inst->m.stale && !setup(inst)) return fmi2Error;
     inst->m.state = StepComplete;
-    DEBUG(inst, "%s: initialised at t = %g s", inst->name, time_at(inst, 0));
+    DEBUG(inst, "%s: initialised at t = %g s", inst->name, time_now(inst));
     return fmi2OK;
 }
 
@@ -444,7 +498,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 /* --- FMU states: a copy of Machine and the model state, with a header ---------------- */
 
 #define STATE_MAGIC 0x52444f42u   /* "RDOB" */
-#define STATE_VERSION 1u
+#define STATE_VERSION 2u       /* 2: Machine has frac and held (steps between instants) */
 
 typedef struct {
     uint32_t magic, version;
@@ -551,6 +605,11 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
         return refuse(inst, "fmi2DeSerializeFMUstate: invalid machine state %d", copy.m.state),
                fmi2Error;
     }
+    if (!(s->m.frac >= 0.0 && s->m.frac < 1.0 && (MODEL_ANY_STEP || s->m.frac == 0.0))) {
+        free(s);
+        return refuse(inst, "fmi2DeSerializeFMUstate: invalid time within the sample (%g samples)",
+                      copy.m.frac), fmi2Error;
+    }
     *FMUstate = s;
     return fmi2OK;
 }
@@ -601,19 +660,36 @@ STATUS_FUNCTION(GetStringStatus, fmi2String)
 
 /* --- stepping ------------------------------------------------------------------------ */
 
-/* Samples of Ts in one communication step (components/validation.py step_count):
- * a discrete block holds its inputs over whole samples only. */
-static int step_count(Instance *inst, double h, long long *n) {
+/* The sample instants a step of h [s] reaches from frac samples after instant k,
+ * and the samples after the last of them at its end (components/validation.py
+ * sample_instants: the same operations and the same rule). */
 #if MODEL_DISCRETE
-    double Ts = inst->m.v[VR_Ts];
-    double r = nearbyint(h / Ts);        /* round half to even, as Python's round */
-    if (!(r >= 1.0) || r > 9.0e15 || fabs(h - r * Ts) > 1e-9 * h)
+#define SAMPLE_TOL 1e-9   /* [samples] validation.SAMPLE_TOL */
+static void sample_instants(double frac, double h, double Ts, double *n, double *frac_end) {
+    double x = frac + h / Ts;
+    *n = floor(x + SAMPLE_TOL);
+    double rest = x - *n;           /* exact (Sterbenz) */
+    *frac_end = rest > SAMPLE_TOL ? rest : 0.0;
+}
+#endif
+
+/* (n, frac_end) of a step of h from now (RdobSlave._instants); a whole-sample
+ * block (Sum, Reference) refuses a step that does not end on an instant after at
+ * least one sample. */
+static int step_count(Instance *inst, double h, long long *n, double *frac_end) {
+#if MODEL_DISCRETE
+    double Ts = inst->m.v[VR_Ts], r;
+    sample_instants(inst->m.frac, h, Ts, &r, frac_end);
+    if (!MODEL_ANY_STEP && (*frac_end != 0.0 || !(r >= 1.0)))
         return refuse(inst, "step size %g s is not a positive integer multiple of Ts = %g s", h, Ts);
+    if (!(r <= 9.0e15))
+        return refuse(inst, "step size %g s is more than 9e15 samples of Ts = %g s", h, Ts);
     *n = (long long)r;
 #else
     (void)inst;
     (void)h;
     *n = 1;
+    *frac_end = 0.0;
 #endif
     return 1;
 }
@@ -626,29 +702,52 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     double h = communicationStepSize, t = currentCommunicationPoint;
     if (!(isfinite(h) && h > 0.0))
         return refuse(inst, "step size dt = %g must be a finite number > 0", h), fmi2Error;
-    double t_now = time_at(inst, 0);
+    double t_now = time_now(inst);
     if (!isfinite(t) || fabs(t - t_now) > 1e-3 * h + 1e-12 * fabs(t_now))
         return refuse(inst, "communication point %.17g s does not continue from t = %.17g s "
                       "(a step cannot skip or repeat time)", t, t_now), fmi2Error;
     long long n = 1;
-    if (h == m->step_size) {
+    double frac_end = 0.0;
+    if (h == m->step_size && m->frac == 0.0) {     /* the 10 kHz path */
         n = m->step_n;
+        frac_end = m->step_frac;
     } else {
-        if (!step_count(inst, h, &n)) return fmi2Error;
-        m->step_size = h;
-        m->step_n = n;
+        if (!step_count(inst, h, &n, &frac_end)) return fmi2Error;
+        if (m->frac == 0.0) {
+            m->step_size = h;
+            m->step_n = n;
+            m->step_frac = frac_end;
+        }
     }
     /* A step whose state overflows (a finite input of 1e308 through a filter) is
      * refused and rolled back, so the instance stays usable: the outputs it would
      * give at the next point are checked, and the state restored if one is not finite. */
     long long k = m->k, k_base = m->k_base;
-    double t_base = m->t_base, h_last = m->h_last;
+    double t_base = m->t_base, h_last = m->h_last, frac = m->frac, held[N_INPUTS > 0 ? N_INPUTS : 1];
+    memcpy(held, m->held, sizeof held);
     size_t from = model_mutable_offset, changing = model_state_size - from;
     memcpy((char *)inst->before_step + from, (const char *)inst->model + from, changing);
-    if (!model_step(inst, n, h)) return fmi2Error;
 #if MODEL_DISCRETE
-    m->k += n;
+    if (m->frac > 0.0 && n > 0) {      /* instant k took its inputs in an earlier step */
+        swap_held(inst);
+        int ok = model_step(inst, 1, h);
+        swap_held(inst);
+        if (!ok) return fmi2Error;
+        m->k += 1;
+        if (n > 1 && !model_step(inst, n - 1, h)) return fmi2Error;
+        m->k += n - 1;
+    } else if (n > 0) {
+        if (!model_step(inst, n, h)) return fmi2Error;
+        m->k += n;
+    }
+    /* a step that ends between instants contains instant k + n: it takes these inputs */
+    if (frac_end > 0.0 && (n > 0 || m->frac == 0.0)) {
+        const size_t *inputs = input_vrs();
+        for (size_t i = 0; i < n_inputs; i++) m->held[i] = m->v[inputs[i]];
+    }
+    m->frac = frac_end;
 #else
+    if (!model_step(inst, n, h)) return fmi2Error;
     if (h != m->h_last) {            /* a new step size: time continues from here */
         m->t_base = t_now;
         m->k_base = m->k;
@@ -656,7 +755,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     m->k += 1;
 #endif
-    model_outputs(inst);
+    outputs_now(inst);
     const size_t *outputs;
     for (size_t o = 0, count = output_vrs(&outputs); o < count; o++) {
         size_t vr = outputs[o];
@@ -668,7 +767,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                     used += (size_t)snprintf(inputs + used, sizeof inputs - used, "%s%s = %g",
                                              used ? ", " : "", VARIABLES[i].name, m->v[i]);
             double value = m->v[vr];
-            m->k = k, m->k_base = k_base, m->t_base = t_base, m->h_last = h_last;
+            m->k = k, m->k_base = k_base, m->t_base = t_base, m->h_last = h_last, m->frac = frac;
+            memcpy(m->held, held, sizeof held);
             memcpy((char *)inst->model + from, (const char *)inst->before_step + from, changing);
             m->outputs_valid = 0;            /* recomputed from the restored state when asked */
             return refuse(inst, "the step with %s makes output '%s' not finite (%g); the state is "

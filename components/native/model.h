@@ -32,10 +32,11 @@ double *vars(Instance *inst);
  * copied as they are into FMU states. */
 ModelState *state_of(Instance *inst);
 
-/* Samples (discrete) or steps (continuous) taken since the start. */
+/* Discrete: the last sample instant reached, from the start; continuous: steps taken. */
 long long steps_taken(const Instance *inst);
 
-/* Time [s] of the i-th sample of the current step (i = 0: now). */
+/* Discrete: time [s] of the i-th sample that model_step runs (i = 0: the last sample
+ * instant at or before now); continuous: now. */
 double time_at(const Instance *inst, long long i);
 
 /* Report a refusal: "<instance>: <message> (t = ... s)" at fmi2Error,
@@ -81,8 +82,9 @@ int model_setup(Instance *inst);
 /* Outputs for the current inputs, written into vars(); commits nothing. */
 void model_outputs(Instance *inst);
 
-/* Advance with the inputs held: n samples of Ts (MODEL_DISCRETE) or one step
- * of h seconds (continuous). Returns 0 after refuse(). */
+/* Advance with the inputs in vars() held: n samples of Ts (MODEL_DISCRETE; the
+ * glue puts each sample's inputs there and decides which samples a step of h
+ * runs) or one step of h seconds (continuous). Returns 0 after refuse(). */
 int model_step(Instance *inst, long long n, double h);
 
 #endif
