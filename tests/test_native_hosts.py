@@ -254,11 +254,11 @@ def fmucheck():
     return binary
 
 
-def run_fmucheck(fmucheck, fmu_path, folder, *options):
-    """(FMU reported, checker warnings, checker errors, output) of one checker run."""
+def run_fmucheck(fmucheck, fmu_path, folder, *options, h=H):
+    """(FMU reported, checker warnings, checker errors, output) of one checker run with step h."""
     scratch = Path(folder) / "unpack"
     scratch.mkdir(exist_ok=True)
-    proc = subprocess.run([str(fmucheck), "-h", repr(H), *options, "-t", str(scratch), "-o",
+    proc = subprocess.run([str(fmucheck), "-h", repr(h), *options, "-t", str(scratch), "-o",
                            str(Path(folder) / "out.csv"), str(fmu_path)], env=PLAIN_PATH,
                           capture_output=True, text=True, timeout=120)
     text = proc.stdout + proc.stderr
@@ -274,10 +274,12 @@ def problems(text):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("model", MODELS)
-def test_compliance_checker_reports_nothing(fmucheck, native, tmp_path, model):
-    reported, warnings, errors, text = run_fmucheck(fmucheck, native[model], tmp_path, "-s", "0.1")
-    print(f"{model}: FMU reported {reported}, checker {warnings} warning(s) {errors} error(s)")
+@pytest.mark.parametrize("model, h", [(m, H) for m in MODELS]
+                         + [(m, 1.5 * H) for m in ("HinfController", "LinearFilter", "CgLp")])
+def test_compliance_checker_reports_nothing(fmucheck, native, tmp_path, model, h):
+    """At h = Ts, and at 1.5 Ts for the blocks that take any step."""
+    reported, warnings, errors, text = run_fmucheck(fmucheck, native[model], tmp_path, "-s", "0.1", h=h)
+    print(f"{model} h = {h:g}: FMU reported {reported}, checker {warnings} warning(s) {errors} error(s)")
     assert (reported, warnings, errors) == (0, 0, 0), problems(text) or text[-3000:]
     with open(tmp_path / "out.csv") as f:
         rows = list(csv.reader(f))

@@ -676,7 +676,7 @@ static void sample_instants(double frac, double h, double Ts, double *n, double 
 /* (n, frac_end) of a step of h from now (RdobSlave._instants); a whole-sample
  * block (Sum, Reference) refuses a step that does not end on an instant after at
  * least one sample. */
-static int step_count(Instance *inst, double h, long long *n, double *frac_end) {
+static int step_instants(Instance *inst, double h, long long *n, double *frac_end) {
 #if MODEL_DISCRETE
     double Ts = inst->m.v[VR_Ts], r;
     sample_instants(inst->m.frac, h, Ts, &r, frac_end);
@@ -712,7 +712,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         n = m->step_n;
         frac_end = m->step_frac;
     } else {
-        if (!step_count(inst, h, &n, &frac_end)) return fmi2Error;
+        if (!step_instants(inst, h, &n, &frac_end)) return fmi2Error;
         if (m->frac == 0.0) {
             m->step_size = h;
             m->step_n = n;
