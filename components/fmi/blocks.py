@@ -178,7 +178,7 @@ class ReferenceSlave(RdobSlave):
         super().__init__(**kwargs)
         for name, default, unit, text in Reference.PARAMETERS:
             self.parameter(name, default, unit, text)
-        self.output("y", lambda: self.core.output(self.time), "V", "Reference signal")
+        self.output("y", lambda: self.core.output(self.sample_time), "V", "Reference signal")
         self.core = self.make_core()
 
     def make_core(self):
