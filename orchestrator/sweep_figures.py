@@ -11,8 +11,8 @@ from pathlib import Path
 
 from .sweep_spec import harmonic_of
 
-STATUS_ORDER = ("ok", "saturated", "growing", "diverged", "failed")
-MARKERS = {"ok": "o", "saturated": "s", "growing": "^", "diverged": "X", "failed": "x"}
+STATUS_ORDER = ("ok", "too-short", "saturated", "growing", "diverged", "failed")
+MARKERS = {"ok": "o", "too-short": ".", "saturated": "s", "growing": "^", "diverged": "X", "failed": "x"}
 
 METRIC_LABELS = {
     "rms_error_nm": "RMS tracking error [nm]",

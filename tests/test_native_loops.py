@@ -71,7 +71,7 @@ def test_rdob_run_native_builds_what_is_missing_and_records_the_kind(fmus, tmp_p
     assert sorted(p.name for p in (fresh / "native").glob("*.fmu")) == sorted(f"{m}.fmu" for m in fmus)
     assert not list(fresh.glob("*.fmu"))                 # the pythonfmu kind was not needed
     record = json.loads((tmp_path / "out" / "dob.json").read_text())
-    assert record["fmu_kind"] == "native" and record["status"] == "ok"
+    assert record["fmu_kind"] == "native" and record["status"] == "too-short"   # 0.05 s: no metric window
 
 
 def test_native_ssp_packs_the_c_fmus_with_the_openmodelica_master(fmu_dir, tmp_path):
