@@ -103,7 +103,7 @@ def compile_shim(out_dir, model, cc=None):
     from .native_build import fmi_include_dir, variables_header
     folder = Path(out_dir) / model
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "variables.h").write_text(variables_header(model, guid(model)))
+    (folder / "variables.h").write_text(variables_header(model, guid(model), model_exchange=False))
     target = folder / "fmi2_shim.so"
     command = [cc, "-std=gnu99", "-O2", "-Wall", "-Wextra", "-shared", "-fPIC", "-I", str(folder),
                "-I", str(SHIM_HEADER.parent), "-I", str(fmi_include_dir()), str(SHIM_SOURCE), "-o", str(target), "-ldl", "-lm"]

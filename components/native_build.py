@@ -46,6 +46,33 @@ MODEL_SOURCES = {
 }
 COMMON_SOURCES = ("fmi2_glue.c", "checks.c")
 
+# Model Exchange, declared here once for the XML and variables.h: each model's continuous
+# states (name, description), its number of event indicators, and the variables that are
+# continuous-time in ME although the CS kind samples them (variability "continuous").
+PLANT_STATES = tuple((f"x[{i}]", f"Plant state {i}: P_n (1-4, eq. plantnominal), extra mode "
+                      "(5-6), amplifier pole (last); unused ones stay 0") for i in range(1, 8))
+ME_DECLARATIONS = {
+    "CgLp": {"states": (("x_R[1]", "SORE state x_R[1] = R's output (eq. Arhocglp)"),
+                        ("x_R[2]", "SORE state x_R[2] (eq. Arhocglp)"),
+                        ("x_L[1]", "Lead state x_L[1] (eq. Arhocglp)"),
+                        ("x_L[2]", "Lead state x_L[2] (eq. Arhocglp)")),
+             "indicators": 1, "continuous": ("u", "u_reset", "y")},
+    "PiezoPlant": {"states": PLANT_STATES, "indicators": 0, "continuous": ()},
+}
+NO_ME_STATES = {"states": (), "indicators": 0, "continuous": ()}
+
+
+def me_declaration(model):
+    """{'states', 'indicators', 'continuous'} of one model's Model Exchange interface."""
+    return ME_DECLARATIONS.get(model, NO_ME_STATES)
+
+
+def _me_rows(me, first_vr):
+    """variables.h rows of the continuous states and their derivatives, after the slave's."""
+    states = [name for name, _ in me["states"]]
+    names = states + [f"der({name})" for name in states]
+    return [(first_vr + i, name, "REAL", "LOCAL", 0.0) for i, name in enumerate(names)]
+
 # -ffp-contract=off: no fused multiply-add, so every operation rounds as Python's does (-O3
 # reorders no floating-point operation without -ffast-math; it made the loop ~10 % faster).
 # -flto: the glue and the model are optimised as one, so vars() and state_of() inline and
@@ -105,8 +132,10 @@ def _variables(xml_bytes):
     return rows
 
 
-def variables_header(model, guid=None):
-    """variables.h of one model: the C variable table generated from the pythonfmu slave."""
+def variables_header(model, guid=None, model_exchange=True):
+    """variables.h of one model: the C variable table generated from the pythonfmu slave;
+    with ``model_exchange`` (the native FMUs) also the ME states and their derivatives, which
+    the pythonfmu FMUs' front (fmi2_shim.c, co-simulation only) does not have."""
     cls = _slaves()[model]
     xml = model_description(cls, "00000000-0000-0000-0000-000000000000")
     root = ET.fromstring(xml)
@@ -120,8 +149,14 @@ def variables_header(model, guid=None):
              f"#define MODEL_DISCRETE {int(bool(cls.discrete))}",
              f"#define MODEL_DEFAULT_STEP {step!r}"]
     rows = _variables(xml)
+    me = me_declaration(model) if model_exchange else NO_ME_STATES
+    lines += [f"#define MODEL_N_STATES {len(me['states'])}",
+              f"#define MODEL_N_INDICATORS {me['indicators']}",
+              f"#define VR_FIRST_STATE {len(rows)}",
+              f"#define VR_FIRST_DERIVATIVE {len(rows) + len(me['states'])}"]
+    rows += _me_rows(me, len(rows))
     lines.append(f"#define N_VARIABLES {len(rows)}")
-    lines += [f"#define VR_{_c_name(name)} {vr}" for vr, name, *_ in rows]
+    lines += [f"#define VR_{_c_name(name)} {vr}" for vr, name, *_ in rows if "(" not in name]
     lines.append("")
     lines.append("/* X(value reference, name, type, causality, start) */")
     lines.append("#define MODEL_VARIABLES(X) \\")
@@ -168,11 +203,66 @@ def native_model_description(model, guid_text):
     files = ET.SubElement(cs, "SourceFiles")
     for name in _sources(model)[0]:
         ET.SubElement(files, "File", name=name)
+    _add_model_exchange(model, root, cs)
     for element in root.iter():        # drop the old indentation before indenting again
         if element.text is not None and not element.text.strip():
             element.text = None
         element.tail = None
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
+
+
+def _add_model_exchange(model, root, cs):
+    """The <ModelExchange> element beside <CoSimulation> (one binary, one modelIdentifier, as
+    Reference-FMUs), the continuous states with their derivatives and the ME ModelStructure."""
+    me = me_declaration(model)
+    element = ET.Element("ModelExchange", modelIdentifier=model, needsExecutionTool="false",
+                         completedIntegratorStepNotNeeded="false",
+                         canBeInstantiatedOnlyOncePerProcess="false",
+                         canNotUseMemoryManagementFunctions="true",
+                         canGetAndSetFMUstate="true", canSerializeFMUstate="true")
+    element.append(ET.fromstring(ET.tostring(cs.find("SourceFiles"))))
+    root.insert(list(root).index(cs), element)
+    root.set("numberOfEventIndicators", str(me["indicators"]))
+    variables = root.find("ModelVariables")
+    for sv in variables:
+        if sv.get("name") in me["continuous"]:
+            sv.set("variability", "continuous")
+    first = len(variables) + 1                          # 1-based index of the first state
+    states = me["states"]
+    for i, (name, text) in enumerate(states):
+        sv = ET.SubElement(variables, "ScalarVariable", name=name, valueReference=str(first - 1 + i),
+                           description=text, causality="local", variability="continuous",
+                           initial="calculated")
+        ET.SubElement(sv, "Real")
+    for i, (name, text) in enumerate(states):
+        sv = ET.SubElement(variables, "ScalarVariable", name=f"der({name})",
+                           valueReference=str(first - 1 + len(states) + i),
+                           description=f"Derivative of {name}", causality="local",
+                           variability="continuous", initial="calculated")
+        ET.SubElement(sv, "Real", derivative=str(first + i))
+    _me_structure(root.find("ModelStructure"), first, len(states))
+
+
+def _me_structure(structure, first, n):
+    """Outputs also depend on the states; <Derivatives>; the states and derivatives are
+    initial unknowns (initial="calculated")."""
+    state_indices = [str(first + i) for i in range(n)]
+    outputs = structure.find("Outputs")
+    for unknown in outputs if outputs is not None else ():
+        if n:
+            known = unknown.get("dependencies", "").split()
+            unknown.set("dependencies", " ".join(known + state_indices))
+            unknown.attrib.pop("dependenciesKind", None)
+    if n:
+        derivatives = ET.Element("Derivatives")
+        for i in range(n):
+            ET.SubElement(derivatives, "Unknown", index=str(first + n + i))
+        structure.insert(1 if outputs is not None else 0, derivatives)
+    initial = structure.find("InitialUnknowns")
+    if initial is None and n:
+        initial = ET.SubElement(structure, "InitialUnknowns")
+    for i in range(2 * n):
+        ET.SubElement(initial, "Unknown", index=str(first + i))
 
 
 def _compile(cc, flags, folder, sources, target, libs=()):

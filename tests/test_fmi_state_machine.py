@@ -1,6 +1,6 @@
 """One FMI 2.0 state machine for both FMU kinds.
 
-Each out-of-order call, wrong GUID, ModelExchange request, invalid value
+Each out-of-order call, wrong GUID, ModelExchange request (pythonfmu kind), invalid value
 reference, wrong type, communication-point jump, post-initialisation
 fixed-parameter set, FMU-state call without the capability and non-finite
 value returns fmi2Error with a one-line message at the logger, with logging
@@ -55,8 +55,13 @@ def initialise(c):
     ok("exit", lib.fmi2ExitInitializationMode(c))
 x = one(0.0)
 for rep in range(reps):
-    assert lib.fmi2Instantiate(b"sm", 0, guid, resources, ctypes.byref(cb), 0, logging_on) is None
-    check("ModelExchange", 3, "cannot be instantiated for ModelExchange")
+    me = lib.fmi2Instantiate(b"sm", 0, guid, resources, ctypes.byref(cb), 0, logging_on)
+    if native:        # both interfaces in one binary (tests/test_model_exchange.py runs ME)
+        assert me
+        lib.fmi2FreeInstance(me)
+    else:
+        assert me is None
+        check("ModelExchange", 3, "cannot be instantiated for ModelExchange")
     assert lib.fmi2Instantiate(b"sm", 1, b"{wrong}", resources, ctypes.byref(cb), 0, logging_on) is None
     check("GUID", 3, "GUID '{wrong}' is not this FMU's")
     c = lib.fmi2Instantiate(b"sm", 1, guid, resources, ctypes.byref(cb), 0, logging_on)

@@ -25,7 +25,8 @@ from components import paper
 from components.files import archive_bytes
 from components.cglp import lead_tf, lead_tustin
 from components.lti import companion_ss, expm
-from components.native_build import FMI_HEADERS, NativeBuildError, fmi_include_dir, native_up_to_date
+from components.native_build import (FMI_HEADERS, NativeBuildError, fmi_include_dir, me_declaration,
+                                     native_up_to_date)
 from components.plant import nominal_tf, splitmix64, standard_normal, standard_normal_block
 from orchestrator.crosscheck import STEP, _structured, _time, reference_inputs
 
@@ -66,10 +67,20 @@ def test_native_interface_equals_pythonfmu_except_what_must_differ(model, fmus, 
     assert nat.guid != py.guid
     fields = ("name", "valueReference", "type", "causality", "variability", "initial", "start",
               "unit", "description")
-    assert [[getattr(v, f) for f in fields] for v in nat.modelVariables] == \
-           [[getattr(v, f) for f in fields] for v in py.modelVariables]
+    # what must differ: Model Exchange's continuous-time variables and states (native_build.py)
+    me = me_declaration(model)
+    states = [name for name, _ in me["states"]]
+    n = len(py.modelVariables)
+    expected = [[getattr(v, f) for f in fields] for v in py.modelVariables]
+    for row in expected:
+        if row[0] in me["continuous"]:
+            row[4] = "continuous"
+    assert [[getattr(v, f) for f in fields] for v in nat.modelVariables[:n]] == expected
+    assert [v.name for v in nat.modelVariables[n:]] == states + [f"der({s})" for s in states]
     assert [(u.variable.name, [d.name for d in u.dependencies]) for u in nat.outputs] == \
-           [(u.variable.name, [d.name for d in u.dependencies]) for u in py.outputs]
+           [(u.variable.name, [d.name for d in u.dependencies] + states) for u in py.outputs]
+    assert nat.modelExchange.modelIdentifier == model
+    assert nat.numberOfEventIndicators == me["indicators"]
     cs = nat.coSimulation
     assert not cs.needsExecutionTool and cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
     files = source_files(native_fmus[model])
@@ -270,8 +281,12 @@ def check(label, status, text):
     assert status == 3, (label, status)
     assert seen and seen[-1][0] == 3 and text in seen[-1][1], (label, seen[-1:])
 for rep in range(20):
-    assert lib.fmi2Instantiate(b"sm", 0, guid, b"", ctypes.byref(cb), 0, 0) is None
-    check("ModelExchange", 3, "cannot be instantiated for ModelExchange")
+    me = lib.fmi2Instantiate(b"sm", 0, guid, b"", ctypes.byref(cb), 0, 0)   # Model Exchange too
+    assert me
+    check("doStep in ME", lib.fmi2DoStep(me, 0.0, 1e-4, 1), "fmi2DoStep is not allowed in state 'instantiated'")
+    lib.fmi2FreeInstance(me)
+    assert lib.fmi2Instantiate(b"sm", 2, guid, b"", ctypes.byref(cb), 0, 0) is None
+    check("fmuType 2", 3, "fmuType 2 is neither ModelExchange (0) nor CoSimulation (1)")
     assert lib.fmi2Instantiate(b"sm", 1, b"{wrong}", b"", ctypes.byref(cb), 0, 0) is None
     check("GUID", 3, "GUID '{wrong}' is not this FMU's")
     c = lib.fmi2Instantiate(b"sm", 1, guid, b"", ctypes.byref(cb), 0, 0)

@@ -36,6 +36,10 @@ struct ModelState {
     long long k;
     int reset_count;
     Pending pending;
+    /* model exchange: the continuous CgLp of eq. Arhocglp */
+    double xc[4];                         /* x_R (SORE), x_L (lead) */
+    double sigma;                         /* the trigger's last non-zero sign (0: none yet) */
+    double c[4], wf;                      /* C_r of eq. Arhocglp; omega_f */
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, lead_x);
@@ -230,4 +234,117 @@ int model_step(Instance *inst, long long n, double h) {
         }
     }
     return 1;
+}
+
+/* --- model exchange: eq. GReset with the matrices of eq. Arhocglp ------------------
+ * dx/dt = A_r x + B_r u with x = (x_R, x_L), y = C_r x; the reset
+ * x_R -> gamma x_R (A_rho, gamma = 0 the paper's) is a state event.
+ *
+ * Rules (those of components/reset_element.py Trigger, zero crossing):
+ * - the event indicator is z = sigma e, e the trigger input (u, or u_reset when
+ *   external_reset) and sigma the sign of its last non-zero value at an event; z
+ *   changes sign only when e crosses to the other side, and sigma, updated at the
+ *   event alone, is the hysteresis that keeps a solver from chattering at the root:
+ *   just after a reset z = sigma e >= 0 again. Before e was ever non-zero (sigma = 0)
+ *   z = 1: there is nothing to cross yet, and an identically zero indicator troubles
+ *   root finders;
+ * - at an event (fmi2NewDiscreteStates) the element resets when e is non-zero and
+ *   its sign differs from sigma, also when the input jumped across zero in event mode;
+ * - an exact zero is no sign: touching zero and returning does not reset; starting at
+ *   zero, the first non-zero sign arms the trigger without a reset;
+ * - a crossing a host missed (an exact zero at the event, then the other side) is
+ *   caught at the next fmi2CompletedIntegratorStep, which asks for an event (a step
+ *   event); so is the first arming, at the first step where e is non-zero.
+ * Reset band, dwell time, fixed instants and method 1 (sampled) are the CS kind's. */
+
+static double trigger_input(Instance *inst) {
+    const double *v = vars(inst);
+    return state_of(inst)->external ? v[VR_u_reset] : v[VR_u];
+}
+
+static double sign_of(double e) { return (double)((e > 0.0) - (e < 0.0)); }
+
+/* Refuse the triggers ME does not provide (one line each), set up C_r of eq. Arhocglp. */
+int model_me_setup(Instance *inst) {
+    ModelState *m = state_of(inst);
+    const double *v = vars(inst);
+    if (m->method == 1)
+        return refuse(inst, "method = 1 (sampled) has no meaning in Model Exchange: the solver "
+                      "integrates CgLp in continuous time");
+    if (m->band > 0.0 || m->dwell > 0.0 || m->period > 0.0)
+        return refuse(inst, "reset_band, dwell_time and reset_period must be 0 in Model Exchange "
+                      "(zero-crossing resets only); they are %g, %g, %g", m->band,
+                      v[VR_dwell_time], m->period);
+    double wf = v[VR_omega_f], w_ra = v[VR_alpha] * v[VR_omega_r], zeta = v[VR_zeta_r];
+    double wf2 = wf * wf, w_ra2 = w_ra * w_ra;
+    m->c[0] = wf2 / w_ra2;
+    m->c[1] = 0.0;
+    m->c[2] = wf2 - wf2 * wf2 / w_ra2;
+    m->c[3] = 2.0 * wf2 * zeta / w_ra - 2.0 * wf2 * wf / w_ra2;
+    m->wf = wf;
+    for (int i = 0; i < 4; i++) m->xc[i] = 0.0;
+    m->sigma = 0.0;
+    return 1;
+}
+
+void model_me_get_states(Instance *inst, double x[]) {
+    const ModelState *m = state_of(inst);
+    for (int i = 0; i < 4; i++) x[i] = m->xc[i];
+}
+
+void model_me_set_states(Instance *inst, const double x[]) {
+    ModelState *m = state_of(inst);
+    for (int i = 0; i < 4; i++) m->xc[i] = x[i];
+}
+
+/* A_r x + B_r u of eq. Arhocglp: the SORE (eq. Reset-lag) driven by u, the lead by x_R[1]. */
+void model_me_derivatives(Instance *inst, double dx[]) {
+    const ModelState *m = state_of(inst);
+    const Sore *r = &m->sore;
+    const double *x = m->xc;
+    double e = vars(inst)[VR_u];
+    dx[0] = r->a * x[0] + r->b * x[1] + r->b0 * e;
+    dx[1] = r->c * x[0] + r->d * x[1] + r->b1 * e;
+    dx[2] = x[3];
+    dx[3] = x[0] - m->wf * m->wf * x[2] - 2.0 * m->wf * x[3];
+}
+
+void model_me_event_indicators(Instance *inst, double z[]) {
+    const ModelState *m = state_of(inst);
+    double e = trigger_input(inst);
+    z[0] = m->sigma != 0.0 ? m->sigma * e : 1.0;
+}
+
+void model_me_outputs(Instance *inst) {
+    const ModelState *m = state_of(inst);
+    const double *x = m->xc, *c = m->c;
+    double *v = vars(inst);
+    v[VR_y] = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+    v[VR_reset_count] = (double)m->reset_count;
+}
+
+/* The jump of eq. GReset, x_R -> A_rho x_R, when the trigger input changed sign. */
+void model_me_event_update(Instance *inst, int *states_changed) {
+    ModelState *m = state_of(inst);
+    double e = trigger_input(inst), s = sign_of(e);
+    *states_changed = 0;
+    if (s != 0.0 && m->sigma != 0.0 && s != m->sigma) {
+        m->xc[0] = m->gamma * m->xc[0];
+        m->xc[1] = m->gamma * m->xc[1];
+        m->reset_count += 1;
+        *states_changed = 1;
+        log_event(inst, "reset #%d at t = %.9f s (input %.4g)", m->reset_count, time_at(inst, 0), e);
+    }
+    if (s != 0.0) m->sigma = s;
+}
+
+/* An event is due when the trigger is to be armed or a crossing went unnoticed. */
+int model_me_step_event(Instance *inst) {
+    double s = sign_of(trigger_input(inst));
+    return s != 0.0 && s != state_of(inst)->sigma;
+}
+
+double model_me_next_time_event(Instance *inst) {
+    (void)inst;
+    return INFINITY;
 }

@@ -1,4 +1,5 @@
-/* FMI 2.0 co-simulation front shared by every native rdob-cosim FMU.
+/* FMI 2.0 front shared by every native rdob-cosim FMU: co-simulation and, in its
+ * own section at the end, model exchange (one binary, as Reference-FMUs).
  *
  * Structure after the Modelica Association's Reference-FMUs (src/fmi2Functions.c):
  * each function first checks that it is allowed in the instance's current
@@ -27,7 +28,7 @@
 /* --- variables (generated table) -------------------------------------------- */
 
 typedef enum { REAL, INTEGER, BOOLEAN } VarType;
-typedef enum { PARAMETER, INPUT, OUTPUT } Causality;
+typedef enum { PARAMETER, INPUT, OUTPUT, LOCAL } Causality;   /* LOCAL: ME states, derivatives */
 typedef struct {
     const char *name;
     VarType type;
@@ -58,6 +59,8 @@ typedef struct {
     double h_last;        /* continuous: last step size (NaN: none yet) */
     double step_size;     /* discrete: last accepted step and its number of samples */
     long long step_n;
+    int me;               /* instantiated for model exchange */
+    double t_me;          /* model exchange: the time fmi2SetTime gave */
 } Machine;
 
 struct Instance {
@@ -74,11 +77,14 @@ struct Instance {
 double *vars(Instance *inst) { return inst->m.v; }
 ModelState *state_of(Instance *inst) { return inst->model; }
 long long steps_taken(const Instance *inst) { return inst->m.k; }
+int is_model_exchange(const Instance *inst) { return inst->m.me; }
+double start_time_of(const Instance *inst) { return inst->m.start_time; }
 
 /* Time now: discrete start + k Ts (no accumulated rounding); continuous
  * t_base + (k - k_base) h, as components/plant.py keeps it. */
 double time_at(const Instance *inst, long long i) {
     const Machine *m = &inst->m;
+    if (m->me) return m->t_me;
 #if MODEL_DISCRETE
     return m->start_time + (double)(m->k + i) * m->v[VR_Ts];
 #else
@@ -167,13 +173,14 @@ static void rest(Machine *m, double start_time) {
     m->step_size = NAN;
     m->step_n = 0;
     m->outputs_valid = 0;
+    m->t_me = start_time;
 }
 
 /* model_setup with the instance at rest (the Python slave's _remake_core). */
 static int setup(Instance *inst) {
     rest(&inst->m, inst->m.start_time);
     memset(inst->model, 0, model_state_size);
-    if (!model_setup(inst)) {
+    if (!model_setup(inst) || (inst->m.me && !model_me_setup(inst))) {
         inst->m.stale = 1;
         return 0;
     }
@@ -211,6 +218,8 @@ static size_t output_vrs(const size_t **vrs) {
     return (size_t)count;
 }
 
+static void refresh_outputs(Instance *inst);   /* model exchange section */
+
 static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size_t nvr,
                              VarType type, const char *call, void *out) {
     NEED_ARRAY(vr, nvr, "vr");
@@ -218,8 +227,8 @@ static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size
     if (nvr > 0 && inst->m.stale && !setup(inst)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         if (!check_vr(inst, vr[i], type, call)) return fmi2Error;
-        if (VARIABLES[vr[i]].causality == OUTPUT && !inst->m.outputs_valid) {
-            model_outputs(inst);
+        if (VARIABLES[vr[i]].causality >= OUTPUT && !inst->m.outputs_valid) {
+            refresh_outputs(inst);
             inst->m.outputs_valid = 1;
         }
         double v = inst->m.v[vr[i]];
@@ -236,6 +245,9 @@ static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double
     const Variable *var = &VARIABLES[vr];
     if (var->causality == OUTPUT)
         return refuse(inst, "fmi2%s: '%s' is an output and cannot be set", call, var->name);
+    if (var->causality == LOCAL)
+        return refuse(inst, "fmi2%s: '%s' is a continuous state or derivative, set the states "
+                      "with fmi2SetContinuousStates", call, var->name);
     if (var->causality == PARAMETER) {
         if (!(inst->m.state & MASK_SetFixed))
             return refuse(inst, "fmi2%s: parameter '%s' is fixed, it cannot be set to %g after "
@@ -297,11 +309,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         refuse(&probe, "fmi2Instantiate: the instance name must not be empty");
         return NULL;
     }
-    if (fmuType != fmi2CoSimulation) {
-        refuse(&probe, "fmi2Instantiate: %s is a co-simulation FMU, it cannot be instantiated "
-               "for ModelExchange", MODEL_NAME);
+    if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) {
+        refuse(&probe, "fmi2Instantiate: fmuType %d is neither ModelExchange (0) nor "
+               "CoSimulation (1)", (int)fmuType);
         return NULL;
     }
+    probe.m.me = fmuType == fmi2ModelExchange;
     if (!fmuGUID || strcmp(fmuGUID, MODEL_GUID) != 0) {
         refuse(&probe, "fmi2Instantiate: GUID '%s' is not this FMU's (%s %s)",
                fmuGUID ? fmuGUID : "(null)", MODEL_NAME, MODEL_GUID);
@@ -324,7 +337,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     for (int j = 0; j < N_CATEGORIES; j++) inst->categories[j] = 1;
     rest(&inst->m, 0.0);
     inst->m.stale = 1;
-    DEBUG(inst, "%s: instantiated %s (native, %s)", inst->name, MODEL_NAME, MODEL_GUID);
+    DEBUG(inst, "%s: instantiated %s (native, %s, %s)", inst->name, MODEL_NAME, MODEL_GUID,
+          inst->m.me ? "model exchange" : "co-simulation");
     return inst;
 }
 
@@ -364,7 +378,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ENTER(c, MASK_ExitInitializationMode, "ExitInitializationMode");
     if (inst->m.stale && !setup(inst)) return fmi2Error;
-    inst->m.state = StepComplete;
+    inst->m.state = inst->m.me ? EventMode : StepComplete;
     DEBUG(inst, "%s: initialised at t = %g s", inst->name, time_at(inst, 0));
     return fmi2OK;
 }
@@ -498,6 +512,10 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     ENTER(c, MASK_FMUstate, "SetFMUstate");
     const Snapshot *s = (const Snapshot *)FMUstate;
     if (!valid_snapshot(inst, s, "SetFMUstate")) return fmi2Error;
+    if (s->m.me != inst->m.me)
+        return refuse(inst, "fmi2SetFMUstate: the FMU state is of a %s instance, this one runs %s",
+                      s->m.me ? "model-exchange" : "co-simulation",
+                      inst->m.me ? "model exchange" : "co-simulation"), fmi2Error;
     inst->m = s->m;
     memcpy(inst->model, s + 1, model_state_size);
     return fmi2OK;
@@ -676,5 +694,134 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         }
     }
     m->outputs_valid = 1;
+    return fmi2OK;
+}
+
+/* === model exchange (FMI 2.0 chapter 3) ============================================
+ * Kept apart from the co-simulation stepping above. The same discipline: each
+ * call is checked against the state (MASK_* of fmi2_states.h), then its
+ * arguments; a refusal logs one line and leaves the instance as it was. The
+ * model's discrete state changes in fmi2NewDiscreteStates alone
+ * (model_me_event_update); nothing here allocates. */
+
+/* Outputs, and in ME the states and derivatives as variables, for get_values. */
+static void refresh_outputs(Instance *inst) {
+    if (!inst->m.me) {
+        model_outputs(inst);
+        return;
+    }
+    model_me_outputs(inst);
+#if MODEL_N_STATES > 0
+    model_me_get_states(inst, inst->m.v + VR_FIRST_STATE);
+    model_me_derivatives(inst, inst->m.v + VR_FIRST_DERIVATIVE);
+#endif
+}
+
+/* An array of n values where the model has `expected`: NULL or a wrong length is refused. */
+static int check_length(Instance *inst, const void *p, size_t n, size_t expected, const char *call,
+                        const char *what) {
+    if (n != expected)
+        return refuse(inst, "fmi2%s: %lu %s asked for, %s has %lu", call, (unsigned long)n, what,
+                      MODEL_NAME, (unsigned long)expected);
+    if (n > 0 && !p) return refuse(inst, "fmi2%s: the array of %s is NULL", call, what);
+    if (inst->m.stale && !setup(inst)) return 0;   /* parameters set in initialisation mode */
+    return 1;
+}
+
+fmi2Status fmi2EnterEventMode(fmi2Component c) {
+    ENTER(c, MASK_EnterEventMode, "EnterEventMode");
+    inst->m.state = EventMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
+    ENTER(c, MASK_NewDiscreteStates, "NewDiscreteStates");
+    NEED_ARRAY(eventInfo, 1, "eventInfo");
+    int changed = 0;
+    model_me_event_update(inst, &changed);
+    inst->m.outputs_valid = 0;
+    double next = model_me_next_time_event(inst);
+    eventInfo->newDiscreteStatesNeeded = fmi2False;
+    eventInfo->terminateSimulation = fmi2False;
+    eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = changed ? fmi2True : fmi2False;
+    eventInfo->nextEventTimeDefined = isfinite(next) ? fmi2True : fmi2False;
+    eventInfo->nextEventTime = isfinite(next) ? next : 0.0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
+    ENTER(c, MASK_EnterContinuousTimeMode, "EnterContinuousTimeMode");
+    inst->m.state = ContinuousTimeMode;
+    return fmi2OK;
+}
+
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    ENTER(c, MASK_CompletedIntegratorStep, "CompletedIntegratorStep");
+    NEED_ARRAY(enterEventMode, 1, "enterEventMode");
+    NEED_ARRAY(terminateSimulation, 1, "terminateSimulation");
+    *enterEventMode = model_me_step_event(inst) ? fmi2True : fmi2False;
+    *terminateSimulation = fmi2False;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
+    ENTER(c, MASK_SetTime, "SetTime");
+    if (!isfinite(time))
+        return refuse(inst, "fmi2SetTime: time %s is not finite", nonfinite_text(time)), fmi2Error;
+    if (!same_bits(time, inst->m.t_me)) inst->m.outputs_valid = 0;
+    inst->m.t_me = time;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
+    ENTER(c, MASK_SetContinuousStates, "SetContinuousStates");
+    if (!check_length(inst, x, nx, MODEL_N_STATES, "SetContinuousStates", "states")) return fmi2Error;
+    for (size_t i = 0; i < nx; i++)
+        if (!isfinite(x[i]))
+            return refuse(inst, "fmi2SetContinuousStates: state %lu = %s is not finite",
+                          (unsigned long)i + 1, nonfinite_text(x[i])), fmi2Error;
+    if (nx > 0) model_me_set_states(inst, x);
+    inst->m.outputs_valid = 0;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
+    ENTER(c, MASK_GetDerivatives, "GetDerivatives");
+    if (!check_length(inst, derivatives, nx, MODEL_N_STATES, "GetDerivatives", "derivatives"))
+        return fmi2Error;
+    if (nx == 0) return fmi2OK;
+    model_me_derivatives(inst, derivatives);
+    for (size_t i = 0; i < nx; i++)
+        if (!isfinite(derivatives[i]))
+            return refuse(inst, "fmi2GetDerivatives: derivative %lu is %s (states or inputs too "
+                          "large)", (unsigned long)i + 1, nonfinite_text(derivatives[i])), fmi2Error;
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
+    ENTER(c, MASK_GetEventIndicators, "GetEventIndicators");
+    if (!check_length(inst, eventIndicators, ni, MODEL_N_INDICATORS, "GetEventIndicators",
+                      "event indicators"))
+        return fmi2Error;
+    if (ni > 0) model_me_event_indicators(inst, eventIndicators);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
+    ENTER(c, MASK_GetContinuousStates, "GetContinuousStates");
+    if (!check_length(inst, x, nx, MODEL_N_STATES, "GetContinuousStates", "states")) return fmi2Error;
+    if (nx > 0) model_me_get_states(inst, x);
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
+    ENTER(c, MASK_GetNominals, "GetNominalsOfContinuousStates");
+    if (nx != MODEL_N_STATES || (nx > 0 && !x_nominal))
+        return refuse(inst, "fmi2GetNominalsOfContinuousStates: %lu nominals asked for, %s has "
+                      "%d states", (unsigned long)nx, MODEL_NAME, MODEL_N_STATES), fmi2Error;
+    for (size_t i = 0; i < nx; i++) x_nominal[i] = 1.0;
     return fmi2OK;
 }

@@ -1,5 +1,6 @@
-/* The FMI 2.0 co-simulation state machine (FMI 2.0, section 4.2.4): the
- * states, the calls allowed in each, and the log categories. Shared by the
+/* The FMI 2.0 state machines, co-simulation (FMI 2.0, section 4.2.4) and
+ * model exchange (section 3.2.3): the states, the calls allowed in each, and
+ * the log categories. The pythonfmu front never enters the ME states. Shared by the
  * native FMUs' glue (fmi2_glue.c) and the pythonfmu FMUs' C front
  * (fmi2_shim.c), so that both kinds refuse the same calls. */
 #ifndef RDOB_FMI2_STATES_H
@@ -15,21 +16,35 @@ typedef enum {
     StepFailed = 1 << 4,
     Terminated = 1 << 5,
     Error = 1 << 6,
-    Fatal = 1 << 7          /* after fmi2Fatal only fmi2FreeInstance */
+    Fatal = 1 << 7,         /* after fmi2Fatal only fmi2FreeInstance */
+    EventMode = 1 << 8,     /* model exchange */
+    ContinuousTimeMode = 1 << 9
 } State;
 
-#define ANY_LIVE (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | Error)
+#define ME_MODES (EventMode | ContinuousTimeMode)
+#define ANY_LIVE (Instantiated | InitializationMode | StepComplete | StepFailed | Terminated | Error | ME_MODES)
 #define MASK_SetDebugLogging ANY_LIVE
 #define MASK_SetupExperiment Instantiated
 #define MASK_EnterInitializationMode Instantiated
 #define MASK_ExitInitializationMode InitializationMode
-#define MASK_Terminate (StepComplete | StepFailed)
+#define MASK_Terminate (StepComplete | StepFailed | ME_MODES)
 #define MASK_Reset ANY_LIVE
-#define MASK_Get (InitializationMode | StepComplete | StepFailed | Terminated | Error)
-#define MASK_Set (Instantiated | InitializationMode | StepComplete)
+#define MASK_Get (InitializationMode | StepComplete | StepFailed | Terminated | Error | ME_MODES)
+#define MASK_Set (Instantiated | InitializationMode | StepComplete | ME_MODES)
 #define MASK_SetFixed (Instantiated | InitializationMode)
 #define MASK_FMUstate ANY_LIVE
 #define MASK_DoStep StepComplete
+/* model exchange (Reference-FMUs' fmi2Functions.c masks) */
+#define MASK_EnterEventMode ME_MODES
+#define MASK_NewDiscreteStates EventMode
+#define MASK_EnterContinuousTimeMode EventMode
+#define MASK_CompletedIntegratorStep ContinuousTimeMode
+#define MASK_SetTime ME_MODES
+#define MASK_SetContinuousStates ContinuousTimeMode
+#define MASK_GetEventIndicators (InitializationMode | ME_MODES | Terminated | Error)
+#define MASK_GetContinuousStates MASK_GetEventIndicators
+#define MASK_GetDerivatives (ME_MODES | Terminated | Error)
+#define MASK_GetNominals (Instantiated | ME_MODES | Terminated | Error)
 
 static inline const char *state_name(int state) {
     switch (state) {
@@ -38,6 +53,8 @@ static inline const char *state_name(int state) {
     case StepComplete: return "step complete (initialised)";
     case StepFailed: return "step failed";
     case Terminated: return "terminated";
+    case EventMode: return "event mode";
+    case ContinuousTimeMode: return "continuous-time mode";
     case Fatal: return "fatal (after fmi2Fatal only fmi2FreeInstance)";
     default: return "error";
     }

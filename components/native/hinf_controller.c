@@ -1,8 +1,9 @@
 /* The paper's discrete H-infinity controller C(z), eq. eq_controller1, as the
  * transfer function y = b(z^-1)/a(z^-1) u (components/fmi/blocks.py). */
 #include "df2t.h"
+#include "sampler.h"
 
-struct ModelState { Df2t c; Df2tState x; };
+struct ModelState { Df2t c; Df2tState x; Sampler me; };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, x);
 
@@ -21,4 +22,14 @@ int model_step(Instance *inst, long long n, double h) {
     (void)h;
     for (long long i = 0; i < n; i++) df2t_update(&m->c, &m->x, vars(inst)[VR_u]);
     return 1;
+}
+
+/* Model exchange: the same recursion at the time events k Ts, y(k) held until the next. */
+MODEL_ME_SAMPLED
+
+void model_me_event_update(Instance *inst, int *states_changed) {
+    ModelState *m = state_of(inst);
+    *states_changed = 0;
+    for (double Ts = vars(inst)[VR_Ts]; sampler_due(inst, &m->me, Ts); m->me.samples++)
+        m->me.y = df2t_update(&m->c, &m->x, vars(inst)[VR_u]);
 }

@@ -3,8 +3,9 @@
  * d_hat = Q P_nd^-1 y - Q u_p, whose u_b path is strictly proper. */
 #include "checks.h"
 #include "df2t.h"
+#include "sampler.h"
 
-struct ModelState { Df2t f, f_b; Df2tState x, x_b; };
+struct ModelState { Df2t f, f_b; Df2tState x, x_b; Sampler me; };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, x);
 
@@ -35,4 +36,15 @@ int model_step(Instance *inst, long long n, double h) {
         df2t_update(&m->f_b, &m->x_b, v[VR_u_b]);
     }
     return 1;
+}
+
+/* Model exchange: the same recursions at the time events k Ts, y(k) held until the next. */
+MODEL_ME_SAMPLED
+
+void model_me_event_update(Instance *inst, int *states_changed) {
+    ModelState *m = state_of(inst);
+    const double *v = vars(inst);
+    *states_changed = 0;
+    for (; sampler_due(inst, &m->me, v[VR_Ts]); m->me.samples++)
+        m->me.y = df2t_update(&m->f, &m->x, v[VR_u]) + df2t_update(&m->f_b, &m->x_b, v[VR_u_b]);
 }

@@ -8,7 +8,13 @@
  *
  * variables.h is generated per model by components/native_build.py from the
  * pythonfmu slave's declarations (components/fmi/): value references VR_*,
- * MODEL_VARIABLES (the table), MODEL_IDENTIFIER, MODEL_GUID, MODEL_DISCRETE.
+ * MODEL_VARIABLES (the table), MODEL_IDENTIFIER, MODEL_GUID, MODEL_DISCRETE,
+ * and for Model Exchange (native_build.py ME_DECLARATIONS) MODEL_N_STATES,
+ * MODEL_N_INDICATORS, VR_FIRST_STATE and VR_FIRST_DERIVATIVE.
+ *
+ * One model file serves both interfaces from the same parameters and
+ * model_setup: co-simulation through model_step, model exchange through the
+ * model_me_* functions, whose state lives in the same ModelState.
  */
 #ifndef RDOB_MODEL_H
 #define RDOB_MODEL_H
@@ -37,6 +43,10 @@ long long steps_taken(const Instance *inst);
 
 /* Time [s] of the i-th sample of the current step (i = 0: now). */
 double time_at(const Instance *inst, long long i);
+
+/* Model exchange: the instance runs as ME (fmi2ModelExchange); its start time. */
+int is_model_exchange(const Instance *inst);
+double start_time_of(const Instance *inst);
 
 /* Report a refusal: "<instance>: <message> (t = ... s)" at fmi2Error,
  * whether logging is on or off. Returns 0 so that `return refuse(...)` reads. */
@@ -84,5 +94,53 @@ void model_outputs(Instance *inst);
 /* Advance with the inputs held: n samples of Ts (MODEL_DISCRETE) or one step
  * of h seconds (continuous). Returns 0 after refuse(). */
 int model_step(Instance *inst, long long n, double h);
+
+/* --- Model Exchange (FMI 2.0 chapter 3), provided by each model file ------------
+ * Continuous states x (MODEL_N_STATES), their derivatives and the event
+ * indicators (MODEL_N_INDICATORS) are functions of the time (time_at(inst, 0)),
+ * x, the inputs in vars() and the discrete state, which changes in
+ * model_me_event_update alone. None of them allocates. Arrays of a model
+ * without states or indicators are not touched. */
+
+/* After model_setup: the ME part of the state at rest. Refuses (returns 0) the
+ * parameter values ME does not provide, in one line. */
+int model_me_setup(Instance *inst);
+
+void model_me_get_states(Instance *inst, double x[]);
+void model_me_set_states(Instance *inst, const double x[]);
+void model_me_derivatives(Instance *inst, double dx[]);
+void model_me_event_indicators(Instance *inst, double z[]);
+
+/* Outputs at the current time, states and inputs, written into vars(). */
+void model_me_outputs(Instance *inst);
+
+/* The discrete jump (a reset, a sample) at an event, the one place it is applied;
+ * *states_changed = 1 when x jumped. */
+void model_me_event_update(Instance *inst, int *states_changed);
+
+/* After an accepted integrator step: 1 when an event must be handled now. */
+int model_me_step_event(Instance *inst);
+
+/* The next time event after the current time, INFINITY for none. */
+double model_me_next_time_event(Instance *inst);
+
+/* The ME functions of a model without continuous states or event indicators. */
+#define MODEL_ME_NO_STATES                                                              \
+    void model_me_get_states(Instance *inst, double x[]) { (void)inst; (void)x; }       \
+    void model_me_set_states(Instance *inst, const double x[]) { (void)inst; (void)x; } \
+    void model_me_derivatives(Instance *inst, double dx[]) { (void)inst; (void)dx; }    \
+    void model_me_event_indicators(Instance *inst, double z[]) { (void)inst; (void)z; } \
+    int model_me_step_event(Instance *inst) { (void)inst; return 0; }
+
+/* ... and also without a discrete state: an algebraic function of the inputs and the
+ * time, its outputs those of model_outputs (Sum, Reference). */
+#define MODEL_ME_ALGEBRAIC                                                              \
+    MODEL_ME_NO_STATES                                                                  \
+    int model_me_setup(Instance *inst) { (void)inst; return 1; }                        \
+    void model_me_outputs(Instance *inst) { model_outputs(inst); }                      \
+    void model_me_event_update(Instance *inst, int *states_changed) {                   \
+        (void)inst;                                                                     \
+        *states_changed = 0;                                                            \
+    }
 
 #endif

@@ -10,6 +10,7 @@
 #include "checks.h"
 #include "expm.h"
 #include "noise.h"
+#include "sampler.h"
 
 #define PI 3.141592653589793     /* Python's math.pi */
 #define STATES_MAX 7             /* P_n 4, the extra mode 2, the amplifier pole 1 */
@@ -32,6 +33,9 @@ struct ModelState {
     double u_last, elapsed;              /* the slew limiter's previous sample and its age [s] */
     long long noise_k;                   /* the step whose noise sample is in noise (-1: none) */
     double noise;                        /* outputs are asked for twice a step: draw it once */
+    /* model exchange: u sampled at the time events k Ts, the inputs of A, B held */
+    Sampler me;
+    double w[INPUTS_MAX];
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, bw);
@@ -178,18 +182,37 @@ static double voltage(const ModelState *m, double u_c) {
     return m->pole ? m->x[m->n - 1] : u_c;
 }
 
+/* Sensor noise sample k, drawn once per sample. */
+static double noise_at(ModelState *m, long long k) {
+    if (m->noise_k != k) {
+        m->noise = m->noise_std != 0.0 ? m->noise_std * standard_normal(m->seed, (uint64_t)k) : 0.0;
+        m->noise_k = k;
+    }
+    return m->noise;
+}
+
+/* Commit the jump to u(k), held over dt: the inputs w of [A | B] (the command into
+ * the pole, or u_eff = v - h without it; Bouc-Wen by its closed form). */
+static void sample_input(ModelState *m, double u_in, double dt, double w[]) {
+    double u = command(m, u_in);
+    m->u_last = u;
+    m->elapsed = dt;
+    if (m->pole) {
+        w[0] = u;
+        w[1] = -(m->hysteresis ? bouc_wen_commit(&m->bw, m->x[m->n - 1]) : 0.0);
+    } else {
+        if (m->hysteresis) u -= bouc_wen_commit(&m->bw, u);
+        w[0] = u;
+    }
+}
+
 void model_outputs(Instance *inst) {
     ModelState *m = state_of(inst);
     double *v = vars(inst);
     double u = voltage(m, command(m, v[VR_u]));
     const double *c = m->C, *x = m->x;
     double s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
-    long long k = steps_taken(inst);
-    if (m->noise_k != k) {
-        m->noise = m->noise_std != 0.0 ? m->noise_std * standard_normal(m->seed, (uint64_t)k) : 0.0;
-        m->noise_k = k;
-    }
-    v[VR_y] = s + m->noise;
+    v[VR_y] = s + noise_at(m, steps_taken(inst));
     v[VR_displacement] = s / m->sensor_gain;
     v[VR_h] = m->hysteresis ? bouc_wen_peek(&m->bw, u) : 0.0;
     v[VR_u_amp] = u;
@@ -204,16 +227,8 @@ int model_step(Instance *inst, long long n, double dt) {
         if (dt != m->dt) propagator(m, dt);   /* no allocation: fixed-size work arrays */
     }
     const double *a = m->ad_bd;
-    double u = command(m, vars(inst)[VR_u]), w[INPUTS_MAX];
-    m->u_last = u;
-    m->elapsed = dt;
-    if (m->pole) {
-        w[0] = u;
-        w[1] = -(m->hysteresis ? bouc_wen_commit(&m->bw, m->x[m->n - 1]) : 0.0);
-    } else {
-        if (m->hysteresis) u -= bouc_wen_commit(&m->bw, u);
-        w[0] = u;
-    }
+    double w[INPUTS_MAX];
+    sample_input(m, vars(inst)[VR_u], dt, w);
     int states = m->n, width = m->n + m->inputs;
     double x[STATES_MAX];
     for (int i = 0; i < states; i++) x[i] = m->x[i];
@@ -225,4 +240,78 @@ int model_step(Instance *inst, long long n, double dt) {
         m->x[i] = acc;
     }
     return 1;
+}
+
+/* --- model exchange ------------------------------------------------------------------
+ * dx/dt = A x + B w (components/plant.py augmented(): P_n of eq. plantnominal times
+ * (1 + gain_error), the extra mode, the amplifier pole) in continuous time. The input
+ * stage is sampled as in co-simulation: at the time events k Ts (Ts the default step)
+ * the event update takes u(k), clips and slew-limits it and makes the Bouc-Wen jump by
+ * its closed form, so h changes at events only and w is held between them; the
+ * sensor noise sample k is drawn at the same events. Driven by the same held input,
+ * y(t_k) equals the co-simulation kind's to the solver's tolerance. The state vector
+ * has STATES_MAX entries; those the parameters leave unused stay 0. */
+
+int model_me_setup(Instance *inst) {
+    ModelState *m = state_of(inst);
+    m->me.samples = 0;
+    m->w[0] = m->w[1] = 0.0;
+    return 1;
+}
+
+void model_me_get_states(Instance *inst, double x[]) {
+    const ModelState *m = state_of(inst);
+    for (int i = 0; i < STATES_MAX; i++) x[i] = m->x[i];
+}
+
+void model_me_set_states(Instance *inst, const double x[]) {
+    ModelState *m = state_of(inst);
+    for (int i = 0; i < STATES_MAX; i++) m->x[i] = i < m->n ? x[i] : 0.0;
+}
+
+void model_me_derivatives(Instance *inst, double dx[]) {
+    const ModelState *m = state_of(inst);
+    for (int i = 0; i < STATES_MAX; i++) {
+        double acc = 0.0;
+        if (i < m->n) {
+            acc = m->A[i][0] * m->x[0];
+            for (int j = 1; j < m->n; j++) acc += m->A[i][j] * m->x[j];
+            for (int q = 0; q < m->inputs; q++) acc += m->B[q][i] * m->w[q];
+        }
+        dx[i] = acc;
+    }
+}
+
+void model_me_event_indicators(Instance *inst, double z[]) { (void)inst; (void)z; }
+
+int model_me_step_event(Instance *inst) {
+    (void)inst;
+    return 0;
+}
+
+/* Before the first sample the outputs are the co-simulation kind's at k = 0. */
+void model_me_outputs(Instance *inst) {
+    ModelState *m = state_of(inst);
+    if (m->me.samples == 0) {
+        model_outputs(inst);
+        return;
+    }
+    double *v = vars(inst);
+    const double *c = m->C, *x = m->x;
+    double s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+    v[VR_y] = s + noise_at(m, m->me.samples - 1);
+    v[VR_displacement] = s / m->sensor_gain;
+    v[VR_h] = m->hysteresis ? m->bw.h : 0.0;
+    v[VR_u_amp] = voltage(m, m->u_last);
+}
+
+void model_me_event_update(Instance *inst, int *states_changed) {
+    ModelState *m = state_of(inst);
+    *states_changed = 0;
+    for (; sampler_due(inst, &m->me, MODEL_DEFAULT_STEP); m->me.samples++)
+        sample_input(m, vars(inst)[VR_u], MODEL_DEFAULT_STEP, m->w);
+}
+
+double model_me_next_time_event(Instance *inst) {
+    return sampler_next(inst, &state_of(inst)->me, MODEL_DEFAULT_STEP);
 }

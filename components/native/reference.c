@@ -39,3 +39,12 @@ int model_step(Instance *inst, long long n, double h) {
     (void)inst; (void)n; (void)h;     /* a function of time only */
     return 1;
 }
+
+/* Model exchange: r(t) at the time fmi2SetTime gave; the step at step_time is a
+ * time event, so that a host stops there. */
+MODEL_ME_ALGEBRAIC
+
+double model_me_next_time_event(Instance *inst) {
+    const ModelState *m = state_of(inst);
+    return m->step_height != 0.0 && time_at(inst, 0) < m->step_time ? m->step_time : INFINITY;
+}

@@ -1,5 +1,6 @@
 /* Signed summing junction y = sum_i sign_i u_i, sign_i in {-1, 0, +1}
  * (components/sources.py Sum): the loop's error and DOB junctions. */
+#include <math.h>
 #include <stdio.h>
 
 #include "model.h"
@@ -32,4 +33,12 @@ void model_outputs(Instance *inst) {
 int model_step(Instance *inst, long long n, double h) {
     (void)inst; (void)n; (void)h;     /* stateless */
     return 1;
+}
+
+/* Model exchange: algebraic, no events. */
+MODEL_ME_ALGEBRAIC
+
+double model_me_next_time_event(Instance *inst) {
+    (void)inst;
+    return INFINITY;
 }
