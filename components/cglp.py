@@ -31,6 +31,8 @@ sample. An exact zero is no sign: 0 -> +1 after -1 is one reset, placed at
 the zero sample; touching zero and returning to the same sign (+1, 0, +1)
 does not reset.
 """
+import math
+
 import numpy as np
 
 from . import paper, reset
@@ -154,3 +156,57 @@ class CgLp:
         A, B, C, D, A_rho = cglp_matrices(self.omega_r, self.zeta_r, self.omega_f,
                                           self.alpha, self.gamma)
         return reset.describing_function(omega, A, B, C, D, A_rho, harmonics)
+
+
+class ContinuousCgLp:
+    """CgLp in continuous time: eq. GReset with the matrices of eq. Arhocglp, the reset as a
+    state event. What the native FMU computes in FMI Model Exchange (components/native/cglp.c),
+    written here once more so a test can hold the C model against it.
+
+    State x = (x_R, x_L); dx/dt = A_r x + B_r u, y = C_r x. The trigger input e is u (or r
+    when external_reset). Event indicator: sigma e with sigma the sign of the last non-zero e
+    seen at an event (1.0 before there is one: nothing to cross yet). At an event the
+    element resets, x -> A_rho x (x_R -> gamma x_R), when e is non-zero with a sign other
+    than sigma; a zero is no sign (the zero-crossing rule of components.reset_element).
+    ``step_event`` is true when an event is due without a root: the first non-zero e, or a
+    crossing that went through an exact zero.
+    """
+
+    def __init__(self, omega_r=paper.CGLP_CONFIG1["omega_r"], omega_f=paper.CGLP_CONFIG1["omega_f"],
+                 zeta_r=paper.CGLP_CONFIG1["zeta_r"], alpha=paper.CGLP_ALPHA, gamma=0.0,
+                 external_reset=False):
+        self.A, self.B, self.C, _, self.A_rho = cglp_matrices(
+            positive("omega_r", omega_r), positive("zeta_r", zeta_r),
+            greater("omega_f", omega_f, "omega_r", omega_r), positive("alpha", alpha),
+            in_range("gamma", gamma, -1.0, 1.0))
+        self.external_reset = bool(external_reset)
+        self.x = np.zeros(4)
+        self.sigma = 0.0
+        self.reset_count = 0
+
+    def _trigger(self, u, r):
+        return r if self.external_reset else u
+
+    def derivatives(self, u):
+        return self.A @ self.x + self.B * u
+
+    def output(self):
+        return float(self.C @ self.x)
+
+    def indicator(self, u, r=0.0):
+        return self.sigma * self._trigger(u, r) if self.sigma != 0.0 else 1.0
+
+    def step_event(self, u, r=0.0):
+        e = self._trigger(u, r)
+        return e != 0.0 and math.copysign(1.0, e) != self.sigma
+
+    def event_update(self, u, r=0.0):
+        """The jump of eq. GReset at an event; True when the element reset."""
+        e = self._trigger(u, r)
+        reset = e != 0.0 and self.sigma != 0.0 and math.copysign(1.0, e) != self.sigma
+        if reset:
+            self.x = self.A_rho @ self.x
+            self.reset_count += 1
+        if e != 0.0:
+            self.sigma = math.copysign(1.0, e)
+        return reset

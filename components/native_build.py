@@ -1,4 +1,5 @@
-"""Build the six components as self-contained FMI 2.0 co-simulation FMUs from C.
+"""Build the six components as self-contained FMI 2.0 FMUs from C, each with both
+interfaces, co-simulation and model exchange, in one binary (as Reference-FMUs).
 
 The same models as components/build.py's pythonfmu FMUs, without Python:
 each FMU is compiled from components/native/ (fmi2_glue.c, the FMI front
@@ -11,7 +12,8 @@ names, types, causalities, start values) and modelDescription.xml are both
 derived from the pythonfmu slave classes (components/fmi/*) through
 components.fmi.description.model_description, changing only what differs for native
 code: needsExecutionTool, canGetAndSetFMUstate, canSerializeFMUstate, the
-<SourceFiles>, generationTool and the GUID, derived from a digest of everything that goes
+<SourceFiles>, generationTool, the <ModelExchange> element with its continuous states,
+derivatives and event indicators (ME_DECLARATIONS) and the GUID, derived from a digest of everything that goes
 into the FMU (``source_digest``). ``native_up_to_date`` compares that GUID
 with the built FMUs'; ``ensure_native`` rebuilds when they differ.
 """
@@ -231,13 +233,15 @@ def _add_model_exchange(model, root, cs):
     states = me["states"]
     for i, (name, text) in enumerate(states):
         sv = ET.SubElement(variables, "ScalarVariable", name=name, valueReference=str(first - 1 + i),
-                           description=text, causality="local", variability="continuous",
+                           description=f"{text}; Model Exchange (0 in co-simulation)",
+                           causality="local", variability="continuous",
                            initial="calculated")
         ET.SubElement(sv, "Real")
     for i, (name, text) in enumerate(states):
         sv = ET.SubElement(variables, "ScalarVariable", name=f"der({name})",
                            valueReference=str(first - 1 + len(states) + i),
-                           description=f"Derivative of {name}", causality="local",
+                           description=f"Derivative of {name}; Model Exchange (0 in co-simulation)",
+                           causality="local",
                            variability="continuous", initial="calculated")
         ET.SubElement(sv, "Real", derivative=str(first + i))
     _me_structure(root.find("ModelStructure"), first, len(states))

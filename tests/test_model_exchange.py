@@ -88,6 +88,43 @@ def test_cglp_me_equals_the_exact_continuous_solution(native_fmus, tmp_path, gam
     assert np.array_equal(got["reset_count"], counts)          # each reset at its crossing
 
 
+@pytest.mark.parametrize("gamma", [0.0, 0.4])
+def test_cglp_me_equals_the_python_continuous_model_call_for_call(native_fmus, tmp_path, gamma):
+    """components.cglp.ContinuousCgLp and the C model through FMI, on the same states and
+    inputs: derivatives, output, indicator, step events and the jumps, with the trigger's
+    rules in the sequence (start at zero, touch zero, cross through an exact zero, jump
+    across zero at an event, tiny values of either sign)."""
+    from ctypes import POINTER, c_double
+    from components.cglp import ContinuousCgLp
+    host = MeHost(native_fmus["CgLp"], tmp_path / "u", {"gamma": gamma})
+    py = ContinuousCgLp(gamma=gamma)
+    fmu, rng = host.fmu, np.random.default_rng(5)
+    sequence = [0.0, 0.0, 0.3, 0.0, 0.2, -0.1, -0.1, 0.0, 0.0, 0.5, 1e-300, -1e-300, -2.0, 0.0, -1.0, 4.0]
+    resets = 0
+    for k, u in enumerate(sequence):
+        x = rng.normal(size=4) * np.array([1e-3, 1.0, 1e-12, 1e-8])
+        py.x = x.copy()
+        fmu.setTime(1e-4 * k)
+        fmu.setContinuousStates(x.ctypes.data_as(POINTER(c_double)), 4)
+        host.set("u", u)
+        dx, z = np.zeros(4), np.zeros(1)
+        fmu.getDerivatives(dx.ctypes.data_as(POINTER(c_double)), 4)
+        fmu.getEventIndicators(z.ctypes.data_as(POINTER(c_double)), 1)
+        assert np.allclose(dx, py.derivatives(u), rtol=1e-14, atol=0.0), k
+        assert z[0] == py.indicator(u) and math.isclose(host.get("y"), py.output(), rel_tol=1e-12), k
+        enter, _ = fmu.completedIntegratorStep()
+        assert enter == py.step_event(u), k
+        fmu.enterEventMode()
+        changed = fmu.newDiscreteStates()[3]
+        reset = py.event_update(u)
+        resets += reset
+        fmu.enterContinuousTimeMode()
+        assert changed == reset and np.array_equal(host.states(), py.x), k
+        assert host.get("reset_count") == py.reset_count == resets, k
+    assert resets == 4      # 0.2 -> -0.1, -0.1 -> (0, 0) -> 0.5, 1e-300 -> -1e-300, -1.0 -> 4.0
+    host.close()
+
+
 # --- 2. the sampled models against their co-simulation kind ----------------------------
 
 def held(signal):

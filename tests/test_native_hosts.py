@@ -191,8 +191,9 @@ def test_omsimulator_runs_it_and_agrees_with_fmpy(omsimulator, native, unzipped,
     assert proc.returncode == 0, (proc.returncode, proc.stdout[-3000:], proc.stderr[-3000:])
     assert not re.search(r"^(error|warning):", proc.stdout + proc.stderr, re.M), proc.stdout[-3000:]
     names, rows = read_omsimulator_csv(tmp_path / f"{model}.csv")
-    # every input and output, one row per communication point 0, h, ..., 0.1
-    signals = [v.name for v in fmu.md.modelVariables if v.causality in ("input", "output")]
+    # every input, output and Model Exchange state and derivative (locals, which OMSimulator
+    # records too), one row per communication point 0, h, ..., 0.1
+    signals = [v.name for v in fmu.md.modelVariables if v.causality in ("input", "output", "local")]
     assert names[0] == "time" and sorted(names[1:]) == sorted(signals), names
     assert rows.shape == (STEPS + 1, len(signals) + 1), rows.shape
     np.testing.assert_allclose(rows[:, 0], np.arange(STEPS + 1) * H, rtol=0, atol=1e-12)
