@@ -53,39 +53,56 @@ def crossings(stop):
 
 # --- 1. CgLp against the exact continuous solution ------------------------------------
 
-def exact_cglp(times, gamma, parameters):
+def exact_cglp(times, gamma, parameters, resets):
     """y(t) of the reset system for u = a sin(w t) from rest: between resets the linear
-    solution x_p + e^{A (t - t_k)} (x(t_k+) - x_p(t_k)), x_R -> gamma x_R at t_k = k pi/w."""
+    solution x_p + e^{A (t - t_k)} (x(t_k+) - x_p(t_k)), x_R -> gamma x_R at each t_k of
+    ``resets``."""
     A, B, C, _, _ = cglp_matrices(*parameters)        # eq. Arhocglp as printed
     phasor = AMPLITUDE * np.linalg.solve(1j * W * np.eye(4) - A, B)
     x_p = lambda t: np.imag(phasor * np.exp(1j * W * t))
     rho = np.diag([gamma, gamma, 1.0, 1.0])
-    t_k, x_k, y = 0.0, np.zeros(4), np.empty(len(times))
+    t_k, x_k, pending, y = 0.0, np.zeros(4), list(resets), np.empty(len(times))
     for i, t in enumerate(times):
-        while (math.floor(t * W / math.pi) * math.pi / W) > t_k + 1e-15:     # resets before t
-            t_next = (round(t_k * W / math.pi) + 1) * math.pi / W
+        while pending and pending[0] <= t:
+            t_next = pending.pop(0)
             x_minus = x_p(t_next) + scipy.linalg.expm(A * (t_next - t_k)) @ (x_k - x_p(t_k))
             t_k, x_k = t_next, rho @ x_minus
         y[i] = C @ (x_p(t) + scipy.linalg.expm(A * (t - t_k)) @ (x_k - x_p(t_k)))
     return y
 
 
-@pytest.mark.parametrize("gamma", [0.0, 0.4])
-def test_cglp_me_equals_the_exact_continuous_solution(native_fmus, tmp_path, gamma):
+DELTA = 0.3
+TRIGGERS = {   # name: (parameters, reset instants of a sin(w t) up to STOP)
+    "zero crossing, gamma 0": ({"gamma": 0.0}, [k * math.pi / W for k in range(1, 6)]),
+    "zero crossing, gamma 0.4": ({"gamma": 0.4}, [k * math.pi / W for k in range(1, 6)]),
+    # on entering [-delta, delta]: |sin| falls through delta/a, from the start inside
+    "reset band": ({"gamma": 0.4, "reset_band": DELTA},
+                   [(k * math.pi - math.asin(DELTA / AMPLITUDE)) / W for k in range(1, 6)]),
+    # a crossing less than dwell_time after the last reset does not reset
+    "dwell time": ({"gamma": 0.0, "dwell_time": 0.015}, [0.01, 0.03, 0.05]),
+    "fixed instants": ({"gamma": 0.4, "reset_period": 0.0073, "reset_phase": 0.002},
+                       [0.002 + j * 0.0073 for j in range(8)]),
+}
+
+
+@pytest.mark.parametrize("trigger", TRIGGERS)
+def test_cglp_me_equals_the_exact_continuous_solution(native_fmus, tmp_path, trigger):
+    parameters, resets = TRIGGERS[trigger]
     md = read_model_description(str(native_fmus["CgLp"]))
     start = {v.name: float(v.start) for v in md.modelVariables if v.type == "Real" and v.causality == "parameter"}
-    host = MeHost(native_fmus["CgLp"], tmp_path / "u", {"gamma": gamma}, sine)
-    grid = np.arange(5e-5, STOP, 1e-4)        # no sample at a crossing, where y jumps
+    host = MeHost(native_fmus["CgLp"], tmp_path / "u", parameters, sine)
+    grid = np.arange(5e-5, STOP, 1e-4)        # no sample at a reset, where y jumps
     got = host.run(STOP, grid, ("y", "reset_count"))
     host.close()
-    exact = exact_cglp(grid, gamma, (start["omega_r"], start["zeta_r"], start["omega_f"], start["alpha"]))
+    exact = exact_cglp(grid, parameters["gamma"], (start["omega_r"], start["zeta_r"], start["omega_f"],
+                                                    start["alpha"]), resets)
     error = float(np.max(np.abs(got["y"] - exact)) / np.max(np.abs(exact)))
-    print(f"gamma = {gamma}: max |dy|/max|y| = {error:.3g}, resets {got['reset_count'][-1]:.0f} "
-          f"of {crossings(STOP)} crossings")
+    print(f"{trigger}: max |dy|/max|y| = {error:.3g}, resets {got['reset_count'][-1]:.0f} of {len(resets)}")
     assert error <= 1e-6
-    assert got["reset_count"][-1] == crossings(STOP) == 5
-    counts = np.floor(grid * W / math.pi)
-    assert np.array_equal(got["reset_count"], counts)          # each reset at its crossing
+    assert got["reset_count"][-1] == len(resets)
+    assert np.array_equal(got["reset_count"], np.searchsorted(resets, grid))   # each at its instant
+    if trigger.startswith("zero crossing"):
+        assert len(resets) == crossings(STOP) == 5
 
 
 @pytest.mark.parametrize("gamma", [0.0, 0.4])
@@ -245,8 +262,8 @@ for rep in range(reps):
     ok("method 1", lib.fmi2SetInteger(c, vr(vr_method), 1, (c_int * 1)(1)))
     check("method 1 in ME", lib.fmi2EnterInitializationMode(c), "method = 1 (sampled) has no meaning in Model Exchange")
     ok("method 0", lib.fmi2SetInteger(c, vr(vr_method), 1, (c_int * 1)(0)))
-    ok("band", lib.fmi2SetReal(c, vr(vr_band), 1, (c_double * 1)(0.1)))
-    check("band in ME", lib.fmi2EnterInitializationMode(c), "must be 0 in Model Exchange")
+    ok("band", lib.fmi2SetReal(c, vr(vr_band), 1, (c_double * 1)(-0.1)))
+    check("negative band", lib.fmi2EnterInitializationMode(c), "reset_band")
     ok("band 0", lib.fmi2SetReal(c, vr(vr_band), 1, (c_double * 1)(0.0)))
     ok("enter", lib.fmi2EnterInitializationMode(c))
     ok("exit", lib.fmi2ExitInitializationMode(c))

@@ -39,7 +39,9 @@ struct ModelState {
     /* model exchange: the continuous CgLp of eq. Arhocglp */
     double xc[4];                         /* x_R (SORE), x_L (lead) */
     double sigma;                         /* the trigger's last non-zero sign (0: none yet) */
-    double c[4], wf;                      /* C_r of eq. Arhocglp; omega_f */
+    int inside;                           /* reset band: e was inside [-delta, delta] at the last event */
+    double last_reset, next_j;            /* time of the last reset; the next fixed instant's index */
+    double c[4], wf, dwell_time;          /* C_r of eq. Arhocglp; omega_f; dwell [s] */
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, lead_x);
@@ -255,7 +257,16 @@ int model_step(Instance *inst, long long n, double h) {
  * - a crossing a host missed (an exact zero at the event, then the other side) is
  *   caught at the next fmi2CompletedIntegratorStep, which asks for an event (a step
  *   event); so is the first arming, at the first step where e is non-zero.
- * Reset band, dwell time, fixed instants and method 1 (sampled) are the CS kind's. */
+ * The other triggers, as the CS kind's:
+ * - reset band delta > 0: the indicator is |e| - delta outside the band and
+ *   delta - |e| inside it (the side seen at the last event: hysteresis again); the
+ *   element resets on entering the band (|e| <= delta), or when e jumps across it
+ *   at an event, not on leaving it; it starts inside (e = 0);
+ * - fixed instants (reset_period > 0): time events at start + reset_phase +
+ *   j reset_period, a reset at each; no state events;
+ * - dwell time: a reset less than dwell_time after the last one is skipped (the
+ *   sign or side reached is still taken).
+ * method = 1 (sampled) has no meaning in continuous time and is refused. */
 
 static double trigger_input(Instance *inst) {
     const double *v = vars(inst);
@@ -271,10 +282,6 @@ int model_me_setup(Instance *inst) {
     if (m->method == 1)
         return refuse(inst, "method = 1 (sampled) has no meaning in Model Exchange: the solver "
                       "integrates CgLp in continuous time");
-    if (m->band > 0.0 || m->dwell > 0.0 || m->period > 0.0)
-        return refuse(inst, "reset_band, dwell_time and reset_period must be 0 in Model Exchange "
-                      "(zero-crossing resets only); they are %g, %g, %g", m->band,
-                      v[VR_dwell_time], m->period);
     double wf = v[VR_omega_f], w_ra = v[VR_alpha] * v[VR_omega_r], zeta = v[VR_zeta_r];
     double wf2 = wf * wf, w_ra2 = w_ra * w_ra;
     m->c[0] = wf2 / w_ra2;
@@ -284,6 +291,10 @@ int model_me_setup(Instance *inst) {
     m->wf = wf;
     for (int i = 0; i < 4; i++) m->xc[i] = 0.0;
     m->sigma = 0.0;
+    m->inside = 1;
+    m->last_reset = -INFINITY;
+    m->next_j = 0.0;
+    m->dwell_time = v[VR_dwell_time];
     return 1;
 }
 
@@ -312,7 +323,9 @@ void model_me_derivatives(Instance *inst, double dx[]) {
 void model_me_event_indicators(Instance *inst, double z[]) {
     const ModelState *m = state_of(inst);
     double e = trigger_input(inst);
-    z[0] = m->sigma != 0.0 ? m->sigma * e : 1.0;
+    if (m->period > 0.0) z[0] = 1.0;                          /* time events only */
+    else if (m->band > 0.0) z[0] = m->inside ? m->band - fabs(e) : fabs(e) - m->band;
+    else z[0] = m->sigma != 0.0 ? m->sigma * e : 1.0;
 }
 
 void model_me_outputs(Instance *inst) {
@@ -323,28 +336,57 @@ void model_me_outputs(Instance *inst) {
     v[VR_reset_count] = (double)m->reset_count;
 }
 
-/* The jump of eq. GReset, x_R -> A_rho x_R, when the trigger input changed sign. */
+/* The time of fixed instant j. */
+static double instant_time(const Instance *inst, const ModelState *m, double j) {
+    return start_time_of(inst) + m->phase + j * m->period;
+}
+
+/* Reset candidates at this event under the trigger's rule; the trigger state moves on. */
+static int candidates(Instance *inst, ModelState *m, double e) {
+    double s = sign_of(e);
+    int n = 0;
+    if (m->period > 0.0) {
+        while (time_at(inst, 0) >= instant_time(inst, m, m->next_j) - TOL * m->Ts) {
+            m->next_j += 1.0;
+            n++;
+        }
+    } else if (m->band > 0.0) {
+        int inside = fabs(e) <= m->band, across = s != 0.0 && m->sigma != 0.0 && s != m->sigma;
+        n = !m->inside && (inside || across);
+        m->inside = inside;
+    } else {
+        n = s != 0.0 && m->sigma != 0.0 && s != m->sigma;
+    }
+    if (s != 0.0) m->sigma = s;
+    return n;
+}
+
+/* The jump of eq. GReset, x_R -> A_rho x_R, at each accepted candidate. */
 void model_me_event_update(Instance *inst, int *states_changed) {
     ModelState *m = state_of(inst);
-    double e = trigger_input(inst), s = sign_of(e);
+    double e = trigger_input(inst), t = time_at(inst, 0);
     *states_changed = 0;
-    if (s != 0.0 && m->sigma != 0.0 && s != m->sigma) {
+    for (int n = candidates(inst, m, e); n > 0; n--) {
+        if (t - m->last_reset < m->dwell_time - TOL * m->Ts) continue;   /* time regularisation */
         m->xc[0] = m->gamma * m->xc[0];
         m->xc[1] = m->gamma * m->xc[1];
         m->reset_count += 1;
+        m->last_reset = t;
         *states_changed = 1;
-        log_event(inst, "reset #%d at t = %.9f s (input %.4g)", m->reset_count, time_at(inst, 0), e);
+        log_event(inst, "reset #%d at t = %.9f s (input %.4g)", m->reset_count, t, e);
     }
-    if (s != 0.0) m->sigma = s;
 }
 
 /* An event is due when the trigger is to be armed or a crossing went unnoticed. */
 int model_me_step_event(Instance *inst) {
-    double s = sign_of(trigger_input(inst));
-    return s != 0.0 && s != state_of(inst)->sigma;
+    const ModelState *m = state_of(inst);
+    double e = trigger_input(inst), s = sign_of(e);
+    if (m->period > 0.0) return 0;
+    if (m->band > 0.0) return (fabs(e) <= m->band) != m->inside;
+    return s != 0.0 && s != m->sigma;
 }
 
 double model_me_next_time_event(Instance *inst) {
-    (void)inst;
-    return INFINITY;
+    const ModelState *m = state_of(inst);
+    return m->period > 0.0 ? instant_time(inst, m, m->next_j) : INFINITY;
 }
