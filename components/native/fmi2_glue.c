@@ -77,7 +77,6 @@ struct Instance {
 double *vars(Instance *inst) { return inst->m.v; }
 ModelState *state_of(Instance *inst) { return inst->model; }
 long long steps_taken(const Instance *inst) { return inst->m.k; }
-int is_model_exchange(const Instance *inst) { return inst->m.me; }
 double start_time_of(const Instance *inst) { return inst->m.start_time; }
 
 /* Time now: discrete start + k Ts (no accumulated rounding); continuous

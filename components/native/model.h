@@ -44,8 +44,7 @@ long long steps_taken(const Instance *inst);
 /* Time [s] of the i-th sample of the current step (i = 0: now). */
 double time_at(const Instance *inst, long long i);
 
-/* Model exchange: the instance runs as ME (fmi2ModelExchange); its start time. */
-int is_model_exchange(const Instance *inst);
+/* The start time (fmi2SetupExperiment): model exchange counts its samples from it. */
 double start_time_of(const Instance *inst);
 
 /* Report a refusal: "<instance>: <message> (t = ... s)" at fmi2Error,
