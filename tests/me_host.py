@@ -45,6 +45,7 @@ class MeHost:
         self._apply(0.0)
         self.fmu.exitInitializationMode()
         self.time = 0.0
+        self.events = 0                         # event modes entered after initialisation
         self.next_time_event = np.inf
         self._event_iteration()
         self.fmu.enterContinuousTimeMode()
@@ -105,6 +106,7 @@ class MeHost:
     def _event(self, t, x):
         self._at(t, x)                          # states are set in continuous-time mode
         self.fmu.enterEventMode()
+        self.events += 1
         self._event_iteration()
         self.fmu.enterContinuousTimeMode()
         self.time = t

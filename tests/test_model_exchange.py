@@ -103,6 +103,8 @@ def test_cglp_me_equals_the_exact_continuous_solution(native_fmus, tmp_path, tri
     assert np.array_equal(got["reset_count"], np.searchsorted(resets, grid))   # each at its instant
     if trigger.startswith("zero crossing"):
         assert len(resets) == crossings(STOP) == 5
+    # no chattering: one event to arm and one per crossing; the band adds one per exit
+    assert host.events == {"reset band": 1 + 2 * 5, "fixed instants": 8}.get(trigger, 1 + 5)
 
 
 @pytest.mark.parametrize("gamma", [0.0, 0.4])
