@@ -1,4 +1,5 @@
-"""Build the six components as self-contained FMI 2.0 co-simulation FMUs from C.
+"""Build the six components as self-contained FMI 2.0 FMUs from C, each with both
+interfaces, co-simulation and model exchange, in one binary (as Reference-FMUs).
 
 The same models as components/build.py's pythonfmu FMUs, without Python:
 each FMU is compiled from components/native/ (fmi2_glue.c, the FMI front
@@ -11,10 +12,11 @@ names, types, causalities, start values) and modelDescription.xml are both
 derived from the pythonfmu slave classes (components/fmi/*) through
 components.fmi.description.model_description, changing only what differs for native
 code: needsExecutionTool, canGetAndSetFMUstate, canSerializeFMUstate, the
-<SourceFiles>, generationTool and the GUID, derived from a digest of everything that goes
-into the FMU (``source_digest``), which the generationTool names. ``native_up_to_date``
-compares that digest with the built FMUs' (components.fmu_check); ``ensure_native``
-rebuilds those that differ or are damaged.
+<SourceFiles>, generationTool, the <ModelExchange> element with its continuous states,
+derivatives and event indicators (ME_DECLARATIONS) and the GUID, derived from a digest of
+everything that goes into the FMU (``source_digest``), which the generationTool names.
+``native_up_to_date`` compares that digest with the built FMUs' (components.fmu_check);
+``ensure_native`` rebuilds those that differ or are damaged.
 """
 import hashlib
 import os
@@ -44,6 +46,33 @@ MODEL_SOURCES = {
     "Reference": ("reference.c",),
 }
 COMMON_SOURCES = ("fmi2_glue.c", "checks.c")
+
+# Model Exchange, declared here once for the XML and variables.h: each model's continuous
+# states (name, description), its number of event indicators, and the variables that are
+# continuous-time in ME although the CS kind samples them (variability "continuous").
+PLANT_STATES = tuple((f"x[{i}]", f"Plant state {i}: P_n (1-4, eq. plantnominal), extra mode "
+                      "(5-6), amplifier pole (last); unused ones stay 0") for i in range(1, 8))
+ME_DECLARATIONS = {
+    "CgLp": {"states": (("x_R[1]", "SORE state x_R[1] = R's output (eq. Arhocglp)"),
+                        ("x_R[2]", "SORE state x_R[2] (eq. Arhocglp)"),
+                        ("x_L[1]", "Lead state x_L[1] (eq. Arhocglp)"),
+                        ("x_L[2]", "Lead state x_L[2] (eq. Arhocglp)")),
+             "indicators": 1, "continuous": ("u", "u_reset", "y")},
+    "PiezoPlant": {"states": PLANT_STATES, "indicators": 0, "continuous": ()},
+}
+NO_ME_STATES = {"states": (), "indicators": 0, "continuous": ()}
+
+
+def me_declaration(model):
+    """{'states', 'indicators', 'continuous'} of one model's Model Exchange interface."""
+    return ME_DECLARATIONS.get(model, NO_ME_STATES)
+
+
+def _me_rows(me, first_vr):
+    """variables.h rows of the continuous states and their derivatives, after the slave's."""
+    states = [name for name, _ in me["states"]]
+    names = states + [f"der({name})" for name in states]
+    return [(first_vr + i, name, "REAL", "LOCAL", 0.0) for i, name in enumerate(names)]
 
 # -ffp-contract=off: no fused multiply-add, so every operation rounds as Python's does (-O3
 # reorders no floating-point operation without -ffast-math; it made the loop ~10 % faster).
@@ -104,8 +133,10 @@ def _variables(xml_bytes):
     return rows
 
 
-def variables_header(model, guid=None):
-    """variables.h of one model: the C variable table generated from the pythonfmu slave."""
+def variables_header(model, guid=None, model_exchange=True):
+    """variables.h of one model: the C variable table generated from the pythonfmu slave;
+    with ``model_exchange`` (the native FMUs) also the ME states and their derivatives, which
+    the pythonfmu FMUs' front (fmi2_shim.c, co-simulation only) does not have."""
     cls = _slaves()[model]
     xml = model_description(cls, "00000000-0000-0000-0000-000000000000")
     root = ET.fromstring(xml)
@@ -120,9 +151,15 @@ def variables_header(model, guid=None):
              f"#define MODEL_ANY_STEP {int(bool(cls.discrete and cls.any_step))}",
              f"#define MODEL_DEFAULT_STEP {step!r}"]
     rows = _variables(xml)
+    me = me_declaration(model) if model_exchange else NO_ME_STATES
+    lines += [f"#define MODEL_N_STATES {len(me['states'])}",
+              f"#define MODEL_N_INDICATORS {me['indicators']}",
+              f"#define VR_FIRST_STATE {len(rows)}",
+              f"#define VR_FIRST_DERIVATIVE {len(rows) + len(me['states'])}"]
+    rows += _me_rows(me, len(rows))
     lines.append(f"#define N_VARIABLES {len(rows)}")
     lines.append(f"#define N_INPUTS {sum(row[3] == 'INPUT' for row in rows)}")
-    lines += [f"#define VR_{_c_name(name)} {vr}" for vr, name, *_ in rows]
+    lines += [f"#define VR_{_c_name(name)} {vr}" for vr, name, *_ in rows if "(" not in name]
     lines.append("")
     lines.append("/* X(value reference, name, type, causality, start) */")
     lines.append("#define MODEL_VARIABLES(X) \\")
@@ -169,11 +206,68 @@ def native_model_description(model, digest):
     files = ET.SubElement(cs, "SourceFiles")
     for name in _sources(model)[0]:
         ET.SubElement(files, "File", name=name)
+    _add_model_exchange(model, root, cs)
     for element in root.iter():        # drop the old indentation before indenting again
         if element.text is not None and not element.text.strip():
             element.text = None
         element.tail = None
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
+
+
+def _add_model_exchange(model, root, cs):
+    """The <ModelExchange> element beside <CoSimulation> (one binary, one modelIdentifier, as
+    Reference-FMUs), the continuous states with their derivatives and the ME ModelStructure."""
+    me = me_declaration(model)
+    element = ET.Element("ModelExchange", modelIdentifier=model, needsExecutionTool="false",
+                         completedIntegratorStepNotNeeded="false",
+                         canBeInstantiatedOnlyOncePerProcess="false",
+                         canNotUseMemoryManagementFunctions="true",
+                         canGetAndSetFMUstate="true", canSerializeFMUstate="true")
+    element.append(ET.fromstring(ET.tostring(cs.find("SourceFiles"))))
+    root.insert(list(root).index(cs), element)
+    root.set("numberOfEventIndicators", str(me["indicators"]))
+    variables = root.find("ModelVariables")
+    for sv in variables:
+        if sv.get("name") in me["continuous"]:
+            sv.set("variability", "continuous")
+    first = len(variables) + 1                          # 1-based index of the first state
+    states = me["states"]
+    for i, (name, text) in enumerate(states):
+        sv = ET.SubElement(variables, "ScalarVariable", name=name, valueReference=str(first - 1 + i),
+                           description=f"{text}; Model Exchange (0 in co-simulation)",
+                           causality="local", variability="continuous",
+                           initial="calculated")
+        ET.SubElement(sv, "Real")
+    for i, (name, text) in enumerate(states):
+        sv = ET.SubElement(variables, "ScalarVariable", name=f"der({name})",
+                           valueReference=str(first - 1 + len(states) + i),
+                           description=f"Derivative of {name}; Model Exchange (0 in co-simulation)",
+                           causality="local",
+                           variability="continuous", initial="calculated")
+        ET.SubElement(sv, "Real", derivative=str(first + i))
+    _me_structure(root.find("ModelStructure"), first, len(states))
+
+
+def _me_structure(structure, first, n):
+    """Outputs also depend on the states; <Derivatives>; the states and derivatives are
+    initial unknowns (initial="calculated")."""
+    state_indices = [str(first + i) for i in range(n)]
+    outputs = structure.find("Outputs")
+    for unknown in outputs if outputs is not None else ():
+        if n:
+            known = unknown.get("dependencies", "").split()
+            unknown.set("dependencies", " ".join(known + state_indices))
+            unknown.attrib.pop("dependenciesKind", None)
+    if n:
+        derivatives = ET.Element("Derivatives")
+        for i in range(n):
+            ET.SubElement(derivatives, "Unknown", index=str(first + n + i))
+        structure.insert(1 if outputs is not None else 0, derivatives)
+    initial = structure.find("InitialUnknowns")
+    if initial is None and n:
+        initial = ET.SubElement(structure, "InitialUnknowns")
+    for i in range(2 * n):
+        ET.SubElement(initial, "Unknown", index=str(first + i))
 
 
 def _compile(cc, flags, folder, sources, target, libs=()):

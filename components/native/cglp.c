@@ -36,6 +36,12 @@ struct ModelState {
     long long k;
     int reset_count;
     Pending pending;
+    /* model exchange: the continuous CgLp of eq. Arhocglp */
+    double xc[4];                         /* x_R (SORE), x_L (lead) */
+    double sigma;                         /* the trigger's last non-zero sign (0: none yet) */
+    int inside;                           /* reset band: e was inside [-delta, delta] at the last event */
+    double last_reset, next_j;            /* time of the last reset; the next fixed instant's index */
+    double c[4], wf, dwell_time;          /* C_r of eq. Arhocglp; omega_f; dwell [s] */
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, lead_x);
@@ -230,4 +236,157 @@ int model_step(Instance *inst, long long n, double h) {
         }
     }
     return 1;
+}
+
+/* --- model exchange: eq. GReset with the matrices of eq. Arhocglp ------------------
+ * dx/dt = A_r x + B_r u with x = (x_R, x_L), y = C_r x; the reset
+ * x_R -> gamma x_R (A_rho, gamma = 0 the paper's) is a state event.
+ *
+ * Rules (those of components/reset_element.py Trigger, zero crossing):
+ * - the event indicator is z = sigma e, e the trigger input (u, or u_reset when
+ *   external_reset) and sigma the sign of its last non-zero value at an event; z
+ *   changes sign only when e crosses to the other side, and sigma, updated at the
+ *   event alone, is the hysteresis that keeps a solver from chattering at the root:
+ *   just after a reset z = sigma e >= 0 again. Before e was ever non-zero (sigma = 0)
+ *   z = 1: there is nothing to cross yet, and an identically zero indicator troubles
+ *   root finders;
+ * - at an event (fmi2NewDiscreteStates) the element resets when e is non-zero and
+ *   its sign differs from sigma, also when the input jumped across zero in event mode;
+ * - an exact zero is no sign: touching zero and returning does not reset; starting at
+ *   zero, the first non-zero sign arms the trigger without a reset;
+ * - a crossing a host missed (an exact zero at the event, then the other side) is
+ *   caught at the next fmi2CompletedIntegratorStep, which asks for an event (a step
+ *   event); so is the first arming, at the first step where e is non-zero.
+ * The other triggers, as the CS kind's:
+ * - reset band delta > 0: the indicator is |e| - delta outside the band and
+ *   delta - |e| inside it (the side seen at the last event: hysteresis again); the
+ *   element resets on entering the band (|e| <= delta), or when e jumps across it
+ *   at an event, not on leaving it; it starts inside (e = 0);
+ * - fixed instants (reset_period > 0): time events at start + reset_phase +
+ *   j reset_period, a reset at each; no state events;
+ * - dwell time: a reset less than dwell_time after the last one is skipped (the
+ *   sign or side reached is still taken).
+ * method = 1 (sampled) has no meaning in continuous time and is refused. */
+
+static double trigger_input(Instance *inst) {
+    const double *v = vars(inst);
+    return state_of(inst)->external ? v[VR_u_reset] : v[VR_u];
+}
+
+static double sign_of(double e) { return (double)((e > 0.0) - (e < 0.0)); }
+
+/* Refuse the triggers ME does not provide (one line each), set up C_r of eq. Arhocglp. */
+int model_me_setup(Instance *inst) {
+    ModelState *m = state_of(inst);
+    const double *v = vars(inst);
+    if (m->method == 1)
+        return refuse(inst, "method = 1 (sampled) has no meaning in Model Exchange: the solver "
+                      "integrates CgLp in continuous time");
+    double wf = v[VR_omega_f], w_ra = v[VR_alpha] * v[VR_omega_r], zeta = v[VR_zeta_r];
+    double wf2 = wf * wf, w_ra2 = w_ra * w_ra;
+    m->c[0] = wf2 / w_ra2;
+    m->c[1] = 0.0;
+    m->c[2] = wf2 - wf2 * wf2 / w_ra2;
+    m->c[3] = 2.0 * wf2 * zeta / w_ra - 2.0 * wf2 * wf / w_ra2;
+    m->wf = wf;
+    for (int i = 0; i < 4; i++) m->xc[i] = 0.0;
+    m->sigma = 0.0;
+    m->inside = 1;
+    m->last_reset = -INFINITY;
+    m->next_j = 0.0;
+    m->dwell_time = v[VR_dwell_time];
+    return 1;
+}
+
+void model_me_get_states(Instance *inst, double x[]) {
+    const ModelState *m = state_of(inst);
+    for (int i = 0; i < 4; i++) x[i] = m->xc[i];
+}
+
+void model_me_set_states(Instance *inst, const double x[]) {
+    ModelState *m = state_of(inst);
+    for (int i = 0; i < 4; i++) m->xc[i] = x[i];
+}
+
+/* A_r x + B_r u of eq. Arhocglp: the SORE (eq. Reset-lag) driven by u, the lead by x_R[1]. */
+void model_me_derivatives(Instance *inst, double dx[]) {
+    const ModelState *m = state_of(inst);
+    const Sore *r = &m->sore;
+    const double *x = m->xc;
+    double e = vars(inst)[VR_u];
+    dx[0] = r->a * x[0] + r->b * x[1] + r->b0 * e;
+    dx[1] = r->c * x[0] + r->d * x[1] + r->b1 * e;
+    dx[2] = x[3];
+    dx[3] = x[0] - m->wf * m->wf * x[2] - 2.0 * m->wf * x[3];
+}
+
+void model_me_event_indicators(Instance *inst, double z[]) {
+    const ModelState *m = state_of(inst);
+    double e = trigger_input(inst);
+    if (m->period > 0.0) z[0] = 1.0;                          /* time events only */
+    else if (m->band > 0.0) z[0] = m->inside ? m->band - fabs(e) : fabs(e) - m->band;
+    else z[0] = m->sigma != 0.0 ? m->sigma * e : 1.0;
+}
+
+void model_me_outputs(Instance *inst) {
+    const ModelState *m = state_of(inst);
+    const double *x = m->xc, *c = m->c;
+    double *v = vars(inst);
+    v[VR_y] = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+    v[VR_reset_count] = (double)m->reset_count;
+}
+
+/* The time of fixed instant j. */
+static double instant_time(const Instance *inst, const ModelState *m, double j) {
+    return start_time_of(inst) + m->phase + j * m->period;
+}
+
+/* Reset candidates at this event under the trigger's rule; the trigger state moves on. */
+static int candidates(Instance *inst, ModelState *m, double e) {
+    double s = sign_of(e);
+    int n = 0;
+    if (m->period > 0.0) {
+        while (time_at(inst, 0) >= instant_time(inst, m, m->next_j) - TOL * m->Ts) {
+            m->next_j += 1.0;
+            n++;
+        }
+    } else if (m->band > 0.0) {
+        int inside = fabs(e) <= m->band, across = s != 0.0 && m->sigma != 0.0 && s != m->sigma;
+        n = !m->inside && (inside || across);
+        m->inside = inside;
+    } else {
+        n = s != 0.0 && m->sigma != 0.0 && s != m->sigma;
+    }
+    if (s != 0.0) m->sigma = s;
+    return n;
+}
+
+/* The jump of eq. GReset, x_R -> A_rho x_R, at each accepted candidate. */
+void model_me_event_update(Instance *inst, int *states_changed) {
+    ModelState *m = state_of(inst);
+    double e = trigger_input(inst), t = time_at(inst, 0);
+    *states_changed = 0;
+    for (int n = candidates(inst, m, e); n > 0; n--) {
+        if (t - m->last_reset < m->dwell_time - TOL * m->Ts) continue;   /* time regularisation */
+        m->xc[0] = m->gamma * m->xc[0];
+        m->xc[1] = m->gamma * m->xc[1];
+        m->reset_count += 1;
+        m->last_reset = t;
+        *states_changed = 1;
+        log_event(inst, "reset #%d at t = %.9f s (input %.4g)", m->reset_count, t, e);
+    }
+}
+
+/* An event is due when the trigger is to be armed or a crossing went unnoticed. */
+int model_me_step_event(Instance *inst) {
+    const ModelState *m = state_of(inst);
+    double e = trigger_input(inst), s = sign_of(e);
+    if (m->period > 0.0) return 0;
+    if (m->band > 0.0) return (fabs(e) <= m->band) != m->inside;
+    return s != 0.0 && s != m->sigma;
+}
+
+double model_me_next_time_event(Instance *inst) {
+    const ModelState *m = state_of(inst);
+    return m->period > 0.0 ? instant_time(inst, m, m->next_j) : INFINITY;
 }
