@@ -157,9 +157,11 @@ def _inspect_archive(archive):
     damaged = next((n for n in names if n != "modelDescription.xml" and _damaged(archive, n)), None)
     if damaged is not None:
         return Inspection(f"damaged: {damaged} fails its CRC check", found)
-    missing = _missing_binary(names, found.model_identifier)
-    if missing is not None:
-        return Inspection(missing, found)
+    for interface in ("CoSimulation", "ModelExchange"):       # an importer loads the one it uses
+        element = root.find(interface)
+        missing = None if element is None else _missing_binary(names, element.get("modelIdentifier") or "")
+        if missing is not None:
+            return Inspection(f"{interface} {missing}", found)
     if found.builder is not None and not found.ours:
         return Inspection(f"GUID {found.guid} does not follow from the source digest its "
                           "generationTool names", found)

@@ -31,7 +31,8 @@ def platforms(path):
 def describe(path):
     """Text table of inputs, outputs and parameters with start values and units."""
     md = read_description(path)
-    lines = [f"{md.modelName}  (FMI {md.fmiVersion} co-simulation, GUID {md.guid})",
+    kinds = " and ".join(k for k, e in (("co-simulation", md.coSimulation), ("model exchange", md.modelExchange)) if e)
+    lines = [f"{md.modelName}  (FMI {md.fmiVersion} {kinds}, GUID {md.guid})",
              f"  platforms: {', '.join(platforms(path)) or 'none (no binaries/<platform>/ folder)'}"]
     if md.description:
         lines.append(f"  {md.description}")
