@@ -260,7 +260,7 @@ def section(out_dir, fmu_dir="fmus"):
     table = markdown(study)
     said = answer(study)
     notes = [
-        "The question (issue 11): does any trigger, discretisation or modelling option make RDOB-1 or RDOB-2 beat "
+        "The question: does any trigger, discretisation or modelling option make RDOB-1 or RDOB-2 beat "
         "the linear DOB above 200 Hz in this model? Each RDOB run is compared with the linear DOB under the same "
         "modelling option; 'beats' means less error power above 200 Hz with status ok. Experiment: "
         f"{DEFAULTS['stop_time']:g} s, 30 Hz reference of 1 µm, 0.5 nm sensor noise, hysteresis on, seed "
