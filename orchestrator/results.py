@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from components.files import strict_json, write_atomically
+from components.files import write_atomically
 from components.paper import SENSOR_GAIN
 
 from .outcome import SETTLE_S
@@ -288,7 +288,3 @@ def write_csv(path, columns):
     names = list(columns)
     data = np.column_stack([np.asarray(columns[n], float) for n in names])
     write_atomically(path, _csv_bytes(names, data))
-
-
-def write_json(path, record):
-    write_atomically(path, (strict_json(record, indent=2, sort_keys=True) + "\n").encode())
