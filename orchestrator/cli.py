@@ -102,6 +102,7 @@ def _run(args):
     from components.native_build import NativeBuildError
     from . import output, scratch
     from .master import AlgebraicLoop
+    from .me_master import EventLoopUnsettled
     from .executor import ExecutorUnavailable
     from .fmu import FMUError
     from .info import FMUFileError
@@ -124,12 +125,13 @@ def _run(args):
                                  overrides=args.set, bound=args.bound, progress=progress, native=args.native,
                                  executor=args.executor, record_every=args.record_every,
                                  record_columns=args.record, data_format=args.format,
-                                 dob_input=args.dob_input)
+                                 dob_input=args.dob_input, interface=args.interface,
+                                 rtol=args.rtol, atol=args.atol)
                 finally:
                     progress.close()
                 rows.append(result)
-    except (ValueError, FMUError, FMUFileError, AlgebraicLoop, NativeBuildError, ExecutorUnavailable,
-            output.OutputBusy) as exc:
+    except (ValueError, FMUError, FMUFileError, AlgebraicLoop, EventLoopUnsettled, NativeBuildError,
+            ExecutorUnavailable, output.OutputBusy) as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:                     # e.g. an FMU folder that cannot be written, a full disk
         raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
@@ -353,6 +355,13 @@ def _parser():
                    help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
     p.add_argument("--executor", default="auto", choices=EXECUTORS,
                    help="step loop: the compiled one (c), the Python one, or auto (c when a C compiler is there)")
+    p.add_argument("--interface", default=DEFAULTS["interface"], choices=("cs", "me"),
+                   help="cs: co-simulation (default); me: the native FMUs' Model Exchange, integrated "
+                        "together by DOP853 (needs --native)")
+    p.add_argument("--rtol", type=float, default=DEFAULTS["rtol"], help="with --interface me: DOP853's relative "
+                   "tolerance (default %(default)g)")
+    p.add_argument("--atol", type=float, default=DEFAULTS["atol"], help="with --interface me: DOP853's absolute "
+                   "tolerance, in the states' units (default %(default)g)")
     p.add_argument("--out", default="out",
                    help="folder for <topology>.csv (or .parquet) and .json, written as one pair under a lock "
                         "on the folder (default out/)")

@@ -59,6 +59,9 @@ class Instance:
     always logs.
     """
 
+    fmu_class = FMU2Slave           # fmpy's class of this interface
+    interface = "coSimulation"      # the modelDescription element naming the modelIdentifier
+
     def __init__(self, path, name, parameters=None, logging=False):
         self.path, self.name = str(path), name
         self.description = read_description(path)
@@ -75,9 +78,9 @@ class Instance:
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(byref(self._callbacks))
-        self.fmu = FMU2Slave(guid=self.description.guid, unzipDirectory=self._unzipped,
-                             modelIdentifier=self.description.coSimulation.modelIdentifier,
-                             instanceName=name)
+        self.fmu = self.fmu_class(guid=self.description.guid, unzipDirectory=self._unzipped,
+                                  modelIdentifier=getattr(self.description, self.interface).modelIdentifier,
+                                  instanceName=name)
         try:
             self.call(self.fmu.instantiate, callbacks=self._callbacks,
                       loggingOn=logging or not self._delivers_errors_unlogged())

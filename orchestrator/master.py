@@ -47,6 +47,8 @@ class _Node:
 class CoSimulation:
     """A topology instantiated from FMU files, ready to ``run``."""
 
+    instance_class = Instance       # orchestrator.me_master.MeSimulation: the Model Exchange instances
+
     def __init__(self, topology, fmu_paths, mode="gauss-seidel", junctions=True,
                  overrides=None, logging=False):
         if mode not in ("gauss-seidel", "jacobi"):
@@ -69,7 +71,7 @@ class CoSimulation:
                     if self._junction_model is None:
                         self._junction_model = read_description(fmu_paths["Sum"])
                     continue
-                self.instances[name] = Instance(fmu_paths[block.model], name, params, logging=logging)
+                self.instances[name] = self.instance_class(fmu_paths[block.model], name, params, logging=logging)
             self._wire()
             self.order = self._order()
         except BaseException:
@@ -234,13 +236,14 @@ class CoSimulation:
         return record.columns(self.slots, step), status
 
     def _loop(self, plan, record, runaway, n, step, progress):
-        """The Python executor of ``plan``: n communication points into ``record``."""
+        """The Python executor of ``plan``: n communication points into ``record``
+        (``_communicate`` at each, ``_advance`` between; Model Exchange overrides both)."""
         sig = [0.0] * len(self.slots)
         buf, i = record.buffer(), 0
         try:
             for k in range(n):
                 t = k * step
-                execute(plan, sig)
+                self._communicate(plan, sig, t)
                 buf[i] = sig
                 i += 1
                 runaway.check(t, sig)
@@ -248,13 +251,21 @@ class CoSimulation:
                     record.commit(i)
                     buf, i = record.buffer(), 0
                 if k + 1 < n:
-                    failed = do_steps(plan.steps, t, step)
-                    if failed:
-                        raise self.instances[failed].failure("fmi2DoStep failed")
+                    self._advance(plan, t, step)
                 if progress is not None and k % 1000 == 0:
                     progress(k, n)
         finally:
             record.commit(i)
+
+    def _communicate(self, plan, sig, t):
+        """The signals at communication point t into ``sig`` (inputs set, outputs read)."""
+        execute(plan, sig)
+
+    def _advance(self, plan, t, step):
+        """From t to t + step: every instance's doStep."""
+        failed = do_steps(plan.steps, t, step)
+        if failed:
+            raise self.instances[failed].failure("fmi2DoStep failed")
 
     def close(self):
         for inst in self.instances.values():

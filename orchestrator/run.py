@@ -20,6 +20,7 @@ from components.validation import finite, non_negative, positive, step_count
 from . import interrupt, outcome, output, sink
 from .defaults import DEFAULTS
 from .master import CoSimulation
+from .me_master import MeSimulation
 from .results import CPSD_COLUMNS, cpsd_bytes, harmonic_count, spectral_analysis
 from .topologies import COLUMNS, TOPOLOGIES, VARIANTS, with_dob_input
 
@@ -101,7 +102,8 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
         ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=DEFAULTS["hysteresis"],
         seed=DEFAULTS["seed"], master=DEFAULTS["master"], step=DEFAULTS["step"], out=None, fmu_dir="fmus", overrides=None,
         junctions=True, bound=DEFAULTS["bound"], progress=None, native=False,
-        executor="auto", record_every=1, record_columns=None, data_format="csv", dob_input="commanded"):
+        executor="auto", record_every=1, record_columns=None, data_format="csv", dob_input="commanded",
+        interface=DEFAULTS["interface"], rtol=DEFAULTS["rtol"], atol=DEFAULTS["atol"]):
     """Co-simulate one topology; returns a RunResult (and writes files with ``out``).
 
     ``overrides`` = {instance: {parameter: value}} on top of the topology's
@@ -121,8 +123,11 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     then empty. Without ``out`` they are returned in ``signals``. A run whose
     record would not fit in memory is refused before it starts. ``dob_input`` 'clipped' feeds
     the DOB the amplifier output plant.u_amp instead of u_p (topologies.with_dob_input; the
-    run's name gets '-clipped' where that changes the loop).
+    run's name gets '-clipped' where that changes the loop). ``interface`` 'me' integrates the
+    native FMUs' Model Exchange interface instead (orchestrator.me_master, DOP853 with ``rtol``
+    and ``atol``; needs ``native`` and the Gauss-Seidel master); the record says ``interface``.
     """
+    make = simulation(interface, master, junctions, native, rtol, atol)
     topo, overrides = resolve(topology, overrides, dob_input)
     label = topology if topo.signals.get("u_amp") is None else f"{topology}-clipped"
     topology = topo.name
@@ -139,15 +144,32 @@ def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["re
     paths = ensure_fmus(fmu_dir, native)
     bound = positive("bound", bound)
     if out is None:
-        return _in_memory(label, topo, paths, params, master, junctions, stop_time, step, bound, progress,
+        return _in_memory(label, topo, paths, params, master, make, stop_time, step, bound, progress,
                           seed, native, names, every, executor, f0)
     with output.folder(out):
         staged = output.Staged(out, label, data_format)
         try:
-            return _streamed(label, topo, paths, params, master, junctions, stop_time, step, bound, progress,
+            return _streamed(label, topo, paths, params, master, make, stop_time, step, bound, progress,
                              seed, native, names, every, n, staged, executor, f0)
         finally:
             staged.discard()
+
+
+def simulation(interface, master, junctions, native, rtol, atol):
+    """(topology, paths, parameters) -> the master of ``interface``: CoSimulation ('cs') or
+    me_master.MeSimulation ('me'); a combination that cannot run is refused in one line."""
+    if interface == "cs":
+        return lambda topo, paths, params: CoSimulation(topo, paths, mode=master, junctions=junctions,
+                                                        overrides=params)
+    if interface != "me":
+        raise ValueError(f"interface '{interface}' is not 'cs' or 'me'")
+    if not native:
+        raise ValueError("--interface me needs --native: only the C FMUs have a Model Exchange interface")
+    if master != "gauss-seidel":
+        raise ValueError(f"--interface me has no master '{master}': its connections are evaluated "
+                         "in dependency order at every solver call")
+    rtol, atol = positive("rtol", rtol), positive("atol", atol)
+    return lambda topo, paths, params: MeSimulation(topo, paths, overrides=params, rtol=rtol, atol=atol)
 
 
 def reference_frequency(topo, params):
@@ -227,9 +249,9 @@ def _size(count):
         count /= 1024
 
 
-def _in_memory(label, topo, paths, params, master, junctions, stop_time, step, bound, progress, seed, native,
+def _in_memory(label, topo, paths, params, master, make, stop_time, step, bound, progress, seed, native,
                names, every, executor, f0):
-    sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
+    sim = make(topo, paths, params)
     try:
         raw, status = sim.run(stop_time, step=step, bound=bound, progress=progress, executor=executor)
         record = _record(topo, sim, params, master, step, stop_time, seed, status)
@@ -262,9 +284,9 @@ class _Guarded:
         self.staged.guard(self.staged.out / self.staged.data_name, self.rows.close)
 
 
-def _streamed(label, topo, paths, params, master, junctions, stop_time, step, bound, progress, seed, native,
+def _streamed(label, topo, paths, params, master, make, stop_time, step, bound, progress, seed, native,
               names, every, n, staged, executor, f0):
-    sim = CoSimulation(topo, paths, mode=master, junctions=junctions, overrides=params)
+    sim = make(topo, paths, params)
     stream = None
     try:
         def slot(column):
