@@ -9,13 +9,15 @@ recorded row are evaluated (Sum and Reference are algebraic).
 
 Solver: scipy's DOP853 stepper (an explicit 8th-order Runge-Kutta with dense
 output), integrating all continuous states together, interval by interval from
-one event to the next. Between two 10 kHz time events the loop is a smooth,
-non-stiff ODE with held discrete inputs (the plant's fastest pole is well inside
-an explicit method's stability region at the steps rtol 1e-9 asks), so a high-order
-explicit method is accurate and cheap there; scipy is already a dependency, and
-its arithmetic is plain numpy (no LAPACK, unlike an implicit method's Newton
-solves or CVODE's dense linear solver), so the same inputs give the same bits on
-one machine. The first step of an interval is the last accepted step size.
+one event to the next. Between two 10 kHz time events the loop is a smooth ODE
+with held discrete inputs and nothing stiff at the 0.1 ms scale, so a
+high-order explicit method reaches rtol 1e-9 in a few steps per interval (a
+0.5 s loop takes 2 to 8 s), needs no Jacobian and no linear solves, and its
+dense output serves the root finding. scipy is already a dependency; CVODE
+through fmpy.sundials would add a C library's BDF/Newton machinery that pays
+off only for stiff systems. The same inputs give the same bits on one machine;
+DOP853's stage sums are numpy matrix products, so another BLAS may change the
+last digits. The first step of an interval is the last accepted step size.
 
 Events (FMI 2.0):
 - time events: the earliest nextEventTime of all FMUs (the 10 kHz samples, CgLp's

@@ -1,0 +1,86 @@
+"""The Model Exchange loop (orchestrator/me_master.py, `rdob run --interface me --native`)
+against the co-simulation loop, which is verified against closed forms elsewhere."""
+import csv
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from orchestrator.run import run
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(native_fmus, tmp_path_factory):
+    """A folder with the C FMUs under native/, as `rdob run --native` expects."""
+    folder = tmp_path_factory.mktemp("me_fmus")
+    (folder / "native").mkdir()
+    for path in native_fmus.values():
+        shutil.copy(path, folder / "native")
+    return folder
+
+
+def _rdob_run(fmu_dir, out, *options):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "--native", "--fmu-dir", str(fmu_dir),
+                           "--out", str(out), *options], capture_output=True, text=True)
+
+
+def _column(path, name):
+    with open(path, newline="") as f:
+        return np.array([float(row[name]) for row in csv.DictReader(f)])
+
+
+@pytest.mark.parametrize("topology", ["hinf", "dob"])
+def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block(fmu_dir, tmp_path, topology):
+    """Noise off, 0.2 s: y of the ME loop within 1e-6 of max |y| of the CS loop (measured: ~1e-11)."""
+    common = ("--topology", topology, "--noise", "0", "--stop-time", "0.2")
+    for interface in ("cs", "me"):
+        proc = _rdob_run(fmu_dir, tmp_path / interface, *common, "--interface", interface)
+        assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    cs, me = (_column(tmp_path / i / f"{topology}.csv", "y") for i in ("cs", "me"))
+    assert len(cs) == len(me) == 2001
+    assert np.max(np.abs(me - cs)) / np.max(np.abs(cs)) < 1e-6
+    record = json.loads((tmp_path / "me" / f"{topology}.json").read_text())
+    assert record["interface"] == "me" and record["status"] == "ok" and record["fmu_kind"] == "native"
+    assert record["solver"]["rtol"] == 1e-9 and record["solver"]["atol"] == 1e-12
+    assert record["events"] == 2000                  # one time event per 10 kHz sample after t = 0
+
+
+@pytest.mark.parametrize("topology", ["rdob1", "rdob2"])
+def test_rdobs_run_to_the_end_as_model_exchange(fmu_dir, tmp_path, topology):
+    proc = _rdob_run(fmu_dir, tmp_path, "--topology", topology, "--stop-time", "0.2", "--interface", "me")
+    assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+    record = json.loads((tmp_path / f"{topology}.json").read_text())
+    assert record["interface"] == "me" and record["steps"] == 2001
+    assert record["status"] in ("ok", "saturated", "growing", "diverged")
+    assert record["metrics"]["reset_count"] > 0
+
+
+def test_me_loop_with_noise_and_hysteresis_follows_the_cs_loop(fmu_dir):
+    """The sampled noise and the Bouc-Wen jumps at the time events as in co-simulation."""
+    cs = run("dob", stop_time=0.05, fmu_dir=fmu_dir, native=True)
+    me = run("dob", stop_time=0.05, fmu_dir=fmu_dir, native=True, interface="me")
+    assert np.max(np.abs(me.signals["y"] - cs.signals["y"])) / np.max(np.abs(cs.signals["y"])) < 1e-6
+
+
+def test_me_loop_gives_the_same_bits_on_a_repeated_run(fmu_dir):
+    a = run("rdob1", stop_time=0.03, fmu_dir=fmu_dir, native=True, interface="me")
+    b = run("rdob1", stop_time=0.03, fmu_dir=fmu_dir, native=True, interface="me")
+    for column in a.signals:
+        assert a.signals[column].tobytes() == b.signals[column].tobytes(), column
+
+
+@pytest.mark.parametrize("options, says", [
+    (("--interface", "me"), "--interface me needs --native"),
+    (("--interface", "me", "--native", "--master", "jacobi"), "--interface me has no master 'jacobi'"),
+    (("--interface", "me", "--native", "--rtol", "0"), "rtol"),
+])
+def test_a_combination_that_cannot_run_is_one_line_and_exit_2(tmp_path, options, says):
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "--topology", "dob",
+                           "--fmu-dir", str(tmp_path / "none"), "--out", str(tmp_path / "out"), *options],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and says in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert not (tmp_path / "none").exists()           # refused before anything is built
