@@ -84,3 +84,35 @@ def test_a_combination_that_cannot_run_is_one_line_and_exit_2(tmp_path, options,
     assert proc.returncode == 2 and says in proc.stderr, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
     assert not (tmp_path / "none").exists()           # refused before anything is built
+
+
+def test_state_events_of_a_continuous_input_are_located_as_a_single_fmu_host_does(native_fmus, tmp_path):
+    """A sine (Reference, algebraic) into CgLp: the resets are state events inside the 10 kHz
+    intervals, found by the master's root finding; y equals tests/me_host.py's run of CgLp alone
+    on the same sine (its own DOP853 at rtol 1e-12, brentq) and every crossing resets once."""
+    import math
+    from me_host import MeHost
+    from orchestrator.me_master import MeSimulation
+    from orchestrator.topologies import Block, Topology
+    amplitude, frequency, phase, stop = 1.0, 50.0, 0.3, 0.0555
+    topology = Topology("sine_cglp", "a sine into CgLp",
+                        {"reference": Block("Reference", {"amplitude": amplitude, "frequency": frequency,
+                                                          "phase": phase}),
+                         "cglp": Block("CgLp", {"gamma": 0.4})},
+                        (("reference.y", "cglp.u"),), {"y": "cglp.y", "reset_count": "cglp.reset_count"})
+    sim = MeSimulation(topology, native_fmus)
+    try:
+        got, status = sim.run(stop)
+    finally:
+        sim.close()
+    w = 2 * math.pi * frequency
+    host = MeHost(native_fmus["CgLp"], tmp_path / "u", {"gamma": 0.4},
+                  lambda t: {"u": amplitude * math.sin(w * t + phase)})
+    ref = host.run(stop, got["time"], ("y", "reset_count"))
+    host.close()
+    crossings = int(math.floor((stop * w + phase) / math.pi))
+    assert status["status"] == "ok" and got["cglp.reset_count"][-1] == ref["reset_count"][-1] == crossings == 5
+    assert np.array_equal(got["cglp.reset_count"], ref["reset_count"])
+    inside = slice(0, -1)              # me_host is used (and checked) on grids inside (0, stop)
+    assert np.max(np.abs(got["cglp.y"][inside] - ref["y"][inside])) / np.max(np.abs(ref["y"])) < 1e-6
+    assert status["events"] == crossings      # no sampled block: no time events; armed at t = 0
