@@ -240,10 +240,11 @@ class CoSimulation:
         (``_communicate`` at each, ``_advance`` between; Model Exchange overrides both)."""
         sig = [0.0] * len(self.slots)
         buf, i = record.buffer(), 0
+        communicate, advance = self._communicate, self._advance     # bound once, not per step
         try:
             for k in range(n):
                 t = k * step
-                self._communicate(plan, sig, t)
+                communicate(plan, sig, t)
                 buf[i] = sig
                 i += 1
                 runaway.check(t, sig)
@@ -251,7 +252,7 @@ class CoSimulation:
                     record.commit(i)
                     buf, i = record.buffer(), 0
                 if k + 1 < n:
-                    self._advance(plan, t, step)
+                    advance(plan, t, step)
                 if progress is not None and k % 1000 == 0:
                     progress(k, n)
         finally:
