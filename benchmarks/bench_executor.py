@@ -1,4 +1,4 @@
-"""Benchmark of the compiled step executor (orchestrator/executor.py): rdob1-gamma0.9
+"""Benchmark of the compiled step executor (orchestrator/cosim/executor.py): rdob1-gamma0.9
 over 1 s at 10 kHz, every signal recorded, on the native (C) and the pythonfmu FMUs.
 
 Everything is measured in this one run (the machines are shared and noisy: read
@@ -6,14 +6,14 @@ the ratios; each figure is the median of --repeat interleaved runs):
   1. the real-time factor of the simulation alone (CoSimulation.run's wall
      time: plan, tables, loop, record) with the C executor and the Python loop,
      with the master's junctions and with Sum FMUs, and with the FMUs' logging
-     switched off explicitly (orchestrator.fmu.Instance already instantiates
+     switched off explicitly (orchestrator.cosim.fmu.Instance already instantiates
      with logging off unless events are asked for: with it on, each CgLp reset
      event goes through the Python logger callback, ~15 us per event);
   2. the split of a C-executor step: FMU computation (real run - no-op FMI
      functions), call overhead (no-op functions - no calls), recording into the
      buffer (no calls - no calls and no recording) and the executor itself (no
      calls, no recording: copies, junctions, runaway check, chunk returns);
-     then the output files per step (orchestrator.results.write_csv, sink.ParquetRows
+     then the output files per step (orchestrator.observer.results.write_csv, sink.ParquetRows
      as `rdob run --format parquet` writes them, and csv.writer's float repr, the CSV
      text before results.csv_lines wrote pyarrow's);
   3. the same loop in libcosim on the exported native SSP, every port recorded
@@ -37,12 +37,12 @@ from pathlib import Path                             # noqa: E402
 import numpy as np                                   # noqa: E402
 from fmpy import simulate_fmu                        # noqa: E402
 
-from orchestrator import executor as X               # noqa: E402
-from orchestrator.master import CoSimulation         # noqa: E402
-from orchestrator.plan import Record, Runaway        # noqa: E402
-from orchestrator.results import write_csv           # noqa: E402
-from orchestrator.sink import ParquetRows            # noqa: E402
-from orchestrator.run import DEFAULTS, ensure_fmus, experiment_overrides, resolve   # noqa: E402
+from orchestrator.cosim import executor as X  # noqa: E402
+from orchestrator.cosim.master import CoSimulation  # noqa: E402
+from orchestrator.cosim.plan import Record, Runaway  # noqa: E402
+from orchestrator.observer.results import write_csv  # noqa: E402
+from orchestrator.observer.sink import ParquetRows  # noqa: E402
+from orchestrator.experiment import DEFAULTS, ensure_fmus, experiment_overrides, resolve  # noqa: E402
 
 RUN = "rdob1-gamma0.9"
 STOP, TS = 1.0, DEFAULTS["step"]
@@ -123,8 +123,8 @@ LIBCOSIM_STOP = 0.5
 def libcosim_step_us(fmu_dir, ports):
     """libcosim's time per step [us] of RUN on the native SSP, its start-up subtracted
     (a LIBCOSIM_STOP run minus a 0.01 s run)."""
-    from orchestrator.engines import run_libcosim
-    from orchestrator.ssp import export_ssp
+    from orchestrator.export.engines import run_libcosim
+    from orchestrator.export.ssp import export_ssp
     with tempfile.TemporaryDirectory() as tmp:
         ssp = export_ssp(RUN, Path(tmp) / "rdob1.ssp", stop_time=LIBCOSIM_STOP, fmu_dir=fmu_dir, native=True)
 

@@ -23,8 +23,8 @@ import time
 import numpy as np
 from fmpy import simulate_fmu
 
-import orchestrator.master as master
-from orchestrator.run import DEFAULTS, ensure_fmus, experiment_overrides, resolve
+import orchestrator.cosim.master as master
+from orchestrator.experiment import DEFAULTS, ensure_fmus, experiment_overrides, resolve
 from orchestrator.topologies import Block, Topology
 
 RUN = "rdob1-gamma0.9"

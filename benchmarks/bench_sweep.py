@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from orchestrator.sweep import read_table, sweep
+from orchestrator.sweep.runner import read_table, sweep
 
 SPEC = """\
 topology = "rdob1"

@@ -28,7 +28,7 @@ def main():
     parser.add_argument("--processes", type=int, default=400)
     parser.add_argument("--fmu-dir", default="fmus")
     args = parser.parse_args()
-    from orchestrator.run import ensure_fmus
+    from orchestrator.experiment import ensure_fmus
     paths = [str(ensure_fmus(args.fmu_dir, native)[m]) for native in (False, True) for m in MODELS]
 
     def one(i):

@@ -1,7 +1,7 @@
 """Loads the rdob-cosim FMUs with fmpy, wires the paper's topologies and
 steps them at 10 kHz. ``run`` is the notebook entry point. Nothing here
 imports pythonfmu: the analysis (orchestrator.report.stability,
-orchestrator.linear_model) runs without it."""
+orchestrator.report.linear_model) runs without it."""
 import os
 import sys
 
@@ -14,10 +14,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 # modules below import gives one line and exit 130, not a traceback from inside an import;
 # cli.entry takes over once they are in.
 if os.path.basename(sys.argv[0]) == "rdob" or sys.orig_argv[1:3] == ["-m", "orchestrator.cli"]:
-    from .interrupt import while_starting
+    from .cosim.interrupt import while_starting
     while_starting()
 
-from .run import RunResult, run                     # noqa: E402
-from .topologies import TOPOLOGIES                  # noqa: E402
+from .experiment import RunResult, run  # noqa: E402
+from .topologies import TOPOLOGIES  # noqa: E402
 
 __all__ = ["run", "RunResult", "TOPOLOGIES"]

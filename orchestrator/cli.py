@@ -4,9 +4,9 @@ import os
 import sys
 
 
-from .outcome import CRITERIA, STATUSES
+from .observer.outcome import CRITERIA, STATUSES
 from .defaults import DEFAULTS
-from .executor import CHOICES as EXECUTORS
+from .cosim.executor import CHOICES as EXECUTORS
 from .topologies import DOB_INPUTS, MAIN_JOB, choices
 
 
@@ -15,8 +15,8 @@ class CliError(Exception):
 
 
 def _build(args):
-    from components.build import BuildError
-    from components.native_build import NativeBuildError
+    from components.build.pythonfmu_build import BuildError
+    from components.build.native_build import NativeBuildError
     try:
         return _build_kind(args)
     except (BuildError, NativeBuildError) as exc:       # the compiler's output, in one message
@@ -27,7 +27,7 @@ def _build(args):
 
 def _build_kind(args):
     if args.native:
-        from components.native_build import MINGW, NativeBuildError, build_native, windows_compiler
+        from components.build.native_build import MINGW, NativeBuildError, build_native, windows_compiler
         out = args.out or "fmus/native"
         if not windows_compiler():
             if args.require_win64:
@@ -39,25 +39,25 @@ def _build_kind(args):
         except NativeBuildError as exc:
             raise CliError(str(exc)) from None
     else:
-        from components.build import build_all
+        from components.build.pythonfmu_build import build_all
         out = args.out or "fmus"
         paths = build_all(out)
     args.out = out
     for path in paths:
         print(f"built {path}")
-    from .executor import compile_executor
+    from .cosim.executor import compile_executor
     library = compile_executor()
     print(f"rdob build: step executor in {library}" if library else
           "rdob build: no C compiler, `rdob run` uses the Python loop", file=sys.stderr)
     if args.cross_check:                 # simulates each FMU with fmpy: orchestrator side
-        from .crosscheck import write_all
+        from .export.crosscheck import write_all
         write_all(paths, args.out)
         print(f"FMI cross-check files in {args.out}/cross-check/ (fmus/2.0/cs/linux64/...)")
     return 0
 
 
 def _info(args):
-    from .info import FMUFileError, describe
+    from .cosim.info import FMUFileError, describe
     status = 0
     for path in args.fmu:
         try:
@@ -97,16 +97,17 @@ class _Progress:
 
 
 def _run(args):
-    from . import interrupt
+    from .cosim import interrupt
     restore = interrupt.install()            # SIGINT/SIGTERM end the run at its next chunk, never in FMU code
-    from components.native_build import NativeBuildError
-    from . import output, scratch
-    from .master import AlgebraicLoop
-    from .me_master import EventLoopUnsettled
-    from .executor import ExecutorUnavailable
-    from .fmu import FMUError
-    from .info import FMUFileError
-    from .run import run
+    from components.build.native_build import NativeBuildError
+    from .observer import output
+    from .cosim import scratch
+    from .cosim.master import AlgebraicLoop
+    from .cosim.me_master import EventLoopUnsettled
+    from .cosim.executor import ExecutorUnavailable
+    from .cosim.fmu import FMUError
+    from .cosim.info import FMUFileError
+    from .experiment import run
     names = MAIN_JOB if args.topology == "all" else (args.topology,)
     rows = []
     try:
@@ -165,7 +166,7 @@ def _run(args):
 
 def _check_main_job_overrides(overrides):
     """--set without --topology applies to every run of the main job, so each needs the instance."""
-    from .run import resolve
+    from .experiment import resolve
     for instance, params in overrides.items():
         lacking = [n for n in MAIN_JOB if instance not in resolve(n)[0].blocks]
         if not lacking:
@@ -180,9 +181,9 @@ def _check_main_job_overrides(overrides):
 
 
 def _sweep(args):
-    from components.native_build import NativeBuildError
-    from .info import FMUFileError
-    from .sweep import SpecError, sweep
+    from components.build.native_build import NativeBuildError
+    from .cosim.info import FMUFileError
+    from .sweep.runner import SpecError, sweep
     try:
         return sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
                      fmu_dir=args.fmu_dir, metric=args.metric)
@@ -208,10 +209,10 @@ def _report(args):
 
 
 def _export_ssp(args):
-    from components.native_build import NativeBuildError
-    from .fmu import FMUError
-    from .info import FMUFileError
-    from .ssp import export_ssp
+    from components.build.native_build import NativeBuildError
+    from .cosim.fmu import FMUError
+    from .cosim.info import FMUFileError
+    from .export.ssp import export_ssp
     out = args.out or f"{args.topology}.ssp"
     try:
         path = export_ssp(args.topology, out, stop_time=args.stop_time, fmu_dir=args.fmu_dir,
@@ -225,7 +226,7 @@ def _export_ssp(args):
 
 
 def _host_env(args):
-    from .hostenv import HostEnvError, format_env, host_env
+    from .export.hostenv import HostEnvError, format_env, host_env
     try:
         print(format_env(host_env(), args.format))
     except HostEnvError as exc:
@@ -448,7 +449,7 @@ def main(argv=None):
 
 def entry():
     """The ``rdob`` command (and ``python -m orchestrator.cli``): main() in a process of its own."""
-    from . import interrupt
+    from .cosim import interrupt
     interrupt.started()                     # imports done: a SIGINT is main()'s KeyboardInterrupt from here
     interrupt.keep_installed()              # a SIGINT after the run's last check is noted, not raised
     code = 130

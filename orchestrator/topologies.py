@@ -8,8 +8,8 @@ recorded columns (time is added by the master).
 import math
 from dataclasses import dataclass, field
 
-from components import designs, paper
-from components.lti import padded
+from components.model import designs, paper
+from components.model.lti import padded
 
 COLUMNS = ("r", "y", "e", "u", "u_p", "d_hat", "displacement")
 
@@ -133,7 +133,7 @@ def with_dob_input(topology, dob_input="commanded"):
     'clipped' rewires every connection up.y -> <estimator>.u_b to plant.u_amp ->
     <estimator>.u_b and records u_amp; a topology without a DOB (hinf, openloop) is
     returned as it is. The estimator's u_b path is strictly proper (F_b(0) = 0,
-    components.cores.make_filters), so plant.u_amp, which depends on plant.u
+    components.model.cores.make_filters), so plant.u_amp, which depends on plant.u
     directly, closes no algebraic loop: the master orders plant after up and
     the estimator reads u_b after the step's direct links.
     """

@@ -1,8 +1,8 @@
 """Shared fixtures: the six FMUs, built once per test session."""
 import pytest
 
-from components.build import build_all
-from orchestrator.fmu import Instance
+from components.build.pythonfmu_build import build_all
+from orchestrator.cosim.fmu import Instance
 
 
 @pytest.fixture(scope="session")
@@ -53,7 +53,7 @@ def drive(inst, inputs, outputs=("y",), Ts=1e-4):
 @pytest.fixture(scope="session")
 def native_fmus(tmp_path_factory):
     """{model name: path} of freshly built self-contained (C) FMUs."""
-    from components.native_build import build_native
+    from components.build.native_build import build_native
     out = tmp_path_factory.mktemp("native")
     return {p.stem: p for p in build_native(out)}
 

@@ -3,11 +3,11 @@ from the numeric cores (no FMI, no master): the reference the co-simulation
 must reproduce. Equations at sample k, in the order causality requires."""
 import numpy as np
 
-from components import designs, paper
-from components.cglp import CgLp
-from components.lti import DiscreteTF, z_inverse
-from components.plant import PiezoPlant
-from components.sources import Reference
+from components.model import designs, paper
+from components.model.cglp import CgLp
+from components.model.lti import DiscreteTF, z_inverse
+from components.model.plant import PiezoPlant
+from components.model.sources import Reference
 
 TS = paper.TS
 

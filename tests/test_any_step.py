@@ -2,7 +2,7 @@
 both FMU kinds, through fmpy, against an independent sampled-data reference.
 
 The reference is built with exact rational time (fractions of Ts), not with the
-FMUs' rule (components/validation.py sample_instants): sample j is at j Ts and
+FMUs' rule (components/model/validation.py sample_instants): sample j is at j Ts and
 takes the input held over the communication step [t_i, t_i + h) that contains j Ts;
 an output read at t_i is that of the last sample instant j Ts <= t_i, computed
 from the input sample j took. The linear blocks' sample sequence goes through
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 import scipy.signal as sg
 
-from components import cores
-from orchestrator.fmu import FMUError, Instance
+from components.model import cores
+from orchestrator.cosim.fmu import FMUError, Instance
 
 TS = 1e-4
 MODELS = ("HinfController", "LinearFilter", "CgLp")

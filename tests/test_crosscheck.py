@@ -11,10 +11,10 @@ from fmpy.cross_check.validate_vendor_repo import validate_repo
 from fmpy.util import read_csv, read_ref_opt_file
 from scipy.signal import lfilter
 
-from components import paper
-from orchestrator.crosscheck import FMI_DIR, TOOL, _tool_version, write_all
+from components.model import paper
+from orchestrator.export.crosscheck import FMI_DIR, TOOL, _tool_version, write_all
 from components.fmi import SLAVES
-from components.lti import z_inverse
+from components.model.lti import z_inverse
 
 
 @pytest.fixture(scope="module", params=["pythonfmu", "native"])

@@ -8,23 +8,23 @@ rdob1 over [0, 13 ms]: our Jacobi run leaves its bound at 13.1 ms, and the
 engines have no bound.
 
 Like both engines, our Jacobi master propagates the initial values before
-its first step (orchestrator.initial_values), so nothing is adjusted here:
+its first step (orchestrator.cosim.initial_values), so nothing is adjusted here:
 both engines give the same bits. libcosim's step h = t_{k+1} - t_k, computed
 in doubles on its nanosecond clock, is 1e-4 s +- 1 ulp; the plant rounds a
 step to 12 significant digits before choosing its propagator
-(components.validation.snapped_step), so those steps give our bits too
+(components.model.validation.snapped_step), so those steps give our bits too
 (test_plant_ignores_last_bits_of_the_step checks the rounding alone).
 """
 import numpy as np
 import pytest
 
-from components import paper
-from orchestrator.engines import HINTS, require, run_ecos, run_libcosim
-from orchestrator.initial_values import propagate
-from orchestrator.fmu import Instance
-from orchestrator.master import CoSimulation
-from orchestrator.run import DEFAULTS, ensure_fmus, experiment_overrides, resolve, run
-from orchestrator.ssp import export_ssp
+from components.model import paper
+from orchestrator.export.engines import HINTS, require, run_ecos, run_libcosim
+from orchestrator.cosim.initial_values import propagate
+from orchestrator.cosim.fmu import Instance
+from orchestrator.cosim.master import CoSimulation
+from orchestrator.experiment import DEFAULTS, ensure_fmus, experiment_overrides, resolve, run
+from orchestrator.export.ssp import export_ssp
 
 CASES = {"hinf": 0.2, "dob": 0.2, "rdob1-gamma0.9": 0.2, "rdob1": 0.013}   # topology: stop time [s]
 TOL = {"ecos": 0.0, "libcosim": 0.0}   # max |difference| / max |plant.y|
@@ -113,7 +113,7 @@ def test_jacobi_propagates_initial_values(fmus, topology):
 @pytest.mark.parametrize("kind", ["pythonfmu", "native"])
 def test_plant_ignores_last_bits_of_the_step(kind, request):
     """Steps of 1e-4 s +- 1 ulp, as libcosim's clock gives them, drive the plant
-    exactly like steps of 1e-4 s (components.validation.snapped_step), and a
+    exactly like steps of 1e-4 s (components.model.validation.snapped_step), and a
     step that differs in the 12th digit does not."""
     paths = request.getfixturevalue("fmus" if kind == "pythonfmu" else "native_fmus")
     h = paper.TS

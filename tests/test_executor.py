@@ -1,14 +1,14 @@
-"""The compiled step executor (orchestrator/executor.py) against the Python loop
+"""The compiled step executor (orchestrator/cosim/executor.py) against the Python loop
 (CoSimulation._loop): the same bits, the same stop, the same failure."""
 import math
 
 import numpy as np
 import pytest
 
-from orchestrator import executor, plan
-from orchestrator.fmu import FMUError
-from orchestrator.master import CoSimulation
-from orchestrator.run import DEFAULTS, experiment_overrides, resolve
+from orchestrator.cosim import executor, plan
+from orchestrator.cosim.fmu import FMUError
+from orchestrator.cosim.master import CoSimulation
+from orchestrator.experiment import DEFAULTS, experiment_overrides, resolve
 from orchestrator.topologies import MAIN_JOB
 
 TOPOLOGIES = MAIN_JOB + ("openloop",)

@@ -19,7 +19,7 @@ import time
 
 import pytest
 
-from orchestrator import output
+from orchestrator.observer import output
 from orchestrator.topologies import MAIN_JOB
 
 STOP = "0.1"
@@ -127,7 +127,8 @@ def test_kill_and_interrupt_at_random_moments_leave_complete_pairs(env, tmp_path
 
 LATE_SIGNALS = """
 import atexit, os, signal
-from orchestrator import cli, interrupt
+from orchestrator import cli
+from orchestrator.cosim import interrupt
 
 def finished_run(argv=None):             # a run past its last check, as cli._run leaves it
     interrupt.install()()

@@ -7,7 +7,7 @@ value returns fmi2Error with a one-line message at the logger, with logging
 on and off; the instance stays usable where the standard allows. The
 sequences run in a subprocess, 20 times each, so that a crash is a test
 failure and not a dead test run. The pythonfmu FMUs enforce it in their C
-front (components/native/fmi2_shim.c), the native ones in fmi2_glue.c.
+front (components/fmi/fmi2_shim.c), the native ones in fmi2_glue.c.
 """
 import math
 import subprocess
@@ -168,7 +168,7 @@ def test_both_kinds_declare_a_variable_step_size_and_accept_whole_samples(kind, 
 
 @pytest.mark.parametrize("kind", ["pythonfmu", "native"])
 def test_an_input_of_1e308_is_refused_and_the_filter_state_stays_finite(kind, fmus, native_fmus, tmp_path):
-    from orchestrator.fmu import FMUError, Instance
+    from orchestrator.cosim.fmu import FMUError, Instance
     paths = fmus if kind == "pythonfmu" else native_fmus
     for model in ("LinearFilter", "HinfController", "CgLp"):
         with Instance(paths[model], model.lower()) as inst:
@@ -196,7 +196,7 @@ def test_an_input_of_1e308_is_refused_and_the_filter_state_stays_finite(kind, fm
 
 def _go_on(inst, inputs, t):
     """Outputs (hex) of steps with these inputs from t on, "refused" where a step is."""
-    from orchestrator.fmu import FMUError
+    from orchestrator.cosim.fmu import FMUError
     seen = []
     for u in inputs:
         inst.set({"u": u})
@@ -215,7 +215,7 @@ def test_a_refused_step_leaves_the_state_it_found(kind, fmus, native_fmus):
     bit, refusals included) as a second instance that was given the same accepted
     steps and never the refused one: the rollback restores every part of the state
     that a step changes (native: the part from model_mutable_offset on, model.h)."""
-    from orchestrator.fmu import FMUError, Instance
+    from orchestrator.cosim.fmu import FMUError, Instance
     paths = fmus if kind == "pythonfmu" else native_fmus
     settle = [0.5 * math.sin(0.3 * k) for k in range(30)]       # crosses zero: CgLp resets
     after = [0.25 * math.cos(0.2 * k) for k in range(30)]

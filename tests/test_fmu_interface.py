@@ -27,7 +27,7 @@ def test_refusals_return_fmi2error_and_leave_the_instance_usable(instance):
 
 
 def test_invalid_parameter_refused_with_fmi2error(fmus):
-    from orchestrator.fmu import Instance
+    from orchestrator.cosim.fmu import Instance
     with Instance(fmus["CgLp"], "bad", {"zeta_r": 0.0}) as inst:
         inst.fmu.setupExperiment(startTime=0.0)
         assert raw_status(inst, "fmi2EnterInitializationMode") == FMI2_ERROR
@@ -59,7 +59,7 @@ def test_plant_coefficients_are_parameters(instance):
 def test_messages_reach_the_instance_that_logged_them(fmus):
     """fmpy's native log formatter keeps one callback per process; messages
     must still land on the right instance (the last one created is not it)."""
-    from orchestrator.fmu import FMUError, Instance
+    from orchestrator.cosim.fmu import FMUError, Instance
     with Instance(fmus["CgLp"], "first", {"gamma": 2.0}) as bad, Instance(fmus["PiezoPlant"], "second") as good:
         with pytest.raises(FMUError, match="first: gamma = 2 must be in"):
             bad.initialize()
@@ -70,7 +70,7 @@ def test_messages_reach_the_instance_that_logged_them(fmus):
 def test_parameters_set_in_initialisation_mode_take_effect(fmus):
     """Engines such as ecos set parameters inside initialisation mode and read
     outputs there; the core must follow (it is rebuilt when a parameter changed)."""
-    from orchestrator.fmu import Instance
+    from orchestrator.cosim.fmu import Instance
     with Instance(fmus["Reference"], "ref") as ref:
         ref.fmu.setupExperiment(startTime=0.0)
         ref.fmu.enterInitializationMode()
@@ -82,9 +82,9 @@ def test_parameters_set_in_initialisation_mode_take_effect(fmus):
 
 def test_start_values_keep_every_digit(fmus):
     """modelDescription start values round-trip exactly (pythonfmu writes 16 digits)."""
-    from components import paper
-    from components.lti import z_inverse
-    from orchestrator.info import read_description
+    from components.model import paper
+    from components.model.lti import z_inverse
+    from orchestrator.cosim.info import read_description
     md = read_description(fmus["HinfController"])
     start = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter"}
     b, a = z_inverse(*paper.hinf_controller())

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import scipy.signal as sg
 
-from components import paper
-from components.cglp import CgLp, lead_tf, sore_matrices
+from components.model import paper
+from components.model.cglp import CgLp, lead_tf, sore_matrices
 from conftest import drive
 
 TS = 1e-4
@@ -14,7 +14,7 @@ RNG = np.random.default_rng(2024)
 
 
 def printed(gain, *factors):
-    """Polynomial from the paper's printed factors (independent of components.paper helpers)."""
+    """Polynomial from the paper's printed factors (independent of components.model.paper helpers)."""
     p = np.array([gain])
     for f in factors:
         p = np.polymul(p, f)
@@ -136,7 +136,7 @@ def test_cglp_fmu_first_harmonic_matches_describing_function(instance, f, deg, r
 def test_zoh_of_the_four_state_cglp_misses_the_describing_function():
     """Why the element is not discretised by ZOH: at 10 kHz the ZOH of eq.
     Arhocglp, reset at sign changes, is off by more than 10x in gain."""
-    from components.cglp import cglp_matrices
+    from components.model.cglp import cglp_matrices
     A, B, C, D, _ = cglp_matrices(**paper.CGLP_CONFIG1, alpha=paper.CGLP_ALPHA)
     Ad, Bd, Cd, _, _ = sg.cont2discrete((A, B[:, None], C[None], np.zeros((1, 1))), TS, "zoh")
     f, start = 100.0, 3000

@@ -26,10 +26,10 @@ import pytest
 from fmpy.validation import validate_fmu
 
 import components
-import components.cglp
-from components import paper
-from components.build import build_all
-from orchestrator.fmu import FMUError, Instance
+import components.model.cglp
+from components.model import paper
+from components.build.pythonfmu_build import build_all
+from orchestrator.cosim.fmu import FMUError, Instance
 
 TS = paper.TS
 MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
@@ -272,9 +272,9 @@ def test_each_fmu_runs_its_own_bundled_code(fmus, monkeypatch):
             assert slave_base.__module__.startswith(f"{module}_core.")
 
         # Behaviour: sabotage the installed CgLp; the FMUs must not notice.
-        expected = components.cglp.CgLp().output(1.0)   # FMU defaults = core defaults
-        monkeypatch.setattr(components.cglp.CgLp, "output", lambda self, e: 42.0)
-        assert components.cglp.CgLp().output(1.0) == 42.0
+        expected = components.model.cglp.CgLp().output(1.0)   # FMU defaults = core defaults
+        monkeypatch.setattr(components.model.cglp.CgLp, "output", lambda self, e: 42.0)
+        assert components.model.cglp.CgLp().output(1.0) == 42.0
         for model, inst in zip(models, instances):
             if model == "CgLp":
                 inst.set({"u": 1.0})
@@ -282,7 +282,7 @@ def test_each_fmu_runs_its_own_bundled_code(fmus, monkeypatch):
                 assert y != 42.0
                 assert y == pytest.approx(expected, rel=1e-12)
         monkeypatch.undo()
-    assert components.cglp.CgLp().output(1.0) == expected
+    assert components.model.cglp.CgLp().output(1.0) == expected
 
 
 # --- 5. bad input, parameters and step sizes through FMI ----------------------------------
@@ -417,7 +417,7 @@ print(json.dumps(growth))
 def test_instantiate_free_cycles_add_less_than_a_megabyte(kind, request):
     """1000 fmi2Instantiate/fmi2FreeInstance cycles of each FMU, after 1000 of warm-up,
     in a fresh process with the FMU's binary loaded once: < 1 MB resident memory each.
-    Before the entry file stopped defining a class per instantiation (components/build.py
+    Before the entry file stopped defining a class per instantiation (components/build/pythonfmu_build.py
     ENTRY), pythonfmu's runtime kept ~6.3 MB per 1000 cycles."""
     paths = request.getfixturevalue("fmus" if kind == "pythonfmu" else "native_fmus")
     proc = subprocess.run([sys.executable, "-c", CYCLES_SCRIPT, "1000", *map(str, paths.values())],

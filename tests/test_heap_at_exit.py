@@ -5,7 +5,7 @@ state in a static std::shared_ptr, and resets it again from a destructor
 that glibc's _dl_fini runs after the C++ static destructors have destroyed
 it: a reference count decremented in freed memory, which corrupted the heap
 ("corrupted double-linked list" in libgfortran's fini) in about 1 exit in
-60 under load. The pythonfmu front (components/native/fmi2_shim.c) resets it
+60 under load. The pythonfmu front (components/fmi/fmi2_shim.c) resets it
 itself while it is alive, when it is unloaded and from an atexit handler,
 so both later resets find it empty.
 

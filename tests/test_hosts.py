@@ -1,7 +1,7 @@
 """The FMUs in hosts that are not Python: a small C program, and ecos's CLI.
 
 pythonfmu's runtime calls libpython without linking it. Without libpython in
-the process the C front (components/native/fmi2_shim.c) must make
+the process the C front (components/fmi/fmi2_shim.c) must make
 fmi2Instantiate log a readable message and return NULL, and answer calls on
 that NULL instance with fmi2Error instead of crashing; with the environment
 of `rdob host-env` the FMUs must run, and the process must exit cleanly (the
@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 import c_host
-from components import paper
-from components.lti import z_inverse
-from orchestrator.hostenv import format_env, host_env
+from components.model import paper
+from components.model.lti import z_inverse
+from orchestrator.export.hostenv import format_env, host_env
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="the C front and LD_PRELOAD are Linux-only")
 
@@ -158,8 +158,8 @@ def _ecos_binary(tmp_path):
 def _ecos_like_reference(fmu_dir, stop, h=1e-4):
     """plant.y of hinf under ecos's master: Jacobi (step every instance, then pass every
     output on), with the inputs at t = 0 propagated to a fixed point first."""
-    from orchestrator.fmu import Instance
-    from orchestrator.run import experiment_overrides, resolve
+    from orchestrator.cosim.fmu import Instance
+    from orchestrator.experiment import experiment_overrides, resolve
     topo, extra = resolve("hinf")
     params = experiment_overrides(topo, 30.0, 0.2, 1e-4, True, 0, extra)
     inst = {n: Instance(Path(fmu_dir) / f"{b.model}.fmu", n, {**b.parameters, **params.get(n, {})})
@@ -196,7 +196,7 @@ def _ecos_csv(path):
 
 
 def test_ecos_cli_runs_the_hinf_ssp_with_host_env(fmus, tmp_path, python_env):
-    from orchestrator.ssp import export_ssp
+    from orchestrator.export.ssp import export_ssp
     ecos = _ecos_binary(tmp_path)
     fmu_dir = next(iter(fmus.values())).parent
     ssp = export_ssp("hinf", tmp_path / "hinf.ssp", stop_time=0.05, fmu_dir=fmu_dir)

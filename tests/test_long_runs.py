@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from orchestrator.results import write_csv
-from orchestrator.run import run
+from orchestrator.observer.results import write_csv
+from orchestrator.experiment import run
 
 
 def rdob(*args, cwd=None):
@@ -83,7 +83,7 @@ def peak_mb(*command):
 @pytest.mark.slow
 def test_peak_rss_of_a_60_s_run(fmu_dir, tmp_path):
     """--stop-time 60 --record-every 10 against --stop-time 1: < 50 MB more. The exact
-    periodogram of the settled 599001 samples is computed by orchestrator.results.rdft
+    periodogram of the settled 599001 samples is computed by orchestrator.observer.results.rdft
     (~28 MB; numpy's rfft of that length needs ~87 MB)."""
     def command(stop):
         return (sys.executable, "-m", "orchestrator.cli", "run", "--topology", "dob", "--stop-time", stop,
@@ -103,7 +103,7 @@ def test_csv_lines_read_back_as_the_same_doubles():
     """results.csv_lines (both CSV writers' row formatting), read by csv and float(), on values
     whose text is easy to get wrong: -0.0, a subnormal, the largest double, 1e22, 0.1 + 0.2,
     1/3, 1e-5, inf, nan, a small integer; and 20000 random doubles over 600 decades."""
-    from orchestrator.results import csv_lines
+    from orchestrator.observer.results import csv_lines
     rows = np.array([[-0.0, 5e-324, np.finfo(float).max, 1e22, 0.1 + 0.2],
                      [1 / 3, 1e-5, -np.inf, np.nan, 3.0]])
     assert_same_doubles(csv.reader(io.StringIO(csv_lines(rows))), rows)

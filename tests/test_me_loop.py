@@ -1,4 +1,4 @@
-"""The Model Exchange loop (orchestrator/me_master.py, `rdob run --interface me --native`)
+"""The Model Exchange loop (orchestrator/cosim/me_master.py, `rdob run --interface me --native`)
 against the co-simulation loop, which is verified against closed forms elsewhere."""
 import csv
 import json
@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from orchestrator.run import run
+from orchestrator.experiment import run
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +92,7 @@ def test_state_events_of_a_continuous_input_are_located_as_a_single_fmu_host_doe
     on the same sine (its own DOP853 at rtol 1e-12, brentq) and every crossing resets once."""
     import math
     from me_host import MeHost
-    from orchestrator.me_master import MeSimulation
+    from orchestrator.cosim.me_master import MeSimulation
     from orchestrator.topologies import Block, Topology
     amplitude, frequency, phase, stop = 1.0, 50.0, 0.3, 0.0555
     topology = Topology("sine_cglp", "a sine into CgLp",

@@ -32,7 +32,7 @@ from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu, validate_model_description
 
-from components.cglp import cglp_matrices
+from components.model.cglp import cglp_matrices
 from me_host import MeHost
 from test_native_hosts import SUMMARY, TOOLS, PLAIN_PATH, omsimulator  # noqa: F401 (a fixture)
 
@@ -109,12 +109,12 @@ def test_cglp_me_equals_the_exact_continuous_solution(native_fmus, tmp_path, tri
 
 @pytest.mark.parametrize("gamma", [0.0, 0.4])
 def test_cglp_me_equals_the_python_continuous_model_call_for_call(native_fmus, tmp_path, gamma):
-    """components.cglp.ContinuousCgLp and the C model through FMI, on the same states and
+    """components.model.cglp.ContinuousCgLp and the C model through FMI, on the same states and
     inputs: derivatives, output, indicator, step events and the jumps, with the trigger's
     rules in the sequence (start at zero, touch zero, cross through an exact zero, jump
     across zero at an event, tiny values of either sign)."""
     from ctypes import POINTER, c_double
-    from components.cglp import ContinuousCgLp
+    from components.model.cglp import ContinuousCgLp
     host = MeHost(native_fmus["CgLp"], tmp_path / "u", {"gamma": gamma})
     py = ContinuousCgLp(gamma=gamma)
     fmu, rng = host.fmu, np.random.default_rng(5)

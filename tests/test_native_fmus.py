@@ -21,21 +21,21 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.validation import validate_fmu
 
-from components import paper
-from components.files import archive_bytes
-from components.cglp import lead_tf, lead_tustin
-from components.lti import companion_ss, expm
-from components.native_build import (FMI_HEADERS, NativeBuildError, fmi_include_dir, me_declaration,
+from components.model import paper
+from components.build.files import archive_bytes
+from components.model.cglp import lead_tf, lead_tustin
+from components.model.lti import companion_ss, expm
+from components.build.native_build import (FMI_HEADERS, NativeBuildError, fmi_include_dir, me_declaration,
                                      native_up_to_date)
-from components.plant import nominal_tf, splitmix64, standard_normal, standard_normal_block
-from orchestrator.crosscheck import STEP, _structured, _time, reference_inputs
+from components.model.plant import nominal_tf, splitmix64, standard_normal, standard_normal_block
+from orchestrator.export.crosscheck import STEP, _structured, _time, reference_inputs
 
 MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
 ERROR = 3
 
 
 def simulate(path, model, parameters=None):
-    """The cross-check run of one FMU (orchestrator/crosscheck.py inputs) through fmpy."""
+    """The cross-check run of one FMU (orchestrator/export/crosscheck.py inputs) through fmpy."""
     stop, inputs, _ = reference_inputs(model)
     signals = _structured(_time(stop), inputs) if inputs else None
     return simulate_fmu(str(path), start_time=0.0, stop_time=stop, step_size=STEP,
@@ -155,9 +155,9 @@ def test_up_to_date_check(native_fmus, tmp_path):
 
 
 def test_a_failing_compile_shows_the_compiler_output(monkeypatch, tmp_path):
-    import components.native_build as nb
+    import components.build.native_build as nb
     shutil.copytree(nb.NATIVE_DIR, tmp_path / "native")
-    (tmp_path / "native" / "sum.c").write_text("int model_setup(void) { return syntax error; }\n")
+    (tmp_path / "native" / "models" / "sum.c").write_text("int model_setup(void) { return syntax error; }\n")
     monkeypatch.setattr(nb, "NATIVE_DIR", tmp_path / "native")
     with pytest.raises(NativeBuildError, match=r"(?s)sum\.c.*error"):
         nb.fmu_entries("Sum")

@@ -5,7 +5,7 @@
 2. OMSimulator (OpenModelica's co-simulation engine, ../shared/tools) runs each FMU; its
    result equals fmpy's simulation of the same FMU.
 3. The FMU Compliance Checker reports no warning and no error, with and without the FMI
-   Cross-Check input files (orchestrator/crosscheck.py).
+   Cross-Check input files (orchestrator/export/crosscheck.py).
 4. The win64 DLLs under wine, driven by the same C host cross-compiled with mingw-w64 through the
    cross-check inputs, give the linux64 binaries' numbers.
 
@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 import c_host
-from orchestrator import crosscheck
+from orchestrator.export import crosscheck
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux hosts and tools (wine for win64)")
 
@@ -41,8 +41,8 @@ PLAIN_PATH = {"PATH": "/usr/bin:/bin"}
 @pytest.fixture(scope="module")
 def native(request):
     """{model: path} of the native FMUs (conftest's native_fmus)."""
-    if importlib.util.find_spec("components.native_build") is None:
-        pytest.skip("components/native_build.py (the native C FMUs) is not there")
+    if importlib.util.find_spec("components.build.native_build") is None:
+        pytest.skip("components/build/native_build.py (the native C FMUs) is not there")
     return request.getfixturevalue("native_fmus")
 
 
@@ -290,7 +290,7 @@ def test_compliance_checker_reports_nothing(fmucheck, native, tmp_path, model, h
 @pytest.mark.slow
 @pytest.mark.parametrize("model", [m for m in MODELS if crosscheck.reference_inputs(m)[1]])
 def test_compliance_checker_with_the_crosscheck_inputs(fmucheck, native, tmp_path, model):
-    """The checker drives the inputs of <Model>_in.csv (orchestrator.crosscheck writes it) up to
+    """The checker drives the inputs of <Model>_in.csv (orchestrator.export.crosscheck writes it) up to
     the cross-check stop time. Its quirks (t += h; every discrete Real input gets the first input
     column) change the values it feeds, not what it may report."""
     stop, inputs, _ = crosscheck.reference_inputs(model)

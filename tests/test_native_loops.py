@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from orchestrator import run
-from orchestrator.ssp import export_ssp
+from orchestrator.export.ssp import export_ssp
 from orchestrator.topologies import MAIN_JOB
 from test_hosts import _ecos_binary, _ecos_csv, _ecos_like_reference
 from test_native_hosts import PLAIN_PATH, omsimulator, read_omsimulator_csv  # noqa: F401 (fixture)

@@ -11,10 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import core_loop, linear_model, topologies
+from orchestrator.cosim import core_loop
+from orchestrator.report import linear_model
+from orchestrator import topologies
 from orchestrator.cli import main
-from orchestrator.run import run
-from orchestrator.ssp import export_ssp
+from orchestrator.experiment import run
+from orchestrator.export.ssp import export_ssp
 from orchestrator.topologies import Block, Topology
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -122,10 +124,10 @@ def test_no_import_cycles():
 
 
 def test_the_cores_know_every_fmu_parameter_with_its_default(fmus):
-    """components.cores is the one place of names and defaults: it matches both kinds' FMUs."""
+    """components.model.cores is the one place of names and defaults: it matches both kinds' FMUs."""
     from fmpy import read_model_description
 
-    from components import cores
+    from components.model import cores
     for model, path in fmus.items():
         md = read_model_description(str(path))
         declared = {v.name: v for v in md.modelVariables if v.causality == "parameter"}

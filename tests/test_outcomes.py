@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orchestrator import outcome
+from orchestrator.observer import outcome
 from orchestrator.report import outcomes
 from orchestrator.topologies import MAIN_JOB, PARTIAL_RESET_SETTINGS
 

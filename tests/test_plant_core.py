@@ -6,9 +6,9 @@ import pytest
 import scipy.integrate
 import scipy.signal
 
-from components import paper
-from components.hysteresis import BoucWen, bouc_wen_jump
-from components.plant import PiezoPlant
+from components.model import paper
+from components.model.hysteresis import BoucWen, bouc_wen_jump
+from components.model.plant import PiezoPlant
 
 TS = paper.TS
 

@@ -8,12 +8,13 @@ import pytest
 import scipy.signal as sg
 from fmpy import simulate_fmu
 
-from components import cores, paper
-from components.plant import PiezoPlant
-from orchestrator import linear_model, topologies
+from components.model import cores, paper
+from components.model.plant import PiezoPlant
+from orchestrator.report import linear_model
+from orchestrator import topologies
 from orchestrator.cli import main
-from orchestrator.fmu import FMUError, Instance
-from orchestrator.run import run
+from orchestrator.cosim.fmu import FMUError, Instance
+from orchestrator.experiment import run
 
 TS = paper.TS
 MISMATCH = {"gain_error": 0.2, "mode_frequency": 2000.0, "mode_damping": 0.02, "mode_gain": 3.0}

@@ -12,7 +12,7 @@ import scipy.signal as sg
 from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from components import cglp, paper, reset
+from components.model import cglp, paper, describing
 from orchestrator.report import intro_example as ie
 from orchestrator.report import piezo_design as pd
 from orchestrator.report.common import FAILS, HOLDS, NOT_COMPARABLE
@@ -156,8 +156,8 @@ def test_rdob1_filter_at_one_frequency_vs_direct(intro):
     w = 1e4
     q1 = 1.0 / (1j * w / 1e4 + 1.0)
     A, B, C, D, A_rho = cglp.cglp_matrices(1e4, 1.0, 1e6, 1.25)
-    df = reset.describing_function([w], A, B, C, D, A_rho)[0, 0]
-    exact = reset.steady_state_harmonics(w, A, B, C, D, A_rho, samples=131072)[0]
+    df = describing.describing_function([w], A, B, C, D, A_rho)[0, 0]
+    exact = describing.steady_state_harmonics(w, A, B, C, D, A_rho, samples=131072)[0]
     assert exact == pytest.approx(df, rel=1e-3)             # eq. eq:tf vs exact periodic steady state
     S, _ = ie.overall([w], K, "rdob1")
     assert S[0] == pytest.approx(1.0 - q1 * df * q1, rel=1e-12)
@@ -186,7 +186,7 @@ def test_rdob_peaks_and_claims(intro):
     w = s["peak_rad_s"]["rdob2"]
     _, _, L = _pid_freqs(s["K"], w)
     A, B, C, D, A_rho = cglp.cglp_matrices(1e3, 1.0, 1e5, 1.25)
-    df = reset.describing_function([w], A, B, C, D, A_rho)[0, 0]
+    df = describing.describing_function([w], A, B, C, D, A_rho)[0, 0]
     q = 1.0 / ((1j * w / 1e4) ** 2 + 2j * w / 1e4 + 1.0)
     assert abs((1 - q) / (1 + L[0] * df)) == pytest.approx(s["rdob2_max_abs_SSc"], rel=1e-9)
 
@@ -251,7 +251,7 @@ def test_rdob1_filter_at_228_hz_vs_direct(piezo):
     w = 2 * np.pi * f
     c = paper.CGLP_CONFIG1
     A, B, C, D, A_rho = cglp.cglp_matrices(c["omega_r"], c["zeta_r"], c["omega_f"], paper.CGLP_ALPHA)
-    exact = reset.steady_state_harmonics(w, A, B, C, D, A_rho, samples=32768)[0]
+    exact = describing.steady_state_harmonics(w, A, B, C, D, A_rho, samples=32768)[0]
     q = _z_resp(*paper.q_filter(), f)
     q1 = _z_resp(*paper.q1_filter(), f)
     q_nl = q1 * exact * (q / q1)                            # Q2 = Q / Q1, eq. div
@@ -273,7 +273,7 @@ def test_controller_df_and_overall_peaks(piezo):
     A, B, C, D, A_rho = cglp.cglp_matrices(c["omega_r"], c["zeta_r"], c["omega_f"], paper.CGLP_ALPHA)
     for f, ph, g in ((s["sc_peak_hz"], "cglp2_phase_at_sc_peak_deg", "cglp2_gain_at_sc_peak_db"),
                      (500.0, "cglp2_phase_500hz_deg", "cglp2_gain_500hz_db")):
-        exact = reset.steady_state_harmonics(2 * np.pi * f, A, B, C, D, A_rho, samples=32768)[0]
+        exact = describing.steady_state_harmonics(2 * np.pi * f, A, B, C, D, A_rho, samples=32768)[0]
         assert np.degrees(np.angle(exact)) == pytest.approx(s[ph], abs=0.1)
         assert 20 * np.log10(abs(exact)) == pytest.approx(s[g], abs=0.01)
     # Q_co CgLp C_rest / C is the DF itself
@@ -296,6 +296,6 @@ def test_controller_df_and_overall_peaks(piezo):
     # independent value of the RDOB-2 overall sensitivity at its peak
     fp = s["overall_peak_hz_rdob2"]
     L = _pnd_resp(fp)[0] * _z_resp(*paper.hinf_controller(), fp)
-    df = reset.describing_function([2 * np.pi * fp], A, B, C, D, A_rho)[0, 0]
+    df = describing.describing_function([2 * np.pi * fp], A, B, C, D, A_rho)[0, 0]
     val = abs((1 - _z_resp(*paper.q_filter(), fp)) / (1 + L * df))
     assert 20 * np.log10(val) == pytest.approx(s["overall_peak_db_rdob2"], abs=1e-6)

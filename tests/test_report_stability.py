@@ -6,9 +6,9 @@ import pytest
 import scipy.signal as sg
 from scipy.optimize import linear_sum_assignment
 
-from components import cglp, designs, lti, paper
-from components.lti import z_inverse
-from orchestrator import linear_model
+from components.model import cglp, designs, lti, paper
+from components.model.lti import z_inverse
+from orchestrator.report import linear_model
 from orchestrator.report import stability as st
 from orchestrator.topologies import TOPOLOGIES
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import scipy.signal as sg
 
-from components import cores, designs, paper
-from components.lti import z_inverse
+from components.model import cores, designs, paper
+from components.model.lti import z_inverse
 from orchestrator import topologies
 
 KERNELS = ("Haswell", "Sandybridge", "Prescott", "SkylakeX", "Nehalem")
@@ -54,7 +54,7 @@ def test_the_paper_polynomials_equal_numpy_polymul():
 
 
 def test_the_derived_coefficients_equal_scipy_designs():
-    """Each design of components.designs against the same algebra in numpy/scipy (<= 1e-12 relative)."""
+    """Each design of components.model.designs against the same algebra in numpy/scipy (<= 1e-12 relative)."""
     (nq, dq), (n1, d1) = paper.q_filter(), paper.q1_filter()
     npd, dpd = _scipy_p_nd()
     ours_n, ours_d = designs.p_nd()

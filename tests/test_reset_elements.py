@@ -5,9 +5,9 @@ exact periodic steady state and the discrete element's measured harmonic."""
 import numpy as np
 import pytest
 
-from components import reset
-from components.cglp import CgLp, sore_matrices
-from components.reset_element import ResetElement, clegg, fore
+from components.model import describing
+from components.model.cglp import CgLp, sore_matrices
+from components.model.reset_element import ResetElement, clegg, fore
 
 TS = 1e-5
 SAMPLES = 1000             # per period: the sampled projection errs by O(jump / SAMPLES) at the resets
@@ -19,7 +19,7 @@ def measured(make, f, amplitude=1.0):
     """First harmonic of the element make(Ts), Ts = 1/(SAMPLES f), over 5 periods after settling."""
     Ts = 1.0 / (SAMPLES * f)
     element = make(Ts)
-    return reset.measured_harmonics(element, 2 * np.pi * f, Ts, amplitude, settle=max(0.02, 2 / f), periods=5)[0]
+    return describing.measured_harmonics(element, 2 * np.pi * f, Ts, amplitude, settle=max(0.02, 2 / f), periods=5)[0]
 
 
 ELEMENTS = {"FORE": lambda Ts: fore(W_R, Ts), "FORE gamma 0.5": lambda Ts: fore(W_R, Ts, gamma=0.5),
@@ -47,16 +47,16 @@ def test_shifted_resets_at_zero_phase_are_eq_tf():
     A, B, C, D = sore_matrices(1.0, 0.7)
     for A_rho in (np.zeros((2, 2)), 0.3 * np.eye(2)):
         w = [0.3, 1.0, 4.0]
-        assert np.allclose(reset.shifted_describing_function(w, A, B, C, D, A_rho, 0.0, (1, 3)),
-                           reset.describing_function(w, A, B, C, D, A_rho, (1, 3)), rtol=1e-12, atol=1e-15)
+        assert np.allclose(describing.shifted_describing_function(w, A, B, C, D, A_rho, 0.0, (1, 3)),
+                           describing.describing_function(w, A, B, C, D, A_rho, (1, 3)), rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("phi", [0.2, 0.7, 1.2])
 @pytest.mark.parametrize("omega", [0.3, 1.0, 4.0])
 def test_shifted_describing_function_matches_exact_steady_state(omega, phi):
     A, B, C, D = sore_matrices(1.0, 0.7)
-    H = reset.shifted_describing_function([omega], A, B, C, D, 0.3 * np.eye(2), phi, (1, 3, 5))[:, 0]
-    sim = reset.steady_state_harmonics(omega, A, B, C, D, 0.3 * np.eye(2), (1, 3, 5), samples=20000,
+    H = describing.shifted_describing_function([omega], A, B, C, D, 0.3 * np.eye(2), phi, (1, 3, 5))[:, 0]
+    sim = describing.steady_state_harmonics(omega, A, B, C, D, 0.3 * np.eye(2), (1, 3, 5), samples=20000,
                                        reset_phase=phi)
     assert np.allclose(H, sim, rtol=1e-7, atol=1e-8 * abs(H[0]))
 

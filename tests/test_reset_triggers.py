@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import scipy.signal as sg
 
-from components import cores, paper
-from orchestrator.fmu import FMUError, Instance
+from components.model import cores, paper
+from orchestrator.cosim.fmu import FMUError, Instance
 
 TS = paper.TS
 N = 3000

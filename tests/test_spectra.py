@@ -15,12 +15,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from components.paper import SENSOR_GAIN
-from orchestrator.results import (CPSD_MAX_ROWS, SPLIT_HZ, cpsd_rows, harmonic_count, harmonic_powers,
+from components.model.paper import SENSOR_GAIN
+from orchestrator.observer.results import (CPSD_MAX_ROWS, SPLIT_HZ, cpsd_rows, harmonic_count, harmonic_powers,
                                   read_cpsd, spectral_analysis)
-from orchestrator.run import run
-from orchestrator.sweep import columns, outcome_columns
-from orchestrator.sweep_spec import parse
+from orchestrator.experiment import run
+from orchestrator.sweep.runner import columns, outcome_columns
+from orchestrator.sweep.spec import parse
 
 TS = 1e-4
 F0 = 30.0
@@ -208,7 +208,7 @@ def test_sweep_table_flattens_the_harmonics():
 @pytest.mark.parametrize("n", [599001, 3 * 99991, 2 ** 17 + 3, 600000, 1000])
 def test_rdft_is_numpys_rfft(n):
     """The memory-bounded DFT of long windows equals numpy.fft.rfft to rounding."""
-    from orchestrator.results import rdft
+    from orchestrator.observer.results import rdft
     x = np.random.default_rng(n).standard_normal(n)
     expected = np.fft.rfft(x)
     assert np.max(np.abs(rdft(x) - expected)) <= 1e-13 * np.max(np.abs(expected))

@@ -7,8 +7,8 @@ import zipfile
 import pytest
 from fmpy.ssp.ssd import read_ssd
 
-from orchestrator.info import read_description
-from orchestrator.run import resolve
+from orchestrator.cosim.info import read_description
+from orchestrator.experiment import resolve
 
 
 def fmu_dir(fmus):

@@ -19,8 +19,8 @@ import pytest
 
 from orchestrator import run
 from orchestrator.cli import main
-from orchestrator.sweep import FMUCache, digest, metric_columns, read_table, run_point
-from orchestrator.sweep_spec import METRICS, SpecError, parse, points
+from orchestrator.sweep.runner import FMUCache, digest, metric_columns, read_table, run_point
+from orchestrator.sweep.spec import METRICS, SpecError, parse, points
 
 REPO = Path(__file__).resolve().parents[1]
 GAMMAS = (0.0, 0.45, 0.9)
@@ -202,7 +202,7 @@ def test_heat_map_of_a_harmonic(local_sweep, fmus, tmp_path, capsys):
     a --metric that is no column fails in one line before anything runs."""
     import matplotlib.image
     spec, out = local_sweep
-    from orchestrator.sweep import read_table
+    from orchestrator.sweep.runner import read_table
     table = read_table(out / "results.parquet")
     assert all(v > 0 for v in table["harmonics_nm2.3"])        # the column the figure shows
     figure = out / "sweep_rdob1_cglp.gamma_cglp.omega_f.png"

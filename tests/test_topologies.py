@@ -5,10 +5,10 @@ import scipy.signal as sg
 
 from monolithic import simulate
 from orchestrator import run
-from orchestrator.master import AlgebraicLoop, CoSimulation
-from orchestrator import core_loop
+from orchestrator.cosim.master import AlgebraicLoop, CoSimulation
+from orchestrator.cosim import core_loop
 from orchestrator.defaults import DEFAULTS
-from orchestrator.run import experiment_overrides, resolve
+from orchestrator.experiment import experiment_overrides, resolve
 from orchestrator.topologies import MAIN_JOB, Block, Topology
 
 
@@ -21,7 +21,7 @@ def rel(a, b):
 
 
 def derived_reference(name, n, seed=3):
-    """The loop evaluated on the numeric cores (orchestrator.core_loop), from the same description."""
+    """The loop evaluated on the numeric cores (orchestrator.cosim.core_loop), from the same description."""
     topo, overrides = resolve(name)
     params = experiment_overrides(topo, DEFAULTS["ref_freq"], DEFAULTS["ref_amp"], DEFAULTS["noise"],
                                   DEFAULTS["hysteresis"], seed, overrides)
@@ -86,10 +86,10 @@ def test_jacobi_delays_each_feedthrough_link_by_one_step(fmus):
     """Jacobi on hinf, against a hand-written recursion of the cores: every
     output at k is computed from the inputs set at k-1 (the sum junction's
     too), then all inputs are set and all blocks step."""
-    from components import paper
-    from components.lti import DiscreteTF, z_inverse
-    from components.plant import PiezoPlant
-    from components.sources import Reference
+    from components.model import paper
+    from components.model.lti import DiscreteTF, z_inverse
+    from components.model.plant import PiezoPlant
+    from components.model.sources import Reference
     res = run("hinf", stop_time=0.02, master="jacobi", noise=0.0, hysteresis=False, fmu_dir=fmu_dir(fmus))
     ref, plant = Reference(), PiezoPlant(noise_std=0.0, hysteresis=False)
     C = DiscreteTF(*z_inverse(*paper.hinf_controller()))

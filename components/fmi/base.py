@@ -26,8 +26,8 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real
 
-from .. import paper
-from ..validation import sample_instants
+from ..model import paper
+from ..model.validation import sample_instants
 
 # SI decomposition of every unit used, for <UnitDefinitions>.
 UNITS = {
@@ -91,7 +91,7 @@ class _Marker(type):
 
 
 class EntryNamespace:
-    """What an FMU's entry file (components/build.py ENTRY) hands pythonfmu 0.7.0's
+    """What an FMU's entry file (components/build/pythonfmu_build.py ENTRY) hands pythonfmu 0.7.0's
     findClass at each fmi2Instantiate: ``marker``, a class whose ``__mro__`` reads
     (marker, a class whose repr is <class 'm.Fmi2Slave'>), and ``give_back()``, the
     reference to the module's dict that the runtime releases without having taken it."""

@@ -2,9 +2,9 @@
 the CgLp reset element, the signed sum and the reference source."""
 import math
 
-from ..cores import CGLP_PARAMETERS, DEFAULT_TF, cglp_defaults, make_cglp, make_filters
-from ..lti import MAX_ORDER, padded
-from ..sources import Reference, Sum
+from ..model.cores import CGLP_PARAMETERS, DEFAULT_TF, cglp_defaults, make_cglp, make_filters
+from ..model.lti import MAX_ORDER, padded
+from ..model.sources import Reference, Sum
 from .base import RdobSlave
 
 

@@ -1,5 +1,5 @@
 """The modelDescription.xml of a slave class: what both FMU builders start from
-(components/build.py for the pythonfmu kind, components/native_build.py for the C kind)."""
+(components/build/pythonfmu_build.py for the pythonfmu kind, components/build/native_build.py for the C kind)."""
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import tostring
 

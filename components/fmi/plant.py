@@ -1,10 +1,10 @@
 """FMU of the piezo plant: P_n (eq. plantnominal) with Bouc-Wen hysteresis,
 amplifier saturation and sensor noise, optionally the amplifier's bandwidth and
-slew limit and a mismatched plant (components.plant)."""
-from ..cores import PLANT_NOMINAL, PLANT_PARAMETERS, make_plant, plant_defaults
+slew limit and a mismatched plant (components.model.plant)."""
+from ..model.cores import PLANT_NOMINAL, PLANT_PARAMETERS, make_plant, plant_defaults
 from .base import RdobSlave
 
-# FMI name -> (core keyword, unit, description) and the printed P_n: components.cores
+# FMI name -> (core keyword, unit, description) and the printed P_n: components.model.cores
 PARAMETERS, NOMINAL = PLANT_PARAMETERS, PLANT_NOMINAL
 
 

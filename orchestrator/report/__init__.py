@@ -5,7 +5,7 @@ import importlib
 import time
 from pathlib import Path
 
-from components.files import strict_json, write_atomically
+from components.build.files import strict_json, write_atomically
 
 from . import common
 

@@ -65,9 +65,9 @@ _RUNS = {}
 def cosimulate(name, fmu_dir, overrides=None, **settings):
     """orchestrator.run(name, ...) once per report: sections that need the same run share it
     (a variant and its topology with the same overrides are the same run)."""
-    from orchestrator.defaults import DEFAULTS
-    from orchestrator.run import resolve, run
-    from orchestrator.topologies import VARIANTS
+    from ..defaults import DEFAULTS
+    from ..experiment import resolve, run
+    from ..topologies import VARIANTS
     topology, merged = resolve(name, overrides)
     key = (topology.name, str(fmu_dir), repr(sorted((merged or {}).items())),
            repr(sorted({**DEFAULTS, **settings}.items())))

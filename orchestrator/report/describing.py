@@ -2,8 +2,8 @@
 Figs. fig:GFORE and fig:CgLp), with the higher harmonics beside them."""
 import numpy as np
 
-from components import reset
-from components.cglp import CgLp, sore_matrices
+from components.model import describing
+from components.model.cglp import CgLp, sore_matrices
 
 from .common import Claim, Section, bode_axes, plt, save, verdict
 
@@ -17,13 +17,13 @@ def _deg(H):
 def section(out_dir):
     figures, claims = [], []
     # Clegg integrator (section 3): A = 0, B = C = 1, full reset
-    clegg = float(np.degrees(np.angle(reset.describing_function([1.0], [[0.0]], [1.0], [1.0], 0.0, [[0.0]])[0, 0])))
+    clegg = float(np.degrees(np.angle(describing.describing_function([1.0], [[0.0]], [1.0], [1.0], 0.0, [[0.0]])[0, 0])))
     claims.append(Claim("Clegg integrator phase (section 3)", "-38.1 deg", f"{clegg:.2f} deg",
                         verdict(abs(clegg + 38.1) < 0.1), "eq. eq:tf with A_r = 0, A_rho = 0"))
 
     # Fig. fig:GFORE: SORE vs linear 2nd-order low-pass, zeta_r = 1 (any omega_r)
     A, B, C, D = sore_matrices(1.0, 1.0)
-    sore = reset.describing_function(W, A, B, C, D, np.zeros((2, 2)), harmonics=(1, 3, 5))
+    sore = describing.describing_function(W, A, B, C, D, np.zeros((2, 2)), harmonics=(1, 3, 5))
     linear = 1.0 / ((1j * W) ** 2 + 2j * W + 1)
     advantage = _deg(sore[0]) - _deg(linear)
     limit = float(advantage[-1])

@@ -10,11 +10,11 @@ noise's way through each loop.
 """
 import numpy as np
 
-from components.paper import SENSOR_GAIN, TS
-from orchestrator.defaults import DEFAULTS
-from orchestrator.results import SPLIT_HZ
-from orchestrator.run import run
-from orchestrator.topologies import PARTIAL_RESET_SETTINGS, variant_name
+from components.model.paper import SENSOR_GAIN, TS
+from ..defaults import DEFAULTS
+from ..observer.results import SPLIT_HZ
+from ..experiment import run
+from ..topologies import PARTIAL_RESET_SETTINGS, variant_name
 
 from .common import NOT_COMPARABLE, Claim, Section, cosimulate, plt, save, verdict
 
@@ -103,7 +103,7 @@ def section(out_dir, fmu_dir="fmus", progress=None):
                         NOT_COMPARABLE, "a modelling choice: the PiezoPlant parameter 'asymmetry' makes it so"))
     # open-loop error: what the plant does beyond its nominal linear model
     import scipy.signal as sg
-    from components.designs import p_nd
+    from components.model.designs import p_nd
     linear = sg.lfilter(*_ba(p_nd()), ol.signals["u"])
     e_ol = (ol.signals["y"] - linear) * NM_PER_V
     f_ol, c_ol = cpsd(e_ol[-int(round(3 / (10.0 * TS))):])      # the last three whole periods
@@ -248,5 +248,5 @@ def _label(name):
 
 
 def _ba(num_den):
-    from components.lti import z_inverse
+    from components.model.lti import z_inverse
     return z_inverse(*num_den)

@@ -11,8 +11,8 @@ controller Q_co CgLp C' with C = C' Q_co has the loop gain P_n C CgLp).
 import numpy as np
 from scipy.optimize import brentq
 
-from components import paper, reset
-from components.cglp import cglp_matrices
+from components.model import paper, describing
+from components.model.cglp import cglp_matrices
 
 from .common import Claim, Section, plt, save, verdict
 from .frequency import db, magnitude_axes, overall_sensitivity_figure, peak
@@ -54,7 +54,7 @@ def q1(w):
 def cglp_df(w, omega_r, omega_f, zeta_r=ZETA_R, alpha=ALPHA):
     """Describing function (eq. eq:tf) of CgLp (eq. Arhocglp, full reset)."""
     A, B, C, D, A_rho = cglp_matrices(omega_r, zeta_r, omega_f, alpha)
-    return reset.describing_function(np.atleast_1d(w), A, B, C, D, A_rho)[0]
+    return describing.describing_function(np.atleast_1d(w), A, B, C, D, A_rho)[0]
 
 
 def loop(w, K):

@@ -2,12 +2,12 @@
 
 Runs RDOB-1 and RDOB-2 as published, as published without hysteresis, and
 in the given partial-reset settings (the main job's experiment, orchestrator.defaults), and
-tabulates each run's status (orchestrator.outcome) with the metrics behind
+tabulates each run's status (orchestrator.observer.outcome) with the metrics behind
 it. Nothing here is typed in: change a setting and the table changes.
 """
 import math
 
-from orchestrator.outcome import CRITERIA
+from ..observer.outcome import CRITERIA
 
 CONFIGS = ("rdob1", "rdob2")
 

@@ -2,7 +2,7 @@
 fig:sensi, fig:QfiltersDF, fig:controllerDF).
 
 Discrete blocks at Ts = 1e-4 s (eqs. plantnominal -> ZOH, eq_controller1,
-Q-filter, Qfilter and the splits of components.designs), evaluated with
+Q-filter, Qfilter and the splits of components.model.designs), evaluated with
 scipy.signal.freqz at fs = 10 kHz up to the Nyquist frequency 5 kHz. The
 CgLp enters through its continuous-time describing function (eq. eq:tf) at
 omega = 2 pi f, as in the paper's figures; the overall sensitivities of the
@@ -12,11 +12,11 @@ import numpy as np
 import scipy.signal as sg
 from scipy.optimize import brentq
 
-from components import designs, paper
-from components.cglp import CgLp
-from components.lti import z_inverse
-from orchestrator import linear_model
-from orchestrator.topologies import TOPOLOGIES
+from components.model import designs, paper
+from components.model.cglp import CgLp
+from components.model.lti import z_inverse
+from . import linear_model
+from ..topologies import TOPOLOGIES
 
 from . import frequency
 from .common import NOT_COMPARABLE, Claim, Section, bode_axes, plt, save, verdict
@@ -260,13 +260,13 @@ def section(out_dir):
         "this as the paper's 'slight coincidence'.")
     notes.append(
         f"CgLp by its describing function (eq. eq:tf, left-division reading) at omega = 2 pi f, with the "
-        f"discrete Q1, Q2 = z^-1 q2_advanced() = Q/Q1, Q_co and C_rest from components.designs. Config-1 DF gain "
+        f"discrete Q1, Q2 = z^-1 q2_advanced() = Q/Q1, Q_co and C_rest from components.model.designs. Config-1 DF gain "
         f"at 228 Hz is {cg1_db228:.2f} dB, so the nonlinear filter is {db(fn['Q_nl'](at228))[0]:.2f} dB there "
         f"(Q: {db(fn['Q'](at228))[0]:.2f} dB): the 'constant gain' is not 0 dB at w_q. |1 - Q1 CgLp Q2| peaks at "
         f"{db(snl_pk):.2f} dB ({f_snl:.0f} Hz) against |1 - Q|'s {db(s_pk):.2f} dB.")
     notes.append(
         "Q_co of RDOB-2 is C's own complex pole pair z^2 - 1.555 z + 0.789 (about 800 Hz) with unit DC gain "
-        "(components.designs.controller_split), so Q_co C_rest = C and the nonlinear controller differs from C "
+        "(components.model.designs.controller_split), so Q_co C_rest = C and the nonlinear controller differs from C "
         f"exactly by the config-2 DF. Its gain is not 0 dB either ({g_lo:+.2f} dB at {f_sc_lo:.0f} Hz, "
         f"{g_pk:+.2f} dB at {f_sc:.0f} Hz): the quasi-linear |S_c| peak drops to {db(sc2_pk):.2f} dB "
         f"({f_sc2:.0f} Hz) but near the |1 - Q| peak, below the DF's lead onset ({f_lead0:.0f} Hz), the DF lags "

@@ -12,11 +12,11 @@ RDOB-1 (eq. A_2) and RDOB-2 (eq. A_3); section 5 plots max |lambda|
 (Fig. fig:stabplots) and states "The eigenvalues satisfy the stability
 condition".
 
-Here A is built from what this project implements (components.designs),
+Here A is built from what this project implements (components.model.designs),
 with a small generic interconnection of SISO state-space blocks, twice:
 
 * continuous time: the plant P_n(s) itself, the CgLp of eq. Arhocglp
-  (components.cglp.cglp_matrices) and, for the discrete filters (C, Q_co,
+  (components.model.cglp.cglp_matrices) and, for the discrete filters (C, Q_co,
   C_rest, Q P_nd^-1, -Q, Q1 z^-1 P_nd^-1, -Q1 z^-1, Q2' = z Q/Q1), their
   bilinear (Tustin) equivalents. Tustin is used because it is the exact
   inverse of a substitution (s = (2/T)(z-1)/(z+1)): it maps the unit disc
@@ -29,7 +29,7 @@ with a small generic interconnection of SISO state-space blocks, twice:
   Tustin equivalents are proper.
 * discrete time (the 10 kHz implementation that runs): P_nd = ZOH{P_n},
   the discrete filters as implemented and the CgLp as discretised in
-  components.cglp: the SORE by its triangle-hold (FOH) equivalent, the lead
+  components.model.cglp: the SORE by its triangle-hold (FOH) equivalent, the lead
   by its bilinear equivalent. scipy's FOH state is xi(k) = x(k) - G1 e(k);
   at the reset instants e = 0, so resetting xi is resetting x.
   Discrete counterpart of eq. resetstab: the half period must be N whole
@@ -41,9 +41,9 @@ import time
 import numpy as np
 import scipy.linalg
 
-from components import paper
-from orchestrator import linear_model
-from orchestrator.topologies import PARTIAL_RESET_SETTINGS, TOPOLOGIES
+from components.model import paper
+from . import linear_model
+from ..topologies import PARTIAL_RESET_SETTINGS, TOPOLOGIES
 
 from . import outcomes
 from .common import Claim, Section, save, verdict, plt
@@ -65,7 +65,7 @@ def _cglp_params(config, overrides):
 
 def augmented_system(config, kind, omega_r, zeta_r, omega_f, alpha, gamma=0.0):
     """(A, A_rho) of RDOB-1 (eq. A_2) or RDOB-2 (eq. A_3), closed by r = 0, derived from
-    the topology that runs (orchestrator.linear_model) with these CgLp parameters.
+    the topology that runs (orchestrator.report.linear_model) with these CgLp parameters.
 
     kind: "continuous" or "discrete". A is the base linear closed loop (CgLp
     without reset); A_rho = 1 except gamma on the two SORE states (eq. Arhocglp).
@@ -261,7 +261,7 @@ def section(out_dir, fmu_dir="fmus", settings=PARTIAL_RESET_SETTINGS):
     runtime = time.perf_counter() - t0
     notes = [
         "Augmented systems (eqs. A_2, A_3) are built from the blocks this project implements "
-        "(components.designs), closed by a generic SISO interconnection with the direct "
+        "(components.model.designs), closed by a generic SISO interconnection with the direct "
         "feedthrough solved as (I - D M)^-1; the controller loop e = r - y is closed for both "
         "configurations (the printed A_2 treats u as an external input).",
         "Continuous time: plant P_n(s), CgLp of eq. Arhocglp, and the bilinear (Tustin) equivalents "
@@ -271,7 +271,7 @@ def section(out_dir, fmu_dir="fmus", settings=PARTIAL_RESET_SETTINGS):
         "Tustin equivalents are proper.",
         "Discrete time (10 kHz, what runs): P_nd = ZOH{P_n}, the filters as implemented, the SORE by "
         "its triangle-hold (FOH) equivalent and the lead by its bilinear equivalent, as in "
-        "components/cglp.py. The half period must be N samples: f = 5000/N Hz, N = 1..5000, "
+        "components/model/cglp.py. The half period must be N samples: f = 5000/N Hz, N = 1..5000, "
         "condition max |lambda(A_rho Ad^N)| < 1.",
         "Grid: continuous 400 log-spaced frequencies 1 Hz..5 kHz; A_rho = 1 except gamma on the two "
         "SORE states. Verdict 'stable per eq. resetstab' = base linear loop stable and max < 1.",

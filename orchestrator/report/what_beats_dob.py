@@ -5,11 +5,11 @@ Co-simulates the paper's experiment (orchestrator.defaults: 1 s, 30 Hz reference
 ``rdob run``, for RDOB-1 and RDOB-2 as published and in their partial-reset variants
 (orchestrator.topologies.VARIANTS), under
 
-* the CgLp's triggers and discretisation (components/reset_element.py): zero crossing
+* the CgLp's triggers and discretisation (components/model/reset_element.py): zero crossing
   (as published), a reset band at one and three times the RMS of the sensor noise at the
   CgLp's input, a dwell time of a quarter reference period, fixed-instant resets at 2 f0
   and 4 f0 phased on the zero-crossing run's resets, and the sampled method 1;
-* modelling options of the plant and the loop (components/plant.py,
+* modelling options of the plant and the loop (components/model/plant.py,
   topologies.with_dob_input): a 20 % gain error with an extra 2 kHz mode, an amplifier
   of 5 kHz bandwidth and 1e5 V/s slew rate, and the DOB fed the clipped amplifier output;
 
@@ -20,10 +20,10 @@ import math
 
 import numpy as np
 
-from orchestrator.defaults import DEFAULTS
-from orchestrator.outcome import SETTLE_S
-from orchestrator.results import SPLIT_HZ
-from orchestrator.topologies import VARIANTS
+from ..defaults import DEFAULTS
+from ..observer.outcome import SETTLE_S
+from ..observer.results import SPLIT_HZ
+from ..topologies import VARIANTS
 
 from .common import Claim, Section, cosimulate, plt, save, verdict
 
@@ -264,7 +264,7 @@ def section(out_dir, fmu_dir="fmus"):
         "the linear DOB above 200 Hz in this model? Each RDOB run is compared with the linear DOB under the same "
         "modelling option; 'beats' means less error power above 200 Hz with status ok. Experiment: "
         f"{DEFAULTS['stop_time']:g} s, 30 Hz reference of 1 µm, 0.5 nm sensor noise, hysteresis on, seed "
-        f"{DEFAULTS['seed']}; powers in nm² after {SETTLE_S:g} s (orchestrator.results.spectral_analysis); "
+        f"{DEFAULTS['seed']}; powers in nm² after {SETTLE_S:g} s (orchestrator.observer.results.spectral_analysis); "
         "H1, H3, H5: error power at the harmonics 1, 3, 5 of 30 Hz; overtones: harmonics 2 and up; broadband: the "
         "rest. Each row is reproduced by its command line (`rdob run ... --out out`).",
         "Why these settings. Reset band: "

@@ -1,0 +1,374 @@
+"""Build the six components as self-contained FMI 2.0 FMUs from C, each with both
+interfaces, co-simulation and model exchange, in one binary (as Reference-FMUs).
+
+The same models as components/build/pythonfmu_build.py's pythonfmu FMUs, without Python:
+each FMU is compiled from components/native/ (fmi2_glue.c, the FMI front
+shared by all, one small C file of equations per model and shared numerics)
+and carries its sources, so an FMI tool can rebuild it with nothing but an
+FMI 2.0 header set.
+
+One definition of the interface: the variable table (value references,
+names, types, causalities, start values) and modelDescription.xml are both
+derived from the pythonfmu slave classes (components/fmi/*) through
+components.fmi.description.model_description, changing only what differs for native
+code: needsExecutionTool, canGetAndSetFMUstate, canSerializeFMUstate, the
+<SourceFiles>, generationTool, the <ModelExchange> element with its continuous states,
+derivatives and event indicators (ME_DECLARATIONS) and the GUID, derived from a digest of
+everything that goes into the FMU (``source_digest``), which the generationTool names.
+``native_up_to_date`` compares that digest with the built FMUs' (components.build.fmu_check);
+``ensure_native`` rebuilds those that differ or are damaged.
+"""
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+import xml.etree.ElementTree as ET
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from xml.dom.minidom import parseString
+
+from ..fmi.description import model_description
+from .files import archive_bytes, write_atomically
+from .fmu_check import NATIVE_BUILDER, FMUFileError, announce_rebuilds, generation_tool, guid_for, plan_builds
+
+NATIVE_DIR = Path(__file__).resolve().parents[1] / "native"   # front/, numerics/, models/
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+
+# model -> its C files besides fmi2_glue.c and checks.c (shared by all)
+MODEL_SOURCES = {
+    "PiezoPlant": ("piezo_plant.c", "bouc_wen.c", "expm.c", "noise.c"),
+    "HinfController": ("hinf_controller.c", "df2t.c"),
+    "LinearFilter": ("linear_filter.c", "df2t.c"),
+    "CgLp": ("cglp.c", "df2t.c", "sore.c"),
+    "Sum": ("sum.c",),
+    "Reference": ("reference.c",),
+}
+COMMON_SOURCES = ("fmi2_glue.c", "checks.c")
+
+# Model Exchange, declared here once for the XML and variables.h: each model's continuous
+# states (name, description), its number of event indicators, and the variables that are
+# continuous-time in ME although the CS kind samples them (variability "continuous").
+PLANT_STATES = tuple((f"x[{i}]", f"Plant state {i}: P_n (1-4, eq. plantnominal), extra mode "
+                      "(5-6), amplifier pole (last); unused ones stay 0") for i in range(1, 8))
+ME_DECLARATIONS = {
+    "CgLp": {"states": (("x_R[1]", "SORE state x_R[1] = R's output (eq. Arhocglp)"),
+                        ("x_R[2]", "SORE state x_R[2] (eq. Arhocglp)"),
+                        ("x_L[1]", "Lead state x_L[1] (eq. Arhocglp)"),
+                        ("x_L[2]", "Lead state x_L[2] (eq. Arhocglp)")),
+             "indicators": 1, "continuous": ("u", "u_reset", "y")},
+    "PiezoPlant": {"states": PLANT_STATES, "indicators": 0, "continuous": ()},
+}
+NO_ME_STATES = {"states": (), "indicators": 0, "continuous": ()}
+
+
+def me_declaration(model):
+    """{'states', 'indicators', 'continuous'} of one model's Model Exchange interface."""
+    return ME_DECLARATIONS.get(model, NO_ME_STATES)
+
+
+def _me_rows(me, first_vr):
+    """variables.h rows of the continuous states and their derivatives, after the slave's."""
+    states = [name for name, _ in me["states"]]
+    names = states + [f"der({name})" for name in states]
+    return [(first_vr + i, name, "REAL", "LOCAL", 0.0) for i, name in enumerate(names)]
+
+# -ffp-contract=off: no fused multiply-add, so every operation rounds as Python's does (-O3
+# reorders no floating-point operation without -ffast-math; it made the loop ~10 % faster).
+# -flto: the glue and the model are optimised as one, so vars() and state_of() inline and
+# the rollback copy of fmi2DoStep has a constant size (the loop ran ~1.25x faster with it)
+CFLAGS = ("-std=c99", "-O3", "-flto", "-ffp-contract=off", "-Wall", "-Wextra")
+LINUX_FLAGS = ("-fPIC", "-shared", "-fvisibility=hidden", "-s")
+WINDOWS_FLAGS = ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp")
+MINGW = "x86_64-w64-mingw32-gcc"
+
+
+class NativeBuildError(RuntimeError):
+    """A C compile failed; the message carries the compiler's output."""
+
+
+def fmi_include_dir():
+    """fmpy's FMI 2.0 headers (the standard's, 2-clause BSD)."""
+    import fmpy
+    return Path(fmpy.__file__).resolve().parent / "c-code"
+
+
+def _slaves():
+    from ..fmi import SLAVES
+    return SLAVES
+
+
+def native_file(name):
+    """The path of one C file of components/native/ by its name (the FMU's sources/ is flat)."""
+    found = sorted(NATIVE_DIR.glob(f"*/{name}"))
+    if len(found) != 1:
+        raise NativeBuildError(f"{name}: {len(found)} files of that name in {NATIVE_DIR}")
+    return found[0]
+
+
+def _sources(model):
+    """C files and the headers they include (recursively), FMI headers excluded."""
+    files = list(COMMON_SOURCES) + list(MODEL_SOURCES[model])
+    headers, todo = set(), list(files)
+    while todo:
+        for name in re.findall(r'#include "([^"]+)"', native_file(todo.pop()).read_text()):
+            if name not in headers and name not in FMI_HEADERS and name != "variables.h":
+                headers.add(name)
+                todo.append(name)
+    return files, sorted(headers)
+
+
+def _c_name(name):
+    """VR_ macro suffix of a variable name: b[3] -> b_3."""
+    return re.sub(r"\[(\d+)\]", r"_\1", name)
+
+
+def _variables(xml_bytes):
+    """[(vr, name, type, causality, start)] from a pythonfmu modelDescription."""
+    root = ET.fromstring(xml_bytes)
+    rows = []
+    for sv in root.find("ModelVariables"):
+        kind = sv[0]
+        start = kind.get("start")
+        if kind.tag == "Boolean":
+            start = 1.0 if start == "true" else 0.0
+        rows.append((int(sv.get("valueReference")), sv.get("name"), kind.tag.upper(),
+                     sv.get("causality").upper(), float(start) if start is not None else 0.0))
+    for index, row in enumerate(rows):
+        if row[0] != index:        # fmi2_glue.c indexes its table by value reference
+            raise NativeBuildError(f"value references are not 0..n-1 in order ({row[1]})")
+    return rows
+
+
+def variables_header(model, guid=None, model_exchange=True):
+    """variables.h of one model: the C variable table generated from the pythonfmu slave;
+    with ``model_exchange`` (the native FMUs) also the ME states and their derivatives, which
+    the pythonfmu FMUs' front (fmi2_shim.c, co-simulation only) does not have."""
+    cls = _slaves()[model]
+    xml = model_description(cls, "00000000-0000-0000-0000-000000000000")
+    root = ET.fromstring(xml)
+    step = float(root.find("DefaultExperiment").get("stepSize"))
+    lines = [f"/* {model}: generated by components/build/native_build.py from {cls.__module__}."
+             f"{cls.__name__}",
+             " * (the pythonfmu slave's declarations); do not edit. */",
+             "#ifndef RDOB_VARIABLES_H", "#define RDOB_VARIABLES_H", "",
+             f'#define MODEL_NAME "{model}"',
+             f'#define MODEL_GUID "{{{guid}}}"' if guid else "/* MODEL_GUID follows from the digest */",
+             f"#define MODEL_DISCRETE {int(bool(cls.discrete))}",
+             f"#define MODEL_ANY_STEP {int(bool(cls.discrete and cls.any_step))}",
+             f"#define MODEL_DEFAULT_STEP {step!r}"]
+    rows = _variables(xml)
+    me = me_declaration(model) if model_exchange else NO_ME_STATES
+    lines += [f"#define MODEL_N_STATES {len(me['states'])}",
+              f"#define MODEL_N_INDICATORS {me['indicators']}",
+              f"#define VR_FIRST_STATE {len(rows)}",
+              f"#define VR_FIRST_DERIVATIVE {len(rows) + len(me['states'])}"]
+    rows += _me_rows(me, len(rows))
+    lines.append(f"#define N_VARIABLES {len(rows)}")
+    lines.append(f"#define N_INPUTS {sum(row[3] == 'INPUT' for row in rows)}")
+    lines += [f"#define VR_{_c_name(name)} {vr}" for vr, name, *_ in rows if "(" not in name]
+    lines.append("")
+    lines.append("/* X(value reference, name, type, causality, start) */")
+    lines.append("#define MODEL_VARIABLES(X) \\")
+    lines += [f'    X({vr}, "{name}", {kind}, {causality}, {start!r}) \\'
+              for vr, name, kind, causality, start in rows]
+    lines += ["", "#endif", ""]
+    return "\n".join(lines)
+
+
+def source_digest(model):
+    """sha256 over everything that decides the FMU: C sources, the generated table,
+    the pythonfmu description it comes from, the FMI headers and this builder."""
+    h = hashlib.sha256(model.encode())
+    files, headers = _sources(model)
+    for name in files + headers:
+        h.update(name.encode())
+        h.update(native_file(name).read_bytes())
+    for name in FMI_HEADERS:
+        h.update((fmi_include_dir() / name).read_bytes())
+    h.update(variables_header(model).encode())
+    h.update(model_description(_slaves()[model], "00000000-0000-0000-0000-000000000000"))
+    h.update(Path(__file__).read_bytes())
+    return h.hexdigest()
+
+
+def guid(model):
+    return guid_for(NATIVE_BUILDER, source_digest(model))
+
+
+def native_model_description(model, digest):
+    """The pythonfmu modelDescription with what differs for the C FMU changed; ``digest`` from source_digest."""
+    cls = _slaves()[model]
+    root = ET.fromstring(model_description(cls, guid_for(NATIVE_BUILDER, digest)))
+    root.set("generationTool", generation_tool(NATIVE_BUILDER, "C99", digest))
+    cs = root.find("CoSimulation")
+    cs.set("needsExecutionTool", "false")
+    # "true" for all: the step size may change between calls. HinfController,
+    # LinearFilter and CgLp take any h > 0 (the sample instants inside it); Sum and
+    # Reference take whole samples, a further rule FMI 2.0 has no flag for.
+    cs.set("canHandleVariableCommunicationStepSize", "true")
+    cs.set("canGetAndSetFMUstate", "true")
+    cs.set("canSerializeFMUstate", "true")
+    cs.set("canNotUseMemoryManagementFunctions", "true")     # it allocates with calloc
+    files = ET.SubElement(cs, "SourceFiles")
+    for name in _sources(model)[0]:
+        ET.SubElement(files, "File", name=name)
+    _add_model_exchange(model, root, cs)
+    for element in root.iter():        # drop the old indentation before indenting again
+        if element.text is not None and not element.text.strip():
+            element.text = None
+        element.tail = None
+    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
+
+
+def _add_model_exchange(model, root, cs):
+    """The <ModelExchange> element beside <CoSimulation> (one binary, one modelIdentifier, as
+    Reference-FMUs), the continuous states with their derivatives and the ME ModelStructure."""
+    me = me_declaration(model)
+    element = ET.Element("ModelExchange", modelIdentifier=model, needsExecutionTool="false",
+                         completedIntegratorStepNotNeeded="false",
+                         canBeInstantiatedOnlyOncePerProcess="false",
+                         canNotUseMemoryManagementFunctions="true",
+                         canGetAndSetFMUstate="true", canSerializeFMUstate="true")
+    element.append(ET.fromstring(ET.tostring(cs.find("SourceFiles"))))
+    root.insert(list(root).index(cs), element)
+    root.set("numberOfEventIndicators", str(me["indicators"]))
+    variables = root.find("ModelVariables")
+    for sv in variables:
+        if sv.get("name") in me["continuous"]:
+            sv.set("variability", "continuous")
+    first = len(variables) + 1                          # 1-based index of the first state
+    states = me["states"]
+    for i, (name, text) in enumerate(states):
+        sv = ET.SubElement(variables, "ScalarVariable", name=name, valueReference=str(first - 1 + i),
+                           description=f"{text}; Model Exchange (0 in co-simulation)",
+                           causality="local", variability="continuous",
+                           initial="calculated")
+        ET.SubElement(sv, "Real")
+    for i, (name, text) in enumerate(states):
+        sv = ET.SubElement(variables, "ScalarVariable", name=f"der({name})",
+                           valueReference=str(first - 1 + len(states) + i),
+                           description=f"Derivative of {name}; Model Exchange (0 in co-simulation)",
+                           causality="local",
+                           variability="continuous", initial="calculated")
+        ET.SubElement(sv, "Real", derivative=str(first + i))
+    _me_structure(root.find("ModelStructure"), first, len(states))
+
+
+def _me_structure(structure, first, n):
+    """Outputs also depend on the states; <Derivatives>; the states and derivatives are
+    initial unknowns (initial="calculated")."""
+    state_indices = [str(first + i) for i in range(n)]
+    outputs = structure.find("Outputs")
+    for unknown in outputs if outputs is not None else ():
+        if n:
+            known = unknown.get("dependencies", "").split()
+            unknown.set("dependencies", " ".join(known + state_indices))
+            unknown.attrib.pop("dependenciesKind", None)
+    if n:
+        derivatives = ET.Element("Derivatives")
+        for i in range(n):
+            ET.SubElement(derivatives, "Unknown", index=str(first + n + i))
+        structure.insert(1 if outputs is not None else 0, derivatives)
+    initial = structure.find("InitialUnknowns")
+    if initial is None and n:
+        initial = ET.SubElement(structure, "InitialUnknowns")
+    for i in range(2 * n):
+        ET.SubElement(initial, "Unknown", index=str(first + i))
+
+
+def _compile(cc, flags, folder, sources, target, libs=()):
+    command = [cc, *CFLAGS, *flags, "-I", ".", "-I", str(fmi_include_dir()), *sources,
+               "-o", target, *libs]
+    try:
+        result = subprocess.run(command, cwd=folder, capture_output=True, text=True)
+    except OSError as exc:
+        raise NativeBuildError(f"cannot run the C compiler {cc!r}: {exc}") from None
+    output = (result.stdout + result.stderr).strip()
+    if result.returncode != 0 or output:       # warnings are errors: the sources are kept clean
+        raise NativeBuildError(f"{' '.join(command)} (in {folder}) "
+                               f"{'failed' if result.returncode else 'warned'}:\n{output}")
+    return (Path(folder) / target).read_bytes()
+
+
+def windows_compiler():
+    """True when the win64 cross-compiler (MINGW) is on PATH."""
+    return shutil.which(MINGW) is not None
+
+
+def _want_windows(windows):
+    found = windows_compiler()
+    if windows and not found:
+        raise NativeBuildError(f"win64 binaries requested but {MINGW} is not on PATH")
+    return found if windows is None else bool(windows)
+
+
+def fmu_entries(model, windows=False):
+    """{archive name: bytes} of one native FMU."""
+    digest = source_digest(model)
+    header = variables_header(model, guid_for(NATIVE_BUILDER, digest))
+    files, headers = _sources(model)
+    sources = {name: native_file(name).read_bytes() for name in files + headers}
+    sources["variables.h"] = header.encode()
+    for name in FMI_HEADERS:     # the standard's headers, 2-clause BSD: free to ship
+        sources[name] = (fmi_include_dir() / name).read_bytes()
+    entries = {f"sources/{name}": data for name, data in sources.items()}
+    entries["modelDescription.xml"] = native_model_description(model, digest)
+    with tempfile.TemporaryDirectory(prefix=f"rdob-native-{model}-") as folder:
+        for name, data in sources.items():
+            (Path(folder) / name).write_bytes(data)
+        cc = shutil.which(os.environ.get("CC", "cc"))
+        if cc is None:
+            raise NativeBuildError("no C compiler: set CC or install cc")
+        entries[f"binaries/linux64/{model}.so"] = _compile(
+            cc, LINUX_FLAGS, folder, files, f"{model}.so", ("-lm",))
+        if windows:
+            entries[f"binaries/win64/{model}.dll"] = _compile(
+                MINGW, WINDOWS_FLAGS, folder, files, f"{model}.dll")
+    return entries
+
+
+def build_native(out_dir="fmus/native", windows=None, models=None):
+    """Build the six native FMUs (or those in ``models``) into ``out_dir``; returns their paths.
+
+    windows=None builds win64 binaries too when x86_64-w64-mingw32-gcc is on
+    PATH, True requires it, False skips them. Raises NativeBuildError with
+    the compiler's output when a compile fails.
+    """
+    windows = _want_windows(windows)
+    models = list(_slaves()) if models is None else list(models)
+    with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1)) as pool:
+        built = list(pool.map(lambda model: fmu_entries(model, windows), models))   # compilers in parallel
+    paths = []
+    for model, entries in zip(models, built):
+        path = Path(out_dir) / f"{model}.fmu"
+        write_atomically(path, archive_bytes(entries))
+        paths.append(path)
+    return paths
+
+
+def native_plan(out_dir="fmus/native"):
+    """{model: (action, reason)} of the native FMUs in ``out_dir`` to build (missing) or rebuild
+    (ours, but stale or damaged: components.build.fmu_check.verdict); FMUFileError for a file it must
+    not replace."""
+    return plan_builds({model: Path(out_dir) / f"{model}.fmu" for model in _slaves()}, NATIVE_BUILDER,
+                       source_digest)
+
+
+def native_up_to_date(out_dir="fmus/native"):
+    """True when every native FMU in ``out_dir`` is sound and was built from the current sources."""
+    try:
+        return not native_plan(out_dir)
+    except FMUFileError:            # a file it would not replace: not up to date either
+        return False
+
+
+def ensure_native(out_dir="fmus/native", windows=None):
+    """The native FMU paths in ``out_dir``, building first those that are missing, stale or
+    damaged (native_plan), each rebuilt one named on stderr with the reason."""
+    todo = native_plan(out_dir)
+    if todo:
+        announce_rebuilds(out_dir, todo)
+        build_native(out_dir, windows, list(todo))
+    return [Path(out_dir) / f"{model}.fmu" for model in _slaves()]

@@ -1,0 +1,317 @@
+/* Piezo plant (paper section 5.1, components/model/plant.py PiezoPlant):
+ * u -> clip to +-u_max -> slew limit -> amplifier pole (optional) -> v ->
+ * u_eff = v - h (Bouc-Wen of v(t_k)) -> (1 + gain_error) P_n(s) M(s) (eq. plantnominal and
+ * the optional extra mode, ZOH-exact per step) -> y = C x + sensor noise.
+ * Same operations as the Python core, in the same order. */
+#include <math.h>
+#include <stdint.h>
+
+#include "bouc_wen.h"
+#include "checks.h"
+#include "expm.h"
+#include "noise.h"
+#include "sampler.h"
+
+#define PI 3.141592653589793     /* Python's math.pi */
+#define STATES_MAX 7             /* P_n 4, the extra mode 2, the amplifier pole 1 */
+#define INPUTS_MAX 2             /* u_eff; or u_c and -h with the pole */
+
+struct ModelState {
+    double A[STATES_MAX][STATES_MAX];    /* components/model/plant.py augmented() */
+    double B[INPUTS_MAX][STATES_MAX];    /* input columns */
+    double C[4];                         /* (1 + gain_error) C_P on x_P */
+    int n, inputs, pole;                 /* states, input columns, amplifier pole on */
+    double u_max, noise_std, sensor_gain, slew_rate;
+    int hysteresis;
+    uint64_t seed;
+    /* a cache, consistent by itself: a rolled-back step need not restore it */
+    double dt;                           /* step length of ad_bd (0: none yet) */
+    double ad_bd[STATES_MAX * (STATES_MAX + INPUTS_MAX)];   /* [Ad | Bd] rows of expm */
+    /* what a step changes (model_mutable_offset) */
+    BoucWen bw;
+    double x[STATES_MAX];
+    double u_last, elapsed;              /* the slew limiter's previous sample and its age [s] */
+    long long noise_k;                   /* the step whose noise sample is in noise (-1: none) */
+    double noise;                        /* outputs are asked for twice a step: draw it once */
+    /* model exchange: u sampled at the time events k Ts, the inputs of A, B held */
+    Sampler me;
+    double w[INPUTS_MAX];
+};
+const size_t model_state_size = sizeof(struct ModelState);
+const size_t model_mutable_offset = offsetof(struct ModelState, bw);
+
+/* Routh-Hurwitz for s^4 + c1 s^3 + c2 s^2 + c3 s + c4: all poles in the open left
+ * half-plane (Python: max real part of numpy.roots < 0). */
+static int hurwitz(const double c[5]) {
+    double c1 = c[1], c2 = c[2], c3 = c[3], c4 = c[4];
+    double d2 = c1 * c2 - c3;
+    return c1 > 0.0 && c2 > 0.0 && c3 > 0.0 && c4 > 0.0 && d2 > 0.0 && d2 * c3 - c1 * c1 * c4 > 0.0;
+}
+
+/* expm([[A, B], [0, 0]] dt): its first n rows are [Ad | Bd] (PiezoPlant.propagator). */
+static void propagator(ModelState *m, double dt) {
+    int n = m->n, w = m->n + m->inputs;
+    double M[EXPM_MAX * EXPM_MAX], E[EXPM_MAX * EXPM_MAX];
+    for (int i = 0; i < w * w; i++) M[i] = 0.0;
+    for (int i = 0; i < n; i++) {
+        for (int j = 0; j < n; j++) M[w * i + j] = m->A[i][j] * dt;
+        for (int q = 0; q < m->inputs; q++) M[w * i + n + q] = m->B[q][i] * dt;
+    }
+    expm(w, M, E);
+    for (int i = 0; i < n * w; i++) m->ad_bd[i] = E[i];
+    m->dt = dt;
+}
+
+/* components/model/plant.py augmented(): P_n's companion form, the mode at its input,
+ * the pole in front. */
+static void augment(ModelState *m, double gain_error, int mode, double w_m, double zeta, double g,
+                    double w_a) {
+    int n = 4 + (mode ? 2 : 0) + (w_a != 0.0 ? 1 : 0);
+    double into[STATES_MAX];
+    for (int i = 0; i < STATES_MAX; i++) {
+        into[i] = i < 4 ? m->B[0][i] : 0.0;
+        for (int j = 0; j < STATES_MAX; j++)
+            if (i >= 4 || j >= 4) m->A[i][j] = 0.0;
+    }
+    if (mode) {
+        m->A[4][4] = -2.0 * zeta * w_m;
+        m->A[4][5] = -w_m * w_m;
+        m->A[5][4] = 1.0;
+        for (int i = 0; i < 4; i++) m->A[i][4] = m->B[0][i] * (2.0 * zeta * w_m * g);
+        into[4] = 1.0;
+    }
+    for (int i = 0; i < 4; i++) m->C[i] = m->C[i] * (1.0 + gain_error);
+    m->n = n;
+    m->pole = w_a != 0.0;
+    if (!m->pole) {
+        for (int i = 0; i < n; i++) m->B[0][i] = into[i];
+        m->inputs = 1;
+        return;
+    }
+    for (int i = 0; i < n - 1; i++) m->A[i][n - 1] = into[i];
+    m->A[n - 1][n - 1] = -w_a;
+    for (int i = 0; i < n; i++) {
+        m->B[0][i] = i == n - 1 ? w_a : 0.0;
+        m->B[1][i] = into[i];
+    }
+    m->inputs = 2;
+}
+
+int model_setup(Instance *inst) {
+    ModelState *m = state_of(inst);
+    const double *v = vars(inst);
+    static const struct { int vr; const char *name; } NOMINAL[] = {
+        {VR_Pn_K, "Pn_K"}, {VR_Pn_z1, "Pn_z1"}, {VR_Pn_z0, "Pn_z0"}, {VR_Pn_a1, "Pn_a1"},
+        {VR_Pn_a0, "Pn_a0"}, {VR_Pn_b1, "Pn_b1"}, {VR_Pn_b0, "Pn_b0"}};
+    double alpha = v[VR_bw_alpha], beta = v[VR_bw_beta], gamma = v[VR_bw_gamma];
+    double asymmetry = v[VR_asymmetry];
+    if (!check_positive(inst, "u_max", v[VR_u_max]) || !check_positive(inst, "bw_alpha", alpha) ||
+        !check_positive(inst, "bw_beta", beta) ||
+        !check_in_range(inst, "bw_gamma", gamma, -beta, beta) ||
+        !check_greater(inst, "bw_gamma", gamma, "-bw_beta", -beta) ||
+        !check_finite(inst, "asymmetry", asymmetry))
+        return 0;
+    if (fabs(asymmetry) >= 1.0) return refuse(inst, "asymmetry = %g must be in (-1, 1)", asymmetry);
+    if (!check_non_negative(inst, "noise_std", v[VR_noise_std])) return 0;
+    if (v[VR_seed] < 0.0) return refuse(inst, "seed = %.0f must be an integer >= 0", v[VR_seed]);
+    for (size_t i = 0; i < sizeof NOMINAL / sizeof NOMINAL[0]; i++)
+        if (!check_finite(inst, NOMINAL[i].name, v[NOMINAL[i].vr])) return 0;
+    /* components/model/plant.py nominal_tf, then companion_ss (= scipy.signal.tf2ss) */
+    double K = v[VR_Pn_K], z1 = v[VR_Pn_z1], z0 = v[VR_Pn_z0];
+    double a1 = v[VR_Pn_a1], a0 = v[VR_Pn_a0], b1 = v[VR_Pn_b1], b0 = v[VR_Pn_b0];
+    double num[5] = {0.0, 0.0, K, K * z1, K * z0};
+    double den[5] = {1.0, a1 + b1, (b0 + a1 * b1) + a0, a1 * b0 + a0 * b1, a0 * b0};
+    if (!hurwitz(den))
+        return refuse(inst, "P_n poles are not all in the left half-plane (Routh-Hurwitz test on "
+                      "s^4 + %g s^3 + %g s^2 + %g s + %g)", den[1], den[2], den[3], den[4]);
+    if (!check_positive(inst, "sensor_gain", v[VR_sensor_gain])) return 0;
+    /* the amplifier and the mismatch, checked in PiezoPlant's order */
+    double gain_error = v[VR_gain_error];
+    if (!check_non_negative(inst, "amp_bandwidth", v[VR_amp_bandwidth]) ||
+        !check_non_negative(inst, "slew_rate", v[VR_slew_rate]) ||
+        !check_finite(inst, "gain_error", gain_error))
+        return 0;
+    if (gain_error <= -1.0) return refuse(inst, "gain_error = %g must be > -1", gain_error);
+    if (!check_positive(inst, "mode_frequency", v[VR_mode_frequency]) ||
+        !check_positive(inst, "mode_damping", v[VR_mode_damping]) ||
+        !check_non_negative(inst, "mode_gain", v[VR_mode_gain]))
+        return 0;
+    int lead = 2;                     /* leading zeros of num are dropped, as companion_ss does */
+    while (lead < 5 && num[lead] == 0.0) num[lead++] = 0.0;
+    for (int i = 0; i < 4; i++) {
+        for (int j = 0; j < 4; j++) m->A[i][j] = i == 0 ? -den[j + 1] : (j == i - 1 ? 1.0 : 0.0);
+        m->B[0][i] = i == 0 ? 1.0 : 0.0;
+        m->C[i] = num[i + 1] - num[0] * den[i + 1];
+    }
+    augment(m, gain_error, v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency], v[VR_mode_damping],
+            v[VR_mode_gain], 2.0 * PI * v[VR_amp_bandwidth]);
+    m->u_max = v[VR_u_max];
+    m->slew_rate = v[VR_slew_rate];
+    m->hysteresis = v[VR_hysteresis] != 0.0;
+    m->noise_std = v[VR_noise_std];
+    m->seed = (uint64_t)v[VR_seed];
+    m->sensor_gain = v[VR_sensor_gain];
+    m->bw.a_up = alpha * (1.0 + asymmetry);
+    m->bw.a_down = alpha * (1.0 - asymmetry);
+    m->bw.beta = beta;
+    m->bw.gamma = gamma;
+    m->bw.h = m->bw.u_last = 0.0;
+    for (int i = 0; i < STATES_MAX; i++) m->x[i] = 0.0;
+    m->u_last = 0.0;
+    m->noise_k = -1;
+    m->elapsed = MODEL_DEFAULT_STEP;       /* PiezoPlant.reset: Ts before the first step */
+    propagator(m, MODEL_DEFAULT_STEP);     /* the usual step, ready before the first doStep */
+    return 1;
+}
+
+/* u_c(k): u saturated at +-u_max (Python's min(max(u, -u_max), u_max)), then
+ * slew-limited against the previous sample (PiezoPlant._input). */
+static double command(const ModelState *m, double u) {
+    double v = -m->u_max > u ? -m->u_max : u;
+    v = m->u_max < v ? m->u_max : v;
+    if (m->slew_rate != 0.0) {
+        double limit = m->slew_rate * m->elapsed;
+        if (v - m->u_last > limit) return m->u_last + limit;
+        if (v - m->u_last < -limit) return m->u_last - limit;
+    }
+    return v;
+}
+
+/* v(t_k): the pole's state, or u_c without it (PiezoPlant._voltage). */
+static double voltage(const ModelState *m, double u_c) {
+    return m->pole ? m->x[m->n - 1] : u_c;
+}
+
+/* Sensor noise sample k, drawn once per sample. */
+static double noise_at(ModelState *m, long long k) {
+    if (m->noise_k != k) {
+        m->noise = m->noise_std != 0.0 ? m->noise_std * standard_normal(m->seed, (uint64_t)k) : 0.0;
+        m->noise_k = k;
+    }
+    return m->noise;
+}
+
+/* Commit the jump to u(k), held over dt: the inputs w of [A | B] (the command into
+ * the pole, or u_eff = v - h without it; Bouc-Wen by its closed form). */
+static void sample_input(ModelState *m, double u_in, double dt, double w[]) {
+    double u = command(m, u_in);
+    m->u_last = u;
+    m->elapsed = dt;
+    if (m->pole) {
+        w[0] = u;
+        w[1] = -(m->hysteresis ? bouc_wen_commit(&m->bw, m->x[m->n - 1]) : 0.0);
+    } else {
+        if (m->hysteresis) u -= bouc_wen_commit(&m->bw, u);
+        w[0] = u;
+    }
+}
+
+void model_outputs(Instance *inst) {
+    ModelState *m = state_of(inst);
+    double *v = vars(inst);
+    double u = voltage(m, command(m, v[VR_u]));
+    const double *c = m->C, *x = m->x;
+    double s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+    v[VR_y] = s + noise_at(m, steps_taken(inst));
+    v[VR_displacement] = s / m->sensor_gain;
+    v[VR_h] = m->hysteresis ? bouc_wen_peek(&m->bw, u) : 0.0;
+    v[VR_u_amp] = u;
+}
+
+/* Commit the jump to u(k) and hold the inputs over dt (PiezoPlant.step). */
+int model_step(Instance *inst, long long n, double dt) {
+    ModelState *m = state_of(inst);
+    (void)n;
+    if (dt != m->dt) {                        /* rounding takes ~15 multiplications: new lengths only */
+        dt = snapped_step(dt);                /* steps a master rounded differently share one propagator */
+        if (dt != m->dt) propagator(m, dt);   /* no allocation: fixed-size work arrays */
+    }
+    const double *a = m->ad_bd;
+    double w[INPUTS_MAX];
+    sample_input(m, vars(inst)[VR_u], dt, w);
+    int states = m->n, width = m->n + m->inputs;
+    double x[STATES_MAX];
+    for (int i = 0; i < states; i++) x[i] = m->x[i];
+    for (int i = 0; i < states; i++) {        /* each row left to right, as Python sums it */
+        const double *row = a + i * width;
+        double acc = row[0] * x[0];
+        for (int j = 1; j < states; j++) acc += row[j] * x[j];
+        for (int q = 0; q < m->inputs; q++) acc += row[states + q] * w[q];
+        m->x[i] = acc;
+    }
+    return 1;
+}
+
+/* --- model exchange ------------------------------------------------------------------
+ * dx/dt = A x + B w (components/model/plant.py augmented(): P_n of eq. plantnominal times
+ * (1 + gain_error), the extra mode, the amplifier pole) in continuous time. The input
+ * stage is sampled as in co-simulation: at the time events k Ts (Ts the default step)
+ * the event update takes u(k), clips and slew-limits it and makes the Bouc-Wen jump by
+ * its closed form, so h changes at events only and w is held between them; the
+ * sensor noise sample k is drawn at the same events. Driven by the same held input,
+ * y(t_k) equals the co-simulation kind's to the solver's tolerance. The state vector
+ * has STATES_MAX entries; those the parameters leave unused stay 0. */
+
+int model_me_setup(Instance *inst) {
+    ModelState *m = state_of(inst);
+    m->me.samples = 0;
+    m->w[0] = m->w[1] = 0.0;
+    return 1;
+}
+
+void model_me_get_states(Instance *inst, double x[]) {
+    const ModelState *m = state_of(inst);
+    for (int i = 0; i < STATES_MAX; i++) x[i] = m->x[i];
+}
+
+void model_me_set_states(Instance *inst, const double x[]) {
+    ModelState *m = state_of(inst);
+    for (int i = 0; i < STATES_MAX; i++) m->x[i] = i < m->n ? x[i] : 0.0;
+}
+
+void model_me_derivatives(Instance *inst, double dx[]) {
+    const ModelState *m = state_of(inst);
+    for (int i = 0; i < STATES_MAX; i++) {
+        double acc = 0.0;
+        if (i < m->n) {
+            acc = m->A[i][0] * m->x[0];
+            for (int j = 1; j < m->n; j++) acc += m->A[i][j] * m->x[j];
+            for (int q = 0; q < m->inputs; q++) acc += m->B[q][i] * m->w[q];
+        }
+        dx[i] = acc;
+    }
+}
+
+void model_me_event_indicators(Instance *inst, double z[]) { (void)inst; (void)z; }
+
+int model_me_step_event(Instance *inst) {
+    (void)inst;
+    return 0;
+}
+
+/* Before the first sample the outputs are the co-simulation kind's at k = 0. */
+void model_me_outputs(Instance *inst) {
+    ModelState *m = state_of(inst);
+    if (m->me.samples == 0) {
+        model_outputs(inst);
+        return;
+    }
+    double *v = vars(inst);
+    const double *c = m->C, *x = m->x;
+    double s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+    v[VR_y] = s + noise_at(m, m->me.samples - 1);
+    v[VR_displacement] = s / m->sensor_gain;
+    v[VR_h] = m->hysteresis ? m->bw.h : 0.0;
+    v[VR_u_amp] = voltage(m, m->u_last);
+}
+
+void model_me_event_update(Instance *inst, int *states_changed) {
+    ModelState *m = state_of(inst);
+    *states_changed = 0;
+    for (; sampler_due(inst, &m->me, MODEL_DEFAULT_STEP); m->me.samples++)
+        sample_input(m, vars(inst)[VR_u], MODEL_DEFAULT_STEP, m->w);
+}
+
+double model_me_next_time_event(Instance *inst) {
+    return sampler_next(inst, &state_of(inst)->me, MODEL_DEFAULT_STEP);
+}

@@ -1,0 +1,290 @@
+"""What a run leaves behind: error metrics, the error's cumulative PSD, the CSV
+of every signal and a JSON record of how it was made. Files are written atomically.
+
+Every power is a mean square [nm^2] of e over the window after settling
+(outcome.SETTLE_S), e converted from sensor volts at components.model.paper.SENSOR_GAIN.
+
+Harmonics (``harmonic_powers``): e is fitted, in one linear least-squares
+problem, by a constant plus cos/sin at every harmonic k f0 below Nyquist
+(at most MAX_HARMONICS); the power of harmonic k is (a_k^2 + b_k^2)/2, the
+A^2/2 of that sinusoid. The fit is joint, so it is exact for any sum of a
+constant and harmonics whether or not the window holds a whole number of
+periods (a per-harmonic projection or an FFT bin would leak between them);
+on a whole number of periods the columns are orthogonal and it equals the
+FFT bins at k f0. Its normal equations are built in closed form (the sums
+of cos/sin products are Dirichlet kernels) and e is projected block by
+block, so memory stays O(K^2 + N) and time O(N K).
+"""
+import csv
+import io
+import math
+
+import numpy as np
+
+from components.build.files import write_atomically
+from components.model.paper import SENSOR_GAIN
+
+from .outcome import SETTLE_S
+
+SPLIT_HZ = 200.0
+"""Band split of the error energy: the paper's CPSDs are read around Q's 228 Hz corner."""
+MAX_HARMONICS = 500
+"""Harmonics fitted at most (f0 < 10 Hz at 10 kHz reaches it): the normal equations are (2K+1)^2."""
+CPSD_MAX_ROWS = 5000
+"""The CPSD file keeps every FFT bin up to this many rows (runs up to ~1.1 s at 10 kHz: the
+paper's 1 s experiment at full resolution; formatting the rows was 40 % of a longer run's cost
+beyond the simulation); beyond, every
+s-th bin (s the smallest stride that fits), plus the last bin below SPLIT_HZ and the last bin. A
+cumulative curve needs no averaging: each kept row is the exact cumulative power at its frequency."""
+_BLOCK = 1024
+"""Samples per block of the harmonic projection (its phasor table is _BLOCK x (K+1) complex)."""
+
+
+def settled_nm(time, e):
+    """e [nm] over the window after settling."""
+    return np.asarray(e, float)[np.asarray(time) >= SETTLE_S] * (1e3 / SENSOR_GAIN)
+
+
+def power_spectrum(e_nm, Ts):
+    """(f [Hz], power [nm^2] per bin): the one-sided periodogram of one DFT, summing to mean(e^2)."""
+    dft = rdft(e_nm)
+    spectrum = np.square(dft.real)
+    spectrum += np.square(dft.imag)
+    del dft
+    spectrum /= e_nm.size ** 2
+    spectrum[1:] *= 2.0                                   # one-sided; sums to mean(e^2)
+    if e_nm.size % 2 == 0:
+        spectrum[-1] /= 2.0
+    return np.fft.rfftfreq(e_nm.size, Ts), spectrum
+
+
+FFT_DIRECT = 2 ** 17
+"""Lengths up to this go to numpy.fft.rfft as they are."""
+SMOOTH_PRIME = 100
+"""Lengths whose prime factors are all up to this go to numpy.fft.rfft too: no Bluestein there."""
+
+
+def rdft(x):
+    """numpy.fft.rfft(x) to rounding, in memory of about one complex copy of x.
+
+    A long window's length rarely factors into small primes (60 s at 10 kHz
+    settles to 599001 = 3 x 13 x 15359), and pocketfft then runs Bluestein's
+    algorithm at the next fast length above 2N: ~87 MB for that window. With
+    N = P M, M the largest prime factor, the four-step Cooley-Tukey
+    decomposition X[q M + m] = sum_r w_P^(r q) [w_N^(r m) DFT_M(x[r::P])[m]]
+    needs only DFTs of length M (its Bluestein scratch is small), row by row,
+    and of length P in place. The same exact DFT, another order of rounding (~1e-15)."""
+    x = np.asarray(x, float)
+    n = x.size
+    m = _largest_prime_factor(n)
+    p = n // m
+    if n <= FFT_DIRECT or p == 1 or m <= SMOOTH_PRIME:
+        return np.fft.rfft(x)
+    t = np.empty((p, m), complex)
+    k = np.arange(m)
+    for r in range(p):                 # row r: DFT_M of x[r::P], times the twiddles w_N^(r m) (phase mod N)
+        t[r] = np.fft.fft(x[r::p])
+        if r:
+            t[r] *= np.exp(-2j * np.pi * ((r * k) % n) / n)
+    np.fft.fft(t, axis=0, out=t)
+    return t.reshape(-1)[:n // 2 + 1]                     # index q M + m
+
+
+def _largest_prime_factor(n):
+    largest, f = 1, 2
+    while f * f <= n:
+        while n % f == 0:
+            largest, n = f, n // f
+        f += 1
+    return max(largest, n) if n > 1 else largest
+
+
+def harmonic_count(f0, Ts):
+    """K: the harmonics k f0 strictly below Nyquist (a sinusoid at Nyquist has no A^2/2), at most MAX_HARMONICS."""
+    if not f0 > 0.0:
+        return 0
+    return min(int(math.ceil(0.5 / (Ts * f0) - 1e-9)) - 1, MAX_HARMONICS)
+
+
+def harmonic_powers(e_nm, Ts, f0):
+    """{k: (a_k^2 + b_k^2)/2} [nm^2], k = 1..K, from the joint least-squares fit of
+    c + sum_k a_k cos(2 pi k f0 t) + b_k sin(2 pi k f0 t) to e (module docstring).
+    Empty when f0 is 0 or the window is shorter than one period of f0 (or than 2K+1 samples)."""
+    return harmonic_fit(e_nm, Ts, f0)[0]
+
+
+def harmonic_fit(e_nm, Ts, f0):
+    """(harmonic_powers, removed): ``removed`` = mean(e^2) - mean((e - h)^2) [nm^2], h the fitted
+    harmonics (without the constant), which is sum_k A_k^2/2 on a whole number of periods; None
+    when there is no fit."""
+    n, K = e_nm.size, harmonic_count(f0, Ts)
+    if K == 0 or n * Ts * f0 < 1.0 or n < 2 * K + 1:
+        return {}, None
+    cycles = f0 * Ts                                      # of harmonic 1 per sample
+    m = np.arange(2 * K + 1)
+    phase = 2 * np.pi * ((m * cycles + 0.5) % 1.0 - 0.5)  # m theta reduced to [-pi, pi)
+    half = np.sin(phase / 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dirichlet = np.where(half == 0.0, n, np.sin(n * phase / 2) / half)
+    S = np.exp(0.5j * phase * (n - 1)) * dirichlet        # S[m] = sum_n exp(i m theta n)
+    S = np.where(half == 0.0, n, S)
+    j = np.arange(K + 1)
+    d, s = np.abs(j[:, None] - j[None, :]), j[:, None] + j[None, :]
+    sign = np.sign(j[:, None] - j[None, :])              # S[-m] = conj(S[m])
+    cc = 0.5 * (S[d].real + S[s].real)                    # sum cos(j) cos(k), j, k = 0..K
+    ss = 0.5 * (S[d].real - S[s].real)[1:, 1:]            # sum sin(j) sin(k), j, k = 1..K
+    cs = 0.5 * (S[s].imag - sign * S[d].imag)[:, 1:]      # sum cos(j) sin(k), j = 0..K, k = 1..K
+    gram = np.block([[cc, cs], [cs.T, ss]])
+    projection = _projections(e_nm, cycles, K)            # sum e_n exp(i k theta n), k = 0..K
+    rhs = np.concatenate([projection.real, projection.imag[1:]])
+    beta = cholesky_solve(gram, rhs)
+    a, b = beta[1:K + 1], beta[K + 1:]
+    h = beta[1:]                                          # the harmonics' coefficients, the constant left out
+    removed = (2.0 * np.sum(h * rhs[1:]) - np.sum(h * np.sum(gram[1:, 1:] * h, axis=1))) / n
+    return {k: float(0.5 * (a[k - 1] ** 2 + b[k - 1] ** 2)) for k in range(1, K + 1)}, float(removed)
+
+
+def _projections(e_nm, cycles, K):
+    """sum_n e_n exp(i 2 pi k cycles n), k = 0..K, block by block of _BLOCK samples.
+
+    Each block's products are summed over its rows in order (numpy's reduction
+    over the first axis adds row after row), never by a BLAS matrix product, whose
+    summation order depends on the machine's kernel."""
+    n = e_nm.size
+    k = np.arange(K + 1)
+    within = 2 * np.pi * ((np.arange(_BLOCK)[:, None] * k[None, :] * cycles) % 1.0)
+    cos, sin = np.cos(within), np.sin(within)
+    total = np.zeros(K + 1, complex)
+    for start in range(0, n, _BLOCK):
+        block = e_nm[start:start + _BLOCK, None]
+        rows = block.shape[0]
+        per_block = np.sum(block * cos[:rows], axis=0) + 1j * np.sum(block * sin[:rows], axis=0)
+        total += np.exp(2j * np.pi * ((start * k * cycles) % 1.0)) * per_block
+    return total
+
+
+def cholesky_solve(G, r):
+    """x with G x = r for a symmetric positive definite G, by Cholesky in a fixed order.
+
+    numpy.linalg.solve goes through LAPACK and BLAS, whose rounding depends on
+    the machine's kernel; here every dot product is an elementwise product
+    summed by numpy's pairwise sum, so a metric has the same bits on every machine.
+    """
+    n = len(r)
+    L = np.zeros((n, n))
+    for j in range(n):
+        row = L[j, :j]
+        L[j, j] = math.sqrt(G[j, j] - np.sum(row * row))
+        if j + 1 < n:
+            L[j + 1:, j] = (G[j + 1:, j] - np.sum(L[j + 1:, :j] * row, axis=1)) / L[j, j]
+    y = np.zeros(n)
+    for i in range(n):
+        y[i] = (r[i] - np.sum(L[i, :i] * y[:i])) / L[i, i]
+    x = np.zeros(n)
+    for i in range(n - 1, -1, -1):
+        x[i] = (y[i] - np.sum(L[i + 1:, i] * x[i + 1:])) / L[i, i]
+    return x
+
+
+def spectral_analysis(time, e, Ts, ref_freq=0.0):
+    """(metrics, (f, cumulative power)) of the sensor-volt error e = r - y after settling:
+
+    rms_error_nm, max_abs_error_nm; error_energy_below/above_200hz_nm2 (the periodogram
+    summed below and from SPLIT_HZ); harmonics_nm2 {"k": power} at the harmonics of
+    ``ref_freq`` (empty for 0); overtone_power_nm2 (harmonics >= 2, the hysteresis and
+    reset residual) and broadband_power_nm2: the mean square minus all harmonics, i.e. the
+    mean square of e less the fitted harmonics (its constant kept). On a whole number of periods
+    that is mean(e^2) - sum A_k^2/2; on others it differs from it, rightly: there the mean square of
+    a sinusoid is not A^2/2 (by up to ~A^2/(4 pi periods), 12 nm^2 for the DOB's 4190 nm^2
+    fundamental over 28.5 periods, more than its broadband power). NaN where the window cannot
+    give them.
+    The CPSD is the one-sided periodogram summed from 0 Hz up (DC included, so its last
+    value is mean(e^2)), at the frequencies ``cpsd_rows`` keeps."""
+    e_nm = settled_nm(time, e)
+    nan = float("nan")
+    if e_nm.size < 2:
+        return ({"rms_error_nm": nan, "max_abs_error_nm": nan, "error_energy_below_200hz_nm2": nan,
+                 "error_energy_above_200hz_nm2": nan, "harmonics_nm2": {}, "overtone_power_nm2": nan,
+                 "broadband_power_nm2": nan}, (np.zeros(0), np.zeros(0)))
+    f, spectrum = power_spectrum(e_nm, Ts)
+    below = f < SPLIT_HZ
+    metrics = {"rms_error_nm": float(np.sqrt(np.mean(e_nm ** 2))),
+               "max_abs_error_nm": float(np.max(np.abs(e_nm))),
+               "error_energy_below_200hz_nm2": float(spectrum[below].sum()),
+               "error_energy_above_200hz_nm2": float(spectrum[~below].sum())}
+    cumulative = np.cumsum(spectrum)
+    del spectrum
+    keep = cpsd_rows(f.size, int(np.count_nonzero(below)))
+    cpsd = (f[keep], cumulative[keep])
+    del f, cumulative, below
+    harmonics, removed = harmonic_fit(e_nm, Ts, ref_freq)
+    if removed is None and harmonic_count(ref_freq, Ts) == 0:
+        removed = 0.0                                     # no reference frequency: all of e is broadband
+    metrics["harmonics_nm2"] = {str(k): p for k, p in harmonics.items()}
+    metrics["overtone_power_nm2"] = float(sum(p for k, p in harmonics.items() if k >= 2)) if removed is not None else nan
+    metrics["broadband_power_nm2"] = float(np.mean(e_nm ** 2)) - removed if removed is not None else nan
+    return metrics, cpsd
+
+
+def error_metrics(time, e, Ts, ref_freq=0.0):
+    """The metrics of ``spectral_analysis`` (without the CPSD)."""
+    return spectral_analysis(time, e, Ts, ref_freq)[0]
+
+
+def cpsd_rows(bins, below):
+    """Indices of the CPSD rows kept out of ``bins`` (``below`` of them under SPLIT_HZ): all of
+    them up to CPSD_MAX_ROWS, else every s-th, the last one under SPLIT_HZ and the last one."""
+    if bins <= CPSD_MAX_ROWS:
+        return np.arange(bins)
+    stride = -(-bins // (CPSD_MAX_ROWS - 2))
+    extra = [i for i in (below - 1, bins - 1) if i >= 0]
+    return np.unique(np.concatenate([np.arange(0, bins, stride), extra]))
+
+
+CPSD_COLUMNS = ("frequency_hz", "cumulative_power_nm2")
+
+
+def cpsd_bytes(f, cumulative):
+    """The CPSD file's text: a header, then frequency [Hz] and cumulative power [nm^2] (csv_lines)."""
+    return _csv_bytes(CPSD_COLUMNS, np.column_stack([f, cumulative]))
+
+
+def read_cpsd(path):
+    """(f, cumulative) from a <run>.cpsd.csv."""
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return data[:, 0], data[:, 1]
+
+
+def csv_lines(data):
+    """CSV lines of rows of floats, each number in the shortest text that reads back as the
+    same double (pyarrow's CSV writer: '0.1', '12', '-0', '1e-8', 'nan', 'inf'); the one
+    formatter of write_csv and the streamed sink.CsvRows. Python's repr writes the same
+    doubles ('12.0', '1e-08') at about a third of the speed, which capped a 10 kHz run's
+    CSV output near RTF 15 (benchmarks/bench_executor.py)."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+    data = np.asarray(data, float)
+    if not data.size:
+        return ""
+    table = pa.table([data[:, i] for i in range(data.shape[1])], names=list(map(str, range(data.shape[1]))))
+    text = pa.BufferOutputStream()
+    pa_csv.write_csv(table, text, pa_csv.WriteOptions(include_header=False))
+    return text.getvalue().to_pybytes().decode("ascii")
+
+
+def csv_header(names):
+    """The header line of write_csv and sink.CsvRows: the names, quoted where one needs it."""
+    text = io.StringIO()
+    csv.writer(text, lineterminator="\n").writerow(names)
+    return text.getvalue()
+
+
+def _csv_bytes(names, data):
+    """CSV text of a header and rows of floats."""
+    return (csv_header(names) + csv_lines(data)).encode()
+
+
+def write_csv(path, columns):
+    names = list(columns)
+    data = np.column_stack([np.asarray(columns[n], float) for n in names])
+    write_atomically(path, _csv_bytes(names, data))

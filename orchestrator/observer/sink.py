@@ -1,0 +1,177 @@
+"""A row sink that streams: what a long run keeps, in bounded memory.
+
+``Stream`` offers the two calls of ``plan.Record`` that the master's loop
+(Python or C) uses: it fills ``buffer()`` (a block of rows, one column per
+signal slot) and hands it back with ``commit(m)``. Each committed block is
+
+* written to the output file at once (``--record-every N`` rows, the
+  ``--record`` columns), as CSV or Parquet, so no signal is held in memory;
+* reduced to what the metrics need: e and u_p at every step (16 bytes a
+  step, preallocated: 9.6 MB for 60 s at 10 kHz), the last reset count and
+  the largest |value| of every voltage, which is folded in block by block
+  exactly as ``outcome.largest_voltage`` finds it over the whole run.
+
+The metrics of a streamed run therefore equal those of an in-memory run to
+the bit, whatever is written. ``commit`` and ``buffer`` also end the run
+when a SIGINT/SIGTERM was received (``interrupt.Interrupted``): the rows
+committed so far are kept, later commits are ignored.
+"""
+import math
+
+import numpy as np
+
+from ..cosim import interrupt
+from .results import csv_header, csv_lines
+
+BYTES_PER_STEP = 8 * 8
+"""Memory a streamed run needs per step, for the metrics: e and u_p kept (2 x 8 bytes), and at the
+end the time axis and the spectrum's temporaries (about 6 arrays of 8 bytes) in
+results.spectral_analysis; its harmonic fit's block copy of e comes after the spectrum's are freed,
+and the CPSD it keeps is at most results.CPSD_MAX_ROWS rows, whatever the run's length."""
+
+
+class CsvRows:
+    """Rows to a CSV file as ``results.write_csv`` writes them (results.csv_header, then csv_lines)."""
+
+    def __init__(self, path, names, run_id):
+        self.path, self.file = path, open(path, "w", newline="")
+        self.file.write(csv_header(names))
+
+    def write(self, rows):
+        self.file.write(csv_lines(rows))
+
+    def close(self):
+        self.file.close()
+
+
+class ParquetRows:
+    """Rows to a Parquet file (pyarrow), one row group per ``GROUP`` rows; the run id in its metadata."""
+
+    GROUP = 8192
+    """Rows per row group: 64 KB a column. Groups of 65536 made each write touch fresh memory:
+    in a new process, 20000 more rows cost 17 ms instead of 1.6 ms (medians of 7 processes), and
+    benchmarks/bench_command.py's native Parquet figure went from RTF 61 to 125."""
+
+    def __init__(self, path, names, run_id):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        self.pa, self.path, self.names = pa, path, names
+        schema = pa.schema([(name, pa.float64()) for name in names], metadata={"rdob.run_id": run_id})
+        # no dictionary encoding: float signals rarely repeat, and it took 3/4 of the write time
+        self.writer = pq.ParquetWriter(str(path), schema, use_dictionary=False)
+        self.pending, self.count = [], 0
+
+    def write(self, rows):
+        self.pending.append(np.array(rows))
+        self.count += len(rows)
+        if self.count >= self.GROUP:
+            self.flush()
+
+    def flush(self):
+        if self.pending:
+            block = np.concatenate(self.pending)
+            self.writer.write_table(self.pa.table({n: block[:, i] for i, n in enumerate(self.names)}))
+        self.pending, self.count = [], 0
+
+    def close(self):
+        try:
+            self.flush()
+        finally:
+            self.writer.close()
+
+
+WRITERS = {"csv": CsvRows, "parquet": ParquetRows}
+
+
+class Stream:
+    """The sink of a streamed run (see the module docstring).
+
+    ``n`` steps at most, ``width`` signal slots; ``columns`` [(name, slot or
+    None)] written after the time column (None: constant 0); ``every`` keeps
+    rows 0, N, 2N, ...; ``e``/``u_p``/``reset`` are the slots the metrics read
+    (None: constant 0); ``volts`` [(port, slot)] the voltages whose largest
+    value is reported; ``rows`` a CsvRows/ParquetRows or None.
+    """
+
+    CHUNK = 1000
+
+    def __init__(self, n, width, step, columns, every, e, u_p, reset, volts, rows):
+        self.step, self.every, self.rows = step, every, rows
+        self.block = np.zeros((self.CHUNK, width))
+        self.slots = [s for _, s in columns]
+        self.e, self.u_p = np.empty(n), np.empty(n)
+        self.e_slot, self.u_p_slot, self.reset_slot = e, u_p, reset
+        self.volts = volts
+        self.largest = {}                      # port -> (value, index) of its first largest |value|
+        self.reset = 0
+        self.count = 0
+        self.written = 0
+        self.stopped = None
+
+    def buffer(self):
+        if self.stopped is None:
+            self._check()
+        return self.block
+
+    def commit(self, m):
+        if self.stopped is not None or m == 0:
+            return
+        rows, k0 = self.block[:m], self.count
+        for kept, slot in ((self.e, self.e_slot), (self.u_p, self.u_p_slot)):
+            kept[k0:k0 + m] = rows[:, slot] if slot is not None else 0.0
+        if self.reset_slot is not None:
+            self.reset = int(rows[m - 1, self.reset_slot])
+        for port, slot in self.volts:
+            self._fold(port, rows[:, slot], k0)
+        if self.rows is not None:
+            first = -k0 % self.every
+            picked = rows[first::self.every]
+            if len(picked):
+                k = np.arange(k0 + first, k0 + m, self.every)
+                out = np.empty((len(picked), 1 + len(self.slots)))
+                out[:, 0] = k * self.step
+                for i, slot in enumerate(self.slots, 1):
+                    out[:, i] = picked[:, slot] if slot is not None else 0.0
+                self.rows.write(out)
+                self.written += len(out)
+        self.count += m
+        self._check()
+
+    def _fold(self, port, values, k0):
+        """Keep the first largest |value| (a NaN first of all, as np.argmax finds it)."""
+        k = int(np.argmax(np.abs(values)))
+        value = float(values[k])
+        best = self.largest.get(port)
+        if best is None or (not math.isnan(best[0]) and (math.isnan(value) or abs(value) > abs(best[0]))):
+            self.largest[port] = (value, k0 + k)
+
+    def _check(self):
+        try:
+            interrupt.check()
+        except interrupt.Interrupted as stop:
+            self.stopped = stop.signal
+            raise
+
+    def columns(self, slots, step):
+        """What the master returns: the time axis (the signals went to the file)."""
+        return {"time": np.arange(self.count) * step}
+
+    def metric_signals(self):
+        """time, e and u_p of every committed step: what results.spectral_analysis and outcome.classify read."""
+        return {"time": np.arange(self.count) * self.step, "e": self.e[:self.count], "u_p": self.u_p[:self.count]}
+
+    def largest_voltage(self):
+        """outcome.largest_voltage over the whole run, from the folded maxima (same order, same ties)."""
+        best = {"signal": None, "value_v": 0.0, "time_s": None}
+        for port, _ in self.volts:
+            if port not in self.largest:
+                continue
+            value, k = self.largest[port]
+            if best["signal"] is None or abs(value) > abs(best["value_v"]):
+                best = {"signal": port, "value_v": value, "time_s": float(k * self.step)}
+        return best
+
+    def close(self):
+        if self.rows is not None:
+            rows, self.rows = self.rows, None
+            rows.close()

@@ -1,0 +1,221 @@
+"""The linear model of a loop, derived from its topology (orchestrator.topologies).
+
+Every block of a topology becomes one or more SISO pieces, wired by the
+topology's own signed connections; nothing is written out per loop:
+
+* Reference: the external input ``r`` (its output feeds the pieces it drives).
+* Sum: a static piece y = sum_i sign_i u_i.
+* HinfController, LinearFilter: their transfer functions from the block's
+  coefficients (LinearFilter: pieces F on u and F_b on u_b, summed).
+* PiezoPlant: P_n (eq. plantnominal) in continuous time, P_nd = ZOH{P_n} at
+  Ts in discrete time; saturation, slew limit, hysteresis and noise are
+  outside it. With a plant mismatch or an amplifier pole (components.model.plant)
+  the plant's own realisation of (1 + gain_error) P_n M(s) w_a/(s + w_a),
+  ZOH-exact in discrete time as simulated; its output u_amp (when connected)
+  a second piece on plant.u, w_a/(s + w_a) or 1 (ZOH of the pole alone: both
+  pieces hold plant.u, so in discrete time the pole appears twice, once
+  unobservable).
+* CgLp: eq. Arhocglp in continuous time, its reset states the SORE's two; in
+  discrete time the SORE by FOH and the lead by Tustin, as components.model.cglp
+  implements them; in the frequency domain its describing function (eq. eq:tf).
+
+``state_space`` closes the loop (components.model.lti.interconnect) for the
+stability analysis (eq. resetstab); ``frequency_response`` solves the same
+wiring frequency by frequency for the sensitivity analysis.
+"""
+from typing import NamedTuple
+
+import numpy as np
+import scipy.signal as sg
+
+from components.model import cglp, designs, paper
+from components.model.cores import CGLP_PARAMETERS, DEFAULT_TF, make_plant, plant_defaults
+from components.model.lti import check_coefficients, d2c_tustin_ss, interconnect, z_inverse, ztf_ss
+
+CGLP_DEFAULTS = {name: default for name, (default, *_) in CGLP_PARAMETERS.items()}
+STATIC = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), 1.0)
+
+
+class Pieces(NamedTuple):
+    """A topology as SISO pieces: what components.model.lti.interconnect closes."""
+    blocks: dict            # piece -> (A, B, C, D), or for kind 'frequency' f [Hz] -> complex array
+    connections: list       # (source piece, destination piece, sign)
+    inputs: list            # (external input, destination piece, sign)
+    reset: tuple            # (piece, state indices) of the CgLp's resetting states, or None
+    outputs: dict           # "instance.output" -> piece
+    ports: dict             # "instance.input" -> [(piece, sign)]
+
+
+def _coefficients(params, name, default):
+    keys = sorted((k for k in params if k.startswith(f"{name}[")), key=lambda k: int(k[len(name) + 1:-1]))
+    return np.array([params[k] for k in keys], float) if keys else np.asarray(default, float)
+
+
+def _tf(b, a, kind):
+    b, a = check_coefficients(b, a)          # trims the FMU parameters' zero padding: no spurious delays
+    if kind == "frequency":
+        return lambda f: sg.freqz(b, a, worN=np.atleast_1d(np.asarray(f, float)), fs=1.0 / paper.TS)[1]
+    ss = ztf_ss(b, a)
+    return d2c_tustin_ss(*ss) if kind == "continuous" else ss
+
+
+def _ss(ss, kind):
+    """A continuous (A, B, C, D) as a piece of ``kind``: itself, ZOH at Ts, or the ZOH's response."""
+    if kind == "continuous":
+        return ss
+    A, B, C, D = (np.atleast_2d(m) for m in ss)
+    Ad, Bd, Cd, Dd, _ = sg.cont2discrete((A, B.reshape(-1, 1), C.reshape(1, -1), D), paper.TS, method="zoh")
+    if kind == "discrete":
+        return Ad, Bd, Cd, Dd
+
+    def response(f):
+        z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f, float)) * paper.TS)
+        eye = np.eye(len(Ad))
+        return np.array([(Cd @ np.linalg.solve(zk * eye - Ad, Bd))[0, 0] + Dd[0, 0] for zk in z])
+    return response
+
+
+def _plant(params, kind):
+    plant = make_plant({**plant_defaults(), **params})
+    if plant.state_space()[0].shape != (4, 4) or plant.gain_error:    # mismatch or amplifier pole
+        return _ss(plant.state_space(), kind)
+    nominal = paper.plant_nominal(params.get("Pn_K", paper.P_N_GAIN),
+                                  ([1.0, params.get("Pn_z1", paper.P_N_ZEROS[0][1]),
+                                    params.get("Pn_z0", paper.P_N_ZEROS[0][2])],),
+                                  ([1.0, params.get("Pn_a1", paper.P_N_POLES[0][1]),
+                                    params.get("Pn_a0", paper.P_N_POLES[0][2])],
+                                   [1.0, params.get("Pn_b1", paper.P_N_POLES[1][1]),
+                                    params.get("Pn_b0", paper.P_N_POLES[1][2])]))
+    if kind == "continuous":
+        return sg.tf2ss(*nominal)
+    num, den = designs.p_nd(nominal=nominal)
+    if kind == "frequency":
+        return _tf(*z_inverse(num, den), kind)
+    return sg.tf2ss(num, den)
+
+
+def _cglp(name, params, kind):
+    """{piece: model}, input piece, output piece, reset (piece, states) of one CgLp."""
+    p = {k: float(params.get(k, v)) for k, v in CGLP_DEFAULTS.items()}
+    design = (p["omega_r"], p["zeta_r"], p["omega_f"], p["alpha"])
+    if kind == "frequency":
+        element = cglp.CgLp(omega_r=p["omega_r"], zeta_r=p["zeta_r"], omega_f=p["omega_f"], alpha=p["alpha"],
+                            gamma=p["gamma"])
+        return {name: lambda f: element.describing_function(2 * np.pi * np.atleast_1d(f))[0]}, name, name, None
+    if kind == "continuous":
+        A, B, C, D, _ = cglp.cglp_matrices(*design)
+        return {name: (A, B, C, D)}, name, name, (name, (0, 1))
+    A, B, C, D = cglp.sore_matrices(p["omega_r"], p["zeta_r"])
+    sore = sg.cont2discrete((A, B[:, None], C[None, :], [[D]]), paper.TS, method="foh")[:4]
+    b, a, _ = sg.cont2discrete(cglp.lead_tf(*design), paper.TS, method="bilinear")
+    return {f"{name}/sore": sore, name: ztf_ss(np.squeeze(b), a)}, f"{name}/sore", name, (f"{name}/sore", (0, 1))
+
+
+def pieces(topology, kind, overrides=None):
+    """The Pieces of ``topology`` for kind 'continuous', 'discrete' or 'frequency'."""
+    if kind not in ("continuous", "discrete", "frequency"):
+        raise ValueError(f"kind = {kind!r} is not 'continuous', 'discrete' or 'frequency'")
+    overrides = overrides or {}
+    blocks, inputs_of, outputs, chain, external, reset = {}, {}, {}, [], set(), None
+    static = (lambda f: np.ones(np.size(f), complex)) if kind == "frequency" else STATIC
+    for name, block in topology.blocks.items():
+        params = {**block.parameters, **overrides.get(name, {})}
+        model = block.model
+        if model == "Reference":
+            external.add(f"{name}.y")
+        elif model == "Sum":
+            blocks[name] = static
+            inputs_of.update({f"{name}.u{i}": [(name, float(params.get(f"sign{i}", s)))]
+                              for i, s in enumerate((1.0, -1.0, 0.0, 0.0), start=1)})
+            outputs[f"{name}.y"] = name
+        elif model in DEFAULT_TF:
+            b, a = (_coefficients(params, c, d) for c, d in zip(("b", "a"), DEFAULT_TF[model]))
+            bb, ab = _coefficients(params, "b_b", [0.0]), _coefficients(params, "a_b", [1.0])
+            blocks[f"{name}/u"], blocks[name] = _tf(b, a, kind), static
+            chain.append((f"{name}/u", name, 1.0))
+            inputs_of[f"{name}.u"] = [(f"{name}/u", 1.0)]
+            if np.any(bb):
+                blocks[f"{name}/u_b"] = _tf(bb, ab, kind)
+                chain.append((f"{name}/u_b", name, 1.0))
+                inputs_of[f"{name}.u_b"] = [(f"{name}/u_b", 1.0)]
+            outputs[f"{name}.y"] = name
+        elif model == "PiezoPlant":
+            blocks[name] = _plant(params, kind)
+            inputs_of[f"{name}.u"] = [(name, 1.0)]
+            outputs[f"{name}.y"] = name
+            if any(src == f"{name}.u_amp" for src, _ in topology.connections):
+                amplifier = make_plant({**plant_defaults(), **params}).amplifier_state_space()
+                blocks[f"{name}/u_amp"] = _ss(amplifier, kind) if len(amplifier[0]) else static
+                inputs_of[f"{name}.u"].append((f"{name}/u_amp", 1.0))
+                outputs[f"{name}.u_amp"] = f"{name}/u_amp"
+        elif model == "CgLp":
+            parts, first, last, reset = _cglp(name, params, kind)
+            blocks.update(parts)
+            if first != last:
+                chain.append((first, last, 1.0))
+            inputs_of[f"{name}.u"] = [(first, 1.0)]
+            outputs[f"{name}.y"] = last
+        else:
+            raise ValueError(f"block '{name}': no linear model of {model}")
+    connections, inputs = list(chain), []
+    for src, dst in topology.connections:
+        for piece, sign in inputs_of.get(dst, []):
+            if src in external:
+                inputs.append((src, piece, sign))
+            elif src in outputs:
+                connections.append((outputs[src], piece, sign))
+            else:
+                raise ValueError(f"connection {src} -> {dst}: {src} has no linear model")
+    return Pieces(blocks, connections, inputs, reset, outputs, inputs_of)
+
+
+def state_space(topology, kind, overrides=None):
+    """(A, A_rho) of the closed loop (external inputs set to zero); A_rho is 1 except
+    the CgLp's reset factor gamma on its resetting states (eq. resetstab)."""
+    p = pieces(topology, kind, overrides)
+    loop = interconnect(p.blocks, p.connections, p.inputs)
+    rho = np.ones(len(loop.A))
+    if p.reset is not None:
+        piece, states = p.reset
+        gamma = float({**topology.blocks[piece.split("/")[0]].parameters,
+                       **(overrides or {}).get(piece.split("/")[0], {})}.get("gamma", CGLP_DEFAULTS["gamma"]))
+        rho[loop.slices[piece].start + np.asarray(states)] = gamma
+    return loop.A, np.diag(rho)
+
+
+def response(topology, kind, output="plant.y", overrides=None):
+    """(A, B, C) of the closed loop from its external inputs (columns in order of first
+    appearance) to ``output`` ("instance.output", a strictly proper piece's): in discrete
+    time x(k+1) = A x(k) + B w(k), y(k) = C x(k)."""
+    p = pieces(topology, kind, overrides)
+    loop = interconnect(p.blocks, p.connections, p.inputs)
+    piece = p.outputs[output]
+    _, _, c, d = p.blocks[piece]
+    if np.any(np.asarray(d) != 0.0):
+        raise ValueError(f"{output} has direct feedthrough: no (A, B, C) of it alone")
+    C = np.zeros(len(loop.A))
+    C[loop.slices[piece]] = np.ravel(c)
+    return loop.A, loop.B, C
+
+
+def frequency_response(topology, f, inject, output, overrides=None):
+    """Response [complex] at f [Hz] from a disturbance added to the input port ``inject``
+    ("instance.input") to the output port ``output`` ("instance.output"), the CgLp by its
+    describing function: y = (I - G M)^-1 G E w solved at every frequency."""
+    p = pieces(topology, "frequency", overrides)
+    names = list(p.blocks)
+    index = {n: i for i, n in enumerate(names)}
+    f = np.atleast_1d(np.asarray(f, float))
+    M = np.zeros((len(names), len(names)))
+    for src, dst, sign in p.connections:
+        M[index[dst], index[src]] += sign
+    E = np.zeros(len(names))
+    for piece, sign in p.ports[inject]:
+        E[index[piece]] += sign
+    G = np.array([p.blocks[n](f) for n in names]).T          # (frequency, piece)
+    out = np.empty(len(f), complex)
+    for k in range(len(f)):
+        Gk = np.diag(G[k])
+        y = np.linalg.solve(np.eye(len(names)) - Gk @ M, Gk @ E)
+        out[k] = y[index[p.outputs[output]]]
+    return out

@@ -1,0 +1,1 @@
+"""``rdob sweep``: the TOML spec (spec), its points run on Dask (runner), the heat maps (figures)."""
