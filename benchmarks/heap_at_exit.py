@@ -1,5 +1,5 @@
-"""The heap-corruption check of tests/test_heap_at_exit.py in fresh processes, as the
-issue found it: each process starts Python, imports fmpy, loads both kinds of PiezoPlant,
+"""The heap-corruption check of tests/test_heap_at_exit.py in fresh processes,
+where the corruption shows: each process starts Python, imports fmpy, loads both kinds of PiezoPlant,
 HinfController and CgLp (the pythonfmu ones import scipy after pythonfmu's runtime is
 loaded, the order in which the corruption shows), refuses NaN/Inf inputs (every other
 process), steps, frees and exits; 8 at a time beside two busy loops.

@@ -1,6 +1,6 @@
 """Processes that load our FMUs through fmpy, step, free them and exit never abort.
 
-The cause found (issue 12): pythonfmu 0.7.0's runtime keeps its interpreter
+The cause: pythonfmu 0.7.0's runtime keeps its interpreter
 state in a static std::shared_ptr, and resets it again from a destructor
 that glibc's _dl_fini runs after the C++ static destructors have destroyed
 it: a reference count decremented in freed memory, which corrupted the heap

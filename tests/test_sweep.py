@@ -1,6 +1,6 @@
 """rdob sweep: the spec, the points, the table, and the Dask engine, local and distributed.
 
-Must show: a 3 x 2 grid of cglp.gamma x cglp.omega_f on rdob1 gives 6 rows whose
+Shown here: a 3 x 2 grid of cglp.gamma x cglp.omega_f on rdob1 gives 6 rows whose
 metrics equal a plain orchestrator.run to 1e-12; a rerun skips all 6; an unknown parameter fails
 in one line before anything runs; the same sweep on a `dask scheduler` with two `dask worker`
 processes (in a temporary cwd, FMUs only as the bytes the client sends) gives identical results;

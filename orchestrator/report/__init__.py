@@ -9,13 +9,13 @@ from components.build.files import strict_json, write_atomically
 
 from . import common
 
-SECTIONS = (      # (issue item, label, module, co-simulates); module.section(out_dir[, fmu_dir])
-    ("1-2", "describing functions", "describing", False),
-    ("3", "introductory example", "intro_example", False),
-    ("4", "piezo designs", "piezo_design", False),
-    ("5", "stability", "stability", True),
-    ("6", "co-simulated experiment", "experiment", True),
-    ("11.4", "what beats the DOB", "what_beats_dob", True),
+SECTIONS = (      # (paper section, label, module, co-simulates); module.section(out_dir[, fmu_dir])
+    ("§3.2, §3.4", "describing functions", "describing", False),
+    ("§2.2, §4", "introductory example", "intro_example", False),
+    ("§5.1-5.4", "piezo designs", "piezo_design", False),
+    ("§3.3, §4.1, §5.6", "stability", "stability", True),
+    ("§5.7", "co-simulated experiment", "experiment", True),
+    ("§5.7", "what beats the DOB", "what_beats_dob", True),
 )
 SUMMARY_KEYS = ("describing_function", "intro_example", "stability", "piezo", "beats_dob")
 
@@ -55,7 +55,7 @@ def render(sections, summary):
              f"({summary['report_seconds']:.0f} s). Paper: Saikumar, Sinha, HosseinNia, "
              "*Resetting Disturbance Observers* (`../shared/paper/rdob-paper.tex`).", "",
              "Verdicts: **holds**, **does not hold**, or **not comparable** (with why).", "",
-             "| item | paper's claim | paper | this project | verdict | how / why |",
+             "| paper § | paper's claim | paper | this project | verdict | how / why |",
              "|---|---|---|---|---|---|"]
     for item, s in sections:
         for c in s.claims:

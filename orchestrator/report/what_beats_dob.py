@@ -1,4 +1,4 @@
-"""Issue 11, item 4: what makes RDOB-1 and RDOB-2 beat the linear DOB, if anything.
+"""What makes RDOB-1 and RDOB-2 beat the linear DOB, if anything.
 
 Co-simulates the paper's experiment (orchestrator.defaults: 1 s, 30 Hz reference of
 1 µm, 0.5 nm sensor noise, hysteresis on, seed 0) through orchestrator.run, the API of
@@ -43,7 +43,7 @@ DWELL_S = 1.0 / (4.0 * F0)
 """Dwell time [s]: a quarter reference period, so the two genuine crossings per period pass and the
 noise's chatter around each (ms apart) does not."""
 MISMATCH = {"gain_error": 0.2, "mode_frequency": 2000.0, "mode_damping": 0.02, "mode_gain": 3.0}
-"""20 % gain error and a lightly damped 2 kHz mode, peak |M| = 4 (as Must-show 5, tests/test_plant_mismatch.py)."""
+"""20 % gain error and a lightly damped 2 kHz mode, peak |M| = 4 (as in tests/test_plant_mismatch.py)."""
 AMPLIFIER = {"amp_bandwidth": 5000.0, "slew_rate": 1e5}
 """A 5 kHz amplifier pole (about 20 deg of lag at 1 kHz) and a 1e5 V/s slew limit: the DOB's u_p
 slews at most 5e4 V/s here, RDOB-1 as published's reset jumps at 7e5 V/s."""
