@@ -297,13 +297,13 @@ ANSWER_MARK = "<!-- report-beats-dob-answer -->"
 
 
 def table_lines(text):
-    """The table's lines that follow TABLE_MARK in a Markdown text (the report's README or the project's)."""
+    """The table's lines that follow TABLE_MARK in a Markdown text (the report's README or docs/report.md)."""
     return text.split(TABLE_MARK)[1].strip().split("\n\n")[0].splitlines()
 
 
 def splice(readme, report_readme, summary):
     """``readme`` with the table and the answer after their marks replaced by the report's
-    (``python -m orchestrator.report.what_beats_dob report/`` updates README.md in place)."""
+    (``python -m orchestrator.report.what_beats_dob report/`` updates docs/report.md in place)."""
     head, rest = readme.split(TABLE_MARK)
     rest = rest.lstrip("\n").split("\n\n", 1)[1] if rest.strip() else ""
     readme = head + TABLE_MARK + "\n" + "\n".join(table_lines(report_readme)) + "\n\n" + rest
@@ -317,6 +317,6 @@ if __name__ == "__main__":
     import sys
     from pathlib import Path
     report = Path(sys.argv[1] if len(sys.argv) > 1 else "report")
-    project = Path(__file__).resolve().parents[2] / "README.md"
+    project = Path(__file__).resolve().parents[2] / "docs" / "report.md"
     project.write_text(splice(project.read_text(), (report / "README.md").read_text(),
                               json.loads((report / "summary.json").read_text())))
