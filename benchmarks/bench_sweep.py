@@ -75,5 +75,6 @@ def one_pair(args):
         assert tables[1] == tables[2], "1 and 2 workers gave different tables"
     return timing
 
+
 if __name__ == "__main__":
     main()

@@ -34,7 +34,8 @@ def test_run_writes_csv_and_json(fmu_dir, tmp_path):
     assert header == "time,r,y,e,u,u_p,d_hat,displacement,reset_count"
     assert len((out / "rdob1.csv").read_text().splitlines()) == 1 + 501
     record = json.loads((out / "rdob1.json").read_text(), parse_constant=_refuse_constant)   # strict JSON
-    assert record["status"] == "too-short" and "--stop-time >= 0.1333 s" in record["too_short"]   # 0.05 s < 0.1 s + 1/30 s
+    # 0.05 s < 0.1 s + 1/30 s
+    assert record["status"] == "too-short" and "--stop-time >= 0.1333 s" in record["too_short"]
     assert record["metrics"]["rms_error_nm"] is None and record["metrics"]["clip_fraction"] == 0.0
     assert record["seed"] == 0 and record["instances"]["cglp"]["parameters"]["omega_r"] == pytest.approx(628.3185307)
     assert record["instances"]["plant"]["guid"].startswith("{")

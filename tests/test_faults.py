@@ -4,9 +4,11 @@ second run on the same --out, a full disk.
 Signals are sent once the command has begun (its temporary folder exists:
 before that, Python is still importing the package, and a SIGINT there is
 Python's own KeyboardInterrupt). A SIGINT after the command's last check
-finds the run complete and is ignored (exit 0, cli.entry). After every fault each output folder holds only complete pairs: a JSON whose
-``data`` names a file with its sha256 (the CSV of the same run_id), as does its
-``spectra.cpsd_file`` (<run>.cpsd.csv), either a new set or the previous one. No FMU extraction folder is left in TMPDIR.
+finds the run complete and is ignored (exit 0, cli.entry). After every fault
+each output folder holds only complete pairs: a JSON whose ``data`` names a
+file with its sha256 (the CSV of the same run_id), as does its
+``spectra.cpsd_file`` (<run>.cpsd.csv), either a new set or the previous one.
+No FMU extraction folder is left in TMPDIR.
 """
 import hashlib
 import json

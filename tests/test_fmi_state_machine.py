@@ -12,7 +12,6 @@ front (components/fmi/fmi2_shim.c), the native ones in fmi2_glue.c.
 import math
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import pytest
@@ -28,7 +27,8 @@ MODELS = {"CgLp": ("y", "omega_r", "u"), "PiezoPlant": ("y", "u_max", "u"),
 SEQUENCE = r'''
 import ctypes, math, sys
 from ctypes import c_char_p, c_double, c_int, c_uint, c_size_t, c_void_p, POINTER, CFUNCTYPE
-so, guid, resources, logging_on, native = sys.argv[1], sys.argv[2].encode(), sys.argv[3].encode(), int(sys.argv[4]), int(sys.argv[5])
+so, guid, resources = sys.argv[1], sys.argv[2].encode(), sys.argv[3].encode()
+logging_on, native = int(sys.argv[4]), int(sys.argv[5])
 vr_out, vr_param, vr_in, reps = int(sys.argv[6]), int(sys.argv[7]), int(sys.argv[8]), int(sys.argv[9])
 ''' + c_host.CTYPES_FMU + r'''lib.fmi2DoStep.argtypes = [c_void_p, c_double, c_double, c_int]
 lib.fmi2SetupExperiment.argtypes = [c_void_p, c_int, c_double, c_double, c_int, c_double]
@@ -84,7 +84,8 @@ for rep in range(reps):
     ok("step", lib.fmi2DoStep(c, 0.0, 1e-4, 1))
     check("jump ahead", lib.fmi2DoStep(c, 5.0, 1e-4, 1), "does not continue from t = 0.0001")
     check("jump back", lib.fmi2DoStep(c, -1.0, 1e-4, 1), "does not continue from t = 0.0001")
-    check("step not whole samples" if not native or True else "", lib.fmi2DoStep(c, 1e-4, -1e-4, 1), "step size dt = -0.0001")
+    check("step not whole samples" if not native or True else "", lib.fmi2DoStep(c, 1e-4, -1e-4, 1),
+          "step size dt = -0.0001")
     ok("step goes on", lib.fmi2DoStep(c, 1e-4, 1e-4, 1))
     ok("3 Ts in one step (variable step size)", lib.fmi2DoStep(c, 2e-4, 3e-4, 1))
     ok("1 Ts again", lib.fmi2DoStep(c, 5e-4, 1e-4, 1))

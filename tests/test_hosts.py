@@ -104,7 +104,8 @@ def test_host_env_names_this_interpreter():
     env = host_env()
     assert Path(env["LD_PRELOAD"]).is_file() and "libpython" in Path(env["LD_PRELOAD"]).name
     assert env["PYTHONHOME"].split(os.pathsep)[0] == sys.base_prefix
-    import numpy, scipy
+    import numpy
+    import scipy
     for module in (numpy, scipy):
         assert any(Path(module.__file__).resolve().is_relative_to(p) for p in env["PYTHONPATH"].split(os.pathsep))
     sh = format_env(env, "sh").splitlines()

@@ -59,7 +59,9 @@ def exact_cglp(times, gamma, parameters, resets):
     ``resets``."""
     A, B, C, _, _ = cglp_matrices(*parameters)        # eq. Arhocglp as printed
     phasor = AMPLITUDE * np.linalg.solve(1j * W * np.eye(4) - A, B)
-    x_p = lambda t: np.imag(phasor * np.exp(1j * W * t))
+
+    def x_p(t):
+        return np.imag(phasor * np.exp(1j * W * t))
     rho = np.diag([gamma, gamma, 1.0, 1.0])
     t_k, x_k, pending, y = 0.0, np.zeros(4), list(resets), np.empty(len(times))
     for i, t in enumerate(times):
@@ -196,7 +198,8 @@ def test_plant_me_equals_the_cs_kind_driven_by_the_same_held_input(native_fmus, 
 
 @pytest.mark.parametrize("model,signal", [
     ("HinfController", {"u": lambda t: math.sin(2 * math.pi * 70.0 * t)}),
-    ("LinearFilter", {"u": lambda t: math.sin(2 * math.pi * 70.0 * t), "u_b": lambda t: math.cos(2 * math.pi * 30.0 * t)})])
+    ("LinearFilter", {"u": lambda t: math.sin(2 * math.pi * 70.0 * t),
+                      "u_b": lambda t: math.cos(2 * math.pi * 30.0 * t)})])
 def test_discrete_blocks_sample_at_time_events_with_the_cs_bits(native_fmus, tmp_path, model, signal):
     steps = 200
     host = MeHost(native_fmus[model], tmp_path / "u", {}, held(signal))
@@ -236,7 +239,8 @@ def test_fmu_state_round_trips_bit_for_bit_in_me(native_fmus, tmp_path, model):
 REFUSE = r'''
 import ctypes, math, sys
 from ctypes import c_double, c_int, c_uint, c_size_t, c_void_p, POINTER, CFUNCTYPE, c_char_p
-so, guid, vr_method, vr_band, vr_u, reps = sys.argv[1], sys.argv[2].encode(), int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]), 5
+so, guid, reps = sys.argv[1], sys.argv[2].encode(), 5
+vr_method, vr_band, vr_u = int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5])
 ''' + __import__("c_host").CTYPES_FMU + r'''
 lib.fmi2SetupExperiment.argtypes = [c_void_p, c_int, c_double, c_double, c_int, c_double]
 for f in ("fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2EnterEventMode",
@@ -279,7 +283,8 @@ for rep in range(reps):
     four[2] = 0.0
     check("wrong nx", lib.fmi2GetDerivatives(c, four, 3), "3 derivatives asked for, CgLp has 4")
     check("NaN input", lib.fmi2SetReal(c, vr(vr_u), 1, (c_double * 1)(math.nan)), "= nan is not finite")
-    check("new discrete states in continuous mode", lib.fmi2NewDiscreteStates(c, info), "not allowed in state 'continuous-time mode'")
+    check("new discrete states in continuous mode", lib.fmi2NewDiscreteStates(c, info),
+          "not allowed in state 'continuous-time mode'")
     ok("time", lib.fmi2SetTime(c, 1e-3))                           # still usable
     ok("states", lib.fmi2SetContinuousStates(c, four, 4))
     ok("derivatives", lib.fmi2GetDerivatives(c, four, 4))
@@ -350,7 +355,7 @@ def test_fmpy_runs_it_as_me_with_cvode_in_an_empty_environment(native_fmus, mode
                            repr(STOP), repr(AMPLITUDE), repr(W)], capture_output=True, text=True, timeout=300,
                           cwd=Path(__file__).resolve().parent)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    line = next(l for l in proc.stdout.splitlines() if l.startswith("reset_count"))
+    line = next(printed for printed in proc.stdout.splitlines() if printed.startswith("reset_count"))
     count = int(line.split()[1])
     print(f"fmpy ME {model}: {line}")
     if model == "CgLp":
@@ -422,7 +427,7 @@ def test_compliance_checker_counts_the_crossings_in_me(native_fmus, tmp_path):
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_omsimulator_runs_it_as_me(omsimulator, native_fmus, tmp_path, model):
+def test_omsimulator_runs_it_as_me(omsimulator, native_fmus, tmp_path, model):   # noqa: F811 (the fixture)
     proc = subprocess.run([str(omsimulator), str(native_fmus[model]), "--mode=me", "--stopTime=0.1",
                            f"--resultFile={model}.csv"], cwd=tmp_path, env=PLAIN_PATH, capture_output=True,
                           text=True, timeout=300)

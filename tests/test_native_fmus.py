@@ -5,9 +5,7 @@ import math
 import shutil
 import subprocess
 import sys
-import textwrap
 import zipfile
-from ctypes import CFUNCTYPE, c_char_p, c_int, c_void_p
 from pathlib import Path
 
 import numpy as np
@@ -296,7 +294,8 @@ for rep in range(20):
     assert lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0) == 0
     assert lib.fmi2EnterInitializationMode(c) == 0 and lib.fmi2ExitInitializationMode(c) == 0
     x = (c_double * 1)(0.0)
-    check("fixed parameter", lib.fmi2SetReal(c, vr(vr_param), 1, (c_double * 1)(2.0)), "is fixed, it cannot be set to 2")
+    check("fixed parameter", lib.fmi2SetReal(c, vr(vr_param), 1, (c_double * 1)(2.0)),
+          "is fixed, it cannot be set to 2")
     check("invalid vr", lib.fmi2GetReal(c, vr(9999), 1, x), "value reference 9999 is not a variable")
     check("wrong type", lib.fmi2GetInteger(c, vr(vr_real), 1, (c_int * 1)(0)), "is a Real, not a Integer")
     check("NULL array", lib.fmi2GetReal(c, None, 1, x), "vr is NULL")

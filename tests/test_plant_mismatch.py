@@ -201,7 +201,8 @@ def test_bad_values_are_refused_naming_the_parameter(name, value, text, fmus, na
 def test_bad_value_from_rdob_run_set(fmus, tmp_path, capsys):
     from orchestrator.cli import CliError
     try:
-        code = main(["run", "--topology", "dob", "--stop-time", "0.01", "--fmu-dir", str(next(iter(fmus.values())).parent),
+        code = main(["run", "--topology", "dob", "--stop-time", "0.01",
+                     "--fmu-dir", str(next(iter(fmus.values())).parent),
                      "--out", str(tmp_path), "--set", "plant.amp_bandwidth=-3"])
     except CliError as exc:
         message = str(exc)

@@ -173,7 +173,8 @@ def _close(ours, theirs, rel, where=""):
         for i, (a, b) in enumerate(zip(ours, theirs)):
             _close(a, b, rel, f"{where}[{i}]")
     elif isinstance(theirs, float):
-        assert ours == pytest.approx(theirs, rel=rel, abs=1e-9), where   # abs: quantities that are rounding noise (~1e-12)
+        # abs: quantities that are rounding noise (~1e-12)
+        assert ours == pytest.approx(theirs, rel=rel, abs=1e-9), where
     else:
         assert ours == theirs, where
 
@@ -182,7 +183,8 @@ def test_report_analysis_is_the_same_under_another_blas_kernel(report, fmus, tmp
     """The analysis sections (describing functions, the introductory example, the piezo designs'
     frequency responses, stability) go through LAPACK, whose last bits follow the BLAS kernel:
     under another OpenBLAS kernel every number the report prints is the same, and summary.json's
-    agree to 1e-6 relative, or 1e-9 absolute for quantities at rounding level (an optimiser's location of a flat peak moves by ~1e-7 with the last bits)."""
+    agree to 1e-6 relative, or 1e-9 absolute for quantities at rounding level (an optimiser's
+    location of a flat peak moves by ~1e-7 with the last bits)."""
     import os
     from test_reproducible import KERNELS, _probe
     out, _, _ = report

@@ -10,7 +10,6 @@ from components.model import cglp, designs, lti, paper
 from components.model.lti import z_inverse
 from orchestrator.report import linear_model
 from orchestrator.report import stability as st
-from orchestrator.topologies import TOPOLOGIES
 
 
 def _same_polynomial(eigs, char, tol, per_coefficient=False):
@@ -111,7 +110,7 @@ def test_discrete_cglp_matches_implementation_when_linear():
     blocks, first, last, _ = linear_model._cglp("cglp", p, "discrete")
     loop = lti.interconnect(blocks, [(first, last, 1.0)], [("e", first, 1.0)])
     # output of the cascade: lead's y = C_l x_l + D_l C_s x_s + D_l D_s e
-    (As, Bs, Cs, Ds), (Al, Bl, Cl, Dl) = blocks[first], blocks[last]
+    (_, _, Cs, Ds), (_, _, Cl, Dl) = blocks[first], blocks[last]
     Cout = np.hstack([Dl @ Cs, Cl])
     Dout = (Dl @ Ds).item()
     rng = np.random.default_rng(1)

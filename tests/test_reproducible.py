@@ -162,7 +162,8 @@ def _main_job(env, out, native):
 def test_runs_are_byte_identical_under_every_blas_kernel(environments, fmu_dir, tmp_path, native):
     """The main job, rdob2 among it (saturated, chaotic: one ulp in a coefficient grows into another
     table row) and rdob1-gamma0.9: every CSV and CPSD file, metric and parameter, byte for byte."""
-    runs = {label: _main_job(env, fmu_dir.parent / f"out{i}", native) for i, (label, env) in enumerate(environments.items())}
+    runs = {label: _main_job(env, fmu_dir.parent / f"out{i}", native)
+            for i, (label, env) in enumerate(environments.items())}
     (first_label, first), *others = runs.items()
     assert {"rdob2.csv", "rdob1-gamma0.9.csv", "rdob2.json", "rdob1-gamma0.9.cpsd.csv"} <= set(first)
     for label, files in others:

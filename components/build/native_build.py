@@ -74,6 +74,7 @@ def _me_rows(me, first_vr):
     names = states + [f"der({name})" for name in states]
     return [(first_vr + i, name, "REAL", "LOCAL", 0.0) for i, name in enumerate(names)]
 
+
 # -ffp-contract=off: no fused multiply-add, so every operation rounds as Python's does (-O3
 # reorders no floating-point operation without -ffast-math; it made the loop ~10 % faster).
 # -flto: the glue and the model are optimised as one, so vars() and state_of() inline and

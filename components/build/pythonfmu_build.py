@@ -102,7 +102,8 @@ def compile_shim(out_dir, model, cc=None):
     (folder / "variables.h").write_text(variables_header(model, guid(model), model_exchange=False))
     target = folder / "fmi2_shim.so"
     command = [cc, "-std=gnu99", "-O2", "-Wall", "-Wextra", "-shared", "-fPIC", "-I", str(folder),
-               "-I", str(SHIM_HEADER.parent), "-I", str(fmi_include_dir()), str(SHIM_SOURCE), "-o", str(target), "-ldl", "-lm"]
+               "-I", str(SHIM_HEADER.parent), "-I", str(fmi_include_dir()), str(SHIM_SOURCE),
+               "-o", str(target), "-ldl", "-lm"]
     try:
         result = subprocess.run(command, capture_output=True, text=True)
     except OSError as exc:
