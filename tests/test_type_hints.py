@@ -7,6 +7,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("components", "orchestrator")
+TRY = (ast.Try, getattr(ast, "TryStar", ast.Try))      # try/except* from Python 3.11
 
 
 def _statements(body):
@@ -17,7 +18,7 @@ def _statements(body):
         if isinstance(node, ast.If):
             yield from _statements(node.body)
             yield from _statements(node.orelse)
-        elif isinstance(node, ast.Try | ast.TryStar):
+        elif isinstance(node, TRY):
             for block in (node.body, node.orelse, node.finalbody, *(h.body for h in node.handlers)):
                 yield from _statements(block)
         elif isinstance(node, ast.With | ast.AsyncWith):

@@ -1,5 +1,7 @@
 """File helpers shared by the FMU builders and the orchestrator: reproducible
 archives, atomic writes and strict JSON. Plain standard library (no FMI, no pythonfmu)."""
+from __future__ import annotations
+
 import io
 import json
 import math
@@ -7,12 +9,16 @@ import os
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
 
 ZIP_DATE = (2020, 1, 1, 0, 0, 0)
 """Timestamp of every archive entry, so that rebuilding gives identical bytes."""
 
 
-def archive_bytes(entries):
+def archive_bytes(entries: Mapping[str, bytes]) -> bytes:
     """A reproducible zip of {name: bytes}: sorted entries, fixed timestamps and modes."""
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
@@ -24,7 +30,7 @@ def archive_bytes(entries):
     return buffer.getvalue()
 
 
-def strict_json(value, indent=None, sort_keys=False):
+def strict_json(value: object, indent: int | None = None, sort_keys: bool = False) -> str:
     """JSON text of ``value`` that every strict parser reads (RFC 8259 has no NaN or Infinity):
     a non-finite float becomes null (the record says why elsewhere), a numpy scalar or array
     its Python value, anything else without a JSON form its str()."""
@@ -45,7 +51,7 @@ def _json_ready(value):
     return str(value)
 
 
-def umask():
+def umask() -> int:
     """The process's file-creation mask. Read from /proc where there is one:
     os.umask can only read it by setting it, which would race with threads
     creating files meanwhile."""
@@ -61,7 +67,7 @@ def umask():
     return mask
 
 
-def write_atomically(path, data, mode=0o666):
+def write_atomically(path: str | os.PathLike[str], data: bytes, mode: int = 0o666) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder, then
     rename it into place. The file gets ``mode`` less the umask, as open() gives
     (mkstemp's 0600 would make results and FMUs unreadable to the group)."""

@@ -17,6 +17,8 @@ up-to-date test share:
 Each file is inspected once per process and content (the result is kept by its
 stat signature): a CRC check reads every member, ~8 ms for a pythonfmu FMU.
 """
+from __future__ import annotations
+
 import os
 import posixpath
 import re
@@ -26,6 +28,10 @@ import xml.etree.ElementTree as ET
 import zipfile
 import zlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Mapping
 
 PYTHONFMU_BUILDER = "components/build/pythonfmu_build.py"
 NATIVE_BUILDER = "components/build/native_build.py"
@@ -49,12 +55,12 @@ class FMUFileError(ValueError):
     """The file is not a usable FMU (or not one rdob may replace); the message says why, in one line."""
 
 
-def guid_for(builder, digest):
+def guid_for(builder: str, digest: str) -> str:
     """The GUID (without braces) of the FMU ``builder`` makes from sources with sha256 ``digest``."""
     return str(uuid.uuid5(NAMESPACES[builder], digest))
 
 
-def generation_tool(builder, detail, digest):
+def generation_tool(builder: str, detail: str, digest: str) -> str:
     """The generationTool text of our FMUs, e.g. 'rdob-cosim components/build/pythonfmu_build.py (PythonFMU 0.7.0),
     sources sha256:<digest>': it carries the digest the GUID follows from."""
     return f"rdob-cosim {builder} ({detail}), sources sha256:{digest}"
@@ -70,31 +76,31 @@ class Identity:
     earlier: bool = False      # built by an rdob-cosim whose generationTool named no digest
 
     @property
-    def builder(self):
+    def builder(self) -> str | None:
         found = _TOOL.match(self.generation_tool)
         return found.group(1) if found and found.group(1) in NAMESPACES else None
 
     @property
-    def digest(self):
+    def digest(self) -> str | None:
         """The digest of the sources it was built from, when our generationTool names one."""
         return _TOOL.match(self.generation_tool).group(2) if self.builder else None
 
     @property
-    def ours(self):
+    def ours(self) -> bool:
         """Built by rdob-cosim: our builder and digest named, and the GUID follows from them."""
         return self.builder is not None and self.guid == "{%s}" % guid_for(self.builder, self.digest)
 
 
 @dataclass(frozen=True)
 class Inspection:
-    problem: str = None        # what is wrong, None for a sound FMU
-    identity: Identity = None  # None when the model description could not be read
+    problem: str | None = None        # what is wrong, None for a sound FMU
+    identity: Identity | None = None  # None when the model description could not be read
 
 
 _SEEN = {}
 
 
-def inspect(path):
+def inspect(path: str | os.PathLike[str]) -> Inspection:
     """The Inspection of the file at ``path`` (kept per stat signature: a rewritten file is read again)."""
     try:
         st = os.stat(path)
@@ -111,12 +117,12 @@ def inspect(path):
     return _SEEN[key]
 
 
-def check_fmu_file(path):
+def check_fmu_file(path: str | os.PathLike[str]) -> str | None:
     """What is wrong with the FMU file at ``path``, in a few words; None when it is sound."""
     return inspect(path).problem
 
 
-def identity(path):
+def identity(path: str | os.PathLike[str]) -> Identity | None:
     """The Identity of the FMU at ``path``; None when its model description cannot be read."""
     return inspect(path).identity
 
@@ -213,7 +219,7 @@ def _first_line(exc):
 KEEP, BUILD, REBUILD, REFUSE = "keep", "build", "rebuild", "refuse"
 
 
-def verdict(path, model, builder, digest):
+def verdict(path: str | os.PathLike[str], model: str, builder: str, digest: str) -> tuple[str, str | None]:
     """(action, reason) for the file at ``path`` where ``builder`` puts the FMU of ``model``,
     built from sources with sha256 ``digest``:
 
@@ -247,7 +253,8 @@ def verdict(path, model, builder, digest):
     return KEEP, None
 
 
-def plan_builds(paths, builder, digest_of):
+def plan_builds(paths: Mapping[str, str | os.PathLike[str]], builder: str,
+                digest_of: Callable[[str], str]) -> dict[str, tuple[str, str]]:
     """{model: reason} of the FMUs to (re)build among ``paths`` ({model: path}), ``digest_of(model)``
     the current source digest; FMUFileError naming every file it refuses to replace (one line)."""
     todo, refused = {}, []
@@ -262,7 +269,7 @@ def plan_builds(paths, builder, digest_of):
     return todo
 
 
-def announce_rebuilds(out_dir, todo):
+def announce_rebuilds(out_dir: str | os.PathLike[str], todo: Mapping[str, tuple[str, str]]) -> None:
     """One stderr line per FMU about to be replaced, with the reason (a missing one is built
     without a word)."""
     for model, (action, reason) in todo.items():

@@ -18,6 +18,8 @@ everything that goes into the FMU (``source_digest``), which the generationTool 
 ``native_up_to_date`` compares that digest with the built FMUs' (components.build.fmu_check);
 ``ensure_native`` rebuilds those that differ or are damaged.
 """
+from __future__ import annotations
+
 import hashlib
 import os
 import re
@@ -27,11 +29,22 @@ import tempfile
 import xml.etree.ElementTree as ET
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 from xml.dom.minidom import parseString
 
 from ..fmi.description import model_description
 from .files import archive_bytes, write_atomically
 from .fmu_check import NATIVE_BUILDER, FMUFileError, announce_rebuilds, generation_tool, guid_for, plan_builds
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+    from typing import TypedDict
+
+    class MEDeclaration(TypedDict):
+        """One model's Model Exchange interface, as ME_DECLARATIONS holds it."""
+        states: tuple[tuple[str, str], ...]     # (name, description) of each continuous state
+        indicators: int
+        continuous: tuple[str, ...]
 
 NATIVE_DIR = Path(__file__).resolve().parents[1] / "native"   # front/, numerics/, models/
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
@@ -52,7 +65,7 @@ COMMON_SOURCES = ("fmi2_glue.c", "checks.c")
 # continuous-time in ME although the CS kind samples them (variability "continuous").
 PLANT_STATES = tuple((f"x[{i}]", f"Plant state {i}: P_n (1-4, eq. plantnominal), extra mode "
                       "(5-6), amplifier pole (last); unused ones stay 0") for i in range(1, 8))
-ME_DECLARATIONS = {
+ME_DECLARATIONS: dict[str, MEDeclaration] = {
     "CgLp": {"states": (("x_R[1]", "SORE state x_R[1] = R's output (eq. Arhocglp)"),
                         ("x_R[2]", "SORE state x_R[2] (eq. Arhocglp)"),
                         ("x_L[1]", "Lead state x_L[1] (eq. Arhocglp)"),
@@ -60,10 +73,10 @@ ME_DECLARATIONS = {
              "indicators": 1, "continuous": ("u", "u_reset", "y")},
     "PiezoPlant": {"states": PLANT_STATES, "indicators": 0, "continuous": ()},
 }
-NO_ME_STATES = {"states": (), "indicators": 0, "continuous": ()}
+NO_ME_STATES: MEDeclaration = {"states": (), "indicators": 0, "continuous": ()}
 
 
-def me_declaration(model):
+def me_declaration(model: str) -> MEDeclaration:
     """{'states', 'indicators', 'continuous'} of one model's Model Exchange interface."""
     return ME_DECLARATIONS.get(model, NO_ME_STATES)
 
@@ -89,7 +102,7 @@ class NativeBuildError(RuntimeError):
     """A C compile failed; the message carries the compiler's output."""
 
 
-def fmi_include_dir():
+def fmi_include_dir() -> Path:
     """fmpy's FMI 2.0 headers (the standard's, 2-clause BSD)."""
     import fmpy
     return Path(fmpy.__file__).resolve().parent / "c-code"
@@ -100,7 +113,7 @@ def _slaves():
     return SLAVES
 
 
-def native_file(name):
+def native_file(name: str) -> Path:
     """The path of one C file of components/native/ by its name (the FMU's sources/ is flat)."""
     found = sorted(NATIVE_DIR.glob(f"*/{name}"))
     if len(found) != 1:
@@ -142,7 +155,7 @@ def _variables(xml_bytes):
     return rows
 
 
-def variables_header(model, guid=None, model_exchange=True):
+def variables_header(model: str, guid: str | None = None, model_exchange: bool = True) -> str:
     """variables.h of one model: the C variable table generated from the pythonfmu slave;
     with ``model_exchange`` (the native FMUs) also the ME states and their derivatives, which
     the pythonfmu FMUs' front (fmi2_shim.c, co-simulation only) does not have."""
@@ -178,7 +191,7 @@ def variables_header(model, guid=None, model_exchange=True):
     return "\n".join(lines)
 
 
-def source_digest(model):
+def source_digest(model: str) -> str:
     """sha256 over everything that decides the FMU: C sources, the generated table,
     the pythonfmu description it comes from, the FMI headers and this builder."""
     h = hashlib.sha256(model.encode())
@@ -194,11 +207,11 @@ def source_digest(model):
     return h.hexdigest()
 
 
-def guid(model):
+def guid(model: str) -> str:
     return guid_for(NATIVE_BUILDER, source_digest(model))
 
 
-def native_model_description(model, digest):
+def native_model_description(model: str, digest: str) -> bytes:
     """The pythonfmu modelDescription with what differs for the C FMU changed; ``digest`` from source_digest."""
     cls = _slaves()[model]
     root = ET.fromstring(model_description(cls, guid_for(NATIVE_BUILDER, digest)))
@@ -293,7 +306,7 @@ def _compile(cc, flags, folder, sources, target, libs=()):
     return (Path(folder) / target).read_bytes()
 
 
-def windows_compiler():
+def windows_compiler() -> bool:
     """True when the win64 cross-compiler (MINGW) is on PATH."""
     return shutil.which(MINGW) is not None
 
@@ -305,7 +318,7 @@ def _want_windows(windows):
     return found if windows is None else bool(windows)
 
 
-def fmu_entries(model, windows=False):
+def fmu_entries(model: str, windows: bool = False) -> dict[str, bytes]:
     """{archive name: bytes} of one native FMU."""
     digest = source_digest(model)
     header = variables_header(model, guid_for(NATIVE_BUILDER, digest))
@@ -330,7 +343,8 @@ def fmu_entries(model, windows=False):
     return entries
 
 
-def build_native(out_dir="fmus/native", windows=None, models=None):
+def build_native(out_dir: str | os.PathLike[str] = "fmus/native", windows: bool | None = None,
+                 models: Iterable[str] | None = None) -> list[Path]:
     """Build the six native FMUs (or those in ``models``) into ``out_dir``; returns their paths.
 
     windows=None builds win64 binaries too when x86_64-w64-mingw32-gcc is on
@@ -349,7 +363,7 @@ def build_native(out_dir="fmus/native", windows=None, models=None):
     return paths
 
 
-def native_plan(out_dir="fmus/native"):
+def native_plan(out_dir: str | os.PathLike[str] = "fmus/native") -> dict[str, tuple[str, str]]:
     """{model: (action, reason)} of the native FMUs in ``out_dir`` to build (missing) or rebuild
     (ours, but stale or damaged: components.build.fmu_check.verdict); FMUFileError for a file it must
     not replace."""
@@ -357,7 +371,7 @@ def native_plan(out_dir="fmus/native"):
                        source_digest)
 
 
-def native_up_to_date(out_dir="fmus/native"):
+def native_up_to_date(out_dir: str | os.PathLike[str] = "fmus/native") -> bool:
     """True when every native FMU in ``out_dir`` is sound and was built from the current sources."""
     try:
         return not native_plan(out_dir)
@@ -365,7 +379,7 @@ def native_up_to_date(out_dir="fmus/native"):
         return False
 
 
-def ensure_native(out_dir="fmus/native", windows=None):
+def ensure_native(out_dir: str | os.PathLike[str] = "fmus/native", windows: bool | None = None) -> list[Path]:
     """The native FMU paths in ``out_dir``, building first those that are missing, stale or
     damaged (native_plan), each rebuilt one named on stderr with the reason."""
     todo = native_plan(out_dir)

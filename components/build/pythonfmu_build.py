@@ -9,6 +9,8 @@ and a hash of the bundled sources: ``rdob_<model>_<hash>_core``. Equal names
 then mean equal code. Archives are reproducible (sorted entries, fixed
 timestamps, GUID from the hash), so rebuilding gives identical files.
 """
+from __future__ import annotations
+
 import hashlib
 import os
 import shutil
@@ -17,12 +19,18 @@ import sys
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pythonfmu
 
 from .files import archive_bytes, write_atomically
 from ..fmi.description import model_description
 from .fmu_check import PYTHONFMU_BUILDER, announce_rebuilds, generation_tool, guid_for, plan_builds
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+
+    from ..fmi.base import RdobSlave
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]          # components/
 BUILD_DIR = Path(__file__).resolve().parent                 # components/build/: no FMU runs it
@@ -78,18 +86,18 @@ class BuildError(RuntimeError):
     """The C front did not compile; the message carries the compiler's output."""
 
 
-def find_compiler():
+def find_compiler() -> str | None:
     """The C compiler ($CC, default cc) on Linux, else None (FMUs then ship without the front)."""
     cc = shutil.which(os.environ.get("CC", "cc"))
     return cc if sys.platform == "linux" and cc else None
 
 
-def guid(model):
+def guid(model: str) -> str:
     """The GUID of the pythonfmu FMU of ``model``: a digest of everything bundled."""
     return guid_for(PYTHONFMU_BUILDER, _digest(model))
 
 
-def compile_shim(out_dir, model, cc=None):
+def compile_shim(out_dir: str | os.PathLike[str], model: str, cc: str | None = None) -> bytes | None:
     """Compile components/fmi/fmi2_shim.c for ``model`` (its variable table and GUID compiled in);
     the shared object's bytes. None without a C compiler; BuildError with the
     compiler's output when the compile fails."""
@@ -114,7 +122,7 @@ def compile_shim(out_dir, model, cc=None):
     return target.read_bytes()
 
 
-def binaries(model, shim):
+def binaries(model: str, shim: bytes | None) -> dict[str, bytes]:
     """binaries/ entries: on Linux the shim in front of pythonfmu's runtime
     (see components/fmi/fmi2_shim.c), else pythonfmu's runtime alone."""
     runtime = PYTHONFMU_DIR / "resources" / "binaries"
@@ -128,7 +136,7 @@ def binaries(model, shim):
     return entries
 
 
-def fmu_bytes(slave_cls, shim=None):
+def fmu_bytes(slave_cls: type[RdobSlave], shim: bytes | None = None) -> bytes:
     """The FMU archive of one slave class, as bytes; ``shim`` from compile_shim."""
     model = slave_cls.model_name
     digest = _digest(model)
@@ -152,19 +160,19 @@ def fmu_bytes(slave_cls, shim=None):
     return archive_bytes(entries)
 
 
-def build_plan(out_dir="fmus"):
+def build_plan(out_dir: str | os.PathLike[str] = "fmus") -> dict[str, tuple[str, str]]:
     """{model: (action, reason)} of the FMUs in ``out_dir`` to build (missing) or rebuild (ours, but
     stale or damaged: components.build.fmu_check.verdict); FMUFileError for a file it must not replace."""
     from ..fmi import SLAVES
     return plan_builds({name: Path(out_dir) / f"{name}.fmu" for name in SLAVES}, PYTHONFMU_BUILDER, _digest)
 
 
-def stale_models(out_dir="fmus"):
+def stale_models(out_dir: str | os.PathLike[str] = "fmus") -> list[str]:
     """The models whose FMU in ``out_dir`` is missing, stale or damaged (build_plan)."""
     return list(build_plan(out_dir))
 
 
-def build_all(out_dir="fmus", models=None):
+def build_all(out_dir: str | os.PathLike[str] = "fmus", models: Iterable[str] | None = None) -> list[Path]:
     """Build the component FMUs (all, or those in ``models``) into ``out_dir``;
     returns the paths. Raises BuildError with the compiler's output when the
     C front does not compile."""
@@ -186,7 +194,7 @@ def build_all(out_dir="fmus", models=None):
     return paths
 
 
-def ensure_built(out_dir="fmus"):
+def ensure_built(out_dir: str | os.PathLike[str] = "fmus") -> list[Path]:
     """The paths of every component FMU in ``out_dir``, building first exactly those that are
     missing, stale or damaged (build_plan), each rebuilt one named on stderr with the reason."""
     from ..fmi import SLAVES

@@ -20,10 +20,27 @@ the LEFT division (I + A_rho E)^-1 (I - A_rho). The two readings agree when
 A_rho = 0 but not for CgLp, where only two of four states reset;
 ``steady_state_harmonics`` (an exact piecewise simulation) is the arbiter.
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Protocol
+
 import numpy as np
 
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Sequence
 
-def expm(M):
+    from numpy.typing import ArrayLike
+
+
+class SteppedElement(Protocol):
+    """What ``measured_harmonics`` steps: a discrete element brought to rest by reset(), fed e by update(e)."""
+
+    def reset(self) -> None: ...
+
+    def update(self, e: float) -> float: ...
+
+
+def expm(M: ArrayLike) -> np.ndarray:
     """scipy.linalg.expm, imported when a describing function is first asked for (not by the FMUs)."""
     from scipy.linalg import expm as scipy_expm
     return scipy_expm(M)
@@ -33,7 +50,7 @@ def _batch_solve(M, rhs):
     return np.linalg.solve(M, rhs[..., None] if rhs.ndim == M.ndim - 1 else rhs)
 
 
-def theta(omega, A, A_rho):
+def theta(omega: ArrayLike, A: ArrayLike, A_rho: ArrayLike) -> np.ndarray:
     """Theta_rho(w) of eq. eq:tf (left-division reading), shape (len(w), n, n)."""
     omega = np.atleast_1d(np.asarray(omega, float))
     A = np.asarray(A, float)
@@ -47,7 +64,8 @@ def theta(omega, A, A_rho):
     return (2.0 / np.pi) * left @ middle @ right
 
 
-def describing_function(omega, A, B, C, D, A_rho, harmonics=(1,)):
+def describing_function(omega: ArrayLike, A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike, A_rho: ArrayLike,
+                        harmonics: Sequence[int] = (1,)) -> np.ndarray:
     """Sinusoidal-input describing function (n = 1) and HOSIDF (odd n > 1).
 
     Returns a complex array of shape (len(harmonics), len(omega)); even
@@ -74,7 +92,9 @@ def describing_function(omega, A, B, C, D, A_rho, harmonics=(1,)):
     return out
 
 
-def steady_state_harmonics(omega, A, B, C, D, A_rho, harmonics=(1,), samples=4096, reset_phase=0.0):
+def steady_state_harmonics(omega: float, A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike, A_rho: ArrayLike,
+                           harmonics: Iterable[int] = (1,), samples: int = 4096,
+                           reset_phase: float = 0.0) -> np.ndarray:
     """First and higher harmonics of the exact periodic steady state.
 
     Independent of eq. eq:tf: iterates the reset map over half periods until
@@ -121,7 +141,8 @@ def steady_state_harmonics(omega, A, B, C, D, A_rho, harmonics=(1,), samples=409
     return np.array(out)
 
 
-def shifted_describing_function(omega, A, B, C, D, A_rho, phi, harmonics=(1,)):
+def shifted_describing_function(omega: ArrayLike, A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike,
+                                A_rho: ArrayLike, phi: float, harmonics: Sequence[int] = (1,)) -> np.ndarray:
     """DF and odd HOSIDF for the input sin(wt) with resets at w t = k pi - phi.
 
     eq. eq:tf's derivation with the resets moved by phi: in tau = t + phi/w
@@ -155,7 +176,9 @@ def shifted_describing_function(omega, A, B, C, D, A_rho, phi, harmonics=(1,)):
     return out
 
 
-def band_describing_function(omega, amplitude, delta, A, B, C, D, A_rho, harmonics=(1,)):
+def band_describing_function(omega: ArrayLike, amplitude: float, delta: float, A: ArrayLike, B: ArrayLike,
+                             C: ArrayLike, D: ArrayLike, A_rho: ArrayLike,
+                             harmonics: Sequence[int] = (1,)) -> np.ndarray:
     """DF with a reset band [-delta, delta] for the input amplitude*sin(wt).
 
     The sinusoid enters the band at w t = k pi - arcsin(delta/amplitude):
@@ -167,7 +190,8 @@ def band_describing_function(omega, amplitude, delta, A, B, C, D, A_rho, harmoni
     return shifted_describing_function(omega, A, B, C, D, A_rho, np.arcsin(delta / amplitude), harmonics)
 
 
-def measured_harmonics(element, omega, Ts, amplitude=1.0, harmonics=(1,), settle=0.2, periods=20):
+def measured_harmonics(element: SteppedElement, omega: float, Ts: float, amplitude: float = 1.0,
+                       harmonics: Iterable[int] = (1,), settle: float = 0.2, periods: float = 20) -> np.ndarray:
     """H_n measured in the time domain: y ~ sum |H_n| amplitude sin(n w t + arg H_n).
 
     ``element`` (anything with reset() and update(e) -> y) is stepped from

@@ -10,20 +10,27 @@ operations (components.model.polynomial, components.model.lti.zoh), so it has th
 bits on every machine whatever its BLAS; tests/test_designs.py checks each
 against scipy's design and fixes its bits.
 """
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from . import paper
 from .lti import z_inverse, zoh
 from .polynomial import mul as polymul
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
-def p_nd(Ts=paper.TS, nominal=None):
+
+def p_nd(Ts: float = paper.TS, nominal: tuple[ArrayLike, ArrayLike] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(num, den) in powers of z of P_nd = ZOH{P_n} (eq. plantnominal, or ``nominal`` = (num, den) in s)."""
     b, a = zoh(*(paper.plant_nominal() if nominal is None else nominal), Ts)
     return np.trim_zeros(np.array(b), "f"), np.array(a)
 
 
-def dob_estimator():
+def dob_estimator() -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """d_hat = F y + F_b u_p with F = Q P_nd^-1, F_b = -Q (linear DOB, Fig. fig:DOB+cont).
 
     P_n^-1 is improper, but Q has relative degree 1 and P_nd relative degree
@@ -35,7 +42,7 @@ def dob_estimator():
     return f, fb
 
 
-def rdob1_front():
+def rdob1_front() -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """Inputs side of RDOB-1: F = Q1 z^-1 P_nd^-1 on y, F_b = -Q1 z^-1 on u_p.
 
     RDOB-1 (Fig. fig:DOB+reset) filters Q1 -> CgLp -> Q2. Q1 is biproper, so
@@ -51,13 +58,13 @@ def rdob1_front():
     return f, fb
 
 
-def q2_advanced():
+def q2_advanced() -> tuple[np.ndarray, np.ndarray]:
     """Q2' = z Q2 = z Q / Q1 (biproper), the back end of RDOB-1."""
     (nq, dq), (n1, d1) = paper.q_filter(), paper.q1_filter()
     return z_inverse(polymul(polymul(nq, d1), [1.0, 0.0]), polymul(dq, n1))
 
 
-def controller_split():
+def controller_split() -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """(Q_co, C_rest) with C_rest * Q_co = C exactly (RDOB-2, Fig. fig:DOB+reset+controller).
 
     Q_co is C's own second-order low-pass: its complex pole pair

@@ -6,11 +6,17 @@ Piezo-Actuators" (TU Delft). Each constant names the equation it copies;
 polynomials are coefficient lists in descending powers (of s or z), kept
 as the printed factors so a reader can check them against the paper.
 """
+from __future__ import annotations
+
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .polynomial import product
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
 
 TS = 1e-4
 """Sampling period [s]: the paper's 10 kHz identification and control rate."""
@@ -56,26 +62,27 @@ REFERENCE_AMPLITUDE = 0.2
 SENSOR_NOISE_STD = 1e-4
 
 
-def _product(gain, factors):
+def _product(gain: float, factors: Iterable[Iterable[float]]) -> np.ndarray:
     """gain * the product of the printed factors (components.model.polynomial: the same bits on any machine)."""
     return np.array(product(factors, gain))
 
 
-def plant_nominal(gain=P_N_GAIN, zeros=P_N_ZEROS, poles=P_N_POLES):
+def plant_nominal(gain: float = P_N_GAIN, zeros: Iterable[Iterable[float]] = P_N_ZEROS,
+                  poles: Iterable[Iterable[float]] = P_N_POLES) -> tuple[np.ndarray, np.ndarray]:
     """(num, den) of P_n(s), eq. plantnominal, descending powers of s."""
     return _product(gain, zeros), _product(1.0, poles)
 
 
-def hinf_controller():
+def hinf_controller() -> tuple[np.ndarray, np.ndarray]:
     """(num, den) of C(z), eq. eq_controller1, descending powers of z."""
     return _product(C_GAIN, C_ZEROS), _product(1.0, C_POLES)
 
 
-def q_filter():
+def q_filter() -> tuple[np.ndarray, np.ndarray]:
     """(num, den) of Q(z), eq. Q-filter, descending powers of z."""
     return _product(Q_GAIN, Q_ZEROS), _product(1.0, Q_POLES)
 
 
-def q1_filter():
+def q1_filter() -> tuple[np.ndarray, np.ndarray]:
     """(num, den) of Q1(z), eq. Qfilter, descending powers of z."""
     return np.array(Q1_NUM), np.array(Q1_DEN)

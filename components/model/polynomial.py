@@ -7,10 +7,16 @@ Every coefficient an FMU gets is multiplied out here instead, so it has the
 same bits on every machine; components/native/models/piezo_plant.c builds P_n's
 polynomials with the same sums.
 """
+from __future__ import annotations
+
 from functools import reduce
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
 
 
-def mul(p, q):
+def mul(p: Iterable[float], q: Iterable[float]) -> list[float]:
     """p * q, coefficient lists in descending powers: c[k] = sum_i p[i] q[k - i],
     summed over i ascending (the order numpy.convolve's result rounds to within an ulp)."""
     p = [float(v) for v in p]
@@ -27,6 +33,6 @@ def mul(p, q):
     return out
 
 
-def product(factors, gain=1.0):
+def product(factors: Iterable[Iterable[float]], gain: float = 1.0) -> list[float]:
     """gain * the product of ``factors`` (each a coefficient list), multiplied left to right."""
     return [gain * v for v in reduce(mul, factors, [1.0])]

@@ -1,8 +1,14 @@
 """Stateless blocks: the signed summing junction and the reference source."""
+from __future__ import annotations
+
 import math
+from typing import TYPE_CHECKING
 
 from . import paper
 from .validation import finite, non_negative
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
 
 
 class Sum:
@@ -10,7 +16,7 @@ class Sum:
 
     DEFAULT_SIGNS = (1.0, -1.0, 0.0, 0.0)      # e = u1 - u2: the feedback junction
 
-    def __init__(self, signs):
+    def __init__(self, signs: Sequence[float]) -> None:
         if not 1 <= len(signs) <= 4:
             raise ValueError(f"Sum takes 1 to 4 inputs, got {len(signs)}")
         for i, s in enumerate(signs, start=1):
@@ -18,7 +24,7 @@ class Sum:
                 raise ValueError(f"sign{i} = {s!r} must be -1, 0 or +1")
         self.signs = tuple(float(s) for s in signs)
 
-    def output(self, *u):
+    def output(self, *u: float) -> float:
         return sum(s * v for s, v in zip(self.signs, u))
 
 
@@ -39,8 +45,8 @@ class Reference:
         ("step_time", 0.0, "s", "Time at which the step starts"),
     )
 
-    def __init__(self, amplitude=paper.REFERENCE_AMPLITUDE, frequency=paper.REFERENCE_FREQUENCY, offset=0.0, phase=0.0,
-                 step_height=0.0, step_time=0.0):
+    def __init__(self, amplitude: float = paper.REFERENCE_AMPLITUDE, frequency: float = paper.REFERENCE_FREQUENCY,
+                 offset: float = 0.0, phase: float = 0.0, step_height: float = 0.0, step_time: float = 0.0) -> None:
         self.amplitude = finite("amplitude", amplitude)
         self.frequency = non_negative("frequency", frequency)
         self.offset = finite("offset", offset)
@@ -49,6 +55,6 @@ class Reference:
         self.step_time = non_negative("step_time", step_time)
         self._w = 2.0 * math.pi * self.frequency
 
-    def output(self, t):
+    def output(self, t: float) -> float:
         r = self.offset + self.amplitude * math.sin(self._w * t + self.phase)
         return r + self.step_height if t >= self.step_time and self.step_height else r

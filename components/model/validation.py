@@ -3,10 +3,12 @@
 Each check raises ``ValueError`` naming the parameter, its value and the
 allowed range, so the same sentence reaches a Python user and an FMI log.
 """
+from __future__ import annotations
+
 import math
 
 
-def finite(name, value):
+def finite(name: str, value: object) -> float:
     """Return ``value`` as float; refuse NaN/Inf and non-numbers."""
     try:
         value = float(value)
@@ -17,7 +19,7 @@ def finite(name, value):
     return value
 
 
-def positive(name, value):
+def positive(name: str, value: object) -> float:
     """A finite value > 0."""
     value = finite(name, value)
     if value <= 0.0:
@@ -25,7 +27,7 @@ def positive(name, value):
     return value
 
 
-def non_negative(name, value):
+def non_negative(name: str, value: object) -> float:
     """A finite value >= 0."""
     value = finite(name, value)
     if value < 0.0:
@@ -33,7 +35,7 @@ def non_negative(name, value):
     return value
 
 
-def in_range(name, value, low, high):
+def in_range(name: str, value: object, low: float, high: float) -> float:
     """A finite value with low <= value <= high."""
     value = finite(name, value)
     if not low <= value <= high:
@@ -41,7 +43,7 @@ def in_range(name, value, low, high):
     return value
 
 
-def greater(name, value, other_name, other):
+def greater(name: str, value: object, other_name: str, other: float) -> float:
     """A finite value strictly greater than another parameter."""
     value = finite(name, value)
     if value <= other:
@@ -49,7 +51,7 @@ def greater(name, value, other_name, other):
     return value
 
 
-def snapped_step(dt):
+def snapped_step(dt: float) -> float:
     """dt [s] rounded to 12 significant digits, for a continuous block's propagator.
 
     A master that keeps time on its own grid hands over steps that differ
@@ -69,7 +71,7 @@ def snapped_step(dt):
     return round(dt * scale) / scale
 
 
-def step_count(step_size, Ts, rel_tol=1e-9):
+def step_count(step_size: float, Ts: float, rel_tol: float = 1e-9) -> int:
     """Number of whole steps of ``Ts`` in ``step_size``, or ValueError.
 
     The orchestrator's grid: a master step that is a whole number of the
@@ -88,7 +90,7 @@ SAMPLE_TOL = 1e-9
 """[samples] A step that ends within this of a sample instant ends on it."""
 
 
-def sample_instants(frac, h, Ts):
+def sample_instants(frac: float, h: float, Ts: float) -> tuple[int, float]:
     """(n, frac_end): the sample instants a communication step of h [s] reaches.
 
     A discrete block is at sample instant k plus ``frac`` samples (0 <= frac < 1,
