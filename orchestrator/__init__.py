@@ -1,5 +1,6 @@
 """Loads the rdob-cosim FMUs with fmpy, wires the paper's topologies and
-steps them at 10 kHz. ``run`` is the notebook entry point. Nothing here
+steps them at 10 kHz. ``run`` is the notebook entry point: ``run("rdob1", stop_time=0.5)``, or
+``run(Experiment(...))`` with the experiment built and checked first. Nothing here
 imports pythonfmu: the analysis (orchestrator.report.stability,
 orchestrator.report.linear_model) runs without it."""
 import os
@@ -17,7 +18,7 @@ if os.path.basename(sys.argv[0]) == "rdob" or sys.orig_argv[1:3] == ["-m", "orch
     from .cosim.interrupt import while_starting
     while_starting()
 
-from .experiment import RunResult, run  # noqa: E402
+from .experiment import Experiment, Kind, Master, Recording, Reference, RunResult, run  # noqa: E402
 from .topologies import TOPOLOGIES  # noqa: E402
 
-__all__ = ["run", "RunResult", "TOPOLOGIES"]
+__all__ = ["run", "Experiment", "Reference", "Master", "Kind", "Recording", "RunResult", "TOPOLOGIES"]

@@ -1,48 +1,60 @@
 """The ``rdob`` command line: build and inspect the FMUs, run the paper's set-ups."""
+from __future__ import annotations
+
 import argparse
 import os
 import sys
+from contextlib import contextmanager
+from typing import TYPE_CHECKING, NoReturn
 
-
-from .observer.outcome import CRITERIA, STATUSES
-from .defaults import DEFAULTS
 from .cosim.executor import CHOICES as EXECUTORS
+from .defaults import DEFAULTS
+from .observer.outcome import CRITERIA, STATUSES
 from .topologies import DOB_INPUTS, MAIN_JOB, choices
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator, Sequence
+
+    from .experiment import RunResult
 
 
 class CliError(Exception):
     """A one-line message for the user; exit code 2."""
 
 
-def _build(args):
-    from components.build.pythonfmu_build import BuildError
-    from components.build.native_build import NativeBuildError
+@contextmanager
+def _one_line(*errors: type[BaseException], path: str = "") -> Iterator[None]:
+    """``errors`` as a CliError of their message; an OSError (e.g. a folder that cannot be written, a
+    full disk) as one of its file (``path`` when it names none) and its reason."""
     try:
-        return _build_kind(args)
-    except (BuildError, NativeBuildError) as exc:       # the compiler's output, in one message
+        yield
+    except errors as exc:
         raise CliError(str(exc)) from None
-    except OSError as exc:                 # e.g. an --out folder that cannot be written
-        raise CliError(f"{exc.filename or args.out}: {exc.strerror or exc}") from None
+    except OSError as exc:
+        raise CliError(f"{exc.filename or path}: {exc.strerror or exc}") from None
 
 
-def _build_kind(args):
+def _build(args: argparse.Namespace) -> int:
+    from components.build.native_build import NativeBuildError
+    from components.build.pythonfmu_build import BuildError
+    args.out = args.out or ("fmus/native" if args.native else "fmus")
+    with _one_line(BuildError, NativeBuildError, path=args.out):    # the compiler's output, in one message
+        return _build_kind(args)
+
+
+def _build_kind(args: argparse.Namespace) -> int:
+    out = args.out
     if args.native:
-        from components.build.native_build import MINGW, NativeBuildError, build_native, windows_compiler
-        out = args.out or "fmus/native"
+        from components.build.native_build import MINGW, build_native, windows_compiler
         if not windows_compiler():
             if args.require_win64:
                 raise CliError(f"--require-win64: no {MINGW} on PATH (Debian: apt-get install gcc-mingw-w64-x86-64)")
             print(f"rdob build: no {MINGW} on PATH: the native FMUs carry linux64 binaries only, no win64 "
                   f"(Debian: apt-get install gcc-mingw-w64-x86-64)", file=sys.stderr)
-        try:
-            paths = build_native(out)
-        except NativeBuildError as exc:
-            raise CliError(str(exc)) from None
+        paths = build_native(out)
     else:
         from components.build.pythonfmu_build import build_all
-        out = args.out or "fmus"
         paths = build_all(out)
-    args.out = out
     for path in paths:
         print(f"built {path}")
     from .cosim.executor import compile_executor
@@ -56,7 +68,7 @@ def _build_kind(args):
     return 0
 
 
-def _info(args):
+def _info(args: argparse.Namespace) -> int:
     from .cosim.info import FMUFileError, describe
     status = 0
     for path in args.fmu:
@@ -71,11 +83,11 @@ def _info(args):
 class _Progress:
     """A one-line progress bar on stderr, for runs longer than a few seconds."""
 
-    def __init__(self, label):
+    def __init__(self, label: str) -> None:
         self.label, self.shown = label, False
         self.tty = sys.stderr.isatty()
 
-    def __call__(self, k, n):
+    def __call__(self, k: int, n: int) -> None:
         if n < 30000 or not self.tty:
             return
         done = int(30 * k / n)
@@ -83,7 +95,7 @@ class _Progress:
         sys.stderr.flush()
         self.shown = True
 
-    def step(self, i, n, name):
+    def step(self, i: int, n: int, name: str) -> None:
         """Progress by named stages (always shown on a terminal)."""
         if self.tty:
             done = int(30 * i / n)
@@ -91,51 +103,49 @@ class _Progress:
             sys.stderr.flush()
             self.shown = True
 
-    def close(self):
+    def close(self) -> None:
         if self.shown:
             sys.stderr.write("\r" + " " * 80 + "\r")
 
 
-def _run(args):
+def _run(args: argparse.Namespace) -> int:
     from .cosim import interrupt
     restore = interrupt.install()            # SIGINT/SIGTERM end the run at its next chunk, never in FMU code
     from components.build.native_build import NativeBuildError
-    from .observer import output
+
     from .cosim import scratch
-    from .cosim.master import AlgebraicLoop
-    from .cosim.me_master import EventLoopUnsettled
     from .cosim.executor import ExecutorUnavailable
     from .cosim.fmu import FMUError
     from .cosim.info import FMUFileError
-    from .experiment import run
+    from .cosim.master import AlgebraicLoop
+    from .cosim.me_master import EventLoopUnsettled
+    from .experiment import Experiment, Kind, Master, Recording, Reference, run
+    from .observer import output
     names = MAIN_JOB if args.topology == "all" else (args.topology,)
     rows = []
     try:
-        if args.topology == "all":
-            _check_main_job_overrides(args.set or {})
-        scratch.per_process_root()           # FMU extraction folders: removed at exit, on signals, after a kill
-        with output.folder(args.out):        # one job, one lock: a second run on this --out fails at once
-            for name in names:
-                if interrupt.received():
-                    break
-                progress = _Progress(name)
-                try:
-                    result = run(name, stop_time=args.stop_time, ref_freq=args.ref_freq, ref_amp=args.ref_amp,
-                                 noise=args.noise, hysteresis=not args.no_hysteresis, seed=args.seed,
-                                 master=args.master, step=args.step, out=args.out, fmu_dir=args.fmu_dir,
-                                 overrides=args.set, bound=args.bound, progress=progress, native=args.native,
-                                 executor=args.executor, record_every=args.record_every,
-                                 record_columns=args.record, data_format=args.format,
-                                 dob_input=args.dob_input, interface=args.interface,
-                                 rtol=args.rtol, atol=args.atol)
-                finally:
-                    progress.close()
-                rows.append(result)
-    except (ValueError, FMUError, FMUFileError, AlgebraicLoop, EventLoopUnsettled, NativeBuildError,
-            ExecutorUnavailable, output.OutputBusy) as exc:
-        raise CliError(str(exc)) from None
-    except OSError as exc:                     # e.g. an FMU folder that cannot be written, a full disk
-        raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
+        with _one_line(ValueError, FMUError, FMUFileError, AlgebraicLoop, EventLoopUnsettled, NativeBuildError,
+                       ExecutorUnavailable, output.OutputBusy):
+            if args.topology == "all":
+                _check_main_job_overrides(args.set or {})
+            scratch.per_process_root()       # FMU extraction folders: removed at exit, on signals, after a kill
+            with output.folder(args.out):    # one job, one lock: a second run on this --out fails at once
+                for name in names:
+                    if interrupt.received():
+                        break
+                    experiment = Experiment(
+                        name, dob_input=args.dob_input, overrides=args.set, stop_time=args.stop_time,
+                        step=args.step, reference=Reference(args.ref_freq, args.ref_amp), noise=args.noise,
+                        hysteresis=not args.no_hysteresis, seed=args.seed, bound=args.bound,
+                        master=Master(args.master, executor=args.executor),
+                        kind=Kind(args.native, args.interface, args.rtol, args.atol),
+                        recording=Recording(args.out, args.record_every, args.record, args.format),
+                        fmu_dir=args.fmu_dir)
+                    progress = _Progress(name)
+                    try:
+                        rows.append(run(experiment, progress=progress))
+                    finally:
+                        progress.close()
     finally:
         restore()
     _table(rows)
@@ -164,7 +174,7 @@ def _run(args):
     return 1 if failing else 0
 
 
-def _check_main_job_overrides(overrides):
+def _check_main_job_overrides(overrides: dict[str, dict[str, object]]) -> None:
     """--set without --topology applies to every run of the main job, so each needs the instance."""
     from .experiment import resolve
     for instance, params in overrides.items():
@@ -180,20 +190,17 @@ def _check_main_job_overrides(overrides):
                          f"with --topology (with '{instance}': {', '.join(having)})")
 
 
-def _sweep(args):
+def _sweep(args: argparse.Namespace) -> int:
     from components.build.native_build import NativeBuildError
+
     from .cosim.info import FMUFileError
     from .sweep.runner import SpecError, sweep
-    try:
+    with _one_line(SpecError, NativeBuildError, FMUFileError):
         return sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
                      fmu_dir=args.fmu_dir, metric=args.metric)
-    except (SpecError, NativeBuildError, FMUFileError) as exc:
-        raise CliError(str(exc)) from None
-    except OSError as exc:
-        raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
 
 
-def _report(args):
+def _report(args: argparse.Namespace) -> int:
     from .report import build
     progress = _Progress("report")
     try:
@@ -208,24 +215,23 @@ def _report(args):
     return 0
 
 
-def _export_ssp(args):
+def _export_ssp(args: argparse.Namespace) -> int:
     from components.build.native_build import NativeBuildError
+
     from .cosim.fmu import FMUError
     from .cosim.info import FMUFileError
+    from .experiment import Experiment, Kind
     from .export.ssp import export_ssp
     out = args.out or f"{args.topology}.ssp"
-    try:
-        path = export_ssp(args.topology, out, stop_time=args.stop_time, fmu_dir=args.fmu_dir,
-                          overrides=args.set, native=args.native, dob_input=args.dob_input)
-    except (ValueError, FMUError, FMUFileError, NativeBuildError) as exc:
-        raise CliError(str(exc)) from None
-    except OSError as exc:
-        raise CliError(f"{exc.filename or ''}: {exc.strerror or exc}") from None
+    with _one_line(ValueError, FMUError, FMUFileError, NativeBuildError):
+        experiment = Experiment(args.topology, dob_input=args.dob_input, overrides=args.set,
+                                stop_time=args.stop_time, kind=Kind(args.native), fmu_dir=args.fmu_dir)
+        path = export_ssp(experiment, out)
     print(f"wrote {path}")
     return 0
 
 
-def _host_env(args):
+def _host_env(args: argparse.Namespace) -> int:
     from .export.hostenv import HostEnvError, format_env, host_env
     try:
         print(format_env(host_env(), args.format))
@@ -242,14 +248,14 @@ TABLE = (   # heading, metric key, format
 )
 
 
-def _table(results):
+def _table(results: Sequence[RunResult]) -> None:
     """Every metric of every run, whatever its status; wall time and RTF last."""
     head = ("topology", "status") + tuple(h for h, _, _ in TABLE) + ("largest signal [V]", "wall [s]", "RTF")
     lines = [head]
     for r in results:
         m, s = r.metrics, r.status
 
-        def num(key, fmt):
+        def num(key: str, fmt: str) -> str:
             value = m.get(key)
             if value is None or value != value:            # not applicable, or no settled data
                 return "-"
@@ -263,7 +269,7 @@ def _table(results):
         print("  ".join(cell.rjust(w) if i else cell.ljust(w) for i, (cell, w) in enumerate(zip(row, widths))))
 
 
-def _statuses(text):
+def _statuses(text: str) -> set[str]:
     """--fail-on: comma-separated statuses."""
     chosen = {t.strip() for t in text.split(",") if t.strip()}
     unknown = chosen - set(STATUSES)
@@ -273,7 +279,7 @@ def _statuses(text):
     return chosen
 
 
-def _assignment(text):
+def _assignment(text: str) -> tuple[str, str, bool | int | float]:
     """instance.parameter=value -> (instance, parameter, value)."""
     try:
         target, value = text.split("=", 1)
@@ -293,18 +299,32 @@ def _assignment(text):
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line (the usage itself is in --help)."""
 
-    def error(self, message):
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
 
 
-def _dob_input_option(p):
+def _dob_input_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dob-input", default=DOB_INPUTS[0], choices=DOB_INPUTS,
                    help="what the DOB takes besides y: the commanded u_p (the paper's) or the amplifier's "
                         "output plant.u_amp, clipped at +-u_max (a run so changed is named <topology>-clipped; "
                         "topologies without a DOB are unchanged; default %(default)s)")
 
 
-def _parser():
+def _set_option(p: argparse.ArgumentParser, example: str = "") -> None:
+    p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
+                   help=f"override an instance parameter{example} (repeatable)")
+
+
+def _fmu_dir_option(p: argparse.ArgumentParser, note: str = "") -> None:
+    p.add_argument("--fmu-dir", default="fmus", help=f"where the FMUs are (built if missing){note}")
+
+
+def _native_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--native", action="store_true",
+                   help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
+
+
+def _parser() -> _Parser:
     parser = _Parser(prog="rdob", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("build", help="build all component FMUs")
@@ -349,11 +369,9 @@ def _parser():
     p.add_argument("--fail-on", type=_statuses, default=set(), metavar="STATUSES",
                    help="exit 1 if a run ends with one of these statuses, e.g. diverged,growing "
                         f"(statuses: {', '.join(STATUSES)}; default: never)")
-    p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
-                   help="override an instance parameter, e.g. cglp.gamma=0.5 (repeatable)")
-    p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
-    p.add_argument("--native", action="store_true",
-                   help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
+    _set_option(p, ", e.g. cglp.gamma=0.5")
+    _fmu_dir_option(p)
+    _native_option(p)
     p.add_argument("--executor", default="auto", choices=EXECUTORS,
                    help="step loop: the compiled one (c), the Python one, or auto (c when a C compiler is there)")
     p.add_argument("--interface", default=DEFAULTS["interface"], choices=("cs", "me"),
@@ -379,12 +397,10 @@ def _parser():
     p.add_argument("--out", default=None, help="archive path (default <topology>.ssp)")
     p.add_argument("--stop-time", type=float, default=DEFAULTS["stop_time"], metavar="S",
                    help="default experiment stop time [s]")
-    p.add_argument("--set", type=_assignment, action="append", default=[], metavar="INST.PAR=VALUE",
-                   help="override an instance parameter (repeatable)")
+    _set_option(p)
     _dob_input_option(p)
-    p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
-    p.add_argument("--native", action="store_true",
-                   help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
+    _fmu_dir_option(p)
+    _native_option(p)
     p.set_defaults(func=_export_ssp)
     p = sub.add_parser("sweep", help="run every point of a TOML spec (grid, random draws) on Dask; "
                                      "results table, figures; resumable",
@@ -405,13 +421,12 @@ def _parser():
                    help="metric of the heat maps: one of the spec's metric columns, wall_time or "
                         "harmonics_nm2.K, the error power at the K-th harmonic of the reference "
                         "(default rms_error_nm, or the spec's first metric when it does not ask for that)")
-    p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing); the client "
-                                                     "sends them to the workers")
+    _fmu_dir_option(p, "; the client sends them to the workers")
     p.set_defaults(func=_sweep)
     p = sub.add_parser("report", help="regenerate the paper's analysis and results (figures, summary.json, "
                                       "README.md with the claims table)")
     p.add_argument("--out", default="report", help="output folder (default report/)")
-    p.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built if missing)")
+    _fmu_dir_option(p)
     p.set_defaults(func=_report)
     p = sub.add_parser("host-env", help="print the environment a non-Python FMI host (ecos, cosim, a C "
                                         "program) needs to run the FMUs: libpython preloaded, PYTHONHOME, "
@@ -428,9 +443,7 @@ def _parser():
     return parser
 
 
-
-
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = _parser().parse_args(argv)
         if getattr(args, "set", None) is not None:
@@ -447,7 +460,7 @@ def main(argv=None):
         return 130
 
 
-def entry():
+def entry() -> NoReturn:
     """The ``rdob`` command (and ``python -m orchestrator.cli``): main() in a process of its own."""
     from .cosim import interrupt
     interrupt.started()                     # imports done: a SIGINT is main()'s KeyboardInterrupt from here

@@ -1,16 +1,20 @@
-"""``orchestrator.run``: one topology, end to end, returning arrays.
+"""``orchestrator.run``: one experiment (``Experiment``), end to end, returning arrays.
 
 Builds missing FMUs, applies the experiment settings to the instances,
 runs the master and (with ``out``) streams <out>/<run>.csv (or .parquet) and
 writes <out>/<run>.json and <out>/<run>.cpsd.csv (the error's cumulative PSD,
 orchestrator.observer.results), the set moved into place as one unit.
 """
+from __future__ import annotations
+
 import math
 import sys
 import time as clock
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import KW_ONLY, dataclass, field, fields
 from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -18,25 +22,171 @@ from components.model import cores, paper
 from components.model.validation import finite, non_negative, positive, step_count
 
 from .cosim import interrupt
-from .observer import outcome, output, sink
-from .defaults import DEFAULTS
 from .cosim.master import CoSimulation
 from .cosim.me_master import MeSimulation
+from .defaults import DEFAULTS
+from .observer import outcome, output, sink
 from .observer.results import CPSD_COLUMNS, cpsd_bytes, harmonic_count, spectral_analysis
-from .topologies import COLUMNS, TOPOLOGIES, VARIANTS, with_dob_input
+from .topologies import COLUMNS, DOB_INPUTS, TOPOLOGIES, VARIANTS, Topology, with_dob_input
 
+if TYPE_CHECKING:
+    from fmpy.model_description import ModelVariable
+
+Overrides = dict[str, dict[str, Any]]
+"""{instance: {parameter: value}}."""
+Progress = Callable[[int, int], object]
+"""progress(k, n): step k of n done."""
 
 
 @dataclass
 class RunResult:
     topology: str
-    signals: dict          # column -> array; time [s], signals in V (displacement um)
-    status: dict           # 'status' ok|diverged, wall_time, ... (the JSON record)
-    metrics: dict
-    cpsd: tuple = None     # (f [Hz], cumulative error power [nm^2]) as in <run>.cpsd.csv
+    signals: dict[str, np.ndarray]  # column -> array; time [s], signals in V (displacement um)
+    status: dict[str, Any]          # 'status' ok|diverged, wall_time, ... (the run's summary, as in <run>.json)
+    metrics: dict[str, Any]
+    cpsd: tuple[np.ndarray, np.ndarray] | None = None   # (f [Hz], cumulative error power [nm^2]) as in <run>.cpsd.csv
 
 
-def resolve(name, overrides=None, dob_input="commanded"):
+@dataclass(frozen=True)
+class Reference:
+    """The Reference instance's sine: ``frequency`` [Hz] and ``amplitude`` [sensor V]."""
+    frequency: float = DEFAULTS["ref_freq"]
+    amplitude: float = DEFAULTS["ref_amp"]
+
+
+@dataclass(frozen=True)
+class Master:
+    """How the co-simulation steps: ``mode`` 'gauss-seidel' or 'jacobi' (orchestrator.cosim.master),
+    the Sums computed by the master as ``junctions`` or run as FMUs, the step loop ``executor``
+    ('auto', 'c' or 'python', CoSimulation.run)."""
+    mode: str = DEFAULTS["master"]
+    junctions: bool = True
+    executor: str = "auto"
+
+
+@dataclass(frozen=True)
+class Kind:
+    """Which FMUs, through which interface: the pythonfmu ones in <fmu_dir> or, ``native``, the
+    self-contained C ones in <fmu_dir>/native; ``interface`` 'cs' (co-simulation) or 'me' (the native
+    FMUs' Model Exchange, integrated by DOP853 with ``rtol`` and ``atol``, orchestrator.cosim.me_master)."""
+    native: bool = False
+    interface: str = DEFAULTS["interface"]
+    rtol: float = DEFAULTS["rtol"]
+    atol: float = DEFAULTS["atol"]
+
+
+@dataclass(frozen=True)
+class Recording:
+    """What is kept of the rows: every ``every``-th, the named ``columns`` after time (default all).
+    With ``out`` they stream to <out>/<run>.csv (``data_format`` 'csv') or .parquet during the run;
+    without, they are returned in memory."""
+    out: str | Path | None = None
+    every: int = 1
+    columns: str | Iterable[str] | None = None
+    data_format: str = "csv"
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What an Experiment's checks made of it: the ``topology`` as run (its DOB input applied), every
+    instance's ``parameters`` (experiment and overrides merged), the run's ``label``, the recorded
+    ``columns``, ``every`` as an integer, the ``bound`` [V], ``rtol`` and ``atol`` as numbers, and
+    ``f0`` [Hz], the frequency whose harmonics the metrics report."""
+    topology: Topology
+    parameters: Overrides
+    label: str
+    columns: list[str]
+    every: int
+    bound: float
+    rtol: float
+    atol: float
+    f0: float
+
+
+_GROUPS = {"reference": Reference, "master": Master, "kind": Kind, "recording": Recording}
+_KEYWORDS = {"ref_freq": ("reference", "frequency"), "ref_amp": ("reference", "amplitude"),
+             "master": ("master", "mode"), "junctions": ("master", "junctions"), "executor": ("master", "executor"),
+             "native": ("kind", "native"), "interface": ("kind", "interface"), "rtol": ("kind", "rtol"),
+             "atol": ("kind", "atol"), "out": ("recording", "out"), "record_every": ("recording", "every"),
+             "record_columns": ("recording", "columns"), "data_format": ("recording", "data_format")}
+"""run()'s keyword settings that live in a group of Experiment: keyword -> (group, field)."""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """What one run needs, checked when built: the ``topology`` (a name of TOPOLOGIES or VARIANTS), its
+    DOB fed ``dob_input`` (topologies.with_dob_input) and ``overrides`` = {instance: {parameter: value}}
+    on top of the topology's and the experiment's values; ``stop_time`` and the communication ``step``
+    [s]; the ``reference``; the plant's sensor ``noise`` std [V], ``hysteresis`` and noise ``seed``; the
+    runaway ``bound`` [V] on every voltage; the ``master``, the FMUs' ``kind`` (found or built in
+    ``fmu_dir``) and the ``recording``. A setting that cannot be run as asked is refused, in one line,
+    by the constructor; ``setup`` holds what the checks made of it."""
+    topology: str = "rdob1"
+    _: KW_ONLY
+    dob_input: str = DOB_INPUTS[0]
+    overrides: Overrides | None = None
+    stop_time: float = DEFAULTS["stop_time"]
+    step: float = DEFAULTS["step"]
+    reference: Reference = Reference()
+    noise: float = DEFAULTS["noise"]
+    hysteresis: bool = DEFAULTS["hysteresis"]
+    seed: int = DEFAULTS["seed"]
+    bound: float = DEFAULTS["bound"]
+    master: Master = Master()
+    kind: Kind = Kind()
+    recording: Recording = Recording()
+    fmu_dir: str | Path = "fmus"
+    setup: Setup = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        rtol, atol = _check_interface(self.kind, self.master.mode)
+        topo, overrides = resolve(self.topology, self.overrides, self.dob_input)
+        check_experiment(self.stop_time, self.reference.frequency, self.reference.amplitude, self.noise,
+                         self.seed, self.step)
+        params = experiment_overrides(topo, self.reference.frequency, self.reference.amplitude, self.noise,
+                                      self.hysteresis, self.seed, overrides)
+        check_parameters(topo, params)
+        columns = recorded_columns(topo, self.recording.columns)
+        every = record_every_n(self.recording.every)
+        if self.recording.data_format not in sink.WRITERS:
+            raise ValueError(f"format '{self.recording.data_format}' is not one of {', '.join(sink.WRITERS)}")
+        label = self.topology if topo.signals.get("u_amp") is None else f"{self.topology}-clipped"
+        object.__setattr__(self, "setup", Setup(topo, params, label, columns, every, positive("bound", self.bound),
+                                                rtol, atol, reference_frequency(topo, params)))
+
+    @classmethod
+    def of(cls, experiment: Experiment | str | None = None, **settings: Any) -> Experiment:
+        """``experiment`` itself, or the Experiment of the topology named ``experiment`` (or by the
+        setting ``topology``) with run()'s keyword settings: the fields of Experiment and ref_freq,
+        ref_amp (Reference), master, junctions, executor (Master), native, interface, rtol, atol (Kind),
+        out, record_every, record_columns, data_format (Recording)."""
+        if isinstance(experiment, Experiment):
+            if settings:
+                raise TypeError(f"settings beside an Experiment ({', '.join(settings)}): "
+                                "use dataclasses.replace on it")
+            return experiment
+        own = {f.name for f in fields(cls) if f.init}
+        flat, grouped = {}, {}
+        for key, value in settings.items():
+            if key in _KEYWORDS:
+                group, name = _KEYWORDS[key]
+                grouped.setdefault(group, {})[name] = value
+            elif key in own and key not in _GROUPS:
+                flat[key] = value
+            else:
+                raise TypeError(f"unknown experiment setting '{key}'")
+        if experiment is not None:
+            flat["topology"] = experiment
+        return cls(**flat, **{group: _GROUPS[group](**values) for group, values in grouped.items()})
+
+    @property
+    def steps(self) -> int:
+        """Communication steps from 0 to stop_time."""
+        return round(self.stop_time / self.step)
+
+
+def resolve(name: str, overrides: Overrides | None = None,
+            dob_input: str = "commanded") -> tuple[Topology, Overrides | None]:
     """(Topology, overrides) for a topology name or a variant of one (topologies.VARIANTS), its
     DOB fed ``dob_input`` (topologies.with_dob_input)."""
     if name in VARIANTS:
@@ -49,7 +199,7 @@ def resolve(name, overrides=None, dob_input="commanded"):
     return with_dob_input(TOPOLOGIES[name](), dob_input), overrides
 
 
-def ensure_fmus(fmu_dir, native=False):
+def ensure_fmus(fmu_dir: str | Path, native: bool = False) -> dict[str, Path]:
     """{model: path}: the pythonfmu FMUs in fmu_dir or, with ``native``, the self-contained C
     FMUs in fmu_dir/native, each built alone when missing and rebuilt (named on stderr) when
     stale or damaged; FMUFileError for a file that is not rdob-cosim's or cannot be told to be
@@ -62,7 +212,8 @@ def ensure_fmus(fmu_dir, native=False):
     return {p.stem: p for p in ensure_built(fmu_dir)}
 
 
-def experiment_overrides(topology, ref_freq, ref_amp, noise, hysteresis, seed, overrides=None):
+def experiment_overrides(topology: Topology, ref_freq: float, ref_amp: float, noise: float, hysteresis: bool,
+                         seed: int, overrides: Overrides | None = None) -> Overrides:
     """Instance parameters set by the experiment, merged with user ``overrides``."""
     merged = {"reference": {"frequency": ref_freq, "amplitude": ref_amp},
               "plant": {"noise_std": noise, "hysteresis": bool(hysteresis), "seed": int(seed)}}
@@ -74,7 +225,8 @@ def experiment_overrides(topology, ref_freq, ref_amp, noise, hysteresis, seed, o
     return merged
 
 
-def check_experiment(stop_time, ref_freq, ref_amp, noise, seed, step):
+def check_experiment(stop_time: float, ref_freq: float, ref_amp: float, noise: float, seed: int,
+                     step: float) -> None:
     """Refuse, in one line, an experiment setting that cannot be run as asked."""
     step_count(step, paper.TS)
     positive("stop time", stop_time)
@@ -92,88 +244,72 @@ def check_experiment(stop_time, ref_freq, ref_amp, noise, seed, step):
         raise ValueError(f"seed = {seed!r} must be an integer in [0, {cores.INT32[1]}] (an FMI Integer)")
 
 
-def check_parameters(topology, parameters):
+def check_parameters(topology: Topology, parameters: Overrides) -> None:
     """Every instance's parameters (topology, experiment and overrides merged): names, types
     and values, checked by building its numeric core (components.model.cores) before anything runs."""
     for name, block in topology.blocks.items():
         cores.make(block.model, {**block.parameters, **parameters.get(name, {})}, name)
 
 
-def run(topology="rdob1", stop_time=DEFAULTS["stop_time"], ref_freq=DEFAULTS["ref_freq"],
-        ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=DEFAULTS["hysteresis"],
-        seed=DEFAULTS["seed"], master=DEFAULTS["master"], step=DEFAULTS["step"], out=None, fmu_dir="fmus", overrides=None,
-        junctions=True, bound=DEFAULTS["bound"], progress=None, native=False,
-        executor="auto", record_every=1, record_columns=None, data_format="csv", dob_input="commanded",
-        interface=DEFAULTS["interface"], rtol=DEFAULTS["rtol"], atol=DEFAULTS["atol"]):
-    """Co-simulate one topology; returns a RunResult (and writes files with ``out``).
+def run(experiment: Experiment | str | None = None, *, progress: Progress | None = None,
+        **settings: Any) -> RunResult:
+    """Co-simulate one Experiment; returns a RunResult (and writes files with ``recording.out``).
 
-    ``overrides`` = {instance: {parameter: value}} on top of the topology's
-    and the experiment's values; ``bound`` [V] is the runaway bound on every
-    voltage; ``progress(k, n)`` is called every 1000 steps; ``native`` runs the
-    self-contained C FMUs (fmu_dir/native) instead of the pythonfmu ones; ``executor``
-    'auto', 'c' or 'python' picks the step loop (CoSimulation.run). The run's
-    ``status`` (ok, saturated, growing, diverged; interrupted by SIGINT/SIGTERM
-    in a streamed run) and its criteria are in the record; every metric is
-    computed whatever the status, from every step, whatever is recorded.
+    ``experiment`` is an Experiment, or a topology name (default rdob1) with run()'s keyword
+    settings (Experiment.of: ``run("rdob1", stop_time=0.5, native=True)``). ``progress(k, n)`` is
+    called every 1000 steps. The run's ``status`` (ok, saturated, growing, diverged; interrupted by
+    SIGINT/SIGTERM in a streamed run) and its criteria are in the summary; every metric is computed
+    whatever the status, from every step, whatever is recorded.
 
-    ``record_every`` N keeps rows 0, N, 2N, ... and ``record_columns`` the named
-    columns (after time; default all). With ``out`` the rows stream to
-    <out>/<run>.csv (``data_format`` 'csv') or .parquet during the run
-    (orchestrator.observer.sink), and the pair with <run>.json is moved into place as
-    one unit under the folder's lock (orchestrator.observer.output); ``signals`` is
-    then empty. Without ``out`` they are returned in ``signals``. A run whose
-    record would not fit in memory is refused before it starts. ``dob_input`` 'clipped' feeds
-    the DOB the amplifier output plant.u_amp instead of u_p (topologies.with_dob_input; the
-    run's name gets '-clipped' where that changes the loop). ``interface`` 'me' integrates the
-    native FMUs' Model Exchange interface instead (orchestrator.cosim.me_master, DOP853 with ``rtol``
-    and ``atol``; needs ``native`` and the Gauss-Seidel master); the record says ``interface``.
+    With ``recording.out`` the rows stream to <out>/<run>.csv or .parquet during the run
+    (orchestrator.observer.sink), and the pair with <run>.json is moved into place as one unit under
+    the folder's lock (orchestrator.observer.output); ``signals`` is then empty. Without, they are
+    returned in ``signals``. A run whose rows would not fit in memory is refused before it starts.
+    The run's name gets '-clipped' where ``dob_input`` 'clipped' changes the loop; the summary says
+    ``interface``.
     """
-    make = simulation(interface, master, junctions, native, rtol, atol)
-    topo, overrides = resolve(topology, overrides, dob_input)
-    label = topology if topo.signals.get("u_amp") is None else f"{topology}-clipped"
-    topology = topo.name
-    check_experiment(stop_time, ref_freq, ref_amp, noise, seed, step)
-    params = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
-    check_parameters(topo, params)
-    names = recorded_columns(topo, record_columns)
-    every = record_every_n(record_every)
-    if data_format not in sink.WRITERS:
-        raise ValueError(f"format '{data_format}' is not one of {', '.join(sink.WRITERS)}")
-    n = int(round(stop_time / step)) + 1
-    f0 = reference_frequency(topo, params)
-    check_memory(stop_time, n, len(topo.connections) + len(topo.signals), streamed=out is not None)
-    paths = ensure_fmus(fmu_dir, native)
-    bound = positive("bound", bound)
+    experiment = Experiment.of(experiment, **settings)
+    setup, out = experiment.setup, experiment.recording.out
+    n = experiment.steps + 1
+    check_memory(experiment.stop_time, n, len(setup.topology.connections) + len(setup.topology.signals),
+                 streamed=out is not None)
+    paths = ensure_fmus(experiment.fmu_dir, experiment.kind.native)
     if out is None:
-        return _in_memory(label, topo, paths, params, master, make, stop_time, step, bound, progress,
-                          seed, native, names, every, executor, f0)
+        return _in_memory(experiment, paths, progress)
     with output.folder(out):
-        staged = output.Staged(out, label, data_format)
+        staged = output.Staged(out, setup.label, experiment.recording.data_format)
         try:
-            return _streamed(label, topo, paths, params, master, make, stop_time, step, bound, progress,
-                             seed, native, names, every, n, staged, executor, f0)
+            return _streamed(experiment, paths, progress, staged)
         finally:
             staged.discard()
 
 
-def simulation(interface, master, junctions, native, rtol, atol):
-    """(topology, paths, parameters) -> the master of ``interface``: CoSimulation ('cs') or
-    me_master.MeSimulation ('me'); a combination that cannot run is refused in one line."""
-    if interface == "cs":
-        return lambda topo, paths, params: CoSimulation(topo, paths, mode=master, junctions=junctions,
-                                                        overrides=params)
-    if interface != "me":
-        raise ValueError(f"interface '{interface}' is not 'cs' or 'me'")
-    if not native:
+def _check_interface(kind: Kind, mode: str) -> tuple[float, float]:
+    """(rtol, atol) of ``kind``; a combination of interface, FMUs and master that cannot run is
+    refused in one line."""
+    if kind.interface == "cs":
+        return kind.rtol, kind.atol
+    if kind.interface != "me":
+        raise ValueError(f"interface '{kind.interface}' is not 'cs' or 'me'")
+    if not kind.native:
         raise ValueError("--interface me needs --native: only the C FMUs have a Model Exchange interface")
-    if master != "gauss-seidel":
-        raise ValueError(f"--interface me has no master '{master}': its connections are evaluated "
+    if mode != "gauss-seidel":
+        raise ValueError(f"--interface me has no master '{mode}': its connections are evaluated "
                          "in dependency order at every solver call")
-    rtol, atol = positive("rtol", rtol), positive("atol", atol)
-    return lambda topo, paths, params: MeSimulation(topo, paths, overrides=params, rtol=rtol, atol=atol)
+    return positive("rtol", kind.rtol), positive("atol", kind.atol)
 
 
-def reference_frequency(topo, params):
+def simulation(experiment: Experiment, paths: Mapping[str, Path]) -> CoSimulation:
+    """The master of the experiment's interface on the FMUs ``paths``: CoSimulation ('cs') or
+    me_master.MeSimulation ('me')."""
+    setup = experiment.setup
+    if experiment.kind.interface == "cs":
+        return CoSimulation(setup.topology, paths, mode=experiment.master.mode,
+                            junctions=experiment.master.junctions, overrides=setup.parameters)
+    return MeSimulation(setup.topology, paths, overrides=setup.parameters, rtol=setup.rtol, atol=setup.atol)
+
+
+def reference_frequency(topo: Topology, params: Overrides) -> float:
     """f0 [Hz] whose harmonics the metrics report: the Reference instance's frequency, 0 (none) for a
     topology without an error signal (openloop: the reference is in volts, into the plant)."""
     if topo.signals.get("e") is None or "reference" not in topo.blocks:
@@ -182,16 +318,17 @@ def reference_frequency(topo, params):
     return float(reference.get("frequency", 0.0))
 
 
-def _spectra(record, time, e, step, f0):
-    """(metrics, cpsd) of the error (results.spectral_analysis); record['spectra'] says how they were made."""
-    record["spectra"] = {"reference_frequency_hz": f0, "harmonics": harmonic_count(f0, step),
-                         "harmonics_estimator": "joint least squares of e on a constant and cos/sin at every "
-                                                "harmonic k f0 below Nyquist; power (a^2 + b^2)/2 [nm^2]",
-                         "cpsd": "one-sided periodogram of e [nm] after settling, summed from 0 Hz up [nm^2]"}
+def _spectra(summary: dict[str, Any], time: np.ndarray, e: np.ndarray, step: float,
+             f0: float) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray]]:
+    """(metrics, cpsd) of the error (results.spectral_analysis); summary['spectra'] says how they were made."""
+    summary["spectra"] = {"reference_frequency_hz": f0, "harmonics": harmonic_count(f0, step),
+                          "harmonics_estimator": "joint least squares of e on a constant and cos/sin at every "
+                                                 "harmonic k f0 below Nyquist; power (a^2 + b^2)/2 [nm^2]",
+                          "cpsd": "one-sided periodogram of e [nm] after settling, summed from 0 Hz up [nm^2]"}
     return spectral_analysis(time, e, step, f0)
 
 
-def recorded_columns(topo, chosen=None):
+def recorded_columns(topo: Topology, chosen: str | Iterable[str] | None = None) -> list[str]:
     """The CSV columns after time: all of the topology's (COLUMNS first), or ``chosen`` in its order."""
     every = list(COLUMNS) + [c for c in topo.signals if c not in COLUMNS]
     if chosen is None:
@@ -205,13 +342,13 @@ def recorded_columns(topo, chosen=None):
     return picked
 
 
-def record_every_n(every):
+def record_every_n(every: int) -> int:
     if type(every) is bool or int(finite("--record-every", every)) != every or every < 1:
         raise ValueError(f"--record-every = {every!r} must be an integer >= 1")
     return int(every)
 
 
-def available_memory():
+def available_memory() -> int | None:
     """Bytes this process may still allocate: MemAvailable, and the address-space and data limits
     (ulimit -v / -d) less what is in use; None where unknown."""
     limits = []
@@ -232,7 +369,7 @@ def available_memory():
     return min(limits)
 
 
-def check_memory(stop_time, n, width, streamed):
+def check_memory(stop_time: float, n: int, width: int, streamed: bool) -> None:
     """Refuse, before the run, a record that would not fit in memory (one line naming --stop-time)."""
     per_step = sink.BYTES_PER_STEP if streamed else 8 * (3 * width + 8)
     what = "e and u_p at every step for the metrics" if streamed else \
@@ -243,111 +380,114 @@ def check_memory(stop_time, n, width, streamed):
                          f"and {_size(free)} are available")
 
 
-def _size(count):
+def _size(count: float) -> str:
     for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
         if count < 1024 or unit == "TiB":
             return f"{count:.3g} {unit}"
         count /= 1024
 
 
-def _in_memory(label, topo, paths, params, master, make, stop_time, step, bound, progress, seed, native,
-               names, every, executor, f0):
-    sim = make(topo, paths, params)
+def _in_memory(experiment: Experiment, paths: Mapping[str, Path], progress: Progress | None) -> RunResult:
+    setup, step = experiment.setup, experiment.step
+    sim = simulation(experiment, paths)
     try:
-        raw, status = sim.run(stop_time, step=step, bound=bound, progress=progress, executor=executor)
-        record = _record(topo, sim, params, master, step, stop_time, seed, status)
-        record["fmu_kind"] = "native" if native else "pythonfmu"
+        raw, status = sim.run(experiment.stop_time, step=step, bound=setup.bound, progress=progress,
+                              executor=experiment.master.executor)
+        summary = _summary(experiment, sim, status)
     finally:
         sim.close()
     signals = {"time": raw["time"]}
-    for column in tuple(COLUMNS) + tuple(c for c in topo.signals if c not in COLUMNS):
+    for column in tuple(COLUMNS) + tuple(c for c in setup.topology.signals if c not in COLUMNS):
         port = sim.columns.get(column)
         signals[column] = raw[port] if port else np.zeros_like(raw["time"])
-    metrics, cpsd = _spectra(record, signals["time"], signals["e"], step, f0)
+    metrics, cpsd = _spectra(summary, signals["time"], signals["e"], step, setup.f0)
     if "reset_count" in signals:
         metrics["reset_count"] = int(signals["reset_count"][-1])
-    _label_outcome(record, metrics, signals, outcome.largest_voltage(raw["time"], raw, sim.units))
-    record["run"] = label
-    kept = {"time": signals["time"][::every], **{c: signals[c][::every] for c in names}}
-    return RunResult(label, kept, record, metrics, cpsd)
+    _label_outcome(summary, metrics, signals, outcome.largest_voltage(raw["time"], raw, sim.units))
+    summary["run"] = setup.label
+    every = setup.every
+    kept = {"time": signals["time"][::every], **{c: signals[c][::every] for c in setup.columns}}
+    return RunResult(setup.label, kept, summary, metrics, cpsd)
 
 
 class _Guarded:
     """The data file's writer, its OSErrors naming the final file (orchestrator.observer.output.Staged.guard)."""
 
-    def __init__(self, rows, staged):
+    def __init__(self, rows: Any, staged: output.Staged) -> None:
         self.rows, self.staged = rows, staged
 
-    def write(self, block):
+    def write(self, block: Any) -> None:
         self.staged.guard(self.staged.out / self.staged.data_name, self.rows.write, block)
 
-    def close(self):
+    def close(self) -> None:
         self.staged.guard(self.staged.out / self.staged.data_name, self.rows.close)
 
 
-def _streamed(label, topo, paths, params, master, make, stop_time, step, bound, progress, seed, native,
-              names, every, n, staged, executor, f0):
-    sim = make(topo, paths, params)
+def _streamed(experiment: Experiment, paths: Mapping[str, Path], progress: Progress | None,
+              staged: output.Staged) -> RunResult:
+    setup, step, names = experiment.setup, experiment.step, experiment.setup.columns
+    sim = simulation(experiment, paths)
     stream = None
     try:
-        def slot(column):
+        def slot(column: str) -> int | None:
             port = sim.columns.get(column)
             return sim.slots[port] if port else None
         rows = staged.guard(staged.out / staged.data_name, sink.WRITERS[staged.fmt], staged.data,
                             ["time"] + names, staged.run_id)
-        stream = sink.Stream(n, len(sim.slots), step, [(c, slot(c)) for c in names], every,
-                             slot("e"), slot("u_p"), slot("reset_count") if "reset_count" in topo.signals else None,
+        stream = sink.Stream(experiment.steps + 1, len(sim.slots), step, [(c, slot(c)) for c in names], setup.every,
+                             slot("e"), slot("u_p"),
+                             slot("reset_count") if "reset_count" in setup.topology.signals else None,
                              [(p, s) for p, s in sim.slots.items() if sim.units.get(p) == "V"],
                              _Guarded(rows, staged))
         start = clock.perf_counter()
         try:
-            _, status = sim.run(stop_time, step=step, bound=bound, progress=progress, record=stream,
-                                executor=executor)
+            _, status = sim.run(experiment.stop_time, step=step, bound=setup.bound, progress=progress,
+                                record=stream, executor=experiment.master.executor)
         except interrupt.Interrupted as stop:
             status = {"status": "interrupted", "signal": stop.signal,
                       "time": (stream.count - 1) * step if stream.count else None,
-                      "wall_time": clock.perf_counter() - start, "steps": stream.count, "bound": bound}
-        record = _record(topo, sim, params, master, step, stop_time, seed, status)
-        record["fmu_kind"] = "native" if native else "pythonfmu"
+                      "wall_time": clock.perf_counter() - start, "steps": stream.count, "bound": setup.bound}
+        summary = _summary(experiment, sim, status)
     finally:
         sim.close()
         if stream is not None:
             stream.close()
     kept = stream.metric_signals()
-    metrics, cpsd = _spectra(record, kept["time"], kept["e"], step, f0)
-    record["spectra"]["cpsd_file"] = {**staged.extra(f"{label}.cpsd.csv", cpsd_bytes(*cpsd)),
-                                      "rows": len(cpsd[0]), "columns": list(CPSD_COLUMNS)}
-    if "reset_count" in topo.signals:
+    metrics, cpsd = _spectra(summary, kept["time"], kept["e"], step, setup.f0)
+    summary["spectra"]["cpsd_file"] = {**staged.extra(f"{setup.label}.cpsd.csv", cpsd_bytes(*cpsd)),
+                                       "rows": len(cpsd[0]), "columns": list(CPSD_COLUMNS)}
+    if "reset_count" in setup.topology.signals:
         metrics["reset_count"] = stream.reset
-    _label_outcome(record, metrics, kept, stream.largest_voltage())
-    record["run"] = label
-    record["run_id"] = staged.run_id
-    record["data"] = staged.data_entry(stream.written, ["time"] + names, every)
-    staged.commit(record)
-    return RunResult(label, {}, record, metrics, cpsd)
+    _label_outcome(summary, metrics, kept, stream.largest_voltage())
+    summary["run"] = setup.label
+    summary["run_id"] = staged.run_id
+    summary["data"] = staged.data_entry(stream.written, ["time"] + names, setup.every)
+    staged.commit(summary)
+    return RunResult(setup.label, {}, summary, metrics, cpsd)
 
 
-def _label_outcome(record, metrics, signals, largest):
-    """Status (orchestrator.observer.outcome) and the metrics behind it, into record and metrics;
+def _label_outcome(summary: dict[str, Any], metrics: dict[str, Any], signals: Mapping[str, np.ndarray],
+                   largest: dict[str, Any]) -> None:
+    """Status (orchestrator.observer.outcome) and the metrics behind it, into summary and metrics;
     ``signals`` holds time, e and u_p at every step, ``largest`` the largest voltage."""
-    plants = [e for e in record["instances"].values() if e["model"] == "PiezoPlant"]
+    plants = [e for e in summary["instances"].values() if e["model"] == "PiezoPlant"]
     u_max = plants[0]["parameters"]["u_max"] if plants else math.inf
-    status, evidence = outcome.classify(record["status"], signals["time"], signals["e"],
-                                        signals["u_p"], u_max, record["step_s"],
-                                        record["spectra"]["reference_frequency_hz"])
-    if record["status"] != "interrupted":
-        record["status"] = status
-    record["status_criteria"] = {"bound_v": record["bound"], "u_max_v": u_max, **outcome.CRITERIA}
+    status, evidence = outcome.classify(summary["status"], signals["time"], signals["e"],
+                                        signals["u_p"], u_max, summary["step_s"],
+                                        summary["spectra"]["reference_frequency_hz"])
+    if summary["status"] != "interrupted":
+        summary["status"] = status
+    summary["status_criteria"] = {"bound_v": summary["bound"], "u_max_v": u_max, **outcome.CRITERIA}
     u_p = np.abs(signals["u_p"])
     metrics.update(clip_fraction=evidence["clip_fraction"], growth_ratio=evidence["growth_ratio"],
                    max_abs_u_p_v=float(u_p.max()) if u_p.size else 0.0, largest_internal=largest)
-    record["metrics"] = metrics
+    summary["metrics"] = metrics
     if evidence["too_short"]:
-        record["too_short"] = evidence["too_short"]
-    record["null_metrics"] = _null_reasons(metrics, evidence["too_short"])
+        summary["too_short"] = evidence["too_short"]
+    summary["null_metrics"] = _null_reasons(metrics, evidence["too_short"])
 
 
-def _null_reasons(metrics, too_short):
+def _null_reasons(metrics: Mapping[str, Any], too_short: str | None) -> dict[str, str]:
     """{metric: why it is null}: the metrics that are None or not finite (written as null)."""
     reasons = {}
     for key, value in metrics.items():
@@ -363,7 +503,10 @@ def _null_reasons(metrics, too_short):
     return reasons
 
 
-def _record(topo, sim, params, master, step, stop_time, seed, status):
+def _summary(experiment: Experiment, sim: CoSimulation, status: dict[str, Any]) -> dict[str, Any]:
+    """The run's summary (<run>.json) so far: the experiment, every instance's parameters and GUID,
+    the package versions, the master's ``status``, the FMUs' kind."""
+    topo, params, step = experiment.setup.topology, experiment.setup.parameters, experiment.step
     versions = {}
     for package in ("rdob-cosim", "numpy", "scipy", "fmpy", "pythonfmu"):
         try:
@@ -382,15 +525,15 @@ def _record(topo, sim, params, master, step, stop_time, seed, status):
             entry["computed_as"] = "junction"
         instances[name] = entry
     simulated = max(status["steps"] - 1, 0) * step
-    return {"topology": topo.name, "description": topo.description, "master": master,
-            "step_s": step, "stop_time_s": stop_time, "seed": seed, "instances": instances,
+    return {"topology": topo.name, "description": topo.description, "master": experiment.master.mode,
+            "step_s": step, "stop_time_s": experiment.stop_time, "seed": experiment.seed, "instances": instances,
             "connections": [list(c) for c in topo.connections], "versions": versions,
             "python": sys.version.split()[0],
             "real_time_factor": simulated / status["wall_time"] if status["wall_time"] else math.inf,
-            **status}
+            **status, "fmu_kind": "native" if experiment.kind.native else "pythonfmu"}
 
 
-def _start(variable):
+def _start(variable: ModelVariable) -> Any:
     value = variable.start
     if variable.type == "Real":
         return float(value)

@@ -7,16 +7,26 @@ under resources/ once; every parameter of every instance is bound with its
 value (the FMU's default where the topology and the experiment leave it);
 the default experiment is [0, stop_time].
 """
+from __future__ import annotations
+
 import io
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
 
 from components.build.files import write_atomically
 from components.model.paper import TS
 
 from ..cosim.info import read_description
-from ..experiment import DEFAULTS, check_experiment, check_parameters, ensure_fmus, experiment_overrides, resolve
+from ..experiment import Experiment, ensure_fmus
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from fmpy.model_description import ModelVariable
+
+    from ..topologies import Topology
 
 NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -30,12 +40,12 @@ PARAMETER_SET = "parameters"
 to all components (ecos: init(parameter_set=...)) then get every value."""
 
 
-def _q(tag):
+def _q(tag: str) -> str:
     prefix, name = tag.split(":")
     return f"{{{NS[prefix]}}}{name}"
 
 
-def _value(variable, value):
+def _value(variable: ModelVariable, value: Any) -> str:
     if variable.type == "Boolean":
         return "true" if value in (True, "true", "1", 1) else "false"
     if variable.type == "Integer":
@@ -43,7 +53,9 @@ def _value(variable, value):
     return repr(float(value))
 
 
-def system_structure(topology, parameters, paths, stop_time, name=None, step=TS):
+def system_structure(topology: Topology, parameters: Mapping[str, Mapping[str, Any]],
+                     paths: Mapping[str, str | Path], stop_time: float, name: str | None = None,
+                     step: float = TS) -> Element:
     """The SystemStructure.ssd element tree of ``topology``; ``step`` [s] for OMSimulator."""
     root = Element(_q("ssd:SystemStructureDescription"), version="1.0", name=name or topology.name)
     system = SubElement(root, _q("ssd:System"), name=name or topology.name)
@@ -90,7 +102,7 @@ def system_structure(topology, parameters, paths, stop_time, name=None, step=TS)
     return root
 
 
-def _openmodelica_master(system, step):
+def _openmodelica_master(system: Element, step: float) -> None:
     """OMSimulator's command line refuses a top-level system without its fixed-step
     master annotation ("[NewSystem] internal error"); SSP allows tool annotations,
     and other engines ignore this one."""
@@ -101,19 +113,17 @@ def _openmodelica_master(system, step):
                relativeTolerance="0.0001")
 
 
-def export_ssp(topology, out, stop_time=DEFAULTS["stop_time"], fmu_dir="fmus", ref_freq=DEFAULTS["ref_freq"],
-               ref_amp=DEFAULTS["ref_amp"], noise=DEFAULTS["noise"], hysteresis=DEFAULTS["hysteresis"],
-               seed=DEFAULTS["seed"], overrides=None, native=False, dob_input="commanded"):
-    """Write ``out`` (.ssp) for a topology name (or a variant, topologies.VARIANTS); returns the path.
-    ``native``: pack the self-contained C FMUs (built into <fmu_dir>/native when stale);
-    ``dob_input``: what the DOB takes on u_b (topologies.with_dob_input)."""
-    topo, overrides = resolve(topology, overrides, dob_input)
-    check_experiment(stop_time, ref_freq, ref_amp, noise, seed, DEFAULTS["step"])
-    parameters = experiment_overrides(topo, ref_freq, ref_amp, noise, hysteresis, seed, overrides)
-    check_parameters(topo, parameters)
-    paths = ensure_fmus(fmu_dir, native)
+def export_ssp(experiment: Experiment | str, out: str | Path, **settings: Any) -> Path:
+    """Write ``out`` (.ssp) for an Experiment, or a topology name (or a variant, topologies.VARIANTS) with
+    orchestrator.run's keyword settings (Experiment.of); returns the path. Its ``kind.native``: pack the
+    self-contained C FMUs (built into <fmu_dir>/native when stale); ``dob_input``: what the DOB takes on
+    u_b (topologies.with_dob_input); ``stop_time``: the default experiment's end."""
+    experiment = Experiment.of(experiment, **settings)
+    topo, parameters = experiment.setup.topology, experiment.setup.parameters
+    paths = ensure_fmus(experiment.fmu_dir, experiment.kind.native)
     ssd = b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(
-        system_structure(topo, parameters, paths, stop_time, name=topology), encoding="unicode").encode()
+        system_structure(topo, parameters, paths, experiment.stop_time, name=experiment.topology,
+                         step=experiment.step), encoding="unicode").encode()
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("SystemStructure.ssd", ssd)

@@ -18,6 +18,8 @@ preferably on another worker; if it fails again it is recorded with its
 reason. A rerun skips the points whose point_id (the hash of the point's
 parameters) is in points.jsonl without an error, and retries the others.
 """
+from __future__ import annotations
+
 import csv
 import hashlib
 import io
@@ -30,10 +32,24 @@ import time
 import uuid
 from importlib import metadata
 from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
 
 from components.build.files import strict_json, write_atomically
 
 from .spec import HARMONICS, METRICS, SpecError, check_parameters, harmonic_column, harmonic_of, load, points
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterable, Sequence
+
+    from distributed import Client
+    from fmpy.model_description import ModelVariable
+
+    from ..experiment import RunResult
+    from .spec import Point, Spec
+
+    Row = dict[str, Any]
+    Outcome = dict[str, Any]       # {'row': ..., 'worker': ...} or {'error': ..., 'worker': ...}
+    Recorder = Callable[[Point, Outcome, int], None]
 
 EVENT_TOPIC = "rdob-sweep"
 FAILED = "failed"
@@ -42,7 +58,7 @@ TRIES = 2
 
 
 # --- the FMUs, sent as bytes ---------------------------------------------------------
-def bundle(fmu_dir, native_kinds):
+def bundle(fmu_dir: str | Path, native_kinds: Iterable[bool]) -> dict[str, bytes]:
     """{relative path: bytes} of the FMUs the points need: <model>.fmu (pythonfmu) and/or
     native/<model>.fmu, built in fmu_dir first when missing (or stale, native)."""
     from ..experiment import ensure_fmus
@@ -53,7 +69,7 @@ def bundle(fmu_dir, native_kinds):
     return files
 
 
-def digest(files):
+def digest(files: dict[str, bytes]) -> str:
     """The bundle's digest: sha256 over its sorted names and their contents' sha256."""
     h = hashlib.sha256()
     for name in sorted(files):
@@ -61,12 +77,12 @@ def digest(files):
     return h.hexdigest()
 
 
-def cache_root():
+def cache_root() -> Path:
     """The worker-local cache: $RDOB_FMU_CACHE, else <tmp>/rdob-fmu-cache."""
     return Path(os.environ.get("RDOB_FMU_CACHE") or Path(tempfile.gettempdir()) / "rdob-fmu-cache")
 
 
-def unpack(files, key):
+def unpack(files: dict[str, bytes], key: str) -> Path:
     """Write the bundle under cache_root()/key (atomically per file, so that worker processes
     sharing a machine may race); returns the folder."""
     folder = cache_root() / key
@@ -89,14 +105,14 @@ class FMUCache(_WorkerPlugin):
 
     idempotent = True
 
-    def __init__(self, files):
+    def __init__(self, files: dict[str, bytes]) -> None:
         self.files, self.key = files, digest(files)
 
-    def setup(self, worker):
+    def setup(self, worker: Any) -> None:
         unpack(self.files, self.key)
 
 
-def run_point(point, key, token):
+def run_point(point: Point, key: str, token: str) -> Outcome:
     """On a worker: one orchestrator.run of ``point`` with the FMUs of bundle ``key``.
     Returns {'row': {...}} or {'error': reason}; never raises for a failing run."""
     address = None
@@ -110,19 +126,15 @@ def run_point(point, key, token):
     folder = cache_root() / key
     if not (folder / "complete").exists():
         return {"error": f"FMU cache {folder} missing on this worker (plugin not set up)", "worker": address}
-    from ..experiment import run
+    from ..experiment import Experiment, run
     try:
-        s = point.settings
-        result = run(point.topology, stop_time=s["stop_time"], ref_freq=s["ref_freq"], ref_amp=s["ref_amp"],
-                     noise=s["noise"], hysteresis=s["hysteresis"], seed=s["seed"], master=s["master"],
-                     step=s["step"], bound=s["bound"], fmu_dir=str(folder), overrides=point.overrides,
-                     native=s["native"])
+        result = run(Experiment.of(point.topology, fmu_dir=str(folder), overrides=point.overrides, **point.settings))
     except Exception as exc:           # FMI error, bad value, ...: a result of the sweep
         return {"error": f"{type(exc).__name__}: {_one_line(exc)}", "worker": address}
     return {"row": outcome_columns(result), "worker": address}
 
 
-def outcome_columns(result):
+def outcome_columns(result: RunResult) -> Row:
     """A RunResult as table columns: status, every metric (largest_internal flattened as
     largest_internal_<key>, harmonics_nm2 as harmonics_nm2.<k>), wall_time, guid_<model>."""
     row = {"status": result.status["status"]}
@@ -140,12 +152,13 @@ def outcome_columns(result):
     return row
 
 
-def _one_line(exc):
+def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
 # --- the sweep -------------------------------------------------------------------------
-def prepare(spec_path, fmu_dir="fmus"):
+def prepare(spec_path: str | Path,
+            fmu_dir: str | Path = "fmus") -> tuple[Spec, list[Point], dict[str, bytes], dict[str, ModelVariable]]:
     """(spec, points, files): the spec read and checked against the topologies and the FMUs'
     model descriptions before anything runs; the FMU bundle the points need."""
     from ..cosim.info import read_description
@@ -169,7 +182,7 @@ def prepare(spec_path, fmu_dir="fmus"):
     return spec, points(spec, integer), files, met
 
 
-def read_done(path):
+def read_done(path: Path) -> dict[str, Row]:
     """{point_id: row} from points.jsonl (the last line of a point wins; a torn line is skipped)."""
     rows = {}
     if path.exists():
@@ -185,13 +198,13 @@ def read_done(path):
 class Progress:
     """Points done, failed and the estimated time left, on one stderr line (a terminal only)."""
 
-    def __init__(self, total, skipped, stream=None):
+    def __init__(self, total: int, skipped: int, stream: IO[str] | None = None) -> None:
         self.total, self.skipped, self.stream = total, skipped, stream or sys.stderr
         self.done = self.failed = 0
         self.start = time.monotonic()
         self.tty = self.stream.isatty()
 
-    def update(self, failed):
+    def update(self, failed: bool) -> None:
         self.done += 1
         self.failed += failed
         if not self.tty:
@@ -204,13 +217,13 @@ class Progress:
                           f"done, {self.failed} failed, {_duration(left)} left ")
         self.stream.flush()
 
-    def close(self):
+    def close(self) -> None:
         if self.tty and self.done:
             self.stream.write("\r" + " " * 78 + "\r")
             self.stream.flush()
 
 
-def _duration(seconds):
+def _duration(seconds: float) -> str:
     seconds = int(round(seconds))
     return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"
 
@@ -218,7 +231,7 @@ def _duration(seconds):
 DEFAULT_METRIC = "rms_error_nm"
 
 
-def check_metric(metric):
+def check_metric(metric: str | None) -> None:
     """A metric the heat maps can show (None: the default): a metric column, wall_time, or
     harmonics_nm2.<k> (the error power at the k-th harmonic of the reference; empty cells where
     a run has none)."""
@@ -228,7 +241,7 @@ def check_metric(metric):
                     f"{HARMONICS}.<k> for k = 1, 2, ...)")
 
 
-def heat_map_metric(spec, metric):
+def heat_map_metric(spec: Spec, metric: str | None) -> str:
     """The metric the heat maps show: ``metric``, which must be a column of the table; by default
     rms_error_nm, or the spec's first metric when it does not ask for that one."""
     if metric is None:
@@ -241,8 +254,8 @@ def heat_map_metric(spec, metric):
     return metric
 
 
-def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric=None,
-          stream=None):
+def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, workers: int | None = None,
+          fmu_dir: str | Path = "fmus", metric: str | None = None, stream: IO[str] | None = None) -> int:
     """Run the spec into ``out``; returns the exit status (0, or 1 when some point failed).
     The summary line goes to ``stream`` (stdout), the progress bar to stderr on a terminal.
     ``metric``: the heat maps' (heat_map_metric)."""
@@ -261,7 +274,7 @@ def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric=N
     try:
         if todo:
             with journal.open("a") as sink:
-                def record(point, result, attempts):
+                def record(point: Point, result: Outcome, attempts: int) -> None:
                     row = journal_row(point, result, attempts)
                     sink.write(strict_json(row) + "\n")
                     sink.flush()
@@ -288,7 +301,7 @@ def sweep(spec_path, out, scheduler=None, workers=None, fmu_dir="fmus", metric=N
     return 1 if failed else 0
 
 
-def journal_row(point, result, attempts):
+def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
     """One row of the journal (points.jsonl): point_id, topology, the point's names, every outcome column,
     attempts, error. It keeps every metric (a rerun asking for more finds them); the tables
     take the spec's (columns)."""
@@ -310,7 +323,8 @@ def journal_row(point, result, attempts):
 
 
 # --- Dask ------------------------------------------------------------------------------
-def execute(todo, files, record, scheduler=None, workers=None):
+def execute(todo: Sequence[Point], files: dict[str, bytes], record: Recorder, scheduler: str | None = None,
+            workers: int | None = None) -> dict[str, float]:
     """Run the points on Dask; ``record(point, result, attempts)`` for each, as they finish.
     Returns {'cluster_seconds': start-up and connection, 'points_seconds': the points}."""
     import dask
@@ -341,21 +355,21 @@ def execute(todo, files, record, scheduler=None, workers=None):
         quiet.setLevel(level)
 
 
-def _submit_all(client, todo, files, record):
+def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], record: Recorder) -> None:
     from distributed import as_completed
     plugin = FMUCache(files)
     client.register_plugin(plugin, name=f"rdob-fmu-cache-{plugin.key[:16]}")
     token = uuid.uuid4().hex
     starts = {}                        # point_id -> workers that started it (the workers' events)
 
-    def started(event):
+    def started(event: tuple[float, Any]) -> None:
         msg = event[1]
         if isinstance(msg, dict) and msg.get("token") == token:
             starts.setdefault(msg["point_id"], []).append(msg.get("worker"))
     client.subscribe_topic(EVENT_TOPIC, started)
     by_key, tries = {}, {}
 
-    def submit(point, avoid=None):
+    def submit(point: Point, avoid: str | None = None) -> Any:
         tries[point.point_id] = tries.get(point.point_id, 0) + 1
         others = [w for w in client.scheduler_info()["workers"] if w != avoid] if avoid else None
         future = client.submit(run_point, point, plugin.key, token, pure=False,
@@ -390,7 +404,7 @@ def _submit_all(client, todo, files, record):
 
 
 # --- tables ----------------------------------------------------------------------------
-def columns(spec, rows):
+def columns(spec: Spec, rows: Sequence[Row]) -> list[str]:
     """Column order: point_id, topology, the spec's names, status, the spec's metrics (metric_columns),
     wall_time, GUIDs, worker, attempts, error."""
     guids = sorted({k for r in rows for k in r if k.startswith("guid_")})
@@ -398,7 +412,7 @@ def columns(spec, rows):
             + ["wall_time"] + guids + ["worker", "attempts", "error"])
 
 
-def metric_columns(spec, rows):
+def metric_columns(spec: Spec, rows: Sequence[Row]) -> list[str]:
     """The metrics the spec asks for, in its order; harmonics_nm2 stands for harmonics_nm2.1, .2, ...,
     as many as the row with the most."""
     order = max((harmonic_of(k) or 0 for r in rows for k in r), default=0)
@@ -409,7 +423,7 @@ def metric_columns(spec, rows):
     return names
 
 
-def write_tables(out, spec, rows):
+def write_tables(out: Path, spec: Spec, rows: Sequence[Row]) -> None:
     names = columns(spec, rows)
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
@@ -426,11 +440,11 @@ def write_tables(out, spec, rows):
     write_atomically(out / "results.parquet", sink.getvalue().to_pybytes())
 
 
-def _csv(value):
+def _csv(value: Any) -> Any:
     return repr(value) if isinstance(value, float) else value
 
 
-def _arrow(values, pa):
+def _arrow(values: list[Any], pa: Any) -> Any:
     present = [v for v in values if v is not None]
     if present and all(isinstance(v, bool) for v in present):
         return pa.array(values, pa.bool_())
@@ -441,13 +455,13 @@ def _arrow(values, pa):
     return pa.array([None if v is None else str(v) for v in values], pa.string())
 
 
-def read_table(path):
+def read_table(path: str | Path) -> dict[str, list[Any]]:
     """results.parquet as {column: list} (for tests and scripts)."""
     import pyarrow.parquet as pq
     return pq.read_table(path).to_pydict()
 
 
-def versions():
+def versions() -> dict[str, str | None]:
     out = {}
     for package in ("rdob-cosim", "numpy", "scipy", "fmpy", "pythonfmu", "dask", "distributed", "pyarrow",
                     "matplotlib"):
@@ -458,15 +472,16 @@ def versions():
     return out
 
 
-def write_json_record(out, spec, spec_path, rows, scheduler, timing, figures):
+def write_json_record(out: Path, spec: Spec, spec_path: str | Path, rows: Sequence[Row], scheduler: str | None,
+                      timing: dict[str, float], figures: list[str]) -> None:
     statuses = {}
     for r in rows:
         statuses[r["status"]] = statuses.get(r["status"], 0) + 1
-    record = {"spec": spec.raw, "spec_file": str(spec_path), "points": len(rows), "statuses": statuses,
+    summary = {"spec": spec.raw, "spec_file": str(spec_path), "points": len(rows), "statuses": statuses,
               "columns": columns(spec, rows), "engine": {"scheduler": scheduler or "LocalCluster"},
               "timing": timing, "figures": figures, "versions": versions(),
               "python": sys.version.split()[0]}
-    write_atomically(out / "sweep.json", (strict_json(record, indent=2) + "\n").encode())
+    write_atomically(out / "sweep.json", (strict_json(summary, indent=2) + "\n").encode())
 
 
 __all__ = ["sweep", "SpecError", "prepare", "run_point", "read_table"]

@@ -21,11 +21,14 @@ checked against the topology's blocks and the FMU's model description; a
 name without one is an experiment setting. Every error is a SpecError whose
 one-line message starts with the key.
 """
+from __future__ import annotations
+
 import hashlib
 import itertools
 import json
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 from ..defaults import DEFAULTS
 from ..topologies import choices
@@ -35,42 +38,50 @@ try:
 except ModuleNotFoundError:          # Python 3.10
     import tomli as tomllib
 
+if TYPE_CHECKING:
+    from collections.abc import Collection, Mapping
+    from pathlib import Path
+
+    from fmpy.model_description import ModelDescription, ModelVariable
+
+    from ..topologies import Topology
+
 
 class SpecError(ValueError):
     """A bad spec; the message is one line that names the key."""
 
 
-def _number(key, value):
+def _number(key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise SpecError(f"{key}: {value!r} is not a finite number")
     return value
 
 
-def _positive(key, value):
+def _positive(key: str, value: Any) -> float:
     if _number(key, value) <= 0:
         raise SpecError(f"{key}: {value!r} must be > 0")
     return value
 
 
-def _non_negative(key, value):
+def _non_negative(key: str, value: Any) -> float:
     if _number(key, value) < 0:
         raise SpecError(f"{key}: {value!r} must be >= 0")
     return value
 
 
-def _seed(key, value):
+def _seed(key: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise SpecError(f"{key}: {value!r} must be an integer >= 0")
     return value
 
 
-def _bool(key, value):
+def _bool(key: str, value: Any) -> bool:
     if not isinstance(value, bool):
         raise SpecError(f"{key}: {value!r} is not true or false")
     return value
 
 
-def _master(key, value):
+def _master(key: str, value: Any) -> str:
     if value not in ("gauss-seidel", "jacobi"):
         raise SpecError(f"{key}: {value!r} is not 'gauss-seidel' or 'jacobi'")
     return value
@@ -93,11 +104,11 @@ HARMONICS = "harmonics_nm2"
 the row with the most; empty where a point has fewer, e.g. at a higher reference frequency)."""
 
 
-def harmonic_column(k):
+def harmonic_column(k: int) -> str:
     return f"{HARMONICS}.{k}"
 
 
-def harmonic_of(column):
+def harmonic_of(column: str) -> int | None:
     """k of a column harmonics_nm2.<k> (k >= 1), else None."""
     kind, _, k = column.partition(".")
     return int(k) if kind == HARMONICS and k.isdigit() and int(k) >= 1 else None
@@ -113,32 +124,32 @@ RANGE_KEYS = {"low", "high", "log"}
 
 @dataclass
 class Spec:
-    raw: dict                                       # the TOML as read
-    topologies: list
-    settings: dict                                  # top-level experiment settings
-    fixed: dict                                     # [set]: name -> value
-    grid: dict                                      # name -> list of values
-    ranges: dict = field(default_factory=dict)      # name -> (low, high, log)
+    raw: dict[str, Any]                             # the TOML as read
+    topologies: list[str]
+    settings: dict[str, Any]                        # top-level experiment settings
+    fixed: dict[str, Any]                           # [set]: name -> value
+    grid: dict[str, list[Any]]                      # name -> list of values
+    ranges: dict[str, tuple[float, float, bool]] = field(default_factory=dict)   # name -> (low, high, log)
     n: int = 0
     draw_seed: int = 0
-    metrics: tuple = ALL_METRICS                    # as asked: METRICS names, harmonics_nm2[.k]
+    metrics: tuple[str, ...] = ALL_METRICS          # as asked: METRICS names, harmonics_nm2[.k]
 
-    def wants(self, column):
+    def wants(self, column: str) -> bool:
         """True when the table keeps the metric column ``column`` (harmonics_nm2 asks for every .k)."""
         return column in self.metrics or (harmonic_of(column) is not None and HARMONICS in self.metrics)
 
     @property
-    def swept(self):
+    def swept(self) -> list[str]:
         """The swept names, grid first, in the order written."""
         return list(self.grid) + list(self.ranges)
 
     @property
-    def columns(self):
+    def columns(self) -> list[str]:
         """The parameter columns: top-level settings, [set], then the swept names, as written."""
         return list(self.settings) + list(self.fixed) + self.swept
 
 
-def load(path):
+def load(path: str | Path) -> Spec:
     """Read and check the structure of the spec at ``path`` (the instance parameters are
     checked against the FMUs by ``check_parameters``)."""
     try:
@@ -149,7 +160,7 @@ def load(path):
     return parse(raw)
 
 
-def parse(raw):
+def parse(raw: dict[str, Any]) -> Spec:
     """A Spec from the TOML's dict."""
     unknown = [k for k in raw if k not in TOP_KEYS and "." not in k]
     if unknown:
@@ -245,20 +256,20 @@ def parse(raw):
     return Spec(raw, list(topologies), settings, fixed, grid, ranges, n, draw_seed, tuple(wanted))
 
 
-def _table(raw, name):
+def _table(raw: Mapping[str, Any], name: str) -> dict[str, Any]:
     table = raw.get(name, {})
     if not isinstance(table, dict):
         raise SpecError(f"{name}: must be a table ([{name}])")
     return table
 
 
-def _value(key, value):
+def _value(key: str, value: Any) -> bool | str | float:
     if isinstance(value, (bool, str)):
         return value
     return _number(key, value)
 
 
-def _range(key, box):
+def _range(key: str, box: Any) -> tuple[float, float, bool]:
     if not isinstance(box, dict):
         raise SpecError(f"{key}: a range is {{ low = ..., high = ... }} (optional log = true)")
     extra = set(box) - RANGE_KEYS
@@ -278,7 +289,7 @@ def _range(key, box):
     return low, high, log
 
 
-def parameter_names(spec):
+def parameter_names(spec: Spec) -> list[tuple[str, str, str]]:
     """[(section key, instance, parameter)] of every dotted name in the spec."""
     names = []
     for section, table in (("set", spec.fixed), ("grid", spec.grid), ("random", spec.ranges)):
@@ -290,7 +301,8 @@ def parameter_names(spec):
     return names
 
 
-def check_parameters(spec, topologies, descriptions):
+def check_parameters(spec: Spec, topologies: Mapping[str, Topology],
+                     descriptions: Mapping[str, ModelDescription]) -> dict[str, ModelVariable]:
     """Every inst.param of the spec names an instance of every topology and a parameter of its
     FMU's model description. ``topologies`` = {name: Topology}; ``descriptions`` = {model: md}.
     Returns {name: model variable} of the names (for their types, descriptions and units)."""
@@ -318,7 +330,7 @@ def check_parameters(spec, topologies, descriptions):
     return met
 
 
-def _canonical(value):
+def _canonical(value: Any) -> bool | str | float:
     """A value as hashed: numbers as floats (0 and 0.0 are one point), bools and strings as they are."""
     if isinstance(value, bool) or isinstance(value, str):
         return value
@@ -329,13 +341,13 @@ def _canonical(value):
 class Point:
     index: int
     topology: str
-    values: dict          # column name (as written) -> value
-    settings: dict        # every keyword of orchestrator.run, defaults filled in
-    overrides: dict       # instance -> {parameter: value}
+    values: dict[str, Any]                  # column name (as written) -> value
+    settings: dict[str, Any]                # every keyword setting of orchestrator.run, defaults filled in
+    overrides: dict[str, dict[str, Any]]    # instance -> {parameter: value}
     point_id: str
 
 
-def draws(spec, integer=()):
+def draws(spec: Spec, integer: Collection[str] = ()) -> dict[str, list[float | int]]:
     """{name: [n values]} drawn from draw_seed, one range after the other as written;
     names in ``integer`` are drawn as integers in [low, high]."""
     import numpy as np
@@ -352,7 +364,7 @@ def draws(spec, integer=()):
     return out
 
 
-def points(spec, integer=()):
+def points(spec: Spec, integer: Collection[str] = ()) -> list[Point]:
     """Every point of the spec, in order: topologies, then grid combinations (the last name
     varying fastest), then random draws."""
     drawn = draws(spec, integer)
@@ -376,7 +388,7 @@ def points(spec, integer=()):
     return out
 
 
-def point_id(topology, settings, overrides):
+def point_id(topology: str, settings: Mapping[str, Any], overrides: Mapping[str, Mapping[str, Any]]) -> str:
     """The hash of a point's parameters: the topology, every setting, every override."""
     identity = {"topology": topology, "settings": {k: _canonical(v) for k, v in settings.items()},
                 "overrides": {i: {p: _canonical(v) for p, v in params.items()} for i, params in overrides.items()}}
