@@ -293,7 +293,8 @@ def _assignment(text: str) -> tuple[str, str, bool | int | float]:
         number = float(value)
     except ValueError:
         raise argparse.ArgumentTypeError(f"'{value}' in '{text}' is not a number") from None
-    return instance, parameter, int(number) if number.is_integer() and "." not in value and "e" not in lowered else number
+    integral = number.is_integer() and "." not in value and "e" not in lowered
+    return instance, parameter, int(number) if integral else number
 
 
 class _Parser(argparse.ArgumentParser):

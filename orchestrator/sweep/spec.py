@@ -94,8 +94,8 @@ SETTINGS = {"stop_time": _positive, "ref_freq": _non_negative, "ref_amp": _numbe
 RUN_DEFAULTS = {**DEFAULTS, "native": False}
 
 METRICS = ("rms_error_nm", "max_abs_error_nm", "error_energy_below_200hz_nm2", "error_energy_above_200hz_nm2",
-           "overtone_power_nm2", "broadband_power_nm2", "reset_count", "clip_fraction", "growth_ratio", "max_abs_u_p_v", "largest_internal_signal",
-           "largest_internal_value_v", "largest_internal_time_s")
+           "overtone_power_nm2", "broadband_power_nm2", "reset_count", "clip_fraction", "growth_ratio",
+           "max_abs_u_p_v", "largest_internal_signal", "largest_internal_value_v", "largest_internal_time_s")
 """The metric columns (a run's ``metrics``, largest_internal flattened); the harmonics' powers
 (harmonics_nm2) are columns harmonics_nm2.<k> of every table besides (orchestrator.sweep.runner.columns)."""
 
