@@ -370,7 +370,7 @@ def available_memory() -> int | None:
 
 
 def check_memory(stop_time: float, n: int, width: int, streamed: bool) -> None:
-    """Refuse, before the run, a record that would not fit in memory (one line naming --stop-time)."""
+    """Refuse, before the run, rows that would not fit in memory (one line naming --stop-time)."""
     per_step = sink.BYTES_PER_STEP if streamed else 8 * (3 * width + 8)
     what = "e and u_p at every step for the metrics" if streamed else \
         "every signal at every step, in memory; --out streams them to a file"
