@@ -135,11 +135,12 @@ def _run(args: argparse.Namespace) -> int:
                         break
                     experiment = Experiment(
                         name, dob_input=args.dob_input, overrides=args.set, stop_time=args.stop_time,
-                        step=args.step, reference=Reference(args.ref_freq, args.ref_amp), noise=args.noise,
-                        hysteresis=not args.no_hysteresis, seed=args.seed, bound=args.bound,
-                        master=Master(args.master, executor=args.executor),
-                        kind=Kind(args.native, args.interface, args.rtol, args.atol),
-                        recording=Recording(args.out, args.record_every, args.record, args.format),
+                        step=args.step, reference=Reference(frequency=args.ref_freq, amplitude=args.ref_amp),
+                        noise=args.noise, hysteresis=not args.no_hysteresis, seed=args.seed, bound=args.bound,
+                        master=Master(mode=args.master, executor=args.executor),
+                        kind=Kind(native=args.native, interface=args.interface, rtol=args.rtol, atol=args.atol),
+                        recording=Recording(out=args.out, every=args.record_every, columns=args.record,
+                                            data_format=args.format),
                         fmu_dir=args.fmu_dir)
                     progress = _Progress(name)
                     try:
@@ -225,7 +226,7 @@ def _export_ssp(args: argparse.Namespace) -> int:
     out = args.out or f"{args.topology}.ssp"
     with _one_line(ValueError, FMUError, FMUFileError, NativeBuildError):
         experiment = Experiment(args.topology, dob_input=args.dob_input, overrides=args.set,
-                                stop_time=args.stop_time, kind=Kind(args.native), fmu_dir=args.fmu_dir)
+                                stop_time=args.stop_time, kind=Kind(native=args.native), fmu_dir=args.fmu_dir)
         path = export_ssp(experiment, out)
     print(f"wrote {path}")
     return 0

@@ -47,14 +47,14 @@ class RunResult:
     cpsd: tuple[np.ndarray, np.ndarray] | None = None   # (f [Hz], cumulative error power [nm^2]) as in <run>.cpsd.csv
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Reference:
     """The Reference instance's sine: ``frequency`` [Hz] and ``amplitude`` [sensor V]."""
     frequency: float = DEFAULTS["ref_freq"]
     amplitude: float = DEFAULTS["ref_amp"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Master:
     """How the co-simulation steps: ``mode`` 'gauss-seidel' or 'jacobi' (orchestrator.cosim.master),
     the Sums computed by the master as ``junctions`` or run as FMUs, the step loop ``executor``
@@ -64,7 +64,7 @@ class Master:
     executor: str = "auto"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Kind:
     """Which FMUs, through which interface: the pythonfmu ones in <fmu_dir> or, ``native``, the
     self-contained C ones in <fmu_dir>/native; ``interface`` 'cs' (co-simulation) or 'me' (the native
@@ -75,7 +75,7 @@ class Kind:
     atol: float = DEFAULTS["atol"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Recording:
     """What is kept of the rows: every ``every``-th, the named ``columns`` after time (default all).
     With ``out`` they stream to <out>/<run>.csv (``data_format`` 'csv') or .parquet during the run;
