@@ -78,7 +78,7 @@ def reference(model, steps_in_ts, inputs):
     """Outputs at each t_i of the sampled-data system, independent of the FMUs' stepping."""
     sampled, last = sample_sequence(steps_in_ts, inputs)
     if model == "CgLp":
-        core = cores.make_cglp(cores.cglp_defaults(), TS)
+        core = cores.make_cglp(cores.defaults("CgLp"), TS)
         rows = []
         for e in map(float, sampled["u"]):
             rows.append((core.output(e, 0.0), core.pending_resets(e, 0.0)))
@@ -87,7 +87,7 @@ def reference(model, steps_in_ts, inputs):
     b, a = cores.DEFAULT_TF[model]
     y = sg.lfilter(b, a, sampled["u"])
     if "u_b" in sampled:
-        p = cores.parameter_defaults(model) | U_B_PATH
+        p = cores.defaults(model) | U_B_PATH
         y = y + sg.lfilter([p[f"b_b[{i}]"] for i in range(9)], [p[f"a_b[{i}]"] for i in range(9)],
                            sampled["u_b"])
     return y[last][:, None]

@@ -131,7 +131,7 @@ def test_the_cores_know_every_fmu_parameter_with_its_default(fmus):
     for model, path in fmus.items():
         md = read_model_description(str(path))
         declared = {v.name: v for v in md.modelVariables if v.causality == "parameter"}
-        defaults = cores.parameter_defaults(model)
+        defaults = cores.defaults(model)
         assert set(declared) == set(defaults), model
         for name, v in declared.items():
             kind = {"Real": float, "Integer": int, "Boolean": bool}[v.type]

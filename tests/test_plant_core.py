@@ -67,7 +67,7 @@ def test_linear_part_is_zoh_of_nominal_plant():
 def test_step_length_is_free_and_cached():
     plant = PiezoPlant(hysteresis=False, noise_std=0.0)
     for dt in (TS, 3e-5):
-        plant.reset()
+        plant.to_rest()
         plant.step(10.0, dt)
         x_ref = scipy.signal.cont2discrete(
             scipy.signal.tf2ss(*paper.plant_nominal()), dt, method="zoh")
@@ -86,7 +86,7 @@ def test_time_is_counted():
     assert plant.k == 1000 and plant.time == 1000 * TS
     plant.step(0.0, 1e-3)
     assert plant.time == pytest.approx(0.101, abs=1e-15)
-    plant.reset()
+    plant.to_rest()
     assert (plant.k, plant.time, plant.x, plant.bouc_wen.h) == (0, 0.0, (0.0,) * 4, 0.0)
 
 
@@ -132,7 +132,7 @@ def test_bouc_wen_jump_is_exact(h0, u0, u1, alpha, beta, gamma, asymmetry):
 
 def test_bouc_wen_is_rate_independent_and_peek_does_not_commit():
     bw = BoucWen(0.315, 0.006, 0.004, 0.3)
-    bw.reset(h=-6.0, u=-50.0)
+    bw.to_rest(h=-6.0, u=-50.0)
     whole = bw.peek(120.0)
     assert bw.peek(120.0) == whole and (bw.h, bw.u_last) == (-6.0, -50.0)
     for u in np.linspace(-50.0, 120.0, 1001)[1:]:

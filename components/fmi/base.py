@@ -1,22 +1,25 @@
 """FMI glue shared by every component: variables with units, step checks,
 input checks and a complete ModelStructure.
 
-A subclass declares its variables in ``__init__`` with ``parameter``,
-``input`` and ``output``, builds its numeric core in ``make_core`` (called
-when initialisation ends, so parameters set by the importer are used) and
-advances it in ``advance``. Outputs are computed when read (direct
-feedthrough, declared through ``depends_on``); ``do_step`` only advances.
+A subclass names its model (``model_name``); its variables are that model's table
+(components.model.cores.INTERFACES), its numeric core is the one ``cores.build``
+makes (when initialisation ends, so parameters set by the importer are used).
+Outputs are the core's, computed when read (direct feedthrough, declared through
+``depends_on``); ``do_step`` only advances the core.
 
 A discrete block with ``any_step`` takes any step h > 0: ``do_step`` runs the
 sample instants of the step (``validation.sample_instants``), each with the
 inputs held over the step that contains it; between instants the outputs
 hold those of the last instant, computed from the inputs it took.
 """
+from __future__ import annotations
+
 import ctypes
 import functools
 import gc
 import math
 import sys
+from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 import pythonfmu
@@ -26,7 +29,7 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variabil
 from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real
 
-from ..model import paper
+from ..model import cores, paper
 from ..model.validation import sample_instants
 
 # SI decomposition of every unit used, for <UnitDefinitions>.
@@ -155,22 +158,25 @@ def _runtime_entry(method):
 
 
 class RdobSlave(Fmi2Slave):
-    """Base of all rdob-cosim FMUs (FMI 2.0 co-simulation)."""
+    """Base of all rdob-cosim FMUs (FMI 2.0 co-simulation): the variables of the model's
+    table (components.model.cores.INTERFACES) around the core ``cores.build`` makes."""
 
-    model_name = None
-    model_description = None
-    discrete = True            # sampled at Ts; the plant overrides this
+    model_name: str | None = None
+    model_description: str | None = None
+    discrete = True            # sampled at Ts (the table has Ts); set per model
     any_step = False           # discrete: steps may end between sample instants (else whole samples)
     author = "rdob-cosim"
     license = "MIT"
     log_categories = dict(Fmi2Slave.log_categories,
                           logEvents="Discrete events such as CgLp resets.")
 
-    def __init_subclass__(cls, **kwargs):
+    def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
+        if cls.model_name is not None:
+            cls.discrete = cores.interface(cls.model_name).discrete
         _guard_entry_points(cls)
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         _release_runtime_leaks(kwargs.get("resources"))
         self.modelName = self.model_name
@@ -181,17 +187,22 @@ class RdobSlave(Fmi2Slave):
         self._depends = {}
         self._getters, self._setters = {}, {}      # value reference -> accessor
         self._names = {}                             # value reference -> variable name
+        self._parameters = {}                        # name -> value, as set
+        self._u = {}                                 # input name -> value, the core's u
         self._inputs = []                            # names of the inputs
         self._step = (None, (0, 0.0))                # last step size from an instant, its (n, frac)
         self._stale = False                          # a parameter changed since the core was made
-        self.core = None
         self.start_time = 0.0
-        self.k = 0                      # the last sample instant reached, from the start
-        self.frac = 0.0                 # samples since instant k (0 <= frac < 1)
+        self.frac = 0.0                 # samples since sample instant k (0 <= frac < 1)
         self._held = ()                 # frac > 0: the inputs instant k took, by self._inputs
-        self.Ts = paper.TS
-        if self.discrete:
-            self.parameter("Ts", paper.TS, "s", "Sampling period of the discrete block")
+        table = cores.interface(self.model_name)
+        for name, (start, unit, text) in table.parameters.items():
+            self.parameter(name, start, unit, text)
+        for name, port in table.inputs.items():
+            self.input(name, port.unit, port.description)
+        for name, port in table.outputs.items():
+            self.output(name, port.unit, port.description, port.depends_on, port.kind)
+        self.core = self.make_core()
 
     # --- declarations -------------------------------------------------
     def _register(self, var, unit):
@@ -202,71 +213,78 @@ class RdobSlave(Fmi2Slave):
         self._setters[var.value_reference] = var.setter
         self._names[var.value_reference] = var.name
 
-    def parameter(self, name, start, unit=None, description=None, store=None):
-        """A fixed parameter; ``store`` is (getter, setter), default attribute ``name``."""
+    def parameter(self, name: str, start: bool | int | float, unit: str | None = None,
+                  description: str | None = None) -> None:
+        """A fixed parameter, handed to the core when it is made."""
         kind = _TYPES[type(start)]
-        if store is None:
-            setattr(self, name, start)
-            store = (lambda: getattr(self, name)), (lambda v: setattr(self, name, v))
-        getter, assign = store
+        values = self._parameters
+        values[name] = start
 
         def setter(value):
-            assign(value)
+            values[name] = value
             self._stale = True          # the core is rebuilt before its next use
         self._register(kind(name, start=start, causality=Fmi2Causality.parameter,
                             variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
-                            description=description, getter=getter, setter=setter), unit)
+                            description=description, getter=lambda: values[name], setter=setter), unit)
 
-    def input(self, name, unit=None, description=None):
+    def input(self, name: str, unit: str | None = None, description: str | None = None) -> None:
         """A Real input, start 0, checked for finiteness when set."""
-        setattr(self, name, 0.0)
+        u = self._u
+        u[name] = 0.0
         self._inputs.append(name)
 
-        def setter(value, name=name):
+        def setter(value):
             if not math.isfinite(value):
                 raise InputError(f"input '{name}' of {self.instance_name} is {value} "
                                  f"at t = {self.time:.6g} s")
-            setattr(self, name, value)
+            u[name] = value
         self._register(Real(name, start=0.0, causality=Fmi2Causality.input,
                             variability=Fmi2Variability.continuous if not self.discrete
                             else Fmi2Variability.discrete,
-                            description=description, setter=setter,
-                            getter=lambda: getattr(self, name)), unit)
+                            description=description, setter=setter, getter=lambda: u[name]), unit)
 
-    def output(self, name, getter, unit=None, description=None, depends_on=(), kind=float):
-        """An output computed by ``getter`` when read; ``depends_on`` lists inputs."""
+    def output(self, name: str, unit: str | None = None, description: str | None = None,
+               depends_on: tuple[str, ...] = (), kind: type = float) -> None:
+        """An output the core computes when it is read; ``depends_on`` lists inputs."""
         variability = Fmi2Variability.discrete if (self.discrete or kind is int) \
             else Fmi2Variability.continuous
+        u = self._u
         self._register(_TYPES[kind](name, causality=Fmi2Causality.output,
                                     variability=variability, initial=Fmi2Initial.calculated,
-                                    description=description, getter=getter), unit)
+                                    description=description, getter=lambda: self.core.output(name, u)), unit)
         self._depends[name] = tuple(depends_on)
 
     # --- FMI life cycle -------------------------------------------------
     @property
-    def sample_time(self):
-        """Time [s] of sample instant k, the last one at or before now."""
-        return self.start_time + self.k * self.Ts
+    def Ts(self) -> float:
+        """The sampling period [s] as set (the plant's: the default step)."""
+        return self._parameters.get("Ts", paper.TS)
 
     @property
-    def time(self):
-        return self.sample_time + self.frac * self.Ts
+    def sample_time(self) -> float:
+        """Time [s] of sample instant k, the last one at or before now."""
+        return self.start_time + self.core.k * self.Ts
+
+    @property
+    def time(self) -> float:
+        return self.sample_time + self.frac * self.Ts if self.discrete else self.core.time
 
     def _with_held(self, action, *args):
         """``action(*args)`` with the inputs sample instant k took (frac > 0), then the
         current inputs back: between instants the outputs are instant k's, and the
         step that leaves it commits instant k with them."""
-        current = [getattr(self, name) for name in self._inputs]
-        for name, value in zip(self._inputs, self._held):
-            setattr(self, name, value)
+        u = self._u
+        current = [u[name] for name in self._inputs]
+        u.update(zip(self._inputs, self._held))
         try:
             return action(*args)
         finally:
-            for name, value in zip(self._inputs, current):
-                setattr(self, name, value)
+            u.update(zip(self._inputs, current))
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
         self.start_time = start_time
+        self._stale = True              # the core counts time from the start time
 
     def _remake_core(self):
         try:
@@ -276,16 +294,16 @@ class RdobSlave(Fmi2Slave):
         self._stale = False
         self.frac, self._held = 0.0, ()
 
-    def exit_initialization_mode(self):
+    def exit_initialization_mode(self) -> None:
         self._remake_core()
 
-    def enter_initialization_mode(self):
+    def enter_initialization_mode(self) -> None:
         self._remake_core()
 
     # The 10 kHz path: leaner than pythonfmu's generic accessors (no type
     # checks per variable; the model description already types them), each
     # with the reference give-back inline.
-    def get_real(self, vrs):
+    def get_real(self, vrs: list[int]) -> list[float]:
         try:
             if self._stale:                 # e.g. parameters set inside initialisation mode
                 self._remake_core()
@@ -303,7 +321,7 @@ class RdobSlave(Fmi2Slave):
             _give_back_references(self)
             raise
 
-    def get_integer(self, vrs):
+    def get_integer(self, vrs: list[int]) -> list[int]:
         try:
             if self._stale:
                 self._remake_core()
@@ -315,7 +333,7 @@ class RdobSlave(Fmi2Slave):
             _give_back_references(self)
             raise
 
-    def set_real(self, vrs, values):
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
         try:
             setters = self._setters
             for vr, value in zip(vrs, values):
@@ -324,7 +342,7 @@ class RdobSlave(Fmi2Slave):
             _give_back_references(self)
             raise
 
-    def do_step(self, current_time, step_size):
+    def do_step(self, current_time: float, step_size: float) -> bool:
         try:
             if self._stale:
                 self._remake_core()
@@ -336,7 +354,9 @@ class RdobSlave(Fmi2Slave):
                 n, frac = self._instants(step_size)
                 if n is None:
                     return False
-            saved = self.snapshot()
+            # a state that an input can drive to Inf/NaN (a filter fed 1e308) is saved
+            # before the step and restored when the step made it non-finite
+            saved = self.core.snapshot()
             if self.frac and n:         # instant k took its inputs in an earlier step
                 self._with_held(self.advance, 1)
                 if n > 1:
@@ -344,14 +364,14 @@ class RdobSlave(Fmi2Slave):
             elif n:
                 self.advance(n)
             if saved is not None:
-                bad = self.nonfinite_state()
+                bad = self.core.nonfinite_state()
                 if bad:
-                    self.restore(saved)
+                    self.core.restore(saved)
                     raise Refused(f"{self.instance_name}: a step of {step_size:g} s with "
                                   f"{self._input_text()} would make {bad} not finite; refused, the "
                                   f"state is kept at t = {self.time:.6g} s")
             if frac and (n or not self.frac):      # the step contains instant k + n: it takes these inputs
-                self._held = tuple(getattr(self, name) for name in self._inputs)
+                self._held = tuple(self._u[name] for name in self._inputs)
             self.frac = frac
             return True
         except BaseException:
@@ -371,27 +391,21 @@ class RdobSlave(Fmi2Slave):
         return n, frac
 
     def _input_text(self):
-        return ", ".join(f"{name} = {getattr(self, name)!r}" for name in self._inputs) or "no inputs"
+        return ", ".join(f"{name} = {self._u[name]!r}" for name in self._inputs) or "no inputs"
 
-    # A block with a state that an input can drive to Inf/NaN (a filter fed 1e308)
-    # saves it before each step and restores it when the step made it non-finite.
-    def snapshot(self):
-        """Everything ``advance`` changes, or None (nothing to check)."""
-        return None
+    def _event(self, text):
+        self.log(f"{self.instance_name}: {text}", category="logEvents")
 
-    def restore(self, saved):
-        raise NotImplementedError
+    def make_core(self) -> cores.Core:
+        """The core of the parameters as set, counting time from the start time."""
+        return cores.build(self.model_name, dict(self._parameters), self.instance_name, self.start_time)
 
-    def nonfinite_state(self):
-        """The name of a state that is not finite, or None."""
-        return None
-
-    def make_core(self):
-        raise NotImplementedError
-
-    def advance(self, n):
+    def advance(self, n: float) -> None:
         """Commit n samples (discrete) or advance n seconds (continuous) with the inputs held."""
-        raise NotImplementedError
+        if self.discrete:
+            self.core.commit(self._u, n, self._event)
+        else:
+            self.core.advance(self._u, n)
 
     # --- model description ------------------------------------------------
     def to_xml(self, model_options=dict()):

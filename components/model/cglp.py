@@ -115,12 +115,12 @@ class CgLp:
                               reset_band=reset_band, dwell_time=dwell_time, reset_period=reset_period,
                               reset_phase=reset_phase)
         self._lead_ba = lead_tustin(self.omega_r, self.zeta_r, self.omega_f, self.alpha, self.Ts)
-        self.reset()
+        self.to_rest()
 
-    def reset(self):
+    def to_rest(self) -> None:
         """Back to rest: zero states, no input history, no resets counted."""
         self.lead = DiscreteTF(*self._lead_ba, name="CgLp lead")
-        self.R.reset()
+        self.R.to_rest()
 
     @property
     def reset_count(self):

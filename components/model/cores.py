@@ -1,20 +1,33 @@
 """Each FMU's numeric core, built from its FMI parameters and stepped as the FMU
 steps it: the one place where parameter names meet the cores.
 
-The pythonfmu wrappers (components/fmi) build their cores here, so do
+``INTERFACES`` holds one table per model: its parameters (default, unit,
+description), inputs and outputs (unit, description, the inputs an output
+depends on now). The pythonfmu slaves (components/fmi) declare their variables
+from it and hold the ``Core`` built here; the native FMUs' variable tables are
+generated from those slaves (components/build/native_build.py);
 ``orchestrator.cosim.core_loop`` (a topology evaluated on the cores alone, the
 tests' reference) and the checks of ``rdob run`` / ``rdob export-ssp``
-(every instance's parameters validated before anything runs). No FMI and no
-pythonfmu here.
+(every instance's parameters validated before anything runs) use ``make``.
+No FMI and no pythonfmu here.
 
 A ``Core`` has ``inputs`` and ``outputs`` (names), ``feedthrough``
-({output: inputs it depends on}), ``output(name, u)`` for the inputs u(k)
-({name: value}) at sample k without committing, and ``advance(u, dt)``,
-which commits sample k and holds u over dt [s] (a whole number of Ts for
-the discrete blocks).
+({output: inputs it depends on}), ``Ts`` (the sampling period [s], None for the
+continuous plant) and ``k`` (the steps committed); ``output(name, u)`` for the
+inputs u(k) ({name: value}) at sample k without committing, ``advance(u, dt)``,
+which commits sample k and holds u over dt [s] (a whole number of Ts for the
+discrete blocks), and for those ``commit(u, n)``, n samples. ``snapshot`` /
+``restore`` and ``nonfinite_state`` let an FMU refuse a step that would make a
+state Inf or NaN and keep the state it had.
 """
+from __future__ import annotations
+
 import inspect
+import math
 import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 from . import paper
 from .cglp import CgLp
@@ -23,74 +36,178 @@ from .plant import PiezoPlant, nominal_tf
 from .sources import Reference, Sum
 from .validation import positive, step_count
 
+
+class Parameter(NamedTuple):
+    """An FMI parameter: the default's type (bool, int, float) is its FMI type (Boolean, Integer, Real)."""
+    default: bool | int | float
+    unit: str | None
+    description: str
+
+
+class Port(NamedTuple):
+    """An input, or an output with the inputs it depends on at the same instant and its type (int: Integer)."""
+    unit: str | None
+    description: str
+    depends_on: tuple[str, ...] = ()
+    kind: type = float
+
+
+@dataclass(frozen=True)
+class Interface:
+    """The variables of one model, in the order of their value references."""
+    parameters: dict[str, Parameter]
+    inputs: dict[str, Port]
+    outputs: dict[str, Port]
+
+    @property
+    def discrete(self) -> bool:
+        """Sampled at Ts (the plant is not)."""
+        return "Ts" in self.parameters
+
+
 DEFAULT_TF = {"HinfController": z_inverse(*paper.hinf_controller()), "LinearFilter": z_inverse(*paper.q_filter())}
 """Default (b, a) of the filter FMUs: C of eq. eq_controller1 and Q of eq. Q-filter."""
 
-CGLP_PARAMETERS = {   # FMI name -> (default, unit, description); the paper's config-1 (section 5.4)
-    "omega_r": (paper.CGLP_CONFIG1["omega_r"], "rad/s", "SORE corner frequency"),
-    "zeta_r": (paper.CGLP_CONFIG1["zeta_r"], None, "SORE damping"),
-    "omega_f": (paper.CGLP_CONFIG1["omega_f"], "rad/s", "Lead termination frequency"),
-    "alpha": (paper.CGLP_ALPHA, None, "Lead zero offset, omega_ra = alpha*omega_r"),
-    "gamma": (0.0, None, "Reset factor: x_R -> gamma*x_R (0 = full reset)"),
+SAMPLED = {"Ts": Parameter(paper.TS, "s", "Sampling period of the discrete block")}
+
+CGLP_PARAMETERS = {   # the paper's config-1 (section 5.4)
+    "omega_r": Parameter(paper.CGLP_CONFIG1["omega_r"], "rad/s", "SORE corner frequency"),
+    "zeta_r": Parameter(paper.CGLP_CONFIG1["zeta_r"], None, "SORE damping"),
+    "omega_f": Parameter(paper.CGLP_CONFIG1["omega_f"], "rad/s", "Lead termination frequency"),
+    "alpha": Parameter(paper.CGLP_ALPHA, None, "Lead zero offset, omega_ra = alpha*omega_r"),
+    "gamma": Parameter(0.0, None, "Reset factor: x_R -> gamma*x_R (0 = full reset)"),
     # the trigger and the discretisation (components/model/reset_element.py); 0 / false: off
-    "reset_band": (0.0, "V", "Reset band delta: reset when the input enters [-delta, delta] (0: zero crossing)"),
-    "dwell_time": (0.0, "s", "No reset less than dwell_time after the last reset"),
-    "reset_period": (0.0, "s", "Fixed-instant resets every reset_period (0: off; else >= Ts)"),
-    "reset_phase": (0.0, "s", "First fixed reset instant, from the start time"),
-    "external_reset": (False, None, "The trigger watches input u_reset instead of u"),
-    "method": (0, None, "0: exact between samples, resets inside the sample; 1: sampled (trapezoid)"),
+    "reset_band": Parameter(0.0, "V",
+                            "Reset band delta: reset when the input enters [-delta, delta] (0: zero crossing)"),
+    "dwell_time": Parameter(0.0, "s", "No reset less than dwell_time after the last reset"),
+    "reset_period": Parameter(0.0, "s", "Fixed-instant resets every reset_period (0: off; else >= Ts)"),
+    "reset_phase": Parameter(0.0, "s", "First fixed reset instant, from the start time"),
+    "external_reset": Parameter(False, None, "The trigger watches input u_reset instead of u"),
+    "method": Parameter(0, None, "0: exact between samples, resets inside the sample; 1: sampled (trapezoid)"),
 }
 
+PLANT_KEYWORDS = {"bw_alpha": "alpha", "bw_beta": "beta", "bw_gamma": "gamma"}
+"""FMI name -> PiezoPlant keyword, where the two differ."""
 _PLANT_DEFAULTS = {name: p.default for name, p in inspect.signature(PiezoPlant).parameters.items()}
-PLANT_PARAMETERS = {   # FMI name -> (core keyword, unit, description)
-    "u_max": ("u_max", "V", "Amplifier limit; the input saturates at +-u_max"),
-    "hysteresis": ("hysteresis", None, "Bouc-Wen hysteresis on (false: linear plant P_n)"),
-    "bw_alpha": ("alpha", None, "Bouc-Wen alpha (dh/du gain)"),
-    "bw_beta": ("beta", "1/V", "Bouc-Wen beta"),
-    "bw_gamma": ("gamma", "1/V", "Bouc-Wen gamma, |gamma| <= beta"),
-    "asymmetry": ("asymmetry", None, "Loop asymmetry: alpha*(1 +- asymmetry) rising/falling"),
-    "noise_std": ("noise_std", "V", "Sensor noise standard deviation (1e-4 V = 0.5 nm)"),
-    "seed": ("seed", None, "Seed of the sensor noise"),
-    # the amplifier and the plant mismatch (components/model/plant.py); 0: off, the paper's plant
-    "amp_bandwidth": ("amp_bandwidth", "Hz", "Amplifier bandwidth: pole 2 pi amp_bandwidth rad/s (0: ideal)"),
-    "slew_rate": ("slew_rate", "V/s", "Amplifier slew-rate limit on the clipped command (0: unlimited)"),
-    "gain_error": ("gain_error", None, "Plant gain error: P = (1 + gain_error) P_n M, > -1"),
-    "mode_frequency": ("mode_frequency", "Hz", "Extra mode M(s) not in P_n: its frequency"),
-    "mode_damping": ("mode_damping", None, "Extra mode M(s): damping of its poles"),
-    "mode_gain": ("mode_gain", None, "Extra mode M(s): peak |M| = 1 + mode_gain at mode_frequency (0: off)"),
-}
+PLANT_PARAMETERS = {   # the defaults are PiezoPlant's own
+    name: Parameter(_PLANT_DEFAULTS[PLANT_KEYWORDS.get(name, name)], unit, text) for name, unit, text in (
+        ("u_max", "V", "Amplifier limit; the input saturates at +-u_max"),
+        ("hysteresis", None, "Bouc-Wen hysteresis on (false: linear plant P_n)"),
+        ("bw_alpha", None, "Bouc-Wen alpha (dh/du gain)"),
+        ("bw_beta", "1/V", "Bouc-Wen beta"),
+        ("bw_gamma", "1/V", "Bouc-Wen gamma, |gamma| <= beta"),
+        ("asymmetry", None, "Loop asymmetry: alpha*(1 +- asymmetry) rising/falling"),
+        ("noise_std", "V", "Sensor noise standard deviation (1e-4 V = 0.5 nm)"),
+        ("seed", None, "Seed of the sensor noise"),
+        # the amplifier and the plant mismatch (components/model/plant.py); 0: off, the paper's plant
+        ("amp_bandwidth", "Hz", "Amplifier bandwidth: pole 2 pi amp_bandwidth rad/s (0: ideal)"),
+        ("slew_rate", "V/s", "Amplifier slew-rate limit on the clipped command (0: unlimited)"),
+        ("gain_error", None, "Plant gain error: P = (1 + gain_error) P_n M, > -1"),
+        ("mode_frequency", "Hz", "Extra mode M(s) not in P_n: its frequency"),
+        ("mode_damping", None, "Extra mode M(s): damping of its poles"),
+        ("mode_gain", None, "Extra mode M(s): peak |M| = 1 + mode_gain at mode_frequency (0: off)"),
+    )}
 # P_n of eq. plantnominal, as printed: K (s^2 + z1 s + z0) / ((s^2 + a1 s + a0)(s^2 + b1 s + b0))
-PLANT_NOMINAL = {   # FMI name -> (default, unit, description)
-    "Pn_K": (paper.P_N_GAIN, None, "P_n gain K (eq. plantnominal)"),
-    "Pn_z1": (paper.P_N_ZEROS[0][1], "rad/s", "P_n zeros: s^2 + z1 s + z0"),
-    "Pn_z0": (paper.P_N_ZEROS[0][2], "rad2/s2", "P_n zeros: s^2 + z1 s + z0"),
-    "Pn_a1": (paper.P_N_POLES[0][1], "rad/s", "P_n first mode: s^2 + a1 s + a0"),
-    "Pn_a0": (paper.P_N_POLES[0][2], "rad2/s2", "P_n first mode: s^2 + a1 s + a0"),
-    "Pn_b1": (paper.P_N_POLES[1][1], "rad/s", "P_n second mode: s^2 + b1 s + b0"),
-    "Pn_b0": (paper.P_N_POLES[1][2], "rad2/s2", "P_n second mode: s^2 + b1 s + b0"),
-    "sensor_gain": (paper.SENSOR_GAIN, "V/um", "Capacitive sensor sensitivity"),
+PLANT_NOMINAL = {
+    "Pn_K": Parameter(float(paper.P_N_GAIN), None, "P_n gain K (eq. plantnominal)"),
+    "Pn_z1": Parameter(float(paper.P_N_ZEROS[0][1]), "rad/s", "P_n zeros: s^2 + z1 s + z0"),
+    "Pn_z0": Parameter(float(paper.P_N_ZEROS[0][2]), "rad2/s2", "P_n zeros: s^2 + z1 s + z0"),
+    "Pn_a1": Parameter(float(paper.P_N_POLES[0][1]), "rad/s", "P_n first mode: s^2 + a1 s + a0"),
+    "Pn_a0": Parameter(float(paper.P_N_POLES[0][2]), "rad2/s2", "P_n first mode: s^2 + a1 s + a0"),
+    "Pn_b1": Parameter(float(paper.P_N_POLES[1][1]), "rad/s", "P_n second mode: s^2 + b1 s + b0"),
+    "Pn_b0": Parameter(float(paper.P_N_POLES[1][2]), "rad2/s2", "P_n second mode: s^2 + b1 s + b0"),
+    "sensor_gain": Parameter(float(paper.SENSOR_GAIN), "V/um", "Capacitive sensor sensitivity"),
 }
-_FMI_NAMES = {key: name for name, (key, *_) in PLANT_PARAMETERS.items() if key != name}
+_FMI_NAMES = {key: name for name, key in PLANT_KEYWORDS.items()}
 _CORE_NAME = re.compile(r"\b(%s)\b" % "|".join(_FMI_NAMES))
 
+_REFERENCE_DEFAULTS = {name: p.default for name, p in inspect.signature(Reference).parameters.items()}
+REFERENCE_PARAMETERS = {   # the defaults are Reference's own: the paper's 30 Hz sine
+    name: Parameter(_REFERENCE_DEFAULTS[name], unit, text) for name, unit, text in (
+        ("amplitude", "V", "Sine amplitude (sensor volts; 0.2 V = 1 um)"),
+        ("frequency", "Hz", "Sine frequency"),
+        ("offset", "V", "Constant offset"),
+        ("phase", "rad", "Sine phase at t = 0"),
+        ("step_height", "V", "Height of an added step"),
+        ("step_time", "s", "Time at which the step starts"),
+    )}
 
-def plant_defaults():
-    """{FMI name: default} of PiezoPlant."""
-    return {**{n: _PLANT_DEFAULTS[key] for n, (key, *_) in PLANT_PARAMETERS.items()},
-            **{n: v for n, (v, *_) in PLANT_NOMINAL.items()}}
+SUM_INPUTS = ("u1", "u2", "u3", "u4")
 
 
-def make_plant(p):
-    """PiezoPlant core from FMI parameters ``p`` (all of plant_defaults' names)."""
+def _filter_parameters(model: str) -> dict[str, Parameter]:
+    """b[i], a[i] (i = 0..MAX_ORDER) of the u path, and for LinearFilter b_b[i], a_b[i] of the u_b path (F_b = 0)."""
+    b, a = DEFAULT_TF[model]
+    paths = [("u", {"b": b, "a": a})]
+    if model == "LinearFilter":
+        paths.append(("u_b", {"b_b": [0.0], "a_b": [1.0]}))
+    return {f"{c}[{i}]": Parameter(v, None, f"{'numerator' if c.startswith('b') else 'denominator'} "
+                                            f"coefficient of z^-{i} on the {path} path")
+            for path, coefficients in paths for c, values in coefficients.items() for i, v in enumerate(padded(values))}
+
+
+# y(k) never depends on u_b(k): that path is strictly proper by construction
+_FILTER_OUTPUT = {"y": Port("V", "Filter output", ("u",))}
+INTERFACES = {
+    "PiezoPlant": Interface(
+        {**PLANT_PARAMETERS, **PLANT_NOMINAL},
+        {"u": Port("V", "Amplifier voltage")},
+        {"y": Port("V", "Sensor voltage, with noise"),
+         "displacement": Port("um", "Displacement, without noise"),
+         "h": Port("V", "Hysteresis disturbance over the coming step", ("u",)),
+         "u_amp": Port("V", "Amplifier output voltage at t_k: clipped, slew-limited, after its pole (what a DOB "
+                            "measures)", ("u",))}),
+    "HinfController": Interface(
+        {**SAMPLED, **_filter_parameters("HinfController")},
+        {"u": Port("V", "Filter input")},
+        _FILTER_OUTPUT),
+    "LinearFilter": Interface(
+        {**SAMPLED, **_filter_parameters("LinearFilter")},
+        {"u": Port("V", "Filter input"), "u_b": Port("V", "Second input, strictly proper path F_b(z)")},
+        _FILTER_OUTPUT),
+    "CgLp": Interface(
+        {**SAMPLED, **CGLP_PARAMETERS},
+        {"u": Port("V", "Reset element input; the trigger watches it unless external_reset"),
+         "u_reset": Port("V", "Reset trigger signal, watched instead of u when external_reset")},
+        {"y": Port("V", "Element output", ("u", "u_reset")),
+         "reset_count": Port(None, "Number of resets so far", ("u", "u_reset"), int)}),
+    "Sum": Interface(
+        {**SAMPLED, **{f"sign{i}": Parameter(s, None, f"Weight of input u{i} (+1, -1 or 0)")
+                       for i, s in enumerate(Sum.DEFAULT_SIGNS, start=1)}},
+        {name: Port("V", f"Summand {i}") for i, name in enumerate(SUM_INPUTS, start=1)},
+        {"y": Port("V", "Weighted sum", SUM_INPUTS)}),
+    "Reference": Interface(
+        {**SAMPLED, **REFERENCE_PARAMETERS},
+        {},
+        {"y": Port("V", "Reference signal")}),
+}
+
+
+def interface(model: str) -> Interface:
+    """The table of ``model``; ValueError for a model without a core."""
+    try:
+        return INTERFACES[model]
+    except KeyError:
+        raise ValueError(f"no numeric core for model {model}") from None
+
+
+def defaults(model: str) -> dict[str, bool | int | float]:
+    """{FMI parameter name: default} of ``model``, typed as the parameter (Parameter)."""
+    return {name: p.default for name, p in interface(model).parameters.items()}
+
+
+def make_plant(p: Mapping[str, Any]) -> PiezoPlant:
+    """PiezoPlant core from FMI parameters ``p`` (all of the PiezoPlant table's names)."""
     try:
         nominal = nominal_tf(*(p[n] for n in ("Pn_K", "Pn_z1", "Pn_z0", "Pn_a1", "Pn_a0", "Pn_b1", "Pn_b0")))
         return PiezoPlant(nominal=nominal, sensor_gain=p["sensor_gain"],
-                          **{key: p[name] for name, (key, *_) in PLANT_PARAMETERS.items()})
+                          **{PLANT_KEYWORDS.get(name, name): p[name] for name in PLANT_PARAMETERS})
     except ValueError as exc:     # the core says 'alpha', the FMU's parameter is 'bw_alpha'
         raise ValueError(_CORE_NAME.sub(lambda m: _FMI_NAMES[m.group(1)], str(exc))) from None
 
 
-def make_filters(coefficients, name, second_input):
+def make_filters(coefficients: Mapping[str, list[float]], name: str,
+                 second_input: bool) -> tuple[DiscreteTF, ...]:
     """(F,) or (F, F_b) of a filter FMU from {"b": [...], "a": [...], "b_b": ..., "a_b": ...}."""
     main = DiscreteTF(coefficients["b"], coefficients["a"], name=f"{name} (u path)")
     if not second_input:
@@ -101,143 +218,193 @@ def make_filters(coefficients, name, second_input):
     return main, DiscreteTF(coefficients["b_b"], coefficients["a_b"], name=f"{name} (u_b path)")
 
 
-def cglp_defaults():
-    """{FMI name: default} of CgLp, typed (bool, int, float) as its FMI type."""
-    return {n: d if type(d) in (bool, int) else float(d) for n, (d, *_) in CGLP_PARAMETERS.items()}
-
-
-def make_cglp(p, Ts):
+def make_cglp(p: Mapping[str, Any], Ts: float) -> CgLp:
+    """CgLp core from FMI parameters ``p`` (all of CGLP_PARAMETERS' names) at Ts [s]."""
     return CgLp(Ts=Ts, **{n: p[n] for n in CGLP_PARAMETERS})
 
 
 # ------------------------------------------------------------------ stepping
-class _Core:
-    inputs, outputs, feedthrough = (), ("y",), {"y": ()}
+Log = Callable[[str], Any]
+"""Where a core tells its discrete events (one line each), e.g. an FMU's log."""
 
-    def __init__(self, Ts):
-        self.Ts = positive("Ts", Ts)
+
+class Core:
+    """The common part: the table's names, Ts (None: continuous) and k, the steps committed."""
+
+    def __init__(self, model: str, p: Mapping[str, Any], start_time: float = 0.0) -> None:
+        table = INTERFACES[model]
+        self.inputs = tuple(table.inputs)
+        self.outputs = tuple(table.outputs)
+        self.feedthrough = {name: port.depends_on for name, port in table.outputs.items()}
+        self.Ts = float(p["Ts"]) if table.discrete else None    # make refuses Ts <= 0; an FMU takes it as set
         self.k = 0
+        self.start_time = start_time
 
-    def samples(self, dt):
-        return step_count(dt, self.Ts)
+    @property
+    def time(self) -> float:
+        """Time [s] of step k."""
+        raise NotImplementedError
+
+    def output(self, name: str, u: Mapping[str, float]) -> float:
+        raise NotImplementedError
+
+    def advance(self, u: Mapping[str, float], dt: float, log: Log | None = None) -> None:
+        """Commit step k and hold u over dt [s]; ``log`` gets a line for each discrete event."""
+        raise NotImplementedError
+
+    def snapshot(self) -> Any:
+        """Everything ``advance`` changes, or None (no state an input can make non-finite)."""
+        return None
+
+    def restore(self, saved: Any) -> None:
+        raise NotImplementedError
+
+    def nonfinite_state(self) -> str | None:
+        """The name of a state that is not finite, with its value, or None."""
+        return None
 
 
-class PlantCore(_Core):
-    inputs, outputs = ("u",), ("y", "displacement", "h", "u_amp")
-    feedthrough = {"y": (), "displacement": (), "h": ("u",), "u_amp": ("u",)}
+class SampledCore(Core):
+    """A discrete block: k counts samples of Ts from start_time."""
 
-    def __init__(self, p):
+    @property
+    def time(self) -> float:
+        return self.start_time + self.k * self.Ts
+
+    def advance(self, u: Mapping[str, float], dt: float, log: Log | None = None) -> None:
+        """Commit sample k and hold u over dt [s], a whole number of Ts."""
+        self.commit(u, step_count(dt, self.Ts), log)
+
+    def commit(self, u: Mapping[str, float], n: int, log: Log | None = None) -> None:
+        """Commit n samples with u held (a stateless block only counts them)."""
+        self.k += n
+
+
+class PlantCore(Core):
+    def __init__(self, model: str, p: Mapping[str, Any], start_time: float = 0.0) -> None:
+        super().__init__(model, p, start_time)
         self.core = make_plant(p)
+        self.core.to_rest(start_time)
+        self._cache = (None, None)        # (k, u), core.outputs(u): y, displacement and h are read one by one
 
-    def output(self, name, u):
+    @property
+    def time(self) -> float:
+        return self.core.time
+
+    def output(self, name: str, u: Mapping[str, float]) -> float:
+        v = u.get("u", 0.0)
         if name == "u_amp":
-            return self.core.amplifier(u.get("u", 0.0))
-        return self.core.outputs(u.get("u", 0.0))[self.outputs.index(name)]
+            return self.core.amplifier(v)
+        key = (self.k, v)
+        if self._cache[0] != key:
+            self._cache = (key, self.core.outputs(v))
+        return self._cache[1][self.outputs.index(name)]
 
-    def advance(self, u, dt):
+    def advance(self, u: Mapping[str, float], dt: float, log: Log | None = None) -> None:
         self.core.step(u.get("u", 0.0), dt)
+        self.k += 1
 
 
-class FilterCore(_Core):
-    def __init__(self, model, p, name):
-        super().__init__(p.get("Ts", paper.TS))
-        b, a = DEFAULT_TF[model]
-        coefficients = {c: padded(default) for c, default in (("b", b), ("a", a), ("b_b", [0.0]), ("a_b", [1.0]))}
-        for c in coefficients:
-            for i in range(MAX_ORDER + 1):
-                coefficients[c][i] = float(p.get(f"{c}[{i}]", coefficients[c][i]))
+class FilterCore(SampledCore):
+    def __init__(self, model: str, p: Mapping[str, Any], name: str, start_time: float = 0.0) -> None:
+        super().__init__(model, p, start_time)
         second = model == "LinearFilter"
-        self.inputs = ("u", "u_b") if second else ("u",)
-        self.feedthrough = {"y": ("u",)}
+        names = ("b", "a", "b_b", "a_b") if second else ("b", "a")
+        coefficients = {c: [float(p[f"{c}[{i}]"]) for i in range(MAX_ORDER + 1)] for c in names}
         self.paths = make_filters(coefficients, name, second)
 
-    def output(self, name, u):
+    def output(self, name: str, u: Mapping[str, float]) -> float:
         y = self.paths[0].output(u.get("u", 0.0))
         if len(self.paths) > 1:
             y += self.paths[1].output(u.get("u_b", 0.0))
         return y
 
-    def advance(self, u, dt):
-        for _ in range(self.samples(dt)):
-            self.paths[0].update(u.get("u", 0.0))
-            if len(self.paths) > 1:
-                self.paths[1].update(u.get("u_b", 0.0))
+    def commit(self, u: Mapping[str, float], n: int, log: Log | None = None) -> None:
+        main, *second = self.paths
+        for _ in range(n):
+            main.update(u.get("u", 0.0))
+            if second:
+                second[0].update(u.get("u_b", 0.0))
+        self.k += n
+
+    def snapshot(self) -> Any:
+        return self.k, [list(f.state) for f in self.paths]
+
+    def restore(self, saved: Any) -> None:
+        self.k, states = saved
+        for f, state in zip(self.paths, states):
+            f.state[:] = state
+
+    def nonfinite_state(self) -> str | None:
+        for f, path in zip(self.paths, ("u", "u_b")):
+            for i, x in enumerate(f.state):
+                if not math.isfinite(x):
+                    return f"the state x[{i}] of the {path} path (= {x})"
+        return None
 
 
-class CgLpCore(_Core):
-    inputs, outputs = ("u", "u_reset"), ("y", "reset_count")
-    feedthrough = {"y": inputs, "reset_count": inputs}
+class CgLpCore(SampledCore):
+    def __init__(self, model: str, p: Mapping[str, Any], start_time: float = 0.0) -> None:
+        super().__init__(model, p, start_time)
+        self.core = make_cglp(p, self.Ts)
 
-    def __init__(self, p):
-        super().__init__(p.get("Ts", paper.TS))
-        self.core = make_cglp({n: p.get(n, d) for n, (d, *_) in CGLP_PARAMETERS.items()}, self.Ts)
-
-    def output(self, name, u):
+    def output(self, name: str, u: Mapping[str, float]) -> float:
         e, r = u.get("u", 0.0), u.get("u_reset", 0.0)
         return self.core.output(e, r) if name == "y" else self.core.pending_resets(e, r)
 
-    def advance(self, u, dt):
-        for _ in range(self.samples(dt)):
-            self.core.update(u.get("u", 0.0), u.get("u_reset", 0.0))
+    def commit(self, u: Mapping[str, float], n: int, log: Log | None = None) -> None:
+        """n samples; ``log`` gets a line for each reset, at the sample it counts from."""
+        e, r = u.get("u", 0.0), u.get("u_reset", 0.0)
+        for _ in range(n):
+            count = self.core.reset_count
+            self.core.update(e, r)
+            if log is not None:
+                for number in range(count + 1, self.core.reset_count + 1):
+                    log(f"reset #{number} at t = {self.time:.6f} s (input {e:.4g})")
+            self.k += 1
+
+    def snapshot(self) -> Any:
+        return self.k, self.core.snapshot()
+
+    def restore(self, saved: Any) -> None:
+        self.k, core = saved
+        self.core.restore(core)
+
+    def nonfinite_state(self) -> str | None:
+        for name, values in (("SORE state x", self.core.x), ("lead state", self.core.lead.state)):
+            for i, x in enumerate(values):
+                if not math.isfinite(x):
+                    return f"the {name}[{i}] (= {x})"
+        return None
 
 
-class SumCore(_Core):
-    inputs = ("u1", "u2", "u3", "u4")
-    feedthrough = {"y": inputs}
+class SumCore(SampledCore):
+    def __init__(self, model: str, p: Mapping[str, Any], start_time: float = 0.0) -> None:
+        super().__init__(model, p, start_time)
+        self.core = Sum([p[f"sign{i}"] for i in range(1, len(SUM_INPUTS) + 1)])
 
-    def __init__(self, p):
-        super().__init__(p.get("Ts", paper.TS))
-        self.core = Sum([p.get(f"sign{i}", s) for i, s in enumerate(Sum.DEFAULT_SIGNS, start=1)])
-
-    def output(self, name, u):
-        return self.core.output(*(u.get(n, 0.0) for n in self.inputs))
-
-    def advance(self, u, dt):
-        self.samples(dt)
+    def output(self, name: str, u: Mapping[str, float]) -> float:
+        return self.core.output(*(u.get(n, 0.0) for n in SUM_INPUTS))
 
 
-class ReferenceCore(_Core):
-    def __init__(self, p):
-        super().__init__(p.get("Ts", paper.TS))
-        self.core = Reference(**{name: p.get(name, default) for name, default, *_ in Reference.PARAMETERS})
+class ReferenceCore(SampledCore):
+    def __init__(self, model: str, p: Mapping[str, Any], start_time: float = 0.0) -> None:
+        super().__init__(model, p, start_time)
+        self.core = Reference(**{name: p[name] for name in REFERENCE_PARAMETERS})
 
-    def output(self, name, u):
-        return self.core.output(self.k * self.Ts)
-
-    def advance(self, u, dt):
-        self.k += self.samples(dt)
-
-
-def parameter_defaults(model):
-    """{FMI parameter name: default} of ``model``; the default's type (bool, int, float)
-    is the parameter's FMI type (Boolean, Integer, Real)."""
-    ts = {"Ts": paper.TS}
-    if model == "PiezoPlant":
-        return plant_defaults()
-    if model == "CgLp":
-        return {**cglp_defaults(), **ts}
-    if model == "Sum":
-        return {**{f"sign{i}": s for i, s in enumerate(Sum.DEFAULT_SIGNS, start=1)}, **ts}
-    if model == "Reference":
-        return {**{name: float(default) for name, default, *_ in Reference.PARAMETERS}, **ts}
-    if model in DEFAULT_TF:
-        b, a = DEFAULT_TF[model]
-        paths = {"b": b, "a": a}
-        if model == "LinearFilter":
-            paths.update(b_b=[0.0], a_b=[1.0])
-        return {**{f"{c}[{i}]": v for c, values in paths.items() for i, v in enumerate(padded(values))}, **ts}
-    raise ValueError(f"no numeric core for model {model}")
+    def output(self, name: str, u: Mapping[str, float]) -> float:
+        return self.core.output(self.time)
 
 
 INT32 = (-2 ** 31, 2 ** 31 - 1)
 """An FMI 2.0 Integer is a C int: a value outside cannot be set, so it is refused, never wrapped."""
 
 
-def check_types(model, parameters, name=None):
+def check_types(model: str, parameters: Mapping[str, Any], name: str | None = None) -> None:
     """Refuse a value whose type is not the parameter's (a Boolean for a Real, 1.5 for an Integer)."""
-    defaults = parameter_defaults(model)
+    table = defaults(model)
     for key, value in parameters.items():
-        kind = type(defaults.get(key, 0.0))
+        kind = type(table.get(key, 0.0))
         ok = (type(value) is bool) if kind is bool else (
             type(value) is int or (type(value) is float and value.is_integer())) if kind is int else (
             type(value) in (int, float))
@@ -249,21 +416,31 @@ def check_types(model, parameters, name=None):
                              f"[{INT32[0]}, {INT32[1]}]")
 
 
-def make(model, parameters=None, name=None):
+def build(model: str, parameters: Mapping[str, Any], name: str, start_time: float = 0.0) -> Core:
+    """The Core of FMU ``model`` from all its FMI ``parameters``, typed as FMI types them, at
+    ``start_time`` [s]; a ValueError says what the core refuses (an FMU prefixes its instance)."""
+    if model == "PiezoPlant":
+        return PlantCore(model, parameters, start_time)
+    if model in DEFAULT_TF:
+        return FilterCore(model, parameters, name, start_time)
+    return {"CgLp": CgLpCore, "Sum": SumCore, "Reference": ReferenceCore}[model](model, parameters, start_time)
+
+
+def make(model: str, parameters: Mapping[str, Any] | None = None, name: str | None = None) -> Core:
     """The Core of FMU ``model`` with FMI ``parameters`` (defaults for the rest).
     Raises ValueError naming the parameter for an unknown name or an invalid value."""
     p = dict(parameters or {})
     name = name or model
-    unknown = sorted(set(p) - set(parameter_defaults(model)))
+    table = defaults(model)
+    unknown = sorted(set(p) - set(table))
     if unknown:
         raise ValueError(f"{name}: no parameter {', '.join(unknown)} in {model}")
     check_types(model, p, name)
+    p = {**table, **p}
     try:
-        if model == "PiezoPlant":
-            return PlantCore({**plant_defaults(), **p})
-        if model in DEFAULT_TF:
-            return FilterCore(model, p, name)
-        return {"CgLp": CgLpCore, "Sum": SumCore, "Reference": ReferenceCore}[model](p)
+        if interface(model).discrete:
+            positive("Ts", p["Ts"])
+        return build(model, p, name)
     except ValueError as exc:
         message = str(exc)
         raise ValueError(message if message.startswith(name) else f"{name}: {message}") from None

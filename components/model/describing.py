@@ -170,12 +170,12 @@ def band_describing_function(omega, amplitude, delta, A, B, C, D, A_rho, harmoni
 def measured_harmonics(element, omega, Ts, amplitude=1.0, harmonics=(1,), settle=0.2, periods=20):
     """H_n measured in the time domain: y ~ sum |H_n| amplitude sin(n w t + arg H_n).
 
-    ``element`` (anything with reset() and update(e) -> y) is stepped from
+    ``element`` (anything with to_rest() and update(e) -> y) is stepped from
     rest on amplitude*sin(w k Ts) for ``settle`` seconds, then y is projected
     onto e^{-j n w t} over ``periods`` periods (exact when a period is a whole
     number of samples). For the triggers without a describing function.
     """
-    element.reset()
+    element.to_rest()
     start = int(round(settle / Ts))
     n = int(round(periods * 2 * np.pi / (omega * Ts)))
     t = np.arange(start + n) * Ts

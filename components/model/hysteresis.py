@@ -94,9 +94,9 @@ class BoucWen:
         alpha, beta, gamma, self.asymmetry = check_parameters(alpha, beta, gamma, asymmetry)
         self._params = (alpha * (1.0 + self.asymmetry), alpha * (1.0 - self.asymmetry),
                         beta, gamma)
-        self.reset()
+        self.to_rest()
 
-    def reset(self, h=0.0, u=0.0):
+    def to_rest(self, h: float = 0.0, u: float = 0.0) -> None:
         self.h, self.u_last = float(h), float(u)
         self._peeked = (self.u_last, self.h)
 

@@ -97,7 +97,7 @@ class DiscreteTF:
             s[-1] = b[-1] * u - a[-1] * y
         return y
 
-    def reset(self):
+    def to_rest(self) -> None:
         self.state = [0.0] * self.order
 
 

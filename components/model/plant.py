@@ -232,7 +232,7 @@ class PiezoPlant:
         self._n = len(self._A)
         self._propagators = {}
         self._block = (-1, None)
-        self.reset()
+        self.to_rest()
 
     def state_space(self):
         """(A, B, C, D) as numpy arrays of the linear plant from the command u_c to the
@@ -245,10 +245,10 @@ class PiezoPlant:
             return np.zeros((0, 0)), np.zeros(0), np.zeros(0), 1.0
         return np.array([[-self._pole]]), np.array([self._pole]), np.array([1.0]), 0.0
 
-    def reset(self, start_time=0.0):
+    def to_rest(self, start_time: float = 0.0) -> None:
         """Back to rest: x = 0, h = 0, amplifier at 0 V, k = 0, time = start_time [s]."""
         self.x = (0.0,) * self._n
-        self.bouc_wen.reset()
+        self.bouc_wen.to_rest()
         self.k = 0
         self.time = self._t_base = finite("start_time", start_time)
         self._k_base, self._dt = 0, None

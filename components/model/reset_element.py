@@ -189,9 +189,10 @@ class Trigger:
             raise ValueError(f"reset_period = {self.period:g} must be 0 (off) or >= Ts = {self.Ts:g}")
         self.phase = non_negative("reset_phase", reset_phase)
         self.sampled = bool(sampled)
-        self.reset()
+        self.to_rest()
 
-    def reset(self):
+    def to_rest(self) -> None:
+        """Back to rest: no sign seen, no reset yet, the first fixed instant next."""
         self.state = (0.0, -math.inf, 0)
 
     def _candidates(self, k, e0, e1, last_sign, j):
@@ -255,29 +256,33 @@ class ResetElement:
         if method not in (0, 1):
             raise ValueError(f"method = {method:g} must be 0 (exact) or 1 (sampled)")
         self.method = method
-        if np.isscalar(A_rho):
-            g = float(A_rho)
-            self._jump = lambda x: [g * v for v in x]
-        else:
-            rows = tuple(map(tuple, np.asarray(A_rho, float).tolist()))
-            self._jump = lambda x: _apply((rows, (0.0,) * len(x), (0.0,) * len(x)), x, 0.0, 0.0)
+        n = len(self.B)
+        # gamma, or A_rho's rows with no input columns: _apply's sums without the inputs' terms
+        self._rho = float(A_rho) if np.isscalar(A_rho) else (
+            tuple(map(tuple, np.asarray(A_rho, float).tolist())), (0.0,) * n, (0.0,) * n)
         self._AB = (tuple(map(tuple, self.A.tolist())), tuple(self.B.tolist()))
         self._full = (self._propagator(self.Ts) if method == 0 else
                       _tuples(trapezoid_propagator(*self._AB, self.Ts)))
-        self.reset()
+        self.to_rest()
 
     def _propagator(self, h):
         if len(self.B) == 2:
             return sore_ramp_propagator(*self._AB, h)
         return _tuples(ramp_propagator(self.A, self.B, h))
 
-    def reset(self):
+    def to_rest(self) -> None:
         """Back to rest: zero states, no input history, no resets counted."""
         self.x = [0.0] * len(self.B)
         self.e_prev = self.r_prev = 0.0
         self.k = self.reset_count = 0
-        self.trigger.reset()
+        self.trigger.to_rest()
         self._pending = None
+
+    def _jump(self, x):
+        """The reset of eq. GReset, x -> A_rho x (CgLp's SORE: x_R -> gamma x_R); the one place it is applied."""
+        if type(self._rho) is float:
+            return [self._rho * v for v in x]
+        return _apply(self._rho, x, 0.0, 0.0)
 
     def _advance(self, e, r):
         if self._pending is not None and self._pending[0] == (e, r):

@@ -30,15 +30,6 @@ class Reference:
     about 100 V of drive, the amplitude of the paper's open-loop tests.
     """
 
-    PARAMETERS = (
-        ("amplitude", paper.REFERENCE_AMPLITUDE, "V", "Sine amplitude (sensor volts; 0.2 V = 1 um)"),
-        ("frequency", paper.REFERENCE_FREQUENCY, "Hz", "Sine frequency"),
-        ("offset", 0.0, "V", "Constant offset"),
-        ("phase", 0.0, "rad", "Sine phase at t = 0"),
-        ("step_height", 0.0, "V", "Height of an added step"),
-        ("step_time", 0.0, "s", "Time at which the step starts"),
-    )
-
     def __init__(self, amplitude=paper.REFERENCE_AMPLITUDE, frequency=paper.REFERENCE_FREQUENCY, offset=0.0, phase=0.0,
                  step_height=0.0, step_time=0.0):
         self.amplitude = finite("amplitude", amplitude)

@@ -9,18 +9,28 @@ k with all its inputs and holds them over the step. This is the discrete-time
 loop the Gauss-Seidel master must reproduce, computed a different way (by
 demand, from the cores' own feedthrough, not from FMU model descriptions).
 """
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from components.model import cores
 
+if TYPE_CHECKING:
+    from orchestrator.topologies import Topology
 
-def simulate(topology, n, overrides=None, step=None):
+
+def simulate(topology: Topology, n: int, overrides: Mapping[str, Mapping[str, Any]] | None = None,
+             step: float | None = None) -> dict[str, np.ndarray]:
     """{port: array} of every connected output and recorded signal over n samples,
-    plus 'time' [s]; ``overrides`` = {instance: {parameter: value}}."""
+    plus 'time' [s]; ``overrides`` = {instance: {parameter: value}}; ``step`` [s], default
+    the first discrete block's Ts."""
     overrides = overrides or {}
     blocks = {name: cores.make(b.model, {**b.parameters, **overrides.get(name, {})}, name)
               for name, b in topology.blocks.items()}
-    step = step or next((c.Ts for c in blocks.values() if hasattr(c, "Ts")), None)
+    step = step or next((c.Ts for c in blocks.values() if c.Ts is not None), None)
     source = {dst: src for src, dst in topology.connections}
     ports = list(dict.fromkeys([src for src, _ in topology.connections]
                                + [source.get(p, p) for p in topology.signals.values() if p]))

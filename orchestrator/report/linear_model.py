@@ -29,7 +29,7 @@ import numpy as np
 import scipy.signal as sg
 
 from components.model import cglp, designs, paper
-from components.model.cores import CGLP_PARAMETERS, DEFAULT_TF, make_plant, plant_defaults
+from components.model.cores import CGLP_PARAMETERS, DEFAULT_TF, defaults, make_plant
 from components.model.lti import check_coefficients, d2c_tustin_ss, interconnect, z_inverse, ztf_ss
 
 CGLP_DEFAULTS = {name: default for name, (default, *_) in CGLP_PARAMETERS.items()}
@@ -76,7 +76,7 @@ def _ss(ss, kind):
 
 
 def _plant(params, kind):
-    plant = make_plant({**plant_defaults(), **params})
+    plant = make_plant({**defaults("PiezoPlant"), **params})
     if plant.state_space()[0].shape != (4, 4) or plant.gain_error:    # mismatch or amplifier pole
         return _ss(plant.state_space(), kind)
     nominal = paper.plant_nominal(params.get("Pn_K", paper.P_N_GAIN),
@@ -144,7 +144,7 @@ def pieces(topology, kind, overrides=None):
             inputs_of[f"{name}.u"] = [(name, 1.0)]
             outputs[f"{name}.y"] = name
             if any(src == f"{name}.u_amp" for src, _ in topology.connections):
-                amplifier = make_plant({**plant_defaults(), **params}).amplifier_state_space()
+                amplifier = make_plant({**defaults("PiezoPlant"), **params}).amplifier_state_space()
                 blocks[f"{name}/u_amp"] = _ss(amplifier, kind) if len(amplifier[0]) else static
                 inputs_of[f"{name}.u"].append((f"{name}/u_amp", 1.0))
                 outputs[f"{name}.u_amp"] = f"{name}/u_amp"
