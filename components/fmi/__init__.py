@@ -3,6 +3,8 @@
 ``SLAVES`` maps each FMU's model name to its slave class; ``rdob build``
 turns every entry into ``fmus/<name>.fmu``.
 """
+from __future__ import annotations
+
 from .blocks import CgLpSlave, HinfControllerSlave, LinearFilterSlave, ReferenceSlave, SumSlave
 from .plant import PiezoPlantSlave
 

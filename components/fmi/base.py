@@ -19,6 +19,7 @@ import functools
 import gc
 import math
 import sys
+from collections.abc import Callable
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
@@ -27,7 +28,7 @@ import pythonfmu
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.fmi2slave import Fmi2Slave
-from pythonfmu.variables import Boolean, Integer, Real
+from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable
 
 from ..model import cores, paper
 from ..model.validation import sample_instants
@@ -57,7 +58,7 @@ class Refused(ValueError):
     """A deliberate refusal (bad parameter, input or result); the C front in
     front of pythonfmu's runtime reports it as fmi2Error with this message alone."""
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return REFUSAL_MARK + " ".join(str(self).split())
 
 
@@ -89,7 +90,7 @@ class _Marker(type):
     single-byte bytes), the one that must read <class '....Fmi2Slave'> has one."""
     __mro__ = property(lambda cls: cls.findclass_mro)
 
-    def __repr__(cls):
+    def __repr__(cls) -> str:
         return cls.findclass_repr
 
 
@@ -99,14 +100,14 @@ class EntryNamespace:
     (marker, a class whose repr is <class 'm.Fmi2Slave'>), and ``give_back()``, the
     reference to the module's dict that the runtime releases without having taken it."""
 
-    def __init__(self, namespace):
+    def __init__(self, namespace: dict[str, Any]) -> None:
         base = _Marker("Fmi2Slave", (), {"findclass_repr": "<class 'm.Fmi2Slave'>"})
         self.marker = _Marker("K", (base,), {"findclass_repr": "K"})
         base.findclass_mro = self.marker.findclass_mro = (self.marker, base)
         self._namespace = ctypes.py_object(namespace)
         _ENTRIES.append(self)
 
-    def give_back(self):
+    def give_back(self) -> None:
         if _RUNTIME_STEALS_REFERENCES:
             ctypes.pythonapi.Py_IncRef(self._namespace)
 
@@ -205,7 +206,7 @@ class RdobSlave(Fmi2Slave):
         self.core = self.make_core()
 
     # --- declarations -------------------------------------------------
-    def _register(self, var, unit):
+    def _register(self, var: ScalarVariable, unit: str | None) -> None:
         self.register_variable(var, nested=False)
         if unit:
             self._units[var.name] = unit
@@ -269,7 +270,7 @@ class RdobSlave(Fmi2Slave):
     def time(self) -> float:
         return self.sample_time + self.frac * self.Ts if self.discrete else self.core.time
 
-    def _with_held(self, action, *args):
+    def _with_held(self, action: Callable[..., Any], *args: Any) -> Any:
         """``action(*args)`` with the inputs sample instant k took (frac > 0), then the
         current inputs back: between instants the outputs are instant k's, and the
         step that leaves it commits instant k with them."""
@@ -286,7 +287,7 @@ class RdobSlave(Fmi2Slave):
         self.start_time = start_time
         self._stale = True              # the core counts time from the start time
 
-    def _remake_core(self):
+    def _remake_core(self) -> None:
         try:
             self.core = self.make_core()
         except ValueError as exc:
@@ -378,7 +379,7 @@ class RdobSlave(Fmi2Slave):
             _give_back_references(self)
             raise
 
-    def _instants(self, step_size):
+    def _instants(self, step_size: float) -> tuple[int, float] | tuple[None, None]:
         """(n, frac) of a step from here (validation.sample_instants), or (None, None)
         after logging the refusal of a step a whole-sample block cannot take."""
         n, frac = sample_instants(self.frac, step_size, self.Ts)
@@ -390,10 +391,10 @@ class RdobSlave(Fmi2Slave):
             self._step = (step_size, (n, frac))
         return n, frac
 
-    def _input_text(self):
+    def _input_text(self) -> str:
         return ", ".join(f"{name} = {self._u[name]!r}" for name in self._inputs) or "no inputs"
 
-    def _event(self, text):
+    def _event(self, text: str) -> None:
         self.log(f"{self.instance_name}: {text}", category="logEvents")
 
     def make_core(self) -> cores.Core:
@@ -408,7 +409,7 @@ class RdobSlave(Fmi2Slave):
             self.core.advance(self._u, n)
 
     # --- model description ------------------------------------------------
-    def to_xml(self, model_options=dict()):
+    def to_xml(self, model_options: dict[str, str] = dict()) -> Element:
         """pythonfmu's description plus units, InitialUnknowns, dependencies and
         no build timestamp (so that rebuilding gives identical files)."""
         root = super().to_xml(model_options)

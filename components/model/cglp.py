@@ -31,7 +31,11 @@ sample. An exact zero is no sign: 0 -> +1 after -1 is one reset, placed at
 the zero sample; touching zero and returning to the same sign (+1, 0, +1)
 does not reset.
 """
+from __future__ import annotations
+
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,21 +44,25 @@ from .lti import DiscreteTF
 from .reset_element import ResetElement, ramp_propagator, sore_ramp_propagator  # noqa: F401 (re-exported)
 from .validation import greater, in_range, positive
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
-def sore_matrices(omega_r, zeta_r):
+
+def sore_matrices(omega_r: float, zeta_r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """(A, B, C, D) of R(s) = 1/((s/w_r)^2 + 2 zeta_r s/w_r + 1), eq. Reset-lag."""
     A = np.array([[0.0, 1.0], [-omega_r ** 2, -2.0 * zeta_r * omega_r]])
     return A, np.array([0.0, omega_r ** 2]), np.array([1.0, 0.0]), 0.0
 
 
-def lead_tf(omega_r, zeta_r, omega_f, alpha):
+def lead_tf(omega_r: float, zeta_r: float, omega_f: float, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """(num, den) in s of L(s), eq. Linear-lead, with omega_ra = alpha*omega_r."""
     w_ra = alpha * omega_r
     num = (omega_f / w_ra) ** 2 * np.array([1.0, 2.0 * zeta_r * w_ra, w_ra ** 2])
     return num, np.array([1.0, 2.0 * omega_f, omega_f ** 2])
 
 
-def lead_tustin(omega_r, zeta_r, omega_f, alpha, Ts):
+def lead_tustin(omega_r: float, zeta_r: float, omega_f: float, alpha: float,
+                Ts: float) -> tuple[list[float], list[float]]:
     """(b, a) in z^-1 of L's bilinear (Tustin) equivalent at Ts, in closed form.
 
     L(s) = (n0 s^2 + n1 s + n2) / (s^2 + d1 s + d2) from lead_tf; with
@@ -73,7 +81,8 @@ def lead_tustin(omega_r, zeta_r, omega_f, alpha, Ts):
     return bilinear(n0, n1, n2), bilinear(d0, d1, d2)
 
 
-def cglp_matrices(omega_r, zeta_r, omega_f, alpha, gamma=0.0):
+def cglp_matrices(omega_r: float, zeta_r: float, omega_f: float, alpha: float,
+                  gamma: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:
     """(A_r, B_r, C_r, D_r, A_rho) of CgLp exactly as printed in eq. Arhocglp."""
     w_ra = alpha * omega_r
     A = np.array([[0.0, 1.0, 0.0, 0.0],
@@ -100,10 +109,10 @@ class CgLp:
     ``update(e, r)`` commits sample k and returns y(k).
     """
 
-    def __init__(self, omega_r=paper.CGLP_CONFIG1["omega_r"], omega_f=paper.CGLP_CONFIG1["omega_f"],
-                 zeta_r=paper.CGLP_CONFIG1["zeta_r"], alpha=paper.CGLP_ALPHA, gamma=0.0, Ts=paper.TS,
-                 reset_band=0.0, dwell_time=0.0, reset_period=0.0, reset_phase=0.0,
-                 external_reset=False, method=0):
+    def __init__(self, omega_r: float = paper.CGLP_CONFIG1["omega_r"], omega_f: float = paper.CGLP_CONFIG1["omega_f"],
+                 zeta_r: float = paper.CGLP_CONFIG1["zeta_r"], alpha: float = paper.CGLP_ALPHA, gamma: float = 0.0,
+                 Ts: float = paper.TS, reset_band: float = 0.0, dwell_time: float = 0.0, reset_period: float = 0.0,
+                 reset_phase: float = 0.0, external_reset: bool = False, method: int = 0) -> None:
         self.omega_r = positive("omega_r", omega_r)
         self.zeta_r = positive("zeta_r", zeta_r)
         self.alpha = positive("alpha", alpha)
@@ -123,35 +132,35 @@ class CgLp:
         self.R.to_rest()
 
     @property
-    def reset_count(self):
+    def reset_count(self) -> int:
         return self.R.reset_count
 
     @property
-    def x(self):
+    def x(self) -> list[float]:
         """R's state x_R."""
         return self.R.x
 
     def _trigger_input(self, r):
         return r if self.external_reset else None
 
-    def pending_resets(self, e, r=0.0):
+    def pending_resets(self, e: float, r: float = 0.0) -> int:
         """reset_count as it stands once sample e is taken."""
         return self.R.pending_resets(e, self._trigger_input(r))
 
-    def output(self, e, r=0.0):
+    def output(self, e: float, r: float = 0.0) -> float:
         return self.lead.output(self.R.state(e, self._trigger_input(r))[0])
 
-    def update(self, e, r=0.0):
+    def update(self, e: float, r: float = 0.0) -> float:
         return self.lead.update(self.R.commit(e, self._trigger_input(r))[0])   # R's output C_r x_R = x_R[0]
 
-    def snapshot(self):
+    def snapshot(self) -> tuple[tuple, list[float]]:
         return self.R.snapshot(), list(self.lead.state)
 
-    def restore(self, saved):
+    def restore(self, saved: tuple[tuple, list[float]]) -> None:
         self.R.restore(saved[0])
         self.lead.state[:] = saved[1]
 
-    def describing_function(self, omega, harmonics=(1,)):
+    def describing_function(self, omega: ArrayLike, harmonics: Sequence[int] = (1,)) -> np.ndarray:
         """Continuous-time DF (eq. eq:tf) and odd HOSIDF of this design (zero-crossing resets)."""
         A, B, C, D, A_rho = cglp_matrices(self.omega_r, self.zeta_r, self.omega_f,
                                           self.alpha, self.gamma)
@@ -172,9 +181,9 @@ class ContinuousCgLp:
     crossing that went through an exact zero.
     """
 
-    def __init__(self, omega_r=paper.CGLP_CONFIG1["omega_r"], omega_f=paper.CGLP_CONFIG1["omega_f"],
-                 zeta_r=paper.CGLP_CONFIG1["zeta_r"], alpha=paper.CGLP_ALPHA, gamma=0.0,
-                 external_reset=False):
+    def __init__(self, omega_r: float = paper.CGLP_CONFIG1["omega_r"], omega_f: float = paper.CGLP_CONFIG1["omega_f"],
+                 zeta_r: float = paper.CGLP_CONFIG1["zeta_r"], alpha: float = paper.CGLP_ALPHA, gamma: float = 0.0,
+                 external_reset: bool = False) -> None:
         self.A, self.B, self.C, _, self.A_rho = cglp_matrices(
             positive("omega_r", omega_r), positive("zeta_r", zeta_r),
             greater("omega_f", omega_f, "omega_r", omega_r), positive("alpha", alpha),
@@ -187,20 +196,20 @@ class ContinuousCgLp:
     def _trigger(self, u, r):
         return r if self.external_reset else u
 
-    def derivatives(self, u):
+    def derivatives(self, u: float) -> np.ndarray:
         return self.A @ self.x + self.B * u
 
-    def output(self):
+    def output(self) -> float:
         return float(self.C @ self.x)
 
-    def indicator(self, u, r=0.0):
+    def indicator(self, u: float, r: float = 0.0) -> float:
         return self.sigma * self._trigger(u, r) if self.sigma != 0.0 else 1.0
 
-    def step_event(self, u, r=0.0):
+    def step_event(self, u: float, r: float = 0.0) -> bool:
         e = self._trigger(u, r)
         return e != 0.0 and math.copysign(1.0, e) != self.sigma
 
-    def event_update(self, u, r=0.0):
+    def event_update(self, u: float, r: float = 0.0) -> bool:
         """The jump of eq. GReset at an event; True when the element reset."""
         e = self._trigger(u, r)
         reset = e != 0.0 and self.sigma != 0.0 and math.copysign(1.0, e) != self.sigma

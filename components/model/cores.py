@@ -25,7 +25,7 @@ from __future__ import annotations
 import inspect
 import math
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -228,6 +228,15 @@ Log = Callable[[str], Any]
 """Where a core tells its discrete events (one line each), e.g. an FMU's log."""
 
 
+def _nonfinite(states: Iterable[tuple[str, str, Sequence[float]]]) -> str | None:
+    """'the <name>[i]<where> (= x)' of the first state x that is not finite, or None."""
+    for name, where, values in states:
+        for i, x in enumerate(values):
+            if not math.isfinite(x):
+                return f"the {name}[{i}]{where} (= {x})"
+    return None
+
+
 class Core:
     """The common part: the table's names, Ts (None: continuous) and k, the steps committed."""
 
@@ -336,11 +345,7 @@ class FilterCore(SampledCore):
             f.state[:] = state
 
     def nonfinite_state(self) -> str | None:
-        for f, path in zip(self.paths, ("u", "u_b")):
-            for i, x in enumerate(f.state):
-                if not math.isfinite(x):
-                    return f"the state x[{i}] of the {path} path (= {x})"
-        return None
+        return _nonfinite(("state x", f" of the {path} path", f.state) for f, path in zip(self.paths, ("u", "u_b")))
 
 
 class CgLpCore(SampledCore):
@@ -371,11 +376,7 @@ class CgLpCore(SampledCore):
         self.core.restore(core)
 
     def nonfinite_state(self) -> str | None:
-        for name, values in (("SORE state x", self.core.x), ("lead state", self.core.lead.state)):
-            for i, x in enumerate(values):
-                if not math.isfinite(x):
-                    return f"the {name}[{i}] (= {x})"
-        return None
+        return _nonfinite((("SORE state x", "", self.core.x), ("lead state", "", self.core.lead.state)))
 
 
 class SumCore(SampledCore):

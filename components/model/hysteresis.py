@@ -31,12 +31,15 @@ the same-sign regime settle at |h_inf| <= alpha (1 + |asymmetry|) /
 (beta + gamma); beta - gamma >= 0 only drives h towards 0 against the
 motion. (gamma = -beta is refused: h would grow without bound.)
 """
+from __future__ import annotations
+
 import math
 
 from .validation import finite, greater, in_range, positive
 
 
-def check_parameters(alpha, beta, gamma, asymmetry):
+def check_parameters(alpha: float, beta: float, gamma: float,
+                     asymmetry: float) -> tuple[float, float, float, float]:
     """Validate (alpha [-], beta [1/V], gamma [1/V], asymmetry [-]); return floats."""
     alpha = positive("alpha", alpha)
     beta = positive("beta", beta)
@@ -74,7 +77,8 @@ def _jump(h0, du, a_up, a_down, beta, gamma):
     return _regime(h0, rate, beta + gamma, v)
 
 
-def bouc_wen_jump(h0, u0, u1, alpha, beta, gamma, asymmetry=0.0):
+def bouc_wen_jump(h0: float, u0: float, u1: float, alpha: float, beta: float, gamma: float,
+                  asymmetry: float = 0.0) -> float:
     """Exact Bouc-Wen state h1 [V] after the input jumps from u0 to u1 [V]."""
     alpha, beta, gamma, asymmetry = check_parameters(alpha, beta, gamma, asymmetry)
     return _jump(float(h0), float(u1) - float(u0), alpha * (1.0 + asymmetry),
@@ -90,7 +94,7 @@ class BoucWen:
     so peek then commit of the same u costs one jump.
     """
 
-    def __init__(self, alpha, beta, gamma, asymmetry=0.0):
+    def __init__(self, alpha: float, beta: float, gamma: float, asymmetry: float = 0.0) -> None:
         alpha, beta, gamma, self.asymmetry = check_parameters(alpha, beta, gamma, asymmetry)
         self._params = (alpha * (1.0 + self.asymmetry), alpha * (1.0 - self.asymmetry),
                         beta, gamma)
@@ -100,11 +104,11 @@ class BoucWen:
         self.h, self.u_last = float(h), float(u)
         self._peeked = (self.u_last, self.h)
 
-    def peek(self, u):
+    def peek(self, u: float) -> float:
         if u != self._peeked[0]:
             self._peeked = (u, _jump(self.h, u - self.u_last, *self._params))
         return self._peeked[1]
 
-    def commit(self, u):
+    def commit(self, u: float) -> float:
         self.h, self.u_last = self.peek(u), u
         return self.h

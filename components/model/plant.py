@@ -68,7 +68,10 @@ t_c + (k - k_c) dt, with (t_c, k_c) the time and count when this dt began
 (start_time and 0 at reset), so a constant step gives start_time + k dt
 with no accumulated rounding, and a varying step is summed.
 """
+from __future__ import annotations
+
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -84,7 +87,7 @@ _GOLDEN = 0x9E3779B97F4A7C15
 _MASK = (1 << 64) - 1
 
 
-def splitmix64(x):
+def splitmix64(x: int) -> int:
     """Vigna's SplitMix64 output function of a 64-bit word x (mod 2^64)."""
     z = (x + _GOLDEN) & _MASK
     z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
@@ -100,14 +103,14 @@ def _splitmix64_array(x):
     return z ^ (z >> np.uint64(31))
 
 
-def gaussian(w1, w2):
+def gaussian(w1: int, w2: int) -> float:
     """Standard normal sample from two 64-bit words (Box-Muller, cosine branch)."""
     u1 = ((w1 >> 11) + 1) * 2.0 ** -53          # (0, 1]: log(u1) is finite
     u2 = (w2 >> 11) * 2.0 ** -53                 # [0, 1)
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
-def standard_normal(seed, k):
+def standard_normal(seed: int, k: int) -> float:
     """Sample k >= 0 of the unit sensor-noise stream of ``seed`` >= 0.
 
     Counter-based, so a pure function of (seed, k), computed alike in
@@ -125,7 +128,7 @@ def standard_normal(seed, k):
     return gaussian(splitmix64(base), splitmix64((base + _GOLDEN) & _MASK))
 
 
-def standard_normal_block(seed, start, count):
+def standard_normal_block(seed: int, start: int, count: int) -> list[float]:
     """[standard_normal(seed, k) for k in range(start, start + count)], faster:
     the integer part vectorised, the transform with math.* (glibc's libm,
     as in C; numpy's own log/cos may round differently)."""
@@ -136,14 +139,17 @@ def standard_normal_block(seed, start, count):
     return [gaussian(a, b) for a, b in zip(w1, w2)]
 
 
-def nominal_tf(K, z1, z0, a1, a0, b1, b0):
+def nominal_tf(K: float, z1: float, z0: float, a1: float, a0: float, b1: float,
+               b0: float) -> tuple[list[float], list[float]]:
     """(num, den) of K (s^2 + z1 s + z0) / ((s^2 + a1 s + a0)(s^2 + b1 s + b0)),
     eq. plantnominal, multiplied out by components.model.polynomial (the sums
     components/native/models/piezo_plant.c writes out)."""
     return [K * v for v in (1.0, z1, z0)], polynomial.mul([1.0, a1, a0], [1.0, b1, b0])
 
 
-def augmented(A, B, C, gain_error=0.0, mode=None, w_a=0.0):
+def augmented(A: Sequence[Sequence[float]], B: Sequence[float], C: Sequence[float], gain_error: float = 0.0,
+              mode: tuple[float, float, float] | None = None,
+              w_a: float = 0.0) -> tuple[list[list[float]], list[list[float]], list[float]]:
     """(A, Bs, C) of the plant's state space as plain-float lists: P_n's companion
     form (A, B, C) with the gain error on C, the mode M (``mode`` = (w_m, zeta_m,
     g_m), or None) at its input and the amplifier pole w_a [rad/s] (0: none) in
@@ -194,10 +200,13 @@ class PiezoPlant:
     See the module docstring for the order of the amplifier stages and why.
     """
 
-    def __init__(self, *, u_max=paper.AMPLIFIER_LIMIT, hysteresis=True, alpha=0.315,
-                 beta=0.006, gamma=0.004, asymmetry=0.0, noise_std=paper.SENSOR_NOISE_STD, seed=0,
-                 nominal=None, sensor_gain=paper.SENSOR_GAIN, amp_bandwidth=0.0, slew_rate=0.0,
-                 gain_error=0.0, mode_frequency=2000.0, mode_damping=0.02, mode_gain=0.0):
+    def __init__(self, *, u_max: float = paper.AMPLIFIER_LIMIT, hysteresis: bool = True, alpha: float = 0.315,
+                 beta: float = 0.006, gamma: float = 0.004, asymmetry: float = 0.0,
+                 noise_std: float = paper.SENSOR_NOISE_STD, seed: int = 0,
+                 nominal: tuple[Sequence[float], Sequence[float]] | None = None,
+                 sensor_gain: float = paper.SENSOR_GAIN, amp_bandwidth: float = 0.0, slew_rate: float = 0.0,
+                 gain_error: float = 0.0, mode_frequency: float = 2000.0, mode_damping: float = 0.02,
+                 mode_gain: float = 0.0) -> None:
         self.u_max = positive("u_max", u_max)
         if hysteresis not in (True, False):
             raise ValueError(f"hysteresis = {hysteresis!r} must be a boolean")
@@ -234,12 +243,12 @@ class PiezoPlant:
         self._block = (-1, None)
         self.to_rest()
 
-    def state_space(self):
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """(A, B, C, D) as numpy arrays of the linear plant from the command u_c to the
         noise-free y: the realisation that is simulated (hysteresis, clip, slew outside)."""
         return (np.array(self._A), np.array(self._Bs[0]), np.array(self._C + (0.0,) * (self._n - 4)), 0.0)
 
-    def amplifier_state_space(self):
+    def amplifier_state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """(A, B, C, D) from u_c to u_amp: w_a / (s + w_a), or 1 without the pole."""
         if not self._pole:
             return np.zeros((0, 0)), np.zeros(0), np.zeros(0), 1.0
@@ -254,7 +263,7 @@ class PiezoPlant:
         self._k_base, self._dt = 0, None
         self._u_last, self._elapsed = 0.0, paper.TS      # the slew limiter's previous sample
 
-    def propagator(self, dt):
+    def propagator(self, dt: float) -> tuple[float, ...]:
         """[Ad | Bd] row by row, flat (n (n + m) floats; 20 for P_n alone), for held
         inputs over dt [s]. Cached per dt, so a constant step costs no matrix exponential.
         """
@@ -270,7 +279,7 @@ class PiezoPlant:
             self._propagators[dt] = ad_bd
         return ad_bd
 
-    def noise(self, k):
+    def noise(self, k: int) -> float:
         """Sensor noise [V] at communication point k (pure in seed and k)."""
         if self.noise_std == 0.0:
             return 0.0
@@ -299,7 +308,7 @@ class PiezoPlant:
     def _h(self, v):
         return self.bouc_wen.peek(v) if self.hysteresis else 0.0
 
-    def outputs(self, u):
+    def outputs(self, u: float) -> tuple[float, float, float]:
         """(y [V], displacement [um], h [V]) at t_k for the input u(k) [V].
 
         y = C x(k) + noise(k) and the displacement C x(k) / sensor_gain do
@@ -310,12 +319,12 @@ class PiezoPlant:
         s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3]
         return s + self.noise(self.k), s / self.sensor_gain, h
 
-    def amplifier(self, u):
+    def amplifier(self, u: float) -> float:
         """u_amp [V] at t_k for the input u(k): the voltage the piezo sees (clipped,
         slew-limited, after the pole), what a DOB measuring the amplifier would use."""
         return self._voltage(self._input(u))
 
-    def step(self, u, dt):
+    def step(self, u: float, dt: float) -> None:
         """Commit the jump to u(k) and hold u_eff = u_sat - h over dt [s]."""
         if dt != self._dt:        # steps that differ in the last bits share one propagator
             dt = snapped_step(dt)

@@ -34,18 +34,31 @@ Triggers (one of the first three; dwell combines with each):
   sign.
 components/native/models/cglp.c repeats all of it, operation for operation.
 """
+from __future__ import annotations
+
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import describing
 from .validation import non_negative, positive
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+Matrix = Sequence[Sequence[float]]
+Propagator = tuple[tuple[tuple[float, ...], ...], tuple[float, ...], tuple[float, ...]]
+"""(Phi, G0, G1) in plain floats: x(h) = Phi x(0) + G0 e(0) + G1 e(h)."""
+TriggerState = tuple[float, float, int]
+"""(last non-zero sign, last reset position [samples], next fixed instant j)."""
+
 TOL = 1e-9                 # [samples] coincidence of an instant with a sample, and the dwell margin
 MAX_INSTANTS = 4           # per interval; period >= Ts gives at most one, the cap only bounds the loop
 
 
-def ramp_propagator(A, B, h):
+def ramp_propagator(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Phi, G0, G1): x(h) = Phi x(0) + G0 e(0) + G1 e(h) for e linear on [0, h]."""
     n = A.shape[0]
     M = np.zeros((n + 2, n + 2))
@@ -56,7 +69,7 @@ def ramp_propagator(A, B, h):
     return E[:n, :n], E[:n, n] - E[:n, n + 1], E[:n, n + 1]
 
 
-def sore_ramp_propagator(A, B, h):
+def sore_ramp_propagator(A: Matrix, B: Sequence[float], h: float) -> Propagator:
     """``ramp_propagator`` for a 2x2 A in plain floats (no expm).
 
     A reset inside a sample needs the propagator over a fraction of Ts; a
@@ -118,7 +131,7 @@ def sore_ramp_propagator(A, B, h):
     return ((p00, p01), (p10, p11)), g0, (m0[0] - g0[0], m0[1] - g0[1])
 
 
-def trapezoid_propagator(A, B, h):
+def trapezoid_propagator(A: Matrix, B: Sequence[float], h: float) -> Propagator | tuple[np.ndarray, ...]:
     """(Phi, G, G) of the trapezoidal rule (method 1):
     x_k = (I - hA/2)^-1 [(I + hA/2) x_{k-1} + (h/2) B (u_{k-1} + u_k)].
 
@@ -179,8 +192,8 @@ class Trigger:
     reset position [samples], next fixed instant j).
     """
 
-    def __init__(self, Ts, reset_band=0.0, dwell_time=0.0, reset_period=0.0, reset_phase=0.0,
-                 sampled=False):
+    def __init__(self, Ts: float, reset_band: float = 0.0, dwell_time: float = 0.0, reset_period: float = 0.0,
+                 reset_phase: float = 0.0, sampled: bool = False) -> None:
         self.Ts = positive("Ts", Ts)
         self.band = non_negative("reset_band", reset_band)
         self.dwell = non_negative("dwell_time", dwell_time) / self.Ts
@@ -215,7 +228,7 @@ class Trigger:
                 found.append((e0 / (e0 - e1) if e0 != 0.0 else 0.0, 0.0))
         return found, j
 
-    def instants(self, k, e0, e1):
+    def instants(self, k: int, e0: float, e1: float) -> tuple[Sequence[tuple[float, float | None]], TriggerState]:
         last_sign, last, j = self.state
         found, j = self._candidates(k, e0, e1, last_sign, j)
         if e1 != 0.0:
@@ -245,7 +258,8 @@ class ResetElement:
     ``update(e, r)`` commits sample k and returns y(k) = C x(k) + D e(k), ``commit`` x(k).
     """
 
-    def __init__(self, A, B, C, D, A_rho, Ts, method=0, **trigger):
+    def __init__(self, A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike, A_rho: float | ArrayLike, Ts: float,
+                 method: int = 0, **trigger: float) -> None:
         self.A = np.atleast_2d(np.asarray(A, float))
         self.B = np.asarray(B, float).reshape(-1)
         self.C = tuple(np.asarray(C, float).reshape(-1).tolist())
@@ -308,18 +322,18 @@ class ResetElement:
     def _propagate(self, x, e0, e1, h):
         return list(x) if h <= 0.0 else _apply(self._propagator(h), x, e0, e1)
 
-    def state(self, e, r=None):
+    def state(self, e: float, r: float | None = None) -> list[float]:
         return self._advance(e, r)[0]
 
-    def pending_resets(self, e, r=None):
+    def pending_resets(self, e: float, r: float | None = None) -> int:
         """reset_count as it stands once sample e is taken."""
         return self.reset_count + self._advance(e, r)[1]
 
-    def output(self, e, r=None):
+    def output(self, e: float, r: float | None = None) -> float:
         x = self._advance(e, r)[0]
         return sum(c * v for c, v in zip(self.C, x)) + self.D * e
 
-    def commit(self, e, r=None):
+    def commit(self, e: float, r: float | None = None) -> list[float]:
         """Take sample k; returns x(k)."""
         self.x, count, self.trigger.state = self._advance(e, r)
         self.reset_count += count
@@ -328,24 +342,25 @@ class ResetElement:
         self._pending = None
         return self.x
 
-    def update(self, e, r=None):
+    def update(self, e: float, r: float | None = None) -> float:
         y = self.output(e, r)
         self.commit(e, r)
         return y
 
-    def snapshot(self):
+    def snapshot(self) -> tuple:
         return list(self.x), self.e_prev, self.r_prev, self.k, self.reset_count, self.trigger.state
 
-    def restore(self, saved):
+    def restore(self, saved: tuple) -> None:
         x, self.e_prev, self.r_prev, self.k, self.reset_count, self.trigger.state = saved
         self.x = list(x)
         self._pending = None
 
-    def rho_matrix(self):
+    def rho_matrix(self) -> np.ndarray:
         n = len(self.B)
         return float(self.A_rho) * np.eye(n) if np.isscalar(self.A_rho) else np.asarray(self.A_rho, float)
 
-    def describing_function(self, omega, amplitude=1.0, harmonics=(1,)):
+    def describing_function(self, omega: ArrayLike, amplitude: float = 1.0,
+                            harmonics: Sequence[int] = (1,)) -> np.ndarray:
         """DF (eq. eq:tf) for the zero-crossing trigger, ``describing.band_describing_function``
         for a reset band; other triggers have none (measure: describing.measured_harmonics)."""
         t = self.trigger
@@ -358,11 +373,11 @@ class ResetElement:
         return describing.describing_function(omega, *args, harmonics=harmonics)
 
 
-def fore(omega_r, Ts, gamma=0.0, **options):
+def fore(omega_r: float, Ts: float, gamma: float = 0.0, **options: float) -> ResetElement:
     """First-order reset element 1/(s/omega_r + 1): A = -omega_r, B = omega_r, C = 1, A_rho = gamma."""
     return ResetElement([[-omega_r]], [omega_r], [1.0], 0.0, gamma, Ts, **options)
 
 
-def clegg(Ts, **options):
+def clegg(Ts: float, **options: float) -> ResetElement:
     """Clegg integrator 1/s with full reset: A = 0, B = 1, C = 1, A_rho = 0 (paper section 3)."""
     return ResetElement([[0.0]], [1.0], [1.0], 0.0, 0.0, Ts, **options)
