@@ -1,22 +1,26 @@
 """FMI glue shared by every component: variables with units, step checks,
 input checks and a complete ModelStructure.
 
-A subclass declares its variables in ``__init__`` with ``parameter``,
-``input`` and ``output``, builds its numeric core in ``make_core`` (called
-when initialisation ends, so parameters set by the importer are used) and
-advances it in ``advance``. Outputs are computed when read (direct
-feedthrough, declared through ``depends_on``); ``do_step`` only advances.
+A subclass names its model (``model_name``); its variables are that model's table
+(components.model.cores.INTERFACES), its numeric core is the one ``cores.build``
+makes (when initialisation ends, so parameters set by the importer are used).
+Outputs are the core's, computed when read (direct feedthrough, declared through
+``depends_on``); ``do_step`` only advances the core.
 
 A discrete block with ``any_step`` takes any step h > 0: ``do_step`` runs the
 sample instants of the step (``validation.sample_instants``), each with the
 inputs held over the step that contains it; between instants the outputs
 hold those of the last instant, computed from the inputs it took.
 """
+from __future__ import annotations
+
 import ctypes
 import functools
 import gc
 import math
 import sys
+from collections.abc import Callable
+from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
 import pythonfmu
@@ -24,9 +28,9 @@ import pythonfmu
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.fmi2slave import Fmi2Slave
-from pythonfmu.variables import Boolean, Integer, Real
+from pythonfmu.variables import Boolean, Integer, Real, ScalarVariable
 
-from ..model import paper
+from ..model import cores, paper
 from ..model.validation import sample_instants
 
 # SI decomposition of every unit used, for <UnitDefinitions>.
@@ -54,7 +58,7 @@ class Refused(ValueError):
     """A deliberate refusal (bad parameter, input or result); the C front in
     front of pythonfmu's runtime reports it as fmi2Error with this message alone."""
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return REFUSAL_MARK + " ".join(str(self).split())
 
 
@@ -86,7 +90,7 @@ class _Marker(type):
     single-byte bytes), the one that must read <class '....Fmi2Slave'> has one."""
     __mro__ = property(lambda cls: cls.findclass_mro)
 
-    def __repr__(cls):
+    def __repr__(cls) -> str:
         return cls.findclass_repr
 
 
@@ -96,14 +100,14 @@ class EntryNamespace:
     (marker, a class whose repr is <class 'm.Fmi2Slave'>), and ``give_back()``, the
     reference to the module's dict that the runtime releases without having taken it."""
 
-    def __init__(self, namespace):
+    def __init__(self, namespace: dict[str, Any]) -> None:
         base = _Marker("Fmi2Slave", (), {"findclass_repr": "<class 'm.Fmi2Slave'>"})
         self.marker = _Marker("K", (base,), {"findclass_repr": "K"})
         base.findclass_mro = self.marker.findclass_mro = (self.marker, base)
         self._namespace = ctypes.py_object(namespace)
         _ENTRIES.append(self)
 
-    def give_back(self):
+    def give_back(self) -> None:
         if _RUNTIME_STEALS_REFERENCES:
             ctypes.pythonapi.Py_IncRef(self._namespace)
 
@@ -155,22 +159,25 @@ def _runtime_entry(method):
 
 
 class RdobSlave(Fmi2Slave):
-    """Base of all rdob-cosim FMUs (FMI 2.0 co-simulation)."""
+    """Base of all rdob-cosim FMUs (FMI 2.0 co-simulation): the variables of the model's
+    table (components.model.cores.INTERFACES) around the core ``cores.build`` makes."""
 
-    model_name = None
-    model_description = None
-    discrete = True            # sampled at Ts; the plant overrides this
+    model_name: str | None = None
+    model_description: str | None = None
+    discrete = True            # sampled at Ts (the table has Ts); set per model
     any_step = False           # discrete: steps may end between sample instants (else whole samples)
     author = "rdob-cosim"
     license = "MIT"
     log_categories = dict(Fmi2Slave.log_categories,
                           logEvents="Discrete events such as CgLp resets.")
 
-    def __init_subclass__(cls, **kwargs):
+    def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
+        if cls.model_name is not None:
+            cls.discrete = cores.interface(cls.model_name).discrete
         _guard_entry_points(cls)
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         _release_runtime_leaks(kwargs.get("resources"))
         self.modelName = self.model_name
@@ -181,20 +188,25 @@ class RdobSlave(Fmi2Slave):
         self._depends = {}
         self._getters, self._setters = {}, {}      # value reference -> accessor
         self._names = {}                             # value reference -> variable name
+        self._parameters = {}                        # name -> value, as set
+        self._u = {}                                 # input name -> value, the core's u
         self._inputs = []                            # names of the inputs
         self._step = (None, (0, 0.0))                # last step size from an instant, its (n, frac)
         self._stale = False                          # a parameter changed since the core was made
-        self.core = None
         self.start_time = 0.0
-        self.k = 0                      # the last sample instant reached, from the start
-        self.frac = 0.0                 # samples since instant k (0 <= frac < 1)
+        self.frac = 0.0                 # samples since sample instant k (0 <= frac < 1)
         self._held = ()                 # frac > 0: the inputs instant k took, by self._inputs
-        self.Ts = paper.TS
-        if self.discrete:
-            self.parameter("Ts", paper.TS, "s", "Sampling period of the discrete block")
+        table = cores.interface(self.model_name)
+        for name, (start, unit, text) in table.parameters.items():
+            self.parameter(name, start, unit, text)
+        for name, port in table.inputs.items():
+            self.input(name, port.unit, port.description)
+        for name, port in table.outputs.items():
+            self.output(name, port.unit, port.description, port.depends_on, port.kind)
+        self.core = self.make_core()
 
     # --- declarations -------------------------------------------------
-    def _register(self, var, unit):
+    def _register(self, var: ScalarVariable, unit: str | None) -> None:
         self.register_variable(var, nested=False)
         if unit:
             self._units[var.name] = unit
@@ -202,73 +214,80 @@ class RdobSlave(Fmi2Slave):
         self._setters[var.value_reference] = var.setter
         self._names[var.value_reference] = var.name
 
-    def parameter(self, name, start, unit=None, description=None, store=None):
-        """A fixed parameter; ``store`` is (getter, setter), default attribute ``name``."""
+    def parameter(self, name: str, start: bool | int | float, unit: str | None = None,
+                  description: str | None = None) -> None:
+        """A fixed parameter, handed to the core when it is made."""
         kind = _TYPES[type(start)]
-        if store is None:
-            setattr(self, name, start)
-            store = (lambda: getattr(self, name)), (lambda v: setattr(self, name, v))
-        getter, assign = store
+        values = self._parameters
+        values[name] = start
 
         def setter(value):
-            assign(value)
+            values[name] = value
             self._stale = True          # the core is rebuilt before its next use
         self._register(kind(name, start=start, causality=Fmi2Causality.parameter,
                             variability=Fmi2Variability.fixed, initial=Fmi2Initial.exact,
-                            description=description, getter=getter, setter=setter), unit)
+                            description=description, getter=lambda: values[name], setter=setter), unit)
 
-    def input(self, name, unit=None, description=None):
+    def input(self, name: str, unit: str | None = None, description: str | None = None) -> None:
         """A Real input, start 0, checked for finiteness when set."""
-        setattr(self, name, 0.0)
+        u = self._u
+        u[name] = 0.0
         self._inputs.append(name)
 
-        def setter(value, name=name):
+        def setter(value):
             if not math.isfinite(value):
                 raise InputError(f"input '{name}' of {self.instance_name} is {value} "
                                  f"at t = {self.time:.6g} s")
-            setattr(self, name, value)
+            u[name] = value
         self._register(Real(name, start=0.0, causality=Fmi2Causality.input,
                             variability=Fmi2Variability.continuous if not self.discrete
                             else Fmi2Variability.discrete,
-                            description=description, setter=setter,
-                            getter=lambda: getattr(self, name)), unit)
+                            description=description, setter=setter, getter=lambda: u[name]), unit)
 
-    def output(self, name, getter, unit=None, description=None, depends_on=(), kind=float):
-        """An output computed by ``getter`` when read; ``depends_on`` lists inputs."""
+    def output(self, name: str, unit: str | None = None, description: str | None = None,
+               depends_on: tuple[str, ...] = (), kind: type = float) -> None:
+        """An output the core computes when it is read; ``depends_on`` lists inputs."""
         variability = Fmi2Variability.discrete if (self.discrete or kind is int) \
             else Fmi2Variability.continuous
+        u = self._u
         self._register(_TYPES[kind](name, causality=Fmi2Causality.output,
                                     variability=variability, initial=Fmi2Initial.calculated,
-                                    description=description, getter=getter), unit)
+                                    description=description, getter=lambda: self.core.output(name, u)), unit)
         self._depends[name] = tuple(depends_on)
 
     # --- FMI life cycle -------------------------------------------------
     @property
-    def sample_time(self):
-        """Time [s] of sample instant k, the last one at or before now."""
-        return self.start_time + self.k * self.Ts
+    def Ts(self) -> float:
+        """The sampling period [s] as set (the plant's: the default step)."""
+        return self._parameters.get("Ts", paper.TS)
 
     @property
-    def time(self):
-        return self.sample_time + self.frac * self.Ts
+    def sample_time(self) -> float:
+        """Time [s] of sample instant k, the last one at or before now."""
+        return self.start_time + self.core.k * self.Ts
 
-    def _with_held(self, action, *args):
+    @property
+    def time(self) -> float:
+        return self.sample_time + self.frac * self.Ts if self.discrete else self.core.time
+
+    def _with_held(self, action: Callable[..., Any], *args: Any) -> Any:
         """``action(*args)`` with the inputs sample instant k took (frac > 0), then the
         current inputs back: between instants the outputs are instant k's, and the
         step that leaves it commits instant k with them."""
-        current = [getattr(self, name) for name in self._inputs]
-        for name, value in zip(self._inputs, self._held):
-            setattr(self, name, value)
+        u = self._u
+        current = [u[name] for name in self._inputs]
+        u.update(zip(self._inputs, self._held))
         try:
             return action(*args)
         finally:
-            for name, value in zip(self._inputs, current):
-                setattr(self, name, value)
+            u.update(zip(self._inputs, current))
 
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                         tolerance: float | None = None) -> None:
         self.start_time = start_time
+        self._stale = True              # the core counts time from the start time
 
-    def _remake_core(self):
+    def _remake_core(self) -> None:
         try:
             self.core = self.make_core()
         except ValueError as exc:
@@ -276,16 +295,16 @@ class RdobSlave(Fmi2Slave):
         self._stale = False
         self.frac, self._held = 0.0, ()
 
-    def exit_initialization_mode(self):
+    def exit_initialization_mode(self) -> None:
         self._remake_core()
 
-    def enter_initialization_mode(self):
+    def enter_initialization_mode(self) -> None:
         self._remake_core()
 
     # The 10 kHz path: leaner than pythonfmu's generic accessors (no type
     # checks per variable; the model description already types them), each
     # with the reference give-back inline.
-    def get_real(self, vrs):
+    def get_real(self, vrs: list[int]) -> list[float]:
         try:
             if self._stale:                 # e.g. parameters set inside initialisation mode
                 self._remake_core()
@@ -303,7 +322,7 @@ class RdobSlave(Fmi2Slave):
             _give_back_references(self)
             raise
 
-    def get_integer(self, vrs):
+    def get_integer(self, vrs: list[int]) -> list[int]:
         try:
             if self._stale:
                 self._remake_core()
@@ -315,7 +334,7 @@ class RdobSlave(Fmi2Slave):
             _give_back_references(self)
             raise
 
-    def set_real(self, vrs, values):
+    def set_real(self, vrs: list[int], values: list[float]) -> None:
         try:
             setters = self._setters
             for vr, value in zip(vrs, values):
@@ -324,7 +343,7 @@ class RdobSlave(Fmi2Slave):
             _give_back_references(self)
             raise
 
-    def do_step(self, current_time, step_size):
+    def do_step(self, current_time: float, step_size: float) -> bool:
         try:
             if self._stale:
                 self._remake_core()
@@ -336,7 +355,9 @@ class RdobSlave(Fmi2Slave):
                 n, frac = self._instants(step_size)
                 if n is None:
                     return False
-            saved = self.snapshot()
+            # a state that an input can drive to Inf/NaN (a filter fed 1e308) is saved
+            # before the step and restored when the step made it non-finite
+            saved = self.core.snapshot()
             if self.frac and n:         # instant k took its inputs in an earlier step
                 self._with_held(self.advance, 1)
                 if n > 1:
@@ -344,21 +365,21 @@ class RdobSlave(Fmi2Slave):
             elif n:
                 self.advance(n)
             if saved is not None:
-                bad = self.nonfinite_state()
+                bad = self.core.nonfinite_state()
                 if bad:
-                    self.restore(saved)
+                    self.core.restore(saved)
                     raise Refused(f"{self.instance_name}: a step of {step_size:g} s with "
                                   f"{self._input_text()} would make {bad} not finite; refused, the "
                                   f"state is kept at t = {self.time:.6g} s")
             if frac and (n or not self.frac):      # the step contains instant k + n: it takes these inputs
-                self._held = tuple(getattr(self, name) for name in self._inputs)
+                self._held = tuple(self._u[name] for name in self._inputs)
             self.frac = frac
             return True
         except BaseException:
             _give_back_references(self)
             raise
 
-    def _instants(self, step_size):
+    def _instants(self, step_size: float) -> tuple[int, float] | tuple[None, None]:
         """(n, frac) of a step from here (validation.sample_instants), or (None, None)
         after logging the refusal of a step a whole-sample block cannot take."""
         n, frac = sample_instants(self.frac, step_size, self.Ts)
@@ -370,31 +391,25 @@ class RdobSlave(Fmi2Slave):
             self._step = (step_size, (n, frac))
         return n, frac
 
-    def _input_text(self):
-        return ", ".join(f"{name} = {getattr(self, name)!r}" for name in self._inputs) or "no inputs"
+    def _input_text(self) -> str:
+        return ", ".join(f"{name} = {self._u[name]!r}" for name in self._inputs) or "no inputs"
 
-    # A block with a state that an input can drive to Inf/NaN (a filter fed 1e308)
-    # saves it before each step and restores it when the step made it non-finite.
-    def snapshot(self):
-        """Everything ``advance`` changes, or None (nothing to check)."""
-        return None
+    def _event(self, text: str) -> None:
+        self.log(f"{self.instance_name}: {text}", category="logEvents")
 
-    def restore(self, saved):
-        raise NotImplementedError
+    def make_core(self) -> cores.Core:
+        """The core of the parameters as set, counting time from the start time."""
+        return cores.build(self.model_name, dict(self._parameters), self.instance_name, self.start_time)
 
-    def nonfinite_state(self):
-        """The name of a state that is not finite, or None."""
-        return None
-
-    def make_core(self):
-        raise NotImplementedError
-
-    def advance(self, n):
+    def advance(self, n: float) -> None:
         """Commit n samples (discrete) or advance n seconds (continuous) with the inputs held."""
-        raise NotImplementedError
+        if self.discrete:
+            self.core.commit(self._u, n, self._event)
+        else:
+            self.core.advance(self._u, n)
 
     # --- model description ------------------------------------------------
-    def to_xml(self, model_options=dict()):
+    def to_xml(self, model_options: dict[str, str] = dict()) -> Element:
         """pythonfmu's description plus units, InitialUnknowns, dependencies and
         no build timestamp (so that rebuilding gives identical files)."""
         root = super().to_xml(model_options)

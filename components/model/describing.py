@@ -194,12 +194,12 @@ def measured_harmonics(element: SteppedElement, omega: float, Ts: float, amplitu
                        harmonics: Iterable[int] = (1,), settle: float = 0.2, periods: float = 20) -> np.ndarray:
     """H_n measured in the time domain: y ~ sum |H_n| amplitude sin(n w t + arg H_n).
 
-    ``element`` (anything with reset() and update(e) -> y) is stepped from
+    ``element`` (anything with to_rest() and update(e) -> y) is stepped from
     rest on amplitude*sin(w k Ts) for ``settle`` seconds, then y is projected
     onto e^{-j n w t} over ``periods`` periods (exact when a period is a whole
     number of samples). For the triggers without a describing function.
     """
-    element.reset()
+    element.to_rest()
     start = int(round(settle / Ts))
     n = int(round(periods * 2 * np.pi / (omega * Ts)))
     t = np.arange(start + n) * Ts
