@@ -272,6 +272,7 @@ def zoh(num, den, Ts=TS):
 Loop = namedtuple("Loop", "A B slices")
 """A closed loop: state matrix, input matrix and {block: its state slice}."""
 
+
 def _ss(A, B, C, D):
     A = np.atleast_2d(np.asarray(A, float))
     n = A.shape[0] if A.size else 0
