@@ -36,7 +36,7 @@ from .fmu_check import NATIVE_BUILDER, FMUFileError, announce_rebuilds, generati
 NATIVE_DIR = Path(__file__).resolve().parents[1] / "native"   # front/, numerics/, models/
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
-# model -> its C files besides fmi2_glue.c and checks.c (shared by all)
+# model -> its C files besides COMMON_SOURCES (shared by all)
 MODEL_SOURCES = {
     "PiezoPlant": ("piezo_plant.c", "bouc_wen.c", "expm.c", "noise.c"),
     "HinfController": ("hinf_controller.c", "df2t.c"),
@@ -45,7 +45,8 @@ MODEL_SOURCES = {
     "Sum": ("sum.c",),
     "Reference": ("reference.c",),
 }
-COMMON_SOURCES = ("fmi2_glue.c", "checks.c")
+# the native front, the front library (fmi_front.c, FMI 2.0's part fmi2_front.c), the parameter checks
+COMMON_SOURCES = ("fmi2_glue.c", "fmi_front.c", "fmi2_front.c", "checks.c")
 
 # Model Exchange, declared here once for the XML and variables.h: each model's continuous
 # states (name, description), its number of event indicators, and the variables that are

@@ -14,37 +14,17 @@
  * Only fmi2GetFMUstate/fmi2DeSerializeFMUstate allocate (a state copy).
  */
 #include <math.h>
-#include <stdarg.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
-#include "checks.h"
-#include "fmi2_states.h"
+#include "fmi2_front.h"
 #include "model.h"
 
-/* --- variables (generated table) -------------------------------------------- */
-
-typedef enum { REAL, INTEGER, BOOLEAN } VarType;
-typedef enum { PARAMETER, INPUT, OUTPUT, LOCAL } Causality;   /* LOCAL: ME states, derivatives */
-typedef struct {
-    const char *name;
-    VarType type;
-    Causality causality;
-    double start;
-} Variable;
-
-static const Variable VARIABLES[N_VARIABLES] = {
-#define ROW(vr, name, type, causality, start) {name, type, causality, start},
-    MODEL_VARIABLES(ROW)
-#undef ROW
-};
-
-static const char *const TYPE_NAMES[] = {"Real", "Integer", "Boolean"};
-
-/* --- states, allowed calls and log categories: fmi2_states.h ------------------- */
+/* The variable table, the log categories, the call checks and the functions both FMI 2.0
+ * fronts answer alike: the front library, fmi_front.h and fmi2_front.h. States and allowed
+ * calls: fmi2_states.h. */
 
 /* Everything an FMU state holds: a plain struct, copied as it is. */
 typedef struct {
@@ -68,13 +48,10 @@ typedef struct {
 
 struct Instance {
     fmi2CallbackFunctions cb;
-    char name[256];
-    int logging_on;
-    int categories[N_CATEGORIES];
+    Head head;                        /* name, log choice */
     Machine m;
     ModelState *model;
     ModelState *before_step;          /* the state a refused step rolls back to (fmi2DoStep) */
-    char text[1024], escaped[2048];   /* message buffers, so logging allocates nothing */
 };
 
 double *vars(Instance *inst) { return inst->m.v; }
@@ -96,7 +73,7 @@ double time_at(const Instance *inst, long long i) {
 }
 
 /* Time now: frac samples after instant k (RdobSlave.time). */
-static double time_now(const Instance *inst) {
+double time_now(const Instance *inst) {
 #if MODEL_DISCRETE
     return time_at(inst, 0) + inst->m.frac * inst->m.v[VR_Ts];
 #else
@@ -104,72 +81,19 @@ static double time_now(const Instance *inst) {
 #endif
 }
 
-/* --- logging -------------------------------------------------------------------- */
+/* --- what the front library asks of the front ------------------------------------ */
 
-static int category_on(const Instance *inst, int category) {
-    return inst->logging_on && (inst->categories[category] || inst->categories[LOG_ALL]);
+Head *head_of(Instance *inst) { return &inst->head; }
+const fmi2CallbackFunctions *callbacks_of(const Instance *inst) { return &inst->cb; }
+int machine_state(const Instance *inst) { return inst->m.state; }
+
+/* NULL instances are refused without a message: there is no logger to write it to. */
+fmi2Status no_instance(const char *function) {
+    (void)function;
+    return fmi2Error;
 }
-
-/* The logger takes a printf format: escape '%' so a message is passed as it is. */
-static void emit(Instance *inst, fmi2Status status, int category, const char *format, va_list args) {
-    if (!inst->cb.logger) return;
-    vsnprintf(inst->text, sizeof inst->text, format, args);
-    size_t j = 0;
-    for (const char *p = inst->text; *p && j + 2 < sizeof inst->escaped; p++) {
-        if (*p == '%') inst->escaped[j++] = '%';
-        inst->escaped[j++] = *p;
-    }
-    inst->escaped[j] = '\0';
-    inst->cb.logger(inst->cb.componentEnvironment, inst->name, status, CATEGORIES[category],
-                    inst->escaped);
-}
-
-static void emitf(Instance *inst, fmi2Status status, int category, const char *format, ...) {
-    va_list args;
-    va_start(args, format);
-    emit(inst, status, category, format, args);
-    va_end(args);
-}
-
-int refuse(Instance *inst, const char *format, ...) {
-    char message[768];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    emitf(inst, fmi2Error, LOG_ERROR, "%s: %s (t = %.6g s)", inst->name, message, time_now(inst));
-    return 0;
-}
-
-void log_event(Instance *inst, const char *format, ...) {
-    if (!category_on(inst, LOG_EVENTS)) return;
-    char message[768];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    emitf(inst, fmi2OK, LOG_EVENTS, "%s: %s", inst->name, message);
-}
-
-/* Debug trace (logAll), only when logging is on. */
-#define DEBUG(inst, ...) do { if (category_on(inst, LOG_ALL)) emitf(inst, fmi2OK, LOG_ALL, __VA_ARGS__); } while (0)
 
 /* --- helpers of the FMI functions ------------------------------------------------ */
-
-/* Refuse a call in the wrong state; NULL instances are refused without a message. */
-#define ENTER(c, mask, fname)                                                                  \
-    Instance *inst = (Instance *)(c);                                                          \
-    if (!inst) return fmi2Error;                                                               \
-    if (!(inst->m.state & (mask))) {                                                           \
-        refuse(inst, "fmi2" fname " is not allowed in state '%s'", state_name(inst->m.state)); \
-        return fmi2Error;                                                                      \
-    }
-
-#define NEED_ARRAY(p, n, what)                                               \
-    if ((n) > 0 && !(p)) {                                                   \
-        refuse(inst, "%s is NULL with %u value reference(s)", what, (unsigned)(n)); \
-        return fmi2Error;                                                    \
-    }
 
 static void set_start_values(Machine *m) {
     for (int i = 0; i < N_VARIABLES; i++) m->v[i] = VARIABLES[i].start;
@@ -199,21 +123,6 @@ static int setup(Instance *inst) {
         return 0;
     }
     inst->m.stale = 0;
-    return 1;
-}
-
-/* Check a value reference for a get or set of the given type. */
-static int check_vr(Instance *inst, fmi2ValueReference vr, VarType type, const char *call) {
-    if (vr >= N_VARIABLES) {
-        refuse(inst, "fmi2%s: value reference %u is not a variable of %s", call, (unsigned)vr,
-               MODEL_NAME);
-        return 0;
-    }
-    if (VARIABLES[vr].type != type) {
-        refuse(inst, "fmi2%s: variable '%s' (value reference %u) is a %s, not a %s", call,
-               VARIABLES[vr].name, (unsigned)vr, TYPE_NAMES[VARIABLES[vr].type], TYPE_NAMES[type]);
-        return 0;
-    }
     return 1;
 }
 
@@ -272,10 +181,9 @@ static void outputs_now(Instance *inst) {
 
 static void refresh_outputs(Instance *inst);   /* model exchange section */
 
+/* The values of a getter (FMI2_GETTERS) whose call checks passed. */
 static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size_t nvr,
                              VarType type, const char *call, void *out) {
-    NEED_ARRAY(vr, nvr, "vr");
-    NEED_ARRAY(out, nvr, "value");
     if (nvr > 0 && inst->m.stale && !setup(inst)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         if (!check_vr(inst, vr[i], type, call)) return fmi2Error;
@@ -291,19 +199,15 @@ static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size
     return fmi2OK;
 }
 
+/* One value of a setter (FMI2_SETTERS), set as it passes: earlier ones of a refused call stay set. */
 static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double value,
                      const char *call) {
-    if (!check_vr(inst, vr, type, call)) return 0;
-    const Variable *var = &VARIABLES[vr];
-    if (var->causality == OUTPUT)
-        return refuse(inst, "fmi2%s: '%s' is an output and cannot be set", call, var->name);
+    const Variable *var = settable(inst, vr, type, value, inst->m.state & MASK_SetFixed, call);
+    if (!var) return 0;
     if (var->causality == LOCAL)
-        return refuse(inst, "fmi2%s: '%s' is a continuous state or derivative, set the states "
+        return refuse(inst, "%s: '%s' is a continuous state or derivative, set the states "
                       "with fmi2SetContinuousStates", call, var->name);
     if (var->causality == PARAMETER) {
-        if (!(inst->m.state & MASK_SetFixed))
-            return refuse(inst, "fmi2%s: parameter '%s' is fixed, it cannot be set to %g after "
-                          "initialisation", call, var->name, value);
         inst->m.stale = 1;
     } else {
         if (!isfinite(value))
@@ -314,30 +218,6 @@ static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double
     }
     inst->m.v[vr] = value;
     return 1;
-}
-
-/* --- inquire version, logging ------------------------------------------------------ */
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-    ENTER(c, MASK_SetDebugLogging, "SetDebugLogging");
-    NEED_ARRAY(categories, nCategories, "categories");
-    int chosen[N_CATEGORIES] = {0};
-    for (size_t i = 0; i < nCategories; i++) {
-        int found = category_index(categories[i]);
-        if (found < 0) {
-            refuse(inst, "fmi2SetDebugLogging: unknown log category '%s'",
-                   categories[i] ? categories[i] : "(null)");
-            return fmi2Error;
-        }
-        chosen[found] = 1;
-    }
-    inst->logging_on = loggingOn != fmi2False;
-    for (int j = 0; j < N_CATEGORIES; j++) inst->categories[j] = nCategories == 0 || chosen[j];
-    return fmi2OK;
 }
 
 /* --- creation and destruction ------------------------------------------------------- */
@@ -353,7 +233,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     Instance probe;
     memset(&probe, 0, sizeof probe);
     probe.cb = *functions;
-    snprintf(probe.name, sizeof probe.name, "%s", instanceName ? instanceName : "?");
+    snprintf(probe.head.name, sizeof probe.head.name, "%s", instanceName ? instanceName : "?");
     probe.m.state = Instantiated;
     probe.m.start_time = 0.0;
     probe.m.h_last = NAN;
@@ -386,12 +266,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     *inst = probe;
     inst->model = model;
     inst->before_step = before_step;
-    inst->logging_on = loggingOn != fmi2False;
-    for (int j = 0; j < N_CATEGORIES; j++) inst->categories[j] = 1;
+    inst->head.logging_on = loggingOn != fmi2False;
+    for (int j = 0; j < N_CATEGORIES; j++) inst->head.categories[j] = 1;
     rest(&inst->m, 0.0);
     inst->m.stale = 1;
-    DEBUG(inst, "%s: instantiated %s (native, %s, %s)", inst->name, MODEL_NAME, MODEL_GUID,
-          inst->m.me ? "model exchange" : "co-simulation");
+    log_message(inst, LOG_ALL, "instantiated %s (native, %s, %s)", MODEL_NAME, MODEL_GUID,
+                inst->m.me ? "model exchange" : "co-simulation");
     return inst;
 }
 
@@ -410,12 +290,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     (void)toleranceDefined;
     (void)tolerance;
     ENTER(c, MASK_SetupExperiment, "SetupExperiment");
-    if (!isfinite(startTime))
-        return refuse(inst, "fmi2SetupExperiment: start time %s is not finite",
-                      nonfinite_text(startTime)), fmi2Error;
-    if (stopTimeDefined && !(stopTime >= startTime))
-        return refuse(inst, "fmi2SetupExperiment: stop time %g is before the start time %g",
-                      stopTime, startTime), fmi2Error;
+    if (!check_experiment(inst, startTime, stopTimeDefined, stopTime)) return fmi2Error;
     rest(&inst->m, startTime);
     inst->m.stale = 1;
     return fmi2OK;
@@ -432,7 +307,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ENTER(c, MASK_ExitInitializationMode, "ExitInitializationMode");
     if (inst->m.stale && !setup(inst)) return fmi2Error;
     inst->m.state = inst->m.me ? EventMode : StepComplete;
-    DEBUG(inst, "%s: initialised at t = %g s", inst->name, time_now(inst));
+    log_message(inst, LOG_ALL, "initialised at t = %g s", time_now(inst));
     return fmi2OK;
 }
 
@@ -454,59 +329,11 @@ fmi2Status fmi2Reset(fmi2Component c) {
 
 /* --- getting and setting values ------------------------------------------------------- */
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    ENTER(c, MASK_Get, "GetReal");
-    return get_values(inst, vr, nvr, REAL, "GetReal", value);
-}
-
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[]) {
-    ENTER(c, MASK_Get, "GetInteger");
-    return get_values(inst, vr, nvr, INTEGER, "GetInteger", value);
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    ENTER(c, MASK_Get, "GetBoolean");
-    return get_values(inst, vr, nvr, BOOLEAN, "GetBoolean", value);
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    ENTER(c, MASK_Get, "GetString");
-    (void)value;
-    if (nvr > 0)      /* no String variables */
-        return refuse(inst, "fmi2GetString: %s has no String variables (value reference %u)",
-                      MODEL_NAME, vr ? (unsigned)vr[0] : 0u), fmi2Error;
-    return fmi2OK;
-}
-
-/* The three setters differ only in the C type and its conversion to the stored double. */
-#define SETTER(fname, ctype, type, convert)                                                    \
-    fmi2Status fmi2##fname(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,         \
-                           const ctype value[]) {                                              \
-        ENTER(c, MASK_Set, #fname);                                                            \
-        NEED_ARRAY(vr, nvr, "vr");                                                             \
-        NEED_ARRAY(value, nvr, "value");                                                       \
-        for (size_t i = 0; i < nvr; i++)                                                       \
-            if (!set_value(inst, vr[i], type, convert(value[i]), #fname)) return fmi2Error;    \
-        return fmi2OK;                                                                         \
-    }
-#define AS_DOUBLE(x) ((double)(x))
-#define AS_BOOLEAN(x) ((x) != fmi2False ? 1.0 : 0.0)
-SETTER(SetReal, fmi2Real, REAL, AS_DOUBLE)
-SETTER(SetInteger, fmi2Integer, INTEGER, AS_DOUBLE)
-SETTER(SetBoolean, fmi2Boolean, BOOLEAN, AS_BOOLEAN)
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    ENTER(c, MASK_Set, "SetString");
-    (void)value;
-    if (nvr > 0)
-        return refuse(inst, "fmi2SetString: %s has no String variables (value reference %u)",
-                      MODEL_NAME, vr ? (unsigned)vr[0] : 0u), fmi2Error;
-    return fmi2OK;
-}
+/* The getters read the table, the setters write it (fmi2_front.h; String variables: none). */
+#define READ(fname, type) return get_values(inst, vr, nvr, type, "fmi2" #fname, value)
+#define STORED(fname) return fmi2OK
+FMI2_GETTERS(READ)
+FMI2_SETTERS(set_value, STORED)
 
 /* --- FMU states: a copy of Machine and the model state, with a header ---------------- */
 
@@ -631,50 +458,6 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     return fmi2OK;
 }
 
-/* --- not provided (capability flags say so) -------------------------------------------- */
-
-#define NOT_PROVIDED(call) \
-    return refuse(inst, "fmi2" call " is not provided by %s (see its model description)", MODEL_NAME), fmi2Error
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
-                                        size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
-    (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown; (void)dvUnknown;
-    ENTER(c, ANY_LIVE, "GetDirectionalDerivative");
-    NOT_PROVIDED("GetDirectionalDerivative");
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(c, ANY_LIVE, "SetRealInputDerivatives");
-    NOT_PROVIDED("SetRealInputDerivatives (canInterpolateInputs is false)");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(c, ANY_LIVE, "GetRealOutputDerivatives");
-    NOT_PROVIDED("GetRealOutputDerivatives (maxOutputDerivativeOrder is 0)");
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    ENTER(c, ANY_LIVE, "CancelStep");
-    NOT_PROVIDED("CancelStep (fmi2DoStep never returns fmi2Pending)");
-}
-
-#define STATUS_FUNCTION(fname, type)                                                     \
-    fmi2Status fmi2##fname(fmi2Component c, const fmi2StatusKind s, type *value) {       \
-        (void)s; (void)value;                                                            \
-        ENTER(c, ANY_LIVE, #fname);                                                      \
-        NOT_PROVIDED(#fname " (fmi2DoStep never returns fmi2Pending)");                  \
-    }
-STATUS_FUNCTION(GetStatus, fmi2Status)
-STATUS_FUNCTION(GetRealStatus, fmi2Real)
-STATUS_FUNCTION(GetIntegerStatus, fmi2Integer)
-STATUS_FUNCTION(GetBooleanStatus, fmi2Boolean)
-STATUS_FUNCTION(GetStringStatus, fmi2String)
-
 /* --- stepping ------------------------------------------------------------------------ */
 
 /* The sample instants a step of h [s] reaches from frac samples after instant k,
@@ -716,13 +499,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     (void)noSetFMUStatePriorToCurrentPoint;
     ENTER(c, MASK_DoStep, "DoStep");
     Machine *m = &inst->m;
-    double h = communicationStepSize, t = currentCommunicationPoint;
-    if (!(isfinite(h) && h > 0.0))
-        return refuse(inst, "step size dt = %g must be a finite number > 0", h), fmi2Error;
-    double t_now = time_now(inst);
-    if (!isfinite(t) || fabs(t - t_now) > 1e-3 * h + 1e-12 * fabs(t_now))
-        return refuse(inst, "communication point %.17g s does not continue from t = %.17g s "
-                      "(a step cannot skip or repeat time)", t, t_now), fmi2Error;
+    double h = communicationStepSize;
+    if (!check_step(inst, currentCommunicationPoint, h)) return fmi2Error;
     long long n = 1;
     double frac_end = 0.0;
     if (h == m->step_size && m->frac == 0.0) {     /* the 10 kHz path */
@@ -764,6 +542,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     m->frac = frac_end;
 #else
+    double t_now = time_now(inst);
     if (!model_step(inst, n, h)) return fmi2Error;
     if (h != m->h_last) {            /* a new step size: time continues from here */
         m->t_base = t_now;
@@ -801,7 +580,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
  * call is checked against the state (MASK_* of fmi2_states.h), then its
  * arguments; a refusal logs one line and leaves the instance as it was. The
  * model's discrete state changes in fmi2NewDiscreteStates alone
- * (model_me_event_update); nothing here allocates. */
+ * (model_event_update); nothing here allocates. */
 
 /* Outputs, and in ME the states and derivatives as variables, for get_values. */
 static void refresh_outputs(Instance *inst) {
@@ -837,7 +616,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
     ENTER(c, MASK_NewDiscreteStates, "NewDiscreteStates");
     NEED_ARRAY(eventInfo, 1, "eventInfo");
     int changed = 0;
-    model_me_event_update(inst, &changed);
+    model_event_update(inst, &changed);
     inst->m.outputs_valid = 0;
     double next = model_me_next_time_event(inst);
     eventInfo->newDiscreteStatesNeeded = fmi2False;

@@ -1,12 +1,10 @@
 /* The FMI 2.0 state machines, co-simulation (FMI 2.0, section 4.2.4) and
- * model exchange (section 3.2.3): the states, the calls allowed in each, and
- * the log categories. The pythonfmu front never enters the ME states. Shared by the
- * native FMUs' glue (fmi2_glue.c) and the pythonfmu FMUs' C front
- * (fmi2_shim.c), so that both kinds refuse the same calls. */
+ * model exchange (section 3.2.3): the states and the calls allowed in each.
+ * The pythonfmu front never enters the ME states. Shared by the native FMUs'
+ * glue (fmi2_glue.c) and the pythonfmu FMUs' C front (fmi2_shim.c), so that
+ * both kinds refuse the same calls. */
 #ifndef RDOB_FMI2_STATES_H
 #define RDOB_FMI2_STATES_H
-
-#include <string.h>
 
 typedef enum {
     StartAndEnd = 1 << 0,
@@ -58,18 +56,6 @@ static inline const char *state_name(int state) {
     case Fatal: return "fatal (after fmi2Fatal only fmi2FreeInstance)";
     default: return "error";
     }
-}
-
-enum { LOG_WARNING, LOG_DISCARD, LOG_ERROR, LOG_FATAL, LOG_ALL, LOG_EVENTS, N_CATEGORIES };
-static const char *const CATEGORIES[N_CATEGORIES] = {
-    "logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal", "logAll",
-    "logEvents"};
-
-/* The index of a log category name, or -1 for a name this FMU does not know. */
-static inline int category_index(const char *name) {
-    for (int j = 0; j < N_CATEGORIES; j++)
-        if (name && strcmp(name, CATEGORIES[j]) == 0) return j;
-    return -1;
 }
 
 #endif

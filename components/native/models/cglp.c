@@ -118,6 +118,13 @@ static void propagate(const ModelState *m, double x[2], double e0, double e1, do
     apply(&r, x, e0, e1, x);
 }
 
+/* The jump of eq. GReset on R's states, x_R -> A_rho x_R = gamma x_R (ResetElement._jump): the
+ * one place CgLp applies it, in co-simulation (advance) and in model exchange (model_event_update). */
+static void jump(const ModelState *m, double x_R[2]) {
+    x_R[0] = m->gamma * x_R[0];
+    x_R[1] = m->gamma * x_R[1];
+}
+
 static double snap(double s) {
     double r = floor(s + 0.5);
     return fabs(s - r) <= TOL ? r : s;
@@ -171,10 +178,7 @@ static int advance(const ModelState *m, double e, double r, double x[2], Trigger
     double e0 = m->e_prev;
     if (n == 0 || m->method == 1) {
         apply(&m->full, m->x, e0, e, x);
-        for (int i = 0; i < n; i++) {
-            x[0] = m->gamma * x[0];
-            x[1] = m->gamma * x[1];
-        }
+        for (int i = 0; i < n; i++) jump(m, x);
         return n;
     }
     double start = 0.0, e_start = e0;
@@ -186,8 +190,7 @@ static int advance(const ModelState *m, double e, double r, double x[2], Trigger
         double e_at = at[i].exact && !m->external ? at[i].level
                       : theta == 1.0 ? e : e0 + theta * (e - e0);
         propagate(m, x, e_start, e_at, (theta - start) * m->Ts);
-        x[0] = m->gamma * x[0];
-        x[1] = m->gamma * x[1];
+        jump(m, x);
         start = theta;
         e_start = e_at;
     }
@@ -361,15 +364,14 @@ static int candidates(Instance *inst, ModelState *m, double e) {
     return n;
 }
 
-/* The jump of eq. GReset, x_R -> A_rho x_R, at each accepted candidate. */
-void model_me_event_update(Instance *inst, int *states_changed) {
+/* The jump of eq. GReset, x_R -> A_rho x_R (xc[0], xc[1]), at each accepted candidate. */
+void model_event_update(Instance *inst, int *states_changed) {
     ModelState *m = state_of(inst);
     double e = trigger_input(inst), t = time_at(inst, 0);
     *states_changed = 0;
     for (int n = candidates(inst, m, e); n > 0; n--) {
         if (t - m->last_reset < m->dwell_time - TOL * m->Ts) continue;   /* time regularisation */
-        m->xc[0] = m->gamma * m->xc[0];
-        m->xc[1] = m->gamma * m->xc[1];
+        jump(m, m->xc);
         m->reset_count += 1;
         m->last_reset = t;
         *states_changed = 1;

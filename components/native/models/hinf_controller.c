@@ -27,7 +27,7 @@ int model_step(Instance *inst, long long n, double h) {
 /* Model exchange: the same recursion at the time events k Ts, y(k) held until the next. */
 MODEL_ME_SAMPLED
 
-void model_me_event_update(Instance *inst, int *states_changed) {
+void model_event_update(Instance *inst, int *states_changed) {
     ModelState *m = state_of(inst);
     *states_changed = 0;
     for (double Ts = vars(inst)[VR_Ts]; sampler_due(inst, &m->me, Ts); m->me.samples++)

@@ -41,7 +41,7 @@ int model_step(Instance *inst, long long n, double h) {
 /* Model exchange: the same recursions at the time events k Ts, y(k) held until the next. */
 MODEL_ME_SAMPLED
 
-void model_me_event_update(Instance *inst, int *states_changed) {
+void model_event_update(Instance *inst, int *states_changed) {
     ModelState *m = state_of(inst);
     const double *v = vars(inst);
     *states_changed = 0;

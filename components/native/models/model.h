@@ -3,8 +3,9 @@
  * Layout after the Modelica Association's Reference-FMUs: the glue owns the
  * FMI state machine, the variables (by value reference), logging and FMU
  * states; a model file supplies its numeric core through the functions at
- * the end and touches FMI only through the helpers declared here, so an
- * FMI 3.0 front could drive the same model files.
+ * the end and touches FMI only through the helpers declared here and the
+ * front library's refuse (fmi_front.h), so an FMI 3.0 front could drive the
+ * same model files.
  *
  * variables.h is generated per model by components/build/native_build.py from the
  * pythonfmu slave's declarations (components/fmi/): value references VR_*,
@@ -14,7 +15,8 @@
  *
  * One model file serves both interfaces from the same parameters and
  * model_setup: co-simulation through model_step, model exchange through the
- * model_me_* functions, whose state lives in the same ModelState.
+ * model_me_* functions and model_event_update, whose state lives in the same
+ * ModelState.
  */
 #ifndef RDOB_MODEL_H
 #define RDOB_MODEL_H
@@ -23,10 +25,10 @@
 #include <stdint.h>
 #include <string.h>
 
+#include "fmi_front.h" /* Instance (fmi2_glue.c's), refuse */
 #include "variables.h"
 
-typedef struct Instance Instance;       /* fmi2_glue.c */
-typedef struct ModelState ModelState;   /* defined by each model file */
+typedef struct ModelState ModelState; /* defined by each model file */
 
 /* --- provided by the glue ------------------------------------------------ */
 
@@ -48,20 +50,12 @@ double time_at(const Instance *inst, long long i);
 /* The start time (fmi2SetupExperiment): model exchange counts its samples from it. */
 double start_time_of(const Instance *inst);
 
-/* Report a refusal: "<instance>: <message> (t = ... s)" at fmi2Error,
- * whether logging is on or off. Returns 0 so that `return refuse(...)` reads. */
-int refuse(Instance *inst, const char *format, ...)
-#if defined(__GNUC__)
-    __attribute__((format(printf, 2, 3)))
-#endif
-    ;
+/* A refusal: refuse(inst, format, ...) of fmi_front.h, "<instance>: <message> (t = ... s)"
+ * at fmi2Error whether logging is on or off; it returns 0 so that `return refuse(...)` reads. */
 
-/* A discrete event (CgLp reset), category logEvents, only when logging is on. */
-void log_event(Instance *inst, const char *format, ...)
-#if defined(__GNUC__)
-    __attribute__((format(printf, 2, 3)))
-#endif
-    ;
+/* A discrete event (CgLp reset), category logEvents, only when logging is on:
+ * log_event(inst, format, ...). */
+#define log_event(inst, ...) log_message(inst, LOG_EVENTS, __VA_ARGS__)
 
 /* a and b have the same bits (-0.0 is not 0.0 to every model; a NaN is itself),
  * compared as integers: inline code where memcmp is a library call. */
@@ -100,7 +94,7 @@ int model_step(Instance *inst, long long n, double h);
  * Continuous states x (MODEL_N_STATES), their derivatives and the event
  * indicators (MODEL_N_INDICATORS) are functions of the time (time_at(inst, 0)),
  * x, the inputs in vars() and the discrete state, which changes in
- * model_me_event_update alone. None of them allocates. Arrays of a model
+ * model_event_update alone. None of them allocates. Arrays of a model
  * without states or indicators are not touched. */
 
 /* After model_setup: the ME part of the state at rest. Refuses (returns 0) the
@@ -115,9 +109,9 @@ void model_me_event_indicators(Instance *inst, double z[]);
 /* Outputs at the current time, states and inputs, written into vars(). */
 void model_me_outputs(Instance *inst);
 
-/* The discrete jump (a reset, a sample) at an event, the one place it is applied;
- * *states_changed = 1 when x jumped. */
-void model_me_event_update(Instance *inst, int *states_changed);
+/* The discrete jump (a reset, a sample) at an event, the one place it is applied
+ * (Reference-FMUs' eventUpdate); *states_changed = 1 when x jumped. */
+void model_event_update(Instance *inst, int *states_changed);
 
 /* After an accepted integrator step: 1 when an event must be handled now. */
 int model_me_step_event(Instance *inst);
@@ -139,7 +133,7 @@ double model_me_next_time_event(Instance *inst);
     MODEL_ME_NO_STATES                                                                  \
     int model_me_setup(Instance *inst) { (void)inst; return 1; }                        \
     void model_me_outputs(Instance *inst) { model_outputs(inst); }                      \
-    void model_me_event_update(Instance *inst, int *states_changed) {                   \
+    void model_event_update(Instance *inst, int *states_changed) {                      \
         (void)inst;                                                                     \
         *states_changed = 0;                                                            \
     }

@@ -159,7 +159,7 @@ int model_setup(Instance *inst) {
     for (int i = 0; i < STATES_MAX; i++) m->x[i] = 0.0;
     m->u_last = 0.0;
     m->noise_k = -1;
-    m->elapsed = MODEL_DEFAULT_STEP;       /* PiezoPlant.reset: Ts before the first step */
+    m->elapsed = MODEL_DEFAULT_STEP;       /* PiezoPlant at rest: Ts before the first step */
     propagator(m, MODEL_DEFAULT_STEP);     /* the usual step, ready before the first doStep */
     return 1;
 }
@@ -305,7 +305,7 @@ void model_me_outputs(Instance *inst) {
     v[VR_u_amp] = voltage(m, m->u_last);
 }
 
-void model_me_event_update(Instance *inst, int *states_changed) {
+void model_event_update(Instance *inst, int *states_changed) {
     ModelState *m = state_of(inst);
     *states_changed = 0;
     for (; sampler_due(inst, &m->me, MODEL_DEFAULT_STEP); m->me.samples++)

@@ -3,10 +3,6 @@
 
 #include "checks.h"
 
-const char *nonfinite_text(double value) {
-    return isnan(value) ? "nan" : value > 0.0 ? "inf" : "-inf";
-}
-
 int check_finite(Instance *inst, const char *name, double value) {
     if (isfinite(value)) return 1;
     return refuse(inst, "%s = %s is not finite", name, nonfinite_text(value));

@@ -16,7 +16,4 @@ int check_greater(Instance *inst, const char *name, double value, const char *ot
 /* dt rounded to 12 significant digits (components.model.validation.snapped_step). */
 double snapped_step(double dt);
 
-/* Python's repr of a non-finite float ("nan", "inf", "-inf"); glibc may print "-nan". */
-const char *nonfinite_text(double value);
-
 #endif
