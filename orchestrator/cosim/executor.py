@@ -46,7 +46,7 @@ class ExecutorUnavailable(RuntimeError):
 
 
 class _Stage(ctypes.Structure):
-    """step_executor.c's ``stage``: one Exchange or Junction."""
+    """step_executor.c's ``Stage``: one Exchange or Junction."""
     _fields_ = [("kind", ctypes.c_int), ("n", ctypes.c_int), ("function", ctypes.c_void_p),
                 ("component", ctypes.c_void_p), ("vrs", ctypes.c_void_p), ("count", ctypes.c_size_t),
                 ("values", ctypes.c_void_p), ("index", ctypes.c_void_p), ("slot", ctypes.c_void_p),
@@ -55,7 +55,7 @@ class _Stage(ctypes.Structure):
 
 
 class _Plan(ctypes.Structure):
-    """step_executor.c's ``plan``: the stages, the doSteps, the signals and the runaway bound."""
+    """step_executor.c's ``Plan``: the stages, the doSteps, the signals and the runaway bound."""
     _fields_ = [("n_stages", ctypes.c_int), ("stages", ctypes.POINTER(_Stage)), ("n_steps", ctypes.c_int),
                 ("do_step", ctypes.c_void_p), ("component", ctypes.c_void_p), ("n_sig", ctypes.c_int),
                 ("sig", ctypes.c_void_p), ("n_volts", ctypes.c_int), ("volts", ctypes.c_void_p),

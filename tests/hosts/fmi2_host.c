@@ -42,10 +42,10 @@
 
 #define MAXV 64
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
-                   fmi2String category, fmi2String message, ...) {
+static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
+                   fmi2String message, ...) {
     va_list args;
-    (void)env; (void)name;
+    (void)env, (void)name;
     va_start(args, message);
     printf("LOG [%d] %s: ", (int)status, category ? category : "");
     vprintf(message ? message : "", args);
@@ -60,7 +60,7 @@ static double h = 1e-4;
 static int strict = 1, logging = 0;
 static fmi2ValueReference vin[MAXV], vout[MAXV];
 static size_t nin = 0, nout = 0, nrows = 0;
-static double *rows = NULL;   /* nrows x nin */
+static double *rows = NULL; /* nrows x nin */
 
 static void rest_of_line(char *dst, size_t size, const char *src) {
     while (*src == ' ') src++;
@@ -82,7 +82,10 @@ static size_t numbers(const char *s, double *out, size_t max) {
 
 static int read_job(const char *path) {
     FILE *f = fopen(path, "r");
-    if (!f) { printf("FAIL cannot open %s\n", path); return 0; }
+    if (!f) {
+        printf("FAIL cannot open %s\n", path);
+        return 0;
+    }
     static char line[1 << 16];
     size_t cap = 0;
     double tmp[MAXV];
@@ -106,18 +109,30 @@ static int read_job(const char *path) {
             for (size_t i = 0; i < n; i++) dst[i] = (fmi2ValueReference)tmp[i];
             *(key[0] == 'i' ? &nin : &nout) = n;
         } else if (!strcmp(key, "u")) {
-            if (numbers(rest, tmp, MAXV) != nin) { printf("FAIL u row %zu: not %zu values\n", nrows, nin); return 0; }
+            if (numbers(rest, tmp, MAXV) != nin) {
+                printf("FAIL u row %zu: not %zu values\n", nrows, nin);
+                return 0;
+            }
             if (nrows == cap) {
                 cap = cap ? 2 * cap : 1024;
                 rows = (double *)realloc(rows, cap * (nin ? nin : 1) * sizeof(double));
             }
             memcpy(rows + nrows * nin, tmp, nin * sizeof(double));
             nrows++;
-        } else { printf("FAIL unknown job key %s\n", key); return 0; }
+        } else {
+            printf("FAIL unknown job key %s\n", key);
+            return 0;
+        }
     }
     fclose(f);
-    if (!library[0] || !guid[0]) { printf("FAIL job needs library and guid\n"); return 0; }
-    if (nin && !nrows) { printf("FAIL inputs without u rows\n"); return 0; }
+    if (!library[0] || !guid[0]) {
+        printf("FAIL job needs library and guid\n");
+        return 0;
+    }
+    if (nin && !nrows) {
+        printf("FAIL inputs without u rows\n");
+        return 0;
+    }
     return 1;
 }
 
@@ -139,8 +154,12 @@ static void unload(Library lib) { dlclose(lib); }
 static const char *load_error(void) { return dlerror(); }
 #endif
 
-#define GET(f) f##TYPE *f = (f##TYPE *)symbol(lib, #f); \
-    if (!f) { printf("FAIL missing " #f "\n"); return 3; }
+#define GET(f)                               \
+    f##TYPE *f = (f##TYPE *)symbol(lib, #f); \
+    if (!f) {                                \
+        printf("FAIL missing " #f "\n");     \
+        return 3;                            \
+    }
 
 static int ok(fmi2Status status, const char *call, long k) {
     if (status == fmi2OK || (!strict && status == fmi2Warning)) return 1;
@@ -148,20 +167,33 @@ static int ok(fmi2Status status, const char *call, long k) {
     return 0;
 }
 
-#define CHECK(call, k, code) if (!ok(call, #call, k)) return code;
+#define CHECK(call, k, code) \
+    if (!ok(call, #call, k)) return code;
 
 int main(int argc, char **argv) {
-    if (argc != 2) { fprintf(stderr, "usage: fmi2_host JOBFILE\n"); return 2; }
+    if (argc != 2) {
+        fprintf(stderr, "usage: fmi2_host JOBFILE\n");
+        return 2;
+    }
     if (!read_job(argv[1])) return 2;
     for (long r = 0; r < repeat; r++) {
         Library lib = load(library);
-        if (!lib) { printf("FAIL cannot load %s: %s\n", library, load_error()); return 4; }
-        GET(fmi2Instantiate) GET(fmi2FreeInstance) GET(fmi2SetupExperiment)
-        GET(fmi2EnterInitializationMode) GET(fmi2ExitInitializationMode) GET(fmi2SetReal)
-        GET(fmi2GetReal) GET(fmi2DoStep) GET(fmi2Terminate)
+        if (!lib) {
+            printf("FAIL cannot load %s: %s\n", library, load_error());
+            return 4;
+        }
+        GET(fmi2Instantiate);
+        GET(fmi2FreeInstance);
+        GET(fmi2SetupExperiment);
+        GET(fmi2EnterInitializationMode);
+        GET(fmi2ExitInitializationMode);
+        GET(fmi2SetReal);
+        GET(fmi2GetReal);
+        GET(fmi2DoStep);
+        GET(fmi2Terminate);
         fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-        fmi2Component c = fmi2Instantiate("host", fmi2CoSimulation, guid, resources, &cb, fmi2False,
-                                          logging ? fmi2True : fmi2False);
+        fmi2Component c =
+            fmi2Instantiate("host", fmi2CoSimulation, guid, resources, &cb, fmi2False, logging ? fmi2True : fmi2False);
         fmi2Real y[MAXV] = {0};
         if (!c) {
             printf("fmi2Instantiate returned NULL\n");
@@ -189,7 +221,10 @@ int main(int argc, char **argv) {
             printf("y %ld %ld", r, k);
             for (size_t i = 0; i < nout; i++) {
                 printf(" %.17g", y[i]);
-                if (!isfinite(y[i])) { printf("\nFAIL output %zu not finite at step %ld\n", i, k); return 11; }
+                if (!isfinite(y[i])) {
+                    printf("\nFAIL output %zu not finite at step %ld\n", i, k);
+                    return 11;
+                }
             }
             printf("\n");
             CHECK(fmi2DoStep(c, (double)k * h, h, fmi2True), k, 9)

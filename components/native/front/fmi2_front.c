@@ -68,8 +68,8 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 /* --- not provided (the model description says so) ------------------------------------------------ */
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
-                                        const fmi2ValueReference vKnown_ref[], size_t nKnown,
-                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[]) {
     (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
     ENTER(c, ANY_LIVE, "GetDirectionalDerivative");
     NOT_PROVIDED("GetDirectionalDerivative", "providesDirectionalDerivative is false");
@@ -94,11 +94,11 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
     NOT_PROVIDED("CancelStep", "fmi2DoStep never returns fmi2Pending");
 }
 
-#define STATUS_FUNCTION(fname, type)                                                                           \
-    fmi2Status fmi2##fname(fmi2Component c, const fmi2StatusKind s, type *value) {                             \
-        (void)s, (void)value;                                                                                  \
-        ENTER(c, ANY_LIVE, #fname);                                                                            \
-        NOT_PROVIDED(#fname, "fmi2DoStep never returns fmi2Pending");                                          \
+#define STATUS_FUNCTION(fname, type)                                               \
+    fmi2Status fmi2##fname(fmi2Component c, const fmi2StatusKind s, type *value) { \
+        (void)s, (void)value;                                                      \
+        ENTER(c, ANY_LIVE, #fname);                                                \
+        NOT_PROVIDED(#fname, "fmi2DoStep never returns fmi2Pending");              \
     }
 STATUS_FUNCTION(GetStatus, fmi2Status)
 STATUS_FUNCTION(GetRealStatus, fmi2Real)

@@ -3,7 +3,7 @@
  *
  * Structure after the Modelica Association's Reference-FMUs (src/fmi2Functions.c):
  * each function first checks that it is allowed in the instance's current
- * state (the MASK_* sets below, from the state table of FMI 2.0 section 4.2.4),
+ * state (the MASK_* sets of fmi2_states.h, from the state table of FMI 2.0 4.2.4),
  * then checks its arguments, then acts. A refused call returns fmi2Error,
  * leaves the instance as it was (so an importer may correct and go on, or
  * restore an FMU state) and logs one line naming the variable, the value and
@@ -29,29 +29,29 @@
 /* Everything an FMU state holds: a plain struct, copied as it is. */
 typedef struct {
     int state;
-    int stale;            /* a parameter changed since model_setup */
-    int outputs_valid;    /* vars() outputs are those of the current inputs */
+    int stale;         /* a parameter changed since model_setup */
+    int outputs_valid; /* vars() outputs are those of the current inputs */
     double v[N_VARIABLES];
     double start_time;
-    long long k;          /* discrete: the last sample instant reached; continuous: steps */
-    double t_base;        /* continuous: time and k when the current step size began */
+    long long k;   /* discrete: the last sample instant reached; continuous: steps */
+    double t_base; /* continuous: time and k when the current step size began */
     long long k_base;
-    double h_last;        /* continuous: last step size (NaN: none yet) */
-    double step_size;     /* discrete: last step accepted from an instant, its n and frac */
+    double h_last;    /* continuous: last step size (NaN: none yet) */
+    double step_size; /* discrete: last step accepted from an instant, its n and frac */
     long long step_n;
     double step_frac;
-    double frac;          /* discrete: samples since instant k, 0 <= frac < 1 */
-    double held[N_INPUTS > 0 ? N_INPUTS : 1];   /* frac > 0: the inputs instant k took */
-    int me;               /* instantiated for model exchange */
-    double t_me;          /* model exchange: the time fmi2SetTime gave */
+    double frac;                              /* discrete: samples since instant k, 0 <= frac < 1 */
+    double held[N_INPUTS > 0 ? N_INPUTS : 1]; /* frac > 0: the inputs instant k took */
+    int me;                                   /* instantiated for model exchange */
+    double t_me;                              /* model exchange: the time fmi2SetTime gave */
 } Machine;
 
 struct Instance {
     fmi2CallbackFunctions cb;
-    Head head;                        /* name, log choice */
+    Head head; /* name, log choice */
     Machine m;
     ModelState *model;
-    ModelState *before_step;          /* the state a refused step rolls back to (fmi2DoStep) */
+    ModelState *before_step; /* the state a refused step rolls back to (fmi2DoStep) */
 };
 
 double *vars(Instance *inst) { return inst->m.v; }
@@ -72,7 +72,7 @@ double time_at(const Instance *inst, long long i) {
 #endif
 }
 
-/* Time now: frac samples after instant k (RdobSlave.time). */
+/* Time now: frac samples after instant k (RdobSlave.time); the time a refusal names. */
 double time_now(const Instance *inst) {
 #if MODEL_DISCRETE
     return time_at(inst, 0) + inst->m.frac * inst->m.v[VR_Ts];
@@ -179,11 +179,11 @@ static void outputs_now(Instance *inst) {
     }
 }
 
-static void refresh_outputs(Instance *inst);   /* model exchange section */
+static void refresh_outputs(Instance *inst); /* model exchange section */
 
 /* The values of a getter (FMI2_GETTERS) whose call checks passed. */
-static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size_t nvr,
-                             VarType type, const char *call, void *out) {
+static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size_t nvr, VarType type, const char *call,
+                             void *out) {
     if (nvr > 0 && inst->m.stale && !setup(inst)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         if (!check_vr(inst, vr[i], type, call)) return fmi2Error;
@@ -200,18 +200,16 @@ static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size
 }
 
 /* One value of a setter (FMI2_SETTERS), set as it passes: earlier ones of a refused call stay set. */
-static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double value,
-                     const char *call) {
+static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double value, const char *call) {
     const Variable *var = settable(inst, vr, type, value, inst->m.state & MASK_SetFixed, call);
     if (!var) return 0;
     if (var->causality == LOCAL)
-        return refuse(inst, "%s: '%s' is a continuous state or derivative, set the states "
-                      "with fmi2SetContinuousStates", call, var->name);
+        return refuse(inst, "%s: '%s' is a continuous state or derivative, set the states with fmi2SetContinuousStates",
+                      call, var->name);
     if (var->causality == PARAMETER) {
         inst->m.stale = 1;
     } else {
-        if (!isfinite(value))
-            return refuse(inst, "input '%s' = %s is not finite", var->name, nonfinite_text(value));
+        if (!isfinite(value)) return refuse(inst, "input '%s' = %s is not finite", var->name, nonfinite_text(value));
         /* an input set to the same bits keeps the outputs, so does any input between
          * instants: the outputs are then the last instant's */
         if (!same_bits(inst->m.v[vr], value) && inst->m.frac == 0.0) inst->m.outputs_valid = 0;
@@ -223,11 +221,9 @@ static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double
 /* --- creation and destruction ------------------------------------------------------- */
 
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
-    (void)fmuResourceLocation;
-    (void)visible;
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    (void)fmuResourceLocation, (void)visible;
     if (!functions) return NULL;
     /* A temporary instance on the stack, so that refusals below are logged like any other. */
     Instance probe;
@@ -243,14 +239,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) {
-        refuse(&probe, "fmi2Instantiate: fmuType %d is neither ModelExchange (0) nor "
-               "CoSimulation (1)", (int)fmuType);
+        refuse(&probe, "fmi2Instantiate: fmuType %d is neither ModelExchange (0) nor CoSimulation (1)", (int)fmuType);
         return NULL;
     }
     probe.m.me = fmuType == fmi2ModelExchange;
     if (!fmuGUID || strcmp(fmuGUID, MODEL_GUID) != 0) {
-        refuse(&probe, "fmi2Instantiate: GUID '%s' is not this FMU's (%s %s)",
-               fmuGUID ? fmuGUID : "(null)", MODEL_NAME, MODEL_GUID);
+        refuse(&probe, "fmi2Instantiate: GUID '%s' is not this FMU's (%s %s)", fmuGUID ? fmuGUID : "(null)", MODEL_NAME,
+               MODEL_GUID);
         return NULL;
     }
     Instance *inst = (Instance *)calloc(1, sizeof(Instance));
@@ -285,10 +280,9 @@ void fmi2FreeInstance(fmi2Component c) {
 
 /* --- initialisation, termination, reset ---------------------------------------------- */
 
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
-                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    (void)toleranceDefined;
-    (void)tolerance;
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    (void)toleranceDefined, (void)tolerance;
     ENTER(c, MASK_SetupExperiment, "SetupExperiment");
     if (!check_experiment(inst, startTime, stopTimeDefined, stopTime)) return fmi2Error;
     rest(&inst->m, startTime);
@@ -337,13 +331,13 @@ FMI2_SETTERS(set_value, STORED)
 
 /* --- FMU states: a copy of Machine and the model state, with a header ---------------- */
 
-#define STATE_MAGIC 0x52444f42u   /* "RDOB" */
-#define STATE_VERSION 2u       /* 2: Machine has frac and held (steps between instants) */
+#define STATE_MAGIC 0x52444f42u /* "RDOB" */
+#define STATE_VERSION 2u        /* 2: Machine has frac and held (steps between instants) */
 
 typedef struct {
     uint32_t magic, version;
-    uint64_t size;                /* of the whole serialised state */
-    char guid[40];                /* MODEL_GUID: a state only fits the FMU it came from */
+    uint64_t size; /* of the whole serialised state */
+    char guid[40]; /* MODEL_GUID: a state only fits the FMU it came from */
 } StateHeader;
 
 typedef struct {
@@ -380,11 +374,10 @@ static int valid_snapshot(Instance *inst, const Snapshot *s, const char *call) {
     header_init(&expect);
     if (!s) return refuse(inst, "fmi2%s: FMU state is NULL", call);
     if (s->header.magic != expect.magic || s->header.version != expect.version)
-        return refuse(inst, "fmi2%s: not an rdob-cosim FMU state (version %u)", call,
-                      (unsigned)STATE_VERSION);
+        return refuse(inst, "fmi2%s: not an rdob-cosim FMU state (version %u)", call, (unsigned)STATE_VERSION);
     if (s->header.size != expect.size || memcmp(s->header.guid, expect.guid, sizeof expect.guid))
-        return refuse(inst, "fmi2%s: the FMU state is of another FMU (GUID %.38s, size %lu)",
-                      call, s->header.guid, (unsigned long)s->header.size);
+        return refuse(inst, "fmi2%s: the FMU state is of another FMU (GUID %.38s, size %lu)", call, s->header.guid,
+                      (unsigned long)s->header.size);
     return 1;
 }
 
@@ -394,8 +387,8 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     if (!valid_snapshot(inst, s, "SetFMUstate")) return fmi2Error;
     if (s->m.me != inst->m.me)
         return refuse(inst, "fmi2SetFMUstate: the FMU state is of a %s instance, this one runs %s",
-                      s->m.me ? "model-exchange" : "co-simulation",
-                      inst->m.me ? "model exchange" : "co-simulation"), fmi2Error;
+                      s->m.me ? "model-exchange" : "co-simulation", inst->m.me ? "model exchange" : "co-simulation"),
+               fmi2Error;
     inst->m = s->m;
     memcpy(inst->model, s + 1, model_state_size);
     return fmi2OK;
@@ -418,14 +411,14 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     return fmi2OK;
 }
 
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
-                                 size_t size) {
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
     ENTER(c, MASK_FMUstate, "SerializeFMUstate");
     NEED_ARRAY(serializedState, size, "serializedState");
     if (!valid_snapshot(inst, (const Snapshot *)FMUstate, "SerializeFMUstate")) return fmi2Error;
     if (size < snapshot_size())
-        return refuse(inst, "fmi2SerializeFMUstate: buffer of %lu bytes, the state needs %lu",
-                      (unsigned long)size, (unsigned long)snapshot_size()), fmi2Error;
+        return refuse(inst, "fmi2SerializeFMUstate: buffer of %lu bytes, the state needs %lu", (unsigned long)size,
+                      (unsigned long)snapshot_size()),
+               fmi2Error;
     memcpy(serializedState, FMUstate, snapshot_size());
     return fmi2OK;
 }
@@ -436,9 +429,10 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     NEED_ARRAY(serializedState, 1, "serializedState");
     NEED_ARRAY(FMUstate, 1, "FMUstate");
     if (size != snapshot_size())
-        return refuse(inst, "fmi2DeSerializeFMUstate: %lu bytes, a %s state has %lu",
-                      (unsigned long)size, MODEL_NAME, (unsigned long)snapshot_size()), fmi2Error;
-    Snapshot copy;     /* header and machine only: check them before allocating */
+        return refuse(inst, "fmi2DeSerializeFMUstate: %lu bytes, a %s state has %lu", (unsigned long)size, MODEL_NAME,
+                      (unsigned long)snapshot_size()),
+               fmi2Error;
+    Snapshot copy; /* header and machine only: check them before allocating */
     memcpy(&copy, serializedState, sizeof copy);
     if (!valid_snapshot(inst, &copy, "DeSerializeFMUstate")) return fmi2Error;
     Snapshot *s = (Snapshot *)calloc(1, snapshot_size());
@@ -446,13 +440,12 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     memcpy(s, serializedState, snapshot_size());
     if (!(s->m.state & ANY_LIVE)) {
         free(s);
-        return refuse(inst, "fmi2DeSerializeFMUstate: invalid machine state %d", copy.m.state),
-               fmi2Error;
+        return refuse(inst, "fmi2DeSerializeFMUstate: invalid machine state %d", copy.m.state), fmi2Error;
     }
     if (!(s->m.frac >= 0.0 && s->m.frac < 1.0 && (MODEL_ANY_STEP || s->m.frac == 0.0))) {
         free(s);
-        return refuse(inst, "fmi2DeSerializeFMUstate: invalid time within the sample (%g samples)",
-                      copy.m.frac), fmi2Error;
+        return refuse(inst, "fmi2DeSerializeFMUstate: invalid time within the sample (%g samples)", copy.m.frac),
+               fmi2Error;
     }
     *FMUstate = s;
     return fmi2OK;
@@ -464,11 +457,11 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
  * and the samples after the last of them at its end (components/model/validation.py
  * sample_instants: the same operations and the same rule). */
 #if MODEL_DISCRETE
-#define SAMPLE_TOL 1e-9   /* [samples] validation.SAMPLE_TOL */
+#define SAMPLE_TOL 1e-9 /* [samples] validation.SAMPLE_TOL */
 static void sample_instants(double frac, double h, double Ts, double *n, double *frac_end) {
     double x = frac + h / Ts;
     *n = floor(x + SAMPLE_TOL);
-    double rest = x - *n;           /* exact (Sterbenz) */
+    double rest = x - *n; /* exact (Sterbenz) */
     *frac_end = rest > SAMPLE_TOL ? rest : 0.0;
 }
 #endif
@@ -482,20 +475,18 @@ static int step_instants(Instance *inst, double h, long long *n, double *frac_en
     sample_instants(inst->m.frac, h, Ts, &r, frac_end);
     if (!MODEL_ANY_STEP && (*frac_end != 0.0 || !(r >= 1.0)))
         return refuse(inst, "step size %g s is not a positive integer multiple of Ts = %g s", h, Ts);
-    if (!(r <= 9.0e15))
-        return refuse(inst, "step size %g s is more than 9e15 samples of Ts = %g s", h, Ts);
+    if (!(r <= 9.0e15)) return refuse(inst, "step size %g s is more than 9e15 samples of Ts = %g s", h, Ts);
     *n = (long long)r;
 #else
-    (void)inst;
-    (void)h;
+    (void)inst, (void)h;
     *n = 1;
     *frac_end = 0.0;
 #endif
     return 1;
 }
 
-fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
-                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
     ENTER(c, MASK_DoStep, "DoStep");
     Machine *m = &inst->m;
@@ -503,7 +494,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     if (!check_step(inst, currentCommunicationPoint, h)) return fmi2Error;
     long long n = 1;
     double frac_end = 0.0;
-    if (h == m->step_size && m->frac == 0.0) {     /* the 10 kHz path */
+    if (h == m->step_size && m->frac == 0.0) { /* the 10 kHz path */
         n = m->step_n;
         frac_end = m->step_frac;
     } else {
@@ -523,7 +514,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     size_t from = model_mutable_offset, changing = model_state_size - from;
     memcpy((char *)inst->before_step + from, (const char *)inst->model + from, changing);
 #if MODEL_DISCRETE
-    if (m->frac > 0.0 && n > 0) {      /* instant k took its inputs in an earlier step */
+    if (m->frac > 0.0 && n > 0) { /* instant k took its inputs in an earlier step */
         swap_held(inst);
         int ok = model_step(inst, 1, h);
         swap_held(inst);
@@ -544,7 +535,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 #else
     double t_now = time_now(inst);
     if (!model_step(inst, n, h)) return fmi2Error;
-    if (h != m->h_last) {            /* a new step size: time continues from here */
+    if (h != m->h_last) { /* a new step size: time continues from here */
         m->t_base = t_now;
         m->k_base = m->k;
         m->h_last = h;
@@ -559,16 +550,19 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
             char inputs[256] = "";
             size_t used = 0;
             for (size_t i = 0; i < N_VARIABLES && used < sizeof inputs; i++)
-                if (VARIABLES[i].causality == INPUT)   /* a step leaves the inputs as they were */
-                    used += (size_t)snprintf(inputs + used, sizeof inputs - used, "%s%s = %g",
-                                             used ? ", " : "", VARIABLES[i].name, m->v[i]);
+                if (VARIABLES[i].causality == INPUT) /* a step leaves the inputs as they were */
+                    used += (size_t)snprintf(inputs + used, sizeof inputs - used, "%s%s = %g", used ? ", " : "",
+                                             VARIABLES[i].name, m->v[i]);
             double value = m->v[vr];
             m->k = k, m->k_base = k_base, m->t_base = t_base, m->h_last = h_last, m->frac = frac;
             memcpy(m->held, held, sizeof held);
             memcpy((char *)inst->model + from, (const char *)inst->before_step + from, changing);
-            m->outputs_valid = 0;            /* recomputed from the restored state when asked */
-            return refuse(inst, "the step with %s makes output '%s' not finite (%g); the state is "
-                          "kept as it was before the step", inputs, VARIABLES[vr].name, value), fmi2Error;
+            m->outputs_valid = 0; /* recomputed from the restored state when asked */
+            return refuse(inst,
+                          "the step with %s makes output '%s' not finite (%g); the state is kept as it was before the "
+                          "step",
+                          inputs, VARIABLES[vr].name, value),
+                   fmi2Error;
         }
     }
     m->outputs_valid = 1;
@@ -585,7 +579,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
 /* Outputs, and in ME the states and derivatives as variables, for get_values. */
 static void refresh_outputs(Instance *inst) {
     if (!inst->m.me) {
-        outputs_now(inst);          /* co-simulation: from the held inputs between instants */
+        outputs_now(inst); /* co-simulation: from the held inputs between instants */
         return;
     }
     model_me_outputs(inst);
@@ -596,13 +590,12 @@ static void refresh_outputs(Instance *inst) {
 }
 
 /* An array of n values where the model has `expected`: NULL or a wrong length is refused. */
-static int check_length(Instance *inst, const void *p, size_t n, size_t expected, const char *call,
-                        const char *what) {
+static int check_length(Instance *inst, const void *p, size_t n, size_t expected, const char *call, const char *what) {
     if (n != expected)
-        return refuse(inst, "fmi2%s: %lu %s asked for, %s has %lu", call, (unsigned long)n, what,
-                      MODEL_NAME, (unsigned long)expected);
+        return refuse(inst, "fmi2%s: %lu %s asked for, %s has %lu", call, (unsigned long)n, what, MODEL_NAME,
+                      (unsigned long)expected);
     if (n > 0 && !p) return refuse(inst, "fmi2%s: the array of %s is NULL", call, what);
-    if (inst->m.stale && !setup(inst)) return 0;   /* parameters set in initialisation mode */
+    if (inst->m.stale && !setup(inst)) return 0; /* parameters set in initialisation mode */
     return 1;
 }
 
@@ -647,8 +640,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
     ENTER(c, MASK_SetTime, "SetTime");
-    if (!isfinite(time))
-        return refuse(inst, "fmi2SetTime: time %s is not finite", nonfinite_text(time)), fmi2Error;
+    if (!isfinite(time)) return refuse(inst, "fmi2SetTime: time %s is not finite", nonfinite_text(time)), fmi2Error;
     if (!same_bits(time, inst->m.t_me)) inst->m.outputs_valid = 0;
     inst->m.t_me = time;
     return fmi2OK;
@@ -659,8 +651,9 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
     if (!check_length(inst, x, nx, MODEL_N_STATES, "SetContinuousStates", "states")) return fmi2Error;
     for (size_t i = 0; i < nx; i++)
         if (!isfinite(x[i]))
-            return refuse(inst, "fmi2SetContinuousStates: state %lu = %s is not finite",
-                          (unsigned long)i + 1, nonfinite_text(x[i])), fmi2Error;
+            return refuse(inst, "fmi2SetContinuousStates: state %lu = %s is not finite", (unsigned long)i + 1,
+                          nonfinite_text(x[i])),
+                   fmi2Error;
     if (nx > 0) model_me_set_states(inst, x);
     inst->m.outputs_valid = 0;
     return fmi2OK;
@@ -668,21 +661,20 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
 
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
     ENTER(c, MASK_GetDerivatives, "GetDerivatives");
-    if (!check_length(inst, derivatives, nx, MODEL_N_STATES, "GetDerivatives", "derivatives"))
-        return fmi2Error;
+    if (!check_length(inst, derivatives, nx, MODEL_N_STATES, "GetDerivatives", "derivatives")) return fmi2Error;
     if (nx == 0) return fmi2OK;
     model_me_derivatives(inst, derivatives);
     for (size_t i = 0; i < nx; i++)
         if (!isfinite(derivatives[i]))
-            return refuse(inst, "fmi2GetDerivatives: derivative %lu is %s (states or inputs too "
-                          "large)", (unsigned long)i + 1, nonfinite_text(derivatives[i])), fmi2Error;
+            return refuse(inst, "fmi2GetDerivatives: derivative %lu is %s (states or inputs too large)",
+                          (unsigned long)i + 1, nonfinite_text(derivatives[i])),
+                   fmi2Error;
     return fmi2OK;
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
     ENTER(c, MASK_GetEventIndicators, "GetEventIndicators");
-    if (!check_length(inst, eventIndicators, ni, MODEL_N_INDICATORS, "GetEventIndicators",
-                      "event indicators"))
+    if (!check_length(inst, eventIndicators, ni, MODEL_N_INDICATORS, "GetEventIndicators", "event indicators"))
         return fmi2Error;
     if (ni > 0) model_me_event_indicators(inst, eventIndicators);
     return fmi2OK;
@@ -698,8 +690,9 @@ fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
     ENTER(c, MASK_GetNominals, "GetNominalsOfContinuousStates");
     if (nx != MODEL_N_STATES || (nx > 0 && !x_nominal))
-        return refuse(inst, "fmi2GetNominalsOfContinuousStates: %lu nominals asked for, %s has "
-                      "%d states", (unsigned long)nx, MODEL_NAME, MODEL_N_STATES), fmi2Error;
+        return refuse(inst, "fmi2GetNominalsOfContinuousStates: %lu nominals asked for, %s has %d states",
+                      (unsigned long)nx, MODEL_NAME, MODEL_N_STATES),
+               fmi2Error;
     for (size_t i = 0; i < nx; i++) x_nominal[i] = 1.0;
     return fmi2OK;
 }

@@ -14,8 +14,8 @@ typedef enum {
     StepFailed = 1 << 4,
     Terminated = 1 << 5,
     Error = 1 << 6,
-    Fatal = 1 << 7,         /* after fmi2Fatal only fmi2FreeInstance */
-    EventMode = 1 << 8,     /* model exchange */
+    Fatal = 1 << 7,     /* after fmi2Fatal only fmi2FreeInstance */
+    EventMode = 1 << 8, /* model exchange */
     ContinuousTimeMode = 1 << 9
 } State;
 

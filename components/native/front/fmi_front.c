@@ -23,8 +23,7 @@ int category_index(const char *name) {
 /* --- logging ------------------------------------------------------------------------------------ */
 
 /* "<instance>: <message><tail>" at the given status and category. */
-static void emit_named(Instance *inst, int status, int category, const char *tail, const char *format,
-                       va_list args) {
+static void emit_named(Instance *inst, int status, int category, const char *tail, const char *format, va_list args) {
     char message[2048], line[2400];
     vsnprintf(message, sizeof message, format, args);
     snprintf(line, sizeof line, "%s: %s%s", head_of(inst)->name, message, tail);
@@ -72,11 +71,10 @@ int choose_categories(Instance *inst, int on, size_t n, const char *const names[
 const char *nonfinite_text(double value) { return isnan(value) ? "nan" : value > 0.0 ? "inf" : "-inf"; }
 
 int check_vr(Instance *inst, unsigned vr, VarType type, const char *call) {
-    if (vr >= N_VARIABLES)
-        return refuse(inst, "%s: value reference %u is not a variable of %s", call, vr, MODEL_NAME);
+    if (vr >= N_VARIABLES) return refuse(inst, "%s: value reference %u is not a variable of %s", call, vr, MODEL_NAME);
     if (VARIABLES[vr].type != type)
-        return refuse(inst, "%s: variable '%s' (value reference %u) is a %s, not a %s", call, VARIABLES[vr].name,
-                      vr, TYPE_NAMES[VARIABLES[vr].type], TYPE_NAMES[type]);
+        return refuse(inst, "%s: variable '%s' (value reference %u) is a %s, not a %s", call, VARIABLES[vr].name, vr,
+                      TYPE_NAMES[VARIABLES[vr].type], TYPE_NAMES[type]);
     return 1;
 }
 
@@ -86,8 +84,8 @@ const Variable *settable(Instance *inst, unsigned vr, VarType type, double value
     const Variable *var = &VARIABLES[vr];
     if (var->causality == OUTPUT) return refuse(inst, "%s: '%s' is an output and cannot be set", call, var->name), NULL;
     if (var->causality == PARAMETER && !parameters_open)
-        return refuse(inst, "%s: parameter '%s' is fixed, it cannot be set to %g after initialisation", call,
-                      var->name, value),
+        return refuse(inst, "%s: parameter '%s' is fixed, it cannot be set to %g after initialisation", call, var->name,
+                      value),
                NULL;
     return var;
 }
@@ -96,9 +94,8 @@ int check_step(Instance *inst, double t, double h) {
     if (!(isfinite(h) && h > 0.0)) return refuse(inst, "step size dt = %g must be a finite number > 0", h);
     double t_now = time_now(inst);
     if (!isfinite(t) || fabs(t - t_now) > 1e-3 * h + 1e-12 * fabs(t_now))
-        return refuse(inst,
-                      "communication point %.17g s does not continue from t = %.17g s (a step cannot skip or "
-                      "repeat time)",
-                      t, t_now);
+        return refuse(
+            inst, "communication point %.17g s does not continue from t = %.17g s (a step cannot skip or repeat time)",
+            t, t_now);
     return 1;
 }

@@ -9,11 +9,16 @@
 #include "df2t.h"
 #include "sore.h"
 
-#define TOL 1e-9          /* [samples] reset_element.TOL */
-#define MAX_INSTANTS 4    /* reset_element.MAX_INSTANTS */
+#define TOL 1e-9       /* [samples] reset_element.TOL */
+#define MAX_INSTANTS 4 /* reset_element.MAX_INSTANTS */
 
-typedef struct { double last_sign, last_reset, next_j; } TriggerState;   /* Trigger.state */
-typedef struct { double theta, level; int exact; } Instant;               /* exact: level known */
+typedef struct {
+    double last_sign, last_reset, next_j;
+} TriggerState; /* Trigger.state */
+typedef struct {
+    double theta, level;
+    int exact;
+} Instant; /* exact: level known */
 
 /* advance() at the inputs e, r from the state as it is: the outputs need it and
  * the step that follows commits it (components/model/reset_element.py ResetElement._pending) */
@@ -24,10 +29,10 @@ typedef struct {
 } Pending;
 
 struct ModelState {
-    Sore sore;                            /* SORE's A and B, sore_matrices */
-    RampPropagator full;                  /* over a whole sample: exact (method 0) or trapezoid */
+    Sore sore;           /* SORE's A and B, sore_matrices */
+    RampPropagator full; /* over a whole sample: exact (method 0) or trapezoid */
     Df2t lead;
-    double gamma, Ts, band, dwell, period, phase;   /* dwell in samples */
+    double gamma, Ts, band, dwell, period, phase; /* dwell in samples */
     int external, method;
     /* what a step changes (model_mutable_offset) */
     Df2tState lead_x;
@@ -37,11 +42,11 @@ struct ModelState {
     int reset_count;
     Pending pending;
     /* model exchange: the continuous CgLp of eq. Arhocglp */
-    double xc[4];                         /* x_R (SORE), x_L (lead) */
-    double sigma;                         /* the trigger's last non-zero sign (0: none yet) */
-    int inside;                           /* reset band: e was inside [-delta, delta] at the last event */
-    double last_reset, next_j;            /* time of the last reset; the next fixed instant's index */
-    double c[4], wf, dwell_time;          /* C_r of eq. Arhocglp; omega_f; dwell [s] */
+    double xc[4];                /* x_R (SORE), x_L (lead) */
+    double sigma;                /* the trigger's last non-zero sign (0: none yet) */
+    int inside;                  /* reset band: e was inside [-delta, delta] at the last event */
+    double last_reset, next_j;   /* time of the last reset; the next fixed instant's index */
+    double c[4], wf, dwell_time; /* C_r of eq. Arhocglp; omega_f; dwell [s] */
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, lead_x);
@@ -56,14 +61,11 @@ static void bilinear(double c0, double c1, double c2, double K, double K2, doubl
 static int check_trigger(Instance *inst, const double *v, double Ts) {
     double period = v[VR_reset_period], method = v[VR_method];
     if (!check_non_negative(inst, "reset_band", v[VR_reset_band]) ||
-        !check_non_negative(inst, "dwell_time", v[VR_dwell_time]) ||
-        !check_non_negative(inst, "reset_period", period))
+        !check_non_negative(inst, "dwell_time", v[VR_dwell_time]) || !check_non_negative(inst, "reset_period", period))
         return 0;
-    if (period > 0.0 && period < Ts)
-        return refuse(inst, "reset_period = %g must be 0 (off) or >= Ts = %g", period, Ts);
+    if (period > 0.0 && period < Ts) return refuse(inst, "reset_period = %g must be 0 (off) or >= Ts = %g", period, Ts);
     if (!check_non_negative(inst, "reset_phase", v[VR_reset_phase])) return 0;
-    if (method != 0.0 && method != 1.0)
-        return refuse(inst, "method = %g must be 0 (exact) or 1 (sampled)", method);
+    if (method != 0.0 && method != 1.0) return refuse(inst, "method = %g must be 0 (exact) or 1 (sampled)", method);
     return 1;
 }
 
@@ -73,8 +75,7 @@ int model_setup(Instance *inst) {
     double omega_r = v[VR_omega_r], zeta_r = v[VR_zeta_r], omega_f = v[VR_omega_f];
     double alpha = v[VR_alpha], gamma = v[VR_gamma], Ts = v[VR_Ts];
     if (!check_positive(inst, "omega_r", omega_r) || !check_positive(inst, "zeta_r", zeta_r) ||
-        !check_positive(inst, "alpha", alpha) ||
-        !check_greater(inst, "omega_f", omega_f, "omega_r", omega_r) ||
+        !check_positive(inst, "alpha", alpha) || !check_greater(inst, "omega_f", omega_f, "omega_r", omega_r) ||
         !check_in_range(inst, "gamma", gamma, -1.0, 1.0) || !check_positive(inst, "Ts", Ts) ||
         !check_trigger(inst, v, Ts))
         return 0;
@@ -162,7 +163,7 @@ static int instants(const ModelState *m, double e0, double e1, Instant out[], Tr
     for (int i = 0; i < n_found; i++) {
         if (m->method == 1) found[i].theta = 1.0;
         double pos = (double)(m->k - 1) + found[i].theta;
-        if (pos - t->last_reset < m->dwell - TOL) continue;     /* time regularisation */
+        if (pos - t->last_reset < m->dwell - TOL) continue; /* time regularisation */
         out[n++] = found[i];
         t->last_reset = pos;
     }
@@ -187,8 +188,7 @@ static int advance(const ModelState *m, double e, double r, double x[2], Trigger
     for (int i = 0; i < n; i++) {
         double theta = at[i].theta;
         /* u at the instant: the trigger's exact level when it watches u, else interpolated */
-        double e_at = at[i].exact && !m->external ? at[i].level
-                      : theta == 1.0 ? e : e0 + theta * (e - e0);
+        double e_at = at[i].exact && !m->external ? at[i].level : theta == 1.0 ? e : e0 + theta * (e - e0);
         propagate(m, x, e_start, e_at, (theta - start) * m->Ts);
         jump(m, x);
         start = theta;
@@ -232,7 +232,7 @@ int model_step(Instance *inst, long long n, double h) {
         m->r_prev = m->external ? r : e;
         m->trigger = p->trigger;
         m->k += 1;
-        m->pending.valid = 0;             /* the state it was computed from has moved on */
+        m->pending.valid = 0; /* the state it was computed from has moved on */
         for (int j = 0; j < resets; j++) {
             m->reset_count += 1;
             log_event(inst, "reset #%d at t = %.6f s (input %.4g)", m->reset_count, time_at(inst, i), e);
@@ -283,8 +283,9 @@ int model_me_setup(Instance *inst) {
     ModelState *m = state_of(inst);
     const double *v = vars(inst);
     if (m->method == 1)
-        return refuse(inst, "method = 1 (sampled) has no meaning in Model Exchange: the solver "
-                      "integrates CgLp in continuous time");
+        return refuse(
+            inst,
+            "method = 1 (sampled) has no meaning in Model Exchange: the solver integrates CgLp in continuous time");
     double wf = v[VR_omega_f], w_ra = v[VR_alpha] * v[VR_omega_r], zeta = v[VR_zeta_r];
     double wf2 = wf * wf, w_ra2 = w_ra * w_ra;
     m->c[0] = wf2 / w_ra2;
@@ -326,7 +327,7 @@ void model_me_derivatives(Instance *inst, double dx[]) {
 void model_me_event_indicators(Instance *inst, double z[]) {
     const ModelState *m = state_of(inst);
     double e = trigger_input(inst);
-    if (m->period > 0.0) z[0] = 1.0;                          /* time events only */
+    if (m->period > 0.0) z[0] = 1.0; /* time events only */
     else if (m->band > 0.0) z[0] = m->inside ? m->band - fabs(e) : fabs(e) - m->band;
     else z[0] = m->sigma != 0.0 ? m->sigma * e : 1.0;
 }
@@ -370,7 +371,7 @@ void model_event_update(Instance *inst, int *states_changed) {
     double e = trigger_input(inst), t = time_at(inst, 0);
     *states_changed = 0;
     for (int n = candidates(inst, m, e); n > 0; n--) {
-        if (t - m->last_reset < m->dwell_time - TOL * m->Ts) continue;   /* time regularisation */
+        if (t - m->last_reset < m->dwell_time - TOL * m->Ts) continue; /* time regularisation */
         jump(m, m->xc);
         m->reset_count += 1;
         m->last_reset = t;

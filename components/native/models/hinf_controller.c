@@ -3,13 +3,17 @@
 #include "df2t.h"
 #include "sampler.h"
 
-struct ModelState { Df2t c; Df2tState x; Sampler me; };
+struct ModelState {
+    Df2t c;
+    Df2tState x;
+    Sampler me;
+};
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, x);
 
 int model_setup(Instance *inst) {
-    return df2t_setup(inst, &state_of(inst)->c, vars(inst) + VR_b_0, vars(inst) + VR_a_0,
-                      DF2T_MAX_COEFFICIENTS, "b", "a", "u path");
+    return df2t_setup(inst, &state_of(inst)->c, vars(inst) + VR_b_0, vars(inst) + VR_a_0, DF2T_MAX_COEFFICIENTS, "b",
+                      "a", "u path");
 }
 
 void model_outputs(Instance *inst) {

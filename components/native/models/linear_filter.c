@@ -5,20 +5,22 @@
 #include "df2t.h"
 #include "sampler.h"
 
-struct ModelState { Df2t f, f_b; Df2tState x, x_b; Sampler me; };
+struct ModelState {
+    Df2t f, f_b;
+    Df2tState x, x_b;
+    Sampler me;
+};
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, x);
 
 int model_setup(Instance *inst) {
     ModelState *m = state_of(inst);
     const double *v = vars(inst);
-    if (!df2t_setup(inst, &m->f, v + VR_b_0, v + VR_a_0, DF2T_MAX_COEFFICIENTS, "b", "a", "u path"))
-        return 0;
+    if (!df2t_setup(inst, &m->f, v + VR_b_0, v + VR_a_0, DF2T_MAX_COEFFICIENTS, "b", "a", "u path")) return 0;
     if (v[VR_b_b_0] != 0.0)
-        return refuse(inst, "b_b[0] = %g must be 0, the u_b path has no direct feedthrough "
-                      "(it closes the DOB loop)", v[VR_b_b_0]);
-    return df2t_setup(inst, &m->f_b, v + VR_b_b_0, v + VR_a_b_0, DF2T_MAX_COEFFICIENTS, "b_b",
-                      "a_b", "u_b path");
+        return refuse(inst, "b_b[0] = %g must be 0, the u_b path has no direct feedthrough (it closes the DOB loop)",
+                      v[VR_b_b_0]);
+    return df2t_setup(inst, &m->f_b, v + VR_b_b_0, v + VR_a_b_0, DF2T_MAX_COEFFICIENTS, "b_b", "a_b", "u_b path");
 }
 
 void model_outputs(Instance *inst) {

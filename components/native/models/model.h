@@ -21,7 +21,7 @@
 #ifndef RDOB_MODEL_H
 #define RDOB_MODEL_H
 
-#include <stddef.h>   /* size_t, offsetof */
+#include <stddef.h> /* size_t, offsetof */
 #include <stdint.h>
 #include <string.h>
 
@@ -121,21 +121,27 @@ double model_me_next_time_event(Instance *inst);
 
 /* The ME functions of a model without continuous states or event indicators. */
 #define MODEL_ME_NO_STATES                                                              \
-    void model_me_get_states(Instance *inst, double x[]) { (void)inst; (void)x; }       \
-    void model_me_set_states(Instance *inst, const double x[]) { (void)inst; (void)x; } \
-    void model_me_derivatives(Instance *inst, double dx[]) { (void)inst; (void)dx; }    \
-    void model_me_event_indicators(Instance *inst, double z[]) { (void)inst; (void)z; } \
-    int model_me_step_event(Instance *inst) { (void)inst; return 0; }
+    void model_me_get_states(Instance *inst, double x[]) { (void)inst, (void)x; }       \
+    void model_me_set_states(Instance *inst, const double x[]) { (void)inst, (void)x; } \
+    void model_me_derivatives(Instance *inst, double dx[]) { (void)inst, (void)dx; }    \
+    void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; } \
+    int model_me_step_event(Instance *inst) {                                           \
+        (void)inst;                                                                     \
+        return 0;                                                                       \
+    }
 
 /* ... and also without a discrete state: an algebraic function of the inputs and the
  * time, its outputs those of model_outputs (Sum, Reference). */
-#define MODEL_ME_ALGEBRAIC                                                              \
-    MODEL_ME_NO_STATES                                                                  \
-    int model_me_setup(Instance *inst) { (void)inst; return 1; }                        \
-    void model_me_outputs(Instance *inst) { model_outputs(inst); }                      \
-    void model_event_update(Instance *inst, int *states_changed) {                      \
-        (void)inst;                                                                     \
-        *states_changed = 0;                                                            \
+#define MODEL_ME_ALGEBRAIC                                         \
+    MODEL_ME_NO_STATES                                             \
+    int model_me_setup(Instance *inst) {                           \
+        (void)inst;                                                \
+        return 1;                                                  \
+    }                                                              \
+    void model_me_outputs(Instance *inst) { model_outputs(inst); } \
+    void model_event_update(Instance *inst, int *states_changed) { \
+        (void)inst;                                                \
+        *states_changed = 0;                                       \
     }
 
 #endif

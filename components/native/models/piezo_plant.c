@@ -12,27 +12,27 @@
 #include "noise.h"
 #include "sampler.h"
 
-#define PI 3.141592653589793     /* Python's math.pi */
-#define STATES_MAX 7             /* P_n 4, the extra mode 2, the amplifier pole 1 */
-#define INPUTS_MAX 2             /* u_eff; or u_c and -h with the pole */
+#define PI 3.141592653589793 /* Python's math.pi */
+#define STATES_MAX 7         /* P_n 4, the extra mode 2, the amplifier pole 1 */
+#define INPUTS_MAX 2         /* u_eff; or u_c and -h with the pole */
 
 struct ModelState {
-    double A[STATES_MAX][STATES_MAX];    /* components/model/plant.py augmented() */
-    double B[INPUTS_MAX][STATES_MAX];    /* input columns */
-    double C[4];                         /* (1 + gain_error) C_P on x_P */
-    int n, inputs, pole;                 /* states, input columns, amplifier pole on */
+    double A[STATES_MAX][STATES_MAX]; /* components/model/plant.py augmented() */
+    double B[INPUTS_MAX][STATES_MAX]; /* input columns */
+    double C[4];                      /* (1 + gain_error) C_P on x_P */
+    int n, inputs, pole;              /* states, input columns, amplifier pole on */
     double u_max, noise_std, sensor_gain, slew_rate;
     int hysteresis;
     uint64_t seed;
     /* a cache, consistent by itself: a rolled-back step need not restore it */
-    double dt;                           /* step length of ad_bd (0: none yet) */
-    double ad_bd[STATES_MAX * (STATES_MAX + INPUTS_MAX)];   /* [Ad | Bd] rows of expm */
+    double dt;                                            /* step length of ad_bd (0: none yet) */
+    double ad_bd[STATES_MAX * (STATES_MAX + INPUTS_MAX)]; /* [Ad | Bd] rows of expm */
     /* what a step changes (model_mutable_offset) */
     BoucWen bw;
     double x[STATES_MAX];
-    double u_last, elapsed;              /* the slew limiter's previous sample and its age [s] */
-    long long noise_k;                   /* the step whose noise sample is in noise (-1: none) */
-    double noise;                        /* outputs are asked for twice a step: draw it once */
+    double u_last, elapsed; /* the slew limiter's previous sample and its age [s] */
+    long long noise_k;      /* the step whose noise sample is in noise (-1: none) */
+    double noise;           /* outputs are asked for twice a step: draw it once */
     /* model exchange: u sampled at the time events k Ts, the inputs of A, B held */
     Sampler me;
     double w[INPUTS_MAX];
@@ -64,8 +64,7 @@ static void propagator(ModelState *m, double dt) {
 
 /* components/model/plant.py augmented(): P_n's companion form, the mode at its input,
  * the pole in front. */
-static void augment(ModelState *m, double gain_error, int mode, double w_m, double zeta, double g,
-                    double w_a) {
+static void augment(ModelState *m, double gain_error, int mode, double w_m, double zeta, double g, double w_a) {
     int n = 4 + (mode ? 2 : 0) + (w_a != 0.0 ? 1 : 0);
     double into[STATES_MAX];
     for (int i = 0; i < STATES_MAX; i++) {
@@ -100,16 +99,16 @@ static void augment(ModelState *m, double gain_error, int mode, double w_m, doub
 int model_setup(Instance *inst) {
     ModelState *m = state_of(inst);
     const double *v = vars(inst);
-    static const struct { int vr; const char *name; } NOMINAL[] = {
-        {VR_Pn_K, "Pn_K"}, {VR_Pn_z1, "Pn_z1"}, {VR_Pn_z0, "Pn_z0"}, {VR_Pn_a1, "Pn_a1"},
-        {VR_Pn_a0, "Pn_a0"}, {VR_Pn_b1, "Pn_b1"}, {VR_Pn_b0, "Pn_b0"}};
+    static const struct {
+        int vr;
+        const char *name;
+    } NOMINAL[] = {{VR_Pn_K, "Pn_K"},   {VR_Pn_z1, "Pn_z1"}, {VR_Pn_z0, "Pn_z0"}, {VR_Pn_a1, "Pn_a1"},
+                   {VR_Pn_a0, "Pn_a0"}, {VR_Pn_b1, "Pn_b1"}, {VR_Pn_b0, "Pn_b0"}};
     double alpha = v[VR_bw_alpha], beta = v[VR_bw_beta], gamma = v[VR_bw_gamma];
     double asymmetry = v[VR_asymmetry];
     if (!check_positive(inst, "u_max", v[VR_u_max]) || !check_positive(inst, "bw_alpha", alpha) ||
-        !check_positive(inst, "bw_beta", beta) ||
-        !check_in_range(inst, "bw_gamma", gamma, -beta, beta) ||
-        !check_greater(inst, "bw_gamma", gamma, "-bw_beta", -beta) ||
-        !check_finite(inst, "asymmetry", asymmetry))
+        !check_positive(inst, "bw_beta", beta) || !check_in_range(inst, "bw_gamma", gamma, -beta, beta) ||
+        !check_greater(inst, "bw_gamma", gamma, "-bw_beta", -beta) || !check_finite(inst, "asymmetry", asymmetry))
         return 0;
     if (fabs(asymmetry) >= 1.0) return refuse(inst, "asymmetry = %g must be in (-1, 1)", asymmetry);
     if (!check_non_negative(inst, "noise_std", v[VR_noise_std])) return 0;
@@ -122,29 +121,30 @@ int model_setup(Instance *inst) {
     double num[5] = {0.0, 0.0, K, K * z1, K * z0};
     double den[5] = {1.0, a1 + b1, (b0 + a1 * b1) + a0, a1 * b0 + a0 * b1, a0 * b0};
     if (!hurwitz(den))
-        return refuse(inst, "P_n poles are not all in the left half-plane (Routh-Hurwitz test on "
-                      "s^4 + %g s^3 + %g s^2 + %g s + %g)", den[1], den[2], den[3], den[4]);
+        return refuse(
+            inst,
+            "P_n poles are not all in the left half-plane (Routh-Hurwitz test on s^4 + %g s^3 + %g s^2 + %g s + %g)",
+            den[1], den[2], den[3], den[4]);
     if (!check_positive(inst, "sensor_gain", v[VR_sensor_gain])) return 0;
     /* the amplifier and the mismatch, checked in PiezoPlant's order */
     double gain_error = v[VR_gain_error];
     if (!check_non_negative(inst, "amp_bandwidth", v[VR_amp_bandwidth]) ||
-        !check_non_negative(inst, "slew_rate", v[VR_slew_rate]) ||
-        !check_finite(inst, "gain_error", gain_error))
+        !check_non_negative(inst, "slew_rate", v[VR_slew_rate]) || !check_finite(inst, "gain_error", gain_error))
         return 0;
     if (gain_error <= -1.0) return refuse(inst, "gain_error = %g must be > -1", gain_error);
     if (!check_positive(inst, "mode_frequency", v[VR_mode_frequency]) ||
         !check_positive(inst, "mode_damping", v[VR_mode_damping]) ||
         !check_non_negative(inst, "mode_gain", v[VR_mode_gain]))
         return 0;
-    int lead = 2;                     /* leading zeros of num are dropped, as companion_ss does */
+    int lead = 2; /* leading zeros of num are dropped, as companion_ss does */
     while (lead < 5 && num[lead] == 0.0) num[lead++] = 0.0;
     for (int i = 0; i < 4; i++) {
         for (int j = 0; j < 4; j++) m->A[i][j] = i == 0 ? -den[j + 1] : (j == i - 1 ? 1.0 : 0.0);
         m->B[0][i] = i == 0 ? 1.0 : 0.0;
         m->C[i] = num[i + 1] - num[0] * den[i + 1];
     }
-    augment(m, gain_error, v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency], v[VR_mode_damping],
-            v[VR_mode_gain], 2.0 * PI * v[VR_amp_bandwidth]);
+    augment(m, gain_error, v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency], v[VR_mode_damping], v[VR_mode_gain],
+            2.0 * PI * v[VR_amp_bandwidth]);
     m->u_max = v[VR_u_max];
     m->slew_rate = v[VR_slew_rate];
     m->hysteresis = v[VR_hysteresis] != 0.0;
@@ -159,8 +159,8 @@ int model_setup(Instance *inst) {
     for (int i = 0; i < STATES_MAX; i++) m->x[i] = 0.0;
     m->u_last = 0.0;
     m->noise_k = -1;
-    m->elapsed = MODEL_DEFAULT_STEP;       /* PiezoPlant at rest: Ts before the first step */
-    propagator(m, MODEL_DEFAULT_STEP);     /* the usual step, ready before the first doStep */
+    m->elapsed = MODEL_DEFAULT_STEP;   /* PiezoPlant at rest: Ts before the first step */
+    propagator(m, MODEL_DEFAULT_STEP); /* the usual step, ready before the first doStep */
     return 1;
 }
 
@@ -178,9 +178,7 @@ static double command(const ModelState *m, double u) {
 }
 
 /* v(t_k): the pole's state, or u_c without it (PiezoPlant._voltage). */
-static double voltage(const ModelState *m, double u_c) {
-    return m->pole ? m->x[m->n - 1] : u_c;
-}
+static double voltage(const ModelState *m, double u_c) { return m->pole ? m->x[m->n - 1] : u_c; }
 
 /* Sensor noise sample k, drawn once per sample. */
 static double noise_at(ModelState *m, long long k) {
@@ -222,9 +220,9 @@ void model_outputs(Instance *inst) {
 int model_step(Instance *inst, long long n, double dt) {
     ModelState *m = state_of(inst);
     (void)n;
-    if (dt != m->dt) {                        /* rounding takes ~15 multiplications: new lengths only */
-        dt = snapped_step(dt);                /* steps a master rounded differently share one propagator */
-        if (dt != m->dt) propagator(m, dt);   /* no allocation: fixed-size work arrays */
+    if (dt != m->dt) {                      /* rounding takes ~15 multiplications: new lengths only */
+        dt = snapped_step(dt);              /* steps a master rounded differently share one propagator */
+        if (dt != m->dt) propagator(m, dt); /* no allocation: fixed-size work arrays */
     }
     const double *a = m->ad_bd;
     double w[INPUTS_MAX];
@@ -232,7 +230,7 @@ int model_step(Instance *inst, long long n, double dt) {
     int states = m->n, width = m->n + m->inputs;
     double x[STATES_MAX];
     for (int i = 0; i < states; i++) x[i] = m->x[i];
-    for (int i = 0; i < states; i++) {        /* each row left to right, as Python sums it */
+    for (int i = 0; i < states; i++) { /* each row left to right, as Python sums it */
         const double *row = a + i * width;
         double acc = row[0] * x[0];
         for (int j = 1; j < states; j++) acc += row[j] * x[j];
@@ -282,7 +280,7 @@ void model_me_derivatives(Instance *inst, double dx[]) {
     }
 }
 
-void model_me_event_indicators(Instance *inst, double z[]) { (void)inst; (void)z; }
+void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; }
 
 int model_me_step_event(Instance *inst) {
     (void)inst;
@@ -312,6 +310,4 @@ void model_event_update(Instance *inst, int *states_changed) {
         sample_input(m, vars(inst)[VR_u], MODEL_DEFAULT_STEP, m->w);
 }
 
-double model_me_next_time_event(Instance *inst) {
-    return sampler_next(inst, &state_of(inst)->me, MODEL_DEFAULT_STEP);
-}
+double model_me_next_time_event(Instance *inst) { return sampler_next(inst, &state_of(inst)->me, MODEL_DEFAULT_STEP); }

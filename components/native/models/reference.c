@@ -4,17 +4,18 @@
 
 #include "checks.h"
 
-#define PI 3.141592653589793   /* Python's math.pi */
+#define PI 3.141592653589793 /* Python's math.pi */
 
-struct ModelState { double amplitude, w, offset, phase, step_height, step_time; };
+struct ModelState {
+    double amplitude, w, offset, phase, step_height, step_time;
+};
 const size_t model_state_size = sizeof(struct ModelState);
-const size_t model_mutable_offset = sizeof(struct ModelState);   /* a function of time only */
+const size_t model_mutable_offset = sizeof(struct ModelState); /* a function of time only */
 
 int model_setup(Instance *inst) {
     ModelState *m = state_of(inst);
     const double *v = vars(inst);
-    if (!check_finite(inst, "amplitude", v[VR_amplitude]) ||
-        !check_non_negative(inst, "frequency", v[VR_frequency]) ||
+    if (!check_finite(inst, "amplitude", v[VR_amplitude]) || !check_non_negative(inst, "frequency", v[VR_frequency]) ||
         !check_finite(inst, "offset", v[VR_offset]) || !check_finite(inst, "phase", v[VR_phase]) ||
         !check_finite(inst, "step_height", v[VR_step_height]) ||
         !check_non_negative(inst, "step_time", v[VR_step_time]))
@@ -36,7 +37,7 @@ void model_outputs(Instance *inst) {
 }
 
 int model_step(Instance *inst, long long n, double h) {
-    (void)inst; (void)n; (void)h;     /* a function of time only */
+    (void)inst, (void)n, (void)h; /* a function of time only */
     return 1;
 }
 

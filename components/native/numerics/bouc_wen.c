@@ -14,13 +14,17 @@ static double regime(double h0, double rate, double k, double v) {
 static double jump(const BoucWen *bw, double h0, double du) {
     double s, v, rate;
     if (du > 0.0) {
-        s = 1.0; v = du; rate = bw->a_up;
+        s = 1.0;
+        v = du;
+        rate = bw->a_up;
     } else if (du < 0.0) {
-        s = -1.0; v = -du; rate = -bw->a_down;
+        s = -1.0;
+        v = -du;
+        rate = -bw->a_down;
     } else {
         return h0;
     }
-    if (s * h0 < 0.0) {      /* against the motion: k = beta - gamma until h = 0 */
+    if (s * h0 < 0.0) { /* against the motion: k = beta - gamma until h = 0 */
         double k = bw->beta - bw->gamma;
         double v_zero = k != 0.0 ? log1p(-h0 * k / rate) / k : -h0 / rate;
         if (v_zero >= v) return regime(h0, rate, k, v);

@@ -3,7 +3,7 @@
 #define RDOB_BOUC_WEN_H
 
 typedef struct {
-    double a_up, a_down, beta, gamma;   /* alpha (1 +- asymmetry), beta, gamma */
+    double a_up, a_down, beta, gamma; /* alpha (1 +- asymmetry), beta, gamma */
     double h, u_last;
 } BoucWen;
 

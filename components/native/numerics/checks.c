@@ -26,8 +26,7 @@ int check_in_range(Instance *inst, const char *name, double value, double low, d
     return refuse(inst, "%s = %g must be in [%g, %g]", name, value, low, high);
 }
 
-int check_greater(Instance *inst, const char *name, double value, const char *other_name,
-                  double other) {
+int check_greater(Instance *inst, const char *name, double value, const char *other_name, double other) {
     if (!check_finite(inst, name, value)) return 0;
     if (value > other) return 1;
     return refuse(inst, "%s = %g must be > %s = %g", name, value, other_name, other);
@@ -37,5 +36,5 @@ double snapped_step(double dt) {
     if (!(dt >= 1e-10 && dt < 1e11)) return dt;
     double scale = 1.0;
     while (dt * scale < 1e11) scale *= 10.0;
-    return nearbyint(dt * scale) / scale;    /* half to even, as Python's round() */
+    return nearbyint(dt * scale) / scale; /* half to even, as Python's round() */
 }

@@ -10,8 +10,7 @@ int check_finite(Instance *inst, const char *name, double value);
 int check_positive(Instance *inst, const char *name, double value);
 int check_non_negative(Instance *inst, const char *name, double value);
 int check_in_range(Instance *inst, const char *name, double value, double low, double high);
-int check_greater(Instance *inst, const char *name, double value, const char *other_name,
-                  double other);
+int check_greater(Instance *inst, const char *name, double value, const char *other_name, double other);
 
 /* dt rounded to 12 significant digits (components.model.validation.snapped_step). */
 double snapped_step(double dt);

@@ -22,8 +22,8 @@ static int schur_cohn_stable(const double *a, int n) {
     return 1;
 }
 
-int df2t_setup(Instance *inst, Df2t *f, const double *b, const double *a, int n,
-               const char *bname, const char *aname, const char *path) {
+int df2t_setup(Instance *inst, Df2t *f, const double *b, const double *a, int n, const char *bname, const char *aname,
+               const char *path) {
     char name[64];
     for (int i = 0; i < n; i++) {
         snprintf(name, sizeof name, "%s[%d]", bname, i);
@@ -41,11 +41,11 @@ int df2t_setup(Instance *inst, Df2t *f, const double *b, const double *a, int n,
         bn[i] = b[i] / a[0];
         an[i] = a[i] / a[0];
     }
-    while (na > 0 && an[na - 1] == 0.0) na--;      /* numpy.trim_zeros(., "b") */
+    while (na > 0 && an[na - 1] == 0.0) na--; /* numpy.trim_zeros(., "b") */
     while (nb > 0 && bn[nb - 1] == 0.0) nb--;
     if (na > 1 && !schur_cohn_stable(an, na - 1))
-        return refuse(inst, "%s: a pole of %s is on or outside the unit circle (unstable filter; "
-                      "Schur-Cohn test)", path, aname);
+        return refuse(inst, "%s: a pole of %s is on or outside the unit circle (unstable filter; Schur-Cohn test)",
+                      path, aname);
     if (nb == 0) bn[nb++] = 0.0;
     int len = na > nb ? na : nb;
     memset(f, 0, sizeof *f);
@@ -57,9 +57,7 @@ int df2t_setup(Instance *inst, Df2t *f, const double *b, const double *a, int n,
     return 1;
 }
 
-double df2t_output(const Df2t *f, const Df2tState *x, double u) {
-    return f->b[0] * u + (f->order ? x->s[0] : 0.0);
-}
+double df2t_output(const Df2t *f, const Df2tState *x, double u) { return f->b[0] * u + (f->order ? x->s[0] : 0.0); }
 
 double df2t_update(const Df2t *f, Df2tState *x, double u) {
     double y = df2t_output(f, x, u), *s = x->s;

@@ -6,8 +6,8 @@
 
 #include "expm.h"
 
-#define EXPM_TERMS 18      /* components/model/lti.py EXPM_TERMS */
-#define AT(X, i, j) X[(i) * EXPM_MAX + (j)]
+#define EXPM_TERMS 18 /* components/model/lti.py EXPM_TERMS */
+#define AT(X, i, j) X[(i)*EXPM_MAX + (j)]
 
 static void matmul(int n, const double *X, const double *Y, double *out) {
     for (int i = 0; i < n; i++)

@@ -2,7 +2,7 @@
 #ifndef RDOB_EXPM_H
 #define RDOB_EXPM_H
 
-#define EXPM_MAX 9         /* the plant's [[A, B], [0, 0]]: 7 states, 2 inputs */
+#define EXPM_MAX 9 /* the plant's [[A, B], [0, 0]]: 7 states, 2 inputs */
 
 /* E = expm(M), n <= EXPM_MAX, row-major n x n; no allocation. */
 void expm(int n, const double *M, double *E);

@@ -7,8 +7,8 @@
 #include "model.h"
 
 typedef struct {
-    long long samples;     /* samples taken (0: none yet, the output follows the input) */
-    double y;              /* the output of the last sample, held */
+    long long samples; /* samples taken (0: none yet, the output follows the input) */
+    double y;          /* the output of the last sample, held */
 } Sampler;
 
 /* The time of the next sample. */
@@ -24,19 +24,19 @@ static inline int sampler_due(const Instance *inst, const Sampler *s, double Ts)
 /* The ME functions a sampled block (ModelState field `me`, parameter Ts) shares: no
  * continuous state; before the first sample the output follows the input as at
  * k = 0 in co-simulation, then y(k) is held; the next sample is the next time event. */
-#define MODEL_ME_SAMPLED                                                                \
-    MODEL_ME_NO_STATES                                                                  \
-    int model_me_setup(Instance *inst) {                                                \
-        state_of(inst)->me.samples = 0;                                                 \
-        return 1;                                                                       \
-    }                                                                                   \
-    void model_me_outputs(Instance *inst) {                                             \
-        const ModelState *m = state_of(inst);                                           \
-        if (m->me.samples) vars(inst)[VR_y] = m->me.y;                                  \
-        else model_outputs(inst);                                                       \
-    }                                                                                   \
-    double model_me_next_time_event(Instance *inst) {                                  \
-        return sampler_next(inst, &state_of(inst)->me, vars(inst)[VR_Ts]);              \
+#define MODEL_ME_SAMPLED                                                   \
+    MODEL_ME_NO_STATES                                                     \
+    int model_me_setup(Instance *inst) {                                   \
+        state_of(inst)->me.samples = 0;                                    \
+        return 1;                                                          \
+    }                                                                      \
+    void model_me_outputs(Instance *inst) {                                \
+        const ModelState *m = state_of(inst);                              \
+        if (m->me.samples) vars(inst)[VR_y] = m->me.y;                     \
+        else model_outputs(inst);                                          \
+    }                                                                      \
+    double model_me_next_time_event(Instance *inst) {                      \
+        return sampler_next(inst, &state_of(inst)->me, vars(inst)[VR_Ts]); \
     }
 
 #endif
