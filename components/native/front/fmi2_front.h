@@ -37,11 +37,8 @@ int check_experiment(Instance *inst, double start, int stop_defined, double stop
         return fmi2Error;                                                                            \
     }
 
-#define NEED_ARRAY(p, n, what)                                                      \
-    if ((n) > 0 && !(p)) {                                                          \
-        refuse(inst, "%s is NULL with %u value reference(s)", what, (unsigned)(n)); \
-        return fmi2Error;                                                           \
-    }
+#define NEED_ARRAY(p, n, what) \
+    if (!check_array(inst, p, n, what)) return fmi2Error
 
 /* The body of a function the model description says the FMU does not provide (`why`). */
 #define NOT_PROVIDED(call, why) \

@@ -70,6 +70,11 @@ int choose_categories(Instance *inst, int on, size_t n, const char *const names[
 
 const char *nonfinite_text(double value) { return isnan(value) ? "nan" : value > 0.0 ? "inf" : "-inf"; }
 
+int check_array(Instance *inst, const void *p, size_t n, const char *what) {
+    if (n > 0 && !p) return refuse(inst, "%s is NULL with %u value reference(s)", what, (unsigned)n);
+    return 1;
+}
+
 int check_vr(Instance *inst, unsigned vr, VarType type, const char *call) {
     if (vr >= N_VARIABLES) return refuse(inst, "%s: value reference %u is not a variable of %s", call, vr, MODEL_NAME);
     if (VARIABLES[vr].type != type)

@@ -94,6 +94,9 @@ int choose_categories(Instance *inst, int on, size_t n, const char *const names[
 /* Python's repr of a non-finite float ("nan", "inf", "-inf"); glibc may print "-nan". */
 const char *nonfinite_text(double value);
 
+/* An array argument `what` of n values: NULL is refused when n > 0. */
+int check_array(Instance *inst, const void *p, size_t n, const char *what);
+
 /* A value reference `vr` of a get or set of the given type in the call `call`. */
 int check_vr(Instance *inst, unsigned vr, VarType type, const char *call);
 
