@@ -9,7 +9,7 @@ import zipfile
 
 import pytest
 
-from components.build.pythonfmu_build import pythonfmu_build as build
+from components.build import pythonfmu_build as build
 from components.build.files import write_atomically
 
 
