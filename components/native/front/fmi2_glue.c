@@ -3,7 +3,7 @@
  *
  * Structure after the Modelica Association's Reference-FMUs (src/fmi2Functions.c):
  * each function first checks that it is allowed in the instance's current
- * state (the MASK_* sets below, from the state table of FMI 2.0 section 4.2.4),
+ * state (the MASK_* sets of fmi2_states.h, from the state table of FMI 2.0 4.2.4),
  * then checks its arguments, then acts. A refused call returns fmi2Error,
  * leaves the instance as it was (so an importer may correct and go on, or
  * restore an FMU state) and logs one line naming the variable, the value and
@@ -14,67 +14,44 @@
  * Only fmi2GetFMUstate/fmi2DeSerializeFMUstate allocate (a state copy).
  */
 #include <math.h>
-#include <stdarg.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
-#include "checks.h"
-#include "fmi2_states.h"
+#include "fmi2_front.h"
 #include "model.h"
 
-/* --- variables (generated table) -------------------------------------------- */
-
-typedef enum { REAL, INTEGER, BOOLEAN } VarType;
-typedef enum { PARAMETER, INPUT, OUTPUT, LOCAL } Causality;   /* LOCAL: ME states, derivatives */
-typedef struct {
-    const char *name;
-    VarType type;
-    Causality causality;
-    double start;
-} Variable;
-
-static const Variable VARIABLES[N_VARIABLES] = {
-#define ROW(vr, name, type, causality, start) {name, type, causality, start},
-    MODEL_VARIABLES(ROW)
-#undef ROW
-};
-
-static const char *const TYPE_NAMES[] = {"Real", "Integer", "Boolean"};
-
-/* --- states, allowed calls and log categories: fmi2_states.h ------------------- */
+/* The variable table, the log categories, the call checks and the functions both FMI 2.0
+ * fronts answer alike: the front library, fmi_front.h and fmi2_front.h. States and allowed
+ * calls: fmi2_states.h. */
 
 /* Everything an FMU state holds: a plain struct, copied as it is. */
 typedef struct {
     int state;
-    int stale;            /* a parameter changed since model_setup */
-    int outputs_valid;    /* vars() outputs are those of the current inputs */
+    int stale;         /* a parameter changed since model_setup */
+    int outputs_valid; /* vars() outputs are those of the current inputs */
     double v[N_VARIABLES];
     double start_time;
-    long long k;          /* discrete: the last sample instant reached; continuous: steps */
-    double t_base;        /* continuous: time and k when the current step size began */
+    long long k;   /* discrete: the last sample instant reached; continuous: steps */
+    double t_base; /* continuous: time and k when the current step size began */
     long long k_base;
-    double h_last;        /* continuous: last step size (NaN: none yet) */
-    double step_size;     /* discrete: last step accepted from an instant, its n and frac */
+    double h_last;    /* continuous: last step size (NaN: none yet) */
+    double step_size; /* discrete: last step accepted from an instant, its n and frac */
     long long step_n;
     double step_frac;
-    double frac;          /* discrete: samples since instant k, 0 <= frac < 1 */
-    double held[N_INPUTS > 0 ? N_INPUTS : 1];   /* frac > 0: the inputs instant k took */
-    int me;               /* instantiated for model exchange */
-    double t_me;          /* model exchange: the time fmi2SetTime gave */
+    double frac;                              /* discrete: samples since instant k, 0 <= frac < 1 */
+    double held[N_INPUTS > 0 ? N_INPUTS : 1]; /* frac > 0: the inputs instant k took */
+    int me;                                   /* instantiated for model exchange */
+    double t_me;                              /* model exchange: the time fmi2SetTime gave */
 } Machine;
 
 struct Instance {
     fmi2CallbackFunctions cb;
-    char name[256];
-    int logging_on;
-    int categories[N_CATEGORIES];
+    Head head; /* name, log choice */
     Machine m;
     ModelState *model;
-    ModelState *before_step;          /* the state a refused step rolls back to (fmi2DoStep) */
-    char text[1024], escaped[2048];   /* message buffers, so logging allocates nothing */
+    ModelState *before_step; /* the state a refused step rolls back to (fmi2DoStep) */
 };
 
 double *vars(Instance *inst) { return inst->m.v; }
@@ -95,8 +72,8 @@ double time_at(const Instance *inst, long long i) {
 #endif
 }
 
-/* Time now: frac samples after instant k (RdobSlave.time). */
-static double time_now(const Instance *inst) {
+/* Time now: frac samples after instant k (RdobSlave.time); the time a refusal names. */
+double time_now(const Instance *inst) {
 #if MODEL_DISCRETE
     return time_at(inst, 0) + inst->m.frac * inst->m.v[VR_Ts];
 #else
@@ -104,72 +81,19 @@ static double time_now(const Instance *inst) {
 #endif
 }
 
-/* --- logging -------------------------------------------------------------------- */
+/* --- what the front library asks of the front ------------------------------------ */
 
-static int category_on(const Instance *inst, int category) {
-    return inst->logging_on && (inst->categories[category] || inst->categories[LOG_ALL]);
+Head *head_of(Instance *inst) { return &inst->head; }
+const fmi2CallbackFunctions *callbacks_of(const Instance *inst) { return &inst->cb; }
+int machine_state(const Instance *inst) { return inst->m.state; }
+
+/* NULL instances are refused without a message: there is no logger to write it to. */
+fmi2Status no_instance(const char *function) {
+    (void)function;
+    return fmi2Error;
 }
-
-/* The logger takes a printf format: escape '%' so a message is passed as it is. */
-static void emit(Instance *inst, fmi2Status status, int category, const char *format, va_list args) {
-    if (!inst->cb.logger) return;
-    vsnprintf(inst->text, sizeof inst->text, format, args);
-    size_t j = 0;
-    for (const char *p = inst->text; *p && j + 2 < sizeof inst->escaped; p++) {
-        if (*p == '%') inst->escaped[j++] = '%';
-        inst->escaped[j++] = *p;
-    }
-    inst->escaped[j] = '\0';
-    inst->cb.logger(inst->cb.componentEnvironment, inst->name, status, CATEGORIES[category],
-                    inst->escaped);
-}
-
-static void emitf(Instance *inst, fmi2Status status, int category, const char *format, ...) {
-    va_list args;
-    va_start(args, format);
-    emit(inst, status, category, format, args);
-    va_end(args);
-}
-
-int refuse(Instance *inst, const char *format, ...) {
-    char message[768];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    emitf(inst, fmi2Error, LOG_ERROR, "%s: %s (t = %.6g s)", inst->name, message, time_now(inst));
-    return 0;
-}
-
-void log_event(Instance *inst, const char *format, ...) {
-    if (!category_on(inst, LOG_EVENTS)) return;
-    char message[768];
-    va_list args;
-    va_start(args, format);
-    vsnprintf(message, sizeof message, format, args);
-    va_end(args);
-    emitf(inst, fmi2OK, LOG_EVENTS, "%s: %s", inst->name, message);
-}
-
-/* Debug trace (logAll), only when logging is on. */
-#define DEBUG(inst, ...) do { if (category_on(inst, LOG_ALL)) emitf(inst, fmi2OK, LOG_ALL, __VA_ARGS__); } while (0)
 
 /* --- helpers of the FMI functions ------------------------------------------------ */
-
-/* Refuse a call in the wrong state; NULL instances are refused without a message. */
-#define ENTER(c, mask, fname)                                                                  \
-    Instance *inst = (Instance *)(c);                                                          \
-    if (!inst) return fmi2Error;                                                               \
-    if (!(inst->m.state & (mask))) {                                                           \
-        refuse(inst, "fmi2" fname " is not allowed in state '%s'", state_name(inst->m.state)); \
-        return fmi2Error;                                                                      \
-    }
-
-#define NEED_ARRAY(p, n, what)                                               \
-    if ((n) > 0 && !(p)) {                                                   \
-        refuse(inst, "%s is NULL with %u value reference(s)", what, (unsigned)(n)); \
-        return fmi2Error;                                                    \
-    }
 
 static void set_start_values(Machine *m) {
     for (int i = 0; i < N_VARIABLES; i++) m->v[i] = VARIABLES[i].start;
@@ -199,21 +123,6 @@ static int setup(Instance *inst) {
         return 0;
     }
     inst->m.stale = 0;
-    return 1;
-}
-
-/* Check a value reference for a get or set of the given type. */
-static int check_vr(Instance *inst, fmi2ValueReference vr, VarType type, const char *call) {
-    if (vr >= N_VARIABLES) {
-        refuse(inst, "fmi2%s: value reference %u is not a variable of %s", call, (unsigned)vr,
-               MODEL_NAME);
-        return 0;
-    }
-    if (VARIABLES[vr].type != type) {
-        refuse(inst, "fmi2%s: variable '%s' (value reference %u) is a %s, not a %s", call,
-               VARIABLES[vr].name, (unsigned)vr, TYPE_NAMES[VARIABLES[vr].type], TYPE_NAMES[type]);
-        return 0;
-    }
     return 1;
 }
 
@@ -270,12 +179,11 @@ static void outputs_now(Instance *inst) {
     }
 }
 
-static void refresh_outputs(Instance *inst);   /* model exchange section */
+static void refresh_outputs(Instance *inst); /* model exchange section */
 
-static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size_t nvr,
-                             VarType type, const char *call, void *out) {
-    NEED_ARRAY(vr, nvr, "vr");
-    NEED_ARRAY(out, nvr, "value");
+/* The values of a getter (FMI2_GETTERS) whose call checks passed. */
+static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size_t nvr, VarType type, const char *call,
+                             void *out) {
     if (nvr > 0 && inst->m.stale && !setup(inst)) return fmi2Error;
     for (size_t i = 0; i < nvr; i++) {
         if (!check_vr(inst, vr[i], type, call)) return fmi2Error;
@@ -291,23 +199,17 @@ static fmi2Status get_values(Instance *inst, const fmi2ValueReference vr[], size
     return fmi2OK;
 }
 
-static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double value,
-                     const char *call) {
-    if (!check_vr(inst, vr, type, call)) return 0;
-    const Variable *var = &VARIABLES[vr];
-    if (var->causality == OUTPUT)
-        return refuse(inst, "fmi2%s: '%s' is an output and cannot be set", call, var->name);
+/* One value of a setter (FMI2_SETTERS), set as it passes: earlier ones of a refused call stay set. */
+static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double value, const char *call) {
+    const Variable *var = settable(inst, vr, type, value, inst->m.state & MASK_SetFixed, call);
+    if (!var) return 0;
     if (var->causality == LOCAL)
-        return refuse(inst, "fmi2%s: '%s' is a continuous state or derivative, set the states "
-                      "with fmi2SetContinuousStates", call, var->name);
+        return refuse(inst, "%s: '%s' is a continuous state or derivative, set the states with fmi2SetContinuousStates",
+                      call, var->name);
     if (var->causality == PARAMETER) {
-        if (!(inst->m.state & MASK_SetFixed))
-            return refuse(inst, "fmi2%s: parameter '%s' is fixed, it cannot be set to %g after "
-                          "initialisation", call, var->name, value);
         inst->m.stale = 1;
     } else {
-        if (!isfinite(value))
-            return refuse(inst, "input '%s' = %s is not finite", var->name, nonfinite_text(value));
+        if (!isfinite(value)) return refuse(inst, "input '%s' = %s is not finite", var->name, nonfinite_text(value));
         /* an input set to the same bits keeps the outputs, so does any input between
          * instants: the outputs are then the last instant's */
         if (!same_bits(inst->m.v[vr], value) && inst->m.frac == 0.0) inst->m.outputs_valid = 0;
@@ -316,44 +218,18 @@ static int set_value(Instance *inst, fmi2ValueReference vr, VarType type, double
     return 1;
 }
 
-/* --- inquire version, logging ------------------------------------------------------ */
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-    ENTER(c, MASK_SetDebugLogging, "SetDebugLogging");
-    NEED_ARRAY(categories, nCategories, "categories");
-    int chosen[N_CATEGORIES] = {0};
-    for (size_t i = 0; i < nCategories; i++) {
-        int found = category_index(categories[i]);
-        if (found < 0) {
-            refuse(inst, "fmi2SetDebugLogging: unknown log category '%s'",
-                   categories[i] ? categories[i] : "(null)");
-            return fmi2Error;
-        }
-        chosen[found] = 1;
-    }
-    inst->logging_on = loggingOn != fmi2False;
-    for (int j = 0; j < N_CATEGORIES; j++) inst->categories[j] = nCategories == 0 || chosen[j];
-    return fmi2OK;
-}
-
 /* --- creation and destruction ------------------------------------------------------- */
 
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
-    (void)fmuResourceLocation;
-    (void)visible;
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    (void)fmuResourceLocation, (void)visible;
     if (!functions) return NULL;
     /* A temporary instance on the stack, so that refusals below are logged like any other. */
     Instance probe;
     memset(&probe, 0, sizeof probe);
     probe.cb = *functions;
-    snprintf(probe.name, sizeof probe.name, "%s", instanceName ? instanceName : "?");
+    snprintf(probe.head.name, sizeof probe.head.name, "%s", instanceName ? instanceName : "?");
     probe.m.state = Instantiated;
     probe.m.start_time = 0.0;
     probe.m.h_last = NAN;
@@ -363,14 +239,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) {
-        refuse(&probe, "fmi2Instantiate: fmuType %d is neither ModelExchange (0) nor "
-               "CoSimulation (1)", (int)fmuType);
+        refuse(&probe, "fmi2Instantiate: fmuType %d is neither ModelExchange (0) nor CoSimulation (1)", (int)fmuType);
         return NULL;
     }
     probe.m.me = fmuType == fmi2ModelExchange;
     if (!fmuGUID || strcmp(fmuGUID, MODEL_GUID) != 0) {
-        refuse(&probe, "fmi2Instantiate: GUID '%s' is not this FMU's (%s %s)",
-               fmuGUID ? fmuGUID : "(null)", MODEL_NAME, MODEL_GUID);
+        refuse(&probe, "fmi2Instantiate: GUID '%s' is not this FMU's (%s %s)", fmuGUID ? fmuGUID : "(null)", MODEL_NAME,
+               MODEL_GUID);
         return NULL;
     }
     Instance *inst = (Instance *)calloc(1, sizeof(Instance));
@@ -386,12 +261,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     *inst = probe;
     inst->model = model;
     inst->before_step = before_step;
-    inst->logging_on = loggingOn != fmi2False;
-    for (int j = 0; j < N_CATEGORIES; j++) inst->categories[j] = 1;
+    inst->head.logging_on = loggingOn != fmi2False;
+    for (int j = 0; j < N_CATEGORIES; j++) inst->head.categories[j] = 1;
     rest(&inst->m, 0.0);
     inst->m.stale = 1;
-    DEBUG(inst, "%s: instantiated %s (native, %s, %s)", inst->name, MODEL_NAME, MODEL_GUID,
-          inst->m.me ? "model exchange" : "co-simulation");
+    log_message(inst, LOG_ALL, "instantiated %s (native, %s, %s)", MODEL_NAME, MODEL_GUID,
+                inst->m.me ? "model exchange" : "co-simulation");
     return inst;
 }
 
@@ -405,17 +280,11 @@ void fmi2FreeInstance(fmi2Component c) {
 
 /* --- initialisation, termination, reset ---------------------------------------------- */
 
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
-                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    (void)toleranceDefined;
-    (void)tolerance;
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance, fmi2Real startTime,
+                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    (void)toleranceDefined, (void)tolerance;
     ENTER(c, MASK_SetupExperiment, "SetupExperiment");
-    if (!isfinite(startTime))
-        return refuse(inst, "fmi2SetupExperiment: start time %s is not finite",
-                      nonfinite_text(startTime)), fmi2Error;
-    if (stopTimeDefined && !(stopTime >= startTime))
-        return refuse(inst, "fmi2SetupExperiment: stop time %g is before the start time %g",
-                      stopTime, startTime), fmi2Error;
+    if (!check_experiment(inst, startTime, stopTimeDefined, stopTime)) return fmi2Error;
     rest(&inst->m, startTime);
     inst->m.stale = 1;
     return fmi2OK;
@@ -432,7 +301,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ENTER(c, MASK_ExitInitializationMode, "ExitInitializationMode");
     if (inst->m.stale && !setup(inst)) return fmi2Error;
     inst->m.state = inst->m.me ? EventMode : StepComplete;
-    DEBUG(inst, "%s: initialised at t = %g s", inst->name, time_now(inst));
+    log_message(inst, LOG_ALL, "initialised at t = %g s", time_now(inst));
     return fmi2OK;
 }
 
@@ -454,69 +323,21 @@ fmi2Status fmi2Reset(fmi2Component c) {
 
 /* --- getting and setting values ------------------------------------------------------- */
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
-    ENTER(c, MASK_Get, "GetReal");
-    return get_values(inst, vr, nvr, REAL, "GetReal", value);
-}
-
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[]) {
-    ENTER(c, MASK_Get, "GetInteger");
-    return get_values(inst, vr, nvr, INTEGER, "GetInteger", value);
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    ENTER(c, MASK_Get, "GetBoolean");
-    return get_values(inst, vr, nvr, BOOLEAN, "GetBoolean", value);
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    ENTER(c, MASK_Get, "GetString");
-    (void)value;
-    if (nvr > 0)      /* no String variables */
-        return refuse(inst, "fmi2GetString: %s has no String variables (value reference %u)",
-                      MODEL_NAME, vr ? (unsigned)vr[0] : 0u), fmi2Error;
-    return fmi2OK;
-}
-
-/* The three setters differ only in the C type and its conversion to the stored double. */
-#define SETTER(fname, ctype, type, convert)                                                    \
-    fmi2Status fmi2##fname(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,         \
-                           const ctype value[]) {                                              \
-        ENTER(c, MASK_Set, #fname);                                                            \
-        NEED_ARRAY(vr, nvr, "vr");                                                             \
-        NEED_ARRAY(value, nvr, "value");                                                       \
-        for (size_t i = 0; i < nvr; i++)                                                       \
-            if (!set_value(inst, vr[i], type, convert(value[i]), #fname)) return fmi2Error;    \
-        return fmi2OK;                                                                         \
-    }
-#define AS_DOUBLE(x) ((double)(x))
-#define AS_BOOLEAN(x) ((x) != fmi2False ? 1.0 : 0.0)
-SETTER(SetReal, fmi2Real, REAL, AS_DOUBLE)
-SETTER(SetInteger, fmi2Integer, INTEGER, AS_DOUBLE)
-SETTER(SetBoolean, fmi2Boolean, BOOLEAN, AS_BOOLEAN)
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    ENTER(c, MASK_Set, "SetString");
-    (void)value;
-    if (nvr > 0)
-        return refuse(inst, "fmi2SetString: %s has no String variables (value reference %u)",
-                      MODEL_NAME, vr ? (unsigned)vr[0] : 0u), fmi2Error;
-    return fmi2OK;
-}
+/* The getters read the table, the setters write it (fmi2_front.h; String variables: none). */
+#define READ(fname, type) return get_values(inst, vr, nvr, type, "fmi2" #fname, value)
+#define STORED(fname) return fmi2OK
+FMI2_GETTERS(READ)
+FMI2_SETTERS(set_value, STORED)
 
 /* --- FMU states: a copy of Machine and the model state, with a header ---------------- */
 
-#define STATE_MAGIC 0x52444f42u   /* "RDOB" */
-#define STATE_VERSION 2u       /* 2: Machine has frac and held (steps between instants) */
+#define STATE_MAGIC 0x52444f42u /* "RDOB" */
+#define STATE_VERSION 2u        /* 2: Machine has frac and held (steps between instants) */
 
 typedef struct {
     uint32_t magic, version;
-    uint64_t size;                /* of the whole serialised state */
-    char guid[40];                /* MODEL_GUID: a state only fits the FMU it came from */
+    uint64_t size; /* of the whole serialised state */
+    char guid[40]; /* MODEL_GUID: a state only fits the FMU it came from */
 } StateHeader;
 
 typedef struct {
@@ -553,11 +374,10 @@ static int valid_snapshot(Instance *inst, const Snapshot *s, const char *call) {
     header_init(&expect);
     if (!s) return refuse(inst, "fmi2%s: FMU state is NULL", call);
     if (s->header.magic != expect.magic || s->header.version != expect.version)
-        return refuse(inst, "fmi2%s: not an rdob-cosim FMU state (version %u)", call,
-                      (unsigned)STATE_VERSION);
+        return refuse(inst, "fmi2%s: not an rdob-cosim FMU state (version %u)", call, (unsigned)STATE_VERSION);
     if (s->header.size != expect.size || memcmp(s->header.guid, expect.guid, sizeof expect.guid))
-        return refuse(inst, "fmi2%s: the FMU state is of another FMU (GUID %.38s, size %lu)",
-                      call, s->header.guid, (unsigned long)s->header.size);
+        return refuse(inst, "fmi2%s: the FMU state is of another FMU (GUID %.38s, size %lu)", call, s->header.guid,
+                      (unsigned long)s->header.size);
     return 1;
 }
 
@@ -567,8 +387,8 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     if (!valid_snapshot(inst, s, "SetFMUstate")) return fmi2Error;
     if (s->m.me != inst->m.me)
         return refuse(inst, "fmi2SetFMUstate: the FMU state is of a %s instance, this one runs %s",
-                      s->m.me ? "model-exchange" : "co-simulation",
-                      inst->m.me ? "model exchange" : "co-simulation"), fmi2Error;
+                      s->m.me ? "model-exchange" : "co-simulation", inst->m.me ? "model exchange" : "co-simulation"),
+               fmi2Error;
     inst->m = s->m;
     memcpy(inst->model, s + 1, model_state_size);
     return fmi2OK;
@@ -591,14 +411,14 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, si
     return fmi2OK;
 }
 
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
-                                 size_t size) {
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
     ENTER(c, MASK_FMUstate, "SerializeFMUstate");
     NEED_ARRAY(serializedState, size, "serializedState");
     if (!valid_snapshot(inst, (const Snapshot *)FMUstate, "SerializeFMUstate")) return fmi2Error;
     if (size < snapshot_size())
-        return refuse(inst, "fmi2SerializeFMUstate: buffer of %lu bytes, the state needs %lu",
-                      (unsigned long)size, (unsigned long)snapshot_size()), fmi2Error;
+        return refuse(inst, "fmi2SerializeFMUstate: buffer of %lu bytes, the state needs %lu", (unsigned long)size,
+                      (unsigned long)snapshot_size()),
+               fmi2Error;
     memcpy(serializedState, FMUstate, snapshot_size());
     return fmi2OK;
 }
@@ -609,9 +429,10 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     NEED_ARRAY(serializedState, 1, "serializedState");
     NEED_ARRAY(FMUstate, 1, "FMUstate");
     if (size != snapshot_size())
-        return refuse(inst, "fmi2DeSerializeFMUstate: %lu bytes, a %s state has %lu",
-                      (unsigned long)size, MODEL_NAME, (unsigned long)snapshot_size()), fmi2Error;
-    Snapshot copy;     /* header and machine only: check them before allocating */
+        return refuse(inst, "fmi2DeSerializeFMUstate: %lu bytes, a %s state has %lu", (unsigned long)size, MODEL_NAME,
+                      (unsigned long)snapshot_size()),
+               fmi2Error;
+    Snapshot copy; /* header and machine only: check them before allocating */
     memcpy(&copy, serializedState, sizeof copy);
     if (!valid_snapshot(inst, &copy, "DeSerializeFMUstate")) return fmi2Error;
     Snapshot *s = (Snapshot *)calloc(1, snapshot_size());
@@ -619,61 +440,16 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     memcpy(s, serializedState, snapshot_size());
     if (!(s->m.state & ANY_LIVE)) {
         free(s);
-        return refuse(inst, "fmi2DeSerializeFMUstate: invalid machine state %d", copy.m.state),
-               fmi2Error;
+        return refuse(inst, "fmi2DeSerializeFMUstate: invalid machine state %d", copy.m.state), fmi2Error;
     }
     if (!(s->m.frac >= 0.0 && s->m.frac < 1.0 && (MODEL_ANY_STEP || s->m.frac == 0.0))) {
         free(s);
-        return refuse(inst, "fmi2DeSerializeFMUstate: invalid time within the sample (%g samples)",
-                      copy.m.frac), fmi2Error;
+        return refuse(inst, "fmi2DeSerializeFMUstate: invalid time within the sample (%g samples)", copy.m.frac),
+               fmi2Error;
     }
     *FMUstate = s;
     return fmi2OK;
 }
-
-/* --- not provided (capability flags say so) -------------------------------------------- */
-
-#define NOT_PROVIDED(call) \
-    return refuse(inst, "fmi2" call " is not provided by %s (see its model description)", MODEL_NAME), fmi2Error
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
-                                        size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
-    (void)vUnknown_ref; (void)nUnknown; (void)vKnown_ref; (void)nKnown; (void)dvKnown; (void)dvUnknown;
-    ENTER(c, ANY_LIVE, "GetDirectionalDerivative");
-    NOT_PROVIDED("GetDirectionalDerivative");
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(c, ANY_LIVE, "SetRealInputDerivatives");
-    NOT_PROVIDED("SetRealInputDerivatives (canInterpolateInputs is false)");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[]) {
-    (void)vr; (void)nvr; (void)order; (void)value;
-    ENTER(c, ANY_LIVE, "GetRealOutputDerivatives");
-    NOT_PROVIDED("GetRealOutputDerivatives (maxOutputDerivativeOrder is 0)");
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    ENTER(c, ANY_LIVE, "CancelStep");
-    NOT_PROVIDED("CancelStep (fmi2DoStep never returns fmi2Pending)");
-}
-
-#define STATUS_FUNCTION(fname, type)                                                     \
-    fmi2Status fmi2##fname(fmi2Component c, const fmi2StatusKind s, type *value) {       \
-        (void)s; (void)value;                                                            \
-        ENTER(c, ANY_LIVE, #fname);                                                      \
-        NOT_PROVIDED(#fname " (fmi2DoStep never returns fmi2Pending)");                  \
-    }
-STATUS_FUNCTION(GetStatus, fmi2Status)
-STATUS_FUNCTION(GetRealStatus, fmi2Real)
-STATUS_FUNCTION(GetIntegerStatus, fmi2Integer)
-STATUS_FUNCTION(GetBooleanStatus, fmi2Boolean)
-STATUS_FUNCTION(GetStringStatus, fmi2String)
 
 /* --- stepping ------------------------------------------------------------------------ */
 
@@ -681,11 +457,11 @@ STATUS_FUNCTION(GetStringStatus, fmi2String)
  * and the samples after the last of them at its end (components/model/validation.py
  * sample_instants: the same operations and the same rule). */
 #if MODEL_DISCRETE
-#define SAMPLE_TOL 1e-9   /* [samples] validation.SAMPLE_TOL */
+#define SAMPLE_TOL 1e-9 /* [samples] validation.SAMPLE_TOL */
 static void sample_instants(double frac, double h, double Ts, double *n, double *frac_end) {
     double x = frac + h / Ts;
     *n = floor(x + SAMPLE_TOL);
-    double rest = x - *n;           /* exact (Sterbenz) */
+    double rest = x - *n; /* exact (Sterbenz) */
     *frac_end = rest > SAMPLE_TOL ? rest : 0.0;
 }
 #endif
@@ -699,33 +475,26 @@ static int step_instants(Instance *inst, double h, long long *n, double *frac_en
     sample_instants(inst->m.frac, h, Ts, &r, frac_end);
     if (!MODEL_ANY_STEP && (*frac_end != 0.0 || !(r >= 1.0)))
         return refuse(inst, "step size %g s is not a positive integer multiple of Ts = %g s", h, Ts);
-    if (!(r <= 9.0e15))
-        return refuse(inst, "step size %g s is more than 9e15 samples of Ts = %g s", h, Ts);
+    if (!(r <= 9.0e15)) return refuse(inst, "step size %g s is more than 9e15 samples of Ts = %g s", h, Ts);
     *n = (long long)r;
 #else
-    (void)inst;
-    (void)h;
+    (void)inst, (void)h;
     *n = 1;
     *frac_end = 0.0;
 #endif
     return 1;
 }
 
-fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
-                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
     ENTER(c, MASK_DoStep, "DoStep");
     Machine *m = &inst->m;
-    double h = communicationStepSize, t = currentCommunicationPoint;
-    if (!(isfinite(h) && h > 0.0))
-        return refuse(inst, "step size dt = %g must be a finite number > 0", h), fmi2Error;
-    double t_now = time_now(inst);
-    if (!isfinite(t) || fabs(t - t_now) > 1e-3 * h + 1e-12 * fabs(t_now))
-        return refuse(inst, "communication point %.17g s does not continue from t = %.17g s "
-                      "(a step cannot skip or repeat time)", t, t_now), fmi2Error;
+    double h = communicationStepSize;
+    if (!check_step(inst, currentCommunicationPoint, h)) return fmi2Error;
     long long n = 1;
     double frac_end = 0.0;
-    if (h == m->step_size && m->frac == 0.0) {     /* the 10 kHz path */
+    if (h == m->step_size && m->frac == 0.0) { /* the 10 kHz path */
         n = m->step_n;
         frac_end = m->step_frac;
     } else {
@@ -745,7 +514,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     size_t from = model_mutable_offset, changing = model_state_size - from;
     memcpy((char *)inst->before_step + from, (const char *)inst->model + from, changing);
 #if MODEL_DISCRETE
-    if (m->frac > 0.0 && n > 0) {      /* instant k took its inputs in an earlier step */
+    if (m->frac > 0.0 && n > 0) { /* instant k took its inputs in an earlier step */
         swap_held(inst);
         int ok = model_step(inst, 1, h);
         swap_held(inst);
@@ -764,8 +533,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     m->frac = frac_end;
 #else
+    double t_now = time_now(inst);
     if (!model_step(inst, n, h)) return fmi2Error;
-    if (h != m->h_last) {            /* a new step size: time continues from here */
+    if (h != m->h_last) { /* a new step size: time continues from here */
         m->t_base = t_now;
         m->k_base = m->k;
         m->h_last = h;
@@ -780,16 +550,19 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
             char inputs[256] = "";
             size_t used = 0;
             for (size_t i = 0; i < N_VARIABLES && used < sizeof inputs; i++)
-                if (VARIABLES[i].causality == INPUT)   /* a step leaves the inputs as they were */
-                    used += (size_t)snprintf(inputs + used, sizeof inputs - used, "%s%s = %g",
-                                             used ? ", " : "", VARIABLES[i].name, m->v[i]);
+                if (VARIABLES[i].causality == INPUT) /* a step leaves the inputs as they were */
+                    used += (size_t)snprintf(inputs + used, sizeof inputs - used, "%s%s = %g", used ? ", " : "",
+                                             VARIABLES[i].name, m->v[i]);
             double value = m->v[vr];
             m->k = k, m->k_base = k_base, m->t_base = t_base, m->h_last = h_last, m->frac = frac;
             memcpy(m->held, held, sizeof held);
             memcpy((char *)inst->model + from, (const char *)inst->before_step + from, changing);
-            m->outputs_valid = 0;            /* recomputed from the restored state when asked */
-            return refuse(inst, "the step with %s makes output '%s' not finite (%g); the state is "
-                          "kept as it was before the step", inputs, VARIABLES[vr].name, value), fmi2Error;
+            m->outputs_valid = 0; /* recomputed from the restored state when asked */
+            return refuse(inst,
+                          "the step with %s makes output '%s' not finite (%g); the state is kept as it was before the "
+                          "step",
+                          inputs, VARIABLES[vr].name, value),
+                   fmi2Error;
         }
     }
     m->outputs_valid = 1;
@@ -801,12 +574,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
  * call is checked against the state (MASK_* of fmi2_states.h), then its
  * arguments; a refusal logs one line and leaves the instance as it was. The
  * model's discrete state changes in fmi2NewDiscreteStates alone
- * (model_me_event_update); nothing here allocates. */
+ * (model_event_update); nothing here allocates. */
 
 /* Outputs, and in ME the states and derivatives as variables, for get_values. */
 static void refresh_outputs(Instance *inst) {
     if (!inst->m.me) {
-        outputs_now(inst);          /* co-simulation: from the held inputs between instants */
+        outputs_now(inst); /* co-simulation: from the held inputs between instants */
         return;
     }
     model_me_outputs(inst);
@@ -817,13 +590,12 @@ static void refresh_outputs(Instance *inst) {
 }
 
 /* An array of n values where the model has `expected`: NULL or a wrong length is refused. */
-static int check_length(Instance *inst, const void *p, size_t n, size_t expected, const char *call,
-                        const char *what) {
+static int check_length(Instance *inst, const void *p, size_t n, size_t expected, const char *call, const char *what) {
     if (n != expected)
-        return refuse(inst, "fmi2%s: %lu %s asked for, %s has %lu", call, (unsigned long)n, what,
-                      MODEL_NAME, (unsigned long)expected);
+        return refuse(inst, "fmi2%s: %lu %s asked for, %s has %lu", call, (unsigned long)n, what, MODEL_NAME,
+                      (unsigned long)expected);
     if (n > 0 && !p) return refuse(inst, "fmi2%s: the array of %s is NULL", call, what);
-    if (inst->m.stale && !setup(inst)) return 0;   /* parameters set in initialisation mode */
+    if (inst->m.stale && !setup(inst)) return 0; /* parameters set in initialisation mode */
     return 1;
 }
 
@@ -837,7 +609,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
     ENTER(c, MASK_NewDiscreteStates, "NewDiscreteStates");
     NEED_ARRAY(eventInfo, 1, "eventInfo");
     int changed = 0;
-    model_me_event_update(inst, &changed);
+    model_event_update(inst, &changed);
     inst->m.outputs_valid = 0;
     double next = model_me_next_time_event(inst);
     eventInfo->newDiscreteStatesNeeded = fmi2False;
@@ -868,8 +640,7 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
     ENTER(c, MASK_SetTime, "SetTime");
-    if (!isfinite(time))
-        return refuse(inst, "fmi2SetTime: time %s is not finite", nonfinite_text(time)), fmi2Error;
+    if (!isfinite(time)) return refuse(inst, "fmi2SetTime: time %s is not finite", nonfinite_text(time)), fmi2Error;
     if (!same_bits(time, inst->m.t_me)) inst->m.outputs_valid = 0;
     inst->m.t_me = time;
     return fmi2OK;
@@ -880,8 +651,9 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
     if (!check_length(inst, x, nx, MODEL_N_STATES, "SetContinuousStates", "states")) return fmi2Error;
     for (size_t i = 0; i < nx; i++)
         if (!isfinite(x[i]))
-            return refuse(inst, "fmi2SetContinuousStates: state %lu = %s is not finite",
-                          (unsigned long)i + 1, nonfinite_text(x[i])), fmi2Error;
+            return refuse(inst, "fmi2SetContinuousStates: state %lu = %s is not finite", (unsigned long)i + 1,
+                          nonfinite_text(x[i])),
+                   fmi2Error;
     if (nx > 0) model_me_set_states(inst, x);
     inst->m.outputs_valid = 0;
     return fmi2OK;
@@ -889,21 +661,20 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
 
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
     ENTER(c, MASK_GetDerivatives, "GetDerivatives");
-    if (!check_length(inst, derivatives, nx, MODEL_N_STATES, "GetDerivatives", "derivatives"))
-        return fmi2Error;
+    if (!check_length(inst, derivatives, nx, MODEL_N_STATES, "GetDerivatives", "derivatives")) return fmi2Error;
     if (nx == 0) return fmi2OK;
     model_me_derivatives(inst, derivatives);
     for (size_t i = 0; i < nx; i++)
         if (!isfinite(derivatives[i]))
-            return refuse(inst, "fmi2GetDerivatives: derivative %lu is %s (states or inputs too "
-                          "large)", (unsigned long)i + 1, nonfinite_text(derivatives[i])), fmi2Error;
+            return refuse(inst, "fmi2GetDerivatives: derivative %lu is %s (states or inputs too large)",
+                          (unsigned long)i + 1, nonfinite_text(derivatives[i])),
+                   fmi2Error;
     return fmi2OK;
 }
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
     ENTER(c, MASK_GetEventIndicators, "GetEventIndicators");
-    if (!check_length(inst, eventIndicators, ni, MODEL_N_INDICATORS, "GetEventIndicators",
-                      "event indicators"))
+    if (!check_length(inst, eventIndicators, ni, MODEL_N_INDICATORS, "GetEventIndicators", "event indicators"))
         return fmi2Error;
     if (ni > 0) model_me_event_indicators(inst, eventIndicators);
     return fmi2OK;
@@ -919,8 +690,9 @@ fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
     ENTER(c, MASK_GetNominals, "GetNominalsOfContinuousStates");
     if (nx != MODEL_N_STATES || (nx > 0 && !x_nominal))
-        return refuse(inst, "fmi2GetNominalsOfContinuousStates: %lu nominals asked for, %s has "
-                      "%d states", (unsigned long)nx, MODEL_NAME, MODEL_N_STATES), fmi2Error;
+        return refuse(inst, "fmi2GetNominalsOfContinuousStates: %lu nominals asked for, %s has %d states",
+                      (unsigned long)nx, MODEL_NAME, MODEL_N_STATES),
+               fmi2Error;
     for (size_t i = 0; i < nx; i++) x_nominal[i] = 1.0;
     return fmi2OK;
 }

@@ -3,13 +3,17 @@
 #include "df2t.h"
 #include "sampler.h"
 
-struct ModelState { Df2t c; Df2tState x; Sampler me; };
+struct ModelState {
+    Df2t c;
+    Df2tState x;
+    Sampler me;
+};
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, x);
 
 int model_setup(Instance *inst) {
-    return df2t_setup(inst, &state_of(inst)->c, vars(inst) + VR_b_0, vars(inst) + VR_a_0,
-                      DF2T_MAX_COEFFICIENTS, "b", "a", "u path");
+    return df2t_setup(inst, &state_of(inst)->c, vars(inst) + VR_b_0, vars(inst) + VR_a_0, DF2T_MAX_COEFFICIENTS, "b",
+                      "a", "u path");
 }
 
 void model_outputs(Instance *inst) {
@@ -27,7 +31,7 @@ int model_step(Instance *inst, long long n, double h) {
 /* Model exchange: the same recursion at the time events k Ts, y(k) held until the next. */
 MODEL_ME_SAMPLED
 
-void model_me_event_update(Instance *inst, int *states_changed) {
+void model_event_update(Instance *inst, int *states_changed) {
     ModelState *m = state_of(inst);
     *states_changed = 0;
     for (double Ts = vars(inst)[VR_Ts]; sampler_due(inst, &m->me, Ts); m->me.samples++)
