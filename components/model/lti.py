@@ -3,21 +3,31 @@
 Coefficients follow ``scipy.signal.lfilter``: ``b`` and ``a`` in ascending
 powers of z^-1, so H(z) = (b0 + b1 z^-1 + ...) / (a0 + a1 z^-1 + ...).
 """
-import math
+from __future__ import annotations
 
+import math
 from collections import namedtuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .paper import TS
 from .validation import finite
 
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Mapping, Sequence
+
+    from numpy.typing import ArrayLike
+
+    Matrix = list[list[float]]
+    StateSpace = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
 
 MAX_ORDER = 8
 """Highest filter order an FMU parameter set can hold (MAX_ORDER + 1 coefficients)."""
 
 
-def padded(coefficients):
+def padded(coefficients: Iterable[float]) -> list[float]:
     """Coefficients zero-padded to MAX_ORDER + 1 entries, as Python floats."""
     c = [float(v) for v in coefficients]
     if len(c) > MAX_ORDER + 1:
@@ -25,7 +35,7 @@ def padded(coefficients):
     return c + [0.0] * (MAX_ORDER + 1 - len(c))
 
 
-def z_inverse(num, den):
+def z_inverse(num: ArrayLike, den: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Convert num(z)/den(z) (descending powers of z) to lfilter's (b, a).
 
     Both come back with the same length; a proper transfer function needs
@@ -40,7 +50,7 @@ def z_inverse(num, den):
     return b, den
 
 
-def check_coefficients(b, a, name="filter"):
+def check_coefficients(b: ArrayLike, a: ArrayLike, name: str = "filter") -> tuple[np.ndarray, np.ndarray]:
     """Validate (b, a) and return them normalised to a0 = 1 and trimmed.
 
     Refuses a leading denominator coefficient of 0 and any pole on or
@@ -81,14 +91,14 @@ class DiscreteTF:
         self.state = [0.0] * self.order
 
     @property
-    def feedthrough(self):
+    def feedthrough(self) -> bool:
         """True when y(k) depends on u(k) (b0 != 0)."""
         return self.b[0] != 0.0
 
-    def output(self, u):
+    def output(self, u: float) -> float:
         return self.b[0] * u + (self.state[0] if self.order else 0.0)
 
-    def update(self, u):
+    def update(self, u: float) -> float:
         y = self.output(u)
         s, b, a = self.state, self.b, self.a
         for i in range(self.order - 1):
@@ -101,7 +111,7 @@ class DiscreteTF:
         self.state = [0.0] * self.order
 
 
-def companion_ss(num, den):
+def companion_ss(num: Sequence[float], den: Sequence[float]) -> tuple[Matrix, list[float], list[float], float]:
     """(A, B, C, D) of num(s)/den(s) in controllable canonical form, as lists.
 
     The realisation scipy.signal.tf2ss returns (first row -den[1:]/den[0],
@@ -145,7 +155,7 @@ def _matmul(X, Y):
     return out
 
 
-def balance(M):
+def balance(M: Matrix) -> tuple[Matrix, list[float]]:
     """(D^-1 M D, d): diagonal similarity by powers of two, D = diag(d).
 
     Parlett-Reinsch (radix 2, as LAPACK dgebal without permutations): each
@@ -189,7 +199,7 @@ def balance(M):
     return B, d
 
 
-def expm(M):
+def expm(M: Matrix) -> Matrix:
     """Matrix exponential of a square list-of-lists M, in plain floats.
 
     expm(M) = D expm(B) D^-1 with (B, d) = balance(M); expm(B) by scaling
@@ -220,7 +230,7 @@ def expm(M):
     return [[E[i][j] * d[i] / d[j] for j in range(n)] for i in range(n)]
 
 
-def characteristic_adjugate(A):
+def characteristic_adjugate(A: Matrix) -> tuple[list[float], list[Matrix]]:
     """(c, M) of Faddeev-LeVerrier in plain floats: det(zI - A) = sum_k c[k] z^(n-k) with
     c[0] = 1, and adj(zI - A) = sum_k M[k] z^(n-1-k), k = 0..n-1.
 
@@ -241,7 +251,7 @@ def characteristic_adjugate(A):
     return c, M
 
 
-def zoh(num, den, Ts=TS):
+def zoh(num: Sequence[float], den: Sequence[float], Ts: float = TS) -> tuple[list[float], list[float]]:
     """(num, den) in descending powers of z of the zero-order-hold discretisation
     of num(s)/den(s) (what scipy.signal.cont2discrete(..., method="zoh") returns,
     to ~1e-15), in plain floats with a fixed order of operations.
@@ -280,7 +290,9 @@ def _ss(A, B, C, D):
             float(np.squeeze(D)))
 
 
-def interconnect(blocks, connections, inputs=()):
+def interconnect(blocks: Mapping[str, tuple[ArrayLike, ArrayLike, ArrayLike, ArrayLike]],
+                connections: Iterable[tuple[str, str, float]],
+                inputs: Iterable[tuple[str, str, float]] = ()) -> Loop:
     """Close a loop of SISO blocks (continuous or discrete: same algebra).
 
     blocks: {name: (A, B, C, D)}; connections: (source, destination, sign),
@@ -319,7 +331,7 @@ def interconnect(blocks, connections, inputs=()):
     return Loop(A + BM @ Y[:, :n], BM @ Y[:, n:] + B @ E, slices)
 
 
-def ztf_ss(b, a):
+def ztf_ss(b: ArrayLike, a: ArrayLike) -> StateSpace:
     """State space (A, B, C, D) of an lfilter-convention (b, a) in z^-1."""
     n = max(len(b), len(a))
     b, a = np.pad(np.asarray(b, float), (0, n - len(b))), np.pad(np.asarray(a, float), (0, n - len(a)))
@@ -328,7 +340,7 @@ def ztf_ss(b, a):
     return sg.tf2ss(num if num.size else [0.0], a)
 
 
-def d2c_tustin_ss(Ad, Bd, Cd, Dd, Ts=TS):
+def d2c_tustin_ss(Ad: ArrayLike, Bd: ArrayLike, Cd: ArrayLike, Dd: ArrayLike, Ts: float = TS) -> StateSpace:
     """Inverse of scipy's bilinear discretisation: Ac = (2/T)(Ad + I)^-1 (Ad - I),
     Bc = (2/T)(Ad + I)^-1 Bd, Cc = 2 Cd (Ad + I)^-1, Dc = Dd - Cd (Ad + I)^-1 Bd."""
     Ad, Bd, Cd = np.atleast_2d(Ad), np.atleast_2d(Bd).reshape(len(Ad), -1), np.atleast_2d(Cd)
@@ -337,7 +349,7 @@ def d2c_tustin_ss(Ad, Bd, Cd, Dd, Ts=TS):
         np.atleast_2d(Dd) - Cd @ P @ Bd
 
 
-def d2c_tustin(b, a, Ts=TS):
+def d2c_tustin(b: Sequence[float], a: Sequence[float], Ts: float = TS) -> tuple[np.ndarray, np.ndarray]:
     """(num, den) in descending powers of s of the lfilter (b, a): substitute
     z^-1 = (c - s)/(c + s), c = 2/Ts, and clear the (c + s)^n denominators."""
     n = max(len(b), len(a)) - 1

@@ -1,10 +1,21 @@
 """What every report section hands back, and the figure conventions."""
+from __future__ import annotations
+
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
 matplotlib.use("Agg")                       # files only, no display needed
 import matplotlib.pyplot as plt            # noqa: E402
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from ..experiment import Overrides, RunResult
 
 HOLDS, FAILS, NOT_COMPARABLE = "holds", "does not hold", "not comparable"
 
@@ -28,7 +39,7 @@ class Section:
     notes: list = field(default_factory=list)      # paragraphs: settings and choices
 
 
-def verdict(ok):
+def verdict(ok: bool) -> str:
     return HOLDS if ok else FAILS
 
 
@@ -36,7 +47,7 @@ LEGENDS = {}
 """{figure file: its legend entries}, of the report being built (summary.json's figure_legends)."""
 
 
-def save(fig, out_dir, name):
+def save(fig: Figure, out_dir: Path, name: str) -> str:
     """Write ``fig`` as out_dir/name (PNG, 130 dpi), note its legend entries and close it; returns name."""
     fig.tight_layout()
     fig.savefig(out_dir / name, dpi=130)
@@ -45,7 +56,7 @@ def save(fig, out_dir, name):
     return name
 
 
-def bode_axes(title):
+def bode_axes(title: str) -> tuple[Figure, Axes, Axes]:
     """Figure with magnitude [dB] and phase [deg] axes over frequency [Hz]."""
     fig, (mag, ph) = plt.subplots(2, 1, figsize=(7.5, 6), sharex=True)
     mag.set_title(title)
@@ -62,7 +73,7 @@ _RUNS = {}
 """Runs of the report being built (report.build empties it before and after)."""
 
 
-def cosimulate(name, fmu_dir, overrides=None, **settings):
+def cosimulate(name: str, fmu_dir: str | Path, overrides: Overrides | None = None, **settings: Any) -> RunResult:
     """orchestrator.run(name, ...) once per report: sections that need the same run share it
     (a variant and its topology with the same overrides are the same run)."""
     from ..defaults import DEFAULTS
