@@ -2,9 +2,10 @@
 interfaces, co-simulation and model exchange, in one binary (as Reference-FMUs).
 
 The same models as components/build/pythonfmu_build.py's pythonfmu FMUs, without Python:
-each FMU is compiled from components/native/ (fmi2_glue.c, the FMI front
-shared by all, one small C file of equations per model and shared numerics)
-and carries its sources, so an FMI tool can rebuild it with nothing but an
+each FMU is compiled from components/native/ (front/: fmi2_glue.c, the FMI 2.0
+front shared by all, on the front library fmi_front.c and fmi2_front.c; models/: one
+small C file of equations per model; numerics/: the shared numerics) and carries its
+sources (flat, in sources/), so an FMI tool can rebuild it with nothing but an
 FMI 2.0 header set.
 
 One definition of the interface: the variable table (value references,
