@@ -54,7 +54,7 @@ CGLP_CONFIG2 = {"omega_r": 2 * math.pi * 700.0, "omega_f": 2 * math.pi * 5000.0,
 # Section 5.1: amplifier range (TREK PZD350) [V].
 AMPLIFIER_LIMIT = 350.0
 
-# Section 5.6: the tracking experiment. A 30 Hz reference of 1 um, i.e.
+# Section 5.7 (Results): the tracking experiment. A 30 Hz reference of 1 um, i.e.
 # 0.2 V of sensor output at SENSOR_GAIN; the sensor's 0.5 nm resolution as
 # white noise of 1e-4 V standard deviation.
 REFERENCE_FREQUENCY = 30.0

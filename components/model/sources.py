@@ -31,7 +31,7 @@ class Sum:
 class Reference:
     """r(t) = offset + amplitude sin(2 pi f t + phase) + step_height [t >= step_time].
 
-    Defaults: the paper's 30 Hz tracking reference (section 5.6); the
+    Defaults: the paper's 30 Hz tracking reference (section 5.7, Results); the
     amplitude 0.2 V of sensor output is 1 um of displacement, which needs
     about 100 V of drive, the amplitude of the paper's open-loop tests.
     """

@@ -1,4 +1,4 @@
-"""Items 1 and 2: describing functions of SORE and CgLp (paper section 3,
+"""The describing functions of SORE and CgLp (paper section 3,
 Figs. fig:GFORE and fig:CgLp), with the higher harmonics beside them."""
 import numpy as np
 

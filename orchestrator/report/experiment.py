@@ -1,4 +1,4 @@
-"""Item 6: the simulated piezo experiment of section 5.6, from co-simulations.
+"""The simulated piezo experiment of section 5.7 (Results), from co-simulations.
 
 Open loop: the plant FMU alone, 100 V sine at 10 and 50 Hz (Figs. fig:hyst1,
 fig:CPSD1). Closed loop: the 30 Hz reference (1 um) through hinf, dob and
@@ -194,7 +194,7 @@ def section(out_dir, fmu_dir="fmus", progress=None):
               "error power at the overtones of 30 Hz (2nd..): what hysteresis leaves; the loop openings "
               + ", ".join(f"{_label(n)} {1e3 * widths[n]:.0f} nm" for n in ("dob", "rdob1", "rdob2"))
               + " are dominated by the loop's linear lag at 30 Hz"),
-        Claim("RDOB-2 attenuates noise better (section 5.6, conclusions)", "",
+        Claim("RDOB-2 attenuates noise better (section 5.7, conclusions)", "",
               ", ".join(f"{_label(n)} {noise_rms[n]:.3f} nm" for n in LOOPS),
               verdict(noise_rms["rdob2"] < min(noise_rms["rdob1"], noise_rms["dob"])),
               "RMS displacement caused by the 0.5 nm sensor noise (hysteresis off, zero reference)"),
@@ -204,7 +204,7 @@ def section(out_dir, fmu_dir="fmus", progress=None):
     ]
     for name, res in published.items():
         st, pm = res.status, res.metrics
-        claims.append(Claim(f"{_label(name)} as published runs on the piezo (section 5.6)", "",
+        claims.append(Claim(f"{_label(name)} as published runs on the piezo (section 5.7)", "",
                             f"{_outcome(res)}; RMS e {pm['rms_error_nm']:.1f} nm, "
                             f"> 200 Hz {pm['error_energy_above_200hz_nm2']:.0f} nm^2",
                             verdict(st["status"] == "ok"),
@@ -225,7 +225,7 @@ def section(out_dir, fmu_dir="fmus", progress=None):
                       "hysteresis_loop_width_um": "um", "noise_displacement_rms": "nm",
                       "overtone_error_energy": "nm^2"}
     piezo["openloop_opening_fraction"] = {"10hz": openings[10.0], "50hz": openings[50.0]}
-    return Section("6. Simulated piezo experiment (section 5.6)", {"piezo": piezo}, claims, figures, notes)
+    return Section("6. Simulated piezo experiment (section 5.7)", {"piezo": piezo}, claims, figures, notes)
 
 
 def _variant(name):

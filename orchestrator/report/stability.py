@@ -244,7 +244,7 @@ def section(out_dir, fmu_dir="fmus", settings=PARTIAL_RESET_SETTINGS):
     bases = {cfg: results[cfg]["published"] for cfg in results}
     base_ok = all(r[k]["base_stable"] for r in bases.values() for k in ("continuous", "discrete"))
     claims.insert(0, Claim(
-        "§4.3 / eq. resetstab premise: the base linear closed loops (CgLp without reset) are stable",
+        "§4.1 / eq. resetstab premise: the base linear closed loops (CgLp without reset) are stable",
         "", "; ".join(f"{cfg}: max Re(lambda) = {r['continuous']['base']:.4g} 1/s, "
                       f"max |z| = {r['discrete']['base']:.6f}" for cfg, r in bases.items()),
         verdict(base_ok), "eigenvalues of the closed loops, published CgLp designs with gamma = 1 "
