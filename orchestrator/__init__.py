@@ -18,7 +18,7 @@ if os.path.basename(sys.argv[0]) == "rdob" or sys.orig_argv[1:3] == ["-m", "orch
     from .cosim.interrupt import while_starting
     while_starting()
 
-from .experiment import Experiment, Kind, Master, Recording, Reference, RunResult, run  # noqa: E402
+from .experiment import Experiment, Kind, Master, Recording, ReferenceSignal, RunResult, run  # noqa: E402
 from .topologies import TOPOLOGIES  # noqa: E402
 
-__all__ = ["run", "Experiment", "Reference", "Master", "Kind", "Recording", "RunResult", "TOPOLOGIES"]
+__all__ = ["run", "Experiment", "ReferenceSignal", "Master", "Kind", "Recording", "RunResult", "TOPOLOGIES"]

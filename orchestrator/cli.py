@@ -119,7 +119,7 @@ def _run(args: argparse.Namespace) -> int:
     from .cosim.info import FMUFileError
     from .cosim.master import AlgebraicLoop
     from .cosim.me_master import EventLoopUnsettled
-    from .experiment import Experiment, Kind, Master, Recording, Reference, run
+    from .experiment import Experiment, Kind, Master, Recording, ReferenceSignal, run
     from .observer import output
     names = MAIN_JOB if args.topology == "all" else (args.topology,)
     rows = []
@@ -135,7 +135,7 @@ def _run(args: argparse.Namespace) -> int:
                         break
                     experiment = Experiment(
                         name, dob_input=args.dob_input, overrides=args.set, stop_time=args.stop_time,
-                        step=args.step, reference=Reference(frequency=args.ref_freq, amplitude=args.ref_amp),
+                        step=args.step, reference=ReferenceSignal(frequency=args.ref_freq, amplitude=args.ref_amp),
                         noise=args.noise, hysteresis=not args.no_hysteresis, seed=args.seed, bound=args.bound,
                         master=Master(mode=args.master, executor=args.executor),
                         kind=Kind(native=args.native, interface=args.interface, rtol=args.rtol, atol=args.atol),

@@ -48,7 +48,7 @@ class RunResult:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Reference:
+class ReferenceSignal:
     """The Reference instance's sine: ``frequency`` [Hz] and ``amplitude`` [sensor V]."""
     frequency: float = DEFAULTS["ref_freq"]
     amplitude: float = DEFAULTS["ref_amp"]
@@ -103,7 +103,7 @@ class Setup:
     f0: float
 
 
-_GROUPS = {"reference": Reference, "master": Master, "kind": Kind, "recording": Recording}
+_GROUPS = {"reference": ReferenceSignal, "master": Master, "kind": Kind, "recording": Recording}
 _KEYWORDS = {"ref_freq": ("reference", "frequency"), "ref_amp": ("reference", "amplitude"),
              "master": ("master", "mode"), "junctions": ("master", "junctions"), "executor": ("master", "executor"),
              "native": ("kind", "native"), "interface": ("kind", "interface"), "rtol": ("kind", "rtol"),
@@ -127,7 +127,7 @@ class Experiment:
     overrides: Overrides | None = None
     stop_time: float = DEFAULTS["stop_time"]
     step: float = DEFAULTS["step"]
-    reference: Reference = Reference()
+    reference: ReferenceSignal = ReferenceSignal()
     noise: float = DEFAULTS["noise"]
     hysteresis: bool = DEFAULTS["hysteresis"]
     seed: int = DEFAULTS["seed"]
@@ -158,7 +158,7 @@ class Experiment:
     def of(cls, experiment: Experiment | str | None = None, **settings: Any) -> Experiment:
         """``experiment`` itself, or the Experiment of the topology named ``experiment`` (or by the
         setting ``topology``) with run()'s keyword settings: the fields of Experiment and ref_freq,
-        ref_amp (Reference), master, junctions, executor (Master), native, interface, rtol, atol (Kind),
+        ref_amp (ReferenceSignal), master, junctions, executor (Master), native, interface, rtol, atol (Kind),
         out, record_every, record_columns, data_format (Recording)."""
         if isinstance(experiment, Experiment):
             if settings:

@@ -4,11 +4,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from orchestrator import Experiment, Kind, Master, Recording, Reference, run
+from orchestrator import Experiment, Kind, Master, Recording, ReferenceSignal, run
 
 
 def test_an_experiment_and_keyword_settings_are_the_same_run(fmu_dir):
-    built = Experiment("rdob1", stop_time=0.2, seed=3, reference=Reference(frequency=20.0, amplitude=0.1),
+    built = Experiment("rdob1", stop_time=0.2, seed=3, reference=ReferenceSignal(frequency=20.0, amplitude=0.1),
                        master=Master(executor="python"), recording=Recording(every=4, columns="y,e"),
                        fmu_dir=fmu_dir)
     a = run(built)
