@@ -14,6 +14,8 @@ The library is compiled with the system's C compiler (``CC`` or ``cc``) by
 flags' digest (``cache_dir()``). Without a compiler ``library()`` is None and
 ``CoSimulation.run(executor="auto")`` runs the Python loop.
 """
+from __future__ import annotations
+
 import ctypes
 import hashlib
 import os
@@ -21,13 +23,18 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from components.build.files import write_atomically
 
-from .plan import Junction
+from .plan import Junction, RowSink, Runaway, StepPlan
+
+if TYPE_CHECKING:
+    from .fmu import Instance
 
 SOURCE = Path(__file__).resolve().parent / "step_executor.c"
 # -ffp-contract=off: no fused multiply-add, so each sum rounds as Python's does
@@ -63,7 +70,7 @@ class _Plan(ctypes.Structure):
                 ("flags", ctypes.c_int)]
 
 
-def cache_dir():
+def cache_dir() -> Path:
     """Where the compiled executor is kept: $RDOB_CACHE_DIR, else $XDG_CACHE_HOME/rdob-cosim
     (default ~/.cache/rdob-cosim)."""
     if os.environ.get("RDOB_CACHE_DIR"):
@@ -76,7 +83,7 @@ def _target():
     return cache_dir() / f"step_executor-{digest}.so"
 
 
-def compile_executor():
+def compile_executor() -> Path | None:
     """The compiled library's path, compiled now if the cache lacks it; None without a
     C compiler (or off Linux), or if the compile fails."""
     target = _target()
@@ -105,7 +112,7 @@ def compile_executor():
 _LIBRARY = []
 
 
-def library():
+def library() -> ctypes.CDLL | None:
     """The loaded executor (ctypes.CDLL: the GIL is released while it runs, as pythonfmu's
     runtime needs), or None when it cannot be built."""
     if not _LIBRARY:
@@ -120,7 +127,7 @@ def library():
     return _LIBRARY[0]
 
 
-def choose(executor):
+def choose(executor: str) -> str:
     """'c' or 'python' for an ``executor`` argument ('auto' takes C when it can be built)."""
     if executor not in CHOICES:
         raise ValueError(f"executor '{executor}' is not one of {', '.join(CHOICES)}")
@@ -190,7 +197,9 @@ class _Tables:
                       self._ints(list(j.outputs)), ctypes.addressof(last))
 
 
-def run_c(plan, width, record, runaway, n, step, progress, instances, noop=False, flags=0):
+def run_c(plan: StepPlan, width: int, record: RowSink, runaway: Runaway, n: int, step: float,
+          progress: Callable[[int, int], object] | None, instances: Mapping[str, Instance], noop: bool = False,
+          flags: int = 0) -> None:
     """Run the n communication points of ``plan`` in the C executor, filling ``record``
     (its ``buffer()`` rows of ``width`` signals, handed back by ``commit``); raises
     plan.Diverged and the ``instances``' FMUError exactly where the Python loop

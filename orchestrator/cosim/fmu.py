@@ -4,6 +4,8 @@ Loads and validates the archive, instantiates it with a logger that keeps
 the FMU's messages, sets parameters by name and turns FMI failures into
 ``FMUError`` carrying the FMU's own last message.
 """
+from __future__ import annotations
+
 import itertools
 import os
 import re
@@ -11,7 +13,9 @@ import shutil
 import sys
 import weakref
 from collections import deque
+from collections.abc import Callable, Mapping
 from ctypes import byref, c_void_p
+from typing import TYPE_CHECKING, Any
 
 from fmpy import extract
 from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
@@ -19,6 +23,11 @@ from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2Ca
 from fmpy.logging import addLoggerProxy
 
 from .info import read_description
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from fmpy.model_description import ModelVariable
 
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 
@@ -62,7 +71,8 @@ class Instance:
     fmu_class = FMU2Slave           # fmpy's class of this interface
     interface = "coSimulation"      # the modelDescription element naming the modelIdentifier
 
-    def __init__(self, path, name, parameters=None, logging=False):
+    def __init__(self, path: str | Path, name: str, parameters: Mapping[str, float] | None = None,
+                 logging: bool = False) -> None:
         self.path, self.name = str(path), name
         self.description = read_description(path)
         self.variables = {v.name: v for v in self.description.modelVariables}
@@ -103,7 +113,7 @@ class Instance:
         self.messages.append((STATUS[status], category, _clean((message or b"").decode(errors="replace"))))
         self.logged += 1
 
-    def call(self, function, *args, **kwargs):
+    def call(self, function: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         """Run one fmpy call; on failure raise FMUError with the FMU's messages."""
         before = self.logged
         try:
@@ -111,7 +121,7 @@ class Instance:
         except Exception as exc:
             raise self.failure(str(exc), since=before) from None
 
-    def failure(self, default, since=None):
+    def failure(self, default: str, since: int | None = None) -> FMUError:
         """FMUError naming this instance and the reason it logged: the non-OK
         messages after message count ``since``, or the last one, or ``default``."""
         recent = list(self.messages)
@@ -122,7 +132,7 @@ class Instance:
         reason = " | ".join(m for s, _, m in recent if s != "OK") or default
         return FMUError(reason if reason.startswith(self.name) else f"{self.name}: {reason}")
 
-    def variable(self, name):
+    def variable(self, name: str) -> ModelVariable:
         """The model variable ``name``, or FMUError listing the ones there are."""
         try:
             return self.variables[name]
@@ -130,10 +140,10 @@ class Instance:
             raise FMUError(f"{self.name}: no variable '{name}' in {self.description.modelName} "
                            f"(has: {', '.join(self.variables)})") from None
 
-    def vr(self, name):
+    def vr(self, name: str) -> int:
         return self.variable(name).valueReference
 
-    def set(self, values):
+    def set(self, values: Mapping[str, float]) -> None:
         """Set variables by name; types follow the model description."""
         for name, value in values.items():
             var = self.variable(name)
@@ -141,21 +151,21 @@ class Instance:
                       "Boolean": self.fmu.setBoolean}[var.type]
             self.call(setter, [var.valueReference], [value])
 
-    def get(self, name):
+    def get(self, name: str) -> float:
         var = self.variable(name)
         getter = {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger,
                   "Boolean": self.fmu.getBoolean}[var.type]
         return self.call(getter, [var.valueReference])[0]
 
-    def initialize(self, start_time=0.0):
+    def initialize(self, start_time: float = 0.0) -> None:
         self.call(self.fmu.setupExperiment, startTime=start_time)
         self.call(self.fmu.enterInitializationMode)
         self.call(self.fmu.exitInitializationMode)
 
-    def step(self, t, h):
+    def step(self, t: float, h: float) -> None:
         self.call(self.fmu.doStep, t, h)
 
-    def close(self):
+    def close(self) -> None:
         """Terminate (if possible), free the instance and delete the unzipped copy."""
         fmu, self.fmu = getattr(self, "fmu", None), None
         if fmu is not None:
@@ -173,8 +183,8 @@ class Instance:
         shutil.rmtree(self._unzipped, ignore_errors=True)
         _LIVE.pop(getattr(self, "_key", None), None)
 
-    def __enter__(self):
+    def __enter__(self) -> Instance:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()

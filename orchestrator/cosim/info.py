@@ -1,14 +1,22 @@
 """Human-readable summary of an FMU's interface (``rdob info``)."""
+from __future__ import annotations
+
 import zipfile
+from typing import TYPE_CHECKING
 
 from fmpy import read_model_description
 
 from components.build.fmu_check import FMUFileError, check_fmu_file
 
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from fmpy.model_description import ModelDescription
+
 __all__ = ["FMUFileError", "read_description", "describe"]
 
 
-def read_description(path):
+def read_description(path: str | Path) -> ModelDescription:
     """fmpy's model description of ``path``, after components.build.fmu_check found the file sound
     (so that nothing damaged reaches fmpy's extraction or loader); else FMUFileError."""
     problem = check_fmu_file(path)
@@ -21,14 +29,14 @@ def read_description(path):
         raise FMUFileError(f"{path}: invalid FMU ({first})") from None
 
 
-def platforms(path):
+def platforms(path: str | Path) -> list[str]:
     """The binaries/<platform>/ folders an FMU carries (linux64, win64, ...), sorted."""
     with zipfile.ZipFile(path) as archive:
         return sorted({n.split("/")[1] for n in archive.namelist()
                        if n.startswith("binaries/") and n.count("/") >= 2 and n.split("/")[2]})
 
 
-def describe(path):
+def describe(path: str | Path) -> str:
     """Text table of inputs, outputs and parameters with start values and units."""
     md = read_description(path)
     kinds = " and ".join(k for k, e in (("co-simulation", md.coSimulation), ("model exchange", md.modelExchange)) if e)

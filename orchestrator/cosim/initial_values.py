@@ -10,10 +10,12 @@ changes. The held junctions then start from the consistent inputs, so the
 first Jacobi step sees what the engines' first step sees. Gauss-Seidel needs
 none of this: its first communication point is consistent by construction.
 """
-from .plan import Junction, exchange
+from __future__ import annotations
+
+from .plan import Junction, StepPlan, exchange
 
 
-def propagate(plan, width, rounds):
+def propagate(plan: StepPlan, width: int, rounds: int) -> int:
     """Set every input of a Jacobi ``plan`` to the fixed point of output -> input
     transfers at the current time, in at most ``rounds`` passes; returns the passes made."""
     sig = [0.0] * width

@@ -14,8 +14,15 @@ signals are ignored (``ignore()``): a late one has nothing left to
 interrupt, and must neither kill the exit handlers that remove the FMU
 extraction folders nor end the process by SIGINT instead of its exit code.
 """
+from __future__ import annotations
+
 import os
 import signal
+from collections.abc import Callable
+from typing import TYPE_CHECKING, NoReturn
+
+if TYPE_CHECKING:
+    from types import FrameType
 
 EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
 _received = []                 # names of the signals received since install()
@@ -25,7 +32,7 @@ _kept = False                  # True once keep_installed(): restore() leaves th
 class Interrupted(Exception):
     """A run was ended by a signal; ``signal`` is its name."""
 
-    def __init__(self, name):
+    def __init__(self, name: str) -> None:
         super().__init__(f"interrupted by {name}")
         self.signal = name
 
@@ -37,11 +44,11 @@ def _note(signum, frame):
     _received.append(name)
 
 
-def while_starting():
+def while_starting() -> None:
     """In the rdob process while its modules import (numpy, scipy, fmpy: about a second):
     SIGINT or SIGTERM ends it at once with one line and exit 130 or 143. Nothing has run and
     nothing is to keep; a KeyboardInterrupt there would print a traceback from inside an import."""
-    def stop(signum, frame):
+    def stop(signum: int, frame: FrameType | None) -> NoReturn:
         name = signal.Signals(signum).name
         os.write(2, f"rdob: interrupted by {name} while starting\n".encode())
         os._exit(EXIT_CODES[name])
@@ -49,7 +56,7 @@ def while_starting():
         signal.signal(s, stop)
 
 
-def started():
+def started() -> None:
     """The command's modules are imported: SIGINT raises KeyboardInterrupt again (which the
     command turns into one line and exit 130) and SIGTERM has its default action, until
     ``install()`` notes them instead."""
@@ -57,24 +64,24 @@ def started():
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def install():
+def install() -> Callable[[], None]:
     """Note SIGINT and SIGTERM instead of acting on them; returns a function that restores the handlers."""
     previous = {s: signal.signal(s, _note) for s in (signal.SIGINT, signal.SIGTERM)}
     _received.clear()
 
-    def restore():
+    def restore() -> None:
         for s, handler in () if _kept else previous.items():
             signal.signal(s, handler)
     return restore
 
 
-def keep_installed():
+def keep_installed() -> None:
     """From now on, restore() keeps install()'s handlers (the command's own process, up to ignore())."""
     global _kept
     _kept = True
 
 
-def ignore():
+def ignore() -> None:
     """Ignore SIGINT and SIGTERM from now on: the process is exiting with a known code.
 
     SIG_IGN, unlike a Python handler, is not reset to SIG_DFL by the interpreter's finalization."""
@@ -82,12 +89,12 @@ def ignore():
         signal.signal(s, signal.SIG_IGN)
 
 
-def received():
+def received() -> str | None:
     """The first signal received since install(), or None."""
     return _received[0] if _received else None
 
 
-def check():
+def check() -> None:
     """Raise Interrupted if a signal was received."""
     if _received:
         raise Interrupted(_received[0])

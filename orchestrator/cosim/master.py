@@ -16,8 +16,12 @@ executed by the compiled loop of orchestrator.cosim.executor when a C compiler i
 there, else by ``CoSimulation._loop`` (fmpy's raw ctypes functions with
 preallocated argument arrays: no per-step allocation); both give the same bits.
 """
+from __future__ import annotations
+
 import ctypes
 import time as clock
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 from components.model.sources import Sum
 
@@ -26,7 +30,14 @@ from .fmu import Instance
 from .info import read_description
 from .initial_values import propagate
 from ..observer.outcome import RUNAWAY_BOUND_V
-from .plan import Diverged, DoStep, Exchange, Junction, Record, Runaway, StepPlan, do_steps, execute
+from .plan import Diverged, DoStep, Exchange, Junction, Record, RowSink, Runaway, StepPlan, do_steps, execute
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    import numpy as np
+
+    from ..topologies import Topology
 
 
 class AlgebraicLoop(Exception):
@@ -49,8 +60,9 @@ class CoSimulation:
 
     instance_class = Instance       # orchestrator.cosim.me_master.MeSimulation: the Model Exchange instances
 
-    def __init__(self, topology, fmu_paths, mode="gauss-seidel", junctions=True,
-                 overrides=None, logging=False):
+    def __init__(self, topology: Topology, fmu_paths: Mapping[str, str | Path], mode: str = "gauss-seidel",
+                 junctions: bool = True, overrides: Mapping[str, Mapping[str, float]] | None = None,
+                 logging: bool = False) -> None:
         if mode not in ("gauss-seidel", "jacobi"):
             raise ValueError(f"master mode '{mode}' is not 'gauss-seidel' or 'jacobi'")
         self.topology, self.mode = topology, mode
@@ -130,7 +142,7 @@ class CoSimulation:
                  for name, n in self.nodes.items()}
         order, state = [], {}
 
-        def visit(name, path):
+        def visit(name: str, path: list[str]) -> None:
             if state.get(name) == "done":
                 return
             if state.get(name) == "active":
@@ -157,12 +169,12 @@ class CoSimulation:
                    ("fmi2SetReal", "fmi2GetReal", "fmi2GetInteger", "fmi2DoStep")}
             comp = ctypes.c_void_p(inst.fmu.component)
 
-            def call(function, pairs, ctype):
+            def call(function: str, pairs: list[tuple[str, int]], ctype: type) -> Exchange:
                 vrs = (ctypes.c_uint * len(pairs))(*[inst.vr(v) for v, _ in pairs])
                 return Exchange(raw[function], comp, vrs, ctypes.c_size_t(len(pairs)), (ctype * len(pairs))(),
                                 tuple(enumerate(s for _, s in pairs)), function == "fmi2SetReal", inst)
 
-            def outs(dependent):
+            def outs(dependent: bool) -> list[Exchange]:
                 pairs = [(v, s) for v, s in node.outputs.items() if (v in node.dependent) == dependent]
                 real = [(v, s) for v, s in pairs if inst.variables[v].type == "Real"]
                 other = [(v, s) for v, s in pairs if inst.variables[v].type != "Real"]
@@ -170,7 +182,7 @@ class CoSimulation:
                                     call("fmi2GetInteger", other, ctypes.c_int)) if c.count.value]
             ins = sorted(node.inputs.items())
 
-            def sets(pairs):
+            def sets(pairs: list[tuple[str, int]]) -> list[Exchange]:
                 return [call("fmi2SetReal", pairs, ctypes.c_double)] if pairs else []
             prepared[name] = {"free": outs(False), "bound": outs(True),
                               "early": sets([(v, s) for v, s in ins if v in node.feedthrough]),
@@ -184,7 +196,7 @@ class CoSimulation:
                       if (slot := node.inputs.get(f"u{i}")) is not None and node.signs[i - 1])
         return Junction(terms, tuple(node.outputs.values()), [0.0] * len(self.slots), held)
 
-    def plan(self):
+    def plan(self) -> StepPlan:
         """The StepPlan of this master mode (instances must be instantiated)."""
         p = self._exchanges()
         free = [c for x in p.values() for c in x["free"]]
@@ -199,7 +211,9 @@ class CoSimulation:
         return StepPlan(free, ordered, late, [x["step"] for x in p.values()])
 
     # --- run -----------------------------------------------------------------
-    def run(self, stop_time, step=1e-4, bound=RUNAWAY_BOUND_V, progress=None, record=None, executor="auto"):
+    def run(self, stop_time: float, step: float = 1e-4, bound: float = RUNAWAY_BOUND_V,
+            progress: Callable[[int, int], object] | None = None, record: RowSink | None = None,
+            executor: str = "auto") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Simulate [0, stop_time]; returns (columns, status dict).
         ``record`` is the sink of the rows (default: a plan.Record in memory;
         orchestrator.observer.sink.Stream streams them to a file).
@@ -268,7 +282,7 @@ class CoSimulation:
         if failed:
             raise self.instances[failed].failure("fmi2DoStep failed")
 
-    def close(self):
+    def close(self) -> None:
         for inst in self.instances.values():
             inst.close()
         self.instances = {}

@@ -42,8 +42,12 @@ The recorded rows are the co-simulation's columns at the communication grid
 k·step, read after the events at that time, so the metrics, writers and status of
 orchestrator.run apply unchanged.
 """
+from __future__ import annotations
+
 import time as clock
+from collections.abc import Callable, Mapping
 from ctypes import POINTER, c_double
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from fmpy.fmi2 import FMU2Model
@@ -53,7 +57,14 @@ from ..defaults import DEFAULTS
 from .fmu import Instance
 from .master import CoSimulation
 from ..observer.outcome import RUNAWAY_BOUND_V
-from .plan import Diverged, Record, Runaway, exchange, execute
+from .plan import Diverged, Record, RowSink, Runaway, exchange, execute
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from numpy.typing import ArrayLike
+
+    from ..topologies import Topology
 
 RTOL, ATOL = DEFAULTS["rtol"], DEFAULTS["atol"]
 """Default relative and absolute tolerances of DOP853 (states in the FMUs' units)."""
@@ -72,31 +83,31 @@ class MeInstance(Instance):
     fmu_class = FMU2Model
     interface = "modelExchange"
 
-    def __init__(self, *args, **kwargs):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.nx = self.description.numberOfContinuousStates
         self.nz = self.description.numberOfEventIndicators
         self._x, self._dx, self._z = np.zeros(self.nx), np.zeros(self.nx), np.zeros(self.nz)
         self._px, self._pdx, self._pz = (_ptr(a) for a in (self._x, self._dx, self._z))
 
-    def put(self, t, x):
+    def put(self, t: float, x: ArrayLike) -> None:
         """fmi2SetTime and fmi2SetContinuousStates (x: this FMU's slice)."""
         self.fmu.setTime(t)
         if self.nx:
             self._x[:] = x
             self.fmu.setContinuousStates(self._px, self.nx)
 
-    def states(self):
+    def states(self) -> np.ndarray:
         if self.nx:
             self.fmu.getContinuousStates(self._px, self.nx)
         return self._x.copy()
 
-    def derivatives(self):
+    def derivatives(self) -> np.ndarray:
         if self.nx:
             self.fmu.getDerivatives(self._pdx, self.nx)
         return self._dx
 
-    def indicators(self):
+    def indicators(self) -> np.ndarray:
         if self.nz:
             self.fmu.getEventIndicators(self._pz, self.nz)
         return self._z
@@ -107,7 +118,9 @@ class MeSimulation(CoSimulation):
 
     instance_class = MeInstance
 
-    def __init__(self, topology, fmu_paths, overrides=None, rtol=RTOL, atol=ATOL, logging=False):
+    def __init__(self, topology: Topology, fmu_paths: Mapping[str, str | Path],
+                 overrides: Mapping[str, Mapping[str, float]] | None = None, rtol: float = RTOL,
+                 atol: float = ATOL, logging: bool = False) -> None:
         super().__init__(topology, fmu_paths, mode="gauss-seidel", junctions=True,
                          overrides=overrides, logging=logging)
         self.rtol, self.atol = float(rtol), float(atol)
@@ -261,7 +274,9 @@ class MeSimulation(CoSimulation):
         return b
 
     # --- run ------------------------------------------------------------------------------
-    def run(self, stop_time, step=1e-4, bound=RUNAWAY_BOUND_V, progress=None, record=None, executor="auto"):
+    def run(self, stop_time: float, step: float = 1e-4, bound: float = RUNAWAY_BOUND_V,
+            progress: Callable[[int, int], object] | None = None, record: RowSink | None = None,
+            executor: str = "auto") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Simulate [0, stop_time] (as CoSimulation.run; ``executor`` is not used); returns
         (columns, status dict) with the solver settings in the status."""
         n = int(round(stop_time / step)) + 1
@@ -279,7 +294,6 @@ class MeSimulation(CoSimulation):
         status.update(wall_time=clock.perf_counter() - start, steps=record.count, bound=bound,
                       executor="me", interface="me", solver=self.solver, events=self.events)
         return record.columns(self.slots, step), status
-
 
 
 def _ptr(a):

@@ -7,10 +7,13 @@ flat list of signal values indexed by slot. ``Record`` keeps every step's
 signals; ``Runaway`` is the divergence check. Everything here is prepared
 once, so the 10 kHz loop does no lookups and no allocation.
 """
+from __future__ import annotations
+
 import ctypes
 import math
 import operator
-from typing import NamedTuple
+from collections.abc import Iterable, Mapping, Sequence
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -49,7 +52,7 @@ class StepPlan(NamedTuple):
     steps: list             # DoSteps of every instance
 
 
-def exchange(calls, sig):
+def exchange(calls: Iterable[Exchange], sig: list[float]) -> None:
     """Run prepared FMI calls: setters copy signals in, getters copy them out."""
     for function, comp, vrs, n, values, pairs, setter, inst in calls:
         if setter:
@@ -62,7 +65,7 @@ def exchange(calls, sig):
                 sig[s] = values[i]
 
 
-def junction(j, sig):
+def junction(j: Junction, sig: list[float]) -> None:
     """Evaluate one junction into sig; a held (Jacobi) junction sees last step's inputs."""
     source = j.last if j.held else sig
     total = 0.0
@@ -78,7 +81,7 @@ def junction(j, sig):
 _TRUE = ctypes.c_int(1)
 
 
-def do_steps(steps, t, h):
+def do_steps(steps: Iterable[DoStep], t: float, h: float) -> str | None:
     """fmi2DoStep on every instance; the name of the first that fails, else None."""
     t, h = ctypes.c_double(t), ctypes.c_double(h)
     for do_step, comp, name in steps:
@@ -87,7 +90,7 @@ def do_steps(steps, t, h):
     return None
 
 
-def execute(plan, sig):
+def execute(plan: StepPlan, sig: list[float]) -> None:
     """Everything of one communication point before the doSteps."""
     exchange(plan.free, sig)
     for stage in plan.ordered:
@@ -105,23 +108,35 @@ class Record:
 
     CHUNK = 1000
 
-    def __init__(self, n, width):
+    def __init__(self, n: int, width: int) -> None:
         self.rows = np.zeros((n, width))
         self.count = 0
 
-    def buffer(self):
+    def buffer(self) -> np.ndarray:
         return self.rows[self.count:self.count + self.CHUNK]
 
-    def commit(self, m):
+    def commit(self, m: int) -> None:
         self.count += m
 
-    def columns(self, slots, step):
+    def columns(self, slots: Mapping[str, int], step: float) -> dict[str, np.ndarray]:
         kept = self.rows[:self.count]
         return {"time": np.arange(self.count) * step, **{port: kept[:, s] for port, s in slots.items()}}
 
 
+class RowSink(Protocol):
+    """The calls of ``Record`` that the loops use, which orchestrator.observer.sink.Stream offers too."""
+
+    count: int              # rows committed so far
+
+    def buffer(self) -> np.ndarray: ...
+
+    def commit(self, m: int) -> None: ...
+
+    def columns(self, slots: Mapping[str, int], step: float) -> dict[str, np.ndarray]: ...
+
+
 class Diverged(Exception):
-    def __init__(self, t, signal, value):
+    def __init__(self, t: float, signal: str, value: float) -> None:
         super().__init__(f"{signal} = {value} at t = {t} s")
         self.t, self.signal, self.value = t, signal, value
 
@@ -129,14 +144,14 @@ class Diverged(Exception):
 class Runaway:
     """The divergence check: a non-finite signal anywhere, or a voltage beyond +-bound [V]."""
 
-    def __init__(self, slots, units, bound):
+    def __init__(self, slots: Mapping[str, int], units: Mapping[str, str | None], bound: float) -> None:
         self.bound = bound
         self.names = {slot: port for port, slot in slots.items()}
         self.volts = [slot for port, slot in slots.items() if units.get(port) == "V"]
         # itemgetter of 2+ slots returns a tuple: the first slot twice keeps one slot a tuple too
         self.voltages = operator.itemgetter(*self.volts, self.volts[0]) if self.volts else (lambda sig: (0.0,))
 
-    def check(self, t, sig):
+    def check(self, t: float, sig: Sequence[float]) -> None:
         total = sum(sig)                      # NaN/Inf anywhere makes the sum non-finite
         v = self.voltages(sig)
         bound = self.bound

@@ -9,6 +9,8 @@ watchdog process, in its own session so that a terminal's Ctrl-C does not
 reach it, waits for the end of a pipe that only this process holds and
 removes the folder when the pipe closes, whatever ended the process.
 """
+from __future__ import annotations
+
 import atexit
 import os
 import shutil
@@ -26,7 +28,7 @@ _WATCH = ("import os, shutil, sys\n"
 _root = None
 
 
-def per_process_root():
+def per_process_root() -> str:
     """The process's temporary folder (created, watched and made tempfile's default on first use)."""
     global _root
     if _root is not None:
@@ -39,7 +41,7 @@ def per_process_root():
     except OSError:
         watchdog = None                         # still removed at exit and on SIGINT/SIGTERM
 
-    def remove():
+    def remove() -> None:
         shutil.rmtree(root, ignore_errors=True)
         if watchdog is not None:
             watchdog.stdin.close()              # the watchdog finds nothing left and ends

@@ -5,9 +5,17 @@ A status is a result, not an error: the master stops a run only when a
 signal is non-finite or a voltage leaves the runaway bound (``diverged``);
 every other run goes to its end and is labelled here by what happened.
 """
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from components.model.paper import TS
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 RUNAWAY_BOUND_V = 1e9
 """Runaway bound [V] on every signal whose FMU declares it in volts. It only catches a
@@ -35,7 +43,7 @@ CRITERIA = {
 """The criterion of each status, as written into every run's JSON."""
 
 
-def clip_fraction(time, u_p, u_max):
+def clip_fraction(time: ArrayLike, u_p: ArrayLike, u_max: float) -> float:
     """Fraction of the samples after settling at which the amplifier clips (|u_p| > u_max);
     the whole run when it is shorter than the settling time."""
     u_p = np.asarray(u_p)
@@ -45,7 +53,7 @@ def clip_fraction(time, u_p, u_max):
     return float(np.mean(np.abs(u_p[window]) > u_max)) if u_p.size else 0.0
 
 
-def growth_ratio(time, e):
+def growth_ratio(time: ArrayLike, e: ArrayLike) -> float | None:
     """RMS e over the last GROWTH_WINDOW of the run / RMS e over the GROWTH_WINDOW after
     settling; None when the two windows overlap (run too short)."""
     time, e = np.asarray(time), np.asarray(e)
@@ -61,7 +69,8 @@ def growth_ratio(time, e):
     return rms_last / rms_first if rms_first > 0.0 else (0.0 if rms_last == 0.0 else float("inf"))
 
 
-def largest_voltage(time, signals, units):
+def largest_voltage(time: np.ndarray, signals: Mapping[str, np.ndarray],
+                    units: Mapping[str, str | None]) -> dict[str, str | float | None]:
     """{signal, value_v, time_s} of the largest |value| among the signals declared in volts."""
     best = {"signal": None, "value_v": 0.0, "time_s": None}
     for name, values in signals.items():
@@ -73,7 +82,7 @@ def largest_voltage(time, signals, units):
     return best
 
 
-def shortfall(time, step, f0):
+def shortfall(time: ArrayLike, step: float, f0: float) -> str | None:
     """Why a run of these samples is too short for its metrics, or None: the window after
     SETTLE_S must hold one period of the reference f0 [Hz] (the harmonic fit's least window,
     results.harmonic_fit), or 2 samples without a reference."""
@@ -86,7 +95,8 @@ def shortfall(time, step, f0):
             f"settling time (--stop-time >= {least:.4g} s)")
 
 
-def classify(stopped, time, e, u_p, u_max, step=TS, f0=0.0):
+def classify(stopped: str, time: ArrayLike, e: ArrayLike, u_p: ArrayLike, u_max: float, step: float = TS,
+             f0: float = 0.0) -> tuple[str, dict[str, float | str | None]]:
     """(status, evidence): ``stopped`` is the master's status ('ok' or 'diverged');
     evidence holds the clip fraction, the growth ratio and, for a run too short for its
     metrics (``shortfall``), the reason, behind the label."""

@@ -23,6 +23,8 @@ marker (during the two renames, microseconds) is finished by the next run.
 A write error (disk full) raises OSError naming the final file, and the
 previous pair stays as it was.
 """
+from __future__ import annotations
+
 import errno
 import fcntl
 import hashlib
@@ -30,8 +32,10 @@ import os
 import shutil
 import tempfile
 import uuid
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 from components.build.files import strict_json, write_atomically
 
@@ -45,7 +49,7 @@ class OutputBusy(Exception):
 
 
 @contextmanager
-def folder(out):
+def folder(out: str | Path) -> Iterator[Path]:
     """Hold the lock on ``out`` (created if missing); re-entrant within a process."""
     out = Path(out)
     created = not out.exists()
@@ -99,7 +103,7 @@ def _lock(out):
     return fd
 
 
-def recover(out):
+def recover(out: str | Path) -> None:
     """Finish the commits a killed run had begun, remove the staging folders of the others."""
     for stage in Path(out).glob(STAGING + "*"):
         marker = stage / MARKER
@@ -110,7 +114,7 @@ def recover(out):
         shutil.rmtree(stage, ignore_errors=True)
 
 
-def sha256(path):
+def sha256(path: str | Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -121,7 +125,7 @@ def sha256(path):
 class Staged:
     """One run's pair, staged in <out>/.rdob-staging-* until ``commit``; ``discard`` removes what is left."""
 
-    def __init__(self, out, label, fmt):
+    def __init__(self, out: str | Path, label: str, fmt: str) -> None:
         self.out, self.label, self.fmt = Path(out), label, fmt
         self.run_id = str(uuid.uuid4())
         self.data_name, self.json_name = f"{label}.{fmt}", f"{label}.json"
@@ -129,14 +133,14 @@ class Staged:
         self.data = self.dir / self.data_name
         self.extras = []
 
-    def extra(self, name, data):
+    def extra(self, name: str, data: bytes) -> dict[str, str]:
         """Stage another file of the run (bytes), committed with the pair before the JSON;
         returns its entry for the JSON ({file, sha256})."""
         self.guard(self.out / name, write_atomically, self.dir / name, data)
         self.extras.append(name)
         return {"file": name, "sha256": hashlib.sha256(data).hexdigest()}
 
-    def guard(self, final, function, *args, **kwargs):
+    def guard(self, final: Path, function: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         """Run a write; an OSError names the final file (and says nothing was replaced)."""
         try:
             return function(*args, **kwargs)
@@ -145,12 +149,12 @@ class Staged:
                 raise
             raise OSError(exc.errno, f"{exc.strerror}; nothing replaced", str(final)) from None
 
-    def data_entry(self, rows, columns, every):
+    def data_entry(self, rows: int, columns: list[str], every: int) -> dict[str, Any]:
         """The JSON's description of the data file (after it is closed)."""
         return {"file": self.data_name, "format": self.fmt, "sha256": sha256(self.data),
                 "rows": rows, "columns": columns, "record_every": every}
 
-    def commit(self, record):
+    def commit(self, record: Mapping[str, Any]) -> None:
         """Write the JSON, then move the set into place (data first, the extras, then JSON)."""
         final_json = self.out / self.json_name
         text = (strict_json(record, indent=2, sort_keys=True) + "\n").encode()
@@ -165,7 +169,7 @@ class Staged:
         _fsync(self.out)
         self.discard()
 
-    def discard(self):
+    def discard(self) -> None:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 

@@ -15,9 +15,13 @@ FFT bins at k f0. Its normal equations are built in closed form (the sums
 of cos/sin products are Dirichlet kernels) and e is projected block by
 block, so memory stays O(K^2 + N) and time O(N K).
 """
+from __future__ import annotations
+
 import csv
 import io
 import math
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +29,11 @@ from components.build.files import write_atomically
 from components.model.paper import SENSOR_GAIN
 
 from .outcome import SETTLE_S
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from numpy.typing import ArrayLike
 
 SPLIT_HZ = 200.0
 """Band split of the error energy: the paper's CPSDs are read around Q's 228 Hz corner."""
@@ -40,12 +49,12 @@ _BLOCK = 1024
 """Samples per block of the harmonic projection (its phasor table is _BLOCK x (K+1) complex)."""
 
 
-def settled_nm(time, e):
+def settled_nm(time: ArrayLike, e: ArrayLike) -> np.ndarray:
     """e [nm] over the window after settling."""
     return np.asarray(e, float)[np.asarray(time) >= SETTLE_S] * (1e3 / SENSOR_GAIN)
 
 
-def power_spectrum(e_nm, Ts):
+def power_spectrum(e_nm: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
     """(f [Hz], power [nm^2] per bin): the one-sided periodogram of one DFT, summing to mean(e^2)."""
     dft = rdft(e_nm)
     spectrum = np.square(dft.real)
@@ -64,7 +73,7 @@ SMOOTH_PRIME = 100
 """Lengths whose prime factors are all up to this go to numpy.fft.rfft too: no Bluestein there."""
 
 
-def rdft(x):
+def rdft(x: ArrayLike) -> np.ndarray:
     """numpy.fft.rfft(x) to rounding, in memory of about one complex copy of x.
 
     A long window's length rarely factors into small primes (60 s at 10 kHz
@@ -99,21 +108,21 @@ def _largest_prime_factor(n):
     return max(largest, n) if n > 1 else largest
 
 
-def harmonic_count(f0, Ts):
+def harmonic_count(f0: float, Ts: float) -> int:
     """K: the harmonics k f0 strictly below Nyquist (a sinusoid at Nyquist has no A^2/2), at most MAX_HARMONICS."""
     if not f0 > 0.0:
         return 0
     return min(int(math.ceil(0.5 / (Ts * f0) - 1e-9)) - 1, MAX_HARMONICS)
 
 
-def harmonic_powers(e_nm, Ts, f0):
+def harmonic_powers(e_nm: np.ndarray, Ts: float, f0: float) -> dict[int, float]:
     """{k: (a_k^2 + b_k^2)/2} [nm^2], k = 1..K, from the joint least-squares fit of
     c + sum_k a_k cos(2 pi k f0 t) + b_k sin(2 pi k f0 t) to e (module docstring).
     Empty when f0 is 0 or the window is shorter than one period of f0 (or than 2K+1 samples)."""
     return harmonic_fit(e_nm, Ts, f0)[0]
 
 
-def harmonic_fit(e_nm, Ts, f0):
+def harmonic_fit(e_nm: np.ndarray, Ts: float, f0: float) -> tuple[dict[int, float], float | None]:
     """(harmonic_powers, removed): ``removed`` = mean(e^2) - mean((e - h)^2) [nm^2], h the fitted
     harmonics (without the constant), which is sum_k A_k^2/2 on a whole number of periods; None
     when there is no fit."""
@@ -163,7 +172,7 @@ def _projections(e_nm, cycles, K):
     return total
 
 
-def cholesky_solve(G, r):
+def cholesky_solve(G: np.ndarray, r: np.ndarray) -> np.ndarray:
     """x with G x = r for a symmetric positive definite G, by Cholesky in a fixed order.
 
     numpy.linalg.solve goes through LAPACK and BLAS, whose rounding depends on
@@ -186,7 +195,8 @@ def cholesky_solve(G, r):
     return x
 
 
-def spectral_analysis(time, e, Ts, ref_freq=0.0):
+def spectral_analysis(time: ArrayLike, e: ArrayLike, Ts: float,
+                      ref_freq: float = 0.0) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray]]:
     """(metrics, (f, cumulative power)) of the sensor-volt error e = r - y after settling:
 
     rms_error_nm, max_abs_error_nm; error_energy_below/above_200hz_nm2 (the periodogram
@@ -221,17 +231,18 @@ def spectral_analysis(time, e, Ts, ref_freq=0.0):
     if removed is None and harmonic_count(ref_freq, Ts) == 0:
         removed = 0.0                                     # no reference frequency: all of e is broadband
     metrics["harmonics_nm2"] = {str(k): p for k, p in harmonics.items()}
-    metrics["overtone_power_nm2"] = float(sum(p for k, p in harmonics.items() if k >= 2)) if removed is not None else nan
+    metrics["overtone_power_nm2"] = (float(sum(p for k, p in harmonics.items() if k >= 2)) if removed is not None
+                                     else nan)
     metrics["broadband_power_nm2"] = float(np.mean(e_nm ** 2)) - removed if removed is not None else nan
     return metrics, cpsd
 
 
-def error_metrics(time, e, Ts, ref_freq=0.0):
+def error_metrics(time: ArrayLike, e: ArrayLike, Ts: float, ref_freq: float = 0.0) -> dict[str, Any]:
     """The metrics of ``spectral_analysis`` (without the CPSD)."""
     return spectral_analysis(time, e, Ts, ref_freq)[0]
 
 
-def cpsd_rows(bins, below):
+def cpsd_rows(bins: int, below: int) -> np.ndarray:
     """Indices of the CPSD rows kept out of ``bins`` (``below`` of them under SPLIT_HZ): all of
     them up to CPSD_MAX_ROWS, else every s-th, the last one under SPLIT_HZ and the last one."""
     if bins <= CPSD_MAX_ROWS:
@@ -244,18 +255,18 @@ def cpsd_rows(bins, below):
 CPSD_COLUMNS = ("frequency_hz", "cumulative_power_nm2")
 
 
-def cpsd_bytes(f, cumulative):
+def cpsd_bytes(f: ArrayLike, cumulative: ArrayLike) -> bytes:
     """The CPSD file's text: a header, then frequency [Hz] and cumulative power [nm^2] (csv_lines)."""
     return _csv_bytes(CPSD_COLUMNS, np.column_stack([f, cumulative]))
 
 
-def read_cpsd(path):
+def read_cpsd(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(f, cumulative) from a <run>.cpsd.csv."""
     data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     return data[:, 0], data[:, 1]
 
 
-def csv_lines(data):
+def csv_lines(data: ArrayLike) -> str:
     """CSV lines of rows of floats, each number in the shortest text that reads back as the
     same double (pyarrow's CSV writer: '0.1', '12', '-0', '1e-8', 'nan', 'inf'); the one
     formatter of write_csv and the streamed sink.CsvRows. Python's repr writes the same
@@ -272,7 +283,7 @@ def csv_lines(data):
     return text.getvalue().to_pybytes().decode("ascii")
 
 
-def csv_header(names):
+def csv_header(names: Iterable[str]) -> str:
     """The header line of write_csv and sink.CsvRows: the names, quoted where one needs it."""
     text = io.StringIO()
     csv.writer(text, lineterminator="\n").writerow(names)
@@ -284,7 +295,7 @@ def _csv_bytes(names, data):
     return (csv_header(names) + csv_lines(data)).encode()
 
 
-def write_csv(path, columns):
+def write_csv(path: str | Path, columns: Mapping[str, ArrayLike]) -> None:
     names = list(columns)
     data = np.column_stack([np.asarray(columns[n], float) for n in names])
     write_atomically(path, _csv_bytes(names, data))

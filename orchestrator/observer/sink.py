@@ -16,12 +16,19 @@ the bit, whatever is written. ``commit`` and ``buffer`` also end the run
 when a SIGINT/SIGTERM was received (``interrupt.Interrupted``): the rows
 committed so far are kept, later commits are ignored.
 """
+from __future__ import annotations
+
 import math
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from ..cosim import interrupt
 from .results import csv_header, csv_lines
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 BYTES_PER_STEP = 8 * 8
 """Memory a streamed run needs per step, for the metrics: e and u_p kept (2 x 8 bytes), and at the
@@ -30,17 +37,25 @@ results.spectral_analysis; its harmonic fit's block copy of e comes after the sp
 and the CPSD it keeps is at most results.CPSD_MAX_ROWS rows, whatever the run's length."""
 
 
+class RowWriter(Protocol):
+    """Where ``Stream`` writes its rows: CsvRows, ParquetRows, or a wrapper of one."""
+
+    def write(self, rows: np.ndarray) -> None: ...
+
+    def close(self) -> None: ...
+
+
 class CsvRows:
     """Rows to a CSV file as ``results.write_csv`` writes them (results.csv_header, then csv_lines)."""
 
-    def __init__(self, path, names, run_id):
+    def __init__(self, path: str | Path, names: Sequence[str], run_id: str) -> None:
         self.path, self.file = path, open(path, "w", newline="")
         self.file.write(csv_header(names))
 
-    def write(self, rows):
+    def write(self, rows: np.ndarray) -> None:
         self.file.write(csv_lines(rows))
 
-    def close(self):
+    def close(self) -> None:
         self.file.close()
 
 
@@ -52,7 +67,7 @@ class ParquetRows:
     in a new process, 20000 more rows cost 17 ms instead of 1.6 ms (medians of 7 processes), and
     benchmarks/bench_command.py's native Parquet figure went from RTF 61 to 125."""
 
-    def __init__(self, path, names, run_id):
+    def __init__(self, path: str | Path, names: Sequence[str], run_id: str) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
         self.pa, self.path, self.names = pa, path, names
@@ -61,19 +76,19 @@ class ParquetRows:
         self.writer = pq.ParquetWriter(str(path), schema, use_dictionary=False)
         self.pending, self.count = [], 0
 
-    def write(self, rows):
+    def write(self, rows: np.ndarray) -> None:
         self.pending.append(np.array(rows))
         self.count += len(rows)
         if self.count >= self.GROUP:
             self.flush()
 
-    def flush(self):
+    def flush(self) -> None:
         if self.pending:
             block = np.concatenate(self.pending)
             self.writer.write_table(self.pa.table({n: block[:, i] for i, n in enumerate(self.names)}))
         self.pending, self.count = [], 0
 
-    def close(self):
+    def close(self) -> None:
         try:
             self.flush()
         finally:
@@ -95,7 +110,9 @@ class Stream:
 
     CHUNK = 1000
 
-    def __init__(self, n, width, step, columns, every, e, u_p, reset, volts, rows):
+    def __init__(self, n: int, width: int, step: float, columns: Sequence[tuple[str, int | None]], every: int,
+                 e: int | None, u_p: int | None, reset: int | None, volts: Sequence[tuple[str, int]],
+                 rows: RowWriter | None) -> None:
         self.step, self.every, self.rows = step, every, rows
         self.block = np.zeros((self.CHUNK, width))
         self.slots = [s for _, s in columns]
@@ -108,12 +125,12 @@ class Stream:
         self.written = 0
         self.stopped = None
 
-    def buffer(self):
+    def buffer(self) -> np.ndarray:
         if self.stopped is None:
             self._check()
         return self.block
 
-    def commit(self, m):
+    def commit(self, m: int) -> None:
         if self.stopped is not None or m == 0:
             return
         rows, k0 = self.block[:m], self.count
@@ -152,15 +169,15 @@ class Stream:
             self.stopped = stop.signal
             raise
 
-    def columns(self, slots, step):
+    def columns(self, slots: Mapping[str, int], step: float) -> dict[str, np.ndarray]:
         """What the master returns: the time axis (the signals went to the file)."""
         return {"time": np.arange(self.count) * step}
 
-    def metric_signals(self):
+    def metric_signals(self) -> dict[str, np.ndarray]:
         """time, e and u_p of every committed step: what results.spectral_analysis and outcome.classify read."""
         return {"time": np.arange(self.count) * self.step, "e": self.e[:self.count], "u_p": self.u_p[:self.count]}
 
-    def largest_voltage(self):
+    def largest_voltage(self) -> dict[str, str | float | None]:
         """outcome.largest_voltage over the whole run, from the folded maxima (same order, same ties)."""
         best = {"signal": None, "value_v": 0.0, "time_s": None}
         for port, _ in self.volts:
@@ -171,7 +188,7 @@ class Stream:
                 best = {"signal": port, "value_v": value, "time_s": float(k * self.step)}
         return best
 
-    def close(self):
+    def close(self) -> None:
         if self.rows is not None:
             rows, self.rows = self.rows, None
             rows.close()
