@@ -5,7 +5,10 @@ A connection is ("instance.output", "instance.input"). Sums are ordinary
 the master may compute them itself as junctions. ``signals`` names the
 recorded columns (time is added by the master).
 """
+from __future__ import annotations
+
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 from components.model import designs, paper
@@ -29,7 +32,8 @@ class Topology:
     signals: dict          # column -> "instance.variable" (None: constant 0)
 
 
-def tf_parameters(f, fb=None):
+def tf_parameters(f: tuple[Iterable[float], Iterable[float]],
+                  fb: tuple[Iterable[float], Iterable[float]] | None = None) -> dict[str, float]:
     """LinearFilter/HinfController parameters of F = (b, a) and F_b, zero-padded
     so that no coefficient of the FMU's default survives."""
     params = {}
@@ -65,7 +69,7 @@ def _signals(**extra):
     return {**base, **extra}
 
 
-def hinf():
+def hinf() -> Topology:
     blocks, conns = _feedback()
     blocks["controller"] = Block("HinfController")
     return Topology("hinf", "H-infinity controller C alone (paper Fig. fig:CPSD2 baseline)", blocks,
@@ -73,7 +77,7 @@ def hinf():
                     _signals(u_p="controller.y", d_hat=None))
 
 
-def dob():
+def dob() -> Topology:
     blocks, conns = _feedback()
     f, fb = designs.dob_estimator()
     blocks |= {"controller": Block("HinfController"), "dob": Block("LinearFilter", tf_parameters(f, fb))}
@@ -82,7 +86,7 @@ def dob():
                     blocks | extra_blocks, conns + extra, _signals())
 
 
-def rdob1():
+def rdob1() -> Topology:
     blocks, conns = _feedback()
     f, fb = designs.rdob1_front()
     blocks |= {"controller": Block("HinfController"),
@@ -95,7 +99,7 @@ def rdob1():
                     _signals(reset_count="cglp.reset_count"))
 
 
-def rdob2():
+def rdob2() -> Topology:
     blocks, conns = _feedback(controller_in="qco.u")
     q_co, c_rest = designs.controller_split()
     f, fb = designs.dob_estimator()
@@ -110,7 +114,7 @@ def rdob2():
                     _signals(reset_count="cglp.reset_count"))
 
 
-def openloop():
+def openloop() -> Topology:
     """The free actuator: a 100 V sine into the plant (paper Figs. fig:hyst1, fig:CPSD1)."""
     blocks = {"reference": Block("Reference", {"amplitude": 100.0, "frequency": 10.0}),
               "plant": Block("PiezoPlant")}
@@ -127,7 +131,7 @@ DOB_INPUTS = ("commanded", "clipped")
 amplifier output the plant reports (plant.u_amp: clipped, slew-limited, band-limited)."""
 
 
-def with_dob_input(topology, dob_input="commanded"):
+def with_dob_input(topology: Topology, dob_input: str = "commanded") -> Topology:
     """``topology`` with its DOB estimator's u_b fed by ``dob_input`` (DOB_INPUTS).
 
     'clipped' rewires every connection up.y -> <estimator>.u_b to plant.u_amp ->
@@ -146,6 +150,7 @@ def with_dob_input(topology, dob_input="commanded"):
     return Topology(topology.name, f"{topology.description}; the DOB takes the amplifier output plant.u_amp",
                     topology.blocks, rewired, {**topology.signals, "u_amp": "plant.u_amp"})
 
+
 # Partial-reset settings documented beside the published designs (README,
 # "RDOB-1 and RDOB-2 as published"; benchmarks/rdob_settings_sweep.toml, run with rdob sweep).
 # As published RDOB-1 is bounded but rings with its reset harmonics and
@@ -160,7 +165,7 @@ _SHORT = {"gamma": ("gamma", 1.0), "omega_f": ("wf", 1 / (2 * math.pi)), "omega_
 """CgLp parameter -> (name in a variant label, factor): omega in the label is in Hz."""
 
 
-def variant_name(topology, settings):
+def variant_name(topology: str, settings: Mapping[str, Mapping[str, float]]) -> str:
     """'rdob2-gamma0.9-wf1250' for rdob2 with cglp gamma 0.9 and omega_f = 2 pi 1250 rad/s."""
     parts = []
     for instance, params in settings.items():
@@ -175,6 +180,8 @@ VARIANTS = {variant_name(name, settings): (name, settings) for name, settings in
 
 MAIN_JOB = ("hinf", "dob", "rdob1", "rdob2") + tuple(VARIANTS)
 """What ``rdob run`` runs by default: the paper's four set-ups as published, then the variants."""
-def choices():
+
+
+def choices() -> tuple[str, ...]:
     """Every name ``rdob run`` and ``rdob export-ssp`` accept: the topologies, then the variants."""
     return tuple(TOPOLOGIES) + tuple(VARIANTS)

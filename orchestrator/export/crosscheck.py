@@ -17,9 +17,12 @@ the communication step and output interval both StepSize = Ts = 1e-4 s and
 the inputs of _in.csv, one row per communication point (see README_TEXT for
 what that means for the discrete blocks).
 """
+from __future__ import annotations
+
 import math
 import platform
 import shutil
+from collections.abc import Iterable
 from importlib import metadata
 from pathlib import Path
 
@@ -59,14 +62,15 @@ def _random_levels(t, hold, amplitude, seed):
 
 
 # model -> (stop time [s], {input: values on the time grid} or None, description for the README)
-def reference_inputs(model):
+def reference_inputs(model: str) -> tuple[float, dict[str, np.ndarray] | None, str]:
     """(stop_time, {input name: array over _time(stop_time)} or None, text) of one model."""
     if model == "PiezoPlant":
         t = _time(0.2)
         return 0.2, {"u": 100.0 * np.sin(2 * math.pi * 10.0 * t)}, (
             "u: 100 V sine at 10 Hz, two periods (0.2 s), from u = 0 at t = 0. Default parameters: "
             "Bouc-Wen hysteresis on, +-350 V saturation (not reached), sensor noise std 1e-4 V with "
-            "seed 0. The noise is part of y and deterministic (the counter-based SplitMix64 + Box-Muller stream of the seed, README, 'Sensor noise'), so y "
+            "seed 0. The noise is part of y and deterministic (the counter-based SplitMix64 + Box-Muller "
+            "stream of the seed, README, 'Sensor noise'), so y "
             "is reproducible with this FMU; `displacement` and `h` carry no noise.")
     if model == "HinfController":
         t = _time(0.1)
@@ -168,7 +172,7 @@ def _kind(md):
             "sources/ holds the C sources for a build on another platform.")
 
 
-def write_model(fmu_path, root):
+def write_model(fmu_path: str | Path, root: str | Path) -> Path:
     """Write one FMU's cross-check folder under ``root`` (the cross-check repository root)."""
     import fmpy
     from fmpy import read_model_description, simulate_fmu
@@ -200,7 +204,7 @@ def write_model(fmu_path, root):
     return folder
 
 
-def write_all(fmu_paths, out_dir):
+def write_all(fmu_paths: Iterable[str | Path], out_dir: str | Path) -> list[Path]:
     """Cross-check folders of every FMU into ``<out_dir>/cross-check``; returns the folders."""
     root = Path(out_dir) / "cross-check"
     return [write_model(path, root) for path in fmu_paths]

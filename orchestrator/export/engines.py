@@ -15,15 +15,23 @@ given values on inputs for the first step only (a tool for experiments).
 The FMUs are pythonfmu FMUs. The engine loads them into this Python
 process, which has libpython loaded already, as pythonfmu's runtime needs.
 """
+from __future__ import annotations
+
 import ctypes
 import tempfile
 import zipfile
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 from xml.etree.ElementTree import fromstring
 
 import numpy as np
 
 from components.model.validation import positive, step_count
+
+if TYPE_CHECKING:
+    from enum import Enum
+    from types import ModuleType
 
 HINTS = {"libcosim": "pip install libcosimpy",
          "ecos": "pip install ecospy; apt-get install libtbb12"}
@@ -32,7 +40,7 @@ _SSD = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
         "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
 
 
-def require(engine):
+def require(engine: str) -> ModuleType | tuple[ModuleType, ...]:
     """Import the engine's Python package and its native library, or raise
     ImportError saying how to install it. Returns the package's modules."""
     try:
@@ -49,7 +57,8 @@ def require(engine):
     raise ValueError(f"unknown engine '{engine}' (choose from {', '.join(HINTS)})")
 
 
-def read_ssd(ssp_path):
+def read_ssd(ssp_path: str | Path) -> tuple[dict[str, str], list[tuple[str, str]],
+                                            dict[str, dict[str, tuple[str, str]]]]:
     """(connector types {"inst.var": "Real"|...}, connections [(src, dst)],
     parameter sets {set name: {"inst.var": (type, value text)}}) of an .ssp."""
     with zipfile.ZipFile(ssp_path) as archive:
@@ -84,8 +93,9 @@ def _split(port):
     return instance, variable
 
 
-def run_libcosim(ssp_path, stop_time, step=1e-4, record=("plant.y",), initial_inputs=None,
-                 log_level="warning"):
+def run_libcosim(ssp_path: str | Path, stop_time: float, step: float = 1e-4, record: Sequence[str] = ("plant.y",),
+                 initial_inputs: Mapping[str, float] | None = None,
+                 log_level: str = "warning") -> dict[str, np.ndarray]:
     """Run ``ssp_path`` with libcosim's fixed-step master. Returns {"time": array, port: array}.
 
     Sample k is taken after k steps (k = 0: after initialisation) at time
@@ -137,7 +147,7 @@ def run_libcosim(ssp_path, stop_time, step=1e-4, record=("plant.y",), initial_in
         slaves = {info.name.decode(): info.index for info in execution.slave_infos()}
         variables = {}
 
-        def lookup(port):
+        def lookup(port: str) -> tuple[int, int, Enum]:
             instance, variable = _split(port)
             if instance not in slaves:
                 raise ValueError(f"{port}: no instance '{instance}' (has: {', '.join(slaves)})")
@@ -189,8 +199,9 @@ def run_libcosim(ssp_path, stop_time, step=1e-4, record=("plant.y",), initial_in
         observer = manipulator = None
 
 
-def run_ecos(ssp_path, stop_time, step=1e-4, record=("plant.y",), initial_inputs=None,
-             parameter_set=None, log_level="warn"):
+def run_ecos(ssp_path: str | Path, stop_time: float, step: float = 1e-4, record: Sequence[str] = ("plant.y",),
+             initial_inputs: Mapping[str, float] | None = None, parameter_set: str | None = None,
+             log_level: str = "warn") -> dict[str, np.ndarray]:
     """Run ``ssp_path`` with ecos' fixed-step master. Returns {"time": array, port: array}.
 
     Sample k is read after k steps (k = 0: after init), at the time ecos
@@ -247,7 +258,7 @@ def run_ecos(ssp_path, stop_time, step=1e-4, record=("plant.y",), initial_inputs
         unpacked.cleanup()
         raise
     try:
-        def ident(port):
+        def ident(port: str) -> str:
             instance, variable = _split(port)
             return f"{instance}::{variable}"
         if parameter_set is None and len(sets) > 1:

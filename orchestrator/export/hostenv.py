@@ -17,10 +17,13 @@ those, on Linux:
 On Windows pythonfmu's ``pythonfmu-export.dll`` imports ``python3.dll``,
 which Windows finds on ``PATH``: the interpreter's folder goes on PATH.
 """
+from __future__ import annotations
+
 import os
 import site
 import sys
 import sysconfig
+from collections.abc import Mapping
 from pathlib import Path
 
 FORMATS = ("sh", "env", "cmd")
@@ -30,7 +33,7 @@ class HostEnvError(Exception):
     """This interpreter cannot host the FMUs (e.g. no shared libpython)."""
 
 
-def libpython():
+def libpython() -> Path:
     """Path of this interpreter's shared libpython (Linux/macOS)."""
     if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
         raise HostEnvError(
@@ -50,7 +53,7 @@ def libpython():
                        f"{', '.join(d for d in dirs if d)}")
 
 
-def python_path():
+def python_path() -> list[str]:
     """site-packages folders of this environment, then where numpy/scipy/pythonfmu live."""
     entries = []
     for d in site.getsitepackages() + [os.path.dirname(p) for p in _package_dirs()]:
@@ -71,13 +74,13 @@ def _package_dirs():
     return dirs
 
 
-def python_home():
+def python_home() -> str:
     """PYTHONHOME: prefix[:exec_prefix] of the base installation (not the venv)."""
     prefix, exec_prefix = sys.base_prefix, sys.base_exec_prefix
     return prefix if prefix == exec_prefix else f"{prefix}{os.pathsep}{exec_prefix}"
 
 
-def host_env(platform=None):
+def host_env(platform: str | None = None) -> dict[str, str]:
     """{variable: value} that a non-Python host needs to run the FMUs."""
     platform = platform or sys.platform
     env = {}
@@ -94,7 +97,7 @@ def _sh_quote(value):
     return "'" + value.replace("'", "'\"'\"'") + "'"
 
 
-def format_env(env, fmt="sh"):
+def format_env(env: Mapping[str, str], fmt: str = "sh") -> str:
     """Lines for a shell (``sh``: export K='v'), an env file (``env``: K=v) or cmd.exe."""
     if fmt not in FORMATS:
         raise ValueError(f"format '{fmt}' is not one of {', '.join(FORMATS)}")

@@ -5,11 +5,19 @@ status when that is not ok; a line for a single swept name.
 Where more names are swept than the pair, a cell shows the median of the metric over
 the other names' values and the worst of their statuses.
 """
+from __future__ import annotations
+
 import math
 import re
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from .spec import harmonic_of
+from .spec import Spec, harmonic_of
+
+if TYPE_CHECKING:
+    from fmpy.model_description import ModelVariable
+    from matplotlib.colors import Colormap
 
 STATUS_ORDER = ("ok", "too-short", "saturated", "growing", "diverged", "failed")
 MARKERS = {"ok": "o", "too-short": ".", "saturated": "s", "growing": "^", "diverged": "X", "failed": "x"}
@@ -35,14 +43,14 @@ SETTING_LABELS = {
 }
 
 
-def metric_label(metric):
+def metric_label(metric: str) -> str:
     k = harmonic_of(metric)
     if k is not None:
         return f"tracking error power at harmonic {k} of the reference [nm²]"
     return METRIC_LABELS.get(metric, metric)
 
 
-def label(name, variables):
+def label(name: str, variables: Mapping[str, ModelVariable]) -> str:
     """Axis label in words, with the unit: 'Reset factor (cglp.gamma)', 'Lead termination
     frequency (cglp.omega_f) [rad/s]'."""
     if name in SETTING_LABELS:
@@ -85,7 +93,8 @@ def _median(values):
     return values[mid] if len(values) % 2 else 0.5 * (values[mid - 1] + values[mid])
 
 
-def heat_maps(out, spec, rows, metric="rms_error_nm", variables=None):
+def heat_maps(out: str | Path, spec: Spec, rows: Sequence[Mapping[str, Any]], metric: str = "rms_error_nm",
+              variables: Mapping[str, ModelVariable] | None = None) -> list[str]:
     """Write the figures into ``out``; returns their file names."""
     import matplotlib
     matplotlib.use("Agg")
@@ -183,7 +192,7 @@ def _cell(value):
     return f"{value:.0f}" if 1e3 <= abs(value) < 1e6 else f"{value:.3g}"
 
 
-def matplotlib_cmap():
+def matplotlib_cmap() -> Colormap:
     import matplotlib
     return matplotlib.colormaps["viridis"].with_extremes(bad="0.85")
 
