@@ -15,6 +15,8 @@ from components.model import designs, paper
 from components.model.lti import padded
 
 COLUMNS = ("r", "y", "e", "u", "u_p", "d_hat", "displacement")
+Overrides = Mapping[str, Mapping[str, float]]
+"""{instance: {parameter: value}}: parameters set on top of a topology's own."""
 
 
 @dataclass(frozen=True)
@@ -165,7 +167,7 @@ _SHORT = {"gamma": ("gamma", 1.0), "omega_f": ("wf", 1 / (2 * math.pi)), "omega_
 """CgLp parameter -> (name in a variant label, factor): omega in the label is in Hz."""
 
 
-def variant_name(topology: str, settings: Mapping[str, Mapping[str, float]]) -> str:
+def variant_name(topology: str, settings: Overrides) -> str:
     """'rdob2-gamma0.9-wf1250' for rdob2 with cglp gamma 0.9 and omega_f = 2 pi 1250 rad/s."""
     parts = []
     for instance, params in settings.items():

@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 
     import numpy as np
 
-    from ..topologies import Topology
+    from ..topologies import Overrides, Topology
 
 
 class AlgebraicLoop(Exception):
@@ -61,7 +61,7 @@ class CoSimulation:
     instance_class = Instance       # orchestrator.cosim.me_master.MeSimulation: the Model Exchange instances
 
     def __init__(self, topology: Topology, fmu_paths: Mapping[str, str | Path], mode: str = "gauss-seidel",
-                 junctions: bool = True, overrides: Mapping[str, Mapping[str, float]] | None = None,
+                 junctions: bool = True, overrides: Overrides | None = None,
                  logging: bool = False) -> None:
         if mode not in ("gauss-seidel", "jacobi"):
             raise ValueError(f"master mode '{mode}' is not 'gauss-seidel' or 'jacobi'")

@@ -64,7 +64,7 @@ if TYPE_CHECKING:
 
     from numpy.typing import ArrayLike
 
-    from ..topologies import Topology
+    from ..topologies import Overrides, Topology
 
 RTOL, ATOL = DEFAULTS["rtol"], DEFAULTS["atol"]
 """Default relative and absolute tolerances of DOP853 (states in the FMUs' units)."""
@@ -119,7 +119,7 @@ class MeSimulation(CoSimulation):
     instance_class = MeInstance
 
     def __init__(self, topology: Topology, fmu_paths: Mapping[str, str | Path],
-                 overrides: Mapping[str, Mapping[str, float]] | None = None, rtol: float = RTOL,
+                 overrides: Overrides | None = None, rtol: float = RTOL,
                  atol: float = ATOL, logging: bool = False) -> None:
         super().__init__(topology, fmu_paths, mode="gauss-seidel", junctions=True,
                          overrides=overrides, logging=logging)

@@ -1,5 +1,7 @@
 """Items 1 and 2: describing functions of SORE and CgLp (paper section 3,
 Figs. fig:GFORE and fig:CgLp), with the higher harmonics beside them."""
+from pathlib import Path
+
 import numpy as np
 
 from components.model import describing
@@ -14,10 +16,11 @@ def _deg(H):
     return np.degrees(np.unwrap(np.angle(H)))
 
 
-def section(out_dir):
+def section(out_dir: Path) -> Section:
     figures, claims = [], []
     # Clegg integrator (section 3): A = 0, B = C = 1, full reset
-    clegg = float(np.degrees(np.angle(describing.describing_function([1.0], [[0.0]], [1.0], [1.0], 0.0, [[0.0]])[0, 0])))
+    clegg = float(np.degrees(np.angle(
+        describing.describing_function([1.0], [[0.0]], [1.0], [1.0], 0.0, [[0.0]])[0, 0])))
     claims.append(Claim("Clegg integrator phase (section 3)", "-38.1 deg", f"{clegg:.2f} deg",
                         verdict(abs(clegg + 38.1) < 0.1), "eq. eq:tf with A_r = 0, A_rho = 0"))
 

@@ -8,6 +8,10 @@ the published designs' outcomes (status and metrics) are reported too. Noise att
 apart, with hysteresis off and a zero reference, so that e is the sensor
 noise's way through each loop.
 """
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from components.model.paper import SENSOR_GAIN, TS
@@ -18,19 +22,23 @@ from ..topologies import PARTIAL_RESET_SETTINGS, variant_name
 
 from .common import NOT_COMPARABLE, Claim, Section, cosimulate, plt, save, verdict
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 LOOPS = ("hinf", "dob", "rdob1", "rdob2")
 F_REF = DEFAULTS["ref_freq"]          # Hz, the closed-loop reference
 NM_PER_V = 1e3 / SENSOR_GAIN
 
 
-def cpsd(e_nm, Ts=TS):
+def cpsd(e_nm: np.ndarray, Ts: float = TS) -> tuple[np.ndarray, np.ndarray]:
     """(f [Hz], cumulative PSD [nm^2]) of a signal in nm; its last value is the mean square."""
     spectrum = np.abs(np.fft.rfft(e_nm - np.mean(e_nm))) ** 2 / e_nm.size ** 2
     spectrum[1:] *= 2.0
     return np.fft.rfftfreq(e_nm.size, Ts), np.cumsum(spectrum)
 
 
-def cpsd_comparison(curves, title, split=SPLIT_HZ):
+def cpsd_comparison(curves: Sequence[tuple[str, np.ndarray, np.ndarray]], title: str,
+                    split: float = SPLIT_HZ) -> "Figure":
     """Figure of cumulative error PSDs [(legend, f, cumulative)] (each run's RunResult.cpsd): left, 1 Hz
     to ``split`` on log-log axes (as the paper); right, what each curve adds above ``split`` on linear axes
     (cumulative minus its value at ``split``), where the loops differ by a few nm^2 out of thousands."""
@@ -58,7 +66,7 @@ def cpsd_comparison(curves, title, split=SPLIT_HZ):
     return fig
 
 
-def loop_opening(x, y, points=201):
+def loop_opening(x: np.ndarray, y: np.ndarray, points: int = 201) -> float:
     """Widest vertical distance between the rising and falling branches of y(x)."""
     rising = np.gradient(x) > 0
     grid = np.linspace(np.min(x), np.max(x), points)[5:-5]
@@ -69,12 +77,12 @@ def loop_opening(x, y, points=201):
     return float(np.max(np.abs(branch[0] - branch[1])))
 
 
-def last_period(signals, f):
+def last_period(signals: Mapping[str, np.ndarray], f: float) -> dict[str, np.ndarray]:
     n = int(round(1.0 / (f * TS)))
     return {k: v[-n:] for k, v in signals.items()}
 
 
-def section(out_dir, fmu_dir="fmus", progress=None):
+def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], object] | None = None) -> Section:
     figures, claims, notes = [], [], []
     tick = progress or (lambda: None)
 
@@ -94,7 +102,8 @@ def section(out_dir, fmu_dir="fmus", progress=None):
     ax.set_title("Open-loop hysteresis, 100 V sine")
     ax.grid(alpha=0.3)
     ax.legend()
-    figures.append((save(fig, out_dir, "fig_hyst1_openloop.png"), "Fig. fig:hyst1: open-loop hysteresis at 10 and 50 Hz"))
+    figures.append((save(fig, out_dir, "fig_hyst1_openloop.png"),
+                    "Fig. fig:hyst1: open-loop hysteresis at 10 and 50 Hz"))
     claims.append(Claim("The piezo's hysteresis is frequency dependent (Fig. fig:hyst1)", "",
                         f"loop opening {100 * openings[10.0]:.1f} % (10 Hz) vs {100 * openings[50.0]:.1f} % (50 Hz)",
                         verdict(openings[50.0] > 1.05 * openings[10.0]),
@@ -181,13 +190,15 @@ def section(out_dir, fmu_dir="fmus", progress=None):
         Claim("... and worse than H-inf alone above it", "",
               f"> 200 Hz: dob {high['dob']:.1f} vs hinf {high['hinf']:.1f} nm^2", verdict(high["dob"] > high["hinf"])),
         Claim("RDOB-1 clearly better than the linear DOB above 200 Hz (Fig. fig:set_1_CPSD)", "",
-              f"> 200 Hz: rdob1 {high['rdob1']:.1f} vs dob {high['dob']:.1f} nm^2", verdict(high["rdob1"] < high["dob"]),
+              f"> 200 Hz: rdob1 {high['rdob1']:.1f} vs dob {high['dob']:.1f} nm^2",
+              verdict(high["rdob1"] < high["dob"]),
               "RDOB-1 with partial reset; its reset harmonics land above 200 Hz"),
         Claim("RDOB-1 slightly worse or better than the DOB up to 200 Hz", "",
               f"< 200 Hz: rdob1 {low['rdob1']:.0f} vs dob {low['dob']:.0f} nm^2",
               verdict(abs(low["rdob1"] / low["dob"] - 1) < 0.25), "'slightly' read as within 25 %"),
         Claim("RDOB-2 greatly better than the DOB at higher frequencies", "",
-              f"> 200 Hz: rdob2 {high['rdob2']:.1f} vs dob {high['dob']:.1f} nm^2", verdict(high["rdob2"] < high["dob"])),
+              f"> 200 Hz: rdob2 {high['rdob2']:.1f} vs dob {high['dob']:.1f} nm^2",
+              verdict(high["rdob2"] < high["dob"])),
         Claim("RDOB-1 compensates hysteresis better (than RDOB-2 and the DOB; Fig. fig:hyst4a)", "",
               ", ".join(f"{_label(n)} {distortion[n]:.2f} nm^2" for n in ("dob", "rdob1", "rdob2")),
               verdict(distortion["rdob1"] < min(distortion["rdob2"], distortion["dob"])),

@@ -1,18 +1,29 @@
 """Frequency-response helpers shared by the report's design sections."""
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.signal as sg
+from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
-def db(x):
+Response = Callable[[np.ndarray], np.ndarray]
+"""A frequency response: frequencies -> complex values."""
+
+
+def db(x: ArrayLike) -> np.ndarray | float:
     return 20.0 * np.log10(np.abs(x))
 
 
-def deg(x):
+def deg(x: ArrayLike) -> np.ndarray:
     return np.degrees(np.unwrap(np.angle(x)))
 
 
-def refine_peak(fun, grid, i):
+def refine_peak(fun: Response, grid: np.ndarray, i: int) -> tuple[float, float]:
     """(x, |fun|) at the local maximum of |fun| near grid[i], refined between its neighbours."""
     at_i = float(np.abs(fun(grid[i:i + 1]))[0])
     if i in (0, grid.size - 1):
@@ -23,18 +34,18 @@ def refine_peak(fun, grid, i):
     return (float(np.exp(res.x)), float(-res.fun)) if -res.fun >= at_i else (float(grid[i]), at_i)
 
 
-def peak(fun, grid):
+def peak(fun: Response, grid: np.ndarray) -> tuple[float, float]:
     """(x, max |fun|) over a log grid, refined between the argmax's neighbours."""
     return refine_peak(fun, grid, int(np.argmax(np.abs(fun(grid)))))
 
 
-def local_peaks(fun, grid, x_max=np.inf):
+def local_peaks(fun: Response, grid: np.ndarray, x_max: float = np.inf) -> list[tuple[float, float]]:
     """All interior local maxima of |fun| below x_max, refined: [(x, |fun|), ...]."""
     idx = sg.argrelmax(np.abs(fun(grid)))[0]
     return [refine_peak(fun, grid, int(i)) for i in idx if grid[i] < x_max]
 
 
-def magnitude_axes(ax, title, unit):
+def magnitude_axes(ax: "Axes", title: str, unit: str) -> None:
     ax.set_xscale("log")
     ax.set_xlabel(f"frequency [{unit}]")
     ax.set_ylabel("magnitude [dB]")
@@ -43,7 +54,8 @@ def magnitude_axes(ax, title, unit):
     ax.legend()
 
 
-def overall_sensitivity_figure(out_dir, name, x, curves, title, unit, ylim):
+def overall_sensitivity_figure(out_dir: Path, name: str, x: ArrayLike, curves: Mapping[str, np.ndarray], title: str,
+                               unit: str, ylim: tuple[float, float]) -> str:
     """|S S_c| [dB] of several loops over x; ``curves`` = {legend: complex values}. Returns the file name."""
     from .common import plt, save
     fig, ax = plt.subplots(figsize=(7.5, 4.5))

@@ -8,7 +8,10 @@ P = P_n the inner sensitivity is S = 1 - Q (1 - Q1 CgLp Q2 for RDOB-1) and
 the outer one S_c = 1/(1 + P_n C) (1/(1 + P_n C CgLp) for RDOB-2, whose
 controller Q_co CgLp C' with C = C' Q_co has the loop gain P_n C CgLp).
 """
+from pathlib import Path
+
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 
 from components.model import paper, describing
@@ -27,58 +30,59 @@ RATIOS = (10.0, 100.0, 1000.0)     # omega_f / omega_r for the sensitivity note
 W = np.logspace(1, 7, 12001)       # 2000 points per decade, 1e1..1e7 rad/s
 
 
-def p_n(w):
+def p_n(w: ArrayLike) -> np.ndarray | complex:
     """P_n(jw), eq. eq_pn."""
     s = 1j * np.asarray(w, float)
     return 1.0 / ((s / W_P) ** 2 + 2.0 * s / W_P + 1.0)
 
 
-def pid(w, K):
+def pid(w: ArrayLike, K: float) -> np.ndarray | complex:
     """C(jw), eq. eq_c (series PID with a low-pass at w_f)."""
     s = 1j * np.asarray(w, float)
     return K * ((s / W_I + 1.0) / s) * ((s / W_1 + 1.0) / (s / W_2 + 1.0)) / (s / W_F + 1.0)
 
 
-def q(w):
+def q(w: ArrayLike) -> np.ndarray | complex:
     """Q(jw), eq. eq_q."""
     s = 1j * np.asarray(w, float)
     return 1.0 / ((s / W_Q) ** 2 + 2.0 * s / W_Q + 1.0)
 
 
-def q1(w):
+def q1(w: ArrayLike) -> np.ndarray | complex:
     """Q1(jw) = Q2(jw) = 1/(s/w_q + 1): Q split into two first-order filters (RDOB-1)."""
     s = 1j * np.asarray(w, float)
     return 1.0 / (s / W_Q + 1.0)
 
 
-def cglp_df(w, omega_r, omega_f, zeta_r=ZETA_R, alpha=ALPHA):
+def cglp_df(w: ArrayLike, omega_r: float, omega_f: float, zeta_r: float = ZETA_R,
+            alpha: float = ALPHA) -> np.ndarray:
     """Describing function (eq. eq:tf) of CgLp (eq. Arhocglp, full reset)."""
     A, B, C, D, A_rho = cglp_matrices(omega_r, zeta_r, omega_f, alpha)
     return describing.describing_function(np.atleast_1d(w), A, B, C, D, A_rho)[0]
 
 
-def loop(w, K):
+def loop(w: ArrayLike, K: float) -> np.ndarray | complex:
     return p_n(w) * pid(w, K)
 
 
-def crossover(K):
+def crossover(K: float) -> float:
     """The (single) frequency where |P_n C| = 1 [rad/s]."""
     return float(np.exp(brentq(lambda lw: np.log(abs(loop(np.exp(lw), K))), np.log(1e-1), np.log(1e8),
                                xtol=1e-14, rtol=1e-14)))
 
 
-def phase_margin(K):
+def phase_margin(K: float) -> float:
     w_c = crossover(K)
     return float(180.0 + np.degrees(np.angle(loop(w_c, K))))
 
 
-def gain_for_crossover(w_c):
+def gain_for_crossover(w_c: float) -> float:
     """K with |P_n(j w_c) C(j w_c)| = 1, by brentq on log K."""
     return float(np.exp(brentq(lambda lk: np.log(abs(loop(w_c, np.exp(lk)))), np.log(1e-3), np.log(1e8),
                                xtol=1e-14, rtol=1e-14)))
 
 
-def overall(w, K, kind, ratio=OMEGA_F_RATIO):
+def overall(w: ArrayLike, K: float, kind: str, ratio: float = OMEGA_F_RATIO) -> tuple[np.ndarray, np.ndarray]:
     """(S, S_c) at w for kind 'dob', 'rdob1' or 'rdob2' (P = P_n, CgLp by its DF)."""
     w = np.atleast_1d(np.asarray(w, float))
     L = loop(w, K)
@@ -92,7 +96,7 @@ def overall(w, K, kind, ratio=OMEGA_F_RATIO):
 
 
 def _ssc(K, kind, ratio=OMEGA_F_RATIO):
-    def fun(w):
+    def fun(w: ArrayLike) -> np.ndarray:
         S, S_c = overall(w, K, kind, ratio)
         return S * S_c
     return fun
@@ -102,7 +106,7 @@ def _axes(ax, title):
     magnitude_axes(ax, title, "rad/s")
 
 
-def section(out_dir):
+def section(out_dir: Path) -> Section:
     claims, figures, notes = [], [], []
 
     # -- the PID gain: printed K against the stated bandwidth

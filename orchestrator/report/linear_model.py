@@ -27,10 +27,13 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.signal as sg
+from numpy.typing import ArrayLike
 
 from components.model import cglp, designs, paper
 from components.model.cores import CGLP_PARAMETERS, DEFAULT_TF, make_plant, plant_defaults
 from components.model.lti import check_coefficients, d2c_tustin_ss, interconnect, z_inverse, ztf_ss
+
+from ..topologies import Overrides, Topology
 
 CGLP_DEFAULTS = {name: default for name, (default, *_) in CGLP_PARAMETERS.items()}
 STATIC = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), 1.0)
@@ -68,7 +71,7 @@ def _ss(ss, kind):
     if kind == "discrete":
         return Ad, Bd, Cd, Dd
 
-    def response(f):
+    def response(f: ArrayLike) -> np.ndarray:
         z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f, float)) * paper.TS)
         eye = np.eye(len(Ad))
         return np.array([(Cd @ np.linalg.solve(zk * eye - Ad, Bd))[0, 0] + Dd[0, 0] for zk in z])
@@ -111,7 +114,7 @@ def _cglp(name, params, kind):
     return {f"{name}/sore": sore, name: ztf_ss(np.squeeze(b), a)}, f"{name}/sore", name, (f"{name}/sore", (0, 1))
 
 
-def pieces(topology, kind, overrides=None):
+def pieces(topology: Topology, kind: str, overrides: Overrides | None = None) -> Pieces:
     """The Pieces of ``topology`` for kind 'continuous', 'discrete' or 'frequency'."""
     if kind not in ("continuous", "discrete", "frequency"):
         raise ValueError(f"kind = {kind!r} is not 'continuous', 'discrete' or 'frequency'")
@@ -169,7 +172,7 @@ def pieces(topology, kind, overrides=None):
     return Pieces(blocks, connections, inputs, reset, outputs, inputs_of)
 
 
-def state_space(topology, kind, overrides=None):
+def state_space(topology: Topology, kind: str, overrides: Overrides | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(A, A_rho) of the closed loop (external inputs set to zero); A_rho is 1 except
     the CgLp's reset factor gamma on its resetting states (eq. resetstab)."""
     p = pieces(topology, kind, overrides)
@@ -183,7 +186,8 @@ def state_space(topology, kind, overrides=None):
     return loop.A, np.diag(rho)
 
 
-def response(topology, kind, output="plant.y", overrides=None):
+def response(topology: Topology, kind: str, output: str = "plant.y",
+             overrides: Overrides | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C) of the closed loop from its external inputs (columns in order of first
     appearance) to ``output`` ("instance.output", a strictly proper piece's): in discrete
     time x(k+1) = A x(k) + B w(k), y(k) = C x(k)."""
@@ -198,7 +202,8 @@ def response(topology, kind, output="plant.y", overrides=None):
     return loop.A, loop.B, C
 
 
-def frequency_response(topology, f, inject, output, overrides=None):
+def frequency_response(topology: Topology, f: ArrayLike, inject: str, output: str,
+                       overrides: Overrides | None = None) -> np.ndarray:
     """Response [complex] at f [Hz] from a disturbance added to the input port ``inject``
     ("instance.input") to the output port ``output`` ("instance.output"), the CgLp by its
     describing function: y = (I - G M)^-1 G E w solved at every frequency."""

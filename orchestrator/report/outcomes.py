@@ -6,13 +6,17 @@ tabulates each run's status (orchestrator.observer.outcome) with the metrics beh
 it. Nothing here is typed in: change a setting and the table changes.
 """
 import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 from ..observer.outcome import CRITERIA
+from ..topologies import Overrides
 
 CONFIGS = ("rdob1", "rdob2")
 
 
-def outcomes(fmu_dir, settings):
+def outcomes(fmu_dir: str | Path, settings: Mapping[str, Overrides]) -> dict[str, dict[str, dict[str, Any]]]:
     """{config: {case: row}}; cases 'published', 'published, hysteresis off', 'partial reset'."""
     table = {}
     for config in CONFIGS:
@@ -33,7 +37,7 @@ def outcomes(fmu_dir, settings):
     return table
 
 
-def describe_settings(cglp):
+def describe_settings(cglp: Mapping[str, float]) -> str:
     """'gamma 0.9, omega_f 2pi 1250 rad/s' (or 'as published')."""
     if not cglp:
         return "as published"
@@ -41,7 +45,8 @@ def describe_settings(cglp):
                      for k, v in cglp.items())
 
 
-def markdown(table, resetstab=None):
+def markdown(table: Mapping[str, Mapping[str, Mapping[str, Any]]],
+             resetstab: Mapping[str, Mapping[str, bool]] | None = None) -> str:
     """The outcome table in Markdown; ``resetstab`` {config: {case: bool}} adds eq. resetstab's verdict."""
     head = ["run", "CgLp", "hysteresis", "status", "clip [%]", "max \\|u_p\\| [V]", "largest signal [V]",
             "RMS e [nm]", "E > 200 Hz [nm²]", "resets"]
@@ -65,5 +70,5 @@ def markdown(table, resetstab=None):
     return "\n".join(lines)
 
 
-def criteria_note():
+def criteria_note() -> str:
     return "Statuses: " + "; ".join(f"**{k}**: {v}" for k, v in CRITERIA.items()) + "."

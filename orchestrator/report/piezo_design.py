@@ -8,8 +8,12 @@ CgLp enters through its continuous-time describing function (eq. eq:tf) at
 omega = 2 pi f, as in the paper's figures; the overall sensitivities of the
 RDOB loops are quasi-linear (DF) predictions of the design intent.
 """
+from collections.abc import Mapping
+from pathlib import Path
+
 import numpy as np
 import scipy.signal as sg
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 
 from components.model import designs, paper
@@ -20,7 +24,7 @@ from ..topologies import TOPOLOGIES
 
 from . import frequency
 from .common import NOT_COMPARABLE, Claim, Section, bode_axes, plt, save, verdict
-from .frequency import db, deg, magnitude_axes, overall_sensitivity_figure
+from .frequency import Response, db, deg, magnitude_axes, overall_sensitivity_figure
 
 FS = 1.0 / paper.TS
 F = np.logspace(0.0, np.log10(FS / 2), 6001)       # 1 Hz .. 5 kHz
@@ -28,12 +32,12 @@ F_LOCAL_MAX = 1000.0                              # "low-frequency" local peaks 
 TOL_500, TOL_228, TOL_DEG = 100.0, 5.0, 2.0
 
 
-def response(ba, f):
+def response(ba: tuple[ArrayLike, ArrayLike], f: ArrayLike) -> np.ndarray:
     """Frequency response of lfilter-convention (b, a) at f [Hz]."""
     return sg.freqz(ba[0], ba[1], worN=np.atleast_1d(np.asarray(f, float)), fs=FS)[1]
 
 
-def blocks():
+def blocks() -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """(b, a) of every linear block, lfilter convention."""
     q2a = designs.q2_advanced()
     q_co, c_rest = designs.controller_split()
@@ -51,15 +55,15 @@ _CGLP1 = CgLp()                                   # config-1, section 5.4
 _CGLP2 = CgLp(**paper.CGLP_CONFIG2)               # config-2, section 5.4
 
 
-def cglp1_df(f):
+def cglp1_df(f: ArrayLike) -> np.ndarray:
     return _CGLP1.describing_function(2 * np.pi * np.atleast_1d(f))[0]
 
 
-def cglp2_df(f):
+def cglp2_df(f: ArrayLike) -> np.ndarray:
     return _CGLP2.describing_function(2 * np.pi * np.atleast_1d(f))[0]
 
 
-def functions(B=None):
+def functions(B: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None) -> dict[str, Response]:
     """Named frequency responses f [Hz] -> complex array."""
     B = B or blocks()
     r = lambda name: (lambda f: response(B[name], f))    # noqa: E731
@@ -80,22 +84,22 @@ def functions(B=None):
     return fn
 
 
-def overall_sensitivity(loop, f, P=None):
+def overall_sensitivity(loop: str, f: ArrayLike, P: Response | None = None) -> np.ndarray:
     """(d -> y) / P_nd of a topology's frequency model: S S_c for the DOB, S_nl S_c for
     RDOB-1, S S_c_nl for RDOB-2 (CgLp by its describing function)."""
     P = P or (lambda f: response(blocks()["P_nd"], f))
     return linear_model.frequency_response(TOPOLOGIES[loop](), f, "plant.u", "plant.y") / P(f)
 
 
-def peak(fun, grid=F):
+def peak(fun: Response, grid: np.ndarray = F) -> tuple[float, float]:
     return frequency.peak(fun, grid)
 
 
-def local_peaks(fun, grid=F, f_max=np.inf):
+def local_peaks(fun: Response, grid: np.ndarray = F, f_max: float = np.inf) -> list[tuple[float, float]]:
     return frequency.local_peaks(fun, grid, f_max)
 
 
-def phase_crossing(fun, target_deg, lo, hi):
+def phase_crossing(fun: Response, target_deg: float, lo: float, hi: float) -> float:
     """f in [lo, hi] where the phase of fun is target_deg (np.angle, no wrap in between)."""
     return float(brentq(lambda f: np.degrees(np.angle(fun(np.array([f]))[0])) - target_deg, lo, hi,
                         xtol=1e-9))
@@ -105,7 +109,7 @@ def _mag_axes(ax, title):
     magnitude_axes(ax, title, "Hz")
 
 
-def section(out_dir):
+def section(out_dir: Path) -> Section:
     claims, figures, notes = [], [], []
     fn = functions()
     Q, Q_nl, C, C_nl = (fn[k](F) for k in ("Q", "Q_nl", "C", "C_nl"))
@@ -192,7 +196,7 @@ def section(out_dir):
         f"phase of Q1(e^jwTs) CgLp_DF(w) Q2(e^jwTs) with Q2 = z^-1 q2_advanced = Q/Q1; +-{TOL_DEG:g} deg"))
 
     # -- Fig. fig:controllerDF
-    def diff_at(f):
+    def diff_at(f: float) -> tuple[float, float]:
         d = cglp2_df(np.array([f]))[0]       # C_nl / C = CgLp_DF exactly (C = Q_co C_rest)
         return float(np.degrees(np.angle(d))), float(db(d))
     ph_pk, g_pk = diff_at(f_sc)

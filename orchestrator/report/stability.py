@@ -37,13 +37,17 @@ with a small generic interconnection of SISO state-space blocks, twice:
 """
 import math
 import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import scipy.linalg
+from numpy.typing import ArrayLike
 
 from components.model import paper
 from . import linear_model
-from ..topologies import PARTIAL_RESET_SETTINGS, TOPOLOGIES
+from ..topologies import PARTIAL_RESET_SETTINGS, TOPOLOGIES, Overrides
 
 from . import outcomes
 from .common import Claim, Section, save, verdict, plt
@@ -55,7 +59,6 @@ N_DISC = np.arange(1, 5001)                                  # half period in sa
 F_DISC = 1.0 / (2.0 * N_DISC * TS)                           # 5 kHz .. 1 Hz
 
 
-
 # ------------------------------------------------------------------ the loops
 def _cglp_params(config, overrides):
     base = {**(paper.CGLP_CONFIG1 if config == "rdob1" else paper.CGLP_CONFIG2),
@@ -63,7 +66,8 @@ def _cglp_params(config, overrides):
     return {**base, **overrides}
 
 
-def augmented_system(config, kind, omega_r, zeta_r, omega_f, alpha, gamma=0.0):
+def augmented_system(config: str, kind: str, omega_r: float, zeta_r: float, omega_f: float, alpha: float,
+                     gamma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """(A, A_rho) of RDOB-1 (eq. A_2) or RDOB-2 (eq. A_3), closed by r = 0, derived from
     the topology that runs (orchestrator.report.linear_model) with these CgLp parameters.
 
@@ -87,7 +91,7 @@ def _balanced(A, A_rho):
     return scipy.linalg.matrix_balance(A, permute=False)[0]
 
 
-def reset_condition(A, A_rho, freqs_hz):
+def reset_condition(A: ArrayLike, A_rho: np.ndarray, freqs_hz: ArrayLike) -> np.ndarray:
     """max |lambda(A_rho expm(A pi/omega))| for omega = 2 pi f (continuous)."""
     A = _balanced(np.asarray(A, float), A_rho)
     t = 0.5 / np.asarray(freqs_hz, float)
@@ -95,7 +99,7 @@ def reset_condition(A, A_rho, freqs_hz):
     return np.abs(np.linalg.eigvals(A_rho[None] @ E)).max(axis=1)
 
 
-def discrete_powers(Ad, n_max):
+def discrete_powers(Ad: np.ndarray, n_max: int) -> np.ndarray:
     """Ad^1 .. Ad^n_max, shape (n_max, k, k), by repeated multiplication."""
     out = np.empty((n_max,) + Ad.shape)
     P = np.eye(len(Ad))
@@ -105,7 +109,7 @@ def discrete_powers(Ad, n_max):
     return out
 
 
-def reset_condition_discrete(Ad, A_rho, n_samples):
+def reset_condition_discrete(Ad: ArrayLike, A_rho: np.ndarray, n_samples: ArrayLike) -> np.ndarray:
     """max |lambda(A_rho Ad^N)| for each half period N [samples] (discrete)."""
     n_samples = np.asarray(n_samples, int)
     Ad = _balanced(np.asarray(Ad, float), A_rho)
@@ -113,13 +117,13 @@ def reset_condition_discrete(Ad, A_rho, n_samples):
     return np.abs(np.linalg.eigvals(A_rho[None] @ powers)).max(axis=1)
 
 
-def base_margin(A, kind):
+def base_margin(A: ArrayLike, kind: str) -> float:
     """max Re(lambda) (continuous) or max |lambda| (discrete) of the base loop."""
     lam = np.linalg.eigvals(A)
     return float(lam.real.max()) if kind == "continuous" else float(np.abs(lam).max())
 
 
-def analyse(config, overrides=None):
+def analyse(config: str, overrides: Mapping[str, float] | None = None) -> dict[str, Any]:
     """Both time domains of one configuration and setting: dict of floats/bools/curves."""
     p = _cglp_params(config, overrides or {})
     out = {"settings": {k: float(v) for k, v in p.items()}}
@@ -203,7 +207,8 @@ def _hidden_mode(config, kind):
     return lam[np.argmax(lam.real)] if kind == "continuous" else lam[np.argmax(np.abs(lam))]
 
 
-def section(out_dir, fmu_dir="fmus", settings=PARTIAL_RESET_SETTINGS):
+def section(out_dir: Path, fmu_dir: str | Path = "fmus",
+            settings: Mapping[str, Overrides] = PARTIAL_RESET_SETTINGS) -> Section:
     """eq. resetstab for the published and the partial-reset ``settings``, beside the
     co-simulated outcome of the same settings (report.outcomes)."""
     t0 = time.perf_counter()

@@ -17,15 +17,21 @@ each beside the linear DOB under the same modelling option. Every row carries th
 ``rdob run`` command line that reproduces it. Nothing here is typed in but the settings.
 """
 import math
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..defaults import DEFAULTS
 from ..observer.outcome import SETTLE_S
 from ..observer.results import SPLIT_HZ
-from ..topologies import VARIANTS
+from ..topologies import VARIANTS, Overrides
 
 from .common import Claim, Section, cosimulate, plt, save, verdict
+
+if TYPE_CHECKING:
+    from ..experiment import RunResult
 
 F0 = DEFAULTS["ref_freq"]                                      # Hz
 LOOPS = ("rdob1", "rdob1-gamma0.9", "rdob2", "rdob2-gamma0.9-wf1250")
@@ -55,11 +61,13 @@ MODELS = {   # key -> (legend, overrides, run keywords)
 }
 
 
-def settings(zero_crossing_phase):
+def settings(
+    zero_crossing_phase: Callable[[str, float], float],
+) -> list[tuple[str, str, str, Callable[[str], dict[str, float]]]]:
     """[(key, legend, model key, cglp overrides(loop) -> dict)], the trigger rows on the nominal
     plant, then one zero-crossing row per modelling option. ``zero_crossing_phase(loop, period)``
     gives the reset_phase [s] of fixed instants every ``period`` s."""
-    def sigma(loop):
+    def sigma(loop: str) -> float:
         return NOISE_AT_CGLP_INPUT_V[VARIANTS.get(loop, (loop,))[0]]
     rows = [("zero crossing", "trigger: zero crossing (as published)", "nominal", lambda loop: {})]
     rows += [(f"band {k:g}", f"trigger: reset band {k:g} x noise RMS", "nominal",
@@ -75,7 +83,7 @@ def settings(zero_crossing_phase):
     return rows
 
 
-def reset_phase(res, period):
+def reset_phase(res: "RunResult", period: float) -> float:
     """reset_phase [s] in [0, period): the circular mean, modulo ``period``, of the instants (after
     settling) at which the zero-crossing run reset: fixed instants where that run resets most."""
     t, count = res.signals["time"], res.signals["reset_count"]
@@ -86,7 +94,7 @@ def reset_phase(res, period):
     return float(round((angle % (2 * np.pi)) / (2 * np.pi) * period, 6))
 
 
-def command(loop, overrides, run_kwargs):
+def command(loop: str, overrides: Overrides, run_kwargs: Mapping[str, Any]) -> str:
     """The ``rdob run`` command line reproducing a row."""
     parts = ["rdob run", f"--topology {loop}"]
     parts += [f"--set {inst}.{par}={value!r}" for inst, params in overrides.items() for par, value in params.items()]
@@ -95,7 +103,7 @@ def command(loop, overrides, run_kwargs):
     return " ".join(parts)
 
 
-def row_of(res, loop, overrides, run_kwargs):
+def row_of(res: "RunResult", loop: str, overrides: Overrides, run_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     m = res.metrics
     h = m["harmonics_nm2"]
     run = loop + ("-clipped" if res.status["run"].endswith("-clipped") else "")   # the report's cache may
@@ -107,7 +115,7 @@ def row_of(res, loop, overrides, run_kwargs):
             "broadband_nm2": m["broadband_power_nm2"], "reset_count": m.get("reset_count")}
 
 
-def compute(fmu_dir):
+def compute(fmu_dir: str | Path) -> dict[str, Any]:
     """{"dob": {model: row}, "rows": [{setting, legend, model, loop, ..., beats_dob}]}."""
     dob = {}
     for model, (_, overrides, kwargs) in MODELS.items():
@@ -133,7 +141,7 @@ def _e(x):
 TABLE_MARK = "<!-- report-beats-dob-table -->"
 
 
-def markdown(study):
+def markdown(study: Mapping[str, Any]) -> str:
     """The section's table: the DOB under each modelling option, then every RDOB row."""
     head = ["setting", "loop", "status", "E < 200 Hz", "E > 200 Hz", "DOB's E > 200 Hz", "beats DOB > 200 Hz",
             "H1", "H2.. (overtones)", "H3", "H5", "broadband", "resets", "reproduce"]
@@ -152,7 +160,7 @@ def markdown(study):
     return "\n".join(lines)
 
 
-def answer(study):
+def answer(study: Mapping[str, Any]) -> str:
     """The question's answer in words, from the rows."""
     rows = study["rows"]
     winners = [r for r in rows if r["beats_dob"]]
@@ -161,7 +169,8 @@ def answer(study):
     text = []
     if winners:
         text.append(f"**Yes, in {len(winners)} of {len(rows)} runs**: " + "; ".join(
-            f"{r['run']} with {r['legend']} ({r['above_200hz_nm2']:.3g} vs the DOB's {r['dob_above_200hz_nm2']:.3g} nm²)"
+            f"{r['run']} with {r['legend']} ({r['above_200hz_nm2']:.3g} vs the DOB's "
+            f"{r['dob_above_200hz_nm2']:.3g} nm²)"
             for r in winners) + ".")
     else:
         text.append(f"**No.** None of the {len(rows)} RDOB runs (4 loops x {len(rows) // len(LOOPS)} settings) "
@@ -198,7 +207,7 @@ def answer(study):
     return " ".join(text)
 
 
-def figure(study, out_dir):
+def figure(study: Mapping[str, Any], out_dir: Path) -> str:
     rows, dob = study["rows"], study["dob"]
     keys = list(dict.fromkeys(r["setting"] for r in rows))
     legends = {r["setting"]: r["legend"] for r in rows}
@@ -234,7 +243,7 @@ def figure(study, out_dir):
     return save(fig, out_dir, "fig_what_beats_dob.png")
 
 
-def section(out_dir, fmu_dir="fmus"):
+def section(out_dir: Path, fmu_dir: str | Path = "fmus") -> Section:
     study = compute(fmu_dir)
     rows = study["rows"]
     claims = []
@@ -296,12 +305,12 @@ def section(out_dir, fmu_dir="fmus"):
 ANSWER_MARK = "<!-- report-beats-dob-answer -->"
 
 
-def table_lines(text):
+def table_lines(text: str) -> list[str]:
     """The table's lines that follow TABLE_MARK in a Markdown text (the report's README or the project's)."""
     return text.split(TABLE_MARK)[1].strip().split("\n\n")[0].splitlines()
 
 
-def splice(readme, report_readme, summary):
+def splice(readme: str, report_readme: str, summary: Mapping[str, Any]) -> str:
     """``readme`` with the table and the answer after their marks replaced by the report's
     (``python -m orchestrator.report.what_beats_dob report/`` updates README.md in place)."""
     head, rest = readme.split(TABLE_MARK)
