@@ -83,9 +83,9 @@ _TRUE = ctypes.c_int(1)
 
 def do_steps(steps: Iterable[DoStep], t: float, h: float) -> str | None:
     """fmi2DoStep on every instance; the name of the first that fails, else None."""
-    t, h = ctypes.c_double(t), ctypes.c_double(h)
+    c_t, c_h = ctypes.c_double(t), ctypes.c_double(h)
     for do_step, comp, name in steps:
-        if do_step(comp, t, h, _TRUE) > 1:
+        if do_step(comp, c_t, c_h, _TRUE) > 1:
             return name
     return None
 
@@ -130,9 +130,9 @@ class RowSink(Protocol):
 
     def buffer(self) -> np.ndarray: ...
 
-    def commit(self, m: int) -> None: ...
+    def commit(self, m: int, /) -> None: ...
 
-    def columns(self, slots: Mapping[str, int], step: float) -> dict[str, np.ndarray]: ...
+    def columns(self, slots: Mapping[str, int], step: float, /) -> dict[str, np.ndarray]: ...
 
 
 class Diverged(Exception):

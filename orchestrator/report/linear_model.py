@@ -44,7 +44,7 @@ class Pieces(NamedTuple):
     blocks: dict            # piece -> (A, B, C, D), or for kind 'frequency' f [Hz] -> complex array
     connections: list       # (source piece, destination piece, sign)
     inputs: list            # (external input, destination piece, sign)
-    reset: tuple            # (piece, state indices) of the CgLp's resetting states, or None
+    reset: tuple | None     # (piece, state indices) of the CgLp's resetting states, or None
     outputs: dict           # "instance.output" -> piece
     ports: dict             # "instance.input" -> [(piece, sign)]
 
