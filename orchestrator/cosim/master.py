@@ -61,8 +61,7 @@ class CoSimulation:
     instance_class = Instance       # orchestrator.cosim.me_master.MeSimulation: the Model Exchange instances
 
     def __init__(self, topology: Topology, fmu_paths: Mapping[str, str | Path], mode: str = "gauss-seidel",
-                 junctions: bool = True, overrides: Overrides | None = None,
-                 logging: bool = False) -> None:
+                 junctions: bool = True, overrides: Overrides | None = None, logging: bool = False) -> None:
         if mode not in ("gauss-seidel", "jacobi"):
             raise ValueError(f"master mode '{mode}' is not 'gauss-seidel' or 'jacobi'")
         self.topology, self.mode = topology, mode

@@ -118,9 +118,8 @@ class MeSimulation(CoSimulation):
 
     instance_class = MeInstance
 
-    def __init__(self, topology: Topology, fmu_paths: Mapping[str, str | Path],
-                 overrides: Overrides | None = None, rtol: float = RTOL,
-                 atol: float = ATOL, logging: bool = False) -> None:
+    def __init__(self, topology: Topology, fmu_paths: Mapping[str, str | Path], overrides: Overrides | None = None,
+                 rtol: float = RTOL, atol: float = ATOL, logging: bool = False) -> None:
         super().__init__(topology, fmu_paths, mode="gauss-seidel", junctions=True,
                          overrides=overrides, logging=logging)
         self.rtol, self.atol = float(rtol), float(atol)
