@@ -70,7 +70,7 @@ def reference_inputs(model: str) -> tuple[float, dict[str, np.ndarray] | None, s
             "u: 100 V sine at 10 Hz, two periods (0.2 s), from u = 0 at t = 0. Default parameters: "
             "Bouc-Wen hysteresis on, +-350 V saturation (not reached), sensor noise std 1e-4 V with "
             "seed 0. The noise is part of y and deterministic (the counter-based SplitMix64 + Box-Muller "
-            "stream of the seed, README, 'Sensor noise'), so y "
+            "stream of the seed, docs/components.md, 'Sensor noise'), so y "
             "is reproducible with this FMU; `displacement` and `h` carry no noise.")
     if model == "HinfController":
         t = _time(0.1)

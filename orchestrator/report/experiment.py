@@ -23,11 +23,21 @@ from ..topologies import PARTIAL_RESET_SETTINGS, variant_name
 from .common import NOT_COMPARABLE, Claim, Section, cosimulate, plt, save, verdict
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
 LOOPS = ("hinf", "dob", "rdob1", "rdob2")
 F_REF = DEFAULTS["ref_freq"]          # Hz, the closed-loop reference
 NM_PER_V = 1e3 / SENSOR_GAIN
+
+
+def _hysteresis_axes(ax: "Axes", xlabel: str, title: str) -> None:
+    """A hysteresis loop's axes: displacement [µm] over ``xlabel``, grid and legend."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("displacement [µm]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
 
 
 def cpsd(e_nm: np.ndarray, Ts: float = TS) -> tuple[np.ndarray, np.ndarray]:
@@ -97,11 +107,7 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
         if f == 10.0:
             ol = res
         tick()
-    ax.set_xlabel("amplifier voltage u [V]")
-    ax.set_ylabel("displacement [µm]")
-    ax.set_title("Open-loop hysteresis, 100 V sine")
-    ax.grid(alpha=0.3)
-    ax.legend()
+    _hysteresis_axes(ax, "amplifier voltage u [V]", "Open-loop hysteresis, 100 V sine")
     figures.append((save(fig, out_dir, "fig_hyst1_openloop.png"),
                     "Fig. fig:hyst1: open-loop hysteresis at 10 and 50 Hz"))
     claims.append(Claim("The piezo's hysteresis is frequency dependent (Fig. fig:hyst1)", "",
@@ -164,11 +170,7 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
         widths[name] = loop_opening(ref_um, p["displacement"])
         if name != "hinf":
             ax.plot(ref_um, p["displacement"], label=f"{res.status['run']} (opening {1e3 * widths[name]:.1f} nm)")
-    ax.set_xlabel("reference [µm]")
-    ax.set_ylabel("displacement [µm]")
-    ax.set_title("Closed-loop hysteresis at 30 Hz")
-    ax.grid(alpha=0.3)
-    ax.legend()
+    _hysteresis_axes(ax, "reference [µm]", "Closed-loop hysteresis at 30 Hz")
     figures.append((save(fig, out_dir, "fig_hyst4a_closedloop.png"),
                     "Fig. fig:hyst4a: displacement against reference at 30 Hz"))
 
