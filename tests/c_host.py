@@ -1,7 +1,8 @@
 """The C test host tests/hosts/fmi2_host.c: build it, write its job files, read its output.
 
-Shared by tests/test_hosts.py (pythonfmu FMUs under a C host) and tests/test_native_hosts.py
-(self-contained C FMUs: empty environment, and the Windows DLLs under wine).
+Shared by tests/test_hosts.py (pythonfmu FMUs under a C host), tests/test_native_hosts.py
+(self-contained C FMUs: empty environment, and the Windows DLLs under wine) and tests/test_c_host_me.py
+(Model Exchange, FMU state round trips, allocations counted). The job keys: tests/hosts/host_common.h.
 """
 import os
 import shutil
@@ -13,7 +14,8 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-SOURCE = Path(__file__).parent / "hosts" / "fmi2_host.c"
+HOSTS = Path(__file__).parent / "hosts"
+SOURCE = HOSTS / "fmi2_host.c"
 
 
 def fmi_headers():
@@ -21,21 +23,22 @@ def fmi_headers():
     return Path(fmpy.__file__).parent / "c-code"
 
 
-def build_host(folder, compiler=None, windows=False):
-    """Compile the host into ``folder``; skips the test when there is no such compiler."""
+def build_host(folder, compiler=None, windows=False, source=SOURCE):
+    """Compile the host ``source`` (fmi2_host.c) into ``folder``; skips the test when there is no such
+    compiler. The Linux host exports its malloc, calloc, realloc and free (alloc_count.h) to the FMU."""
     if windows:
         cc = shutil.which(compiler or "x86_64-w64-mingw32-gcc")
         if cc is None:
             pytest.skip("no x86_64-w64-mingw32-gcc to build the Windows test host")
-        out = Path(folder) / "fmi2_host.exe"
+        out = Path(folder) / f"{Path(source).stem}.exe"
         flags = ["-static"]                      # no mingw runtime DLLs needed beside it
     else:
         cc = shutil.which(compiler or os.environ.get("CC", "cc"))
         if cc is None:
             pytest.skip("no C compiler (cc) to build the test host")
-        out = Path(folder) / "fmi2_host"
-        flags = ["-ldl"]
-    proc = subprocess.run([cc, "-O1", "-Wall", "-I", str(fmi_headers()), str(SOURCE), "-o", str(out),
+        out = Path(folder) / Path(source).stem
+        flags = ["-rdynamic", "-ldl"]
+    proc = subprocess.run([cc, "-O1", "-Wall", "-I", str(fmi_headers()), "-I", str(HOSTS), str(source), "-o", str(out),
                            *flags, "-lm"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return out
@@ -71,14 +74,17 @@ def wine_path(path):
 
 
 def write_job(path, library, resources, guid, inputs=(), outputs=(), u=None, steps=1000, step=1e-4,
-              repeat=1, strict=True, null="fail", logging=False):
+              repeat=1, strict=True, null="fail", logging=False, **keys):
     """A job file for the host. ``inputs``/``outputs``: value references; ``u``: rows of input
-    values per step (the last row is held), one row for constant inputs."""
+    values per step (the last row is held), one row for constant inputs; ``keys``: the other job keys
+    (interface, snapshot, states, indicators, substeps, interpolate; integers: value references)."""
     lines = [f"library {library}", f"resources {resources}", f"guid {guid}", f"steps {steps}",
              f"step {step!r}", f"repeat {repeat}", f"strict {int(bool(strict))}", f"null {null}",
              f"logging {int(bool(logging))}",
              "inputs " + " ".join(str(int(v)) for v in inputs),
              "outputs " + " ".join(str(int(v)) for v in outputs)]
+    lines += [f"{key} " + (" ".join(str(int(v)) for v in value) if isinstance(value, (list, tuple)) else str(value))
+              for key, value in keys.items()]
     if inputs:
         rows = np.atleast_2d(np.asarray(u, dtype=float))
         assert rows.shape[1] == len(inputs), (rows.shape, inputs)
@@ -98,6 +104,26 @@ def outputs(stdout, repeat=None):
     rows = [line.split() for line in stdout.splitlines() if line.startswith("y ")]
     rows = [r for r in rows if repeat is None or int(r[1]) == repeat]
     return np.array([[float(x) for x in r[3:]] for r in rows])
+
+
+def me_rows(stdout):
+    """The "me P R K t values..." lines of a Model Exchange run: {pass: {K: [t, values...]}}, the Reals as
+    floats (from %a, every bit), the Integers as floats too."""
+    passes = {}
+    for line in stdout.splitlines():
+        if line.startswith("me "):
+            _, p, _, k, *values = line.split()
+            passes.setdefault(int(p), {})[int(k)] = [float.fromhex(v) if "x" in v else float(v) for v in values]
+    return passes
+
+
+def allocations(stdout):
+    """{what: (allocations, frees)} of the "alloc WHAT A F" lines (what: a pass number or "control");
+    None where the host has no counter (Windows)."""
+    if "alloc unavailable" in stdout:
+        return None
+    return {line.split()[1]: (int(line.split()[2]), int(line.split()[3])) for line in stdout.splitlines()
+            if line.startswith("alloc ")}
 
 
 CTYPES_FMU = r'''
