@@ -25,7 +25,12 @@ import numpy as np
 import pytest
 
 import c_host
-from test_native_hosts import linux_host, native, unzipped, windows_host, wine  # noqa: F401 (fixtures)
+import test_native_hosts
+
+# the native FMUs unzipped, the Linux and Windows hosts, wine: test_native_hosts' fixtures
+native, unzipped, linux_host, windows_host, wine = (test_native_hosts.native, test_native_hosts.unzipped,
+                                                     test_native_hosts.linux_host, test_native_hosts.windows_host,
+                                                     test_native_hosts.wine)
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux host (dlopen, malloc interposed; wine)")
 
@@ -38,12 +43,12 @@ MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Refere
 CGLP_FREQUENCY = 50.0    # [Hz] CgLp's u: a zero crossing every 10 ms
 
 
-def inputs_of(fmu):
+def inputs_of(fmu, steps=STEPS, step=H):
     """Rows of every input at t_k [its unit]: sines, none at a multiple of the sample rate; the plant's
     in volts; CgLp's u at CGLP_FREQUENCY (u_reset 0)."""
     if not fmu.inputs:
         return None
-    t = np.arange(STEPS + 1) * H
+    t = np.arange(steps + 1) * step
     columns = [np.sin(2 * math.pi * (70.0 + 37.0 * i) * t + 0.3 * i) for i in range(len(fmu.inputs))]
     if fmu.model == "PiezoPlant":
         columns = [120.0 * np.sin(2 * math.pi * 150.0 * t) + 40.0 * np.sin(2 * math.pi * 900.0 * t)]
@@ -52,7 +57,8 @@ def inputs_of(fmu):
     return np.column_stack(columns)
 
 
-def me_job(fmu, folder, interpolate=False, platform="linux64", steps=STEPS, snapshot=SNAPSHOT, logging=False):
+def me_job(fmu, folder, interpolate=False, platform="linux64", steps=STEPS, snapshot=SNAPSHOT, logging=False,
+           step=H):
     """A Model Exchange job of ``fmu`` (c_host.Unzipped): every Real input from inputs_of, every Real
     and Integer output read, the snapshot at t_SNAPSHOT."""
     md = fmu.md
@@ -62,10 +68,10 @@ def me_job(fmu, folder, interpolate=False, platform="linux64", steps=STEPS, snap
     else:
         library, resources = fmu.binary(), fmu.resources
     integers = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Integer"]
-    name = f"{fmu.model}-{platform}-{int(interpolate)}-{int(logging)}.job"
+    name = f"{fmu.model}-{platform}-{int(interpolate)}-{int(logging)}-{steps}.job"
     return c_host.write_job(Path(folder) / name, library, resources, fmu.guid, [fmu.vrs[n] for n in fmu.inputs],
-                            [fmu.vrs[n] for n in fmu.outputs], inputs_of(fmu), steps=steps, step=H,
-                            logging=logging, interface="me", snapshot=snapshot,
+                            [fmu.vrs[n] for n in fmu.outputs], inputs_of(fmu, steps, step), steps=steps,
+                            step=step, logging=logging, interface="me", snapshot=snapshot,
                             states=md.numberOfContinuousStates, indicators=md.numberOfEventIndicators,
                             integers=integers, interpolate=int(interpolate))
 
@@ -160,30 +166,38 @@ def test_cglp_resets_at_the_sign_changes_of_its_input(runs, unzipped, interpolat
     rows = c_host.me_rows(runs("CgLp", interpolate))[0]
     reset_count = np.array([rows[k][columns(fmu).index("reset_count")] for k in range(STEPS)])
     expected = sign_changes(inputs_of(fmu)[:STEPS, fmu.inputs.index("u")])
-    print(f"CgLp {'interpolated' if interpolate else 'held'}: {reset_count[-1]:.0f} resets, {expected[-1]} sign changes")
+    print(f"CgLp {'interpolated' if interpolate else 'held'}: {reset_count[-1]:.0f} resets, "
+          f"{expected[-1]} sign changes")
     assert expected[-1] == math.floor(STEPS * H * 2 * CGLP_FREQUENCY - 1e-9) == 5
     assert np.array_equal(reset_count, expected)
 
 
-def test_cglp_interpolated_equals_the_exact_continuous_solution(runs, unzipped):
-    """y of the linearly interpolated 50 Hz sine against the closed form for the sine itself
-    (test_model_exchange.exact_cglp, resets at k pi / w): the difference is the interpolation's,
-    O(h^2 w^2 / 8) of the amplitude, and RK4's and the root's, far less."""
+def test_cglp_interpolated_equals_the_exact_continuous_solution(unzipped, linux_host, tmp_path):
+    """y of a 50 Hz sine sampled every 2.5e-5 s and interpolated linearly, against the closed form for
+    the sine itself (test_model_exchange.exact_cglp, resets at k pi / w), away from the resets (where
+    the sample that holds the sine's zero decides the side). The difference is the interpolation's: the
+    lead (omega_f = 31416 rad/s) passes the slope error of the straight segments, 2.7e-5 of max |y|
+    in the samples just after a reset and 6.4e-6 elsewhere; RK4's and the root's are below it (16 RK4
+    steps per sample give the same error as 4; samples of 1e-4 s, 2.9e-3)."""
     from fmpy import read_model_description
     from test_model_exchange import exact_cglp
-    fmu = unzipped["CgLp"]
+    fmu, step = unzipped["CgLp"], H / 4
+    steps = 4 * STEPS
     start = {v.name: float(v.start) for v in read_model_description(str(fmu.fmu)).modelVariables
              if v.type == "Real" and v.causality == "parameter"}
-    rows = c_host.me_rows(runs("CgLp", True))[0]
-    t = np.array([rows[k][0] for k in range(STEPS)])
-    y = np.array([rows[k][columns(fmu).index("y")] for k in range(STEPS)])
+    stdout = run_ok(linux_host, me_job(fmu, tmp_path, True, steps=steps, snapshot=steps // 2, step=step))
+    rows = c_host.me_rows(stdout)[0]
+    t = np.array([rows[k][0] for k in range(steps)])
+    y = np.array([rows[k][columns(fmu).index("y")] for k in range(steps)])
     w = 2 * math.pi * CGLP_FREQUENCY
     resets = [k * math.pi / w for k in range(1, 6)]
     exact = exact_cglp(t, start["gamma"], (start["omega_r"], start["zeta_r"], start["omega_f"], start["alpha"]),
                        resets)
-    error = float(np.max(np.abs(y - exact)) / np.max(np.abs(exact)))
-    print(f"CgLp interpolated, RK4 h/4: max |y - exact| / max |y| = {error:.3g}")
-    assert error <= 1e-3
+    away = np.min(np.abs(t[:, None] - np.array(resets)[None, :]), axis=1) > step   # y jumps at a reset
+    error = float(np.max(np.abs(y - exact)[away]) / np.max(np.abs(exact)))
+    print(f"CgLp, sine interpolated every {step:g} s, RK4 4 steps per sample: max |y - exact| / max |y| = {error:.3g}")
+    assert error <= 5e-5
+    assert rows[steps - 1][columns(fmu).index("reset_count")] == len(resets)
 
 
 # --- 3. no allocation in the real-time calls ------------------------------------------------------
