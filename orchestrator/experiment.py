@@ -507,12 +507,7 @@ def _summary(experiment: Experiment, sim: CoSimulation, status: dict[str, Any]) 
     """The run's summary (<run>.json) so far: the experiment, every instance's parameters and GUID,
     the package versions, the master's ``status``, the FMUs' kind."""
     topo, params, step = experiment.setup.topology, experiment.setup.parameters, experiment.step
-    versions = {}
-    for package in ("rdob-cosim", "numpy", "scipy", "fmpy", "pythonfmu"):
-        try:
-            versions[package] = metadata.version(package)
-        except metadata.PackageNotFoundError:
-            versions[package] = None
+    versions = dict(_versions())
     instances = {}
     for name, block in topo.blocks.items():
         entry = {"model": block.model, "parameters": {**block.parameters, **params.get(name, {})}}
@@ -531,6 +526,21 @@ def _summary(experiment: Experiment, sim: CoSimulation, status: dict[str, Any]) 
             "python": sys.version.split()[0],
             "real_time_factor": simulated / status["wall_time"] if status["wall_time"] else math.inf,
             **status, "fmu_kind": "native" if experiment.kind.native else "pythonfmu"}
+
+
+_VERSIONS = {}
+
+
+def _versions() -> dict[str, str | None]:
+    """{package: version or None} of the packages a run's summary names, read once per process
+    (the five packages' metadata cost ~3 ms a run)."""
+    if not _VERSIONS:
+        for package in ("rdob-cosim", "numpy", "scipy", "fmpy", "pythonfmu"):
+            try:
+                _VERSIONS[package] = metadata.version(package)
+            except metadata.PackageNotFoundError:
+                _VERSIONS[package] = None
+    return _VERSIONS
 
 
 def _start(variable: ModelVariable) -> Any:

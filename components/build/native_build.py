@@ -21,6 +21,7 @@ everything that goes into the FMU (``source_digest``), which the generationTool 
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
@@ -193,6 +194,7 @@ def variables_header(model: str, guid: str | None = None, model_exchange: bool =
     return "\n".join(lines)
 
 
+@functools.cache         # once per process: the up-to-date check of every run compares it
 def source_digest(model: str) -> str:
     """sha256 over everything that decides the FMU: C sources, the generated table,
     the pythonfmu description it comes from, the FMI headers and this builder."""

@@ -11,6 +11,7 @@ timestamps, GUID from the hash), so rebuilding gives identical files.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shutil
@@ -71,6 +72,7 @@ def _sources(root, pattern="*.py"):
                   and p.parent.name != "tests" and BUILD_DIR not in p.parents)
 
 
+@functools.cache         # once per process: the up-to-date check of every run compares it
 def _digest(model):
     """sha256 over everything that goes into the FMU of ``model``: the bundled
     Python sources, the C front and the builders (which decide the entry

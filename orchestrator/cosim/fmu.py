@@ -3,9 +3,22 @@
 Loads and validates the archive, instantiates it with a logger that keeps
 the FMU's messages, sets parameters by name and turns FMI failures into
 ``FMUError`` carrying the FMU's own last message.
+
+Load once, run many: a process validates, extracts and parses each FMU file
+once, keyed by the sha256 of its bytes (``content_hash``, itself kept per stat
+signature), and instantiates from that as often as it runs. ``Instance.acquire``
+and ``Instance.release`` keep finished instances for the next run with the same
+FMU and instance name: released, an instance is reset (fmi2Reset: the state
+fmi2Instantiate left, every variable at its start value), and acquired, it
+gets the new parameters; so a second run skips loading the library and
+binding its functions (~3.5 ms an instance) and gives the bits of a fresh
+instance (tests/test_reuse.py). Idle instances are freed and the extraction
+folders removed at exit.
 """
 from __future__ import annotations
 
+import atexit
+import hashlib
 import itertools
 import os
 import re
@@ -27,7 +40,7 @@ from .info import read_description
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from fmpy.model_description import ModelVariable
+    from fmpy.model_description import ModelDescription, ModelVariable
 
 STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
 
@@ -56,6 +69,77 @@ class FMUError(Exception):
     """An FMI call failed; the message names the instance and the FMU's reason."""
 
 
+_HASHES = {}      # stat signature -> sha256 of the file's bytes
+_UNITS = {}       # sha256 -> _Unit
+_IDLE = {}        # (instance class, sha256, instance name, logging) -> [released Instance]
+
+
+def content_hash(path: str | Path) -> str:
+    """sha256 of the file's bytes, read once per stat signature (a rewritten file is read again)."""
+    st = os.stat(path)
+    key = (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    if key not in _HASHES:
+        with open(path, "rb") as f:
+            _HASHES[key] = hashlib.file_digest(f, "sha256").hexdigest()
+    return _HASHES[key]
+
+
+class _Unit:
+    """One FMU's content, loaded once per process: its model description (validated first, so
+    nothing damaged reaches fmpy's extraction) and, from the first instance on, its extraction folder."""
+
+    def __init__(self, path, digest):
+        self.digest = digest
+        self.description = read_description(path)
+        self.variables = {v.name: v for v in self.description.modelVariables}
+        self._unzipped = None
+        self.live = 0                          # instances not freed
+
+    def folder(self, path):
+        """The extraction folder, extracted from ``path`` (this content) on first use."""
+        if self._unzipped is None:             # under tempfile's folder (orchestrator.cosim.scratch)
+            self._unzipped = extract(str(path))
+        return self._unzipped
+
+
+def description(path: str | Path) -> ModelDescription:
+    """fmpy's model description of the FMU at ``path`` (orchestrator.cosim.info.read_description),
+    parsed once per process and content."""
+    return _unit(path).description
+
+
+def _unit(path):
+    """The _Unit of the FMU at ``path``; FMUFileError (components.build.fmu_check) for a file that is not sound."""
+    try:
+        digest = content_hash(path)
+    except OSError:
+        read_description(path)                 # names the file and what is wrong with it
+        raise
+    if digest not in _UNITS:
+        if not _UNITS:
+            atexit.register(_unload_all)       # after scratch's: runs before its folder goes
+        _UNITS[digest] = _Unit(path, digest)
+    return _UNITS[digest]
+
+
+def _unload_all():
+    """Free the idle instances and remove the extraction folders (at exit)."""
+    for idle in list(_IDLE.values()):
+        while idle:
+            idle.pop().close()
+    for unit in _UNITS.values():
+        if unit._unzipped is not None:
+            _forget_resources(unit._unzipped)
+            shutil.rmtree(unit._unzipped, ignore_errors=True)
+    _UNITS.clear()
+
+
+def _forget_resources(unzipped):
+    """pythonfmu's runtime puts the resources folder on sys.path at fmi2Instantiate and leaves it."""
+    resources = os.path.join(str(unzipped), "resources")
+    sys.path[:] = [p for p in sys.path if not p.startswith(resources)]
+
+
 class Instance:
     """An instantiated co-simulation FMU.
 
@@ -74,12 +158,13 @@ class Instance:
     def __init__(self, path: str | Path, name: str, parameters: Mapping[str, float] | None = None,
                  logging: bool = False) -> None:
         self.path, self.name = str(path), name
-        self.description = read_description(path)
-        self.variables = {v.name: v for v in self.description.modelVariables}
+        self._unit = _unit(path)
+        self.description, self.variables = self._unit.description, self._unit.variables
         self.messages = deque(maxlen=1000)
         self.logged = 0                    # messages kept so far (the deque forgets old ones)
         self.keep_events = logging
-        self._unzipped = extract(self.path)
+        self.failed = False                # an FMI call failed: never reused
+        self._unzipped = self._unit.folder(path)
         self._key = next(_KEYS)
         _LIVE[self._key] = weakref.ref(self)
         self._callbacks = fmi2CallbackFunctions()
@@ -91,6 +176,7 @@ class Instance:
         self.fmu = self.fmu_class(guid=self.description.guid, unzipDirectory=self._unzipped,
                                   modelIdentifier=getattr(self.description, self.interface).modelIdentifier,
                                   instanceName=name)
+        self._unit.live += 1
         try:
             self.call(self.fmu.instantiate, callbacks=self._callbacks,
                       loggingOn=logging or not self._delivers_errors_unlogged())
@@ -99,6 +185,39 @@ class Instance:
             raise
         self.parameters = dict(parameters or {})
         self.set(self.parameters)
+
+    @classmethod
+    def acquire(cls, path: str | Path, name: str, parameters: Mapping[str, float] | None = None,
+                logging: bool = False) -> Instance:
+        """An instance as ``cls(path, name, parameters, logging)`` gives: a released one of the same
+        FMU content, name and logging (reset when released) given ``parameters``, else a new one."""
+        idle = _IDLE.get((cls, _unit(path).digest, name, bool(logging)))
+        if not idle:
+            return cls(path, name, parameters, logging)
+        inst = idle.pop()
+        inst.path, inst.parameters = str(path), dict(parameters or {})
+        inst.messages.clear()
+        try:
+            inst.set(inst.parameters)
+        except BaseException:
+            inst.close()
+            raise
+        return inst
+
+    def release(self) -> None:
+        """End this run of the instance: reset it (fmi2Reset) and keep it for ``acquire``; one whose
+        FMI calls failed, or whose reset fails, is freed (``close``)."""
+        if self.fmu is None:
+            return
+        if not self.failed:
+            try:
+                self.call(self.fmu.reset)
+            except FMUError:
+                pass
+        if self.failed:
+            self.close()
+            return
+        _IDLE.setdefault((type(self), self._unit.digest, self.name, bool(self.keep_events)), []).append(self)
 
     def _delivers_errors_unlogged(self):
         """True unless this is a pythonfmu FMU without the C front (components/fmi/fmi2_shim.c)."""
@@ -119,6 +238,7 @@ class Instance:
         try:
             return function(*args, **kwargs)
         except Exception as exc:
+            self.failed = True
             raise self.failure(str(exc), since=before) from None
 
     def failure(self, default: str, since: int | None = None) -> FMUError:
@@ -166,7 +286,7 @@ class Instance:
         self.call(self.fmu.doStep, t, h)
 
     def close(self) -> None:
-        """Terminate (if possible), free the instance and delete the unzipped copy."""
+        """Terminate (if possible) and free the instance (the FMU stays loaded for the next)."""
         fmu, self.fmu = getattr(self, "fmu", None), None
         if fmu is not None:
             try:
@@ -177,10 +297,9 @@ class Instance:
                 fmu.freeInstance()
             except Exception:
                 pass
-        # pythonfmu's runtime puts the resources folder on sys.path and leaves it
-        resources = os.path.join(str(self._unzipped), "resources")
-        sys.path[:] = [p for p in sys.path if not p.startswith(resources)]
-        shutil.rmtree(self._unzipped, ignore_errors=True)
+            self._unit.live -= 1
+            if not self._unit.live:
+                _forget_resources(self._unzipped)
         _LIVE.pop(getattr(self, "_key", None), None)
 
     def __enter__(self) -> Instance:

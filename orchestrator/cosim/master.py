@@ -26,8 +26,7 @@ from typing import TYPE_CHECKING, Any
 from components.model.sources import Sum
 
 from .executor import choose as choose_executor, run_c
-from .fmu import Instance
-from .info import read_description
+from .fmu import Instance, description
 from .initial_values import propagate
 from ..observer.outcome import RUNAWAY_BOUND_V
 from .plan import Diverged, DoStep, Exchange, Junction, Record, RowSink, Runaway, StepPlan, do_steps, execute
@@ -56,7 +55,8 @@ class _Node:
 
 
 class CoSimulation:
-    """A topology instantiated from FMU files, ready to ``run``."""
+    """A topology instantiated from FMU files, ready to ``run``; its instances are those a closed
+    master on the same FMUs released, reset, where there are (Instance.acquire)."""
 
     instance_class = Instance       # orchestrator.cosim.me_master.MeSimulation: the Model Exchange instances
 
@@ -80,9 +80,10 @@ class CoSimulation:
                     node.signs = Sum([params.get(f"sign{i}", d)
                                       for i, d in enumerate(Sum.DEFAULT_SIGNS, 1)]).signs
                     if self._junction_model is None:
-                        self._junction_model = read_description(fmu_paths["Sum"])
+                        self._junction_model = description(fmu_paths["Sum"])
                     continue
-                self.instances[name] = self.instance_class(fmu_paths[block.model], name, params, logging=logging)
+                self.instances[name] = self.instance_class.acquire(fmu_paths[block.model], name, params,
+                                                                   logging=logging)
             self._wire()
             self.order = self._order()
         except BaseException:
@@ -282,8 +283,9 @@ class CoSimulation:
             raise self.instances[failed].failure("fmi2DoStep failed")
 
     def close(self) -> None:
+        """Release the instances for the next master on the same FMUs (orchestrator.cosim.fmu: reset and reused)."""
         for inst in self.instances.values():
-            inst.close()
+            inst.release()
         self.instances = {}
 
 
