@@ -1,6 +1,7 @@
 """Load once, run many (orchestrator.cosim.fmu): a run on instances a previous run released
 (fmi2Reset, then the new parameters) gives the bits of a fresh process's run, for both kinds
-of FMU; every number of its JSON and both CSV files equals the fresh run's.
+of FMU (and through the native FMUs' Model Exchange interface); every number of its JSON and
+both CSV files equals the fresh run's.
 
 The reference is a run in a new Python process, where every instance is a fresh fmi2Instantiate;
 the reused instances have first run rdob1 with another seed, noise, reference and CgLp gamma."""
@@ -69,17 +70,20 @@ def folders(fmus, native_fmus, tmp_path_factory):
     return root
 
 
-@pytest.mark.parametrize("native", [True, False], ids=["native", "pythonfmu"])
-def test_a_reused_instance_gives_a_fresh_instances_bits(folders, native, tmp_path):
+@pytest.mark.parametrize("native, interface", [(True, "cs"), (False, "cs"), (True, "me")],
+                         ids=["native", "pythonfmu", "native-model-exchange"])
+def test_a_reused_instance_gives_a_fresh_instances_bits(folders, native, interface, tmp_path):
     fresh_out = tmp_path / "fresh"
+    target = {**TARGET, "interface": interface}
     subprocess.run([sys.executable, "-c", FRESH, str(folders), str(fresh_out), "1" if native else "0",
-                    json.dumps(TARGET), repr(STOP_S)], check=True)
+                    json.dumps(target), repr(STOP_S)], check=True)
     for settings in BEFORE:
-        orchestrator.run("rdob1", stop_time=STOP_S, native=native, fmu_dir=folders, **settings)
+        orchestrator.run("rdob1", stop_time=STOP_S, native=native, fmu_dir=folders, interface=interface,
+                         **settings)
     released = {id(inst) for idle in fmu._IDLE.values() for inst in idle}
     assert len(released) >= sum(b.model != "Sum" for b in topologies.rdob1().blocks.values())
     reused_out = tmp_path / "reused"
-    orchestrator.run("rdob1", stop_time=STOP_S, native=native, fmu_dir=folders, out=reused_out, **TARGET)
+    orchestrator.run("rdob1", stop_time=STOP_S, native=native, fmu_dir=folders, out=reused_out, **target)
     assert {id(inst) for idle in fmu._IDLE.values() for inst in idle} == released    # the same instances ran
     _assert_same_run(_files(fresh_out), _files(reused_out))
 

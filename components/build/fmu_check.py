@@ -19,6 +19,7 @@ stat signature): a CRC check reads every member, ~8 ms for a pythonfmu FMU.
 """
 from __future__ import annotations
 
+import functools
 import os
 import posixpath
 import re
@@ -55,6 +56,7 @@ class FMUFileError(ValueError):
     """The file is not a usable FMU (or not one rdob may replace); the message says why, in one line."""
 
 
+@functools.cache         # every run's up-to-date check asks it of each FMU (uuid5: ~0.1 ms)
 def guid_for(builder: str, digest: str) -> str:
     """The GUID (without braces) of the FMU ``builder`` makes from sources with sha256 ``digest``."""
     return str(uuid.uuid5(NAMESPACES[builder], digest))

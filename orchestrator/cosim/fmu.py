@@ -238,12 +238,13 @@ class Instance:
         try:
             return function(*args, **kwargs)
         except Exception as exc:
-            self.failed = True
             raise self.failure(str(exc), since=before) from None
 
     def failure(self, default: str, since: int | None = None) -> FMUError:
         """FMUError naming this instance and the reason it logged: the non-OK
-        messages after message count ``since``, or the last one, or ``default``."""
+        messages after message count ``since``, or the last one, or ``default``. The instance is
+        not reused after it (``release``)."""
+        self.failed = True
         recent = list(self.messages)
         if since is not None:
             recent = recent[len(recent) - min(self.logged - since, len(recent)):]

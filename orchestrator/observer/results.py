@@ -18,6 +18,7 @@ block, so memory stays O(K^2 + N) and time O(N K).
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import math
 from collections.abc import Iterable, Mapping
@@ -130,6 +131,20 @@ def harmonic_fit(e_nm: np.ndarray, Ts: float, f0: float) -> tuple[dict[int, floa
     if K == 0 or n * Ts * f0 < 1.0 or n < 2 * K + 1:
         return {}, None
     cycles = f0 * Ts                                      # of harmonic 1 per sample
+    gram, L = _normal_matrix(n, cycles, K)
+    projection = _projections(e_nm, cycles, K)            # sum e_n exp(i k theta n), k = 0..K
+    rhs = np.concatenate([projection.real, projection.imag[1:]])
+    beta = cholesky_substitute(L, rhs)
+    a, b = beta[1:K + 1], beta[K + 1:]
+    h = beta[1:]                                          # the harmonics' coefficients, the constant left out
+    removed = (2.0 * np.sum(h * rhs[1:]) - np.sum(h * np.sum(gram[1:, 1:] * h, axis=1))) / n
+    return {k: float(0.5 * (a[k - 1] ** 2 + b[k - 1] ** 2)) for k in range(1, K + 1)}, float(removed)
+
+
+@functools.lru_cache(maxsize=4)     # the same for every run of a sweep with one window and f0
+def _normal_matrix(n, cycles, K):
+    """(G, L): the Gram matrix of the constant and cos/sin of harmonics 1..K over n samples (in
+    closed form, Dirichlet kernels) and its Cholesky factor; G and L depend on the window, not on e."""
     m = np.arange(2 * K + 1)
     phase = 2 * np.pi * ((m * cycles + 0.5) % 1.0 - 0.5)  # m theta reduced to [-pi, pi)
     half = np.sin(phase / 2)
@@ -144,13 +159,19 @@ def harmonic_fit(e_nm: np.ndarray, Ts: float, f0: float) -> tuple[dict[int, floa
     ss = 0.5 * (S[d].real - S[s].real)[1:, 1:]            # sum sin(j) sin(k), j, k = 1..K
     cs = 0.5 * (S[s].imag - sign * S[d].imag)[:, 1:]      # sum cos(j) sin(k), j = 0..K, k = 1..K
     gram = np.block([[cc, cs], [cs.T, ss]])
-    projection = _projections(e_nm, cycles, K)            # sum e_n exp(i k theta n), k = 0..K
-    rhs = np.concatenate([projection.real, projection.imag[1:]])
-    beta = cholesky_solve(gram, rhs)
-    a, b = beta[1:K + 1], beta[K + 1:]
-    h = beta[1:]                                          # the harmonics' coefficients, the constant left out
-    removed = (2.0 * np.sum(h * rhs[1:]) - np.sum(h * np.sum(gram[1:, 1:] * h, axis=1))) / n
-    return {k: float(0.5 * (a[k - 1] ** 2 + b[k - 1] ** 2)) for k in range(1, K + 1)}, float(removed)
+    L = cholesky_factor(gram)
+    gram.flags.writeable = L.flags.writeable = False       # shared by the runs that hit the cache
+    return gram, L
+
+
+@functools.lru_cache(maxsize=4)
+def _phasors(cycles, K):
+    """(cos, sin) of 2 pi k cycles n, n = 0.._BLOCK-1 (rows), k = 0..K (columns): one block's table."""
+    k = np.arange(K + 1)
+    within = 2 * np.pi * ((np.arange(_BLOCK)[:, None] * k[None, :] * cycles) % 1.0)
+    cos, sin = np.cos(within), np.sin(within)
+    cos.flags.writeable = sin.flags.writeable = False
+    return cos, sin
 
 
 def _projections(e_nm, cycles, K):
@@ -161,8 +182,7 @@ def _projections(e_nm, cycles, K):
     summation order depends on the machine's kernel."""
     n = e_nm.size
     k = np.arange(K + 1)
-    within = 2 * np.pi * ((np.arange(_BLOCK)[:, None] * k[None, :] * cycles) % 1.0)
-    cos, sin = np.cos(within), np.sin(within)
+    cos, sin = _phasors(cycles, K)
     total = np.zeros(K + 1, complex)
     for start in range(0, n, _BLOCK):
         block = e_nm[start:start + _BLOCK, None]
@@ -179,19 +199,34 @@ def cholesky_solve(G: np.ndarray, r: np.ndarray) -> np.ndarray:
     the machine's kernel; here every dot product is an elementwise product
     summed by numpy's pairwise sum, so a metric has the same bits on every machine.
     """
-    n = len(r)
+    return cholesky_substitute(cholesky_factor(G), r)
+
+
+def cholesky_factor(G: np.ndarray) -> np.ndarray:
+    """L, lower triangular, with L L^T = G (cholesky_solve's fixed order of rounding)."""
+    n = len(G)
     L = np.zeros((n, n))
     for j in range(n):
         row = L[j, :j]
         L[j, j] = math.sqrt(G[j, j] - np.sum(row * row))
         if j + 1 < n:
             L[j + 1:, j] = (G[j + 1:, j] - np.sum(L[j + 1:, :j] * row, axis=1)) / L[j, j]
+    return L
+
+
+def cholesky_substitute(L: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """x with L L^T x = r: forward, then back substitution (cholesky_solve's fixed order of rounding).
+    The back substitution reads L's columns as rows of a contiguous copy of L^T: the same products,
+    summed alike, at a third of the cost of a strided column."""
+    n = len(r)
+    diagonal = np.diagonal(L).tolist()
     y = np.zeros(n)
     for i in range(n):
-        y[i] = (r[i] - np.sum(L[i, :i] * y[:i])) / L[i, i]
+        y[i] = (r[i] - (L[i, :i] * y[:i]).sum()) / diagonal[i]
+    upper = np.ascontiguousarray(L.T)
     x = np.zeros(n)
     for i in range(n - 1, -1, -1):
-        x[i] = (y[i] - np.sum(L[i + 1:, i] * x[i + 1:])) / L[i, i]
+        x[i] = (y[i] - (upper[i, i + 1:] * x[i + 1:]).sum()) / diagonal[i]
     return x
 
 

@@ -1,0 +1,90 @@
+"""Benchmark of the in-process per-run overhead: what `orchestrator.run` costs beyond the
+simulation and the metrics when one process runs many (a sweep worker, a script).
+
+For rdob1, 0.5 s at 10 kHz, native FMUs, rows kept in memory: after a warm-up, each of
+``--runs`` runs is timed whole (wall time of orchestrator.run), its simulation as the run
+measures it (status wall_time: the step loop) and its metrics by calling
+results.spectral_analysis on the run's own e right after it (the same caches warm as in the
+run). The overhead is wall - simulation - metrics, median over the runs; target <= 5 ms.
+
+Also, medians over the same runs: the pieces of the overhead (the Experiment's checks, the
+up-to-date check of the FMUs, building and closing the master), the metrics' pieces (the
+periodogram with its CPSD rows, the joint harmonic fit with its normal matrix cached as in a
+sweep, and without: a new window or f0), and the first run of the process, which loads the FMUs.
+
+    python benchmarks/bench_overhead.py [--runs 25] [--fmu-dir fmus]
+"""
+import argparse
+import statistics
+import time
+
+T0 = time.perf_counter()
+
+import orchestrator  # noqa: E402  (timed: the first run's cost includes nothing of the imports)
+from orchestrator import experiment  # noqa: E402
+from orchestrator.observer import results  # noqa: E402
+
+IMPORTS_S = time.perf_counter() - T0
+STOP_S, STEP_S = 0.5, 1e-4
+
+
+def timed(function, *args, **kwargs):
+    """(result, seconds) of one call."""
+    start = time.perf_counter()
+    value = function(*args, **kwargs)
+    return value, time.perf_counter() - start
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=25, help="timed runs after the warm-up (>= 20)")
+    parser.add_argument("--fmu-dir", default="fmus", help="where the FMUs are (built when missing)")
+    args = parser.parse_args(argv)
+    settings = {"stop_time": STOP_S, "native": True, "fmu_dir": args.fmu_dir}
+    experiment.ensure_fmus(args.fmu_dir, native=True)        # a build is not part of any run
+    _, first = timed(orchestrator.run, "rdob1", **settings)
+    for _ in range(3):
+        orchestrator.run("rdob1", **settings)
+    rows = {k: [] for k in ("wall", "simulation", "metrics", "overhead", "experiment", "ensure_fmus",
+                            "master", "periodogram", "harmonic fit", "harmonic fit, new window")}
+    for i in range(args.runs):
+        result, wall = timed(orchestrator.run, "rdob1", seed=i, **settings)
+        t, e = result.signals["time"], result.signals["e"]
+        f0 = result.status["spectra"]["reference_frequency_hz"]
+        _, metrics = timed(results.spectral_analysis, t, e, STEP_S, f0)
+        simulation = result.status["wall_time"]
+        rows["wall"].append(wall)
+        rows["simulation"].append(simulation)
+        rows["metrics"].append(metrics)
+        rows["overhead"].append(wall - simulation - metrics)
+        exp, seconds = timed(experiment.Experiment.of, "rdob1", seed=i, **settings)
+        rows["experiment"].append(seconds)
+        paths, seconds = timed(experiment.ensure_fmus, args.fmu_dir, True)
+        rows["ensure_fmus"].append(seconds)
+        start = time.perf_counter()
+        experiment.simulation(exp, paths).close()
+        rows["master"].append(time.perf_counter() - start)
+        e_nm = results.settled_nm(t, e)
+        rows["periodogram"].append(timed(results.power_spectrum, e_nm, STEP_S)[1])
+        rows["harmonic fit"].append(timed(results.harmonic_fit, e_nm, STEP_S, f0)[1])
+        results._normal_matrix.cache_clear()
+        results._phasors.cache_clear()
+        rows["harmonic fit, new window"].append(timed(results.harmonic_fit, e_nm, STEP_S, f0)[1])
+    ms = {k: 1e3 * statistics.median(v) for k, v in rows.items()}
+    print(f"rdob1, {STOP_S:g} s, native, in memory: medians of {args.runs} runs after a warm-up [ms]")
+    print(f"  {'imports (once)':<42} {1e3 * IMPORTS_S:8.2f}")
+    print(f"  {'first run of the process (loads the FMUs)':<42} {1e3 * first:8.2f}")
+    for key, label in (("wall", "orchestrator.run, wall"), ("simulation", "  simulation (step loop)"),
+                       ("metrics", "  metrics (spectral_analysis)"), ("overhead", "  overhead = the rest"),
+                       ("experiment", "    Experiment checks"), ("ensure_fmus", "    ensure_fmus (up to date?)"),
+                       ("master", "    master built and closed"), ("periodogram", "  metrics: periodogram"),
+                       ("harmonic fit", "  metrics: harmonic fit"),
+                       ("harmonic fit, new window", "  metrics: harmonic fit, new window")):
+        print(f"  {label:<42} {ms[key]:8.2f}")
+    verdict = "met" if ms["overhead"] <= 5.0 else "NOT met"
+    print(f"per-run overhead {ms['overhead']:.2f} ms: target <= 5 ms {verdict}; "
+          f"overhead / wall = {ms['overhead'] / ms['wall']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
