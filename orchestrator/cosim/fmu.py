@@ -4,10 +4,11 @@ Loads and validates the archive, instantiates it with a logger that keeps
 the FMU's messages, sets parameters by name and turns FMI failures into
 ``FMUError`` carrying the FMU's own last message.
 
-Load once, run many: a process validates, extracts and parses each FMU file
-once, keyed by the sha256 of its bytes (``content_hash``, itself kept per stat
-signature), and instantiates from that as often as it runs. ``Instance.acquire``
-and ``Instance.release`` keep finished instances for the next run with the same
+Load once, run many: a process validates, extracts (into a folder of
+orchestrator.cosim.scratch) and parses each FMU file once, keyed by the sha256
+of its bytes (``content_hash``, itself kept per stat signature), and
+instantiates from that as often as it runs. ``Instance.acquire`` and
+``Instance.release`` keep finished instances for the next run with the same
 FMU and instance name: released, an instance is reset (fmi2Reset: the state
 fmi2Instantiate left, every variable at its start value), and acquired, it
 gets the new parameters; so a second run skips loading the library and
@@ -24,6 +25,7 @@ import os
 import re
 import shutil
 import sys
+import tempfile
 import weakref
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -35,6 +37,7 @@ from fmpy.fmi2 import (FMU2Slave, calloc, fmi2CallbackAllocateMemoryTYPE, fmi2Ca
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
 from fmpy.logging import addLoggerProxy
 
+from . import scratch
 from .info import read_description
 
 if TYPE_CHECKING:
@@ -72,6 +75,7 @@ class FMUError(Exception):
 _HASHES = {}      # stat signature -> sha256 of the file's bytes
 _UNITS = {}       # sha256 -> _Unit
 _IDLE = {}        # (instance class, sha256, instance name, logging) -> [released Instance]
+_EXIT = []        # _unload_all, once registered with atexit
 
 
 def content_hash(path: str | Path) -> str:
@@ -97,8 +101,8 @@ class _Unit:
 
     def folder(self, path):
         """The extraction folder, extracted from ``path`` (this content) on first use."""
-        if self._unzipped is None:             # under tempfile's folder (orchestrator.cosim.scratch)
-            self._unzipped = extract(str(path))
+        if self._unzipped is None:             # removed even after a SIGKILL (orchestrator.cosim.scratch)
+            self._unzipped = extract(str(path), unzipdir=tempfile.mkdtemp(dir=scratch.watched_root()))
         return self._unzipped
 
 
@@ -116,8 +120,10 @@ def _unit(path):
         read_description(path)                 # names the file and what is wrong with it
         raise
     if digest not in _UNITS:
-        if not _UNITS:
+        if not _EXIT:
+            scratch.watched_root()
             atexit.register(_unload_all)       # after scratch's: runs before its folder goes
+            _EXIT.append(_unload_all)
         _UNITS[digest] = _Unit(path, digest)
     return _UNITS[digest]
 

@@ -1,9 +1,9 @@
-"""One temporary folder per ``rdob run`` process, always removed.
+"""One temporary folder per process, always removed.
 
-``per_process_root()`` creates $TMPDIR/rdob-<pid>-* and makes it the
-process's temporary folder (``tempfile.tempdir``), so the FMUs' extraction
-folders (fmpy.extract -> mkdtemp, orchestrator.cosim.fmu) and anything else
-temporary go there. It is removed at exit, after SIGINT/SIGTERM (which end
+``watched_root()`` creates $TMPDIR/rdob-<pid>-*, where the FMUs' extraction
+folders go (orchestrator.cosim.fmu); ``per_process_root()``, for ``rdob run``,
+also makes it the process's temporary folder (``tempfile.tempdir``), so that
+anything else temporary goes there too. It is removed at exit, after SIGINT/SIGTERM (which end
 the run normally, orchestrator.cosim.interrupt), and after a SIGKILL too: a small
 watchdog process, in its own session so that a terminal's Ctrl-C does not
 reach it, waits for the end of a pipe that only this process holds and
@@ -29,7 +29,13 @@ _root = None
 
 
 def per_process_root() -> str:
-    """The process's temporary folder (created, watched and made tempfile's default on first use)."""
+    """The process's temporary folder (watched_root), made tempfile's default."""
+    tempfile.tempdir = root = watched_root()
+    return root
+
+
+def watched_root() -> str:
+    """The process's temporary folder, created and watched on first use."""
     global _root
     if _root is not None:
         return _root
@@ -46,5 +52,5 @@ def per_process_root() -> str:
         if watchdog is not None:
             watchdog.stdin.close()              # the watchdog finds nothing left and ends
     atexit.register(remove)
-    tempfile.tempdir = _root = root
+    _root = root
     return root
