@@ -2,15 +2,17 @@
 simulation and the metrics when one process runs many (a sweep worker, a script).
 
 For rdob1, 0.5 s at 10 kHz, native FMUs, rows kept in memory: after a warm-up, each of
-``--runs`` runs is timed whole (wall time of orchestrator.run), its simulation as the run
-measures it (status wall_time: the step loop) and its metrics by calling
-results.spectral_analysis on the run's own e right after it (the same caches warm as in the
-run). The overhead is wall - simulation - metrics, median over the runs; target <= 5 ms.
+``--runs`` runs is timed whole (orchestrator.run), and inside it the simulation (the C step
+loop, master.run_c) and the metrics (results.spectral_analysis: periodogram, CPSD rows,
+harmonic fit) are timed as they run, by wrapping the two calls. The overhead is
+whole - simulation - metrics, per run; the figure is the median over the runs (target <= 5 ms),
+in wall time and in CPU time (time.process_time: on a loaded machine the wall time also counts
+the moments the process waited for a core, the CPU time does not).
 
-Also, medians over the same runs: the pieces of the overhead (the Experiment's checks, the
-up-to-date check of the FMUs, building and closing the master), the metrics' pieces (the
-periodogram with its CPSD rows, the joint harmonic fit with its normal matrix cached as in a
-sweep, and without: a new window or f0), and the first run of the process, which loads the FMUs.
+Also, medians over the same runs (wall time): the pieces of the overhead, called alone (the
+Experiment's checks, the up-to-date check of the FMUs, building and closing the master), the
+metrics' pieces (the periodogram, the joint harmonic fit with its normal matrix cached as in
+a sweep, and without: a new window or f0), and the first run of the process, which loads the FMUs.
 
     python benchmarks/bench_overhead.py [--runs 25] [--fmu-dir fmus]
 """
@@ -22,6 +24,7 @@ T0 = time.perf_counter()
 
 import orchestrator  # noqa: E402  (timed: the first run's cost includes nothing of the imports)
 from orchestrator import experiment  # noqa: E402
+from orchestrator.cosim import master  # noqa: E402
 from orchestrator.observer import results  # noqa: E402
 
 IMPORTS_S = time.perf_counter() - T0
@@ -35,6 +38,27 @@ def timed(function, *args, **kwargs):
     return value, time.perf_counter() - start
 
 
+class Clock:
+    """Wall and CPU seconds of the calls made through ``wrap`` since the last ``take``."""
+
+    def __init__(self):
+        self.wall = self.cpu = 0.0
+
+    def wrap(self, function):
+        def timed_call(*args, **kwargs):
+            wall, cpu = time.perf_counter(), time.process_time()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                self.wall += time.perf_counter() - wall
+                self.cpu += time.process_time() - cpu
+        return timed_call
+
+    def take(self):
+        spent, self.wall, self.cpu = (self.wall, self.cpu), 0.0, 0.0
+        return spent
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=25, help="timed runs after the warm-up (>= 20)")
@@ -45,18 +69,22 @@ def main(argv=None):
     _, first = timed(orchestrator.run, "rdob1", **settings)
     for _ in range(3):
         orchestrator.run("rdob1", **settings)
-    rows = {k: [] for k in ("wall", "simulation", "metrics", "overhead", "experiment", "ensure_fmus",
-                            "master", "periodogram", "harmonic fit", "harmonic fit, new window")}
+    simulation, metrics = Clock(), Clock()
+    master.run_c = simulation.wrap(master.run_c)                  # the step loop, as CoSimulation.run calls it
+    experiment.spectral_analysis = metrics.wrap(experiment.spectral_analysis)
+    rows = {k: [] for k in ("wall", "simulation", "metrics", "overhead", "cpu", "simulation cpu", "metrics cpu",
+                            "overhead cpu", "experiment", "ensure_fmus", "master", "periodogram", "harmonic fit",
+                            "harmonic fit, new window")}
     for i in range(args.runs):
-        result, wall = timed(orchestrator.run, "rdob1", seed=i, **settings)
-        t, e = result.signals["time"], result.signals["e"]
-        f0 = result.status["spectra"]["reference_frequency_hz"]
-        _, metrics = timed(results.spectral_analysis, t, e, STEP_S, f0)
-        simulation = result.status["wall_time"]
-        rows["wall"].append(wall)
-        rows["simulation"].append(simulation)
-        rows["metrics"].append(metrics)
-        rows["overhead"].append(wall - simulation - metrics)
+        simulation.take(), metrics.take()
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = orchestrator.run("rdob1", seed=i, **settings)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        (sim_wall, sim_cpu), (metrics_wall, metrics_cpu) = simulation.take(), metrics.take()
+        for key, value in (("wall", wall), ("simulation", sim_wall), ("metrics", metrics_wall),
+                           ("overhead", wall - sim_wall - metrics_wall), ("cpu", cpu), ("simulation cpu", sim_cpu),
+                           ("metrics cpu", metrics_cpu), ("overhead cpu", cpu - sim_cpu - metrics_cpu)):
+            rows[key].append(value)
         exp, seconds = timed(experiment.Experiment.of, "rdob1", seed=i, **settings)
         rows["experiment"].append(seconds)
         paths, seconds = timed(experiment.ensure_fmus, args.fmu_dir, True)
@@ -64,6 +92,8 @@ def main(argv=None):
         start = time.perf_counter()
         experiment.simulation(exp, paths).close()
         rows["master"].append(time.perf_counter() - start)
+        t, e = result.signals["time"], result.signals["e"]
+        f0 = result.status["spectra"]["reference_frequency_hz"]
         e_nm = results.settled_nm(t, e)
         rows["periodogram"].append(timed(results.power_spectrum, e_nm, STEP_S)[1])
         rows["harmonic fit"].append(timed(results.harmonic_fit, e_nm, STEP_S, f0)[1])
@@ -74,16 +104,18 @@ def main(argv=None):
     print(f"rdob1, {STOP_S:g} s, native, in memory: medians of {args.runs} runs after a warm-up [ms]")
     print(f"  {'imports (once)':<42} {1e3 * IMPORTS_S:8.2f}")
     print(f"  {'first run of the process (loads the FMUs)':<42} {1e3 * first:8.2f}")
-    for key, label in (("wall", "orchestrator.run, wall"), ("simulation", "  simulation (step loop)"),
-                       ("metrics", "  metrics (spectral_analysis)"), ("overhead", "  overhead = the rest"),
-                       ("experiment", "    Experiment checks"), ("ensure_fmus", "    ensure_fmus (up to date?)"),
+    print(f"  {'':<42} {'wall':>8} {'CPU':>8}")
+    for key, label in (("wall", "orchestrator.run"), ("simulation", "  simulation (step loop)"),
+                       ("metrics", "  metrics (spectral_analysis)"), ("overhead", "  overhead = the rest")):
+        print(f"  {label:<42} {ms[key]:8.2f} {ms[key.replace('wall', 'cpu') if key == 'wall' else key + ' cpu']:8.2f}")
+    for key, label in (("experiment", "    Experiment checks"), ("ensure_fmus", "    ensure_fmus (up to date?)"),
                        ("master", "    master built and closed"), ("periodogram", "  metrics: periodogram"),
                        ("harmonic fit", "  metrics: harmonic fit"),
                        ("harmonic fit, new window", "  metrics: harmonic fit, new window")):
         print(f"  {label:<42} {ms[key]:8.2f}")
     verdict = "met" if ms["overhead"] <= 5.0 else "NOT met"
-    print(f"per-run overhead {ms['overhead']:.2f} ms: target <= 5 ms {verdict}; "
-          f"overhead / wall = {ms['overhead'] / ms['wall']:.2f}")
+    print(f"per-run overhead {ms['overhead']:.2f} ms wall, {ms['overhead cpu']:.2f} ms CPU: target <= 5 ms "
+          f"{verdict} (wall); overhead / whole run = {ms['overhead'] / ms['wall']:.2f}")
 
 
 if __name__ == "__main__":

@@ -244,11 +244,25 @@ def check_experiment(stop_time: float, ref_freq: float, ref_amp: float, noise: f
         raise ValueError(f"seed = {seed!r} must be an integer in [0, {cores.INT32[1]}] (an FMI Integer)")
 
 
+_CHECKED = set()
+"""(model, instance, parameters with their types) whose core was built without complaint: a
+sweep's points share most of them, and building the cores was a third of a run's overhead."""
+
+
 def check_parameters(topology: Topology, parameters: Overrides) -> None:
     """Every instance's parameters (topology, experiment and overrides merged): names, types
     and values, checked by building its numeric core (components.model.cores) before anything runs."""
     for name, block in topology.blocks.items():
-        cores.make(block.model, {**block.parameters, **parameters.get(name, {})}, name)
+        merged = {**block.parameters, **parameters.get(name, {})}
+        try:
+            key = (block.model, name, tuple(sorted((k, type(v), v) for k, v in merged.items())))
+            hash(key)
+        except TypeError:           # an unhashable value: checked every time
+            key = None
+        if key is None or key not in _CHECKED:
+            cores.make(block.model, merged, name)
+            if key is not None and len(_CHECKED) < 100_000:
+                _CHECKED.add(key)
 
 
 def run(experiment: Experiment | str | None = None, *, progress: Progress | None = None,

@@ -221,7 +221,28 @@ def _first_line(exc):
 KEEP, BUILD, REBUILD, REFUSE = "keep", "build", "rebuild", "refuse"
 
 
+_KEPT = set()
+"""(path, stat signature, model, builder, digest) of the files ``verdict`` kept: every run asks again."""
+
+
 def verdict(path: str | os.PathLike[str], model: str, builder: str, digest: str) -> tuple[str, str | None]:
+    """(action, reason) for the file at ``path`` where ``builder`` puts the FMU of ``model``,
+    built from sources with sha256 ``digest`` (``_verdict``), the same file (stat signature)
+    kept without a second look."""
+    try:
+        st = os.stat(path)
+        key = (os.fspath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, model, builder, digest)
+    except OSError:
+        key = None
+    if key in _KEPT:
+        return KEEP, None
+    action, reason = _verdict(path, model, builder, digest)
+    if action == KEEP and key is not None:
+        _KEPT.add(key)
+    return action, reason
+
+
+def _verdict(path, model, builder, digest):
     """(action, reason) for the file at ``path`` where ``builder`` puts the FMU of ``model``,
     built from sources with sha256 ``digest``:
 
