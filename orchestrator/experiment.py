@@ -244,11 +244,25 @@ def check_experiment(stop_time: float, ref_freq: float, ref_amp: float, noise: f
         raise ValueError(f"seed = {seed!r} must be an integer in [0, {cores.INT32[1]}] (an FMI Integer)")
 
 
+_CHECKED = set()
+"""(model, instance, parameters with their types) whose core was built without complaint: a
+sweep's points share most of them, and building the cores was a third of a run's overhead."""
+
+
 def check_parameters(topology: Topology, parameters: Overrides) -> None:
     """Every instance's parameters (topology, experiment and overrides merged): names, types
     and values, checked by building its numeric core (components.model.cores) before anything runs."""
     for name, block in topology.blocks.items():
-        cores.make(block.model, {**block.parameters, **parameters.get(name, {})}, name)
+        merged = {**block.parameters, **parameters.get(name, {})}
+        try:
+            key = (block.model, name, tuple(sorted((k, type(v), v) for k, v in merged.items())))
+            hash(key)
+        except TypeError:           # an unhashable value: checked every time
+            key = None
+        if key is None or key not in _CHECKED:
+            cores.make(block.model, merged, name)
+            if key is not None and len(_CHECKED) < 100_000:
+                _CHECKED.add(key)
 
 
 def run(experiment: Experiment | str | None = None, *, progress: Progress | None = None,
@@ -507,12 +521,7 @@ def _summary(experiment: Experiment, sim: CoSimulation, status: dict[str, Any]) 
     """The run's summary (<run>.json) so far: the experiment, every instance's parameters and GUID,
     the package versions, the master's ``status``, the FMUs' kind."""
     topo, params, step = experiment.setup.topology, experiment.setup.parameters, experiment.step
-    versions = {}
-    for package in ("rdob-cosim", "numpy", "scipy", "fmpy", "pythonfmu"):
-        try:
-            versions[package] = metadata.version(package)
-        except metadata.PackageNotFoundError:
-            versions[package] = None
+    versions = dict(_versions())
     instances = {}
     for name, block in topo.blocks.items():
         entry = {"model": block.model, "parameters": {**block.parameters, **params.get(name, {})}}
@@ -531,6 +540,21 @@ def _summary(experiment: Experiment, sim: CoSimulation, status: dict[str, Any]) 
             "python": sys.version.split()[0],
             "real_time_factor": simulated / status["wall_time"] if status["wall_time"] else math.inf,
             **status, "fmu_kind": "native" if experiment.kind.native else "pythonfmu"}
+
+
+_VERSIONS = {}
+
+
+def _versions() -> dict[str, str | None]:
+    """{package: version or None} of the packages a run's summary names, read once per process
+    (the five packages' metadata cost ~3 ms a run)."""
+    if not _VERSIONS:
+        for package in ("rdob-cosim", "numpy", "scipy", "fmpy", "pythonfmu"):
+            try:
+                _VERSIONS[package] = metadata.version(package)
+            except metadata.PackageNotFoundError:
+                _VERSIONS[package] = None
+    return _VERSIONS
 
 
 def _start(variable: ModelVariable) -> Any:

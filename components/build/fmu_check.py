@@ -19,6 +19,7 @@ stat signature): a CRC check reads every member, ~8 ms for a pythonfmu FMU.
 """
 from __future__ import annotations
 
+import functools
 import os
 import posixpath
 import re
@@ -55,6 +56,7 @@ class FMUFileError(ValueError):
     """The file is not a usable FMU (or not one rdob may replace); the message says why, in one line."""
 
 
+@functools.cache         # every run's up-to-date check asks it of each FMU (uuid5: ~0.1 ms)
 def guid_for(builder: str, digest: str) -> str:
     """The GUID (without braces) of the FMU ``builder`` makes from sources with sha256 ``digest``."""
     return str(uuid.uuid5(NAMESPACES[builder], digest))
@@ -219,7 +221,28 @@ def _first_line(exc):
 KEEP, BUILD, REBUILD, REFUSE = "keep", "build", "rebuild", "refuse"
 
 
+_KEPT = set()
+"""(path, stat signature, model, builder, digest) of the files ``verdict`` kept: every run asks again."""
+
+
 def verdict(path: str | os.PathLike[str], model: str, builder: str, digest: str) -> tuple[str, str | None]:
+    """(action, reason) for the file at ``path`` where ``builder`` puts the FMU of ``model``,
+    built from sources with sha256 ``digest`` (``_verdict``), the same file (stat signature)
+    kept without a second look."""
+    try:
+        st = os.stat(path)
+        key = (os.fspath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, model, builder, digest)
+    except OSError:
+        key = None
+    if key in _KEPT:
+        return KEEP, None
+    action, reason = _verdict(path, model, builder, digest)
+    if action == KEEP and key is not None:
+        _KEPT.add(key)
+    return action, reason
+
+
+def _verdict(path, model, builder, digest):
     """(action, reason) for the file at ``path`` where ``builder`` puts the FMU of ``model``,
     built from sources with sha256 ``digest``:
 
