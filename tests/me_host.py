@@ -1,22 +1,33 @@
-"""A small FMI 2.0 Model Exchange host for the tests: fmpy's FMU2Model driven by
-scipy's DOP853 stepper (rtol 1e-12, atol below every state's scale: CgLp's lead states
-are ~1e-9 of x_R), the FMU's event indicators checked after every step and their
-roots found by brentq on the step's dense output, fmi2CompletedIntegratorStep after
-every accepted step.
+"""A small Model Exchange host for the tests: fmpy's FMU2Model (FMU3Model for an FMI 3.0
+FMU: the calls differ in name only, ``_Calls``) driven by one of two solvers, the FMU's
+event indicators checked after every step, fmi2CompletedIntegratorStep after every
+accepted step:
+
+- ``solver="dop853"``: scipy's DOP853 stepper (rtol 1e-12, atol below every state's
+  scale: CgLp's lead states are ~1e-9 of x_R), the roots found by brentq on the step's
+  dense output;
+- ``solver="cvode"``: SUNDIALS CVODE (BDF, Newton with the dense linear solver) through
+  fmpy's bindings (fmpy.sundials), with CVODE's own root finding on the indicators and
+  the outputs read from its interpolant (CVodeGetDky). fmpy's simulate_fmu takes the
+  inputs from a table and sets them only where it evaluates the indicators, which stalls
+  CVODE at tight tolerances; here the inputs are set at every right-hand-side evaluation.
 
 Each integration segment ends at the first sign change of an indicator, at the
 FMU's next time event or at the stop time; outputs on the grid are read after the
 events at their time (as a co-simulation master reads them after setting inputs). At a state event the host steps just
-past the root (1e-13 s, as CVODE returns a time on the far side of the root),
+past the root (1e-13 s with DOP853; CVODE returns a time on the far side of the root),
 then runs event mode: inputs at the event time, fmi2NewDiscreteStates until no
 new discrete states are needed, fmi2EnterContinuousTimeMode. Inputs are given
 as a function u(t) -> {name: value} evaluated at every call, so a sine is exact.
 """
-from ctypes import POINTER, c_double
+from ctypes import POINTER, byref, c_double, c_int, c_long, c_void_p
 
 import numpy as np
 from fmpy import extract, read_model_description
+from fmpy import sundials as sun
 from fmpy.fmi2 import FMU2Model
+from fmpy.fmi3 import FMU3Model
+from fmpy.sundials.libraries import sundials_cvode
 from scipy.integrate import DOP853
 from scipy.optimize import brentq
 
@@ -27,25 +38,58 @@ def _ptr(a):
     return a.ctypes.data_as(POINTER(c_double))
 
 
+class _Calls:
+    """The Model Exchange calls of one FMI version under one name: FMI 2.0's, or FMI 3.0's
+    equivalents (same arguments and results, other names)."""
+
+    def __init__(self, fmu, version):
+        self.fmu, self.v3 = fmu, version.startswith("3")
+        self.derivatives = fmu.getContinuousStateDerivatives if self.v3 else fmu.getDerivatives
+        self.new_discrete_states = fmu.updateDiscreteStates if self.v3 else fmu.newDiscreteStates
+        self.set_real = fmu.setFloat64 if self.v3 else fmu.setReal
+        self.get_real = fmu.getFloat64 if self.v3 else fmu.getReal
+        self.set_integer = fmu.setInt32 if self.v3 else fmu.setInteger
+        self.get_integer = fmu.getInt32 if self.v3 else fmu.getInteger
+
+    def start(self):
+        """Instantiated and in initialisation mode at t = 0."""
+        self.fmu.instantiate()
+        if self.v3:
+            self.fmu.enterInitializationMode(startTime=0.0)
+        else:
+            self.fmu.setupExperiment(startTime=0.0)
+
+    def initialize(self):
+        if not self.v3:
+            self.fmu.enterInitializationMode()
+
+
+REALS = ("Real", "Float64", "Float32")
+INTEGERS = ("Integer", "Int32")
+
+
 class MeHost:
-    def __init__(self, path, folder, parameters=None, inputs=None, name="me"):
+    def __init__(self, path, folder, parameters=None, inputs=None, name="me", solver="dop853"):
         self.md = read_model_description(str(path))
         self.vrs = {v.name: v.valueReference for v in self.md.modelVariables}
         unzipped = extract(str(path), unzipdir=str(folder))
-        self.fmu = FMU2Model(guid=self.md.guid, unzipDirectory=unzipped,
-                             modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=name)
+        model = FMU3Model if self.md.fmiVersion.startswith("3") else FMU2Model
+        self.fmu = model(guid=self.md.guid, unzipDirectory=unzipped,
+                         modelIdentifier=self.md.modelExchange.modelIdentifier, instanceName=name)
+        self.calls = _Calls(self.fmu, self.md.fmiVersion)
+        self.solver = solver
         self.inputs = inputs or (lambda t: {})
         self.nx = self.md.numberOfContinuousStates
         self.nz = self.md.numberOfEventIndicators
-        self.fmu.instantiate()
-        self.fmu.setupExperiment(startTime=0.0)
+        self.calls.start()
         for key, value in (parameters or {}).items():
             self.set(key, value)
-        self.fmu.enterInitializationMode()
+        self.calls.initialize()
         self._apply(0.0)
         self.fmu.exitInitializationMode()
         self.time = 0.0
         self.events = 0                         # event modes entered after initialisation
+        self.counts = {}                        # CVODE's steps and right-hand sides, summed
         self.next_time_event = np.inf
         self._event_iteration()
         self.fmu.enterContinuousTimeMode()
@@ -53,22 +97,22 @@ class MeHost:
     # --- variables ----------------------------------------------------------------
     def set(self, name, value):
         var = next(v for v in self.md.modelVariables if v.name == name)
-        if var.type == "Real":
-            self.fmu.setReal([var.valueReference], [float(value)])
-        elif var.type == "Integer":
-            self.fmu.setInteger([var.valueReference], [int(value)])
+        if var.type in REALS:
+            self.calls.set_real([var.valueReference], [float(value)])
+        elif var.type in INTEGERS:
+            self.calls.set_integer([var.valueReference], [int(value)])
         else:
             self.fmu.setBoolean([var.valueReference], [bool(value)])
 
     def get(self, name):
         var = next(v for v in self.md.modelVariables if v.name == name)
-        if var.type == "Integer":
-            return self.fmu.getInteger([var.valueReference])[0]
-        return self.fmu.getReal([var.valueReference])[0]
+        if var.type in INTEGERS:
+            return self.calls.get_integer([var.valueReference])[0]
+        return self.calls.get_real([var.valueReference])[0]
 
     def _apply(self, t):
         for key, value in self.inputs(t).items():
-            self.fmu.setReal([self.vrs[key]], [float(value)])
+            self.calls.set_real([self.vrs[key]], [float(value)])
 
     def states(self):
         x = np.zeros(self.nx)
@@ -85,7 +129,7 @@ class MeHost:
     def _rhs(self, t, x):
         self._at(t, x)
         dx = np.zeros(self.nx)
-        self.fmu.getDerivatives(_ptr(dx), self.nx)
+        self.calls.derivatives(_ptr(dx), self.nx)
         return dx
 
     def _indicators(self, t, x):
@@ -98,7 +142,7 @@ class MeHost:
     # --- events -------------------------------------------------------------------
     def _event_iteration(self):
         while True:
-            needed, terminate, _, _, defined, next_time = self.fmu.newDiscreteStates()
+            needed, terminate, _, _, defined, next_time = self.calls.new_discrete_states()
             if not needed:
                 break
         self.next_time_event = next_time if defined else np.inf
@@ -116,9 +160,10 @@ class MeHost:
         """Simulate to ``stop``; returns {name: values at the times in ``grid``}."""
         grid = np.asarray(grid, dtype=float)
         result = {name: np.full(len(grid), np.nan) for name in outputs}
+        segment = self._cvode_segment if self.solver == "cvode" else self._segment
         while self.time < stop:
             end = min(stop, self.next_time_event)
-            t_end, x, state = self._segment(end, rtol, atol)
+            t_end, x, state = segment(end, rtol, atol, grid)
             self._record(grid, (grid >= self.time) & (grid < t_end), state, outputs, result)
             if t_end < end or t_end == self.next_time_event:
                 self._event(t_end, x)               # a state, step or time event
@@ -128,7 +173,7 @@ class MeHost:
         self._record(grid, grid >= self.time, lambda t: final, outputs, result)   # after the events at stop
         return result
 
-    def _segment(self, end, rtol, atol):
+    def _segment(self, end, rtol, atol, grid):
         """Integrate from self.time towards ``end`` step by step, calling
         fmi2CompletedIntegratorStep after each; (time, states, dense solution) where it
         stopped: past a root of an indicator, at a step event, or at ``end``."""
@@ -159,6 +204,28 @@ class MeHost:
             z_old = z_new
         return solver.t, solver.y.copy(), _joined(pieces)
 
+    def _cvode_segment(self, end, rtol, atol, grid):
+        """As ``_segment`` with CVODE (CV_ONE_STEP to the stop time ``end``, its root finding
+        on the indicators); the states at the grid points inside are taken from CVODE's
+        interpolant after each step, so ``state`` answers for those times only."""
+        t0, x0 = self.time, self.states()
+        if not self.nx:
+            return self._segment(end, rtol, atol, grid)
+        with _Cvode(self, t0, x0, end, rtol, atol) as cvode:
+            at, t_old = {}, t0
+            while True:
+                flag, t_new = cvode.step()
+                for t in grid[(grid >= t_old) & (grid <= t_new)]:
+                    at[float(t)] = cvode.interpolate(t)
+                x = cvode.yv.copy()
+                if flag == sun.CV_ROOT_RETURN:
+                    return t_new, x, at.__getitem__
+                self._at(t_new, x)
+                enter, _ = self.fmu.completedIntegratorStep()
+                if enter or t_new >= end:
+                    return t_new, x, at.__getitem__
+                t_old = t_new
+
     def _record(self, grid, chosen, state, outputs, result):
         for k in np.flatnonzero(chosen):
             self._at(grid[k], state(grid[k]))
@@ -168,6 +235,80 @@ class MeHost:
     def close(self):
         self.fmu.terminate()
         self.fmu.freeInstance()
+
+
+CV_ONE_STEP, CV_TSTOP_RETURN = 2, 1           # sundials/cvode.h
+for _name, _args in (("CVodeSStolerances", [c_void_p, c_double, c_double]),
+                     ("CVodeSetStopTime", [c_void_p, c_double]),
+                     ("CVodeGetDky", [c_void_p, c_double, c_int, sun.N_Vector]),
+                     ("CVodeGetNumRhsEvals", [c_void_p, POINTER(c_long)]),
+                     ("CVodeGetNumSteps", [c_void_p, POINTER(c_long)])):
+    getattr(sundials_cvode, _name).argtypes, getattr(sundials_cvode, _name).restype = _args, c_int
+
+
+class _Cvode:
+    """One CVODE integration of the host's FMU from (t0, x0) to the stop time ``end``: BDF with
+    Newton iterations on SUNDIALS' dense matrix and linear solver (plain C loops, no BLAS),
+    the scalar tolerances rtol and atol, the indicators as root functions; the inputs are set
+    at every call. ``steps`` and ``rhs_evaluations`` accumulate on the host."""
+
+    def __init__(self, host, t0, x0, end, rtol, atol):
+        self.host = host
+        self.context = sun.SUNContext()
+        _ok(sun.SUNContext_Create(sun.SUN_COMM_NULL, byref(self.context)), "SUNContext_Create")
+        self.y = sun.N_VNew_Serial(host.nx, self.context)
+        self.dky = sun.N_VNew_Serial(host.nx, self.context)
+        self.yv = np.ctypeslib.as_array(sun.NV_DATA_S(self.y), (host.nx,))
+        self.dkyv = np.ctypeslib.as_array(sun.NV_DATA_S(self.dky), (host.nx,))
+        self.yv[:] = x0
+        self.mem = sun.CVodeCreate(sun.CV_BDF, self.context)
+        self.f_, self.g_ = sun.CVRhsFn(self._f), sun.CVRootFn(self._g)   # kept alive with self
+        _ok(sun.CVodeInit(self.mem, self.f_, t0, self.y), "CVodeInit")
+        _ok(sundials_cvode.CVodeSStolerances(self.mem, rtol, atol), "CVodeSStolerances")
+        _ok(sun.CVodeRootInit(self.mem, host.nz, self.g_), "CVodeRootInit")
+        self.matrix = sun.SUNDenseMatrix(host.nx, host.nx, self.context)
+        self.solver = sun.SUNLinSol_Dense(self.y, self.matrix, self.context)
+        _ok(sun.CVodeSetLinearSolver(self.mem, self.solver, self.matrix), "CVodeSetLinearSolver")
+        _ok(sun.CVodeSetMaxNumSteps(self.mem, 1_000_000), "CVodeSetMaxNumSteps")
+        _ok(sundials_cvode.CVodeSetStopTime(self.mem, end), "CVodeSetStopTime")
+        sun.CVodeSetNoInactiveRootWarn(self.mem)
+        self.end = end
+
+    def _f(self, t, y, ydot, user_data):
+        self.host._at(t, np.ctypeslib.as_array(sun.NV_DATA_S(y), (self.host.nx,)))
+        self.host.calls.derivatives(sun.NV_DATA_S(ydot), self.host.nx)
+        return 0
+
+    def _g(self, t, y, gout, user_data):
+        self.host._at(t, np.ctypeslib.as_array(sun.NV_DATA_S(y), (self.host.nx,)))
+        self.host.fmu.getEventIndicators(gout, self.host.nz)
+        return 0
+
+    def step(self):
+        """One internal step: (CVODE's flag, time reached: the root's far side at a root)."""
+        t = sun.realtype(0.0)
+        flag = sun.CVode(self.mem, self.end, self.y, byref(t), CV_ONE_STEP)
+        _ok(min(flag, 0), "CVode")
+        return flag, t.value
+
+    def interpolate(self, t):
+        _ok(sundials_cvode.CVodeGetDky(self.mem, float(t), 0, self.dky), f"CVodeGetDky at {t}")
+        return self.dkyv.copy()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for name in ("CVodeGetNumSteps", "CVodeGetNumRhsEvals"):
+            n = c_long(0)
+            getattr(sundials_cvode, name)(self.mem, byref(n))
+            self.host.counts[name] = self.host.counts.get(name, 0) + n.value
+        sun.CVodeFree(byref(c_void_p(self.mem)))
+
+
+def _ok(flag, what):
+    if flag != 0:
+        raise RuntimeError(f"{what} returned {flag}")
 
 
 def _crossed(z_old, z_new):

@@ -7,17 +7,17 @@ and so is the connection exchange: ``plan.execute`` sets the inputs and reads
 the outputs in ModelStructure order wherever derivatives, event indicators or a
 recorded row are evaluated (Sum and Reference are algebraic).
 
-Solver: scipy's DOP853 stepper (an explicit 8th-order Runge-Kutta with dense
-output), integrating all continuous states together, interval by interval from
+Solver: DOP853 (an explicit 8th-order Runge-Kutta with dense output, ``Dop853``
+below), integrating all continuous states together, interval by interval from
 one event to the next. Between two 10 kHz time events the loop is a smooth ODE
 with held discrete inputs and nothing stiff at the 0.1 ms scale, so a
-high-order explicit method reaches rtol 1e-9 in a few steps per interval (a
-0.5 s loop takes 2 to 8 s), needs no Jacobian and no linear solves, and its
-dense output serves the root finding. scipy is already a dependency; CVODE
-through fmpy.sundials would add a C library's BDF/Newton machinery that pays
-off only for stiff systems. The same inputs give the same bits on one machine;
-DOP853's stage sums are numpy matrix products, so another BLAS may change the
-last digits. The first step of an interval is the last accepted step size.
+high-order explicit method reaches rtol 1e-9 in a few steps per interval, needs
+no Jacobian and no linear solves, and its dense output serves the root finding.
+CVODE (fmpy.sundials) restarts at order 1 at every event, 10 000 times a second
+here, and was slower for the same accuracy (docs/model-exchange.md). The
+stepper is scipy's tableau with the stage sums written out in a fixed order
+instead of scipy's np.dot, so the same inputs give the same bits under every
+BLAS kernel. The first step of an interval is the last accepted step size.
 
 Events (FMI 2.0):
 - time events: the earliest nextEventTime of all FMUs (the 10 kHz samples, CgLp's
@@ -44,6 +44,7 @@ orchestrator.run apply unchanged.
 """
 from __future__ import annotations
 
+import math
 import time as clock
 from collections.abc import Callable, Mapping
 from ctypes import POINTER, c_double
@@ -51,7 +52,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from fmpy.fmi2 import FMU2Model
-from scipy.integrate import DOP853
+from scipy.integrate._ivp import dop853_coefficients as tableau
 
 from ..defaults import DEFAULTS
 from .fmu import Instance
@@ -71,6 +72,100 @@ RTOL, ATOL = DEFAULTS["rtol"], DEFAULTS["atol"]
 ROOT_TOL = 1e-14      # [s] width of the bracket a state event is located to
 SAME_TIME = 1e-9      # a time event within SAME_TIME * step of a grid point is at the grid point
 MAX_PASSES = 50       # event-iteration passes before the loop is called unsettled
+
+
+SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
+"""Step-size control of DOP853 (Hairer, Norsett & Wanner, Sec. II.4 and II.5; the values scipy uses)."""
+
+
+def _combination(coefficients, stages):
+    """sum_j c_j K_j, the terms added one by one in the order of j (zero coefficients skipped):
+    elementwise IEEE products and sums, no BLAS, so the bits do not depend on the kernel."""
+    total = None
+    for c, k in zip(coefficients, stages):
+        if c != 0.0:
+            total = c * k if total is None else total + c * k
+    return total if total is not None else np.zeros_like(stages[0])
+
+
+class Dop853:
+    """DOP853, the explicit Runge-Kutta 8(5,3) pair of Dormand and Prince with its 7th-order dense
+    output (Hairer, Norsett & Wanner, Sec. II.5; scipy's tableau and error norm), from ``t0`` towards
+    ``t_bound``. Every stage sum is ``_combination``'s fixed-order sum and every norm an exactly rounded
+    ``math.fsum``, so the bits are the same under every BLAS kernel (scipy's DOP853 forms the same sums
+    with np.dot); the step factor err^(-1/8) is three correctly rounded square roots."""
+
+    A, B, C = tableau.A, tableau.B, tableau.C
+    STAGES = tableau.N_STAGES
+
+    def __init__(self, fun: Callable[[float, np.ndarray], np.ndarray], t0: float, y0: np.ndarray, t_bound: float,
+                 rtol: float, atol: float, first_step: float) -> None:
+        self.fun, self.t, self.y, self.t_bound = fun, float(t0), np.array(y0, dtype=float), float(t_bound)
+        self.rtol, self.atol, self.h_abs = rtol, atol, float(first_step)
+        self.f = np.array(fun(self.t, self.y), dtype=float)
+        self.t_old = self.y_old = self.K = None
+        self.step_size = None
+        self.status = "running" if self.t < self.t_bound else "finished"
+
+    def step(self) -> None:
+        """One accepted step (status 'failed' if the step size fell below 10 ulp of t)."""
+        t, y = self.t, self.y
+        min_step = 10.0 * (math.nextafter(t, math.inf) - t)
+        h_abs, rejected = max(self.h_abs, min_step), False
+        while True:
+            if h_abs < min_step:
+                self.status = "failed"
+                return
+            t_new = min(t + h_abs, self.t_bound)
+            h = t_new - t
+            K = [self.f]
+            for s in range(1, self.STAGES):
+                K.append(np.array(self.fun(t + self.C[s] * h, y + _combination(self.A[s, :s], K) * h), dtype=float))
+            y_new = y + h * _combination(self.B, K)
+            f_new = np.array(self.fun(t_new, y_new), dtype=float)
+            K.append(f_new)
+            scale = self.atol + np.maximum(np.abs(y), np.abs(y_new)) * self.rtol
+            error = self._error_norm(K, h, scale)
+            if error < 1.0:
+                factor = MAX_FACTOR if error == 0.0 else min(MAX_FACTOR, SAFETY / _eighth_root(error))
+                h_abs *= min(1.0, factor) if rejected else factor
+                break
+            h_abs *= max(MIN_FACTOR, SAFETY / _eighth_root(error))
+            rejected = True
+        self.t_old, self.y_old, self.K, self.h = t, y, K, h
+        self.t, self.y, self.f, self.h_abs, self.step_size = t_new, y_new, f_new, h_abs, h
+        if t_new >= self.t_bound:
+            self.status = "finished"
+
+    def _error_norm(self, K, h, scale):
+        err5 = (_combination(tableau.E5, K) / scale).tolist()
+        err3 = (_combination(tableau.E3, K) / scale).tolist()
+        e5, e3 = math.fsum(v * v for v in err5), math.fsum(v * v for v in err3)
+        if e5 == 0.0 and e3 == 0.0:
+            return 0.0
+        return abs(h) * e5 / math.sqrt((e5 + 0.01 * e3) * len(err5))
+
+    def dense_output(self) -> Callable[[float], np.ndarray]:
+        """The last step's 7th-order interpolant y(t), t in [t_old, t] (three more stages)."""
+        K, h, t0, y0 = list(self.K), self.h, self.t_old, self.y_old
+        for s in range(self.STAGES + 1, tableau.N_STAGES_EXTENDED):
+            K.append(np.array(self.fun(t0 + self.C[s] * h, y0 + _combination(tableau.A[s, :s], K) * h), dtype=float))
+        delta = self.y - y0
+        F = [delta, h * K[0] - delta, 2.0 * delta - h * (self.f + K[0])]
+        F += [h * _combination(d, K) for d in tableau.D]
+
+        def at(t: float) -> np.ndarray:
+            x = (t - t0) / h
+            y = np.zeros_like(y0)
+            for i, f in enumerate(reversed(F)):
+                y = (y + f) * (x if i % 2 == 0 else 1.0 - x)
+            return y + y0
+        return at
+
+
+def _eighth_root(v):
+    """v^(1/8) by three square roots: correctly rounded each, unlike a libm pow that may differ by CPU."""
+    return math.sqrt(math.sqrt(math.sqrt(v)))
 
 
 class EventLoopUnsettled(Exception):
@@ -127,7 +222,7 @@ class MeSimulation(CoSimulation):
         ends = np.cumsum([0] + [i.nx for i in self.insts])
         self.cuts = list(zip(ends[:-1], ends[1:]))
         self.events = 0                                   # event iterations after initialisation
-        self.solver = {"method": "scipy DOP853 (explicit Runge-Kutta 8(5,3)), event to event",
+        self.solver = {"method": "DOP853 (explicit Runge-Kutta 8(5,3)), fixed-order stage sums, event to event",
                        "rtol": self.rtol, "atol": self.atol, "root_tolerance_s": ROOT_TOL,
                        "event_iteration": "restore-and-repeat passes to a fixed point"}
 
@@ -242,7 +337,7 @@ class MeSimulation(CoSimulation):
             self._at(target, x0)
             return target, x0, self._completed()
         first = min(self._h, target - t0)
-        solver = DOP853(self._rhs, t0, x0, target, rtol=self.rtol, atol=self.atol, first_step=first)
+        solver = Dop853(self._rhs, t0, x0, target, rtol=self.rtol, atol=self.atol, first_step=first)
         z_old = self._indicators(t0, x0)
         while solver.status == "running":
             solver.step()
@@ -251,8 +346,9 @@ class MeSimulation(CoSimulation):
             self._h = max(solver.step_size, 1e-15) if solver.status == "running" else self._h
             z_new = self._indicators(solver.t, solver.y)
             if _crossed(z_old, z_new):
-                t_root = self._root(solver.dense_output(), solver.t_old, solver.t, z_old)
-                return t_root, solver.dense_output()(t_root), True
+                dense = solver.dense_output()
+                t_root = self._root(dense, solver.t_old, solver.t, z_old)
+                return t_root, dense(t_root), True
             if self._completed():
                 return solver.t, solver.y.copy(), True
             z_old = z_new
