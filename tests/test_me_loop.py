@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from orchestrator.experiment import run
+from test_reproducible import environments  # noqa: F401 (a fixture: three OpenBLAS kernels, confirmed)
 
 
 @pytest.fixture(scope="module")
@@ -22,9 +23,9 @@ def fmu_dir(native_fmus, tmp_path_factory):
     return folder
 
 
-def _rdob_run(fmu_dir, out, *options):
+def _rdob_run(fmu_dir, out, *options, env=None):
     return subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "--native", "--fmu-dir", str(fmu_dir),
-                           "--out", str(out), *options], capture_output=True, text=True)
+                           "--out", str(out), *options], capture_output=True, text=True, env=env)
 
 
 def _column(path, name):
@@ -116,3 +117,25 @@ def test_state_events_of_a_continuous_input_are_located_as_a_single_fmu_host_doe
     inside = slice(0, -1)              # me_host is used (and checked) on grids inside (0, stop)
     assert np.max(np.abs(got["cglp.y"][inside] - ref["y"][inside])) / np.max(np.abs(ref["y"])) < 1e-6
     assert status["events"] == crossings      # no sampled block: no time events; armed at t = 0
+
+
+@pytest.mark.slow
+def test_me_runs_are_byte_identical_under_every_blas_kernel(environments, fmu_dir, tmp_path):  # noqa: F811
+    """The main job in Model Exchange, 0.1 s (rdob1 and rdob2 saturate there: one ulp in a stage
+    sum grows into another row), under three OpenBLAS kernels: every CSV and CPSD file, metric,
+    status and parameter byte for byte."""
+    runs = {}
+    for i, (label, env) in enumerate(environments.items()):
+        out = tmp_path / f"out{i}"
+        proc = _rdob_run(fmu_dir, out, "--interface", "me", "--stop-time", "0.1", env=env)
+        assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+        runs[label] = {path.name: (json.dumps({k: json.loads(path.read_text())[k]
+                                               for k in ("metrics", "status", "instances", "solver", "events")},
+                                              sort_keys=True) if path.suffix == ".json" else path.read_bytes())
+                       for path in sorted(out.iterdir())}
+    (first_label, first), *others = runs.items()
+    assert {"rdob1.csv", "rdob2.csv", "rdob1.json", "rdob1.cpsd.csv"} <= set(first)
+    for label, files in others:
+        assert files.keys() == first.keys()
+        for name in first:
+            assert files[name] == first[name], f"{name} under {label} differs from {first_label}"
