@@ -87,26 +87,56 @@ TRIGGERS = {   # name: (parameters, reset instants of a sin(w t) up to STOP)
 }
 
 
-@pytest.mark.parametrize("trigger", TRIGGERS)
-def test_cglp_me_equals_the_exact_continuous_solution(native_fmus, tmp_path, trigger):
+def against_exact(path, folder, trigger, **run_options):
+    """CgLp ME (the FMU at ``path``) on the sine with the trigger's parameters, in tests/me_host.py
+    (``solver`` and the tolerances in ``run_options``), against ``exact_cglp``: the host (for its
+    event count), the samples, max |dy| / max |y|; the reset counts are asserted here."""
     parameters, resets = TRIGGERS[trigger]
-    md = read_model_description(str(native_fmus["CgLp"]))
-    start = {v.name: float(v.start) for v in md.modelVariables if v.type == "Real" and v.causality == "parameter"}
-    host = MeHost(native_fmus["CgLp"], tmp_path / "u", parameters, sine)
+    solver = run_options.pop("solver", "dop853")
+    md = read_model_description(str(path))
+    start = {v.name: float(v.start) for v in md.modelVariables
+             if v.type in ("Real", "Float64") and v.causality == "parameter"}
+    host = MeHost(path, folder, parameters, sine, solver=solver)
     grid = np.arange(5e-5, STOP, 1e-4)        # no sample at a reset, where y jumps
-    got = host.run(STOP, grid, ("y", "reset_count"))
+    got = host.run(STOP, grid, ("y", "reset_count"), **run_options)
     host.close()
     exact = exact_cglp(grid, parameters["gamma"], (start["omega_r"], start["zeta_r"], start["omega_f"],
                                                     start["alpha"]), resets)
     error = float(np.max(np.abs(got["y"] - exact)) / np.max(np.abs(exact)))
-    print(f"{trigger}: max |dy|/max|y| = {error:.3g}, resets {got['reset_count'][-1]:.0f} of {len(resets)}")
-    assert error <= 1e-6
+    print(f"{trigger} ({md.fmiVersion}, {solver}): max |dy|/max|y| = {error:.3g}, "
+          f"resets {got['reset_count'][-1]:.0f} of {len(resets)}")
     assert got["reset_count"][-1] == len(resets)
     assert np.array_equal(got["reset_count"], np.searchsorted(resets, grid))   # each at its instant
+    return host, error
+
+
+@pytest.mark.parametrize("trigger", TRIGGERS)
+def test_cglp_me_equals_the_exact_continuous_solution(native_fmus, tmp_path, trigger):
+    parameters, resets = TRIGGERS[trigger]
+    host, error = against_exact(native_fmus["CgLp"], tmp_path / "u", trigger)
+    assert error <= 1e-6
     if trigger.startswith("zero crossing"):
         assert len(resets) == crossings(STOP) == 5
     # no chattering: one event to arm and one per crossing; the band adds one per exit
     assert host.events == {"reset band": 1 + 2 * 5, "fixed instants": 8}.get(trigger, 1 + 5)
+
+
+FMU_SETS = {"2.0": "native_fmus"}
+"""FMI version: the fixture of its native FMUs ({model: path}); an FMI 3.0 set joins with its fixture."""
+
+
+@pytest.mark.parametrize("fmi_version", FMU_SETS)
+@pytest.mark.parametrize("trigger", ["zero crossing, gamma 0", "zero crossing, gamma 0.4"])
+def test_cglp_me_in_cvode_equals_the_exact_continuous_solution(request, tmp_path, trigger, fmi_version):
+    """The same exact solution with fmpy's CVODE (fmpy.sundials: BDF, rtol 1e-10) as the host's
+    solver: fmpy's simulate_fmu takes a continuous input from a table, set only where the
+    indicators are evaluated, and CVODE stalls on it at this tolerance (mxstep before 2e-6 s with
+    a 1 us table), so the host sets u = a sin(w t) at every right-hand-side evaluation."""
+    path = request.getfixturevalue(FMU_SETS[fmi_version])["CgLp"]
+    host, error = against_exact(path, tmp_path / "u", trigger, solver="cvode", rtol=1e-10, atol=1e-24)
+    assert error <= 1e-6
+    assert host.events == 1 + 5                      # one to arm, one per crossing
+    assert host.counts["CVodeGetNumSteps"] > 0       # CVODE, not the fallback, integrated it
 
 
 @pytest.mark.parametrize("gamma", [0.0, 0.4])
