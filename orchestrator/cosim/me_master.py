@@ -83,8 +83,12 @@ def _combination(coefficients, stages):
     elementwise IEEE products and sums, no BLAS, so the bits do not depend on the kernel."""
     total = None
     for c, k in zip(coefficients, stages):
-        if c != 0.0:
-            total = c * k if total is None else total + c * k
+        if c == 0.0:
+            continue
+        if total is None:
+            total = c * k                    # a new array: the sums below are in place
+        else:
+            total += c * k
     return total if total is not None else np.zeros_like(stages[0])
 
 
