@@ -27,7 +27,7 @@ from fmpy import extract, read_model_description
 from fmpy import sundials as sun
 from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Model
-from fmpy.sundials.libraries import sundials_cvode
+from fmpy.sundials.libraries import sundials_core, sundials_cvode
 from scipy.integrate import DOP853
 from scipy.optimize import brentq
 
@@ -244,6 +244,9 @@ for _name, _args in (("CVodeSStolerances", [c_void_p, c_double, c_double]),
                      ("CVodeGetNumRhsEvals", [c_void_p, POINTER(c_long)]),
                      ("CVodeGetNumSteps", [c_void_p, POINTER(c_long)])):
     getattr(sundials_cvode, _name).argtypes, getattr(sundials_cvode, _name).restype = _args, c_int
+for _name in ("N_VDestroy", "SUNMatDestroy", "SUNLinSolFree"):
+    getattr(sundials_core, _name).argtypes = [c_void_p]
+sundials_core.SUNContext_Free.argtypes = [c_void_p]
 
 
 class _Cvode:
@@ -304,6 +307,11 @@ class _Cvode:
             getattr(sundials_cvode, name)(self.mem, byref(n))
             self.host.counts[name] = self.host.counts.get(name, 0) + n.value
         sun.CVodeFree(byref(c_void_p(self.mem)))
+        sundials_core.SUNLinSolFree(self.solver)
+        sundials_core.SUNMatDestroy(self.matrix)
+        sundials_core.N_VDestroy(self.y)
+        sundials_core.N_VDestroy(self.dky)
+        sundials_core.SUNContext_Free(byref(self.context))
 
 
 def _ok(flag, what):
