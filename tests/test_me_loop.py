@@ -139,3 +139,37 @@ def test_me_runs_are_byte_identical_under_every_blas_kernel(environments, fmu_di
         assert files.keys() == first.keys()
         for name in first:
             assert files[name] == first[name], f"{name} under {label} differs from {first_label}"
+
+
+def test_the_fixed_order_dop853_takes_scipys_steps():
+    """me_master.Dop853 against scipy's DOP853 on a forced, lightly damped linear ODE with
+    states of very different scales (as the plant's and CgLp's), each step started from scipy's
+    state and proposed step: the same accepted step, state and dense output to rounding (the sums
+    differ in order only), and the next step proposed within 1e-6 (the error estimate is a small
+    difference of the stage sums, so its rounding is relatively larger)."""
+    from scipy.integrate import DOP853
+    from orchestrator.cosim.me_master import Dop853
+    A = np.array([[0.0, 1.0, 0.0, 0.0], [-4e6, -40.0, 0.0, 0.0], [0.0, 0.0, -3e3, 0.0], [1e-6, 0.0, 2.0, -50.0]])
+
+    def rhs(t, x):
+        return A @ x + np.array([0.0, 1e3 * np.sin(2e3 * t), 0.5, 0.0])
+    x0 = np.array([1e-3, 0.0, 2.0, 1e-9])
+    ours = Dop853(rhs, 0.0, x0, 0.01, rtol=1e-9, atol=1e-12, first_step=1e-5)
+    ref = DOP853(rhs, 0.0, x0, 0.01, rtol=1e-9, atol=1e-12, first_step=1e-5)
+    steps, same_step = 0, 0
+    while ref.status == "running":
+        ours.t, ours.y, ours.f, ours.h_abs = ref.t, ref.y.copy(), ref.f.copy(), ref.h_abs
+        ours.step()
+        ref.step()
+        steps += 1
+        # a rejected trial shrinks the step by the error's -1/8 power: the accepted step within 1e-6
+        dt = ours.t - ref.t
+        same_step += dt == 0.0
+        assert ours.status == ref.status and ours.t_old == ref.t_old, steps
+        assert abs(dt) <= 1e-6 * ref.step_size and abs(ours.h_abs - ref.h_abs) <= 1e-6 * ref.h_abs, steps
+        tol = 1e-13 * (np.abs(ref.y) + 1e-12) + 2.0 * np.abs(ref.f * dt)
+        assert np.all(np.abs(ours.y - ref.y) <= tol), steps
+        t_mid = 0.5 * (ref.t_old + ref.t)
+        assert np.all(np.abs(ours.dense_output()(t_mid) - ref.dense_output()(t_mid)) <= tol), steps
+    print(f"{steps} steps, {same_step} of them the same to the bit")
+    assert ours.status == "finished" and steps > 20 and same_step >= steps - 5, (steps, same_step)

@@ -121,7 +121,7 @@ class Dop853:
                 self.status = "failed"
                 return
             t_new = min(t + h_abs, self.t_bound)
-            h = t_new - t
+            h = h_abs = t_new - t                        # the step taken, clipped at t_bound
             K = [self.f]
             for s in range(1, self.STAGES):
                 K.append(np.array(self.fun(t + self.C[s] * h, y + _combination(self.A[s, :s], K) * h), dtype=float))
