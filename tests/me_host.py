@@ -52,15 +52,15 @@ class _Calls:
         self.get_integer = fmu.getInt32 if self.v3 else fmu.getInteger
 
     def start(self):
-        """Instantiated and in initialisation mode at t = 0."""
+        """Instantiated, the experiment starting at t = 0 (FMI 3.0 says so on entering initialisation)."""
         self.fmu.instantiate()
-        if self.v3:
-            self.fmu.enterInitializationMode(startTime=0.0)
-        else:
+        if not self.v3:
             self.fmu.setupExperiment(startTime=0.0)
 
     def initialize(self):
-        if not self.v3:
+        if self.v3:
+            self.fmu.enterInitializationMode(startTime=0.0)
+        else:
             self.fmu.enterInitializationMode()
 
 
