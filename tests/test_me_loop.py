@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from orchestrator.experiment import run
+from test_reproducible import environments  # noqa: F401 (a fixture: three OpenBLAS kernels, confirmed)
 
 
 @pytest.fixture(scope="module")
@@ -22,9 +23,9 @@ def fmu_dir(native_fmus, tmp_path_factory):
     return folder
 
 
-def _rdob_run(fmu_dir, out, *options):
+def _rdob_run(fmu_dir, out, *options, env=None):
     return subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "--native", "--fmu-dir", str(fmu_dir),
-                           "--out", str(out), *options], capture_output=True, text=True)
+                           "--out", str(out), *options], capture_output=True, text=True, env=env)
 
 
 def _column(path, name):
@@ -116,3 +117,59 @@ def test_state_events_of_a_continuous_input_are_located_as_a_single_fmu_host_doe
     inside = slice(0, -1)              # me_host is used (and checked) on grids inside (0, stop)
     assert np.max(np.abs(got["cglp.y"][inside] - ref["y"][inside])) / np.max(np.abs(ref["y"])) < 1e-6
     assert status["events"] == crossings      # no sampled block: no time events; armed at t = 0
+
+
+@pytest.mark.slow
+def test_me_runs_are_byte_identical_under_every_blas_kernel(environments, fmu_dir, tmp_path):  # noqa: F811
+    """The main job in Model Exchange, 0.1 s (rdob1 and rdob2 saturate there: one ulp in a stage
+    sum grows into another row), under three OpenBLAS kernels: every CSV and CPSD file, metric,
+    status and parameter byte for byte."""
+    runs = {}
+    for i, (label, env) in enumerate(environments.items()):
+        out = tmp_path / f"out{i}"
+        proc = _rdob_run(fmu_dir, out, "--interface", "me", "--stop-time", "0.1", env=env)
+        assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
+        runs[label] = {path.name: (json.dumps({k: json.loads(path.read_text())[k]
+                                               for k in ("metrics", "status", "instances", "solver", "events")},
+                                              sort_keys=True) if path.suffix == ".json" else path.read_bytes())
+                       for path in sorted(out.iterdir())}
+    (first_label, first), *others = runs.items()
+    assert {"rdob1.csv", "rdob2.csv", "rdob1.json", "rdob1.cpsd.csv"} <= set(first)
+    for label, files in others:
+        assert files.keys() == first.keys()
+        for name in first:
+            assert files[name] == first[name], f"{name} under {label} differs from {first_label}"
+
+
+def test_the_fixed_order_dop853_takes_scipys_steps():
+    """me_master.Dop853 against scipy's DOP853 on a forced, lightly damped linear ODE with
+    states of very different scales (as the plant's and CgLp's), each step started from scipy's
+    state and proposed step: the same accepted step, state and dense output to rounding (the sums
+    differ in order only), and the next step proposed within 1e-6 (the error estimate is a small
+    difference of the stage sums, so its rounding is relatively larger)."""
+    from scipy.integrate import DOP853
+    from orchestrator.cosim.me_master import Dop853
+    A = np.array([[0.0, 1.0, 0.0, 0.0], [-4e6, -40.0, 0.0, 0.0], [0.0, 0.0, -3e3, 0.0], [1e-6, 0.0, 2.0, -50.0]])
+
+    def rhs(t, x):
+        return A @ x + np.array([0.0, 1e3 * np.sin(2e3 * t), 0.5, 0.0])
+    x0 = np.array([1e-3, 0.0, 2.0, 1e-9])
+    ours = Dop853(rhs, 0.0, x0, 0.01, rtol=1e-9, atol=1e-12, first_step=1e-5)
+    ref = DOP853(rhs, 0.0, x0, 0.01, rtol=1e-9, atol=1e-12, first_step=1e-5)
+    steps, same_step = 0, 0
+    while ref.status == "running":
+        ours.t, ours.y, ours.f, ours.h_abs = ref.t, ref.y.copy(), ref.f.copy(), ref.h_abs
+        ours.step()
+        ref.step()
+        steps += 1
+        # a rejected trial shrinks the step by the error's -1/8 power: the accepted step within 1e-6
+        dt = ours.t - ref.t
+        same_step += dt == 0.0
+        assert ours.status == ref.status and ours.t_old == ref.t_old, steps
+        assert abs(dt) <= 1e-6 * ref.step_size and abs(ours.h_abs - ref.h_abs) <= 1e-6 * ref.h_abs, steps
+        tol = 1e-13 * (np.abs(ref.y) + 1e-12) + 2.0 * np.abs(ref.f * dt)
+        assert np.all(np.abs(ours.y - ref.y) <= tol), steps
+        t_mid = 0.5 * (ref.t_old + ref.t)
+        assert np.all(np.abs(ours.dense_output()(t_mid) - ref.dense_output()(t_mid)) <= tol), steps
+    print(f"{steps} steps, {same_step} of them the same to the bit")
+    assert ours.status == "finished" and steps > 20 and same_step >= steps - 5, (steps, same_step)
