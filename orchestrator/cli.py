@@ -80,34 +80,6 @@ def _info(args: argparse.Namespace) -> int:
     return status
 
 
-class _Progress:
-    """A one-line progress bar on stderr, for runs longer than a few seconds."""
-
-    def __init__(self, label: str) -> None:
-        self.label, self.shown = label, False
-        self.tty = sys.stderr.isatty()
-
-    def __call__(self, k: int, n: int) -> None:
-        if n < 30000 or not self.tty:
-            return
-        done = int(30 * k / n)
-        sys.stderr.write(f"\r  {self.label:<6} [{'#' * done}{'.' * (30 - done)}] {100 * k // n:3d} %")
-        sys.stderr.flush()
-        self.shown = True
-
-    def step(self, i: int, n: int, name: str) -> None:
-        """Progress by named stages (always shown on a terminal)."""
-        if self.tty:
-            done = int(30 * i / n)
-            sys.stderr.write(f"\r  [{'#' * done}{'.' * (30 - done)}] {i}/{n} {name:<28}")
-            sys.stderr.flush()
-            self.shown = True
-
-    def close(self) -> None:
-        if self.shown:
-            sys.stderr.write("\r" + " " * 80 + "\r")
-
-
 def _run(args: argparse.Namespace) -> int:
     from .cosim import interrupt
     restore = interrupt.install()            # SIGINT/SIGTERM end the run at its next chunk, never in FMU code
@@ -121,6 +93,7 @@ def _run(args: argparse.Namespace) -> int:
     from .cosim.me_master import EventLoopUnsettled
     from .experiment import Experiment, Kind, Master, Recording, ReferenceSignal, run
     from .observer import output
+    from .progress import RunProgress
     names = MAIN_JOB if args.topology == "all" else (args.topology,)
     rows = []
     try:
@@ -142,7 +115,7 @@ def _run(args: argparse.Namespace) -> int:
                         recording=Recording(out=args.out, every=args.record_every, columns=args.record,
                                             data_format=args.format),
                         fmu_dir=args.fmu_dir)
-                    progress = _Progress(name)
+                    progress = RunProgress(name, experiment.step)
                     try:
                         rows.append(run(experiment, progress=progress))
                     finally:
@@ -202,11 +175,11 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
+    from .progress import Stages
     from .report import build
-    progress = _Progress("report")
+    progress = Stages("report")
     try:
-        summary = build(args.out, fmu_dir=args.fmu_dir,
-                        progress=lambda i, n, name: progress.step(i, n, name))
+        summary = build(args.out, fmu_dir=args.fmu_dir, progress=progress)
     except (ValueError, OSError) as exc:
         raise CliError(str(exc)) from None
     finally:

@@ -51,7 +51,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from fmpy.fmi2 import FMU2Model
-from scipy.integrate import DOP853
 
 from ..defaults import DEFAULTS
 from .fmu import Instance
@@ -237,6 +236,7 @@ class MeSimulation(CoSimulation):
     def _interval(self, target):
         """DOP853 from self.time towards ``target``; (time, states, event) where it stopped: past
         a root of an indicator, at a step event asked by an FMU (event True), or at target."""
+        from scipy.integrate import DOP853  # here, not at the top: importing it takes 0.3 s, which CS runs need not pay
         t0, x0 = self.time, self.x
         if not len(x0):
             self._at(target, x0)

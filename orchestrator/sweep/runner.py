@@ -195,39 +195,6 @@ def read_done(path: Path) -> dict[str, Row]:
     return rows
 
 
-class Progress:
-    """Points done, failed and the estimated time left, on one stderr line (a terminal only)."""
-
-    def __init__(self, total: int, skipped: int, stream: IO[str] | None = None) -> None:
-        self.total, self.skipped, self.stream = total, skipped, stream or sys.stderr
-        self.done = self.failed = 0
-        self.start = time.monotonic()
-        self.tty = self.stream.isatty()
-
-    def update(self, failed: bool) -> None:
-        self.done += 1
-        self.failed += failed
-        if not self.tty:
-            return
-        todo = self.total - self.skipped
-        elapsed = time.monotonic() - self.start
-        left = elapsed / self.done * (todo - self.done)
-        bar = int(30 * (self.skipped + self.done) / self.total)
-        self.stream.write(f"\r  sweep [{'#' * bar}{'.' * (30 - bar)}] {self.skipped + self.done}/{self.total} "
-                          f"done, {self.failed} failed, {_duration(left)} left ")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty and self.done:
-            self.stream.write("\r" + " " * 78 + "\r")
-            self.stream.flush()
-
-
-def _duration(seconds: float) -> str:
-    seconds = int(round(seconds))
-    return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"
-
-
 DEFAULT_METRIC = "rms_error_nm"
 
 
@@ -268,7 +235,8 @@ def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, 
     journal = out / "points.jsonl"
     done = {pid: row for pid, row in read_done(journal).items() if row.get("status") != FAILED}
     todo = [p for p in todo_points if p.point_id not in done]
-    progress = Progress(len(todo_points), len(todo_points) - len(todo))
+    from ..progress import Points
+    progress = Points(len(todo_points), len(todo_points) - len(todo))
     started = time.monotonic()
     timing = {"cluster_seconds": 0.0, "points_seconds": 0.0}
     try:
