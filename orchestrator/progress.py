@@ -20,8 +20,8 @@ the time elapsed and the estimated time left [h:m:s], and the rate."""
 
 
 class _Bar:
-    """One tqdm bar, made on the first update that wants it (never when ``stream`` is not a terminal),
-    cleared at ``close``."""
+    """One tqdm bar on ``stream`` (default stderr), opened when the subclass wants it and never when the
+    stream is not a terminal; ``close`` clears it."""
 
     def __init__(self, stream: IO[str] | None) -> None:
         self.stream = stream or sys.stderr
@@ -65,21 +65,20 @@ class RunProgress(_Bar):
 
 
 class Points(_Bar):
-    """A sweep's ``total`` points, ``skipped`` of them done before (resumed): ``update`` once per point
-    finished, with whether it failed."""
+    """A sweep's ``total`` points, ``skipped`` of them done before (resumed): the bar appears at once,
+    ``update`` once per point finished, with whether it failed."""
 
     def __init__(self, total: int, skipped: int, label: str = "sweep", stream: IO[str] | None = None) -> None:
         super().__init__(stream)
-        self.total, self.skipped, self.label = total, skipped, label
         self.failed = 0
+        if not self.off:
+            self._open(desc=label, total=total, initial=skipped, unit=" points",
+                       bar_format=_LEFT + "{n}/{total} [{elapsed}<{remaining}, {rate_noinv_fmt}{postfix}]")
 
     def update(self, failed: bool) -> None:
         self.failed += failed
-        if self.off:
-            return
         if self.bar is None:
-            self._open(desc=self.label, total=self.total, initial=self.skipped, unit=" points",
-                       bar_format=_LEFT + "{n}/{total} [{elapsed}<{remaining}, {rate_noinv_fmt}{postfix}]")
+            return
         if failed:
             self.bar.set_postfix_str(f"{self.failed} failed", refresh=False)
         self.bar.update(1)
@@ -98,5 +97,5 @@ class Stages(_Bar):
         if self.bar is None:
             self._open(desc=self.label, total=n, unit=" sections",
                        bar_format=_LEFT + "{n}/{total} [{elapsed}{postfix}]")
-        self.bar.set_postfix_str(name, refresh=False)
-        self.bar.update(i - self.bar.n)
+        self.bar.n = i
+        self.bar.set_postfix_str(name)           # redraws: stages are few and long
