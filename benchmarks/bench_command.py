@@ -1,9 +1,9 @@
-"""Benchmark of the whole `rdob run` command: rdob1-gamma0.9 at 10 kHz, every signal
+"""Benchmark of the `rdob` command's start-up, and of the whole `rdob run`: rdob1-gamma0.9 at 10 kHz, every signal
 recorded, as a user starts it (a new process each time: imports, FMU checks, loop,
 metrics, output files).
 
 The real-time factor is taken on the 2 s between a 1 s and a 3 s run, so that the
-start-up (interpreter, imports, loading the FMUs, about 1.2-1.4 s) cancels:
+start-up (interpreter, imports, loading the FMUs, about 0.5 s) cancels:
 RTF = 2 s / (t_3s - t_1s). The runs come in pairs, a 1 s and a 3 s run one after the
 other (in alternating order, so that a drift of the machine's load cancels), and the
 figure is the median of the pairs' differences, with a distribution-free 90 %
@@ -17,19 +17,31 @@ process's CPU time (user + system, from wait4). Three set-ups:
 native FMUs with Parquet output, native with CSV (the default format) and pythonfmu
 FMUs with CSV; then native with Parquet on the 10 s between a 1 s and an 11 s run.
 
-    python benchmarks/bench_command.py [--repeat 15] [--out benchmarks/out/command]
+First, the start-up: the wall time of `rdob --help` and of a 10 ms native run
+(`rdob run --native --topology hinf --stop-time 0.01`), medians of 5 processes, against
+their targets of 0.3 s and 0.6 s, with `python -c pass` and `python -c "import numpy"` as
+the floor under them (numpy with one OpenBLAS thread, as rdob sets it), the four taken in
+turn in each round so that a change of the machine's load touches all of them alike. The
+package's modules are compiled to bytecode first, as an install leaves them (an editable
+checkout run with PYTHONDONTWRITEBYTECODE would compile every module at every start).
+
+    python benchmarks/bench_command.py [--repeat 15] [--out benchmarks/out/command] [--part startup|rtf|all]
 """
 import argparse
+import compileall
 import math
 import os
 import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 RUN = "rdob1-gamma0.9"
 SETUPS = {"native, parquet": ["--native", "--format", "parquet"], "native, csv": ["--native"],
           "pythonfmu, csv": []}
+ROOT = Path(__file__).resolve().parent.parent
+RDOB = str(Path(sys.executable).parent / "rdob")      # the console script of this interpreter's install
 
 
 # `rdob` as its console script starts it, timing main() itself: the imports before it
@@ -90,11 +102,49 @@ def report(name, diffs, span):
     print(f"  {name:<24} " + "   ".join(cells))
 
 
+def startup_commands(out):
+    """{name: (argv, target [s] or None)} of the start-up table."""
+    return {"python -c pass": ([sys.executable, "-c", "pass"], None),
+            "python -c 'import numpy'": ([sys.executable, "-c", "import numpy"], None),
+            "rdob --help": ([RDOB, "--help"], 0.3),
+            "rdob run --native, 10 ms": ([RDOB, "run", "--native", "--topology", "hinf", "--stop-time", "0.01",
+                                          "--out", out], 0.6)}
+
+
+def startup(out, rounds=5):
+    """Median wall time [s] of each start-up command over ``rounds`` rounds, printed against its target."""
+    for package in ("orchestrator", "components"):
+        compileall.compile_dir(ROOT / package, quiet=1)
+    commands = startup_commands(out)
+    times = {name: [] for name in commands}
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    for name, (argv, _) in commands.items():           # builds what is missing, warms the file cache
+        subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env)
+    for _ in range(rounds):
+        for name, (argv, _) in commands.items():
+            t0 = time.perf_counter()
+            subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env)
+            times[name].append(time.perf_counter() - t0)
+    print(f"start-up: wall time of the process, median of {rounds} [min, max]")
+    for name, (_, target) in commands.items():
+        mid = statistics.median(times[name])
+        verdict = "" if target is None else f"  target {target:.1f} s: {'met' if mid <= target else 'MISSED'}"
+        print(f"  {name:<28} {1e3 * mid:7.1f} ms [{1e3 * min(times[name]):6.1f}, {1e3 * max(times[name]):6.1f}]"
+              f"{verdict}")
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=15)
     parser.add_argument("--out", default="benchmarks/out/command")
+    parser.add_argument("--part", default="all", choices=("startup", "rtf", "all"),
+                        help="the start-up table, the RTF table, or both (default)")
     args = parser.parse_args()
+    if args.part != "rtf":
+        startup(args.out)
+    if args.part == "startup":
+        return
     for options in SETUPS.values():      # builds what is missing, warms the file cache
         measure(1, options, args.out)
     print(f"`rdob run --topology {RUN}`, whole command: the extra time of the longer run, median of "
