@@ -111,27 +111,40 @@ def startup_commands(out):
                                           "--out", out], 0.6)}
 
 
+def timed(argv, env):
+    """(wall time, CPU time: user + system) [s] of one process of ``argv``."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    if os.waitstatus_to_exitcode(status):
+        raise SystemExit(f"{' '.join(argv)} failed")
+    return wall, usage.ru_utime + usage.ru_stime
+
+
 def startup(out, rounds=5):
-    """Median wall time [s] of each start-up command over ``rounds`` rounds, printed against its target."""
+    """Median wall and CPU times [s] of each start-up command over ``rounds`` rounds, printed against the
+    targets (which are of the wall time; the CPU time scatters less on a loaded machine)."""
     for package in ("orchestrator", "components"):
         compileall.compile_dir(ROOT / package, quiet=1)
     commands = startup_commands(out)
-    times = {name: [] for name in commands}
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-    for name, (argv, _) in commands.items():           # builds what is missing, warms the file cache
-        subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env)
+    for argv, _ in commands.values():                  # builds what is missing, warms the file cache
+        timed(argv, env)
+    times = {name: [] for name in commands}
     for _ in range(rounds):
         for name, (argv, _) in commands.items():
-            t0 = time.perf_counter()
-            subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env)
-            times[name].append(time.perf_counter() - t0)
-    print(f"start-up: wall time of the process, median of {rounds} [min, max]")
+            times[name].append(timed(argv, env))
+    print(f"start-up, median of {rounds} processes [min, max]: wall time, and CPU time (user + system)")
+    medians = {}
     for name, (_, target) in commands.items():
-        mid = statistics.median(times[name])
-        verdict = "" if target is None else f"  target {target:.1f} s: {'met' if mid <= target else 'MISSED'}"
-        print(f"  {name:<28} {1e3 * mid:7.1f} ms [{1e3 * min(times[name]):6.1f}, {1e3 * max(times[name]):6.1f}]"
-              f"{verdict}")
-    return {name: statistics.median(t) for name, t in times.items()}
+        wall, cpu = (sorted(column) for column in zip(*times[name]))
+        medians[name] = statistics.median(wall), statistics.median(cpu)
+        met = target is not None and medians[name][0] <= target
+        verdict = "" if target is None else f"  target {target:.1f} s: {'met' if met else 'MISSED'}"
+        print(f"  {name:<28} wall {1e3 * medians[name][0]:7.1f} ms [{1e3 * wall[0]:6.1f}, {1e3 * wall[-1]:6.1f}]"
+              f"   CPU {1e3 * medians[name][1]:7.1f} ms [{1e3 * cpu[0]:6.1f}, {1e3 * cpu[-1]:6.1f}]{verdict}")
+    return medians
 
 
 def main():
