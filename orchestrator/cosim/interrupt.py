@@ -45,7 +45,7 @@ def _note(signum, frame):
 
 
 def while_starting() -> None:
-    """In the rdob process while its modules import (numpy, scipy, fmpy: about a second):
+    """In the rdob process while the command line's modules import (numpy and the parser's own, 0.1 s):
     SIGINT or SIGTERM ends it at once with one line and exit 130 or 143. Nothing has run and
     nothing is to keep; a KeyboardInterrupt there would print a traceback from inside an import."""
     def stop(signum: int, frame: FrameType | None) -> NoReturn:
