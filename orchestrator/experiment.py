@@ -23,7 +23,6 @@ from components.model.validation import finite, non_negative, positive, step_cou
 
 from .cosim import interrupt
 from .cosim.master import CoSimulation
-from .cosim.me_master import MeSimulation
 from .defaults import DEFAULTS
 from .observer import outcome, output, sink
 from .observer.results import CPSD_COLUMNS, cpsd_bytes, harmonic_count, spectral_analysis
@@ -320,6 +319,7 @@ def simulation(experiment: Experiment, paths: Mapping[str, Path]) -> CoSimulatio
     if experiment.kind.interface == "cs":
         return CoSimulation(setup.topology, paths, mode=experiment.master.mode,
                             junctions=experiment.master.junctions, overrides=setup.parameters)
+    from .cosim.me_master import MeSimulation     # here: only Model Exchange needs its solver (scipy)
     return MeSimulation(setup.topology, paths, overrides=setup.parameters, rtol=setup.rtol, atol=setup.atol)
 
 

@@ -59,7 +59,7 @@ from ..defaults import DEFAULTS
 from .fmu import Instance
 from .master import CoSimulation
 from ..observer.outcome import RUNAWAY_BOUND_V
-from .plan import Diverged, Record, RowSink, Runaway, exchange, execute
+from .plan import Diverged, EventLoopUnsettled, Record, RowSink, Runaway, exchange, execute
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -171,10 +171,6 @@ class Dop853:
 def _eighth_root(v):
     """v^(1/8) by three square roots: correctly rounded each, unlike a libm pow that may differ by CPU."""
     return math.sqrt(math.sqrt(math.sqrt(v)))
-
-
-class EventLoopUnsettled(Exception):
-    """The event iteration found no fixed point (a discrete algebraic loop)."""
 
 
 class MeInstance(Instance):

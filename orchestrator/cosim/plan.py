@@ -135,6 +135,11 @@ class RowSink(Protocol):
     def columns(self, slots: Mapping[str, int], step: float, /) -> dict[str, np.ndarray]: ...
 
 
+class EventLoopUnsettled(Exception):
+    """The Model Exchange event iteration found no fixed point (a discrete algebraic loop); here, not
+    in me_master, so that the command line can name it without importing the ME solver."""
+
+
 class Diverged(Exception):
     def __init__(self, t: float, signal: str, value: float) -> None:
         super().__init__(f"{signal} = {value} at t = {t} s")
