@@ -221,16 +221,18 @@ def _catches_sigterm(pid):
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads SigCgt from /proc")
 def test_sigint_in_the_first_seconds_gives_one_line_and_130(env, tmp_path):
     """SIGINT at 10 random moments of the first 1.5 s of `rdob run`, from its first line of code on
-    (while numpy, scipy and fmpy import, then while the FMUs load and the first run starts). Before
+    (while the modules import, then while the FMUs load and the first run starts). Before
     that the interpreter is still starting, which is Python's own (about 30 ms)."""
     fmu_dir, tmp, environ = env
     rng = random.Random(7)
     for trial in range(10):
-        proc = start(fmu_dir, tmp_path / f"out{trial}", environ)
+        # 5 s of simulated time: the run outlasts the 1.5 s window (0.1 s can finish inside it)
+        proc = start(fmu_dir, tmp_path / f"out{trial}", environ, "--stop-time", "5")
         t0 = time.monotonic()
         while not _catches_sigterm(proc.pid) and proc.poll() is None and time.monotonic() - t0 < 60:
             time.sleep(0.0005)
         time.sleep(max(0.0, rng.uniform(0.0, 1.5) - (time.monotonic() - t0)))
+        assert proc.poll() is None, "the run ended before the signal: it tests nothing"
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=120)
         assert proc.returncode == 130, stderr
