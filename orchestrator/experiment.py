@@ -26,7 +26,7 @@ from .cosim.master import CoSimulation
 from .cosim.me_master import MeSimulation
 from .defaults import DEFAULTS
 from .observer import outcome, output, sink
-from .observer.results import CPSD_COLUMNS, cpsd_bytes, harmonic_count, spectral_analysis
+from .observer.results import CPSD_COLUMNS, SPECTRUM_METRICS, cpsd_bytes, harmonic_count, spectral_analysis
 from .topologies import COLUMNS, DOB_INPUTS, TOPOLOGIES, VARIANTS, Topology, with_dob_input
 
 if TYPE_CHECKING:
@@ -252,14 +252,16 @@ def check_parameters(topology: Topology, parameters: Overrides) -> None:
 
 
 def run(experiment: Experiment | str | None = None, *, progress: Progress | None = None,
-        **settings: Any) -> RunResult:
+        metrics: Iterable[str] | None = None, **settings: Any) -> RunResult:
     """Co-simulate one Experiment; returns a RunResult (and writes files with ``recording.out``).
 
     ``experiment`` is an Experiment, or a topology name (default rdob1) with run()'s keyword
     settings (Experiment.of: ``run("rdob1", stop_time=0.5, native=True)``). ``progress(k, n)`` is
     called every 1000 steps. The run's ``status`` (ok, saturated, growing, diverged; interrupted by
     SIGINT/SIGTERM in a streamed run) and its criteria are in the summary; every metric is computed
-    whatever the status, from every step, whatever is recorded.
+    whatever the status, from every step, whatever is recorded. ``metrics`` (default all): the names
+    of the metrics to compute; the periodogram and the harmonic fit run only for the ones they give
+    (results.spectral_analysis; a streamed run keeps its CPSD file), the others come with the status.
 
     With ``recording.out`` the rows stream to <out>/<run>.csv or .parquet during the run
     (orchestrator.observer.sink), and the pair with <run>.json is moved into place as one unit under
@@ -274,12 +276,13 @@ def run(experiment: Experiment | str | None = None, *, progress: Progress | None
     check_memory(experiment.stop_time, n, len(setup.topology.connections) + len(setup.topology.signals),
                  streamed=out is not None)
     paths = ensure_fmus(experiment.fmu_dir, experiment.kind.native)
+    wanted = None if metrics is None else set(metrics)
     if out is None:
-        return _in_memory(experiment, paths, progress)
+        return _in_memory(experiment, paths, progress, wanted)
     with output.folder(out):
         staged = output.Staged(out, setup.label, experiment.recording.data_format)
         try:
-            return _streamed(experiment, paths, progress, staged)
+            return _streamed(experiment, paths, progress, staged, wanted)
         finally:
             staged.discard()
 
@@ -318,14 +321,14 @@ def reference_frequency(topo: Topology, params: Overrides) -> float:
     return float(reference.get("frequency", 0.0))
 
 
-def _spectra(summary: dict[str, Any], time: np.ndarray, e: np.ndarray, step: float,
-             f0: float) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray]]:
+def _spectra(summary: dict[str, Any], time: np.ndarray, e: np.ndarray, step: float, f0: float,
+             wanted: set[str] | None = None) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray] | None]:
     """(metrics, cpsd) of the error (results.spectral_analysis); summary['spectra'] says how they were made."""
     summary["spectra"] = {"reference_frequency_hz": f0, "harmonics": harmonic_count(f0, step),
                           "harmonics_estimator": "joint least squares of e on a constant and cos/sin at every "
                                                  "harmonic k f0 below Nyquist; power (a^2 + b^2)/2 [nm^2]",
                           "cpsd": "one-sided periodogram of e [nm] after settling, summed from 0 Hz up [nm^2]"}
-    return spectral_analysis(time, e, step, f0)
+    return spectral_analysis(time, e, step, f0, wanted)
 
 
 def recorded_columns(topo: Topology, chosen: str | Iterable[str] | None = None) -> list[str]:
@@ -387,7 +390,8 @@ def _size(count: float) -> str:
         count /= 1024
 
 
-def _in_memory(experiment: Experiment, paths: Mapping[str, Path], progress: Progress | None) -> RunResult:
+def _in_memory(experiment: Experiment, paths: Mapping[str, Path], progress: Progress | None,
+               wanted: set[str] | None = None) -> RunResult:
     setup, step = experiment.setup, experiment.step
     sim = simulation(experiment, paths)
     try:
@@ -400,7 +404,7 @@ def _in_memory(experiment: Experiment, paths: Mapping[str, Path], progress: Prog
     for column in tuple(COLUMNS) + tuple(c for c in setup.topology.signals if c not in COLUMNS):
         port = sim.columns.get(column)
         signals[column] = raw[port] if port else np.zeros_like(raw["time"])
-    metrics, cpsd = _spectra(summary, signals["time"], signals["e"], step, setup.f0)
+    metrics, cpsd = _spectra(summary, signals["time"], signals["e"], step, setup.f0, wanted)
     if "reset_count" in signals:
         metrics["reset_count"] = int(signals["reset_count"][-1])
     _label_outcome(summary, metrics, signals, outcome.largest_voltage(raw["time"], raw, sim.units))
@@ -424,7 +428,7 @@ class _Guarded:
 
 
 def _streamed(experiment: Experiment, paths: Mapping[str, Path], progress: Progress | None,
-              staged: output.Staged) -> RunResult:
+              staged: output.Staged, wanted: set[str] | None = None) -> RunResult:
     setup, step, names = experiment.setup, experiment.step, experiment.setup.columns
     sim = simulation(experiment, paths)
     stream = None
@@ -453,7 +457,8 @@ def _streamed(experiment: Experiment, paths: Mapping[str, Path], progress: Progr
         if stream is not None:
             stream.close()
     kept = stream.metric_signals()
-    metrics, cpsd = _spectra(summary, kept["time"], kept["e"], step, setup.f0)
+    spectrum = None if wanted is None else wanted | set(SPECTRUM_METRICS)    # the CPSD file needs it
+    metrics, cpsd = _spectra(summary, kept["time"], kept["e"], step, setup.f0, spectrum)
     summary["spectra"]["cpsd_file"] = {**staged.extra(f"{setup.label}.cpsd.csv", cpsd_bytes(*cpsd)),
                                        "rows": len(cpsd[0]), "columns": list(CPSD_COLUMNS)}
     if "reset_count" in setup.topology.signals:

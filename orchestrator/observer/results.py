@@ -20,7 +20,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Collection, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -195,8 +195,15 @@ def cholesky_solve(G: np.ndarray, r: np.ndarray) -> np.ndarray:
     return x
 
 
-def spectral_analysis(time: ArrayLike, e: ArrayLike, Ts: float,
-                      ref_freq: float = 0.0) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray]]:
+SPECTRUM_METRICS = ("error_energy_below_200hz_nm2", "error_energy_above_200hz_nm2")
+"""The metrics read off the periodogram (which the CPSD needs too)."""
+FIT_METRICS = ("harmonics_nm2", "overtone_power_nm2", "broadband_power_nm2")
+"""The metrics of the harmonic fit (harmonic_fit), the costliest by far: ~20 ms of a 0.5 s run at 10 kHz."""
+
+
+def spectral_analysis(time: ArrayLike, e: ArrayLike, Ts: float, ref_freq: float = 0.0,
+                      wanted: Collection[str] | None = None) -> tuple[dict[str, Any],
+                                                                     tuple[np.ndarray, np.ndarray] | None]:
     """(metrics, (f, cumulative power)) of the sensor-volt error e = r - y after settling:
 
     rms_error_nm, max_abs_error_nm; error_energy_below/above_200hz_nm2 (the periodogram
@@ -209,24 +216,34 @@ def spectral_analysis(time: ArrayLike, e: ArrayLike, Ts: float,
     fundamental over 28.5 periods, more than its broadband power). NaN where the window cannot
     give them.
     The CPSD is the one-sided periodogram summed from 0 Hz up (DC included, so its last
-    value is mean(e^2)), at the frequencies ``cpsd_rows`` keeps."""
+    value is mean(e^2)), at the frequencies ``cpsd_rows`` keeps.
+    ``wanted`` (default all): the metric names to compute; the periodogram (SPECTRUM_METRICS and the
+    CPSD, None without them) and the harmonic fit (FIT_METRICS) are left out when none of theirs is
+    asked. rms_error_nm and max_abs_error_nm always come; a metric has the same bits whichever
+    others are asked."""
+    spectrum_wanted = wanted is None or not set(SPECTRUM_METRICS).isdisjoint(wanted)
+    fit_wanted = wanted is None or not set(FIT_METRICS).isdisjoint(wanted)
     e_nm = settled_nm(time, e)
     nan = float("nan")
     if e_nm.size < 2:
         return ({"rms_error_nm": nan, "max_abs_error_nm": nan, "error_energy_below_200hz_nm2": nan,
                  "error_energy_above_200hz_nm2": nan, "harmonics_nm2": {}, "overtone_power_nm2": nan,
                  "broadband_power_nm2": nan}, (np.zeros(0), np.zeros(0)))
-    f, spectrum = power_spectrum(e_nm, Ts)
-    below = f < SPLIT_HZ
     metrics = {"rms_error_nm": float(np.sqrt(np.mean(e_nm ** 2))),
-               "max_abs_error_nm": float(np.max(np.abs(e_nm))),
-               "error_energy_below_200hz_nm2": float(spectrum[below].sum()),
-               "error_energy_above_200hz_nm2": float(spectrum[~below].sum())}
-    cumulative = np.cumsum(spectrum)
-    del spectrum
-    keep = cpsd_rows(f.size, int(np.count_nonzero(below)))
-    cpsd = (f[keep], cumulative[keep])
-    del f, cumulative, below
+               "max_abs_error_nm": float(np.max(np.abs(e_nm)))}
+    cpsd = None
+    if spectrum_wanted:
+        f, spectrum = power_spectrum(e_nm, Ts)
+        below = f < SPLIT_HZ
+        metrics["error_energy_below_200hz_nm2"] = float(spectrum[below].sum())
+        metrics["error_energy_above_200hz_nm2"] = float(spectrum[~below].sum())
+        cumulative = np.cumsum(spectrum)
+        del spectrum
+        keep = cpsd_rows(f.size, int(np.count_nonzero(below)))
+        cpsd = (f[keep], cumulative[keep])
+        del f, cumulative, below
+    if not fit_wanted:
+        return metrics, cpsd
     harmonics, removed = harmonic_fit(e_nm, Ts, ref_freq)
     if removed is None and harmonic_count(ref_freq, Ts) == 0:
         removed = 0.0                                     # no reference frequency: all of e is broadband
