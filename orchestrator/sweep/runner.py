@@ -6,20 +6,30 @@ FMU files and sends their bytes to every worker, present and future, in a
 worker plugin (FMUCache): each worker writes them into a local cache folder
 named by their digest and runs its points from there, so that workers on
 other machines need no shared file system. Each point is one
-``orchestrator.run`` with its own FMU instances.
+``orchestrator.run``; a Dask task runs up to CHUNK_MAX points in turn
+(chunk_size), a few tasks per worker in flight. A point computes only the
+metrics the spec asks for (run_metrics; the harmonic fit is most of a short
+point's metrics).
 
 Output in DIR: points.jsonl (one line per finished point, appended as they
 finish: what a rerun resumes from), results.csv and results.parquet (one
-row per point of the spec, in spec order), sweep.json (the spec, the package
-versions, the counts) and a heat map per swept pair (sweep_figures).
+row per point of the spec, in spec order, streamed from the journal: the
+Parquet file in row groups, so that memory stays flat with the number of
+points), sweep.json (the spec, the package versions, the counts) and a heat
+map per swept pair (sweep_figures).
 
 A point that fails (an exception in the run, a worker lost) is retried once,
 preferably on another worker; if it fails again it is recorded with its
-reason. A rerun skips the points whose point_id (the hash of the point's
-parameters) is in points.jsonl without an error, and retries the others.
+reason. A task whose worker is lost is run again by the scheduler; when it
+is lost for good, the point that was running is the one to blame, and the
+others of the task run again. A rerun skips the points whose point_id (the
+hash of the point's parameters) is in points.jsonl without an error and with
+every metric the spec asks for, and runs the others.
 """
 from __future__ import annotations
 
+import collections
+import contextlib
 import csv
 import hashlib
 import io
@@ -32,14 +42,15 @@ import time
 import uuid
 from importlib import metadata
 from pathlib import Path
+from contextlib import contextmanager
 from typing import IO, TYPE_CHECKING, Any
 
-from components.build.files import strict_json, write_atomically
+from components.build.files import strict_json, umask, write_atomically
 
 from .spec import HARMONICS, METRICS, SpecError, check_parameters, harmonic_column, harmonic_of, load, points
 
 if TYPE_CHECKING:
-    from collections.abc import Callable, Iterable, Sequence
+    from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 
     from distributed import Client
     from fmpy.model_description import ModelVariable
@@ -55,6 +66,15 @@ EVENT_TOPIC = "rdob-sweep"
 FAILED = "failed"
 TRIES = 2
 """Attempts per point: the first and one retry."""
+CHUNK_MAX = 25
+"""Points per Dask task at most: a task costs the scheduler and client a few ms, a 0.5 s point a few ms
+of simulation, so one task per point spent most of a sweep in scheduling; 25 points keep the progress
+and a lost task's rerun small."""
+TASKS_PER_WORKER = 4
+"""Tasks per worker a sweep is cut into (fewer points per task for a small sweep, so that every worker
+has some), and in flight at a time."""
+ROW_GROUP = 4096
+"""Rows per row group of results.parquet: what the tables hold in memory while they are written."""
 
 
 # --- the FMUs, sent as bytes ---------------------------------------------------------
@@ -112,9 +132,15 @@ class FMUCache(_WorkerPlugin):
         unpack(self.files, self.key)
 
 
-def run_point(point: Point, key: str, token: str) -> Outcome:
-    """On a worker: one orchestrator.run of ``point`` with the FMUs of bundle ``key``.
-    Returns {'row': {...}} or {'error': reason}; never raises for a failing run."""
+def run_points(chunk: Sequence[Point], key: str, token: str, wanted: Collection[str] | None = None) -> list[Outcome]:
+    """On a worker: run_point for each point of ``chunk`` in turn (one Dask task: CHUNK_MAX)."""
+    return [run_point(point, key, token, wanted) for point in chunk]
+
+
+def run_point(point: Point, key: str, token: str, wanted: Collection[str] | None = None) -> Outcome:
+    """On a worker: one orchestrator.run of ``point`` with the FMUs of bundle ``key``, computing the
+    metrics ``wanted`` (run's ``metrics``; default all). Returns {'row': {...}} or {'error': reason};
+    never raises for a failing run."""
     address = None
     try:
         from distributed import get_worker
@@ -128,15 +154,17 @@ def run_point(point: Point, key: str, token: str) -> Outcome:
         return {"error": f"FMU cache {folder} missing on this worker (plugin not set up)", "worker": address}
     from ..experiment import Experiment, run
     try:
-        result = run(Experiment.of(point.topology, fmu_dir=str(folder), overrides=point.overrides, **point.settings))
+        result = run(Experiment.of(point.topology, fmu_dir=str(folder), overrides=point.overrides, **point.settings),
+                     metrics=wanted)
     except Exception as exc:           # FMI error, bad value, ...: a result of the sweep
         return {"error": f"{type(exc).__name__}: {_one_line(exc)}", "worker": address}
     return {"row": outcome_columns(result), "worker": address}
 
 
 def outcome_columns(result: RunResult) -> Row:
-    """A RunResult as table columns: status, every metric (largest_internal flattened as
-    largest_internal_<key>, harmonics_nm2 as harmonics_nm2.<k>), wall_time, guid_<model>."""
+    """A RunResult as table columns: status, every metric it has (largest_internal flattened as
+    largest_internal_<key>, harmonics_nm2 as harmonics_nm2.<k>), wall_time, guid_<model>; and
+    ``metrics``, the names of the run's metrics (what a rerun may take from the journal)."""
     row = {"status": result.status["status"]}
     for name, value in result.metrics.items():
         if name == "largest_internal":
@@ -149,7 +177,22 @@ def outcome_columns(result: RunResult) -> Row:
     for entry in result.status["instances"].values():
         if "guid" in entry:
             row[f"guid_{entry['model']}"] = entry["guid"]
+    row["metrics"] = list(result.metrics)
     return row
+
+
+def run_metrics(spec: Spec) -> set[str]:
+    """The names of orchestrator.run's metrics the spec's columns come from (harmonics_nm2.<k>:
+    harmonics_nm2, largest_internal_<key>: largest_internal)."""
+    names = set()
+    for metric in spec.metrics:
+        if metric == HARMONICS or harmonic_of(metric) is not None:
+            names.add(HARMONICS)
+        elif metric.startswith("largest_internal_"):
+            names.add("largest_internal")
+        else:
+            names.add(metric)
+    return names
 
 
 def _one_line(exc: BaseException) -> str:
@@ -182,17 +225,64 @@ def prepare(spec_path: str | Path,
     return spec, points(spec, integer), files, met
 
 
-def read_done(path: Path) -> dict[str, Row]:
-    """{point_id: row} from points.jsonl (the last line of a point wins; a torn line is skipped)."""
-    rows = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                row = json.loads(line)
-                rows[row["point_id"]] = row
-            except (ValueError, KeyError, TypeError):
-                continue
-    return rows
+class Journal:
+    """points.jsonl: one JSON line per finished point, appended as it finishes (journal_row); the
+    last line of a point wins, a torn line is skipped. Held in memory is only where each point's
+    last line is and what it says (failed or not, the metrics it has), so that the journal of a
+    sweep of any size costs a few dozen bytes per point."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.lines: dict[str, tuple[int, int, bool, frozenset[str] | None]] = {}  # offset, size, failed, metrics
+        self._sets: dict[frozenset[str], frozenset[str]] = {}                      # one copy of each metric set
+        self.torn = False
+        if path.exists():
+            with path.open("rb") as f:
+                offset = 0
+                for line in f:
+                    try:
+                        self._index(json.loads(line), offset, len(line))
+                    except (ValueError, KeyError, TypeError):
+                        pass
+                    offset += len(line)
+                    self.torn = not line.endswith(b"\n")
+
+    def _index(self, row: Row, offset: int, size: int) -> None:
+        computed = row.get("metrics")          # absent: a line of a sweep that computed every metric
+        computed = None if computed is None else self._sets.setdefault(frozenset(computed), frozenset(computed))
+        self.lines[row["point_id"]] = (offset, size, row.get("status") == FAILED, computed)
+
+    def done(self, point_id: str, wanted: Collection[str]) -> bool:
+        """True when the point's last line is not a failure and has every metric ``wanted``."""
+        entry = self.lines.get(point_id)
+        return entry is not None and not entry[2] and (entry[3] is None or entry[3].issuperset(wanted))
+
+    @contextmanager
+    def appending(self) -> Iterator[Callable[[Row], None]]:
+        """append(row): the row as one line, flushed."""
+        with self.path.open("ab") as sink:
+            if self.torn:                      # end the torn line: the next one stands alone
+                sink.write(b"\n")
+                self.torn = False
+
+            def append(row: Row) -> None:
+                data = (strict_json(row) + "\n").encode()
+                offset = sink.tell()
+                sink.write(data)
+                sink.flush()
+                self._index(row, offset, len(data))
+            yield append
+
+    def rows(self, todo: Sequence[Point]) -> Iterator[Row]:
+        """The journal's row of every point of ``todo`` in turn, read from the file (one not run where it has none)."""
+        with self.path.open("rb") if self.path.exists() else contextlib.nullcontext() as f:
+            for point in todo:
+                entry = self.lines.get(point.point_id)
+                if entry is None:
+                    yield journal_row(point, {"error": "not run (sweep interrupted)"}, 0)
+                else:
+                    f.seek(entry[0])
+                    yield json.loads(f.read(entry[1]))
 
 
 class Progress:
@@ -263,48 +353,42 @@ def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, 
     check_metric(metric)
     spec, todo_points, files, met = prepare(spec_path, fmu_dir)
     metric = heat_map_metric(spec, metric)
+    wanted = run_metrics(spec)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    journal = out / "points.jsonl"
-    done = {pid: row for pid, row in read_done(journal).items() if row.get("status") != FAILED}
-    todo = [p for p in todo_points if p.point_id not in done]
+    journal = Journal(out / "points.jsonl")
+    todo = [p for p in todo_points if not journal.done(p.point_id, wanted)]
     progress = Progress(len(todo_points), len(todo_points) - len(todo))
     started = time.monotonic()
     timing = {"cluster_seconds": 0.0, "points_seconds": 0.0}
     try:
         if todo:
-            with journal.open("a") as sink:
+            with journal.appending() as append:
                 def record(point: Point, result: Outcome, attempts: int) -> None:
                     row = journal_row(point, result, attempts)
-                    sink.write(strict_json(row) + "\n")
-                    sink.flush()
-                    done[point.point_id] = row
+                    append(row)
                     progress.update(row["status"] == FAILED)
-                timing = execute(todo, files, record, scheduler=scheduler, workers=workers)
+                timing = execute(todo, files, record, scheduler=scheduler, workers=workers, wanted=wanted)
     finally:
         progress.close()
-        rows = [done.get(p.point_id) or journal_row(p, {"error": "not run (sweep interrupted)"}, 0)
-                for p in todo_points]
-        write_tables(out, spec, rows)
+        names, statuses, drawn = write_tables(out, spec, lambda: journal.rows(todo_points),
+                                              ["topology", "status", *spec.swept, metric])
     from .figures import heat_maps
-    figures = heat_maps(out, spec, rows, metric, met)
-    failed = sum(r["status"] == FAILED for r in rows)
-    write_json_record(out, spec, spec_path, rows, scheduler, {"seconds": time.monotonic() - started,
-                                                              "points_run": len(todo), **timing}, figures)
-    statuses = {}
-    for r in rows:
-        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    figures = heat_maps(out, spec, drawn, metric, met)
+    write_json_record(out, spec, spec_path, names, statuses, scheduler,
+                      {"seconds": time.monotonic() - started, "points_run": len(todo), **timing}, figures)
     counts = ", ".join(f"{n} {s}" for s, n in statuses.items())
-    print(f"sweep: {len(rows)} points ({counts}); {len(todo_points) - len(todo)} already done, "
+    print(f"sweep: {len(todo_points)} points ({counts}); {len(todo_points) - len(todo)} already done, "
           f"{len(todo)} run in {time.monotonic() - started:.1f} s; results in {out}/results.csv, "
           f"results.parquet; {len(figures)} figure(s)", file=stream)
-    return 1 if failed else 0
+    return 1 if statuses.get(FAILED) else 0
 
 
 def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
-    """One row of the journal (points.jsonl): point_id, topology, the point's names, every outcome column,
-    attempts, error. It keeps every metric (a rerun asking for more finds them); the tables
-    take the spec's (columns)."""
+    """One row of the journal (points.jsonl): point_id, topology, the point's names, every outcome column
+    (null for a metric the run did not compute), attempts, error, and ``metrics``, the run's metrics
+    (outcome_columns). It keeps every metric the run had (a rerun asking for one of those finds it);
+    the tables take the spec's (columns)."""
     row = {"point_id": point.point_id, "topology": point.topology, **point.values}
     if "row" in result:
         outcome = result["row"]
@@ -312,21 +396,27 @@ def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
         row |= {m: outcome.get(m) for m in METRICS}
         row["wall_time"] = outcome["wall_time"]
         row |= {k: v for k, v in outcome.items() if k.startswith("guid_") or harmonic_of(k) is not None}
-        error = None
+        error, computed = None, outcome["metrics"]
     else:
         row["status"] = FAILED
         row |= {m: None for m in METRICS}
         row["wall_time"] = None
-        error = result["error"]
-    row |= {"worker": result.get("worker"), "attempts": attempts, "error": error}
+        error, computed = result["error"], []
+    row |= {"worker": result.get("worker"), "attempts": attempts, "error": error, "metrics": computed}
     return row
 
 
 # --- Dask ------------------------------------------------------------------------------
+def chunk_size(points: int, workers: int) -> int:
+    """Points per Dask task: TASKS_PER_WORKER tasks per worker, at most CHUNK_MAX points each."""
+    return max(1, min(CHUNK_MAX, -(-points // (max(workers, 1) * TASKS_PER_WORKER))))
+
+
 def execute(todo: Sequence[Point], files: dict[str, bytes], record: Recorder, scheduler: str | None = None,
-            workers: int | None = None) -> dict[str, float]:
-    """Run the points on Dask; ``record(point, result, attempts)`` for each, as they finish.
-    Returns {'cluster_seconds': start-up and connection, 'points_seconds': the points}."""
+            workers: int | None = None, wanted: Collection[str] | None = None) -> dict[str, float]:
+    """Run the points on Dask, computing the metrics ``wanted`` (run_point); ``record(point, result,
+    attempts)`` for each, as their tasks finish. Returns {'workers': their count, 'cluster_seconds':
+    start-up and connection, 'points_seconds': the points, 'points_per_task': chunk_size}."""
     import dask
     from distributed import Client, LocalCluster
     quiet = logging.getLogger("distributed")
@@ -336,7 +426,7 @@ def execute(todo: Sequence[Point], files: dict[str, bytes], record: Recorder, sc
     begin = time.monotonic()
     try:
         if scheduler is None:
-            # the local scheduler runs here: a point that kills its worker is tried on one more
+            # the local scheduler runs here: a task that kills its worker is tried on one more
             with dask.config.set({"distributed.scheduler.allowed-failures": TRIES - 1}):
                 cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                        processes=True, host="127.0.0.1", dashboard_address=None,
@@ -347,15 +437,20 @@ def execute(todo: Sequence[Point], files: dict[str, bytes], record: Recorder, sc
         with client:
             ready = time.monotonic()
             n = len(client.scheduler_info()["workers"])
-            _submit_all(client, todo, files, record)
-            return {"workers": n, "cluster_seconds": ready - begin, "points_seconds": time.monotonic() - ready}
+            size = chunk_size(len(todo), n)
+            _submit_all(client, todo, files, record, size, TASKS_PER_WORKER * max(n, 1), wanted)
+            return {"workers": n, "cluster_seconds": ready - begin, "points_seconds": time.monotonic() - ready,
+                    "points_per_task": size}
     finally:
         if cluster is not None:
             cluster.close()
         quiet.setLevel(level)
 
 
-def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], record: Recorder) -> None:
+def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], record: Recorder, size: int,
+                window: int, wanted: Collection[str] | None) -> None:
+    """The points in tasks of ``size``, at most ``window`` of them submitted at a time (the scheduler
+    holds no more than that of a large sweep)."""
     from distributed import as_completed
     plugin = FMUCache(files)
     client.register_plugin(plugin, name=f"rdob-fmu-cache-{plugin.key[:16]}")
@@ -367,55 +462,93 @@ def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], 
         if isinstance(msg, dict) and msg.get("token") == token:
             starts.setdefault(msg["point_id"], []).append(msg.get("worker"))
     client.subscribe_topic(EVENT_TOPIC, started)
-    by_key, tries = {}, {}
+    queue = collections.deque(list(todo[i:i + size]) for i in range(0, len(todo), size))
+    by_key, tries = {}, collections.Counter()
 
-    def submit(point: Point, avoid: str | None = None) -> Any:
-        tries[point.point_id] = tries.get(point.point_id, 0) + 1
+    def submit(chunk: list[Point], avoid: str | None = None) -> Any:
+        for point in chunk:
+            tries[point.point_id] += 1
+        first = chunk[0].point_id
         others = [w for w in client.scheduler_info()["workers"] if w != avoid] if avoid else None
-        future = client.submit(run_point, point, plugin.key, token, pure=False,
-                               key=f"rdob-point-{point.point_id}-{tries[point.point_id]}-{token[:8]}",
+        future = client.submit(run_points, chunk, plugin.key, token, wanted, pure=False,
+                               key=f"rdob-points-{first}-{tries[first]}-{len(chunk)}-{token[:8]}",
                                workers=others or None, allow_other_workers=bool(others))
-        by_key[future.key] = point
+        by_key[future.key] = chunk
         return future
 
-    pending = as_completed([submit(p) for p in todo])
+    pending = as_completed([submit(queue.popleft()) for _ in range(min(window, len(queue)))])
     for future in pending:
-        point = by_key.pop(future.key)
+        chunk = by_key.pop(future.key)
+        lost = None
         if future.status == "finished":
-            result = future.result()
+            outcomes = future.result()
         else:
             try:
                 exc = future.exception()
             except Exception as other:     # cancelled
                 exc = other
-            result = {"error": f"worker lost: {_one_line(exc)}" if type(exc).__name__ == "KilledWorker"
-                      else f"{type(exc).__name__}: {_one_line(exc)}"}
+            lost = (f"worker lost: {_one_line(exc)}" if type(exc).__name__ == "KilledWorker"
+                    else f"{type(exc).__name__}: {_one_line(exc)}")
         future.release()
-        ran_on = list(starts.get(point.point_id, ()))
-        # a rerun the scheduler made by itself after losing a worker counts as an attempt
-        attempts = max(tries[point.point_id], len(ran_on))
-        if "error" in result and attempts < TRIES:
-            pending.add(submit(point, avoid=result.get("worker") or (ran_on[-1] if ran_on else None)))
-            continue
-        if not result.get("worker") and ran_on:
-            result["worker"] = ran_on[-1]
-        record(point, result, attempts)
+        again = []                         # points of a lost task not to blame for it: in one task again
+        for i, point in enumerate(chunk):
+            ran_on = starts.get(point.point_id, [])
+            # a rerun the scheduler made by itself after losing a worker counts as an attempt
+            attempts = max(tries[point.point_id], len(ran_on))
+            if lost is None:
+                result = outcomes[i]
+                if "error" in result and attempts < TRIES:
+                    pending.add(submit([point], avoid=result.get("worker") or (ran_on[-1] if ran_on else None)))
+                    continue
+            else:
+                # a task runs its points in turn: a point was running when its worker was lost
+                # as often as it started more often than the next one
+                after = len(starts.get(chunk[i + 1].point_id, ())) if i + 1 < len(chunk) else 0
+                crashes = len(ran_on) - after
+                if crashes <= 0:
+                    tries[point.point_id] -= 1
+                    again.append(point)
+                    continue
+                if crashes < TRIES:
+                    pending.add(submit([point], avoid=ran_on[-1]))
+                    continue
+                result = {"error": lost}
+            if not result.get("worker") and ran_on:
+                result["worker"] = ran_on[-1]
+            starts.pop(point.point_id, None)
+            tries.pop(point.point_id, None)
+            record(point, result, attempts)
+        if again:
+            queue.appendleft(again)
+        while queue and len(by_key) < window:
+            pending.add(submit(queue.popleft()))
     client.unsubscribe_topic(EVENT_TOPIC)
 
 
 # --- tables ----------------------------------------------------------------------------
-def columns(spec: Spec, rows: Sequence[Row]) -> list[str]:
+def columns(spec: Spec, rows: Iterable[Row]) -> list[str]:
     """Column order: point_id, topology, the spec's names, status, the spec's metrics (metric_columns),
     wall_time, GUIDs, worker, attempts, error."""
-    guids = sorted({k for r in rows for k in r if k.startswith("guid_")})
-    return (["point_id", "topology"] + spec.columns + ["status"] + metric_columns(spec, rows)
-            + ["wall_time"] + guids + ["worker", "attempts", "error"])
+    guids, order = set(), 0
+    for r in rows:
+        guids.update(k for k in r if k.startswith("guid_"))
+        order = max(order, max((harmonic_of(k) or 0 for k in r), default=0))
+    return _columns(spec, guids, order)
 
 
-def metric_columns(spec: Spec, rows: Sequence[Row]) -> list[str]:
+def _columns(spec, guids, order):
+    """columns, from the GUID columns and the highest harmonic of the rows."""
+    return (["point_id", "topology"] + spec.columns + ["status"] + _metric_columns(spec, order)
+            + ["wall_time"] + sorted(guids) + ["worker", "attempts", "error"])
+
+
+def metric_columns(spec: Spec, rows: Iterable[Row]) -> list[str]:
     """The metrics the spec asks for, in its order; harmonics_nm2 stands for harmonics_nm2.1, .2, ...,
     as many as the row with the most."""
-    order = max((harmonic_of(k) or 0 for r in rows for k in r), default=0)
+    return _metric_columns(spec, max((harmonic_of(k) or 0 for r in rows for k in r), default=0))
+
+
+def _metric_columns(spec, order):
     names = []
     for metric in spec.metrics:
         group = [harmonic_column(k) for k in range(1, order + 1)] if metric == HARMONICS else [metric]
@@ -423,36 +556,87 @@ def metric_columns(spec: Spec, rows: Sequence[Row]) -> list[str]:
     return names
 
 
-def write_tables(out: Path, spec: Spec, rows: Sequence[Row]) -> None:
-    names = columns(spec, rows)
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(names)
-    for row in rows:
-        writer.writerow(["" if row.get(n) is None else _csv(row.get(n)) for n in names])
-    write_atomically(out / "results.csv", buffer.getvalue().encode())
+def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
+                 keep: Sequence[str] = ()) -> tuple[list[str], dict[str, int], list[Row]]:
+    """results.csv and results.parquet from ``rows()`` (one row per point, in spec order; called twice:
+    once for the columns and their types, once to write), both streamed, the Parquet file in row
+    groups of ROW_GROUP rows. Returns (columns, {status: count}, every row cut to the names ``keep``)."""
+    guids, order, kinds, statuses, kept = set(), 0, {}, {}, []
+    for row in rows():
+        for name, value in row.items():
+            if name.startswith("guid_"):
+                guids.add(name)
+            order = max(order, harmonic_of(name) or 0)
+            if value is not None:
+                kinds.setdefault(name, set()).add(_kind(value))
+        statuses[row["status"]] = statuses.get(row["status"], 0) + 1
+        kept.append({n: row.get(n) for n in keep})
+    names = _columns(spec, guids, order)
     import pyarrow as pa
     import pyarrow.parquet as pq
-    arrays = [_arrow([row.get(n) for row in rows], pa) for n in names]
-    table = pa.Table.from_arrays(arrays, names=names)
-    sink = pa.BufferOutputStream()
-    pq.write_table(table, sink)
-    write_atomically(out / "results.parquet", sink.getvalue().to_pybytes())
+    types = [_ARROW_TYPES.get(frozenset(kinds.get(n, ())), "string") for n in names]
+    schema = pa.schema([(n, getattr(pa, t)()) for n, t in zip(names, types)])
+    with _atomic_file(out / "results.csv") as csv_file, _atomic_file(out / "results.parquet") as parquet_file:
+        text = io.TextIOWrapper(csv_file, encoding="utf-8", newline="")
+        writer = csv.writer(text, lineterminator="\n")
+        writer.writerow(names)
+        parquet = pq.ParquetWriter(parquet_file, schema)
+        group = []
+
+        def flush() -> None:
+            values = [[r.get(n) for r in group] for n in names]
+            parquet.write_table(pa.Table.from_arrays([_arrow(v, t, pa) for v, t in zip(values, types)],
+                                                     schema=schema))
+            group.clear()
+        for row in rows():
+            writer.writerow(["" if row.get(n) is None else _csv(row.get(n)) for n in names])
+            group.append(row)
+            if len(group) == ROW_GROUP:
+                flush()
+        if group or not statuses:
+            flush()
+        parquet.close()
+        text.flush()
+        text.detach()
+    return names, statuses, kept
+
+
+@contextmanager
+def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
+    """A file to stream into, renamed to ``path`` when complete (write_atomically's way, for data that
+    does not fit one bytes object)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), 0o666 & ~umask())
+            yield f
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
 
 
 def _csv(value: Any) -> Any:
     return repr(value) if isinstance(value, float) else value
 
 
-def _arrow(values: list[Any], pa: Any) -> Any:
-    present = [v for v in values if v is not None]
-    if present and all(isinstance(v, bool) for v in present):
-        return pa.array(values, pa.bool_())
-    if present and all(isinstance(v, int) and not isinstance(v, bool) for v in present):
-        return pa.array(values, pa.int64())
-    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in present):
-        return pa.array([None if v is None else float(v) for v in values], pa.float64())
-    return pa.array([None if v is None else str(v) for v in values], pa.string())
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "bool"
+    return "int" if isinstance(value, int) else "float" if isinstance(value, float) else "other"
+
+
+_ARROW_TYPES = {frozenset(): "float64", frozenset({"bool"}): "bool_", frozenset({"int"}): "int64",
+                frozenset({"float"}): "float64", frozenset({"int", "float"}): "float64"}
+"""A column's Arrow type from the kinds of its values (_kind); any other mix is a string column."""
+
+
+def _arrow(values: list[Any], kind: str, pa: Any) -> Any:
+    if kind == "float64":
+        values = [None if v is None else float(v) for v in values]
+    elif kind == "string":
+        values = [None if v is None else str(v) for v in values]
+    return pa.array(values, getattr(pa, kind)())
 
 
 def read_table(path: str | Path) -> dict[str, list[Any]]:
@@ -472,16 +656,13 @@ def versions() -> dict[str, str | None]:
     return out
 
 
-def write_json_record(out: Path, spec: Spec, spec_path: str | Path, rows: Sequence[Row], scheduler: str | None,
-                      timing: dict[str, float], figures: list[str]) -> None:
-    statuses = {}
-    for r in rows:
-        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
-    summary = {"spec": spec.raw, "spec_file": str(spec_path), "points": len(rows), "statuses": statuses,
-              "columns": columns(spec, rows), "engine": {"scheduler": scheduler or "LocalCluster"},
-              "timing": timing, "figures": figures, "versions": versions(),
-              "python": sys.version.split()[0]}
+def write_json_record(out: Path, spec: Spec, spec_path: str | Path, names: list[str], statuses: dict[str, int],
+                      scheduler: str | None, timing: dict[str, float], figures: list[str]) -> None:
+    summary = {"spec": spec.raw, "spec_file": str(spec_path), "points": sum(statuses.values()),
+               "statuses": statuses, "columns": names, "engine": {"scheduler": scheduler or "LocalCluster"},
+               "timing": timing, "figures": figures, "versions": versions(),
+               "python": sys.version.split()[0]}
     write_atomically(out / "sweep.json", (strict_json(summary, indent=2) + "\n").encode())
 
 
-__all__ = ["sweep", "SpecError", "prepare", "run_point", "read_table"]
+__all__ = ["sweep", "SpecError", "prepare", "run_point", "run_points", "read_table"]
