@@ -405,3 +405,67 @@ def test_every_json_of_a_sweep_is_strict_also_with_too_short_points(tmp_path, fm
     assert len(rows) == 2 and {r["status"] for r in rows} == {"too-short"}
     assert all(r["rms_error_nm"] is None for r in rows)
     json.loads((out / "sweep.json").read_text(), parse_constant=_refuse_constant)
+
+
+# --- batched: several points per task, a subset of the metrics ---------------------------
+SUBSET = ["rms_error_nm", "overtone_power_nm2", "harmonics_nm2.2", "reset_count", "max_abs_u_p_v"]
+
+
+@pytest.fixture(scope="module")
+def native_dir(native_fmus, tmp_path_factory):
+    """A --fmu-dir holding the native FMUs in native/ (where --native finds them)."""
+    import shutil
+    folder = tmp_path_factory.mktemp("native_dir")
+    (folder / "native").mkdir()
+    for path in native_fmus.values():
+        shutil.copy(path, folder / "native")
+    return folder
+
+
+def plain_run_metrics(tmp_path, native_dir, gamma, omega_f):
+    """The metrics of `rdob run --native` of one point, as its <run>.json has them."""
+    out = tmp_path / f"plain-{gamma}-{omega_f}"
+    assert main(["run", "--topology", "rdob1", "--stop-time", "0.2", "--native", "--fmu-dir", str(native_dir),
+                 "--set", f"cglp.gamma={gamma!r}", "--set", f"cglp.omega_f={omega_f!r}", "--out", str(out)]) == 0
+    return json.loads((out / "rdob1.json").read_text())["metrics"]
+
+
+@pytest.mark.slow
+def test_batched_sweep_of_some_metrics_equals_plain_runs_bit_for_bit(tmp_path, native_dir, monkeypatch, capsys):
+    """6 native points on 1 worker in tasks of 3 (TASKS_PER_WORKER = 2), 5 of the metrics: each row holds
+    exactly the bits of `rdob run` of its point (which computes every metric), the table only those
+    metric columns, the journal says the harmonic fit ran and the periodogram did not. A rerun asking
+    for a metric the points lack runs them again, and then has its bits too."""
+    from orchestrator.sweep import runner
+    monkeypatch.setattr(runner, "TASKS_PER_WORKER", 2)
+    text = SPEC_3X2.replace('stop_time = 0.2\n', 'stop_time = 0.2\nnative = true\nmetrics = %s\n' % json.dumps(SUBSET))
+    spec, out = write(tmp_path, text), tmp_path / "out"
+    command = ["sweep", str(spec), "--out", str(out), "--fmu-dir", str(native_dir), "--workers", "1"]
+    assert main(command) == 0
+    assert json.loads((out / "sweep.json").read_text())["timing"]["points_per_task"] == 3
+    rows = rows_of(out)
+    assert [n for n in rows[0] if n in METRICS or n.startswith("harmonics")] == SUBSET
+    plain = {(g, w): plain_run_metrics(tmp_path, native_dir, g, w) for g in GAMMAS for w in OMEGA_F}
+    for r in rows:
+        expected = plain[r["cglp.gamma"], r["cglp.omega_f"]]
+        assert r["status"] == "ok" and r["attempts"] == 1
+        for key in SUBSET:
+            value = expected["harmonics_nm2"]["2"] if key == "harmonics_nm2.2" else expected[key]
+            assert r[key] == value and type(r[key]) is type(value), key         # the same bits
+    journal = [json.loads(line) for line in (out / "points.jsonl").read_text().splitlines()]
+    assert all("harmonics_nm2" in j["metrics"] and "error_energy_above_200hz_nm2" not in j["metrics"]
+               and j["error_energy_above_200hz_nm2"] is None for j in journal)
+    write(tmp_path, text.replace('"max_abs_u_p_v"', '"max_abs_u_p_v", "error_energy_above_200hz_nm2"'))
+    capsys.readouterr()
+    assert main(command) == 0
+    assert "0 already done, 6 run" in capsys.readouterr().out
+    for r in rows_of(out):
+        expected = plain[r["cglp.gamma"], r["cglp.omega_f"]]
+        assert r["error_energy_above_200hz_nm2"] == expected["error_energy_above_200hz_nm2"]
+        assert r["rms_error_nm"] == expected["rms_error_nm"]
+
+
+def test_chunks_give_every_worker_some_tasks():
+    from orchestrator.sweep.runner import CHUNK_MAX, TASKS_PER_WORKER, chunk_size
+    assert chunk_size(6, 2) == 1 and chunk_size(40, 2) == 5 and chunk_size(1, 8) == 1
+    assert chunk_size(100_000, 2) == CHUNK_MAX and chunk_size(2 * TASKS_PER_WORKER * 7, 2) == 7
