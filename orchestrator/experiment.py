@@ -252,7 +252,8 @@ def check_parameters(topology: Topology, parameters: Overrides) -> None:
 
 
 def run(experiment: Experiment | str | None = None, *, progress: Progress | None = None,
-        metrics: Iterable[str] | None = None, **settings: Any) -> RunResult:
+        metrics: Iterable[str] | None = None, fmus: Mapping[str, str | Path] | None = None,
+        **settings: Any) -> RunResult:
     """Co-simulate one Experiment; returns a RunResult (and writes files with ``recording.out``).
 
     ``experiment`` is an Experiment, or a topology name (default rdob1) with run()'s keyword
@@ -262,6 +263,8 @@ def run(experiment: Experiment | str | None = None, *, progress: Progress | None
     whatever the status, from every step, whatever is recorded. ``metrics`` (default all): the names
     of the metrics to compute; the periodogram and the harmonic fit run only for the ones they give
     (results.spectral_analysis; a streamed run keeps its CPSD file), the others come with the status.
+    ``fmus`` = {model: FMU file} runs those files as they are (checked by the caller: a sweep's
+    workers run the bytes its client checked) instead of ensure_fmus(fmu_dir).
 
     With ``recording.out`` the rows stream to <out>/<run>.csv or .parquet during the run
     (orchestrator.observer.sink), and the pair with <run>.json is moved into place as one unit under
@@ -275,7 +278,7 @@ def run(experiment: Experiment | str | None = None, *, progress: Progress | None
     n = experiment.steps + 1
     check_memory(experiment.stop_time, n, len(setup.topology.connections) + len(setup.topology.signals),
                  streamed=out is not None)
-    paths = ensure_fmus(experiment.fmu_dir, experiment.kind.native)
+    paths = ensure_fmus(experiment.fmu_dir, experiment.kind.native) if fmus is None else fmus
     wanted = None if metrics is None else set(metrics)
     if out is None:
         return _in_memory(experiment, paths, progress, wanted)

@@ -153,9 +153,11 @@ def run_point(point: Point, key: str, token: str, wanted: Collection[str] | None
     if not (folder / "complete").exists():
         return {"error": f"FMU cache {folder} missing on this worker (plugin not set up)", "worker": address}
     from ..experiment import Experiment, run
+    kind = folder / "native" if point.settings.get("native") else folder
     try:
+        # the client checked these bytes (bundle): they run as they are, not checked against this worker's sources
         result = run(Experiment.of(point.topology, fmu_dir=str(folder), overrides=point.overrides, **point.settings),
-                     metrics=wanted)
+                     metrics=wanted, fmus={path.stem: path for path in kind.glob("*.fmu")})
     except Exception as exc:           # FMI error, bad value, ...: a result of the sweep
         return {"error": f"{type(exc).__name__}: {_one_line(exc)}", "worker": address}
     return {"row": outcome_columns(result), "worker": address}
