@@ -409,6 +409,13 @@ def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
 
 
 # --- Dask ------------------------------------------------------------------------------
+def _crashes(chunk, starts):
+    """Per point of a lost task, how often it was running when a worker running the task was lost:
+    a task runs its points in turn, so as often as it started more often than the next one."""
+    counts = [len(starts.get(point.point_id, ())) for point in chunk] + [0]
+    return [max(counts[i] - counts[i + 1], 0) for i in range(len(chunk))]
+
+
 def chunk_size(points: int, workers: int) -> int:
     """Points per Dask task: TASKS_PER_WORKER tasks per worker, at most CHUNK_MAX points each."""
     return max(1, min(CHUNK_MAX, -(-points // (max(workers, 1) * TASKS_PER_WORKER))))
@@ -493,28 +500,19 @@ def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], 
                     else f"{type(exc).__name__}: {_one_line(exc)}")
         future.release()
         again = []                         # points of a lost task not to blame for it: in one task again
+        crashes = _crashes(chunk, starts) if lost else [0] * len(chunk)
         for i, point in enumerate(chunk):
             ran_on = starts.get(point.point_id, [])
             # a rerun the scheduler made by itself after losing a worker counts as an attempt
             attempts = max(tries[point.point_id], len(ran_on))
-            if lost is None:
-                result = outcomes[i]
-                if "error" in result and attempts < TRIES:
-                    pending.add(submit([point], avoid=result.get("worker") or (ran_on[-1] if ran_on else None)))
-                    continue
-            else:
-                # a task runs its points in turn: a point was running when its worker was lost
-                # as often as it started more often than the next one
-                after = len(starts.get(chunk[i + 1].point_id, ())) if i + 1 < len(chunk) else 0
-                crashes = len(ran_on) - after
-                if crashes <= 0:
-                    tries[point.point_id] -= 1
-                    again.append(point)
-                    continue
-                if crashes < TRIES:
-                    pending.add(submit([point], avoid=ran_on[-1]))
-                    continue
-                result = {"error": lost}
+            result = outcomes[i] if lost is None else {"error": lost}
+            if lost and any(crashes) and not crashes[i]:
+                tries[point.point_id] -= 1
+                again.append(point)
+                continue
+            if "error" in result and max(attempts, crashes[i]) < TRIES:
+                pending.add(submit([point], avoid=result.get("worker") or (ran_on[-1] if ran_on else None)))
+                continue
             if not result.get("worker") and ran_on:
                 result["worker"] = ran_on[-1]
             starts.pop(point.point_id, None)
