@@ -11,9 +11,9 @@ With --repeat N the pair is run N times and the median rate printed (the machine
 shared: load is printed too).
 
 --random N runs one N-point sweep instead and prints its wall time and the peak resident
-memory of the process tree (this process, the scheduler's, the workers'), sampled every
-0.1 s. --profile N runs N points in this process, one orchestrator.run each, and prints
-where a point's time goes.
+memory of the process tree (this process, with the local scheduler, and the workers),
+sampled every 0.1 s (printed for the pair's sweeps too). --profile N runs N points in this
+process, one orchestrator.run each, and prints where a point's time goes.
 
     python benchmarks/bench_sweep.py [--sizes 40 400] [--repeat 1] [--all-metrics] [--chunk-max K] [--fmu-dir fmus]
     python benchmarks/bench_sweep.py --random 10000
@@ -61,7 +61,7 @@ def main():
     if args.profile:
         return profile(args.profile, args.fmu_dir, args.all_metrics)
     if args.random:
-        whole, record, peak = one_sweep(args.random, metrics, args.fmu_dir, sample=True)
+        whole, record, peak = one_sweep(args.random, metrics, args.fmu_dir)
         print(f"{args.random} points: {whole:.1f} s ({args.random / whole:.1f} points/s; points alone "
               f"{record['timing']['points_seconds']:.1f} s; CPU {record['cpu_seconds']:.0f} s), peak RSS of the "
               f"process tree {peak / 2 ** 20:.0f} MiB, statuses {record['statuses']}")
@@ -71,14 +71,15 @@ def main():
     for attempt in range(args.repeat):
         print(f"pair {attempt + 1} (load average {os.getloadavg()[0]:.2f})")
         print(f"{'points':>7} {'command [s]':>12} {'points [s]':>11} {'cluster start [s]':>18} {'points/s':>9} "
-              f"{'CPU [s]':>8} {'per task':>9}")
+              f"{'CPU [s]':>8} {'per task':>9} {'peak RSS [MiB]':>15}")
         timing = {}
         for n in (small, large):
-            whole, record, _ = one_sweep(n, metrics, args.fmu_dir)
+            whole, record, peak = one_sweep(n, metrics, args.fmu_dir)
             points = record["timing"]["points_seconds"]
             timing[n] = (whole, points, record["cpu_seconds"])
             print(f"{n:>7} {whole:12.2f} {points:11.2f} {record['timing']['cluster_seconds']:18.2f} "
-                  f"{n / whole:9.1f} {record['cpu_seconds']:8.1f} {record['timing']['points_per_task']:>9}")
+                  f"{n / whole:9.1f} {record['cpu_seconds']:8.1f} {record['timing']['points_per_task']:>9} "
+                  f"{peak / 2 ** 20:15.0f}")
         rate = (large - small) / (timing[large][0] - timing[small][0])
         rates.append(rate)
         cpu = (timing[large][2] - timing[small][2]) / (large - small)
@@ -97,18 +98,18 @@ def cpu_seconds():
                for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
 
 
-def one_sweep(n, metrics, fmu_dir, sample=False):
-    """(command seconds, sweep.json with 'cpu_seconds' added, peak RSS in bytes or None) of an n-point
-    sweep into a fresh folder."""
+def one_sweep(n, metrics, fmu_dir):
+    """(command seconds, sweep.json with 'cpu_seconds' added, peak RSS of the process tree in bytes) of
+    an n-point sweep into a fresh folder."""
     from orchestrator.sweep.runner import sweep
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / "bench.toml"
         spec.write_text(SPEC.format(metrics=metrics, n=n))
-        sampler = RssSampler() if sample else None
+        sampler = RssSampler()
         start, cpu = time.monotonic(), cpu_seconds()
         status = sweep(spec, Path(tmp) / "out", fmu_dir=fmu_dir)
         whole = time.monotonic() - start
-        peak = sampler.stop() if sampler else None
+        peak = sampler.stop()
         record = json.loads((Path(tmp) / "out" / "sweep.json").read_text())
         record["cpu_seconds"] = cpu_seconds() - cpu
         assert status == 0 and record["points"] == n, record
