@@ -30,7 +30,7 @@ import tempfile
 import xml.etree.ElementTree as ET
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Callable, NamedTuple
 from xml.dom.minidom import parseString
 
 from ..fmi.description import model_description
@@ -49,6 +49,8 @@ if TYPE_CHECKING:
 
 NATIVE_DIR = Path(__file__).resolve().parents[1] / "native"   # front/, numerics/, models/
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
+NATIVE3_OUT = "fmus/native3"          # where `rdob build --native --fmi-version 3` writes by default
 
 # model -> its C files besides COMMON_SOURCES (shared by all)
 MODEL_SOURCES = {
@@ -61,6 +63,8 @@ MODEL_SOURCES = {
 }
 # the native front, the front library (fmi_front.c, FMI 2.0's part fmi2_front.c), the parameter checks
 COMMON_SOURCES = ("fmi2_glue.c", "fmi_front.c", "fmi2_front.c", "checks.c")
+# the FMI 3.0 front on the same front library and models
+COMMON_SOURCES_FMI3 = ("fmi3_glue.c", "fmi_front.c", "checks.c")
 
 # Model Exchange, declared here once for the XML and variables.h: each model's continuous
 # states (name, description), its number of event indicators, and the variables that are
@@ -81,6 +85,11 @@ NO_ME_STATES: MEDeclaration = {"states": (), "indicators": 0, "continuous": ()}
 def me_declaration(model: str) -> MEDeclaration:
     """{'states', 'indicators', 'continuous'} of one model's Model Exchange interface."""
     return ME_DECLARATIONS.get(model, NO_ME_STATES)
+
+
+def _indicator_names(me):
+    """The FMI 3.0 variables of the event indicators (FMI 2.0 counts them only)."""
+    return [f"z[{i}]" for i in range(1, me["indicators"] + 1)]
 
 
 def _me_rows(me, first_vr):
@@ -123,13 +132,13 @@ def native_file(name: str) -> Path:
     return found[0]
 
 
-def _sources(model):
+def _sources(model, common=COMMON_SOURCES):
     """C files and the headers they include (recursively), FMI headers excluded."""
-    files = list(COMMON_SOURCES) + list(MODEL_SOURCES[model])
+    files = list(common) + list(MODEL_SOURCES[model])
     headers, todo = set(), list(files)
     while todo:
         for name in re.findall(r'#include "([^"]+)"', native_file(todo.pop()).read_text()):
-            if name not in headers and name not in FMI_HEADERS and name != "variables.h":
+            if name not in headers and name not in FMI_HEADERS + FMI3_HEADERS and name != "variables.h":
                 headers.add(name)
                 todo.append(name)
     return files, sorted(headers)
@@ -157,10 +166,13 @@ def _variables(xml_bytes):
     return rows
 
 
-def variables_header(model: str, guid: str | None = None, model_exchange: bool = True) -> str:
+def variables_header(model: str, guid: str | None = None, model_exchange: bool = True,
+                     fmi3_variables: bool = False) -> str:
     """variables.h of one model: the C variable table generated from the pythonfmu slave;
     with ``model_exchange`` (the native FMUs) also the ME states and their derivatives, which
-    the pythonfmu FMUs' front (fmi2_shim.c, co-simulation only) does not have."""
+    the pythonfmu FMUs' front (fmi2_shim.c, co-simulation only) does not have; with
+    ``fmi3_variables`` (FMI 3.0, where an event indicator is a variable) the event
+    indicators after them, VR_FIRST_INDICATOR the first, and the independent variable time."""
     cls = _slaves()[model]
     xml = model_description(cls, "00000000-0000-0000-0000-000000000000")
     root = ET.fromstring(xml)
@@ -181,6 +193,10 @@ def variables_header(model: str, guid: str | None = None, model_exchange: bool =
               f"#define VR_FIRST_STATE {len(rows)}",
               f"#define VR_FIRST_DERIVATIVE {len(rows) + len(me['states'])}"]
     rows += _me_rows(me, len(rows))
+    if fmi3_variables:
+        lines.append(f"#define VR_FIRST_INDICATOR {len(rows)}")
+        rows += [(len(rows) + i, name, "REAL", "LOCAL", 0.0) for i, name in enumerate(_indicator_names(me))]
+        rows.append((len(rows), "time", "REAL", "LOCAL", 0.0))
     lines.append(f"#define N_VARIABLES {len(rows)}")
     lines.append(f"#define N_INPUTS {sum(row[3] == 'INPUT' for row in rows)}")
     lines += [f"#define VR_{_c_name(name)} {vr}" for vr, name, *_ in rows if "(" not in name]
@@ -193,24 +209,25 @@ def variables_header(model: str, guid: str | None = None, model_exchange: bool =
     return "\n".join(lines)
 
 
-def source_digest(model: str) -> str:
+def source_digest(model: str, fmi_version: int = 2) -> str:
     """sha256 over everything that decides the FMU: C sources, the generated table,
     the pythonfmu description it comes from, the FMI headers and this builder."""
-    h = hashlib.sha256(model.encode())
-    files, headers = _sources(model)
+    kind = KINDS[fmi_version]
+    h = hashlib.sha256(model.encode() if fmi_version == 2 else f"{model} FMI {fmi_version}".encode())
+    files, headers = _sources(model, kind.common)
     for name in files + headers:
         h.update(name.encode())
         h.update(native_file(name).read_bytes())
-    for name in FMI_HEADERS:
+    for name in kind.headers:
         h.update((fmi_include_dir() / name).read_bytes())
-    h.update(variables_header(model).encode())
+    h.update(variables_header(model, fmi3_variables=fmi_version == 3).encode())
     h.update(model_description(_slaves()[model], "00000000-0000-0000-0000-000000000000"))
     h.update(Path(__file__).read_bytes())
     return h.hexdigest()
 
 
-def guid(model: str) -> str:
-    return guid_for(NATIVE_BUILDER, source_digest(model))
+def guid(model: str, fmi_version: int = 2) -> str:
+    return guid_for(NATIVE_BUILDER, source_digest(model, fmi_version))
 
 
 def native_model_description(model: str, digest: str) -> bytes:
@@ -294,6 +311,85 @@ def _me_structure(structure, first, n):
         ET.SubElement(initial, "Unknown", index=str(first + i))
 
 
+# FMI 3.0 names of the FMI 2.0 types, and of the ModelStructure's lists
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+FMI3_STRUCTURE = (("Outputs", "Output"), ("Derivatives", "ContinuousStateDerivative"),
+                  ("InitialUnknowns", "InitialUnknown"))
+
+
+def native_model_description3(model: str, digest: str) -> bytes:
+    """The FMI 3.0 modelDescription.xml of the native FMU, derived from the FMI 2.0 one
+    (the same variables, value references, units and dependencies): typed variables
+    (Float64, Int32, Boolean), <ModelExchange> and <CoSimulation> with event mode and early
+    return, the event indicators as variables; ``digest`` from source_digest(model, 3)."""
+    root2 = ET.fromstring(native_model_description(model, digest))
+    token = "{%s}" % guid_for(NATIVE_BUILDER, digest)
+    root = ET.Element("fmiModelDescription", fmiVersion="3.0", modelName=model, instantiationToken=token)
+    for name in ("description", "author", "license", "variableNamingConvention"):
+        if root2.get(name) is not None:
+            root.set(name, root2.get(name))
+    root.set("generationTool", generation_tool(NATIVE_BUILDER, "C99, FMI 3.0", digest))
+    common = {"modelIdentifier": model, "needsExecutionTool": "false",
+              "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
+              "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false"}
+    ET.SubElement(root, "ModelExchange", common, needsCompletedIntegratorStep="true")
+    # any step size (the sample instants inside it; Sum and Reference whole samples); events in a
+    # step handed to the importer in event mode, at their time with early return (fmi3_glue.c)
+    ET.SubElement(root, "CoSimulation", common, canHandleVariableCommunicationStepSize="true",
+                  hasEventMode="true", mightReturnEarlyFromDoStep="true",
+                  canReturnEarlyAfterIntermediateUpdate="false", providesIntermediateUpdate="false",
+                  maxOutputDerivativeOrder="0")
+    for name in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
+        if root2.find(name) is not None:
+            root.append(root2.find(name))
+    for category in root.iter("Category"):
+        category.set("description", category.get("description").replace("fmi2", "fmi3"))
+    variables = ET.SubElement(root, "ModelVariables")
+    vr_of = {}                                          # FMI 2.0 index (1-based) -> value reference
+    for index, sv in enumerate(root2.find("ModelVariables"), start=1):
+        vr_of[str(index)] = sv.get("valueReference")
+        typed = sv[0]
+        attributes = {k: v for k, v in sv.attrib.items()}
+        for name, value in typed.attrib.items():
+            attributes[name] = vr_of[value] if name == "derivative" else value
+        if typed.tag != "Real" and attributes.get("variability") == "continuous":
+            attributes["variability"] = "discrete"    # FMI 3.0: only Float64 is continuous
+        ET.SubElement(variables, FMI3_TYPES[typed.tag], attributes)
+    me = me_declaration(model)
+    first = len(vr_of)
+    for i, name in enumerate(_indicator_names(me)):
+        ET.SubElement(variables, "Float64", name=name, valueReference=str(first + i),
+                      description=f"Event indicator {i + 1} (Model Exchange; 0 in co-simulation)",
+                      causality="local", variability="continuous", initial="calculated")
+    ET.SubElement(variables, "Float64", name="time", valueReference=str(first + me["indicators"]),
+                  causality="independent", variability="continuous", description="Simulation time")
+    if any(unit.get("name") == "s" for unit in root.iter("Unit")):     # a unit must be defined to be named
+        variables[-1].set("unit", "s")
+    structure = ET.SubElement(root, "ModelStructure")
+    old = root2.find("ModelStructure")
+    for list2, tag in FMI3_STRUCTURE:
+        for unknown in old.find(list2) if old.find(list2) is not None else ():
+            element = ET.SubElement(structure, tag, valueReference=vr_of[unknown.get("index")])
+            if unknown.get("dependencies") is not None:
+                element.set("dependencies", " ".join(vr_of[i] for i in unknown.get("dependencies").split()))
+            if unknown.get("dependenciesKind") is not None:
+                element.set("dependenciesKind", unknown.get("dependenciesKind"))
+    for i in range(me["indicators"]):
+        ET.SubElement(structure, "EventIndicator", valueReference=str(first + i))
+    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
+
+
+class _Kind(NamedTuple):
+    """What differs between the FMI 2.0 and the FMI 3.0 native FMUs."""
+    common: tuple[str, ...]
+    headers: tuple[str, ...]
+    description: Callable[[str, str], bytes]
+
+
+KINDS = {2: _Kind(COMMON_SOURCES, FMI_HEADERS, native_model_description),
+         3: _Kind(COMMON_SOURCES_FMI3, FMI3_HEADERS, native_model_description3)}
+
+
 def _compile(cc, flags, folder, sources, target, libs=()):
     command = [cc, *CFLAGS, *flags, "-I", ".", "-I", str(fmi_include_dir()), *sources,
                "-o", target, *libs]
@@ -320,17 +416,18 @@ def _want_windows(windows):
     return found if windows is None else bool(windows)
 
 
-def fmu_entries(model: str, windows: bool = False) -> dict[str, bytes]:
-    """{archive name: bytes} of one native FMU."""
-    digest = source_digest(model)
-    header = variables_header(model, guid_for(NATIVE_BUILDER, digest))
-    files, headers = _sources(model)
+def fmu_entries(model: str, windows: bool = False, fmi_version: int = 2) -> dict[str, bytes]:
+    """{archive name: bytes} of one native FMU of FMI version 2 or 3."""
+    kind = KINDS[fmi_version]
+    digest = source_digest(model, fmi_version)
+    header = variables_header(model, guid_for(NATIVE_BUILDER, digest), fmi3_variables=fmi_version == 3)
+    files, headers = _sources(model, kind.common)
     sources = {name: native_file(name).read_bytes() for name in files + headers}
     sources["variables.h"] = header.encode()
-    for name in FMI_HEADERS:     # the standard's headers, 2-clause BSD: free to ship
+    for name in kind.headers:     # the standard's headers, 2-clause BSD: free to ship
         sources[name] = (fmi_include_dir() / name).read_bytes()
     entries = {f"sources/{name}": data for name, data in sources.items()}
-    entries["modelDescription.xml"] = native_model_description(model, digest)
+    entries["modelDescription.xml"] = kind.description(model, digest)
     with tempfile.TemporaryDirectory(prefix=f"rdob-native-{model}-") as folder:
         for name, data in sources.items():
             (Path(folder) / name).write_bytes(data)
@@ -346,17 +443,20 @@ def fmu_entries(model: str, windows: bool = False) -> dict[str, bytes]:
 
 
 def build_native(out_dir: str | os.PathLike[str] = "fmus/native", windows: bool | None = None,
-                 models: Iterable[str] | None = None) -> list[Path]:
+                 models: Iterable[str] | None = None, fmi_version: int = 2) -> list[Path]:
     """Build the six native FMUs (or those in ``models``) into ``out_dir``; returns their paths.
 
     windows=None builds win64 binaries too when x86_64-w64-mingw32-gcc is on
-    PATH, True requires it, False skips them. Raises NativeBuildError with
+    PATH, True requires it, False skips them. ``fmi_version`` 3 builds the FMI 3.0 FMUs
+    (fmi3_glue.c; ``native_model_description3``). Raises NativeBuildError with
     the compiler's output when a compile fails.
     """
+    if fmi_version not in KINDS:
+        raise NativeBuildError(f"FMI version {fmi_version!r}: the native FMUs are FMI 2 or 3")
     windows = _want_windows(windows)
     models = list(_slaves()) if models is None else list(models)
     with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1)) as pool:
-        built = list(pool.map(lambda model: fmu_entries(model, windows), models))   # compilers in parallel
+        built = list(pool.map(lambda model: fmu_entries(model, windows, fmi_version), models))   # compilers in parallel
     paths = []
     for model, entries in zip(models, built):
         path = Path(out_dir) / f"{model}.fmu"
