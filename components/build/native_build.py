@@ -384,10 +384,11 @@ class _Kind(NamedTuple):
     common: tuple[str, ...]
     headers: tuple[str, ...]
     description: Callable[[str, str], bytes]
+    platforms: tuple[str, str]       # the binaries/ folders of linux64 and win64
 
 
-KINDS = {2: _Kind(COMMON_SOURCES, FMI_HEADERS, native_model_description),
-         3: _Kind(COMMON_SOURCES_FMI3, FMI3_HEADERS, native_model_description3)}
+KINDS = {2: _Kind(COMMON_SOURCES, FMI_HEADERS, native_model_description, ("linux64", "win64")),
+         3: _Kind(COMMON_SOURCES_FMI3, FMI3_HEADERS, native_model_description3, ("x86_64-linux", "x86_64-windows"))}
 
 
 def _compile(cc, flags, folder, sources, target, libs=()):
@@ -434,10 +435,10 @@ def fmu_entries(model: str, windows: bool = False, fmi_version: int = 2) -> dict
         cc = shutil.which(os.environ.get("CC", "cc"))
         if cc is None:
             raise NativeBuildError("no C compiler: set CC or install cc")
-        entries[f"binaries/linux64/{model}.so"] = _compile(
+        entries[f"binaries/{kind.platforms[0]}/{model}.so"] = _compile(
             cc, LINUX_FLAGS, folder, files, f"{model}.so", ("-lm",))
         if windows:
-            entries[f"binaries/win64/{model}.dll"] = _compile(
+            entries[f"binaries/{kind.platforms[1]}/{model}.dll"] = _compile(
                 MINGW, WINDOWS_FLAGS, folder, files, f"{model}.dll")
     return entries
 
