@@ -37,7 +37,11 @@ def _one_line(*errors: type[BaseException], path: str = "") -> Iterator[None]:
 def _build(args: argparse.Namespace) -> int:
     from components.build.native_build import NativeBuildError
     from components.build.pythonfmu_build import BuildError
-    args.out = args.out or ("fmus/native" if args.native else "fmus")
+    if args.fmi_version == 3 and not args.native:
+        raise CliError("--fmi-version 3: only the native FMUs are built as FMI 3.0 (add --native)")
+    if args.fmi_version == 3 and args.cross_check:
+        raise CliError("--fmi-version 3: the FMI Cross-Check files are written for FMI 2.0 FMUs only")
+    args.out = args.out or (("fmus/native3" if args.fmi_version == 3 else "fmus/native") if args.native else "fmus")
     with _one_line(BuildError, NativeBuildError, path=args.out):    # the compiler's output, in one message
         return _build_kind(args)
 
@@ -51,7 +55,7 @@ def _build_kind(args: argparse.Namespace) -> int:
                 raise CliError(f"--require-win64: no {MINGW} on PATH (Debian: apt-get install gcc-mingw-w64-x86-64)")
             print(f"rdob build: no {MINGW} on PATH: the native FMUs carry linux64 binaries only, no win64 "
                   f"(Debian: apt-get install gcc-mingw-w64-x86-64)", file=sys.stderr)
-        paths = build_native(out)
+        paths = build_native(out, fmi_version=args.fmi_version)
     else:
         from components.build.pythonfmu_build import build_all
         paths = build_all(out)
@@ -334,6 +338,9 @@ def _parser() -> _Parser:
     p.add_argument("--native", action="store_true",
                    help="self-contained FMUs compiled from C (no Python needed by the importer; "
                         "linux64, and win64 when x86_64-w64-mingw32-gcc is installed)")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                   help="with --native: 3 writes FMI 3.0 FMUs (model exchange and co-simulation with event "
+                        "mode) to fmus/native3/ unless --out; default 2")
     p.add_argument("--require-win64", action="store_true",
                    help="with --native: fail (exit 2) instead of leaving out the win64 binaries when "
                         "x86_64-w64-mingw32-gcc is missing")
