@@ -152,20 +152,20 @@ void emit(Instance *inst, int status, const char *category, const char *text) {
     if (inst->logger) inst->logger(inst->environment, (fmi3Status)status, category, text);
 }
 
-#define ENTER(instance, mask, fname)                                                                     \
-    Instance *inst = (Instance *)(instance);                                                             \
-    if (!inst) return fmi3Error; /* no logger to write to */                                             \
-    if (!(inst->m.state & (mask))) {                                                                     \
-        refuse(inst, "fmi3" fname " is not allowed in state '%s'", state_name(inst->m.state));           \
-        return fmi3Error;                                                                                \
+#define ENTER(instance, mask, fname)                                                           \
+    Instance *inst = (Instance *)(instance);                                                   \
+    if (!inst) return fmi3Error; /* no logger to write to */                                   \
+    if (!(inst->m.state & (mask))) {                                                           \
+        refuse(inst, "fmi3" fname " is not allowed in state '%s'", state_name(inst->m.state)); \
+        return fmi3Error;                                                                      \
     }
 #define NEED_ARRAY(p, n, what) \
     if (!check_array(inst, p, n, what)) return fmi3Error
 #define FAIL(...) return refuse(inst, __VA_ARGS__), fmi3Error
 
 /* A function of one interface only, `me` 1 for model exchange. */
-#define ONLY(me_wanted, fname)                                                                               \
-    if (inst->m.me != (me_wanted))                                                                           \
+#define ONLY(me_wanted, fname)                                                                                      \
+    if (inst->m.me != (me_wanted))                                                                                  \
     FAIL("fmi3" fname " is a %s function, this instance runs %s", (me_wanted) ? "model-exchange" : "co-simulation", \
          inst->m.me ? "model exchange" : "co-simulation")
 
@@ -257,8 +257,8 @@ static void refresh_outputs(Instance *inst) {
 /* --- creation and destruction ------------------------------------------------------------------ */
 
 static Instance *instantiate(fmi3String name, fmi3String token, fmi3Boolean loggingOn,
-                             fmi3InstanceEnvironment environment, fmi3LogMessageCallback logger, int me,
-                             int event_mode, int early_return, const char *call) {
+                             fmi3InstanceEnvironment environment, fmi3LogMessageCallback logger, int me, int event_mode,
+                             int early_return, const char *call) {
     Instance probe; /* on the stack, so that refusals below are logged like any other */
     memset(&probe, 0, sizeof probe);
     probe.logger = logger;
@@ -292,7 +292,9 @@ static Instance *instantiate(fmi3String name, fmi3String token, fmi3Boolean logg
     rest(&inst->m, 0.0);
     inst->m.stale = 1;
     log_message(inst, LOG_ALL, "instantiated %s (native, FMI 3.0, %s, %s)", MODEL_NAME, MODEL_GUID,
-                me ? "model exchange" : event_mode ? "co-simulation with event mode" : "co-simulation");
+                me           ? "model exchange"
+                : event_mode ? "co-simulation with event mode"
+                             : "co-simulation");
     return inst;
 }
 
@@ -310,8 +312,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
                                          const fmi3ValueReference requiredIntermediateVariables[],
                                          size_t nRequiredIntermediateVariables,
-                                         fmi3InstanceEnvironment instanceEnvironment,
-                                         fmi3LogMessageCallback logMessage,
+                                         fmi3InstanceEnvironment instanceEnvironment, fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
     (void)resourcePath, (void)visible, (void)requiredIntermediateVariables, (void)intermediateUpdate;
     if (nRequiredIntermediateVariables > 0) { /* providesIntermediateUpdate is false */
@@ -324,8 +325,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                       MODEL_NAME, (unsigned long)nRequiredIntermediateVariables),
                NULL;
     }
-    return instantiate(instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage, 0,
-                       eventModeUsed, eventModeUsed && earlyReturnAllowed, "fmi3InstantiateCoSimulation");
+    return instantiate(instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage, 0, eventModeUsed,
+                       eventModeUsed && earlyReturnAllowed, "fmi3InstantiateCoSimulation");
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
@@ -406,7 +407,8 @@ static fmi3Status get_values(Instance *inst, const fmi3ValueReference vr[], size
                              const char *call, void *out) {
     NEED_ARRAY(vr, nvr, "valueReferences");
     NEED_ARRAY(out, nValues, "values");
-    if (nValues != nvr) FAIL("%s: %lu values for %lu scalar variables", call, (unsigned long)nValues, (unsigned long)nvr);
+    if (nValues != nvr)
+        FAIL("%s: %lu values for %lu scalar variables", call, (unsigned long)nValues, (unsigned long)nvr);
     if (nvr > 0 && inst->m.stale && !setup(inst)) return fmi3Error;
     for (size_t i = 0; i < nvr; i++) {
         if (!check_vr(inst, vr[i], type, call)) return fmi3Error;
@@ -440,23 +442,23 @@ static int set_value(Instance *inst, fmi3ValueReference vr, VarType type, double
     return 1;
 }
 
-#define GETTER(fname, ctype, type)                                                                             \
-    fmi3Status fmi3##fname(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, ctype values[],   \
-                           size_t nValues) {                                                                   \
-        ENTER(instance, MASK_Get, #fname);                                                                     \
-        return get_values(inst, vr, nvr, nValues, type, "fmi3" #fname, values);                                \
+#define GETTER(fname, ctype, type)                                                                           \
+    fmi3Status fmi3##fname(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, ctype values[], \
+                           size_t nValues) {                                                                 \
+        ENTER(instance, MASK_Get, #fname);                                                                   \
+        return get_values(inst, vr, nvr, nValues, type, "fmi3" #fname, values);                              \
     }
-#define SETTER(fname, ctype, type)                                                                             \
-    fmi3Status fmi3##fname(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,                   \
-                           const ctype values[], size_t nValues) {                                             \
-        ENTER(instance, MASK_Set, #fname);                                                                     \
-        NEED_ARRAY(vr, nvr, "valueReferences");                                                                \
-        NEED_ARRAY(values, nValues, "values");                                                                 \
-        if (nValues != nvr)                                                                                    \
+#define SETTER(fname, ctype, type)                                                                                   \
+    fmi3Status fmi3##fname(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const ctype values[],   \
+                           size_t nValues) {                                                                         \
+        ENTER(instance, MASK_Set, #fname);                                                                           \
+        NEED_ARRAY(vr, nvr, "valueReferences");                                                                      \
+        NEED_ARRAY(values, nValues, "values");                                                                       \
+        if (nValues != nvr)                                                                                          \
             FAIL("fmi3" #fname ": %lu values for %lu scalar variables", (unsigned long)nValues, (unsigned long)nvr); \
-        for (size_t i = 0; i < nvr; i++)                                                                       \
-            if (!set_value(inst, vr[i], type, (double)values[i], "fmi3" #fname)) return fmi3Error;            \
-        return fmi3OK;                                                                                         \
+        for (size_t i = 0; i < nvr; i++)                                                                             \
+            if (!set_value(inst, vr[i], type, (double)values[i], "fmi3" #fname)) return fmi3Error;                   \
+        return fmi3OK;                                                                                               \
     }
 GETTER(GetFloat64, fmi3Float64, REAL)
 GETTER(GetInt32, fmi3Int32, INTEGER)
@@ -471,18 +473,18 @@ static fmi3Status none_of(Instance *inst, size_t nvr, const fmi3ValueReference v
     if (nvr == 0) return fmi3OK;
     FAIL("%s: %s has no %s variables (value reference %u)", call, MODEL_NAME, type, vr ? (unsigned)vr[0] : 0u);
 }
-#define NO_TYPE(get, set, ctype, type)                                                                         \
-    fmi3Status fmi3##get(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, ctype values[],     \
-                         size_t nValues) {                                                                     \
-        (void)values, (void)nValues;                                                                           \
-        ENTER(instance, MASK_Get, #get);                                                                       \
-        return none_of(inst, nvr, vr, "fmi3" #get, type);                                                      \
-    }                                                                                                          \
+#define NO_TYPE(get, set, ctype, type)                                                                           \
+    fmi3Status fmi3##get(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, ctype values[],       \
+                         size_t nValues) {                                                                       \
+        (void)values, (void)nValues;                                                                             \
+        ENTER(instance, MASK_Get, #get);                                                                         \
+        return none_of(inst, nvr, vr, "fmi3" #get, type);                                                        \
+    }                                                                                                            \
     fmi3Status fmi3##set(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const ctype values[], \
-                         size_t nValues) {                                                                     \
-        (void)values, (void)nValues;                                                                           \
-        ENTER(instance, MASK_Set, #set);                                                                       \
-        return none_of(inst, nvr, vr, "fmi3" #set, type);                                                      \
+                         size_t nValues) {                                                                       \
+        (void)values, (void)nValues;                                                                             \
+        ENTER(instance, MASK_Set, #set);                                                                         \
+        return none_of(inst, nvr, vr, "fmi3" #set, type);                                                        \
     }
 NO_TYPE(GetFloat32, SetFloat32, fmi3Float32, "Float32")
 NO_TYPE(GetInt8, SetInt8, fmi3Int8, "Int8")
@@ -976,8 +978,8 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
 
 /* --- not provided (the model description says so) ---------------------------------------------- */
 
-#define NOT_PROVIDED(fname, why)                                                 \
-    ENTER(instance, ANY_LIVE, fname);                                            \
+#define NOT_PROVIDED(fname, why)      \
+    ENTER(instance, ANY_LIVE, fname); \
     FAIL("fmi3" fname " is not provided by %s (%s)", MODEL_NAME, why)
 
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
@@ -1005,13 +1007,13 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
     NOT_PROVIDED("GetVariableDependencies", "the dependencies are in the model description");
 }
 
-#define DERIVATIVE_FUNCTION(fname, flag)                                                                         \
-    fmi3Status fmi3##fname(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,         \
-                           const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],          \
-                           size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {                       \
-        (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed, (void)sensitivity; \
-        (void)nSensitivity;                                                                                      \
-        NOT_PROVIDED(#fname, flag " is false");                                                                  \
+#define DERIVATIVE_FUNCTION(fname, flag)                                                                              \
+    fmi3Status fmi3##fname(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,              \
+                           const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, \
+                           fmi3Float64 sensitivity[], size_t nSensitivity) {                                          \
+        (void)unknowns, (void)nUnknowns, (void)knowns, (void)nKnowns, (void)seed, (void)nSeed, (void)sensitivity;     \
+        (void)nSensitivity;                                                                                           \
+        NOT_PROVIDED(#fname, flag " is false");                                                                       \
     }
 DERIVATIVE_FUNCTION(GetDirectionalDerivative, "providesDirectionalDerivatives")
 DERIVATIVE_FUNCTION(GetAdjointDerivative, "providesAdjointDerivatives")
@@ -1029,7 +1031,7 @@ fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference 
 }
 
 /* Clocks: none (the model description declares no Clock variable). */
-#define CLOCK_FUNCTION(fname, a, b, c, ...)                                                                   \
+#define CLOCK_FUNCTION(fname, a, b, c, ...)                                                                 \
     fmi3Status fmi3##fname(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, __VA_ARGS__) { \
         (void)a, (void)b, (void)c;                                                                          \
         ENTER(instance, ANY_LIVE, #fname);                                                                  \
