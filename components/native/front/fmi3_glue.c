@@ -882,6 +882,12 @@ static int check_length(Instance *inst, const void *p, size_t n, size_t expected
     return 1;
 }
 
+/* The frame of a model-exchange function on an array p of n values where the model has `expected`. */
+#define ME_ARRAY(mask, fname, p, n, expected, what) \
+    ENTER(instance, mask, fname);                   \
+    ONLY(1, fname);                                 \
+    if (!check_length(inst, p, n, expected, fname, what)) return fmi3Error
+
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
     ENTER(instance, MASK_EnterContinuousTimeMode, "EnterContinuousTimeMode");
     ONLY(1, "EnterContinuousTimeMode");
@@ -910,9 +916,7 @@ fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
 }
 
 fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
-    ENTER(instance, MASK_SetContinuousStates, "SetContinuousStates");
-    ONLY(1, "SetContinuousStates");
-    if (!check_length(inst, x, nx, MODEL_N_STATES, "SetContinuousStates", "states")) return fmi3Error;
+    ME_ARRAY(MASK_SetContinuousStates, "SetContinuousStates", x, nx, MODEL_N_STATES, "states");
     for (size_t i = 0; i < nx; i++)
         if (!isfinite(x[i]))
             FAIL("fmi3SetContinuousStates: state %lu = %s is not finite", (unsigned long)i + 1, nonfinite_text(x[i]));
@@ -922,10 +926,7 @@ fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[],
 }
 
 fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t nx) {
-    ENTER(instance, MASK_GetStates, "GetContinuousStateDerivatives");
-    ONLY(1, "GetContinuousStateDerivatives");
-    if (!check_length(inst, derivatives, nx, MODEL_N_STATES, "GetContinuousStateDerivatives", "derivatives"))
-        return fmi3Error;
+    ME_ARRAY(MASK_GetStates, "GetContinuousStateDerivatives", derivatives, nx, MODEL_N_STATES, "derivatives");
     if (nx == 0) return fmi3OK;
     model_me_derivatives(inst, derivatives);
     for (size_t i = 0; i < nx; i++)
@@ -936,18 +937,13 @@ fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 
 }
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t ni) {
-    ENTER(instance, MASK_GetStates, "GetEventIndicators");
-    ONLY(1, "GetEventIndicators");
-    if (!check_length(inst, eventIndicators, ni, MODEL_N_INDICATORS, "GetEventIndicators", "event indicators"))
-        return fmi3Error;
+    ME_ARRAY(MASK_GetStates, "GetEventIndicators", eventIndicators, ni, MODEL_N_INDICATORS, "event indicators");
     if (ni > 0) model_me_event_indicators(inst, eventIndicators);
     return fmi3OK;
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
-    ENTER(instance, MASK_GetStates, "GetContinuousStates");
-    ONLY(1, "GetContinuousStates");
-    if (!check_length(inst, x, nx, MODEL_N_STATES, "GetContinuousStates", "states")) return fmi3Error;
+    ME_ARRAY(MASK_GetStates, "GetContinuousStates", x, nx, MODEL_N_STATES, "states");
     if (nx > 0) model_me_get_states(inst, x);
     return fmi3OK;
 }
