@@ -6,6 +6,8 @@
    fixed reset instants off the sample grid: fmusim (Reference-FMUs) records a row at each
    instant t_j = reset_phase + j reset_period (<= 1e-9 s), and reset_count counts them:
    at a sample instant t it is the number of t_j <= t. fmpy's event mode gives the same instants.
+   The sample instants inside a long step are events too: fmpy sets each instant's input there,
+   and the outputs are the FMI 2.0 run's with steps of Ts, to the bit.
 3. Model exchange: fmusim (CVode) and fmpy (CVode) run each FMU; CgLp's reset_count on a sine
    equals the number of its zero crossings.
 4. Wrong calls through fmpy's low-level FMI 3.0 API return fmi3Error with one line, logging on or
@@ -139,6 +141,45 @@ def test_without_early_return_the_events_are_reported_at_the_step_end(native3_fm
     steps = result["time"] / (10 * TS)
     assert np.all((np.abs(steps - np.round(steps)) < 1e-6) | (result["time"] == EVENT_STOP))
     assert result["reset_count"][-1] == len(fixed_instants(EVENT_STOP))
+
+
+@pytest.mark.parametrize("model", ["HinfController", "LinearFilter", "CgLp"])
+def test_sample_instants_inside_a_long_step_are_events_that_take_the_inputs(model, native_fmus, native3_fmus,
+                                                                           tmp_path):
+    """Communication steps of 10 Ts with early return stop at every sample instant k Ts, where this
+    importer sets the input of sample k (by its index: an importer that evaluates its input table
+    at 11 * 1e-3 s instead of 110 * 1e-4 s reads another last bit): the outputs are the FMI 2.0 run's
+    with steps of Ts in fmpy, to the bit (both read after the step, before the next input is set)."""
+    stop, steps = 0.02, 200
+    inputs = random_inputs(native_fmus[model], stop, seed=7)
+    every_sample = simulate_fmu(str(native_fmus[model]), stop_time=stop, output_interval=TS, input=inputs)
+    s = Slave(native3_fmus[model], tmp_path, eventModeUsed=True, earlyReturnAllowed=True)
+    names = inputs.dtype.names[1:]
+    inputs_vr, outputs_vr = [s.vr[n] for n in names], [s.vr[n] for n in every_sample.dtype.names[1:]]
+
+    def take(k):
+        s.fmu.setFloat64(inputs_vr, [float(inputs[n][k]) for n in names])
+
+    def outputs():
+        return tuple(s.fmu.getFloat64(outputs_vr[:1]) + (s.fmu.getInt32(outputs_vr[1:]) if len(outputs_vr) > 1 else []))
+
+    s.fmu.enterInitializationMode()
+    take(0)
+    s.fmu.exitInitializationMode()
+    s.fmu.updateDiscreteStates()
+    s.fmu.enterStepMode()
+    rows, t, k = [outputs()], 0.0, 0
+    while k < steps:
+        event, _, early, t = s.fmu.doStep(t, min(10 * TS, stop - t))
+        k = round(t / TS)
+        assert event and abs(t - k * TS) < 1e-15, (k, t)
+        rows.append(outputs())
+        s.fmu.enterEventMode()
+        take(k)
+        s.fmu.updateDiscreteStates()
+        s.fmu.enterStepMode()
+    s.close()
+    assert rows == [tuple(row)[1:] for row in every_sample]
 
 
 def test_an_instant_just_after_a_communication_point_is_not_taken_for_it(native3_fmus):
