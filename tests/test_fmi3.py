@@ -350,3 +350,18 @@ def test_model_exchange_calls_in_co_simulation_are_refused(native3_fmus, tmp_pat
         me.fmi3EnterStepMode(me.component)
     assert messages[-1].endswith("(t = 0 s)") and "model exchange" in messages[-1]
     me.freeInstance()
+
+
+# --- 5. the command line ---------------------------------------------------------------------------
+
+def test_rdob_build_writes_fmi3_fmus_that_rdob_info_reads(tmp_path, capsys):
+    from orchestrator.cli import main
+    assert main(["build", "--native", "--fmi-version", "3", "--out", str(tmp_path / "native3")]) == 0
+    built = sorted(p.stem for p in (tmp_path / "native3").glob("*.fmu"))
+    assert built == sorted(MODELS)
+    assert all(read_model_description(str(p)).fmiVersion == "3.0" for p in (tmp_path / "native3").glob("*.fmu"))
+    capsys.readouterr()
+    assert main(["info", str(tmp_path / "native3" / "CgLp.fmu")]) == 0
+    assert "FMI 3.0 co-simulation and model exchange" in capsys.readouterr().out
+    assert main(["build", "--fmi-version", "3"]) == 2
+    assert "add --native" in capsys.readouterr().err

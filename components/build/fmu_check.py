@@ -162,7 +162,8 @@ def _inspect_archive(archive):
     tool = root.get("generationTool") or ""
     earlier = not _TOOL.match(tool) and (tool.startswith("rdob-cosim ") or (
         tool.startswith("PythonFMU ") and any(map(_EARLIER.match, names))))
-    found = Identity(root.get("modelName") or "", cosim.get("modelIdentifier"), root.get("guid") or "",
+    found = Identity(root.get("modelName") or "", cosim.get("modelIdentifier"),
+                     root.get("guid") or root.get("instantiationToken") or "",   # FMI 2.0, FMI 3.0
                      tool, earlier)
     damaged = next((n for n in names if n != "modelDescription.xml" and _damaged(archive, n)), None)
     if damaged is not None:
