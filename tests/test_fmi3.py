@@ -8,6 +8,7 @@
    at a sample instant t it is the number of t_j <= t. fmpy's event mode gives the same instants.
    The sample instants inside a long step are events too: fmpy sets each instant's input there,
    and the outputs are the FMI 2.0 run's with steps of Ts, to the bit.
+   OMSimulator runs each in co-simulation and agrees with fmpy.
 3. Model exchange: fmusim (CVode) and fmpy (CVode) run each FMU; CgLp's reset_count on a sine
    equals the number of its zero crossings.
 4. Wrong calls through fmpy's low-level FMI 3.0 API return fmi3Error with one line, logging on or
@@ -27,7 +28,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
-from test_native_hosts import PLAIN_PATH, TOOLS
+from test_native_hosts import PLAIN_PATH, TOOLS, assert_equal_to_fmpy, fmpy_reference, read_omsimulator_csv
+from test_native_hosts import omsimulator  # noqa: F401 (a fixture)
 
 MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
 TS = 1e-4
@@ -91,6 +93,20 @@ def test_cs_gives_the_fmi2_outputs_bit_for_bit(model, native_fmus, native3_fmus)
         assert np.ascontiguousarray(fmi2[name]).tobytes() == np.ascontiguousarray(fmi3[name]).tobytes(), name
     if model == "CgLp":
         assert fmi3["reset_count"][-1] > 10
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_omsimulator_runs_it_without_event_mode_and_agrees_with_fmpy(omsimulator, native3_fmus,  # noqa: F811
+                                                                     tmp_path, model):
+    """OMSimulator 3.0 imports FMI 3.0 co-simulation (not model exchange); it ends with a step of
+    ~5e-18 s, which a whole-sample block takes as no step."""
+    out = tmp_path / "out.csv"
+    proc = subprocess.run([str(omsimulator), str(native3_fmus[model]), "--mode=cs", "--stopTime=0.1",
+                           "--stepSize=1e-4", f"--resultFile={out}"], capture_output=True, text=True, timeout=300,
+                          env=PLAIN_PATH, cwd=tmp_path)
+    assert proc.returncode == 0 and "error:" not in proc.stdout, (proc.stdout + proc.stderr)[-3000:]
+    names, rows = read_omsimulator_csv(out)
+    assert_equal_to_fmpy(model, names, rows, fmpy_reference(native3_fmus[model], names[1:]))
 
 
 # --- 2. co-simulation with event mode: the reset instants handed to the importer ---------------

@@ -782,7 +782,9 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     } else {
         double r;
         sample_instants(m->frac, h, Ts, &r, &frac_end);
-        if (!MODEL_ANY_STEP && (frac_end != 0.0 || !(r >= 1.0)))
+        /* a step that ends where it began within SAMPLE_TOL (OMSimulator's last step of ~5e-18 s) is none */
+        int none = r == 0.0 && frac_end == 0.0 && m->frac == 0.0;
+        if (!MODEL_ANY_STEP && !none && (frac_end != 0.0 || !(r >= 1.0)))
             FAIL("step size %g s is not a positive integer multiple of Ts = %g s", h, Ts);
         if (!(r <= 9.0e15)) FAIL("step size %g s is more than 9e15 samples of Ts = %g s", h, Ts);
         n = (long long)r;
