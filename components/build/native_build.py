@@ -18,6 +18,10 @@ derivatives and event indicators (ME_DECLARATIONS) and the GUID, derived from a 
 everything that goes into the FMU (``source_digest``), which the generationTool names.
 ``native_up_to_date`` compares that digest with the built FMUs' (components.build.fmu_check);
 ``ensure_native`` rebuilds those that differ or are damaged.
+
+``build_native(..., fmi_version=3)`` writes the same models as FMI 3.0 FMUs (``rdob build --native
+--fmi-version 3``): the front fmi3_glue.c on the same front library, the FMI 3.0 headers, and
+``native_model_description3``, derived from the FMI 2.0 description above (KINDS says what differs).
 """
 from __future__ import annotations
 
