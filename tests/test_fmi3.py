@@ -317,6 +317,26 @@ def test_wrong_calls_are_refused_in_one_line_and_the_instance_goes_on(native3_fm
     s.close()
 
 
+def test_a_step_that_overflows_is_refused_and_rolled_back(native3_fmus, tmp_path):
+    s = Slave(native3_fmus["HinfController"], tmp_path)
+    vr = s.vr
+    s.fmu.enterInitializationMode()
+    s.fmu.exitInitializationMode()
+    s.fmu.setFloat64([vr["u"]], [1.0])
+    s.fmu.doStep(0.0, TS)
+    before = s.fmu.serializeFMUState(s.fmu.getFMUState())
+    s.fmu.setFloat64([vr["u"]], [1e308])
+    assert_refused(s.status("doStep", TS, TS), "makes output 'y' not finite")
+    s.fmu.setFloat64([vr["u"]], [1.0])
+    s.fmu.doStep(TS, TS)
+    y = s.fmu.getFloat64([vr["y"]])
+    s.fmu.setFMUState(s.fmu.deserializeFMUState(before))
+    s.fmu.setFloat64([vr["u"]], [1.0])
+    s.fmu.doStep(TS, TS)
+    assert s.fmu.getFloat64([vr["y"]]) == y
+    s.close()
+
+
 def test_fmu_state_round_trips_bit_for_bit_in_event_mode(native3_fmus, tmp_path):
     s = Slave(native3_fmus["CgLp"], tmp_path, eventModeUsed=True, earlyReturnAllowed=True)
     vr, fmu = s.vr, s.fmu
