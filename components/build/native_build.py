@@ -65,10 +65,11 @@ MODEL_SOURCES = {
     "Sum": ("sum.c",),
     "Reference": ("reference.c",),
 }
-# the native front, the front library (fmi_front.c, FMI 2.0's part fmi2_front.c), the parameter checks
-COMMON_SOURCES = ("fmi2_glue.c", "fmi_front.c", "fmi2_front.c", "checks.c")
+# the native front, the instance machine it drives (machine.c), the front library (fmi_front.c, FMI
+# 2.0's part fmi2_front.c), the parameter checks
+COMMON_SOURCES = ("fmi2_glue.c", "machine.c", "fmi_front.c", "fmi2_front.c", "checks.c")
 # the FMI 3.0 front on the same front library and models
-COMMON_SOURCES_FMI3 = ("fmi3_glue.c", "fmi_front.c", "checks.c")
+COMMON_SOURCES_FMI3 = ("fmi3_glue.c", "machine.c", "fmi_front.c", "checks.c")
 
 # Model Exchange, declared here once for the XML and variables.h: each model's continuous
 # states (name, description), its number of event indicators, and the variables that are
