@@ -33,11 +33,20 @@ struct Instance {
     fmi2CallbackFunctions cb;
 };
 
-/* The FMU state's header: "RDOB", layout 2 (Machine has frac and held: steps between instants). */
-const Version VERSION = {"fmi2", Instantiated, ANY_LIVE, MASK_SetFixed,       0x52444f42u,
-                         2u,     "FMU state",  "GUID",   sizeof(fmi2Boolean), 0};
+/* The words of the shared messages and the FMU state's header ("RDOB", layout 2: Machine has frac
+ * and held, steps between instants), in machine.h's order. */
+const Version VERSION = {"fmi2",     Instantiated,        ANY_LIVE, MASK_SetFixed, 0x52444f42u, 2u, "FMU state", "GUID",
+                         "FMUstate", sizeof(fmi2Boolean), 0};
 
 void rest_extra(Instance *inst) { (void)inst; }
+
+int state_fits(Instance *inst, const Machine *m, const void *extra) {
+    (void)extra;
+    if (m->me != inst->core.m.me)
+        return refuse(inst, "fmi2SetFMUstate: the FMU state is of a %s instance, this one runs %s",
+                      m->me ? "model-exchange" : "co-simulation", inst->core.m.me ? "model exchange" : "co-simulation");
+    return 1;
+}
 
 /* --- what the front library asks of the front ------------------------------------ */
 
@@ -51,6 +60,7 @@ fmi2Status no_instance(const char *function) {
 }
 
 #define STATUS(ok) ((ok) ? fmi2OK : fmi2Error)
+#define FMI(name) fmi2##name
 
 /* --- creation and destruction ------------------------------------------------------- */
 
@@ -113,17 +123,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     return STATUS(exit_initialization(inst, inst->core.m.me ? EventMode : StepComplete));
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) {
-    ENTER(c, MASK_Terminate, "Terminate");
-    inst->core.m.state = Terminated;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    ENTER(c, MASK_Reset, "Reset");
-    machine_reset(inst);
-    return fmi2OK;
-}
+END_FUNCTIONS(fmi2Status, fmi2Component)
 
 /* --- getting and setting values ------------------------------------------------------- */
 
@@ -135,53 +135,8 @@ FMI2_SETTERS(set_value, STORED)
 
 /* --- FMU states: machine.h ------------------------------------------------------------ */
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    ENTER(c, MASK_FMUstate, "GetFMUstate");
-    NEED_ARRAY(FMUstate, 1, "FMUstate");
-    return STATUS(snapshot_take(inst, FMUstate, "GetFMUstate"));
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    ENTER(c, MASK_FMUstate, "SetFMUstate");
-    if (!snapshot_valid(inst, FMUstate, "SetFMUstate")) return fmi2Error;
-    int me = snapshot_machine(FMUstate)->me;
-    if (me != inst->core.m.me)
-        return refuse(inst, "fmi2SetFMUstate: the FMU state is of a %s instance, this one runs %s",
-                      me ? "model-exchange" : "co-simulation", inst->core.m.me ? "model exchange" : "co-simulation"),
-               fmi2Error;
-    snapshot_restore(inst, FMUstate);
-    return fmi2OK;
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    ENTER(c, MASK_FMUstate, "FreeFMUstate");
-    snapshot_free(FMUstate);
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    ENTER(c, MASK_FMUstate, "SerializedFMUstateSize");
-    NEED_ARRAY(size, 1, "size");
-    if (!snapshot_valid(inst, FMUstate, "SerializedFMUstateSize")) return fmi2Error;
-    *size = snapshot_size();
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
-    ENTER(c, MASK_FMUstate, "SerializeFMUstate");
-    return STATUS(snapshot_serialize(inst, FMUstate, serializedState, size, "SerializeFMUstate"));
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
-                                   fmi2FMUstate *FMUstate) {
-    ENTER(c, MASK_FMUstate, "DeSerializeFMUstate");
-    NEED_ARRAY(serializedState, 1, "serializedState");
-    NEED_ARRAY(FMUstate, 1, "FMUstate");
-    void *s = snapshot_read(inst, serializedState, size, "DeSerializeFMUstate");
-    if (!s) return fmi2Error;
-    *FMUstate = s;
-    return fmi2OK;
-}
+FMU_STATE_FUNCTIONS(fmi2Status, fmi2Component, fmi2FMUstate, fmi2Byte, GetFMUstate, SetFMUstate, FreeFMUstate,
+                    SerializedFMUstateSize, SerializeFMUstate, DeSerializeFMUstate)
 
 /* --- stepping: machine.h ------------------------------------------------------------- */
 
@@ -226,50 +181,6 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
     return fmi2OK;
 }
 
-fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-    ENTER(c, MASK_EnterContinuousTimeMode, "EnterContinuousTimeMode");
-    inst->core.m.state = ContinuousTimeMode;
-    return fmi2OK;
-}
-
-fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint;
-    ENTER(c, MASK_CompletedIntegratorStep, "CompletedIntegratorStep");
-    NEED_ARRAY(enterEventMode, 1, "enterEventMode");
-    NEED_ARRAY(terminateSimulation, 1, "terminateSimulation");
-    *enterEventMode = model_me_step_event(inst) ? fmi2True : fmi2False;
-    *terminateSimulation = fmi2False;
-    return fmi2OK;
-}
-
-/* The model-exchange functions on arrays: machine.h. */
-#define ME_CALL(fname, mask, ...) \
-    ENTER(c, mask, #fname);       \
-    return STATUS(__VA_ARGS__)
-
-fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
-    ME_CALL(SetTime, MASK_SetTime, me_set_time(inst, time, "SetTime"));
-}
-
-fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
-    ME_CALL(SetContinuousStates, MASK_SetContinuousStates, me_set_states(inst, x, nx, "SetContinuousStates"));
-}
-
-fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
-    ME_CALL(GetDerivatives, MASK_GetDerivatives, me_derivatives(inst, derivatives, nx, "GetDerivatives"));
-}
-
-fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
-    ME_CALL(GetEventIndicators, MASK_GetEventIndicators,
-            me_indicators(inst, eventIndicators, ni, "GetEventIndicators"));
-}
-
-fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
-    ME_CALL(GetContinuousStates, MASK_GetContinuousStates, me_get_states(inst, x, nx, "GetContinuousStates"));
-}
-
-fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
-    ME_CALL(GetNominalsOfContinuousStates, MASK_GetNominals,
-            me_nominals(inst, x_nominal, nx, "GetNominalsOfContinuousStates"));
-}
+/* Continuous-time mode, the time, the states, derivatives, event indicators and nominals: machine.h. */
+#define ME_ENTER ENTER
+ME_FUNCTIONS(fmi2Status, fmi2Component, fmi2Real, fmi2Boolean, GetDerivatives)

@@ -105,11 +105,20 @@ struct Instance {
     Events ev;
 };
 
-/* The FMU state's header: "RDB3", layout 2 (Events after Machine). */
-const Version VERSION = {"fmi3", Instantiated,        ANY_LIVE, MASK_SetFixed,       0x33424452u,
-                         2u,     "FMI 3.0 FMU state", "token",  sizeof(fmi3Boolean), sizeof(Events)};
+/* The words of the shared messages and the FMU state's header ("RDB3", layout 2: Events after
+ * Machine), in machine.h's order. */
+const Version VERSION = {
+    "fmi3",     Instantiated,        ANY_LIVE,      MASK_SetFixed, 0x33424452u, 2u, "FMI 3.0 FMU state", "token",
+    "FMUState", sizeof(fmi3Boolean), sizeof(Events)};
 
 void rest_extra(Instance *inst) { inst->ev.next_instant = 0.0; }
+
+int state_fits(Instance *inst, const Machine *m, const void *extra) {
+    const Events *ev = (const Events *)extra;
+    if (m->me != inst->core.m.me || ev->event_mode != inst->ev.event_mode || ev->early_return != inst->ev.early_return)
+        return refuse(inst, "fmi3SetFMUState: the FMU state is of an instance of another interface or event mode");
+    return 1;
+}
 
 /* The FMI 3.0 logger takes the text as it is (no format). */
 void emit(Instance *inst, int status, const char *category, const char *text) {
@@ -127,6 +136,7 @@ void emit(Instance *inst, int status, const char *category, const char *text) {
     if (!check_array(inst, p, n, what)) return fmi3Error
 #define FAIL(...) return refuse(inst, __VA_ARGS__), fmi3Error
 #define STATUS(ok) ((ok) ? fmi3OK : fmi3Error)
+#define FMI(name) fmi3##name
 
 /* A function of one interface only, `me` 1 for model exchange. */
 #define ONLY(me_wanted, fname)                                                                                      \
@@ -242,17 +252,8 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     return STATUS(exit_initialization(inst, inst->core.m.me || inst->ev.event_mode ? EventMode : StepMode));
 }
 
-fmi3Status fmi3Terminate(fmi3Instance instance) {
-    ENTER(instance, MASK_Terminate, "Terminate");
-    inst->core.m.state = Terminated;
-    return fmi3OK;
-}
-
-fmi3Status fmi3Reset(fmi3Instance instance) {
-    ENTER(instance, ANY_LIVE, "Reset");
-    machine_reset(inst);
-    return fmi3OK;
-}
+#define MASK_Reset ANY_LIVE
+END_FUNCTIONS(fmi3Status, fmi3Instance)
 
 /* --- getting and setting values (machine.h) ---------------------------------------------------- */
 
@@ -346,53 +347,9 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
 
 /* --- FMU states: machine.h, with Events ---------------------------------------------------------- */
 
-fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    ENTER(instance, ANY_LIVE, "GetFMUState");
-    NEED_ARRAY(FMUState, 1, "FMUState");
-    return STATUS(snapshot_take(inst, FMUState, "GetFMUState"));
-}
-
-fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
-    ENTER(instance, ANY_LIVE, "SetFMUState");
-    if (!snapshot_valid(inst, FMUState, "SetFMUState")) return fmi3Error;
-    const Events *ev = (const Events *)snapshot_extra(FMUState);
-    if (snapshot_machine(FMUState)->me != inst->core.m.me || ev->event_mode != inst->ev.event_mode ||
-        ev->early_return != inst->ev.early_return)
-        FAIL("fmi3SetFMUState: the FMU state is of an instance of another interface or event mode");
-    snapshot_restore(inst, FMUState);
-    return fmi3OK;
-}
-
-fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    ENTER(instance, ANY_LIVE, "FreeFMUState");
-    snapshot_free(FMUState);
-    return fmi3OK;
-}
-
-fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
-    ENTER(instance, ANY_LIVE, "SerializedFMUStateSize");
-    NEED_ARRAY(size, 1, "size");
-    if (!snapshot_valid(inst, FMUState, "SerializedFMUStateSize")) return fmi3Error;
-    *size = snapshot_size();
-    return fmi3OK;
-}
-
-fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
-                                 size_t size) {
-    ENTER(instance, ANY_LIVE, "SerializeFMUState");
-    return STATUS(snapshot_serialize(inst, FMUState, serializedState, size, "SerializeFMUState"));
-}
-
-fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
-                                   fmi3FMUState *FMUState) {
-    ENTER(instance, ANY_LIVE, "DeserializeFMUState");
-    NEED_ARRAY(serializedState, 1, "serializedState");
-    NEED_ARRAY(FMUState, 1, "FMUState");
-    void *s = snapshot_read(inst, serializedState, size, "DeserializeFMUState");
-    if (!s) return fmi3Error;
-    *FMUState = s;
-    return fmi3OK;
-}
+#define MASK_FMUstate ANY_LIVE
+FMU_STATE_FUNCTIONS(fmi3Status, fmi3Instance, fmi3FMUState, fmi3Byte, GetFMUState, SetFMUState, FreeFMUState,
+                    SerializedFMUStateSize, SerializeFMUState, DeserializeFMUState)
 
 /* --- co-simulation: steps and their events ------------------------------------------------------ */
 
@@ -546,57 +503,15 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
 /* --- model exchange (machine.h) --------------------------------------------------------------- */
 
 /* The frame of a model-exchange function: the state, then the interface. */
-#define ME_CALL(mask, fname)      \
-    ENTER(instance, mask, fname); \
+#define ME_ENTER(instance, mask, fname) \
+    ENTER(instance, mask, fname);       \
     ONLY(1, fname)
 
-fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
-    ENTER(instance, MASK_EnterContinuousTimeMode, "EnterContinuousTimeMode");
-    ONLY(1, "EnterContinuousTimeMode");
-    inst->core.m.state = ContinuousTimeMode;
-    return fmi3OK;
-}
-
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint;
-    ENTER(instance, MASK_CompletedIntegratorStep, "CompletedIntegratorStep");
-    NEED_ARRAY(enterEventMode, 1, "enterEventMode");
-    NEED_ARRAY(terminateSimulation, 1, "terminateSimulation");
-    *enterEventMode = model_me_step_event(inst) != 0;
-    *terminateSimulation = false;
-    return fmi3OK;
-}
-
-fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    ME_CALL(MASK_SetTime, "SetTime");
-    return STATUS(me_set_time(inst, time, "SetTime"));
-}
-
-fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx) {
-    ME_CALL(MASK_SetContinuousStates, "SetContinuousStates");
-    return STATUS(me_set_states(inst, x, nx, "SetContinuousStates"));
-}
-
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t nx) {
-    ME_CALL(MASK_GetStates, "GetContinuousStateDerivatives");
-    return STATUS(me_derivatives(inst, derivatives, nx, "GetContinuousStateDerivatives"));
-}
-
-fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t ni) {
-    ME_CALL(MASK_GetStates, "GetEventIndicators");
-    return STATUS(me_indicators(inst, eventIndicators, ni, "GetEventIndicators"));
-}
-
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) {
-    ME_CALL(MASK_GetStates, "GetContinuousStates");
-    return STATUS(me_get_states(inst, x, nx, "GetContinuousStates"));
-}
-
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nx) {
-    ME_CALL(MASK_GetNominals, "GetNominalsOfContinuousStates");
-    return STATUS(me_nominals(inst, nominals, nx, "GetNominalsOfContinuousStates"));
-}
+/* Continuous-time mode, the time, the states, derivatives, event indicators and nominals: machine.h. */
+#define MASK_GetDerivatives MASK_GetStates
+#define MASK_GetEventIndicators MASK_GetStates
+#define MASK_GetContinuousStates MASK_GetStates
+ME_FUNCTIONS(fmi3Status, fmi3Instance, fmi3Float64, fmi3Boolean, GetContinuousStateDerivatives)
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     ENTER(instance, ANY_LIVE, "GetNumberOfEventIndicators");

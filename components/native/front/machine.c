@@ -362,6 +362,7 @@ static void header_init(StateHeader *h) {
 }
 
 int snapshot_take(Instance *inst, void **state, const char *call) {
+    if (!check_array(inst, state, 1, VERSION.state_arg)) return 0;
     Core *c = core(inst);
     Snapshot *s = (Snapshot *)*state;
     if (!s && !(s = (Snapshot *)calloc(1, snapshot_size())))
@@ -391,18 +392,29 @@ int snapshot_valid(Instance *inst, const void *state, const char *call) {
 const Machine *snapshot_machine(const void *state) { return &((const Snapshot *)state)->m; }
 const void *snapshot_extra(const void *state) { return extra_of((Snapshot *)state); }
 
-void snapshot_restore(Instance *inst, const void *state) {
+int snapshot_set(Instance *inst, const void *state, const char *call) {
+    if (!snapshot_valid(inst, state, call) || !state_fits(inst, snapshot_machine(state), snapshot_extra(state)))
+        return 0;
     Core *c = core(inst);
     Snapshot *s = (Snapshot *)state;
     c->m = s->m;
     if (VERSION.extra_size) memcpy(c->extra, extra_of(s), VERSION.extra_size);
     memcpy(c->model, model_of(s), model_state_size);
+    return 1;
 }
 
-void snapshot_free(void **state) {
-    if (!state) return;
-    free(*state);
-    *state = NULL;
+int snapshot_measure(Instance *inst, const void *state, size_t *size, const char *call) {
+    if (!check_array(inst, size, 1, "size") || !snapshot_valid(inst, state, call)) return 0;
+    *size = snapshot_size();
+    return 1;
+}
+
+int snapshot_free(void **state) {
+    if (state) {
+        free(*state);
+        *state = NULL;
+    }
+    return 1;
 }
 
 int snapshot_serialize(Instance *inst, const void *state, void *bytes, size_t size, const char *call) {
@@ -414,23 +426,23 @@ int snapshot_serialize(Instance *inst, const void *state, void *bytes, size_t si
     return 1;
 }
 
-void *snapshot_read(Instance *inst, const void *bytes, size_t size, const char *call) {
+int snapshot_read(Instance *inst, const void *bytes, size_t size, void **state, const char *call) {
+    if (!check_array(inst, bytes, 1, "serializedState") || !check_array(inst, state, 1, VERSION.state_arg)) return 0;
     if (size != snapshot_size())
         return refuse(inst, "%s%s: %lu bytes, a %s state has %lu", VERSION.prefix, call, (unsigned long)size,
-                      MODEL_NAME, (unsigned long)snapshot_size()),
-               NULL;
+                      MODEL_NAME, (unsigned long)snapshot_size());
     Snapshot copy; /* header and machine only: check them before allocating */
     memcpy(&copy, bytes, sizeof copy);
-    if (!snapshot_valid(inst, &copy, call)) return NULL;
+    if (!snapshot_valid(inst, &copy, call)) return 0;
     if (!(copy.m.state & VERSION.states_live))
-        return refuse(inst, "%s%s: invalid machine state %d", VERSION.prefix, call, copy.m.state), NULL;
+        return refuse(inst, "%s%s: invalid machine state %d", VERSION.prefix, call, copy.m.state);
     if (!(copy.m.frac >= 0.0 && copy.m.frac < 1.0 && (MODEL_ANY_STEP || copy.m.frac == 0.0)))
-        return refuse(inst, "%s%s: invalid time within the sample (%g samples)", VERSION.prefix, call, copy.m.frac),
-               NULL;
+        return refuse(inst, "%s%s: invalid time within the sample (%g samples)", VERSION.prefix, call, copy.m.frac);
     Snapshot *s = (Snapshot *)calloc(1, snapshot_size());
-    if (!s) return refuse(inst, "%s%s: out of memory", VERSION.prefix, call), NULL;
+    if (!s) return refuse(inst, "%s%s: out of memory", VERSION.prefix, call);
     memcpy(s, bytes, snapshot_size());
-    return s;
+    *state = s;
+    return 1;
 }
 
 /* --- model exchange ----------------------------------------------------------------------------- */
@@ -454,44 +466,38 @@ int me_set_time(Instance *inst, double time, const char *call) {
     return 1;
 }
 
-int me_set_states(Instance *inst, const double x[], size_t nx, const char *call) {
-    if (!check_length(inst, x, nx, MODEL_N_STATES, call, "states")) return 0;
-    for (size_t i = 0; i < nx; i++)
-        if (!isfinite(x[i]))
-            return refuse(inst, "%s%s: state %lu = %s is not finite", VERSION.prefix, call, (unsigned long)i + 1,
-                          nonfinite_text(x[i]));
-    if (nx > 0) model_me_set_states(inst, x);
-    core(inst)->m.outputs_valid = 0;
-    return 1;
-}
-
-int me_get_states(Instance *inst, double x[], size_t nx, const char *call) {
-    if (!check_length(inst, x, nx, MODEL_N_STATES, call, "states")) return 0;
-    if (nx > 0) model_me_get_states(inst, x);
-    return 1;
-}
-
-int me_derivatives(Instance *inst, double derivatives[], size_t nx, const char *call) {
-    if (!check_length(inst, derivatives, nx, MODEL_N_STATES, call, "derivatives")) return 0;
-    if (nx == 0) return 1;
-    model_me_derivatives(inst, derivatives);
-    for (size_t i = 0; i < nx; i++)
-        if (!isfinite(derivatives[i]))
-            return refuse(inst, "%s%s: derivative %lu is %s (states or inputs too large)", VERSION.prefix, call,
-                          (unsigned long)i + 1, nonfinite_text(derivatives[i]));
-    return 1;
-}
-
-int me_indicators(Instance *inst, double indicators[], size_t ni, const char *call) {
-    if (!check_length(inst, indicators, ni, MODEL_N_INDICATORS, call, "event indicators")) return 0;
-    if (ni > 0) model_me_event_indicators(inst, indicators);
-    return 1;
-}
-
-int me_nominals(Instance *inst, double nominals[], size_t nx, const char *call) {
-    if (nx != MODEL_N_STATES || (nx > 0 && !nominals))
-        return refuse(inst, "%s%s: %lu nominals asked for, %s has %d states", VERSION.prefix, call, (unsigned long)nx,
-                      MODEL_NAME, MODEL_N_STATES);
-    for (size_t i = 0; i < nx; i++) nominals[i] = 1.0;
-    return 1;
+int me_array(Instance *inst, MeArray what, double x[], size_t n, const char *call) {
+    static const char *const names[] = {"states", "states", "derivatives", "event indicators"};
+    if (what == ME_NOMINALS) {
+        if (n != MODEL_N_STATES || (n > 0 && !x))
+            return refuse(inst, "%s%s: %lu nominals asked for, %s has %d states", VERSION.prefix, call,
+                          (unsigned long)n, MODEL_NAME, MODEL_N_STATES);
+        for (size_t i = 0; i < n; i++) x[i] = 1.0;
+        return 1;
+    }
+    if (!check_length(inst, x, n, what == ME_INDICATORS ? MODEL_N_INDICATORS : MODEL_N_STATES, call, names[what]))
+        return 0;
+    switch (what) {
+    case ME_SET_STATES:
+        for (size_t i = 0; i < n; i++)
+            if (!isfinite(x[i]))
+                return refuse(inst, "%s%s: state %lu = %s is not finite", VERSION.prefix, call, (unsigned long)i + 1,
+                              nonfinite_text(x[i]));
+        if (n > 0) model_me_set_states(inst, x);
+        core(inst)->m.outputs_valid = 0;
+        return 1;
+    case ME_GET_STATES:
+        if (n > 0) model_me_get_states(inst, x);
+        return 1;
+    case ME_INDICATORS:
+        if (n > 0) model_me_event_indicators(inst, x);
+        return 1;
+    default: /* the derivatives: not finite is refused */
+        if (n > 0) model_me_derivatives(inst, x);
+        for (size_t i = 0; i < n; i++)
+            if (!isfinite(x[i]))
+                return refuse(inst, "%s%s: derivative %lu is %s (states or inputs too large)", VERSION.prefix, call,
+                              (unsigned long)i + 1, nonfinite_text(x[i]));
+        return 1;
+    }
 }

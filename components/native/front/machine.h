@@ -22,7 +22,7 @@
 #define SAMPLE_TOL 1e-9 /* [samples] validation.SAMPLE_TOL, reset_element.TOL */
 
 /* Everything an FMU state holds of the machine: a plain struct, copied as it is (the layout of
- * the FMI 2.0 FMU state, STATE_VERSION 2 of fmi2_glue.c). */
+ * the FMI 2.0 FMU state, layout 2: a change of it is a new VERSION.state_version). */
 typedef struct {
     int state;         /* a State of the front */
     int stale;         /* a parameter changed since model_setup */
@@ -65,6 +65,7 @@ typedef struct {
     uint32_t state_version; /* of its layout */
     const char *state_kind; /* "FMU state": what a wrong magic or version is not */
     const char *token_name; /* "GUID": what tells the FMUs apart */
+    const char *state_arg;  /* the FMU state argument's name: "FMUstate", "FMUState" */
     size_t boolean_size;    /* sizeof the version's Boolean */
     size_t extra_size;      /* Core.extra's bytes */
 } Version;
@@ -73,6 +74,10 @@ extern const Version VERSION;
 
 /* The front's part of rest (a new start or a reset): its extra state at rest. */
 void rest_extra(Instance *inst);
+
+/* Whether a valid FMU state (its machine and extra) fits this instance's interface, or 0 after
+ * refusing: a state is set only on an instance of the kind it came from. */
+int state_fits(Instance *inst, const Machine *m, const void *extra);
 
 /* --- the instance ------------------------------------------------------------------------------- */
 
@@ -97,6 +102,20 @@ int machine_setup(Instance *inst);
 
 /* ExitInitializationMode: set up if a parameter changed, then in state `running`. */
 int exit_initialization(Instance *inst, int running);
+
+/* Terminate and Reset of an FMI version, alike but for the types (given) and the front's
+ * ENTER(instance, mask, "name"), STATUS(ok), Terminated, MASK_Terminate and MASK_Reset. */
+#define END_FUNCTIONS(Status, Handle)          \
+    Status FMI(Terminate)(Handle c) {          \
+        ENTER(c, MASK_Terminate, "Terminate"); \
+        core(inst)->m.state = Terminated;      \
+        return STATUS(1);                      \
+    }                                          \
+    Status FMI(Reset)(Handle c) {              \
+        ENTER(c, MASK_Reset, "Reset");         \
+        machine_reset(inst);                   \
+        return STATUS(1);                      \
+    }
 
 /* --- values ------------------------------------------------------------------------------------- */
 
@@ -123,11 +142,10 @@ void sample_instants(double frac, double h, double Ts, double *n, double *frac_e
 int advance_step(Instance *inst, long long n, double frac_end, double h);
 
 /* --- FMU states: a copy of Machine, the front's extra and the model state, with a header -------- */
+/* Each function below refuses (0) or acts (1); `call` is the FMI function's name without the
+ * version's prefix. */
 
 size_t snapshot_size(void);
-
-/* GetFMUstate: into *state (allocated when NULL); 0 after refusing. `call` without the prefix. */
-int snapshot_take(Instance *inst, void **state, const char *call);
 
 /* A state of this FMU and version, or 0 after refusing. */
 int snapshot_valid(Instance *inst, const void *state, const char *call);
@@ -136,25 +154,91 @@ int snapshot_valid(Instance *inst, const void *state, const char *call);
 const Machine *snapshot_machine(const void *state);
 const void *snapshot_extra(const void *state);
 
-/* SetFMUstate after the front's checks: the instance as the state has it. */
-void snapshot_restore(Instance *inst, const void *state);
-
-void snapshot_free(void **state);
-
-/* SerializeFMUstate of a valid state into size bytes; 0 after refusing. */
+/* GetFMUstate: into *state (allocated when NULL). */
+int snapshot_take(Instance *inst, void **state, const char *call);
+/* SetFMUstate: the instance as a valid state that fits it (state_fits) has it. */
+int snapshot_set(Instance *inst, const void *state, const char *call);
+int snapshot_free(void **state);
+/* SerializedFMUstateSize of a valid state. */
+int snapshot_measure(Instance *inst, const void *state, size_t *size, const char *call);
+/* SerializeFMUstate of a valid state into size bytes. */
 int snapshot_serialize(Instance *inst, const void *state, void *bytes, size_t size, const char *call);
+/* DeSerializeFMUstate: *state a new state from size bytes. */
+int snapshot_read(Instance *inst, const void *bytes, size_t size, void **state, const char *call);
 
-/* DeSerializeFMUstate: a new state from size bytes (not NULL: the front checked), or NULL after
- * refusing. */
-void *snapshot_read(Instance *inst, const void *bytes, size_t size, const char *call);
+/* The six FMU state functions of an FMI version, alike but for the names and types (given) and
+ * the front's ENTER(instance, mask, "name"), MASK_FMUstate and STATUS(ok). */
+#define FMU_STATE_FUNCTIONS(Status, Handle, State, Byte, Get, Set, Free, SizeOf, Serialize, Deserialize) \
+    Status FMI(Get)(Handle c, State * FMUstate) {                                                        \
+        ENTER(c, MASK_FMUstate, #Get);                                                                   \
+        return STATUS(snapshot_take(inst, FMUstate, #Get));                                              \
+    }                                                                                                    \
+    Status FMI(Set)(Handle c, State FMUstate) {                                                          \
+        ENTER(c, MASK_FMUstate, #Set);                                                                   \
+        return STATUS(snapshot_set(inst, FMUstate, #Set));                                               \
+    }                                                                                                    \
+    Status FMI(Free)(Handle c, State * FMUstate) {                                                       \
+        ENTER(c, MASK_FMUstate, #Free);                                                                  \
+        return STATUS(snapshot_free(FMUstate));                                                          \
+    }                                                                                                    \
+    Status FMI(SizeOf)(Handle c, State FMUstate, size_t * size) {                                        \
+        ENTER(c, MASK_FMUstate, #SizeOf);                                                                \
+        return STATUS(snapshot_measure(inst, FMUstate, size, #SizeOf));                                  \
+    }                                                                                                    \
+    Status FMI(Serialize)(Handle c, State FMUstate, Byte serializedState[], size_t size) {               \
+        ENTER(c, MASK_FMUstate, #Serialize);                                                             \
+        return STATUS(snapshot_serialize(inst, FMUstate, serializedState, size, #Serialize));            \
+    }                                                                                                    \
+    Status FMI(Deserialize)(Handle c, const Byte serializedState[], size_t size, State *FMUstate) {      \
+        ENTER(c, MASK_FMUstate, #Deserialize);                                                           \
+        return STATUS(snapshot_read(inst, serializedState, size, FMUstate, #Deserialize));               \
+    }
 
 /* --- model exchange ----------------------------------------------------------------------------- */
 
 int me_set_time(Instance *inst, double time, const char *call);
-int me_set_states(Instance *inst, const double x[], size_t nx, const char *call);
-int me_get_states(Instance *inst, double x[], size_t nx, const char *call);
-int me_derivatives(Instance *inst, double derivatives[], size_t nx, const char *call);
-int me_indicators(Instance *inst, double indicators[], size_t ni, const char *call);
-int me_nominals(Instance *inst, double nominals[], size_t nx, const char *call);
+
+/* The arrays of model exchange: the continuous states set or got, their derivatives, the event
+ * indicators, the states' nominals. */
+typedef enum { ME_SET_STATES, ME_GET_STATES, ME_DERIVATIVES, ME_INDICATORS, ME_NOMINALS } MeArray;
+
+/* An array x of n values (written but for ME_SET_STATES), n as the model has them. */
+int me_array(Instance *inst, MeArray what, double x[], size_t n, const char *call);
+
+/* The function of one array, `ctype` its values' type. */
+#define ME_ARRAY_FUNCTION(Status, Handle, name, mask, what, ctype)  \
+    Status FMI(name)(Handle c, ctype x[], size_t n) {               \
+        ME_ENTER(c, mask, #name);                                   \
+        return STATUS(me_array(inst, what, (double *)x, n, #name)); \
+    }
+
+/* The model-exchange functions of an FMI version but its event mode, alike but for the names and
+ * types (given: the derivatives' function's name) and the front's ME_ENTER(instance, mask,
+ * "name"), STATUS(ok), NEED_ARRAY, ContinuousTimeMode and MASK_* (fmi2_states.h's names). */
+#define ME_FUNCTIONS(Status, Handle, Real, Boolean, GetDerivatives)                                                   \
+    Status FMI(EnterContinuousTimeMode)(Handle c) {                                                                   \
+        ME_ENTER(c, MASK_EnterContinuousTimeMode, "EnterContinuousTimeMode");                                         \
+        core(inst)->m.state = ContinuousTimeMode;                                                                     \
+        return STATUS(1);                                                                                             \
+    }                                                                                                                 \
+    Status FMI(CompletedIntegratorStep)(Handle c, Boolean noSetFMUStatePriorToCurrentPoint, Boolean * enterEventMode, \
+                                        Boolean * terminateSimulation) {                                              \
+        (void)noSetFMUStatePriorToCurrentPoint;                                                                       \
+        ME_ENTER(c, MASK_CompletedIntegratorStep, "CompletedIntegratorStep");                                         \
+        NEED_ARRAY(enterEventMode, 1, "enterEventMode");                                                              \
+        NEED_ARRAY(terminateSimulation, 1, "terminateSimulation");                                                    \
+        *enterEventMode = model_me_step_event(inst) != 0;                                                             \
+        *terminateSimulation = 0;                                                                                     \
+        return STATUS(1);                                                                                             \
+    }                                                                                                                 \
+    Status FMI(SetTime)(Handle c, Real time) {                                                                        \
+        ME_ENTER(c, MASK_SetTime, "SetTime");                                                                         \
+        return STATUS(me_set_time(inst, time, "SetTime"));                                                            \
+    }                                                                                                                 \
+    ME_ARRAY_FUNCTION(Status, Handle, SetContinuousStates, MASK_SetContinuousStates, ME_SET_STATES, const Real)       \
+    ME_ARRAY_FUNCTION(Status, Handle, GetDerivatives, MASK_GetDerivatives, ME_DERIVATIVES, Real)                      \
+    ME_ARRAY_FUNCTION(Status, Handle, GetEventIndicators, MASK_GetEventIndicators, ME_INDICATORS, Real)               \
+    ME_ARRAY_FUNCTION(Status, Handle, GetContinuousStates, MASK_GetContinuousStates, ME_GET_STATES, Real)             \
+    ME_ARRAY_FUNCTION(Status, Handle, GetNominalsOfContinuousStates, MASK_GetNominals, ME_NOMINALS, Real)
 
 #endif
