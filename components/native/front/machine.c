@@ -242,12 +242,12 @@ void sample_instants(double frac, double h, double Ts, double *n, double *frac_e
 
 int step_instants(Instance *inst, double h, int none_allowed, long long *n, double *frac_end) {
     Machine *m = &core(inst)->m;
-#if MODEL_DISCRETE
     if (h == m->step_size && m->frac == 0.0) { /* the 10 kHz path */
         *n = m->step_n;
         *frac_end = m->step_frac;
         return 1;
     }
+#if MODEL_DISCRETE
     double Ts = m->v[VR_Ts], r;
     sample_instants(m->frac, h, Ts, &r, frac_end);
     /* a step that ends where it began within SAMPLE_TOL (OMSimulator's last step of ~5e-18 s) is none */
@@ -256,16 +256,16 @@ int step_instants(Instance *inst, double h, int none_allowed, long long *n, doub
         return refuse(inst, "step size %g s is not a positive integer multiple of Ts = %g s", h, Ts);
     if (!(r <= 9.0e15)) return refuse(inst, "step size %g s is more than 9e15 samples of Ts = %g s", h, Ts);
     *n = (long long)r;
+#else
+    (void)none_allowed;
+    *n = 1;
+    *frac_end = 0.0;
+#endif
     if (m->frac == 0.0) {
         m->step_size = h;
         m->step_n = *n;
         m->step_frac = *frac_end;
     }
-#else
-    (void)m, (void)h, (void)none_allowed;
-    *n = 1;
-    *frac_end = 0.0;
-#endif
     return 1;
 }
 
