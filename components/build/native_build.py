@@ -3,7 +3,8 @@ interfaces, co-simulation and model exchange, in one binary (as Reference-FMUs).
 
 The same models as components/build/pythonfmu_build.py's pythonfmu FMUs, without Python:
 each FMU is compiled from components/native/ (front/: fmi2_glue.c, the FMI 2.0
-front shared by all, on the front library fmi_front.c and fmi2_front.c; models/: one
+front shared by all, on the instance machine machine.c and the front library fmi_front.c
+and fmi2_front.c; models/: one
 small C file of equations per model; numerics/: the shared numerics) and carries its
 sources (flat, in sources/), so an FMI tool can rebuild it with nothing but an
 FMI 2.0 header set.

@@ -102,7 +102,7 @@ def sample_instants(frac: float, h: float, Ts: float) -> tuple[int, float]:
     master's clock, makes h = Ts, 2 Ts, 10 Ts land on instants whatever time
     arithmetic the master does: n is round(h/Ts) and frac_end is 0, as ever.
     x - n is exact (Sterbenz), so frac_end is in (SAMPLE_TOL, 1 - SAMPLE_TOL) when
-    not 0. The same operations as sample_instants in components/native/front/fmi2_glue.c.
+    not 0. The same operations as sample_instants in components/native/front/machine.c.
     """
     x = frac + h / Ts
     n = math.floor(x + SAMPLE_TOL)

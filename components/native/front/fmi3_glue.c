@@ -1,6 +1,7 @@
 /* FMI 3.0 front of the native rdob-cosim FMUs: co-simulation (with and without event mode)
- * and model exchange in one binary, on the front library (fmi_front.h) and the same model
- * files as the FMI 2.0 front (models/model.h).
+ * and model exchange in one binary, on the front library (fmi_front.h), the instance machine
+ * both native fronts drive (machine.h) and the same model files as the FMI 2.0 front
+ * (models/model.h).
  *
  * The discipline of fmi2_glue.c: each function first checks that it is allowed in the
  * instance's state (the MASK_* sets below, from the state machines of FMI 3.0 sections 3.2
@@ -9,7 +10,7 @@
  * when logging is off.
  *
  * Co-simulation runs the FMI 2.0 kind's steps: the sample instants k Ts in (t, t + h] with
- * the inputs held (fmi2_glue.c sample_instants), the same bits. With eventModeUsed the
+ * the inputs held (machine.c step_instants, advance_step), the same bits. With eventModeUsed the
  * events inside a step are the importer's to handle (FMI 3.0 section 4.2.2):
  * - the sample instants of a block with a discrete state are time events, and so are
  *   CgLp's fixed reset instants start + reset_phase + j reset_period (off the sample
@@ -28,7 +29,7 @@
  *   co-simulation instance: it makes the outputs those of the inputs set in event mode.
  * Without event mode the FMU handles its events itself and gives the FMI 2.0 outputs.
  *
- * Model exchange is fmi2_glue.c's: the model's discrete state changes in
+ * Model exchange is machine.c's, as in FMI 2.0: the model's discrete state changes in
  * fmi3UpdateDiscreteStates alone (model_event_update).
  *
  * Real-time: everything is allocated at instantiation; stepping, the getters and setters,

@@ -1,4 +1,5 @@
-/* Interface between the FMI front (fmi2_glue.c) and one model's equations.
+/* Interface between the FMI fronts (machine.c, driven by fmi2_glue.c and fmi3_glue.c) and one
+ * model's equations.
  *
  * Layout after the Modelica Association's Reference-FMUs: the glue owns the
  * FMI state machine, the variables (by value reference), logging and FMU
@@ -25,7 +26,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#include "fmi_front.h" /* Instance (fmi2_glue.c's), refuse */
+#include "fmi_front.h" /* Instance (the front's), refuse */
 #include "variables.h"
 
 typedef struct ModelState ModelState; /* defined by each model file */
