@@ -58,6 +58,13 @@ def native_fmus(tmp_path_factory):
     return {p.stem: p for p in build_native(out)}
 
 
+@pytest.fixture(scope="session")
+def native3_fmus(tmp_path_factory):
+    """{model name: path} of freshly built FMI 3.0 native FMUs."""
+    from components.build.native_build import build_native
+    return {p.stem: p for p in build_native(tmp_path_factory.mktemp("native3"), fmi_version=3)}
+
+
 @pytest.fixture
 def fmu_dir(fmus, tmp_path):
     """A private copy of the pythonfmu FMUs in tmp_path/fmus (a test may change or rebuild them)."""

@@ -38,13 +38,6 @@ PERIOD, PHASE = 3.7 * TS, 0.3 * TS          # CgLp's fixed reset instants, off t
 EVENT_STOP = 0.0105
 
 
-@pytest.fixture(scope="session")
-def native3_fmus(tmp_path_factory):
-    """{model: path} of freshly built FMI 3.0 native FMUs."""
-    from components.build.native_build import build_native
-    return {p.stem: p for p in build_native(tmp_path_factory.mktemp("native3"), fmi_version=3)}
-
-
 def tool(name):
     binary = TOOLS / name
     if not binary.is_file() or not os.access(binary, os.X_OK):

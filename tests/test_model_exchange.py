@@ -121,8 +121,8 @@ def test_cglp_me_equals_the_exact_continuous_solution(native_fmus, tmp_path, tri
     assert host.events == {"reset band": 1 + 2 * 5, "fixed instants": 8}.get(trigger, 1 + 5)
 
 
-FMU_SETS = {"2.0": "native_fmus"}
-"""FMI version: the fixture of its native FMUs ({model: path}); an FMI 3.0 set joins with its fixture."""
+FMU_SETS = {"2.0": "native_fmus", "3.0": "native3_fmus"}
+"""FMI version: the fixture of its native FMUs ({model: path})."""
 
 
 @pytest.mark.parametrize("fmi_version", FMU_SETS)
