@@ -59,6 +59,17 @@ def native_fmus(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def native_fmu_dir(native_fmus, tmp_path_factory):
+    """A --fmu-dir holding the session's native FMUs in native/, where `rdob run --native` finds them."""
+    import shutil
+    folder = tmp_path_factory.mktemp("native_fmu_dir")
+    (folder / "native").mkdir()
+    for path in native_fmus.values():
+        shutil.copy(path, folder / "native")
+    return folder
+
+
+@pytest.fixture(scope="session")
 def native3_fmus(tmp_path_factory):
     """{model name: path} of freshly built FMI 3.0 native FMUs."""
     from components.build.native_build import build_native

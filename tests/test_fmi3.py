@@ -18,7 +18,6 @@ The tools are looked up in ../shared/tools (RDOB_TOOLS overrides); a missing too
 """
 import csv
 import math
-import os
 import subprocess
 
 import numpy as np
@@ -28,7 +27,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
-from test_native_hosts import PLAIN_PATH, TOOLS, assert_equal_to_fmpy, fmpy_reference, read_omsimulator_csv
+from test_native_hosts import PLAIN_PATH, assert_equal_to_fmpy, fmpy_reference, read_omsimulator_csv, tool
 from test_native_hosts import omsimulator  # noqa: F401 (a fixture)
 
 MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
@@ -36,13 +35,6 @@ TS = 1e-4
 ERROR = 3
 PERIOD, PHASE = 3.7 * TS, 0.3 * TS          # CgLp's fixed reset instants, off the sample grid
 EVENT_STOP = 0.0105
-
-
-def tool(name):
-    binary = TOOLS / name
-    if not binary.is_file() or not os.access(binary, os.X_OK):
-        pytest.skip(f"no executable {binary}")
-    return binary
 
 
 def read_csv(path):

@@ -2,7 +2,6 @@
 against the co-simulation loop, which is verified against closed forms elsewhere."""
 import csv
 import json
-import shutil
 import subprocess
 import sys
 
@@ -11,16 +10,6 @@ import pytest
 
 from orchestrator.experiment import run
 from test_reproducible import environments  # noqa: F401 (a fixture: three OpenBLAS kernels, confirmed)
-
-
-@pytest.fixture(scope="module")
-def fmu_dir(native_fmus, tmp_path_factory):
-    """A folder with the C FMUs under native/, as `rdob run --native` expects."""
-    folder = tmp_path_factory.mktemp("me_fmus")
-    (folder / "native").mkdir()
-    for path in native_fmus.values():
-        shutil.copy(path, folder / "native")
-    return folder
 
 
 def _rdob_run(fmu_dir, out, *options, env=None):
@@ -34,11 +23,11 @@ def _column(path, name):
 
 
 @pytest.mark.parametrize("topology", ["hinf", "dob"])
-def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block(fmu_dir, tmp_path, topology):
+def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block(native_fmu_dir, tmp_path, topology):
     """Noise off, 0.2 s: y of the ME loop within 1e-6 of max |y| of the CS loop (measured: ~1e-11)."""
     common = ("--topology", topology, "--noise", "0", "--stop-time", "0.2")
     for interface in ("cs", "me"):
-        proc = _rdob_run(fmu_dir, tmp_path / interface, *common, "--interface", interface)
+        proc = _rdob_run(native_fmu_dir, tmp_path / interface, *common, "--interface", interface)
         assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     cs, me = (_column(tmp_path / i / f"{topology}.csv", "y") for i in ("cs", "me"))
     assert len(cs) == len(me) == 2001
@@ -50,8 +39,8 @@ def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block
 
 
 @pytest.mark.parametrize("topology", ["rdob1", "rdob2"])
-def test_rdobs_run_to_the_end_as_model_exchange(fmu_dir, tmp_path, topology):
-    proc = _rdob_run(fmu_dir, tmp_path, "--topology", topology, "--stop-time", "0.2", "--interface", "me")
+def test_rdobs_run_to_the_end_as_model_exchange(native_fmu_dir, tmp_path, topology):
+    proc = _rdob_run(native_fmu_dir, tmp_path, "--topology", topology, "--stop-time", "0.2", "--interface", "me")
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     record = json.loads((tmp_path / f"{topology}.json").read_text())
     assert record["interface"] == "me" and record["steps"] == 2001
@@ -59,16 +48,16 @@ def test_rdobs_run_to_the_end_as_model_exchange(fmu_dir, tmp_path, topology):
     assert record["metrics"]["reset_count"] > 0
 
 
-def test_me_loop_with_noise_and_hysteresis_follows_the_cs_loop(fmu_dir):
+def test_me_loop_with_noise_and_hysteresis_follows_the_cs_loop(native_fmu_dir):
     """The sampled noise and the Bouc-Wen jumps at the time events as in co-simulation."""
-    cs = run("dob", stop_time=0.05, fmu_dir=fmu_dir, native=True)
-    me = run("dob", stop_time=0.05, fmu_dir=fmu_dir, native=True, interface="me")
+    cs = run("dob", stop_time=0.05, fmu_dir=native_fmu_dir, native=True)
+    me = run("dob", stop_time=0.05, fmu_dir=native_fmu_dir, native=True, interface="me")
     assert np.max(np.abs(me.signals["y"] - cs.signals["y"])) / np.max(np.abs(cs.signals["y"])) < 1e-6
 
 
-def test_me_loop_gives_the_same_bits_on_a_repeated_run(fmu_dir):
-    a = run("rdob1", stop_time=0.03, fmu_dir=fmu_dir, native=True, interface="me")
-    b = run("rdob1", stop_time=0.03, fmu_dir=fmu_dir, native=True, interface="me")
+def test_me_loop_gives_the_same_bits_on_a_repeated_run(native_fmu_dir):
+    a = run("rdob1", stop_time=0.03, fmu_dir=native_fmu_dir, native=True, interface="me")
+    b = run("rdob1", stop_time=0.03, fmu_dir=native_fmu_dir, native=True, interface="me")
     for column in a.signals:
         assert a.signals[column].tobytes() == b.signals[column].tobytes(), column
 
@@ -120,14 +109,14 @@ def test_state_events_of_a_continuous_input_are_located_as_a_single_fmu_host_doe
 
 
 @pytest.mark.slow
-def test_me_runs_are_byte_identical_under_every_blas_kernel(environments, fmu_dir, tmp_path):  # noqa: F811
+def test_me_runs_are_byte_identical_under_every_blas_kernel(environments, native_fmu_dir, tmp_path):  # noqa: F811
     """The main job in Model Exchange, 0.1 s (rdob1 and rdob2 saturate there: one ulp in a stage
     sum grows into another row), under three OpenBLAS kernels: every CSV and CPSD file, metric,
     status and parameter byte for byte."""
     runs = {}
     for i, (label, env) in enumerate(environments.items()):
         out = tmp_path / f"out{i}"
-        proc = _rdob_run(fmu_dir, out, "--interface", "me", "--stop-time", "0.1", env=env)
+        proc = _rdob_run(native_fmu_dir, out, "--interface", "me", "--stop-time", "0.1", env=env)
         assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
         runs[label] = {path.name: (json.dumps({k: json.loads(path.read_text())[k]
                                                for k in ("metrics", "status", "instances", "solver", "events")},

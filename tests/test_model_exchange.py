@@ -19,7 +19,6 @@ The tools are looked up in ../shared/tools (RDOB_TOOLS overrides); a missing too
 """
 import csv
 import math
-import os
 import re
 import subprocess
 import sys
@@ -34,7 +33,7 @@ from fmpy.validation import validate_fmu, validate_model_description
 
 from components.model.cglp import cglp_matrices
 from me_host import MeHost
-from test_native_hosts import SUMMARY, TOOLS, PLAIN_PATH, omsimulator  # noqa: F401 (a fixture)
+from test_native_hosts import PLAIN_PATH, SUMMARY, TOOLS, omsimulator, tool  # noqa: F401 (a fixture)
 
 MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
 TS = 1e-4
@@ -390,13 +389,6 @@ def test_fmpy_runs_it_as_me_with_cvode_in_an_empty_environment(native_fmus, mode
     print(f"fmpy ME {model}: {line}")
     if model == "CgLp":
         assert count == crossings(STOP)
-
-
-def tool(name):
-    binary = TOOLS / name
-    if not binary.is_file() or not os.access(binary, os.X_OK):
-        pytest.skip(f"no executable {binary}")
-    return binary
 
 
 def last_row(path):

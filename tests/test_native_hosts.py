@@ -247,12 +247,17 @@ SUMMARY = re.compile(r"FMU check summary:\s*FMU reported:\s*(\d+) warning\(s\) a
                      r"Checker reported:\s*(\d+) Warning\(s\)\s*(\d+) Error\(s\)", re.S)
 
 
-@pytest.fixture(scope="session")
-def fmucheck():
-    binary = TOOLS / "fmuCheck.linux64"
+def tool(name):
+    """The executable ``name`` of the tools folder; skips the test when it is not there."""
+    binary = TOOLS / name
     if not binary.is_file() or not os.access(binary, os.X_OK):
         pytest.skip(f"no executable {binary}")
     return binary
+
+
+@pytest.fixture(scope="session")
+def fmucheck():
+    return tool("fmuCheck.linux64")
 
 
 def run_fmucheck(fmucheck, fmu_path, folder, *options, h=H):

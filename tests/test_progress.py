@@ -7,14 +7,12 @@ import os
 import pty
 import re
 import select
-import shutil
 import struct
 import subprocess
 import sys
 import termios
 import time
 
-import pytest
 
 from orchestrator.progress import RUN_MIN_STEPS, Points, RunProgress
 
@@ -67,33 +65,28 @@ def test_short_runs_and_non_terminals_get_no_bar():
 
 def test_a_sweep_shows_points_rate_failures_and_time_left():
     stream, pause = Terminal(), 0.11                # [s]: more than tqdm's 0.1 s between redraws
+    start = time.perf_counter()
     progress = Points(10, 2, stream=stream)
     for i in range(4):
         time.sleep(pause)
         progress.update(failed=i == 1)
+    wall = time.perf_counter() - start
     text = stream.getvalue()
     progress.close()
     drawn = frames(text)
     assert re.search(r"sweep: +20%\|.*\| 2/10 \[", drawn[0]), drawn     # the resumed points, at once
     last = re.search(r"sweep: +60%\|.*\| 6/10 \[[\d:]+<([\d:]+), +([\d.]+) points/s, 1 failed\]", drawn[-1])
     assert last, drawn
-    assert 1 < float(last[2]) <= 1 / pause          # each point took at least the pause
+    # at least the pause per point; at most the test's whole wall time for the 4 points (the rate
+    # is printed to 3 digits)
+    assert 4 / wall * 0.99 <= float(last[2]) <= 1 / pause
 
 
-@pytest.fixture
-def native_dir(native_fmus, tmp_path):
-    folder = tmp_path / "fmus" / "native"
-    folder.mkdir(parents=True)
-    for path in native_fmus.values():
-        shutil.copy(path, folder)
-    return folder.parent
-
-
-def test_rdob_run_draws_its_bar_on_a_terminal_only(native_dir, tmp_path):
+def test_rdob_run_draws_its_bar_on_a_terminal_only(native_fmu_dir, tmp_path):
     """A 5 s run through the Python loop (slow enough for tqdm to redraw) with stderr on a pseudo-terminal
     of 100 columns: the bar; the same run with stderr on a pipe: no bar."""
     args = [sys.executable, "-m", "orchestrator.cli", "run", "--native", "--executor", "python", "--topology",
-            "hinf", "--stop-time", "5", "--fmu-dir", str(native_dir), "--out", str(tmp_path / "out")]
+            "hinf", "--stop-time", "5", "--fmu-dir", str(native_fmu_dir), "--out", str(tmp_path / "out")]
     leader, follower = pty.openpty()
     fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=follower)

@@ -2,7 +2,6 @@
 dask and distributed (nor pythonfmu's builders for --help); importing the package alone loads not even numpy.
 A test of modules, read from sys.modules in a fresh interpreter, not of time (benchmarks/bench_command.py
 times them)."""
-import shutil
 import subprocess
 import sys
 
@@ -43,23 +42,13 @@ def test_help_loads_no_heavy_package():
                          "components.build.pythonfmu_build"}
 
 
-@pytest.fixture
-def native_dir(native_fmus, tmp_path):
-    """A --fmu-dir whose native/ holds copies of the session's native FMUs."""
-    folder = tmp_path / "fmus" / "native"
-    folder.mkdir(parents=True)
-    for path in native_fmus.values():
-        shutil.copy(path, folder)
-    return folder.parent
-
-
 @pytest.mark.parametrize("topology", ["hinf", "rdob1"])
-def test_a_native_run_loads_no_scipy_matplotlib_or_dask(native_dir, tmp_path, topology):
+def test_a_native_run_loads_no_scipy_matplotlib_or_dask(native_fmu_dir, tmp_path, topology):
     """pyarrow stays: it writes the data file, and its CSV writer is what formats the numbers."""
     names = loaded(f"import contextlib, io\nfrom orchestrator import cli\n"
                    f"with contextlib.redirect_stdout(io.StringIO()):\n"
                    f"    code = cli.main(['run', '--native', '--topology', {topology!r}, '--stop-time', '0.01', "
-                   f"'--fmu-dir', {str(native_dir)!r}, '--out', {str(tmp_path / 'out')!r}])\n"
+                   f"'--fmu-dir', {str(native_fmu_dir)!r}, '--out', {str(tmp_path / 'out')!r}])\n"
                    f"assert code == 0, code")
     assert "fmpy" in names                   # the run did load and step the FMUs
     assert not names & set(NEVER)

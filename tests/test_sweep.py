@@ -411,27 +411,16 @@ def test_every_json_of_a_sweep_is_strict_also_with_too_short_points(tmp_path, fm
 SUBSET = ["rms_error_nm", "overtone_power_nm2", "harmonics_nm2.2", "reset_count", "max_abs_u_p_v"]
 
 
-@pytest.fixture(scope="module")
-def native_dir(native_fmus, tmp_path_factory):
-    """A --fmu-dir holding the native FMUs in native/ (where --native finds them)."""
-    import shutil
-    folder = tmp_path_factory.mktemp("native_dir")
-    (folder / "native").mkdir()
-    for path in native_fmus.values():
-        shutil.copy(path, folder / "native")
-    return folder
-
-
-def plain_run_metrics(tmp_path, native_dir, gamma, omega_f):
+def plain_run_metrics(tmp_path, native_fmu_dir, gamma, omega_f):
     """The metrics of `rdob run --native` of one point, as its <run>.json has them."""
     out = tmp_path / f"plain-{gamma}-{omega_f}"
-    assert main(["run", "--topology", "rdob1", "--stop-time", "0.2", "--native", "--fmu-dir", str(native_dir),
+    assert main(["run", "--topology", "rdob1", "--stop-time", "0.2", "--native", "--fmu-dir", str(native_fmu_dir),
                  "--set", f"cglp.gamma={gamma!r}", "--set", f"cglp.omega_f={omega_f!r}", "--out", str(out)]) == 0
     return json.loads((out / "rdob1.json").read_text())["metrics"]
 
 
 @pytest.mark.slow
-def test_batched_sweep_of_some_metrics_equals_plain_runs_bit_for_bit(tmp_path, native_dir, monkeypatch, capsys):
+def test_batched_sweep_of_some_metrics_equals_plain_runs_bit_for_bit(tmp_path, native_fmu_dir, monkeypatch, capsys):
     """6 native points on 1 worker in tasks of 3 (TASKS_PER_WORKER = 2), 5 of the metrics: each row holds
     exactly the bits of `rdob run` of its point (which computes every metric), the table only those
     metric columns, the journal says the harmonic fit ran and the periodogram did not. A rerun asking
@@ -440,12 +429,12 @@ def test_batched_sweep_of_some_metrics_equals_plain_runs_bit_for_bit(tmp_path, n
     monkeypatch.setattr(runner, "TASKS_PER_WORKER", 2)
     text = SPEC_3X2.replace('stop_time = 0.2\n', 'stop_time = 0.2\nnative = true\nmetrics = %s\n' % json.dumps(SUBSET))
     spec, out = write(tmp_path, text), tmp_path / "out"
-    command = ["sweep", str(spec), "--out", str(out), "--fmu-dir", str(native_dir), "--workers", "1"]
+    command = ["sweep", str(spec), "--out", str(out), "--fmu-dir", str(native_fmu_dir), "--workers", "1"]
     assert main(command) == 0
     assert json.loads((out / "sweep.json").read_text())["timing"]["points_per_task"] == 3
     rows = rows_of(out)
     assert [n for n in rows[0] if n in METRICS or n.startswith("harmonics")] == SUBSET
-    plain = {(g, w): plain_run_metrics(tmp_path, native_dir, g, w) for g in GAMMAS for w in OMEGA_F}
+    plain = {(g, w): plain_run_metrics(tmp_path, native_fmu_dir, g, w) for g in GAMMAS for w in OMEGA_F}
     for r in rows:
         expected = plain[r["cglp.gamma"], r["cglp.omega_f"]]
         assert r["status"] == "ok" and r["attempts"] == 1
