@@ -131,6 +131,35 @@ def test_variable_steps_equal_the_sampled_data_reference(open_fmu, kind, model):
         assert err < 1e-12
 
 
+@pytest.mark.parametrize("dwell", [0, 5], ids=["no dwell", "dwell 5 Ts"])
+@pytest.mark.parametrize("h", [Fraction(1, 2), Fraction(3, 10), Fraction(3, 2)], ids=["0.5Ts", "0.3Ts", "1.5Ts"])
+def test_fixed_reset_instants_count_from_their_own_time_between_samples(open_fmu, kind, h, dwell):
+    """CgLp with fixed reset instants t_j = (0.3 + 3.7 j) Ts, off the grid: read at any communication
+    point t_i, reset_count is the number of t_j <= t_i (a fixed instant is known in advance), not that
+    of the last sample instant; with dwell_time 5 Ts an instant less than 5 Ts after the last reset is
+    skipped. Exact rational instants, independent of the FMUs' sample arithmetic."""
+    period, phase = Fraction(37, 10), Fraction(3, 10)
+    inst = open_fmu("CgLp", {"reset_period": float(period) * TS, "reset_phase": float(phase) * TS,
+                             "dwell_time": dwell * TS})
+    steps = [h] * round(Fraction(200) / h)
+    accepted, last = [], None
+    for j in range(100):
+        t_j = phase + j * period
+        if last is None or t_j - last >= dwell:
+            accepted.append(t_j)
+            last = t_j
+    t, got, want = Fraction(0), [], []
+    for i, step in enumerate(steps):
+        inst.set({"u": math.sin(0.01 * i)})
+        got.append(inst.get("reset_count"))
+        want.append(sum(t_j <= t for t_j in accepted))
+        inst.step(float(t) * TS, float(step) * TS)
+        t += step
+    print(f"{kind} h = {float(h)} Ts, dwell {dwell} Ts: reset_count {got[-1]} at t = {float(t - h)} Ts")
+    assert want[-1] > 20
+    assert got == want
+
+
 @pytest.mark.parametrize("model", MODELS)
 def test_whole_samples_by_any_path_give_the_bits_of_steps_of_ts(open_fmu, model):
     """h = Ts throughout, and the same instants reached as 0.5 + 0.5, 0.3 + 0.7 Ts with

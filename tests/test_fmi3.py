@@ -5,7 +5,7 @@
 2. Co-simulation with event mode and early return, a communication step of 10 Ts, CgLp with
    fixed reset instants off the sample grid: fmusim (Reference-FMUs) records a row at each
    instant t_j = reset_phase + j reset_period (<= 1e-9 s), and reset_count counts them:
-   at a sample instant t it is the number of t_j <= t. fmpy's event mode gives the same instants.
+   in every row, at t_j itself too, it is the number of t_j <= t. fmpy's event mode gives the same instants.
    The sample instants inside a long step are events too: fmpy sets each instant's input there,
    and the outputs are the FMI 2.0 run's with steps of Ts, to the bit.
    OMSimulator runs each in co-simulation and agrees with fmpy.
@@ -105,9 +105,9 @@ def check_event_rows(time, reset_count, what):
     instants = fixed_instants(EVENT_STOP)
     misses = [t for t in instants if np.min(np.abs(time - t)) > 1e-9]
     assert not misses, f"{what}: no row at {misses}"
-    on_grid = np.abs(time / TS - np.round(time / TS)) < 1e-6
-    expected = np.array([sum(t_j <= t + 1e-12 for t_j in instants) for t in time[on_grid]])
-    assert np.array_equal(reset_count[on_grid], expected), what
+    expected = np.array([sum(t_j <= t + 1e-12 for t_j in instants) for t in time])
+    wrong = [(t, int(c), int(e)) for t, c, e in zip(time, reset_count, expected) if c != e]
+    assert not wrong, f"{what}: (t [s], reset_count, t_j <= t) {wrong[:5]}"
     assert reset_count[-1] == len(instants)
     print(f"{what}: {len(instants)} reset instants, {len(time)} rows, reset_count {int(reset_count[-1])}")
 

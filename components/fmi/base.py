@@ -252,7 +252,7 @@ class RdobSlave(Fmi2Slave):
         u = self._u
         self._register(_TYPES[kind](name, causality=Fmi2Causality.output,
                                     variability=variability, initial=Fmi2Initial.calculated,
-                                    description=description, getter=lambda: self.core.output(name, u)), unit)
+                                    description=description, getter=lambda: self.core.output(name, u, self.frac)), unit)
         self._depends[name] = tuple(depends_on)
 
     # --- FMI life cycle -------------------------------------------------

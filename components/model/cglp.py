@@ -143,9 +143,10 @@ class CgLp:
     def _trigger_input(self, r):
         return r if self.external_reset else None
 
-    def pending_resets(self, e: float, r: float = 0.0) -> int:
-        """reset_count as it stands once sample e is taken."""
-        return self.R.pending_resets(e, self._trigger_input(r))
+    def pending_resets(self, e: float, r: float = 0.0, frac: float = 0.0) -> int:
+        """reset_count as it stands once sample e is taken, read frac samples after it
+        (ResetElement.pending_resets)."""
+        return self.R.pending_resets(e, self._trigger_input(r), frac)
 
     def output(self, e: float, r: float = 0.0) -> float:
         return self.lead.output(self.R.state(e, self._trigger_input(r))[0])

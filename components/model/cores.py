@@ -254,7 +254,9 @@ class Core:
         """Time [s] of step k."""
         raise NotImplementedError
 
-    def output(self, name: str, u: Mapping[str, float]) -> float:
+    def output(self, name: str, u: Mapping[str, float], frac: float = 0.0) -> float:
+        """Output ``name`` for the inputs u, read frac samples after step k (0 <= frac < 1: a discrete
+        block between sample instants, where only CgLp's reset_count moves, at its fixed reset instants)."""
         raise NotImplementedError
 
     def advance(self, u: Mapping[str, float], dt: float, log: Log | None = None) -> None:
@@ -300,7 +302,7 @@ class PlantCore(Core):
     def time(self) -> float:
         return self.core.time
 
-    def output(self, name: str, u: Mapping[str, float]) -> float:
+    def output(self, name: str, u: Mapping[str, float], frac: float = 0.0) -> float:
         v = u.get("u", 0.0)
         if name == "u_amp":
             return self.core.amplifier(v)
@@ -322,7 +324,7 @@ class FilterCore(SampledCore):
         coefficients = {c: [float(p[f"{c}[{i}]"]) for i in range(MAX_ORDER + 1)] for c in names}
         self.paths = make_filters(coefficients, name, second)
 
-    def output(self, name: str, u: Mapping[str, float]) -> float:
+    def output(self, name: str, u: Mapping[str, float], frac: float = 0.0) -> float:
         y = self.paths[0].output(u.get("u", 0.0))
         if len(self.paths) > 1:
             y += self.paths[1].output(u.get("u_b", 0.0))
@@ -353,9 +355,9 @@ class CgLpCore(SampledCore):
         super().__init__(model, p, start_time)
         self.core = make_cglp(p, self.Ts)
 
-    def output(self, name: str, u: Mapping[str, float]) -> float:
+    def output(self, name: str, u: Mapping[str, float], frac: float = 0.0) -> float:
         e, r = u.get("u", 0.0), u.get("u_reset", 0.0)
-        return self.core.output(e, r) if name == "y" else self.core.pending_resets(e, r)
+        return self.core.output(e, r) if name == "y" else self.core.pending_resets(e, r, frac)
 
     def commit(self, u: Mapping[str, float], n: int, log: Log | None = None) -> None:
         """n samples; ``log`` gets a line for each reset, at the sample it counts from."""
@@ -384,7 +386,7 @@ class SumCore(SampledCore):
         super().__init__(model, p, start_time)
         self.core = Sum([p[f"sign{i}"] for i in range(1, len(SUM_INPUTS) + 1)])
 
-    def output(self, name: str, u: Mapping[str, float]) -> float:
+    def output(self, name: str, u: Mapping[str, float], frac: float = 0.0) -> float:
         return self.core.output(*(u.get(n, 0.0) for n in SUM_INPUTS))
 
 
@@ -393,7 +395,7 @@ class ReferenceCore(SampledCore):
         super().__init__(model, p, start_time)
         self.core = Reference(**{name: p[name] for name in REFERENCE_PARAMETERS})
 
-    def output(self, name: str, u: Mapping[str, float]) -> float:
+    def output(self, name: str, u: Mapping[str, float], frac: float = 0.0) -> float:
         return self.core.output(self.time)
 
 

@@ -9,7 +9,11 @@ Time is counted in samples from the first one (sample 0; the interval before
 it runs from a virtual sample -1 with zero input). Sample k closes the
 interval (k-1, k]; a reset at position k-1 + theta, 0 <= theta <= 1, counts
 in reset_count from sample k on (theta = 0, a zero crossing whose previous
-sample is the zero, is only known at sample k).
+sample is the zero, is only known at sample k): a crossing or a band entry is
+located from the sample that closes its interval. A fixed instant is known in
+advance: an output read between samples, frac samples after sample k (a
+communication step that is not a multiple of Ts, an FMI 3.0 early return),
+counts the fixed instants in (k, k + frac] too (``Trigger.fixed_within``).
 
 method 0 (exact): x is propagated exactly for the linearly interpolated input
 (``ramp_propagator``; ``sore_ramp_propagator``, the 2x2 closed form, for
@@ -228,6 +232,24 @@ class Trigger:
                 found.append((e0 / (e0 - e1) if e0 != 0.0 else 0.0, 0.0))
         return found, j
 
+    def fixed_within(self, k: int, frac: float, state: TriggerState) -> int:
+        """The fixed instants that reset in (k, k + frac] samples (0 <= frac < 1, within TOL) from the
+        trigger state after sample k: those reset_count counts at k + frac, before the sample that closes
+        their interval. None for the other triggers (located from that sample) nor for the sampled method
+        (its resets are at the sample)."""
+        if self.period <= 0.0 or self.sampled or frac <= 0.0:
+            return 0
+        _, last, j = state
+        n = 0
+        while True:
+            pos = _snap((self.phase + j * self.period) / self.Ts)
+            if pos - k > frac + TOL:
+                return n
+            if pos - last >= self.dwell - TOL:      # time regularisation, as in instants
+                n += 1
+                last = pos
+            j += 1
+
     def instants(self, k: int, e0: float, e1: float) -> tuple[Sequence[tuple[float, float | None]], TriggerState]:
         last_sign, last, j = self.state
         found, j = self._candidates(k, e0, e1, last_sign, j)
@@ -325,9 +347,10 @@ class ResetElement:
     def state(self, e: float, r: float | None = None) -> list[float]:
         return self._advance(e, r)[0]
 
-    def pending_resets(self, e: float, r: float | None = None) -> int:
-        """reset_count as it stands once sample e is taken."""
-        return self.reset_count + self._advance(e, r)[1]
+    def pending_resets(self, e: float, r: float | None = None, frac: float = 0.0) -> int:
+        """reset_count as it stands once sample e is taken, read frac samples after it."""
+        _, count, state = self._advance(e, r)
+        return self.reset_count + count + self.trigger.fixed_within(self.k, frac, state)
 
     def output(self, e: float, r: float | None = None) -> float:
         x = self._advance(e, r)[0]

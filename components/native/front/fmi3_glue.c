@@ -23,10 +23,12 @@
  * - event positions are sample counts (the integer k and the fraction in [0, 1) of the
  *   sample arithmetic), compared as such: an event is never mistaken for a communication
  *   point that is close in seconds;
- * - the reset's jump stays inside the exact solution over the sample interval that holds
- *   it (cglp.c advance): y and reset_count show it at the sample instant that ends that
- *   interval, as in the FMI 2.0 kind. fmi3UpdateDiscreteStates changes no state of a
- *   co-simulation instance: it makes the outputs those of the inputs set in event mode.
+ * - at a fixed reset instant reset_count already counts it (cglp.c fixed_within, as between
+ *   the instants of any FMI 2.0 step); the jump stays inside the exact solution over the
+ *   sample interval that holds it (cglp.c advance), so the discrete y shows it at the sample
+ *   instant that ends that interval, as in the FMI 2.0 kind. fmi3UpdateDiscreteStates changes
+ *   no state of a co-simulation instance: it makes the outputs those of the inputs set in
+ *   event mode.
  * Without event mode the FMU handles its events itself and gives the FMI 2.0 outputs.
  *
  * Model exchange is machine.c's, as in FMI 2.0: the model's discrete state changes in

@@ -12,6 +12,7 @@ double *vars(Instance *inst) { return core(inst)->m.v; }
 ModelState *state_of(Instance *inst) { return core(inst)->model; }
 long long steps_taken(const Instance *inst) { return core(inst)->m.k; }
 double start_time_of(const Instance *inst) { return core(inst)->m.start_time; }
+double sample_fraction(const Instance *inst) { return core(inst)->m.me ? 0.0 : core(inst)->m.frac; }
 Head *head_of(Instance *inst) { return &core(inst)->head; }
 
 /* Discrete: the time of sample instant k + i, start + (k + i) Ts (no accumulated rounding);

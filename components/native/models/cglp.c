@@ -210,12 +210,28 @@ static const Pending *pending(ModelState *m, double e, double r) {
     return p;
 }
 
+/* The fixed instants that reset in (k, k + frac] samples from the trigger state t after sample k
+ * (Trigger.fixed_within): known in advance, counted from their own time; none for the other
+ * triggers (located from the sample that closes their interval) nor for method 1. */
+static int fixed_within(const ModelState *m, double frac, TriggerState t) {
+    int n = 0;
+    if (m->period <= 0.0 || m->method == 1 || frac <= 0.0) return 0;
+    for (double j = t.next_j;; j += 1.0) {
+        double pos = snap((m->phase + j * m->period) / m->Ts);
+        if (pos - (double)m->k > frac + TOL) return n;
+        if (pos - t.last_reset >= m->dwell - TOL) { /* time regularisation, as in instants */
+            n++;
+            t.last_reset = pos;
+        }
+    }
+}
+
 void model_outputs(Instance *inst) {
     ModelState *m = state_of(inst);
     double *v = vars(inst);
     const Pending *p = pending(m, v[VR_u], v[VR_u_reset]);
     v[VR_y] = df2t_output(&m->lead, &m->lead_x, p->x[0]);
-    v[VR_reset_count] = (double)(m->reset_count + p->resets);
+    v[VR_reset_count] = (double)(m->reset_count + p->resets + fixed_within(m, sample_fraction(inst), p->trigger));
 }
 
 int model_step(Instance *inst, long long n, double h) {

@@ -48,6 +48,11 @@ long long steps_taken(const Instance *inst);
  * instant at or before now); continuous: now. */
 double time_at(const Instance *inst, long long i);
 
+/* Co-simulation of a discrete block: the samples since the last instant reached, 0 <= frac < 1
+ * (a step that is not a multiple of Ts, an FMI 3.0 early return); 0 at an instant and in model
+ * exchange. model_outputs is then called with the inputs that instant took. */
+double sample_fraction(const Instance *inst);
+
 /* The start time (fmi2SetupExperiment): model exchange counts its samples from it. */
 double start_time_of(const Instance *inst);
 
