@@ -1,8 +1,9 @@
-"""The C test host tests/hosts/fmi2_host.c: build it, write its job files, read its output.
+"""The C test hosts tests/hosts/fmi2_host.c (and fmi3_host.c): build them, write their job files, read their output.
 
 Shared by tests/test_hosts.py (pythonfmu FMUs under a C host), tests/test_native_hosts.py
 (self-contained C FMUs: empty environment, and the Windows DLLs under wine) and tests/test_c_host_me.py
-(Model Exchange, FMU state round trips, allocations counted). The job keys: tests/hosts/host_common.h.
+(Model Exchange, FMU state round trips, allocations counted); fmi3_host.c by tests/test_c_host_fmi3.py. The job
+keys: tests/hosts/host_common.h.
 """
 import os
 import shutil
@@ -13,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import read_model_description
+
+from components.build.fmu_check import FMI3_LIBRARY_SUFFIXES, LIBRARY_SUFFIXES
 
 HOSTS = Path(__file__).parent / "hosts"
 SOURCE = HOSTS / "fmi2_host.c"
@@ -45,7 +48,8 @@ def build_host(folder, compiler=None, windows=False, source=SOURCE):
 
 
 class Unzipped:
-    """An FMU extracted into a folder: binaries, resources URI, GUID, value references."""
+    """An FMU extracted into a folder: binaries, resources URI, GUID (FMI 3.0: instantiation token), value
+    references; FMI 2.0 or 3.0."""
 
     def __init__(self, fmu, folder):
         self.fmu = Path(fmu)
@@ -56,11 +60,12 @@ class Unzipped:
         self.model = self.md.coSimulation.modelIdentifier
         self.guid = self.md.guid
         self.vrs = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input" and v.type == "Real"]
-        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output" and v.type == "Real"]
+        real = ("Real", "Float64")                                  # FMI 2.0, FMI 3.0
+        self.inputs = [v.name for v in self.md.modelVariables if v.causality == "input" and v.type in real]
+        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output" and v.type in real]
 
     def binary(self, platform="linux64"):
-        ext = {"linux64": ".so", "win64": ".dll", "darwin64": ".dylib"}[platform]
+        ext = {**LIBRARY_SUFFIXES, **FMI3_LIBRARY_SUFFIXES}[platform]     # linux64, ..., x86_64-linux, ...
         return self.folder / "binaries" / platform / f"{self.model}{ext}"
 
     @property
@@ -74,10 +79,11 @@ def wine_path(path):
 
 
 def write_job(path, library, resources, guid, inputs=(), outputs=(), u=None, steps=1000, step=1e-4,
-              repeat=1, strict=True, null="fail", logging=False, **keys):
+              repeat=1, strict=True, null="fail", logging=False, parameters=(), **keys):
     """A job file for the host. ``inputs``/``outputs``: value references; ``u``: rows of input
-    values per step (the last row is held), one row for constant inputs; ``keys``: the other job keys
-    (interface, snapshot, states, indicators, substeps, interpolate; integers: value references)."""
+    values per step (the last row is held), one row for constant inputs; ``parameters``: (value
+    reference, value) of the Real parameters to set; ``keys``: the other job keys (interface, snapshot,
+    states, indicators, substeps, interpolate; integers: value references)."""
     lines = [f"library {library}", f"resources {resources}", f"guid {guid}", f"steps {steps}",
              f"step {step!r}", f"repeat {repeat}", f"strict {int(bool(strict))}", f"null {null}",
              f"logging {int(bool(logging))}",
@@ -85,6 +91,7 @@ def write_job(path, library, resources, guid, inputs=(), outputs=(), u=None, ste
              "outputs " + " ".join(str(int(v)) for v in outputs)]
     lines += [f"{key} " + (" ".join(str(int(v)) for v in value) if isinstance(value, (list, tuple)) else str(value))
               for key, value in keys.items()]
+    lines += [f"parameter {int(vr)} {float(value)!r}" for vr, value in parameters]
     if inputs:
         rows = np.atleast_2d(np.asarray(u, dtype=float))
         assert rows.shape[1] == len(inputs), (rows.shape, inputs)

@@ -46,6 +46,11 @@ NAMESPACES = {PYTHONFMU_BUILDER: uuid.UUID("8a4c3a52-5d0e-4d4b-9f53-1f2d7c3e6b10
 
 LIBRARY_SUFFIXES = {"linux64": ".so", "linux32": ".so", "win64": ".dll", "win32": ".dll",
                     "darwin64": ".dylib"}
+"""FMI 2.0's binaries/<platform>/ folders, each with the extension of its libraries."""
+FMI3_LIBRARY_SUFFIXES = {f"{arch}-{system}": suffix
+                         for arch in ("aarch32", "aarch64", "riscv32", "riscv64", "x86", "x86_64", "ppc32", "ppc64")
+                         for system, suffix in (("linux", ".so"), ("windows", ".dll"), ("darwin", ".dylib"))}
+"""FMI 3.0's binaries/<arch>-<sys>/ folders (its platform tuples), each with the extension of its libraries."""
 _TOOL = re.compile(r"^rdob-cosim (\S+) .*sources sha256:([0-9a-f]{64})$")
 _EARLIER = re.compile(r"^resources/rdob_[a-z0-9]+_[0-9a-f]+\.py$")
 """The slave module of a pythonfmu FMU rdob-cosim built before generationTool named the digest
@@ -170,9 +175,10 @@ def _inspect_archive(archive):
     damaged = next((n for n in names if n != "modelDescription.xml" and _damaged(archive, n)), None)
     if damaged is not None:
         return Inspection(f"damaged: {damaged} fails its CRC check", found)
+    suffixes = FMI3_LIBRARY_SUFFIXES if (root.get("fmiVersion") or "").startswith("3.") else LIBRARY_SUFFIXES
     for interface in ("CoSimulation", "ModelExchange"):       # an importer loads the one it uses
         element = root.find(interface)
-        missing = None if element is None else _missing_binary(names, element.get("modelIdentifier") or "")
+        missing = None if element is None else _missing_binary(names, element.get("modelIdentifier") or "", suffixes)
         if missing is not None:
             return Inspection(f"{interface} {missing}", found)
     if found.builder is not None and not found.ours:
@@ -197,16 +203,17 @@ def _damaged(archive, name):
         return True
 
 
-def _missing_binary(names, model_identifier):
+def _missing_binary(names, model_identifier, suffixes):
     """A binaries/<platform>/ folder without the library the modelIdentifier names (what an
-    importer loads), in words; None when every platform's folder has it."""
+    importer loads), in words; None when every platform's folder has it. ``suffixes``: the
+    platform folders of the FMU's FMI version and their libraries' extensions."""
     folders = {}
     for name in names:
         parts = name.split("/")
-        if len(parts) == 3 and parts[0] == "binaries" and parts[1] in LIBRARY_SUFFIXES and parts[2]:
+        if len(parts) == 3 and parts[0] == "binaries" and parts[1] in suffixes and parts[2]:
             folders.setdefault(parts[1], []).append(parts[2])
     for platform, files in sorted(folders.items()):
-        library = model_identifier + LIBRARY_SUFFIXES[platform]
+        library = model_identifier + suffixes[platform]
         if library not in files:
             return (f"modelIdentifier '{model_identifier}' names no binary: binaries/{platform}/ has "
                     f"{', '.join(sorted(files))}, not {library}")

@@ -1,4 +1,4 @@
-/* An allocation counter for the C test hosts (fmi2_host.c; an FMI 3.0 host includes it alike): the host defines
+/* An allocation counter for the C test hosts (fmi2_host.c, fmi3_host.c): the host defines
  * malloc, calloc, realloc and free itself and forwards them to the C library's, found with dlsym(RTLD_NEXT). An
  * executable's definitions come first in the global symbol scope, so the FMU's binary, loaded later with dlopen,
  * calls these too. Every call inside COUNTED(...) is counted: a call of the FMU that

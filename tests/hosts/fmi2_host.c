@@ -399,6 +399,7 @@ static int lifecycle(long r) {
     }
     Clock clock = {0.0, 0.0, 0};
     Run run = me ? run_me : run_cs;
+    if (npar) CHECK(fmi2SetReal(c, vpar, npar, par), -1, 5)
     CHECK(fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0), -1, 5)
     CHECK(fmi2EnterInitializationMode(c), -1, 6)
     if (me && nin) CHECK(fmi2SetReal(c, vin, nin, input_row(0)), -1, 6)

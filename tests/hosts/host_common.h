@@ -1,11 +1,12 @@
 /* What the C test hosts share whatever the FMI version: the job file, loading the FMU's binary (dlopen on Linux,
- * LoadLibrary on Windows), the status checks and the hexadecimal printing. Used by fmi2_host.c; an FMI 3.0 host
- * (fmi3_host.c) includes it and alloc_count.h the same way and adds only its FMI calls.
+ * LoadLibrary on Windows), the status checks and the hexadecimal printing. Used by fmi2_host.c and fmi3_host.c, the
+ * FMI 3.0 host, which includes it and alloc_count.h the same way and adds its FMI calls and keys.
  *
  * JOBFILE is plain text, one "key value..." per line:
  *
  *     library   path of the FMU's binary (.so / .dll), rest of the line
- *     resources the resources URI passed to the instantiate function, rest of the line
+ *     resources the resources URI (FMI 3.0: the resources folder's path) passed to the instantiate function, rest of
+ *               the line
  *     guid      the GUID (FMI 3.0: instantiation token) of modelDescription.xml, rest of the line
  *     interface cs (default) or me: co-simulation, or model exchange integrated by the host
  *     steps N   number of communication steps (default 1000)
@@ -19,6 +20,7 @@
  *     inputs VR...   value references of the Real inputs set every step (may be empty)
  *     outputs VR...  value references of the Real outputs read every step
  *     integers VR... value references of the Integer outputs read every step (may be empty)
+ *     parameter VR V one line a Real parameter: VR set to V after instantiation, before initialisation mode
  *     u V...    one line per step k = 0, 1, ...: the input values; after the last line the last values are held
  *               (one "u" line = constant inputs)
  *     snapshot K   take the FMU state at t_K, run to the end, restore it and run t_K ... again (0: no snapshot)
@@ -30,6 +32,9 @@
  *     substeps S    integrator steps per communication step (default 4)
  *     interpolate I 0 (default): input row k is held over [t_k, t_k+1) and set in event mode at t_k; 1: the inputs
  *                   are linear between the rows, set at every evaluation (continuous inputs only)
+ *
+ * A host may read keys of its own: it defines HOST_JOB_KEY(key, rest) before including this file, true for a key
+ * it took. Any other key fails the job.
  */
 #ifndef RDOB_HOST_COMMON_H
 #define RDOB_HOST_COMMON_H
@@ -46,14 +51,19 @@
 
 #define MAXV 64
 
+#ifndef HOST_JOB_KEY
+#define HOST_JOB_KEY(key, rest) 0 /* no keys of the host's own */
+#endif
+
 /* --- the job ---------------------------------------------------------------------------------- */
 
 static char library[4096], resources[4096], guid[512], null_mode[32] = "fail", interface_type[8] = "cs";
 static long steps = 1000, repeat = 1, snapshot_at = 0, substeps = 4;
 static double h = 1e-4;
 static int strict = 1, logging = 0, interpolate = 0;
-static unsigned vin[MAXV], vout[MAXV], vint[MAXV];
-static size_t nin = 0, nout = 0, nint = 0, nx = 0, nz = 0, nrows = 0;
+static unsigned vin[MAXV], vout[MAXV], vint[MAXV], vpar[MAXV];
+static double par[MAXV]; /* [the parameter's unit] */
+static size_t nin = 0, nout = 0, nint = 0, npar = 0, nx = 0, nz = 0, nrows = 0;
 static double *rows = NULL; /* nrows x nin */
 
 static void rest_of_line(char *dst, size_t size, const char *src) {
@@ -114,7 +124,13 @@ static int read_job(const char *path) {
         else if (!strcmp(key, "inputs")) nin = references(rest, vin);
         else if (!strcmp(key, "outputs")) nout = references(rest, vout);
         else if (!strcmp(key, "integers")) nint = references(rest, vint);
-        else if (!strcmp(key, "u")) {
+        else if (!strcmp(key, "parameter")) {
+            if (npar == MAXV || numbers(rest, tmp, 2) != 2) {
+                printf("FAIL parameter line %zu: not \"parameter VR VALUE\" or more than %d\n", npar + 1, MAXV);
+                return 0;
+            }
+            vpar[npar] = (unsigned)tmp[0], par[npar++] = tmp[1];
+        } else if (!strcmp(key, "u")) {
             if (numbers(rest, tmp, MAXV) != nin) {
                 printf("FAIL u row %zu: not %zu values\n", nrows, nin);
                 return 0;
@@ -125,7 +141,7 @@ static int read_job(const char *path) {
             }
             memcpy(rows + nrows * nin, tmp, nin * sizeof(double));
             nrows++;
-        } else {
+        } else if (!HOST_JOB_KEY(key, rest)) {
             printf("FAIL unknown job key %s\n", key);
             return 0;
         }

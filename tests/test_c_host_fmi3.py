@@ -1,0 +1,282 @@
+"""FMI 3.0 co-simulation of the native FMUs in a C host (tests/hosts/fmi3_host.c), in its three ways of
+stepping: without event mode ("plain"), with event mode and early return ("early": fmi3DoStep is looped to the
+communication point, each early return handled in event mode and continued from lastSuccessfulTime), and with
+event mode without early return ("end": the events are handled at the step's end). Communication steps of
+10 Ts = 1e-3 s.
+
+1. FMU states round-trip bit for bit in every mode: at a mid-run communication point the host takes
+   fmi3GetFMUState and its serialisation, runs to the end, restores the state (fmi3SetFMUState; and
+   fmi3DeserializeFMUState into a fresh instance) and runs the same rest again: the outputs, reset_count and the
+   events it handles (their times printed with %a) are the same bits.
+2. Real-time safe: no heap allocation inside fmi3DoStep, the getters and setters, fmi3EnterEventMode,
+   fmi3UpdateDiscreteStates and fmi3EnterStepMode, logging off or on; the same counter counts the state copies
+   of fmi3GetFMUState and fmi3DeserializeFMUState, so it is on.
+3. The early returns are where they belong: CgLp with fixed reset instants off the sample grid (reset_period
+   3.7 Ts, reset_phase 0.3 Ts) returns early at each t_j = reset_phase + j reset_period (<= 1e-9 s), and
+   otherwise only at the sample instants k Ts; at every communication point reset_count is the number of t_j
+   before it, in every mode.
+4. Without event mode the outputs are the FMI 2.0 native FMUs' in fmi2_host.c, bit for bit (same job, h = Ts).
+5. The x86_64-windows DLLs under wine, through the same host source cross-compiled, round-trip alike and give
+   the x86_64-linux binaries' numbers (wine: no counter, a DLL's C library cannot be interposed).
+6. components/build/fmu_check.py knows FMI 3.0's platform folders: a modelIdentifier that names no library in
+   binaries/x86_64-linux/ is found.
+"""
+import math
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import c_host
+import test_native_hosts
+from components.build.fmu_check import check_fmu_file
+from test_c_host_me import inputs_of
+
+# the FMI 2.0 native FMUs unzipped, their Linux host, wine: test_native_hosts' fixtures
+unzipped, linux_host, wine = test_native_hosts.unzipped, test_native_hosts.linux_host, test_native_hosts.wine
+native = test_native_hosts.native
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux host (dlopen, malloc interposed; wine)")
+
+MODELS = test_native_hosts.MODELS
+MODES = ("plain", "early", "end")
+TS = 1e-4                    # [s] the blocks' sample period
+H = 10 * TS                  # [s] communication step
+STEPS = 25                   # 25 ms: 68 fixed reset instants, none on a communication point
+SNAPSHOT = 12                # the communication point of the round trip
+PERIOD, PHASE = 3.7 * TS, 0.3 * TS     # [s] CgLp's fixed reset instants: reset_period, reset_phase
+SOURCE = c_host.HOSTS / "fmi3_host.c"
+LINUX, WINDOWS = "x86_64-linux", "x86_64-windows"
+
+
+@pytest.fixture(scope="module")
+def unzipped3(native3_fmus, tmp_path_factory):
+    """model -> c_host.Unzipped of the FMI 3.0 native FMU."""
+    return {model: c_host.Unzipped(native3_fmus[model], tmp_path_factory.mktemp(f"{model}-fmi3"))
+            for model in MODELS}
+
+
+@pytest.fixture(scope="module")
+def host3(tmp_path_factory):
+    return c_host.build_host(tmp_path_factory.mktemp("host3"), source=SOURCE)
+
+
+@pytest.fixture(scope="module")
+def windows_host3(tmp_path_factory):
+    return c_host.build_host(tmp_path_factory.mktemp("winhost3"), windows=True, source=SOURCE)
+
+
+def parameters(fmu):
+    """(value reference, value) of the parameters a job sets: CgLp's fixed reset instants."""
+    return [(fmu.vrs["reset_period"], PERIOD), (fmu.vrs["reset_phase"], PHASE)] if fmu.model == "CgLp" else []
+
+
+def job(fmu, folder, platform=LINUX, step=H, steps=STEPS, snapshot=SNAPSHOT, logging=False, **keys):
+    """A job of ``fmu`` (c_host.Unzipped, FMI 2.0 or 3.0) on ``platform``: every Float64 input from
+    test_c_host_me.inputs_of, every Float64, Int32 and (FMI 3.0) Boolean variable of interest read, CgLp's fixed
+    reset instants set; ``keys``: more job keys (modes)."""
+    resources = fmu.folder / "resources"
+    if platform == WINDOWS:
+        library, resources = c_host.wine_path(fmu.binary(platform)), c_host.wine_path(resources) + "\\"
+    elif platform == LINUX:
+        library, resources = fmu.binary(platform), f"{resources}/"           # FMI 3.0: a path
+    else:
+        library, resources = fmu.binary(platform), resources.as_uri()        # FMI 2.0: a URI
+    variables = fmu.md.modelVariables
+    integers = [v.valueReference for v in variables if v.causality == "output" and v.type in ("Integer", "Int32")]
+    if fmu.md.fmiVersion.startswith("3"):
+        keys["booleans"] = [v.valueReference for v in variables if v.type == "Boolean"]
+    name = f"{fmu.model}-{platform}-{step!r}-{int(logging)}.job"
+    return c_host.write_job(Path(folder) / name, library, resources, fmu.guid, [fmu.vrs[n] for n in fmu.inputs],
+                            [fmu.vrs[n] for n in fmu.outputs], inputs_of(fmu, steps, step), steps=steps, step=step,
+                            logging=logging, snapshot=snapshot, integers=integers, parameters=parameters(fmu), **keys)
+
+
+def run_ok(host, job, env=None, command=()):
+    proc = c_host.run(host, job, env={} if env is None else env, timeout=300, command=command)
+    assert proc.returncode == 0, (proc.returncode, proc.stdout[-3000:], proc.stderr[-3000:])
+    assert proc.stdout.rstrip().endswith("done")
+    return proc.stdout
+
+
+def lines(stdout, tag):
+    """{(mode, pass): [(K, rest of the line), ...]} of the host's lines "TAG MODE P R K ..."."""
+    found = {}
+    for line in stdout.splitlines():
+        if line.startswith(tag + " "):
+            _, mode, p, _, k, rest = line.split(" ", 5)
+            found.setdefault((mode, int(p)), []).append((int(k), rest))
+    return found
+
+
+def values(rest):
+    """The numbers of a line: %a as float, %d as int."""
+    return [float.fromhex(v) if "x" in v else int(v) for v in rest.split()]
+
+
+def event_times(stdout, mode, early):
+    """The times [s] of pass 0's events in ``mode``: early returns (early) or events at a step's end."""
+    return np.array([values(rest)[0] for _, rest in lines(stdout, "event").get((mode, 0), [])
+                     if values(rest)[1] == int(early)])
+
+
+@pytest.fixture(scope="module")
+def runs(unzipped3, host3, tmp_path_factory):
+    """model -> the host's output of the model's job in the three modes, each run once."""
+    folder, done = tmp_path_factory.mktemp("fmi3-jobs"), {}
+
+    def get(model):
+        if model not in done:
+            done[model] = run_ok(host3, job(unzipped3[model], folder, modes=" ".join(MODES)))
+        return done[model]
+    return get
+
+
+def assert_round_trip(stdout, mode):
+    """Pass 1 (fmi3SetFMUState) and pass 2 (fmi3DeserializeFMUState into a fresh instance) print the rows and
+    events of pass 0 from the snapshot on, to the bit; the rows of pass 0 (a list)."""
+    rows, events = lines(stdout, "cs"), lines(stdout, "event")
+    run = rows[mode, 0]
+    assert [k for k, _ in run] == list(range(STEPS))
+    rest = run[SNAPSHOT:]
+    assert rows[mode, 1] == rows[mode, 2] == rest
+    rest_events = [e for e in events.get((mode, 0), []) if e[0] >= SNAPSHOT]
+    assert events.get((mode, 1), []) == events.get((mode, 2), []) == rest_events
+    return run, rest_events
+
+
+# --- 1. FMU states round-trip bit for bit ----------------------------------------------------------
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("model", MODELS)
+def test_state_round_trip_is_bit_for_bit(runs, unzipped3, model, mode):
+    run, rest_events = assert_round_trip(runs(model), mode)
+    fmu = unzipped3[model]
+    table = np.array([values(rest) for _, rest in run[SNAPSHOT:]], dtype=float)
+    names = ["t", *fmu.outputs, *(n for n in ("reset_count",) if n in fmu.vrs)]
+    moving = [n for n, column in zip(names[1:], table.T[1:]) if np.ptp(column) > 0]
+    print(f"{model} {mode}: rows {SNAPSHOT}..{STEPS - 1} and {len(rest_events)} events bit for bit after "
+          f"fmi3SetFMUState and fmi3DeserializeFMUState into a fresh instance; moving: {', '.join(moving)}")
+    if fmu.inputs:
+        assert set(fmu.outputs) & set(moving)
+    if model == "CgLp":
+        assert "reset_count" in moving                                  # resets in the restored rest
+        assert bool(rest_events) == (mode != "plain")                   # and events to handle with event mode
+
+
+# --- 2. no allocation in the real-time calls ------------------------------------------------------
+
+def assert_nothing_allocated(stdout):
+    counts = c_host.allocations(stdout)
+    for mode in MODES:
+        assert counts[f"{mode}/0"] == counts[f"{mode}/1"] == counts[f"{mode}/2"] == (0, 0), (mode, counts)
+        assert counts[f"{mode}/control"][0] >= 2, (mode, counts)      # one state copy each: the counter counts
+    return counts
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_real_time_calls_allocate_nothing(runs, model):
+    counts = assert_nothing_allocated(runs(model))
+    print(f"{model}: (allocations, frees) " + "; ".join(
+        f"{mode}: run {counts[f'{mode}/0']}, after fmi3SetFMUState {counts[f'{mode}/1']}, deserialised "
+        f"{counts[f'{mode}/2']}, control {counts[f'{mode}/control']}" for mode in MODES))
+
+
+def test_real_time_calls_allocate_nothing_with_logging_on(unzipped3, host3, tmp_path):
+    """CgLp logs its early returns when logging is on; formatting the messages allocates nothing either (the
+    host's logger, which prints, is not counted)."""
+    stdout = run_ok(host3, job(unzipped3["CgLp"], tmp_path, logging=True, modes=" ".join(MODES)))
+    logged = stdout.count("\nLOG ")
+    assert stdout.count("early return at t") >= len(event_times(stdout, "early", True)) > 0
+    counts = assert_nothing_allocated(stdout)
+    print(f"CgLp, logging on: {logged} messages; (allocations, frees) {counts}")
+
+
+# --- 3. the early returns are at the events ------------------------------------------------------
+
+def fixed_instants(stop):
+    """t_j = reset_phase + j reset_period < stop [s]: the rule of the parameters' descriptions."""
+    return PHASE + PERIOD * np.arange(math.ceil((stop - PHASE) / PERIOD))
+
+
+def test_cglp_returns_early_at_each_fixed_reset_instant(runs):
+    stdout = runs("CgLp")
+    instants, early = fixed_instants(STEPS * H), event_times(stdout, "early", True)
+    assert len(instants) == 68 and not np.any(np.abs(instants / H - np.round(instants / H)) < 1e-6)
+    distance = np.min(np.abs(early[:, None] - instants[None, :]), axis=0)
+    assert distance.max() <= 1e-9, instants[distance > 1e-9]
+    samples = np.abs(early / TS - np.round(early / TS)) < 1e-6
+    at_instant = np.min(np.abs(early[:, None] - instants[None, :]), axis=1) <= 1e-9
+    assert np.all(samples | at_instant)                              # no early return elsewhere
+    print(f"CgLp early: {len(early)} early returns, at each of the {len(instants)} fixed instants "
+          f"(max distance {distance.max():.2g} s) and {np.sum(samples & ~at_instant)} sample instants")
+    ends = event_times(stdout, "end", False)
+    assert len(event_times(stdout, "end", True)) == 0
+    np.testing.assert_allclose(ends, H * np.arange(1, STEPS + 1), rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_cglp_reset_count_at_each_communication_point_counts_the_instants_before_it(runs, mode):
+    rows = lines(runs("CgLp"), "cs")[mode, 0]
+    t = np.array([values(rest)[0] for _, rest in rows])
+    reset_count = np.array([values(rest)[-2] for _, rest in rows])       # then external_reset, a Boolean
+    expected = np.array([np.sum(fixed_instants(STEPS * H) <= time) for time in t])
+    assert np.array_equal(reset_count, expected), (reset_count, expected)
+    assert reset_count[-1] == 65
+
+
+# --- 4. without event mode: the FMI 2.0 FMUs' outputs ---------------------------------------------
+
+@pytest.mark.parametrize("model", MODELS)
+def test_plain_mode_gives_the_fmi2_host_outputs_bit_for_bit(unzipped, linux_host, unzipped3, host3, tmp_path, model):
+    """Steps of Ts, the same inputs and parameters; the FMI 2.0 host prints %.17g, which is every bit."""
+    steps = STEPS * 10
+    fmi2 = c_host.outputs(run_ok(linux_host, job(unzipped[model], tmp_path, "linux64", TS, steps)))
+    stdout = run_ok(host3, job(unzipped3[model], tmp_path, LINUX, TS, steps, modes="plain"))
+    fmi3 = np.array([values(rest)[1:1 + len(unzipped3[model].outputs)] for _, rest in lines(stdout, "cs")["plain", 0]])
+    assert fmi2.shape == fmi3.shape == (steps, len(unzipped[model].outputs))
+    assert fmi2.tobytes() == fmi3.tobytes()
+    print(f"{model}: {steps} steps of Ts, {fmi3.shape[1]} outputs: FMI 3.0 without event mode = FMI 2.0, bit for bit")
+
+
+# --- 5. the x86_64-windows DLLs under wine ---------------------------------------------------------
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", MODELS)
+def test_windows_dll_under_wine(wine, windows_host3, runs, unzipped3, tmp_path, model):
+    fmu = unzipped3[model]
+    assert fmu.binary(WINDOWS).is_file(), f"no binaries/{WINDOWS}/{model}.dll in the FMU"
+    command, env = wine
+    stdout = run_ok(windows_host3, job(fmu, tmp_path, WINDOWS, modes=" ".join(MODES)), env, command)
+    assert c_host.allocations(stdout) is None                         # no counter on Windows
+    linux = runs(model)
+    report = []
+    for mode in MODES:
+        rows, events = assert_round_trip(stdout, mode)
+        linux_rows, linux_events = assert_round_trip(linux, mode)
+        a = np.array([values(rest) for _, rest in rows], dtype=float)
+        b = np.array([values(rest) for _, rest in linux_rows], dtype=float)
+        assert a.shape == b.shape
+        difference = (np.abs(a - b) / np.maximum(np.abs(b).max(axis=0), 1e-300)).max()
+        same = rows == linux_rows and events == linux_events
+        report.append(f"{mode}: " + ("bit for bit" if same else f"max relative difference {difference:.2g}"))
+        assert difference <= 1e-9 and len(events) == len(linux_events), mode
+    print(f"{model} wine {WINDOWS} vs {LINUX}: " + "; ".join(report))
+
+
+# --- 6. fmu_check knows the FMI 3.0 platform folders ----------------------------------------------
+
+def test_fmu_check_finds_a_missing_library_in_an_fmi3_platform_folder(native3_fmus, tmp_path):
+    assert check_fmu_file(native3_fmus["CgLp"]) is None
+    damaged = tmp_path / "CgLp.fmu"
+    with zipfile.ZipFile(native3_fmus["CgLp"]) as source, zipfile.ZipFile(damaged, "w") as target:
+        for item in source.infolist():
+            data = source.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'modelIdentifier="CgLp"', b'modelIdentifier="CgLpX"')
+            target.writestr(item, data)
+    problem = check_fmu_file(damaged)
+    assert problem == ("CoSimulation modelIdentifier 'CgLpX' names no binary: binaries/x86_64-linux/ has CgLp.so, "
+                       "not CgLpX.so"), problem
