@@ -17,7 +17,8 @@ event mode without early return ("end": the events are handled at the step's end
    before it, in every mode.
 4. Without event mode the outputs are the FMI 2.0 native FMUs' in fmi2_host.c, bit for bit (same job, h = Ts).
 5. The x86_64-windows DLLs under wine, through the same host source cross-compiled, round-trip alike and give
-   the x86_64-linux binaries' numbers (wine: no counter, a DLL's C library cannot be interposed).
+   the x86_64-linux binaries' rows and events to the bit (wine: no counter, a DLL's C library cannot be
+   interposed).
 6. components/build/fmu_check.py knows FMI 3.0's platform folders: a modelIdentifier that names no library in
    binaries/x86_64-linux/ is found.
 """
@@ -262,7 +263,7 @@ def test_windows_dll_under_wine(wine, windows_host3, runs, unzipped3, tmp_path, 
         difference = (np.abs(a - b) / np.maximum(np.abs(b).max(axis=0), 1e-300)).max()
         same = rows == linux_rows and events == linux_events
         report.append(f"{mode}: " + ("bit for bit" if same else f"max relative difference {difference:.2g}"))
-        assert difference <= 1e-9 and len(events) == len(linux_events), mode
+        assert same, (mode, f"max |wine - linux| / max |linux| = {difference:.2g}", len(events), len(linux_events))
     print(f"{model} wine {WINDOWS} vs {LINUX}: " + "; ".join(report))
 
 

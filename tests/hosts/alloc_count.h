@@ -110,4 +110,18 @@ static inline int alloc_count_set(int on) {
 #define COUNTED(call) (alloc_count_set(1), counted_status = (int)(call), alloc_count_set(0), counted_status)
 static int counted_status;
 
+/* `call` counted as COUNTED does, its allocations added to the AllocCount `total` instead of the counts running
+ * (the control calls, which allocate, amid a pass). */
+#define COUNTED_APART(total, call) (alloc_apart_begin(), alloc_apart_end(&(total), COUNTED(call)))
+static AllocCount alloc_running;
+static inline void alloc_apart_begin(void) {
+    alloc_running = alloc_counted;
+    alloc_count_reset();
+}
+static inline int alloc_apart_end(AllocCount *total, int status) {
+    total->allocations += alloc_counted.allocations, total->frees += alloc_counted.frees;
+    alloc_counted = alloc_running;
+    return status;
+}
+
 #endif

@@ -106,12 +106,6 @@ static int load_functions(Library lib) {
     return 1;
 }
 
-/* A call of the real-time loop: its allocations counted, a failing status ends the run (return 0). */
-#define RT(call, k)                                 \
-    do {                                            \
-        if (!ok(COUNTED(call), #call, k)) return 0; \
-    } while (0)
-
 /* --- what a pass continues from ---------------------------------------------------------------- */
 
 /* The host's side of a run at a communication point; a snapshot keeps it beside the FMU state. */
@@ -131,11 +125,8 @@ static AllocCount control = {0, 0};
 /* GetFMUstate and its serialisation at t_K: the allocations of GetFMUstate into a NULL state are the control,
  * not the pass's. */
 static int take_snapshot(fmi2Component c, const Clock *clock, long k) {
-    AllocCount pass = alloc_counted;
-    alloc_count_reset();
-    RT(fmi2GetFMUstate(c, &saved), k);
-    control = alloc_counted;
-    alloc_counted = pass;
+    control.allocations = control.frees = 0;
+    if (!ok(COUNTED_APART(control, fmi2GetFMUstate(c, &saved)), "fmi2GetFMUstate(c, &saved)", k)) return 0;
     if (!ok(fmi2SerializedFMUstateSize(c, saved, &serialized_size), "fmi2SerializedFMUstateSize", k)) return 0;
     serialized = (fmi2Byte *)realloc(serialized, serialized_size);
     if (!ok(fmi2SerializeFMUstate(c, saved, serialized, serialized_size), "fmi2SerializeFMUstate", k)) return 0;
@@ -149,12 +140,7 @@ static int print_outputs(const char *tag, long r, long k, const fmi2Real *y) {
     printf("%s %ld %ld", tag, r, k);
     for (size_t i = 0; i < nout; i++) printf(" %.17g", y[i]);
     printf("\n");
-    for (size_t i = 0; i < nout; i++)
-        if (!isfinite(y[i])) {
-            printf("FAIL output %zu not finite at step %ld\n", i, k);
-            return 0;
-        }
-    return 1;
+    return finite_outputs(y, nout, k, "");
 }
 
 /* Steps from .. steps - 1 of pass `pass` (pass 0 takes the snapshot at its step). */
@@ -304,11 +290,7 @@ static int run_me(fmi2Component c, Clock *clock, long r, long from, int pass) {
         printf("me %d %ld %ld %a", pass, r, k, clock->t);
         RT(fmi2GetReal(c, vout, nout, v), k);
         print_hex(v, nout);
-        for (size_t i = 0; i < nout; i++)
-            if (!isfinite(v[i])) {
-                printf("\nFAIL output %zu not finite at step %ld\n", i, k);
-                return 0;
-            }
+        if (!finite_outputs(v, nout, k, "\n")) return 0;
         if (nint) RT(fmi2GetInteger(c, vint, nint, n), k);
         for (size_t i = 0; i < nint; i++) printf(" %d", (int)n[i]);
         if (nx) RT(fmi2GetContinuousStates(c, v, nx), k);
@@ -358,9 +340,9 @@ static int restored_passes(Run run, fmi2Component c, long r) {
         return 0;
     }
     fmi2FMUstate state = NULL;
-    alloc_count_reset();
-    RT(fmi2DeSerializeFMUstate(fresh, serialized, serialized_size, &state), snapshot_at);
-    control.allocations += alloc_counted.allocations, control.frees += alloc_counted.frees;
+    if (!ok(COUNTED_APART(control, fmi2DeSerializeFMUstate(fresh, serialized, serialized_size, &state)),
+            "fmi2DeSerializeFMUstate(fresh, serialized, serialized_size, &state)", snapshot_at))
+        return 0;
     print_count("control", control);
     if (!ok(fmi2SetFMUstate(fresh, state), "fmi2SetFMUstate", snapshot_at)) return 0;
     if (!ok(fmi2FreeFMUstate(fresh, &state), "fmi2FreeFMUstate", snapshot_at)) return 0;
@@ -414,18 +396,7 @@ static int lifecycle(long r) {
 }
 
 int main(int argc, char **argv) {
-    if (argc != 2) {
-        fprintf(stderr, "usage: fmi2_host JOBFILE\n");
-        return 2;
-    }
-    if (!read_job(argv[1])) return 2;
+    if (!job_of(argc, argv, "fmi2_host")) return 2;
     me = !strcmp(interface_type, "me");
-    for (long r = 0; r < repeat; r++) {
-        int code = lifecycle(r);
-        if (code == -1) return 0;
-        if (code) return code;
-    }
-    printf("done\n");
-    fflush(stdout);
-    return 0;
+    return repetitions(lifecycle);
 }

@@ -49,8 +49,6 @@ static int host_job_key(const char *key, const char *rest);
 #define HOST_JOB_KEY host_job_key
 #include "host_common.h"
 
-#include <math.h>
-
 #include "fmi3FunctionTypes.h"
 
 /* --- the job's own keys ------------------------------------------------------------------------- */
@@ -129,12 +127,6 @@ static int load_functions(Library lib) {
     return 1;
 }
 
-/* A call of the real-time loop: its allocations counted, a failing status ends the run (return 0). */
-#define RT(call, k)                                 \
-    do {                                            \
-        if (!ok(COUNTED(call), #call, k)) return 0; \
-    } while (0)
-
 static Mode mode = PLAIN;   /* of the lifecycle running */
 static long repetition = 0; /* R */
 
@@ -200,11 +192,8 @@ static AllocCount control = {0, 0};
 /* fmi3GetFMUState and its serialisation at t_K: the allocations of the state copy are the control, not the
  * pass's. */
 static int take_snapshot(fmi3Instance c, long k) {
-    AllocCount pass = alloc_counted;
-    alloc_count_reset();
-    RT(fmi3GetFMUState(c, &saved), k);
-    control = alloc_counted;
-    alloc_counted = pass;
+    control.allocations = control.frees = 0;
+    if (!ok(COUNTED_APART(control, fmi3GetFMUState(c, &saved)), "fmi3GetFMUState", k)) return 0;
     if (!ok(fmi3SerializedFMUStateSize(c, saved, &serialized_size), "fmi3SerializedFMUStateSize", k)) return 0;
     serialized = (fmi3Byte *)realloc(serialized, serialized_size);
     return ok(fmi3SerializeFMUState(c, saved, serialized, serialized_size), "fmi3SerializeFMUState", k);
@@ -224,12 +213,7 @@ static int communication_point(fmi3Instance c, long k, int pass) {
     for (size_t i = 0; i < nint; i++) printf(" %d", (int)n[i]);
     for (size_t i = 0; i < nbool; i++) printf(" %d", b[i] ? 1 : 0);
     printf("\n");
-    for (size_t i = 0; i < nout; i++)
-        if (!isfinite(y[i])) {
-            printf("FAIL output %zu not finite at step %ld\n", i, k);
-            return 0;
-        }
-    return 1;
+    return finite_outputs(y, nout, k, "");
 }
 
 static void print_count(const char *what, AllocCount count) {
@@ -264,9 +248,9 @@ static int restored_passes(fmi3Instance c) {
         return 0;
     }
     fmi3FMUState state = NULL;
-    alloc_count_reset();
-    RT(fmi3DeserializeFMUState(fresh, serialized, serialized_size, &state), snapshot_at);
-    control.allocations += alloc_counted.allocations, control.frees += alloc_counted.frees;
+    if (!ok(COUNTED_APART(control, fmi3DeserializeFMUState(fresh, serialized, serialized_size, &state)),
+            "fmi3DeserializeFMUState", snapshot_at))
+        return 0;
     print_count("control", control);
     if (!ok(fmi3SetFMUState(fresh, state), "fmi3SetFMUState", snapshot_at) ||
         !ok(fmi3FreeFMUState(fresh, &state), "fmi3FreeFMUState", snapshot_at) || !run_pass(fresh, snapshot_at, 2) ||
@@ -304,25 +288,23 @@ static int lifecycle(void) {
     return 0;
 }
 
-int main(int argc, char **argv) {
-    if (argc != 2) {
-        fprintf(stderr, "usage: fmi3_host JOBFILE\n");
-        return 2;
+/* Repetition r: a lifecycle in each mode of the job. */
+static int modes_of_repetition(long r) {
+    repetition = r;
+    for (size_t m = 0; m < nmodes; m++) {
+        mode = modes[m];
+        int code = lifecycle();
+        if (code) return code;
     }
-    if (!read_job(argv[1])) return 2;
+    return 0;
+}
+
+int main(int argc, char **argv) {
+    if (!job_of(argc, argv, "fmi3_host")) return 2;
     if (strcmp(interface_type, "cs") || !strcmp(null_mode, "continue")) {
         printf("FAIL interface %s, null %s: this host runs co-simulation (cs) only, and stops at a NULL instance\n",
                interface_type, null_mode);
         return 2;
     }
-    for (repetition = 0; repetition < repeat; repetition++)
-        for (size_t m = 0; m < nmodes; m++) {
-            mode = modes[m];
-            int code = lifecycle();
-            if (code == -1) return 0;
-            if (code) return code;
-        }
-    printf("done\n");
-    fflush(stdout);
-    return 0;
+    return repetitions(modes_of_repetition);
 }

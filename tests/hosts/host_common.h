@@ -45,6 +45,7 @@
 #else
 #include <dlfcn.h>
 #endif
+#include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -208,9 +209,48 @@ static int ok(int status, const char *call, long k) {
 #define CHECK(call, k, code) \
     if (!ok(call, #call, k)) return code;
 
+/* A call of the real-time loop: its allocations counted (alloc_count.h, included first), a failing status ends
+ * the run (return 0). */
+#define RT(call, k)                                 \
+    do {                                            \
+        if (!ok(COUNTED(call), #call, k)) return 0; \
+    } while (0)
+
 /* Values as " %a" (every bit, for comparisons bit for bit). */
 static void print_hex(const double *v, size_t n) {
     for (size_t i = 0; i < n; i++) printf(" %a", v[i]);
+}
+
+/* The outputs y_0 ... y_n-1 of step k are finite: 1, or 0 after saying which is not (`prefix` before it). */
+static int finite_outputs(const double *y, size_t n, long k, const char *prefix) {
+    for (size_t i = 0; i < n; i++)
+        if (!isfinite(y[i])) {
+            printf("%sFAIL output %zu not finite at step %ld\n", prefix, i, k);
+            return 0;
+        }
+    return 1;
+}
+
+/* --- the run ------------------------------------------------------------------------------------ */
+
+/* The job of the command line `host JOBFILE` read: 1, or 0 after saying what is wrong. */
+static int job_of(int argc, char **argv, const char *host) {
+    if (argc == 2) return read_job(argv[1]);
+    fprintf(stderr, "usage: %s JOBFILE\n", host);
+    return 0;
+}
+
+/* Every repetition r of the job: lifecycle(r) is 0 to go on, -1 to stop successfully, else the exit code; "done"
+ * after the last. */
+static int repetitions(int (*lifecycle)(long r)) {
+    for (long r = 0; r < repeat; r++) {
+        int code = lifecycle(r);
+        if (code == -1) return 0;
+        if (code) return code;
+    }
+    printf("done\n");
+    fflush(stdout);
+    return 0;
 }
 
 #endif
