@@ -7,19 +7,10 @@
  * The job file: host_common.h. Co-simulation (interface cs), every step k: fmi2SetReal(inputs, u_k),
  * fmi2GetReal(outputs) printed as "y R K v1 v2 ..." with %.17g (R: the repetition), fmi2DoStep(t_k, H).
  *
- * Model exchange (interface me): the host integrates the states with the classical Runge-Kutta method (RK4), S
- * steps per communication step, each ended early at the FMU's next time event. After every RK4 step the event
- * indicators are compared with those at its start: an indicator that left its strict sign (a zero is no sign, the
- * FMUs' rule) is located by bisection of the RK4 step's length to the last bit, the host steps to the far side of
- * the root and enters event mode there. fmi2CompletedIntegratorStep follows every accepted step; event mode runs
- * fmi2NewDiscreteStates until no new discrete states are needed. Held inputs (interpolate 0) change at t_k in
- * event mode, with the time event of t_k if there is one. Every t_k, after its events, prints
- *
- *     me P R K  t  reals...  integers...  states...  derivatives...  indicators...
- *
- * every Real as %a (all its bits), the Integers as %d; P is the pass: 0 the run, 1 the rest of it again after
- * fmi2SetFMUstate of the state taken at t_K (snapshot K), 2 the same after fmi2DeSerializeFMUstate of its
- * serialisation into a fresh instance. Co-simulation prints the passes 1 and 2 as "y1 ..." and "y2 ...".
+ * Model exchange (interface me): host_passes.h's integrator (RK4, events located by bisection) on the FMI 2.0
+ * calls, fmi2NewDiscreteStates in event mode; every t_k prints its "me P R K ..." row. Co-simulation prints the
+ * passes 1 and 2 (after fmi2SetFMUstate of the state taken at t_K, snapshot K, and after
+ * fmi2DeSerializeFMUstate of its serialisation into a fresh instance) as "y1 ..." and "y2 ...".
  *
  * Allocations (alloc_count.h): each pass prints "alloc P A F", the allocations and frees inside the calls a
  * real-time loop makes (get/set values, fmi2DoStep; fmi2SetTime, fmi2SetContinuousStates, fmi2GetDerivatives,
@@ -35,10 +26,11 @@
 #include "alloc_count.h"
 #include "host_common.h"
 
-#include <math.h>
 #include <stdarg.h>
 
 #include "fmi2FunctionTypes.h"
+typedef fmi2Component Instance;
+#include "host_passes.h"
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                    fmi2String message, ...) {
@@ -106,14 +98,35 @@ static int load_functions(Library lib) {
     return 1;
 }
 
-/* --- what a pass continues from ---------------------------------------------------------------- */
+/* --- the calls of host_passes.h --------------------------------------------------------------- */
 
-/* The host's side of a run at a communication point; a snapshot keeps it beside the FMU state. */
-typedef struct {
-    double t;          /* [s] time reached */
-    double next_event; /* [s] the FMU's next time event, if has_next */
-    int has_next;
-} Clock;
+FMU_CALL(fmu_set_time, (Instance c, long k, double t), fmi2SetTime(c, t))
+FMU_CALL(fmu_set_inputs, (Instance c, long k, const double *u), fmi2SetReal(c, vin, nin, u))
+FMU_CALL(fmu_set_states, (Instance c, long k, const double *x), fmi2SetContinuousStates(c, x, nx))
+FMU_CALL(fmu_get_states, (Instance c, long k, double *x), fmi2GetContinuousStates(c, x, nx))
+FMU_CALL(fmu_derivatives, (Instance c, long k, double *dx), fmi2GetDerivatives(c, dx, nx))
+FMU_CALL(fmu_indicators, (Instance c, long k, double *z), fmi2GetEventIndicators(c, z, nz))
+FMU_CALL(fmu_reals, (Instance c, long k, double *v), fmi2GetReal(c, vout, nout, v))
+FMU_CALL(fmu_integers, (Instance c, long k, int *n), fmi2GetInteger(c, vint, nint, n))
+FMU_CALL(fmu_enter_event_mode, (Instance c, long k), fmi2EnterEventMode(c))
+FMU_CALL(fmu_enter_continuous_time_mode, (Instance c, long k), fmi2EnterContinuousTimeMode(c))
+
+static int fmu_completed_step(fmi2Component c, long k, int *enter_event_mode) {
+    fmi2Boolean enter = fmi2False, terminate = fmi2False;
+    RT(fmi2CompletedIntegratorStep(c, fmi2True, &enter, &terminate), k);
+    *enter_event_mode = enter != fmi2False;
+    return 1;
+}
+
+static int fmu_update(fmi2Component c, long k, int *again, int *terminate, int *has_next, double *next) {
+    fmi2EventInfo info;
+    RT(fmi2NewDiscreteStates(c, &info), k);
+    *again = info.newDiscreteStatesNeeded != fmi2False, *terminate = info.terminateSimulation != fmi2False;
+    *has_next = info.nextEventTimeDefined != fmi2False, *next = info.nextEventTime;
+    return 1;
+}
+
+/* --- what a pass continues from ---------------------------------------------------------------- */
 
 static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 static fmi2FMUstate saved = NULL;
@@ -157,172 +170,7 @@ static int run_cs(fmi2Component c, Clock *clock, long r, long from, int pass) {
     return 1;
 }
 
-/* --- model exchange ----------------------------------------------------------------------------- */
-
-/* The inputs at time t of step k: row k, or (interpolate) linear from row k to row k + 1. */
-static int me_inputs(fmi2Component c, long k, double t) {
-    if (!nin) return 1;
-    double u[MAXV];
-    const double *u0 = input_row(k), *u1 = input_row(k + 1);
-    double s = (t - (double)k * h) / h;
-    for (size_t i = 0; i < nin; i++) u[i] = interpolate ? u0[i] + s * (u1[i] - u0[i]) : u0[i];
-    RT(fmi2SetReal(c, vin, nin, u), k);
-    return 1;
-}
-
-/* The FMU at time t with states x (and the inputs of t if they are interpolated). */
-static int me_at(fmi2Component c, long k, double t, const double *x) {
-    RT(fmi2SetTime(c, t), k);
-    if (nx) RT(fmi2SetContinuousStates(c, x, nx), k);
-    return !interpolate || me_inputs(c, k, t);
-}
-
-static int derivatives_at(fmi2Component c, long k, double t, const double *x, double *dx) {
-    if (!me_at(c, k, t, x)) return 0;
-    if (nx) RT(fmi2GetDerivatives(c, dx, nx), k);
-    return 1;
-}
-
-static int indicators_at(fmi2Component c, long k, double t, const double *x, double *z) {
-    if (!me_at(c, k, t, x)) return 0;
-    if (nz) RT(fmi2GetEventIndicators(c, z, nz), k);
-    return 1;
-}
-
-/* One classical Runge-Kutta step of dt [s] from (t, x) to x_end. */
-static int rk4(fmi2Component c, long k, double t, const double *x, double dt, double *x_end) {
-    double k1[MAXV], k2[MAXV], k3[MAXV], k4[MAXV], xs[MAXV];
-    if (!derivatives_at(c, k, t, x, k1)) return 0;
-    for (size_t i = 0; i < nx; i++) xs[i] = x[i] + 0.5 * dt * k1[i];
-    if (!derivatives_at(c, k, t + 0.5 * dt, xs, k2)) return 0;
-    for (size_t i = 0; i < nx; i++) xs[i] = x[i] + 0.5 * dt * k2[i];
-    if (!derivatives_at(c, k, t + 0.5 * dt, xs, k3)) return 0;
-    for (size_t i = 0; i < nx; i++) xs[i] = x[i] + dt * k3[i];
-    if (!derivatives_at(c, k, t + dt, xs, k4)) return 0;
-    for (size_t i = 0; i < nx; i++) x_end[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-    return 1;
-}
-
-/* An indicator left its strict sign (me_host.py's _crossed). */
-static int crossed(const double *z0, const double *z1) {
-    for (size_t i = 0; i < nz; i++)
-        if ((z0[i] > 0.0 && z1[i] <= 0.0) || (z0[i] < 0.0 && z1[i] >= 0.0)) return 1;
-    return 0;
-}
-
-/* Event mode (entered unless the FMU is in it already): new discrete states until none are needed. */
-static int event_iteration(fmi2Component c, Clock *clock, long k, int enter) {
-    if (enter) RT(fmi2EnterEventMode(c), k);
-    fmi2EventInfo info;
-    int iterations = 0;
-    do {
-        RT(fmi2NewDiscreteStates(c, &info), k);
-        if (info.terminateSimulation) {
-            printf("FAIL the FMU asked to terminate at t = %.17g s\n", clock->t);
-            return 0;
-        }
-        if (++iterations > 100) {
-            printf("FAIL event iteration at t = %.17g s does not end\n", clock->t);
-            return 0;
-        }
-    } while (info.newDiscreteStatesNeeded);
-    clock->has_next = info.nextEventTimeDefined != fmi2False;
-    clock->next_event = info.nextEventTime;
-    RT(fmi2EnterContinuousTimeMode(c), k);
-    return 1;
-}
-
-/* At t_k: held inputs change in event mode, which also runs a time event due at t_k. */
-static int grid_events(fmi2Component c, Clock *clock, long k) {
-    int inputs_change = nin && !interpolate;
-    if (!inputs_change && !(clock->has_next && clock->next_event <= clock->t)) return 1;
-    RT(fmi2EnterEventMode(c), k);
-    if (inputs_change && !me_inputs(c, k, clock->t)) return 0;
-    return event_iteration(c, clock, k, 0);
-}
-
-/* From t_k to t_k+1: RK4 steps, state events located, time events before t_k+1 (one at t_k+1 is the next
- * grid point's). */
-static int me_step(fmi2Component c, Clock *clock, long k) {
-    double t_end = (double)(k + 1) * h, dt_nominal = h / (double)substeps;
-    double x[MAXV], x1[MAXV], z0[MAXV], z1[MAXV];
-    while (clock->t < t_end) {
-        double t = clock->t, stop = t_end;
-        int time_event = clock->has_next && clock->next_event < t_end;
-        if (time_event && clock->next_event < stop) stop = clock->next_event;
-        if (nx) RT(fmi2GetContinuousStates(c, x, nx), k);
-        if (!indicators_at(c, k, t, x, z0)) return 0;
-        double dt = stop - t, t1 = stop;
-        if (dt > dt_nominal * (1.0 + 1e-9)) dt = dt_nominal, t1 = t + dt;
-        if (!rk4(c, k, t, x, dt, x1) || !indicators_at(c, k, t1, x1, z1)) return 0;
-        int state_event = crossed(z0, z1);
-        if (state_event) { /* the root to the last bit of the step's length; the far side of it */
-            double lo = 0.0, hi = dt;
-            for (;;) {
-                double mid = 0.5 * (lo + hi);
-                if (mid <= lo || mid >= hi) break;
-                if (!rk4(c, k, t, x, mid, x1) || !indicators_at(c, k, t + mid, x1, z1)) return 0;
-                if (crossed(z0, z1)) hi = mid;
-                else lo = mid;
-            }
-            t1 = t + hi;
-            if (!rk4(c, k, t, x, hi, x1)) return 0;
-        }
-        if (!me_at(c, k, t1, x1)) return 0;
-        fmi2Boolean enter = fmi2False, terminate = fmi2False;
-        RT(fmi2CompletedIntegratorStep(c, fmi2True, &enter, &terminate), k);
-        clock->t = t1;
-        if (state_event || enter || (time_event && clock->next_event <= t1))
-            if (!event_iteration(c, clock, k, 1)) return 0;
-    }
-    return 1;
-}
-
-/* Grid points from .. steps - 1 of pass `pass`: events at t_k (those at t_from are behind a pass that starts
- * there), the row, the step to t_k+1. */
-static int run_me(fmi2Component c, Clock *clock, long r, long from, int pass) {
-    double v[MAXV];
-    fmi2Integer n[MAXV];
-    for (long k = from; k < steps; k++) {
-        clock->t = (double)k * h;
-        if (k > from && !grid_events(c, clock, k)) return 0;
-        if (pass == 0 && snapshot_at && k == snapshot_at && !take_snapshot(c, clock, k)) return 0;
-        printf("me %d %ld %ld %a", pass, r, k, clock->t);
-        RT(fmi2GetReal(c, vout, nout, v), k);
-        print_hex(v, nout);
-        if (!finite_outputs(v, nout, k, "\n")) return 0;
-        if (nint) RT(fmi2GetInteger(c, vint, nint, n), k);
-        for (size_t i = 0; i < nint; i++) printf(" %d", (int)n[i]);
-        if (nx) RT(fmi2GetContinuousStates(c, v, nx), k);
-        print_hex(v, nx);
-        if (nx) RT(fmi2GetDerivatives(c, v, nx), k);
-        print_hex(v, nx);
-        if (nz) RT(fmi2GetEventIndicators(c, v, nz), k);
-        print_hex(v, nz);
-        printf("\n");
-        if (!me_step(c, clock, k)) return 0;
-    }
-    return 1;
-}
-
 /* --- one lifecycle ------------------------------------------------------------------------------ */
-
-typedef int (*Run)(fmi2Component c, Clock *clock, long r, long from, int pass);
-
-static void print_count(const char *what, AllocCount n) {
-    if (ALLOC_COUNTED) printf("alloc %s %ld %ld\n", what, n.allocations, n.frees);
-    else printf("alloc unavailable\n");
-}
-
-/* A pass, its allocations counted and printed. */
-static int counted_pass(Run run, fmi2Component c, Clock *clock, long r, long from, int pass) {
-    alloc_count_reset();
-    if (!run(c, clock, r, from, pass)) return 0;
-    char what[16];
-    snprintf(what, sizeof what, "%d", pass);
-    print_count(what, alloc_counted);
-    return 1;
-}
 
 static fmi2Component instantiate(void) {
     return fmi2Instantiate("host", me ? fmi2ModelExchange : fmi2CoSimulation, guid, resources, &callbacks, fmi2False,
