@@ -1,8 +1,8 @@
-"""FMI 3.0 co-simulation of the native FMUs in a C host (tests/hosts/fmi3_host.c), in its three ways of
-stepping: without event mode ("plain"), with event mode and early return ("early": fmi3DoStep is looped to the
+"""FMI 3.0 native FMUs in a C host (tests/hosts/fmi3_host.c). Co-simulation in its three ways of stepping:
+without event mode ("plain"), with event mode and early return ("early": fmi3DoStep is looped to the
 communication point, each early return handled in event mode and continued from lastSuccessfulTime), and with
-event mode without early return ("end": the events are handled at the step's end). Communication steps of
-10 Ts = 1e-3 s.
+event mode without early return ("end": the events are handled at the step's end), communication steps of
+10 Ts = 1e-3 s; and model exchange, integrated by the host as fmi2_host.c does (RK4, events by bisection).
 
 1. FMU states round-trip bit for bit in every mode: at a mid-run communication point the host takes
    fmi3GetFMUState and its serialisation, runs to the end, restores the state (fmi3SetFMUState; and
@@ -17,12 +17,20 @@ event mode without early return ("end": the events are handled at the step's end
    before it, in every mode.
 4. Without event mode the outputs are the FMI 2.0 native FMUs' in fmi2_host.c, bit for bit (same job, h = Ts).
 5. The x86_64-windows DLLs under wine, through the same host source cross-compiled, round-trip alike and give
-   the x86_64-linux binaries' rows and events to the bit (wine: no counter, a DLL's C library cannot be
-   interposed).
-6. components/build/fmu_check.py knows FMI 3.0's platform folders: a modelIdentifier that names no library in
+   the x86_64-linux binaries' numbers: the same event times, the same bits but for Reference's C-library sine
+   (1 ulp; wine: no counter, a DLL's C library cannot be interposed).
+6. Model exchange: the state round trip is bit for bit and the calls of the loop (fmi3SetTime,
+   fmi3SetContinuousStates, fmi3GetContinuousStateDerivatives, fmi3GetEventIndicators,
+   fmi3CompletedIntegratorStep, fmi3EnterEventMode, fmi3UpdateDiscreteStates, fmi3EnterContinuousTimeMode,
+   fmi3GetContinuousStates, the getters and setters) allocate nothing; every row is the FMI 2.0 FMU's in
+   fmi2_host.c, to the bit; CgLp's reset_count is the number of sign changes of its input samples, or of its
+   fixed reset instants (time events) before each grid point; the DLLs under wine as in 5.
+7. components/build/fmu_check.py knows FMI 3.0's platform folders: a modelIdentifier that names no library in
    binaries/x86_64-linux/ is found.
 """
 import math
+import shutil
+import subprocess
 import sys
 import zipfile
 from pathlib import Path
@@ -33,6 +41,7 @@ import pytest
 import c_host
 import test_native_hosts
 from components.build.fmu_check import check_fmu_file
+import test_c_host_me
 from test_c_host_me import inputs_of
 
 # the FMI 2.0 native FMUs unzipped, their Linux host, wine: test_native_hosts' fixtures
@@ -74,10 +83,10 @@ def parameters(fmu):
     return [(fmu.vrs["reset_period"], PERIOD), (fmu.vrs["reset_phase"], PHASE)] if fmu.model == "CgLp" else []
 
 
-def job(fmu, folder, platform=LINUX, step=H, steps=STEPS, snapshot=SNAPSHOT, logging=False, **keys):
+def job(fmu, folder, platform=LINUX, step=H, steps=STEPS, snapshot=SNAPSHOT, logging=False, fixed=True, **keys):
     """A job of ``fmu`` (c_host.Unzipped, FMI 2.0 or 3.0) on ``platform``: every Float64 input from
-    test_c_host_me.inputs_of, every Float64, Int32 and (FMI 3.0) Boolean variable of interest read, CgLp's fixed
-    reset instants set; ``keys``: more job keys (modes)."""
+    test_c_host_me.inputs_of, every Float64, Int32 and (FMI 3.0 co-simulation) Boolean variable of interest read,
+    CgLp's fixed reset instants set if ``fixed``; ``keys``: more job keys (modes; interface, states...)."""
     resources = fmu.folder / "resources"
     if platform == WINDOWS:
         library, resources = c_host.wine_path(fmu.binary(platform)), c_host.wine_path(resources) + "\\"
@@ -87,12 +96,13 @@ def job(fmu, folder, platform=LINUX, step=H, steps=STEPS, snapshot=SNAPSHOT, log
         library, resources = fmu.binary(platform), resources.as_uri()        # FMI 2.0: a URI
     variables = fmu.md.modelVariables
     integers = [v.valueReference for v in variables if v.causality == "output" and v.type in ("Integer", "Int32")]
-    if fmu.md.fmiVersion.startswith("3"):
+    name = "-".join(map(str, (fmu.model, platform, step, steps, int(logging), int(fixed), *keys.values()))) + ".job"
+    if fmu.md.fmiVersion.startswith("3") and keys.get("interface", "cs") == "cs":
         keys["booleans"] = [v.valueReference for v in variables if v.type == "Boolean"]
-    name = f"{fmu.model}-{platform}-{step!r}-{int(logging)}.job"
-    return c_host.write_job(Path(folder) / name, library, resources, fmu.guid, [fmu.vrs[n] for n in fmu.inputs],
-                            [fmu.vrs[n] for n in fmu.outputs], inputs_of(fmu, steps, step), steps=steps, step=step,
-                            logging=logging, snapshot=snapshot, integers=integers, parameters=parameters(fmu), **keys)
+    return c_host.write_job(Path(folder) / name.replace(" ", ""), library, resources, fmu.guid,
+                            [fmu.vrs[n] for n in fmu.inputs], [fmu.vrs[n] for n in fmu.outputs],
+                            inputs_of(fmu, steps, step), steps=steps, step=step, logging=logging, snapshot=snapshot,
+                            integers=integers, parameters=parameters(fmu) if fixed else (), **keys)
 
 
 def run_ok(host, job, env=None, command=()):
@@ -244,30 +254,146 @@ def test_plain_mode_gives_the_fmi2_host_outputs_bit_for_bit(unzipped, linux_host
 
 # --- 5. the x86_64-windows DLLs under wine ---------------------------------------------------------
 
+WINE_DIFFERENCE = 1e-15
+"""max |wine - linux| / max |linux| of a value: Reference's sine is the C library's (glibc's on Linux, msvcrt's
+under wine), which may differ in the last bit; the other models and every event time are the same bits."""
+
+
+@pytest.fixture(scope="module")
+def warm_wine(wine, tmp_path_factory):
+    """run(host, job) -> the output of ``host job`` under test_native_hosts' wine, its wineserver kept running
+    across this module's runs (one started for each run costs seconds) and stopped at the end. The output goes
+    through files: wine's background processes, which live as long as the wineserver, would hold pipes open."""
+    command, env = wine
+    server = shutil.which("wineserver", path=env["PATH"])
+    if server:
+        subprocess.run([server, "-p"], env=env, timeout=60, check=False, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+    folder = tmp_path_factory.mktemp("wine-output")
+
+    def run(host, job):
+        out, err = folder / f"{job.name}.out", folder / f"{job.name}.err"
+        with open(out, "w") as stdout, open(err, "w") as stderr:
+            proc = subprocess.run([*command, str(host), str(job)], env=env, stdout=stdout, stderr=stderr, timeout=300)
+        text = out.read_text()
+        assert proc.returncode == 0, (proc.returncode, text[-3000:], err.read_text()[-3000:])
+        assert text.rstrip().endswith("done")
+        return text
+    yield run
+    if server:
+        subprocess.run([server, "-k"], env=env, timeout=60, check=False)
+
+
+def compared(same, wine_values, linux_values):
+    """"bit for bit" (``same``: the printed rows are equal), or the max |wine - linux| / max |linux| over the
+    columns of the value arrays (rows x values), which must be within WINE_DIFFERENCE."""
+    assert wine_values.shape == linux_values.shape
+    scale = np.maximum(np.abs(linux_values).max(axis=0), 1e-300)
+    difference = (np.abs(wine_values - linux_values) / scale).max()
+    assert difference <= WINE_DIFFERENCE, difference
+    return "bit for bit" if same else f"max relative difference {difference:.2g}"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
-def test_windows_dll_under_wine(wine, windows_host3, runs, unzipped3, tmp_path, model):
+def test_windows_dll_under_wine(warm_wine, windows_host3, runs, unzipped3, tmp_path, model):
     fmu = unzipped3[model]
     assert fmu.binary(WINDOWS).is_file(), f"no binaries/{WINDOWS}/{model}.dll in the FMU"
-    command, env = wine
-    stdout = run_ok(windows_host3, job(fmu, tmp_path, WINDOWS, modes=" ".join(MODES)), env, command)
+    stdout = warm_wine(windows_host3, job(fmu, tmp_path, WINDOWS, modes=" ".join(MODES)))
     assert c_host.allocations(stdout) is None                         # no counter on Windows
     linux = runs(model)
     report = []
     for mode in MODES:
         rows, events = assert_round_trip(stdout, mode)
         linux_rows, linux_events = assert_round_trip(linux, mode)
-        a = np.array([values(rest) for _, rest in rows], dtype=float)
-        b = np.array([values(rest) for _, rest in linux_rows], dtype=float)
-        assert a.shape == b.shape
-        difference = (np.abs(a - b) / np.maximum(np.abs(b).max(axis=0), 1e-300)).max()
-        same = rows == linux_rows and events == linux_events
-        report.append(f"{mode}: " + ("bit for bit" if same else f"max relative difference {difference:.2g}"))
-        assert same, (mode, f"max |wine - linux| / max |linux| = {difference:.2g}", len(events), len(linux_events))
+        assert events == linux_events, mode
+        table = [np.array([values(rest) for _, rest in r], dtype=float) for r in (rows, linux_rows)]
+        report.append(f"{mode}: " + compared(rows == linux_rows, *table))
     print(f"{model} wine {WINDOWS} vs {LINUX}: " + "; ".join(report))
 
 
-# --- 6. fmu_check knows the FMI 3.0 platform folders ----------------------------------------------
+# --- 6. model exchange ---------------------------------------------------------------------------
+
+ME_CASES = [(m, "") for m in MODELS] + [("CgLp", "interpolated"), ("CgLp", "fixed instants")]
+ME_IDS = [f"{m} {case}".strip() for m, case in ME_CASES]
+
+
+def me_job(fmu, folder, case, platform=LINUX):
+    """test_c_host_me's Model Exchange job of ``fmu`` (FMI 2.0 or 3.0): its steps, snapshot and inputs; CgLp's
+    inputs interpolated, or its fixed reset instants set (time events)."""
+    return job(fmu, folder, platform, test_c_host_me.H, test_c_host_me.STEPS, test_c_host_me.SNAPSHOT,
+               fixed=case == "fixed instants", interface="me", states=fmu.md.numberOfContinuousStates,
+               indicators=fmu.md.numberOfEventIndicators, interpolate=int(case == "interpolated"))
+
+
+@pytest.fixture(scope="module")
+def me_runs(unzipped3, host3, tmp_path_factory):
+    """(model, case) -> the host's output of the FMI 3.0 ME job, each run once."""
+    folder, done = tmp_path_factory.mktemp("fmi3-me-jobs"), {}
+
+    def get(model, case):
+        if (model, case) not in done:
+            done[model, case] = run_ok(host3, me_job(unzipped3[model], folder, case))
+        return done[model, case]
+    return get
+
+
+@pytest.mark.parametrize("model, case", ME_CASES, ids=ME_IDS)
+def test_me_round_trips_bit_for_bit_and_allocates_nothing(me_runs, model, case):
+    stdout = me_runs(model, case)
+    run, restored, deserialized = (test_c_host_me.text_rows(stdout, p) for p in (0, 1, 2))
+    rest = range(test_c_host_me.SNAPSHOT, test_c_host_me.STEPS)
+    assert sorted(run) == list(range(test_c_host_me.STEPS)) and sorted(restored) == sorted(deserialized) == list(rest)
+    assert all(restored[k] == deserialized[k] == run[k] for k in rest)
+    counts = c_host.allocations(stdout)
+    print(f"{model} {case}".strip() + f": rows {rest.start}..{rest.stop - 1} bit for bit after fmi3SetFMUState and "
+          f"fmi3DeserializeFMUState; (allocations, frees) {counts}")
+    assert counts["0"] == counts["1"] == counts["2"] == (0, 0) and counts["control"][0] >= 2
+
+
+@pytest.mark.parametrize("model, case", ME_CASES, ids=ME_IDS)
+def test_me_gives_the_fmi2_host_rows_bit_for_bit(me_runs, unzipped, linux_host, tmp_path, model, case):
+    """The same integrator in fmi2_host.c on the FMI 2.0 FMU: every row of every pass (t, outputs, reset_count,
+    states, derivatives, indicators, as %a) is the same text."""
+    fmi2 = run_ok(linux_host, me_job(unzipped[model], tmp_path, case, "linux64"))
+    fmi3 = me_runs(model, case)
+    assert [line for line in fmi2.splitlines() if line.startswith("me ")] == \
+        [line for line in fmi3.splitlines() if line.startswith("me ")]
+
+
+@pytest.mark.parametrize("case", ["", "interpolated", "fixed instants"])
+def test_me_cglp_reset_count(me_runs, unzipped3, case):
+    """At every grid point: the sign changes of the input samples (zero-crossing trigger), or the fixed instants
+    before it."""
+    fmu = unzipped3["CgLp"]
+    rows = c_host.me_rows(me_runs("CgLp", case))[0]
+    column = 1 + len(fmu.outputs)                                    # t, the Float64 outputs, reset_count
+    t = np.array([rows[k][0] for k in sorted(rows)])
+    reset_count = np.array([rows[k][column] for k in sorted(rows)])
+    if case == "fixed instants":
+        expected = np.array([np.sum(fixed_instants(t[-1] + TS) <= time + 1e-12) for time in t])
+    else:
+        expected = test_c_host_me.sign_changes(inputs_of(fmu)[:len(t), fmu.inputs.index("u")])
+    print(f"CgLp model exchange {case or 'zero crossings'}: reset_count {reset_count[-1]:.0f}, expected {expected[-1]}")
+    assert np.array_equal(reset_count, expected) and expected[-1] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model, case", ME_CASES, ids=ME_IDS)
+def test_me_windows_dll_under_wine(warm_wine, windows_host3, me_runs, unzipped3, tmp_path, model, case):
+    stdout = warm_wine(windows_host3, me_job(unzipped3[model], tmp_path, case, WINDOWS))
+    assert c_host.allocations(stdout) is None                         # no counter on Windows
+    windows, restored, deserialized = (test_c_host_me.text_rows(stdout, p) for p in (0, 1, 2))
+    assert all(restored[k] == deserialized[k] == windows[k] for k in restored)
+    assert sorted(restored) == list(range(test_c_host_me.SNAPSHOT, test_c_host_me.STEPS))
+    linux = me_runs(model, case)
+    table = [c_host.me_rows(out)[0] for out in (stdout, linux)]
+    print(f"{model} {case}".strip() + f" model exchange, wine {WINDOWS} vs {LINUX}: " + compared(
+        windows == test_c_host_me.text_rows(linux, 0),
+        *(np.array([rows[k] for k in range(test_c_host_me.STEPS)]) for rows in table)))
+
+
+# --- 7. fmu_check knows the FMI 3.0 platform folders ----------------------------------------------
 
 def test_fmu_check_finds_a_missing_library_in_an_fmi3_platform_folder(native3_fmus, tmp_path):
     assert check_fmu_file(native3_fmus["CgLp"]) is None
