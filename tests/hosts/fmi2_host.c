@@ -29,8 +29,6 @@
 #include <stdarg.h>
 
 #include "fmi2FunctionTypes.h"
-typedef fmi2Component Instance;
-#include "host_passes.h"
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                    fmi2String message, ...) {
@@ -83,20 +81,8 @@ STATES(DECLARE)
 CO_SIMULATION(DECLARE)
 MODEL_EXCHANGE(DECLARE)
 
-static int me = 0; /* interface me */
-
-static int load_functions(Library lib) {
-    COMMON(LOAD_FUNCTION)
-    if (snapshot_at) {
-        STATES(LOAD_FUNCTION)
-    }
-    if (me) {
-        MODEL_EXCHANGE(LOAD_FUNCTION)
-    } else {
-        CO_SIMULATION(LOAD_FUNCTION)
-    }
-    return 1;
-}
+typedef fmi2Component Instance;
+#include "host_passes.h"
 
 /* --- the calls of host_passes.h --------------------------------------------------------------- */
 
@@ -130,21 +116,15 @@ static int fmu_update(fmi2Component c, long k, int *again, int *terminate, int *
 
 static fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 static fmi2FMUstate saved = NULL;
-static fmi2Byte *serialized = NULL;
-static size_t serialized_size = 0;
-static Clock saved_clock;
-static AllocCount control = {0, 0};
 
 /* GetFMUstate and its serialisation at t_K: the allocations of GetFMUstate into a NULL state are the control,
  * not the pass's. */
 static int take_snapshot(fmi2Component c, const Clock *clock, long k) {
-    control.allocations = control.frees = 0;
-    if (!ok(COUNTED_APART(control, fmi2GetFMUstate(c, &saved)), "fmi2GetFMUstate(c, &saved)", k)) return 0;
-    if (!ok(fmi2SerializedFMUstateSize(c, saved, &serialized_size), "fmi2SerializedFMUstateSize", k)) return 0;
-    serialized = (fmi2Byte *)realloc(serialized, serialized_size);
-    if (!ok(fmi2SerializeFMUstate(c, saved, serialized, serialized_size), "fmi2SerializeFMUstate", k)) return 0;
-    saved_clock = *clock;
-    return 1;
+    control.allocations = control.frees = 0, saved_clock = *clock;
+    return ok(COUNTED_APART(control, fmi2GetFMUstate(c, &saved)), "fmi2GetFMUstate(c, &saved)", k) &&
+           ok(fmi2SerializedFMUstateSize(c, saved, &serialized_size), "fmi2SerializedFMUstateSize", k) &&
+           ok(fmi2SerializeFMUstate(c, saved, (fmi2Byte *)serialization(), serialized_size), "fmi2SerializeFMUstate",
+              k);
 }
 
 /* --- co-simulation ------------------------------------------------------------------------------ */
@@ -213,12 +193,9 @@ static void null_instance_calls(void) {
 
 /* Load, instantiate, initialise, run (and restore), free, unload: 0, or the exit code of what failed. */
 static int lifecycle(long r) {
-    Library lib = load(library);
-    if (!lib) {
-        printf("FAIL cannot load %s: %s\n", library, load_error());
-        return 4;
-    }
-    if (!load_functions(lib)) return 3;
+    Library lib;
+    int failed = load_fmu(&lib);
+    if (failed) return failed;
     fmi2Component c = instantiate();
     if (!c) {
         printf("fmi2Instantiate returned NULL\n");
@@ -235,8 +212,7 @@ static int lifecycle(long r) {
     if (me && nin) CHECK(fmi2SetReal(c, vin, nin, input_row(0)), -1, 6)
     CHECK(fmi2ExitInitializationMode(c), -1, 6)
     if (me && !event_iteration(c, &clock, -1, 0)) return 6; /* initialisation leaves an ME FMU in event mode */
-    if (!counted_pass(run, c, &clock, r, 0, 0)) return 9;
-    if (snapshot_at && !restored_passes(run, c, r)) return 13;
+    if ((failed = passes(run, c, &clock, r))) return failed;
     CHECK(fmi2Terminate(c), steps, 12)
     fmi2FreeInstance(c);
     unload(lib);
@@ -245,6 +221,5 @@ static int lifecycle(long r) {
 
 int main(int argc, char **argv) {
     if (!job_of(argc, argv, "fmi2_host")) return 2;
-    me = !strcmp(interface_type, "me");
     return repetitions(lifecycle);
 }

@@ -56,8 +56,6 @@ static int host_job_key(const char *key, const char *rest);
 #include "host_common.h"
 
 #include "fmi3FunctionTypes.h"
-typedef fmi3Instance Instance;
-#include "host_passes.h"
 
 /* --- the job's own keys ------------------------------------------------------------------------- */
 
@@ -140,21 +138,10 @@ STATES(DECLARE)
 CO_SIMULATION(DECLARE)
 MODEL_EXCHANGE(DECLARE)
 
-static int me = 0;        /* interface me */
-static Mode mode = PLAIN; /* co-simulation: of the lifecycle running */
+typedef fmi3Instance Instance;
+#include "host_passes.h"
 
-static int load_functions(Library lib) {
-    COMMON(LOAD_FUNCTION)
-    if (snapshot_at) {
-        STATES(LOAD_FUNCTION)
-    }
-    if (me) {
-        MODEL_EXCHANGE(LOAD_FUNCTION)
-    } else {
-        CO_SIMULATION(LOAD_FUNCTION)
-    }
-    return 1;
-}
+static Mode mode = PLAIN; /* co-simulation: of the lifecycle running */
 
 /* --- the calls of host_passes.h --------------------------------------------------------------- */
 
@@ -186,20 +173,15 @@ static int fmu_update(fmi3Instance c, long k, int *again, int *terminate, int *h
 /* --- the FMU states ------------------------------------------------------------------------------- */
 
 static fmi3FMUState saved = NULL;
-static fmi3Byte *serialized = NULL;
-static size_t serialized_size = 0;
-static Clock saved_clock;
-static AllocCount control = {0, 0};
 
 /* fmi3GetFMUState and its serialisation at t_K: the allocations of the state copy are the control, not the
  * pass's. */
 static int take_snapshot(fmi3Instance c, const Clock *clock, long k) {
-    control.allocations = control.frees = 0;
-    if (!ok(COUNTED_APART(control, fmi3GetFMUState(c, &saved)), "fmi3GetFMUState", k)) return 0;
-    if (!ok(fmi3SerializedFMUStateSize(c, saved, &serialized_size), "fmi3SerializedFMUStateSize", k)) return 0;
-    serialized = (fmi3Byte *)realloc(serialized, serialized_size);
-    saved_clock = *clock;
-    return ok(fmi3SerializeFMUState(c, saved, serialized, serialized_size), "fmi3SerializeFMUState", k);
+    control.allocations = control.frees = 0, saved_clock = *clock;
+    return ok(COUNTED_APART(control, fmi3GetFMUState(c, &saved)), "fmi3GetFMUState", k) &&
+           ok(fmi3SerializedFMUStateSize(c, saved, &serialized_size), "fmi3SerializedFMUStateSize", k) &&
+           ok(fmi3SerializeFMUState(c, saved, (fmi3Byte *)serialization(), serialized_size), "fmi3SerializeFMUState",
+              k);
 }
 
 /* --- co-simulation ------------------------------------------------------------------------------ */
@@ -290,7 +272,8 @@ static int restored_passes(Run run, fmi3Instance c, long r) {
                me ? "fmi3InstantiateModelExchange" : "fmi3InstantiateCoSimulation");
         return 0;
     }
-    if (!ok(COUNTED_APART(control, fmi3DeserializeFMUState(fresh, serialized, serialized_size, &state)),
+    if (!ok(COUNTED_APART(control,
+                          fmi3DeserializeFMUState(fresh, (const fmi3Byte *)serialized, serialized_size, &state)),
             "fmi3DeserializeFMUState", snapshot_at))
         return 0;
     print_count("control", control);
@@ -306,12 +289,9 @@ static int restored_passes(Run run, fmi3Instance c, long r) {
 /* Load, instantiate, initialise, run (and restore), free, unload in repetition r and the lifecycle's mode: 0, or
  * the exit code of what failed. */
 static int lifecycle(long r) {
-    Library lib = load(library);
-    if (!lib) {
-        printf("FAIL cannot load %s: %s\n", library, load_error());
-        return 4;
-    }
-    if (!load_functions(lib)) return 3;
+    Library lib;
+    int failed = load_fmu(&lib);
+    if (failed) return failed;
     fmi3Instance c = instantiate();
     if (!c) {
         printf("%s returned NULL\n", me ? "fmi3InstantiateModelExchange" : "fmi3InstantiateCoSimulation");
@@ -328,8 +308,7 @@ static int lifecycle(long r) {
     CHECK(fmi3ExitInitializationMode(c), -1, 6)
     /* initialisation ends in event mode in model exchange, and in co-simulation with event mode */
     if (me ? !event_iteration(c, &clock, -1, 0) : mode != PLAIN && !event_mode(c, &clock, -1, 0)) return 6;
-    if (!counted_pass(run, c, &clock, r, 0, 0)) return 9;
-    if (snapshot_at && !restored_passes(run, c, r)) return 13;
+    if ((failed = passes(run, c, &clock, r))) return failed;
     CHECK(fmi3Terminate(c), steps, 12)
     fmi3FreeInstance(c);
     unload(lib);
@@ -348,7 +327,6 @@ static int modes_of_repetition(long r) {
 
 int main(int argc, char **argv) {
     if (!job_of(argc, argv, "fmi3_host")) return 2;
-    me = !strcmp(interface_type, "me");
     if ((me && (modes_given || nbool)) || !strcmp(null_mode, "continue")) {
         printf("FAIL %s: modes and booleans are co-simulation keys, and this host stops at a NULL instance\n",
                me && (modes_given || nbool) ? "interface me with modes or booleans" : "null continue");

@@ -61,7 +61,7 @@
 static char library[4096], resources[4096], guid[512], null_mode[32] = "fail", interface_type[8] = "cs";
 static long steps = 1000, repeat = 1, snapshot_at = 0, substeps = 4;
 static double h = 1e-4;
-static int strict = 1, logging = 0, interpolate = 0;
+static int strict = 1, logging = 0, interpolate = 0, me = 0; /* me: interface me */
 static unsigned vin[MAXV], vout[MAXV], vint[MAXV], vpar[MAXV];
 static double par[MAXV]; /* [the parameter's unit] */
 static size_t nin = 0, nout = 0, nint = 0, npar = 0, nx = 0, nz = 0, nrows = 0;
@@ -160,6 +160,7 @@ static int read_job(const char *path) {
         printf("FAIL interface %s is neither cs nor me\n", interface_type);
         return 0;
     }
+    me = !strcmp(interface_type, "me");
     if (nx > MAXV || nz > MAXV || substeps < 1 || snapshot_at < 0 || snapshot_at >= steps) {
         printf("FAIL states/indicators above %d, substeps < 1 or snapshot not in [0, steps)\n", MAXV);
         return 0;

@@ -5,8 +5,10 @@
  *
  *     typedef ... Instance;   the FMI version's instance (fmi2Component, fmi3Instance)
  *
- * and they define the functions declared below. Each is one FMI call of the real-time loop (RT: its allocations
- * counted) at step k; it returns 1 when the status passed and 0 after printing the FAIL line.
+ * and the X-macro lists of its FMI functions COMMON, STATES (loaded for a snapshot), CO_SIMULATION and
+ * MODEL_EXCHANGE, each function f a pointer of type fTYPE; and they define the functions declared below. Each is
+ * one FMI call of the real-time loop (RT: its allocations counted) at step k; it returns 1 when the status passed
+ * and 0 after printing the FAIL line.
  *
  * Model exchange: the host integrates the states with the classical Runge-Kutta method (RK4), S steps per
  * communication step, each ended early at the FMU's next time event. After every RK4 step the event indicators
@@ -31,6 +33,39 @@ typedef struct {
     double next_event; /* [s] the FMU's next time event, if has_next */
     int has_next;
 } Clock;
+
+/* The FMI functions of the job's interface (and of FMU states for a snapshot) from the library, or 0. */
+static int load_functions(Library lib) {
+    COMMON(LOAD_FUNCTION)
+    if (snapshot_at) {
+        STATES(LOAD_FUNCTION)
+    }
+    if (me) {
+        MODEL_EXCHANGE(LOAD_FUNCTION)
+    } else {
+        CO_SIMULATION(LOAD_FUNCTION)
+    }
+    return 1;
+}
+
+/* The job's library and its functions: 0, or the exit code of what failed (4: no library, 3: a function). */
+static int load_fmu(Library *lib) {
+    if (!(*lib = load(library))) {
+        printf("FAIL cannot load %s: %s\n", library, load_error());
+        return 4;
+    }
+    return load_functions(*lib) ? 0 : 3;
+}
+
+/* The FMU state taken at t_K: its serialisation, the host's clock, and the allocations and frees of taking and of
+ * deserialising it (the control). */
+static void *serialized = NULL;
+static size_t serialized_size = 0;
+static Clock saved_clock;
+static AllocCount control = {0, 0};
+
+/* Room for serialized_size bytes of the serialisation. */
+static void *serialization(void) { return serialized = realloc(serialized, serialized_size); }
 
 /* --- what the host defines ---------------------------------------------------------------------- */
 
@@ -78,6 +113,15 @@ static int counted_pass(Run run, Instance c, Clock *clock, long r, long from, in
     snprintf(what, sizeof what, "%d", pass);
     print_count(what, alloc_counted);
     return 1;
+}
+
+/* The passes 1 and 2 from the snapshot (the host's: the FMI version's state calls). */
+static int restored_passes(Run run, Instance c, long r);
+
+/* Pass 0 of repetition r, and the passes 1 and 2 after a snapshot: 0, or the exit code of what failed. */
+static int passes(Run run, Instance c, Clock *clock, long r) {
+    if (!counted_pass(run, c, clock, r, 0, 0)) return 9;
+    return snapshot_at && !restored_passes(run, c, r) ? 13 : 0;
 }
 
 /* --- events ------------------------------------------------------------------------------------- */
