@@ -39,10 +39,10 @@ import numpy as np
 import pytest
 
 import c_host
+import test_c_host_me
 import test_native_hosts
 from components.build.fmu_check import check_fmu_file
-import test_c_host_me
-from test_c_host_me import inputs_of
+from test_c_host_me import inputs_of, run_ok
 
 # the FMI 2.0 native FMUs unzipped, their Linux host, wine: test_native_hosts' fixtures
 unzipped, linux_host, wine = test_native_hosts.unzipped, test_native_hosts.linux_host, test_native_hosts.wine
@@ -103,13 +103,6 @@ def job(fmu, folder, platform=LINUX, step=H, steps=STEPS, snapshot=SNAPSHOT, log
                             [fmu.vrs[n] for n in fmu.inputs], [fmu.vrs[n] for n in fmu.outputs],
                             inputs_of(fmu, steps, step), steps=steps, step=step, logging=logging, snapshot=snapshot,
                             integers=integers, parameters=parameters(fmu) if fixed else (), **keys)
-
-
-def run_ok(host, job, env=None, command=()):
-    proc = c_host.run(host, job, env={} if env is None else env, timeout=300, command=command)
-    assert proc.returncode == 0, (proc.returncode, proc.stdout[-3000:], proc.stderr[-3000:])
-    assert proc.stdout.rstrip().endswith("done")
-    return proc.stdout
 
 
 def lines(stdout, tag):
