@@ -1,4 +1,4 @@
-/* An allocation counter for the C test hosts (fmi2_host.c; an FMI 3.0 host includes it alike): the host defines
+/* An allocation counter for the C test hosts (fmi2_host.c, fmi3_host.c): the host defines
  * malloc, calloc, realloc and free itself and forwards them to the C library's, found with dlsym(RTLD_NEXT). An
  * executable's definitions come first in the global symbol scope, so the FMU's binary, loaded later with dlopen,
  * calls these too. Every call inside COUNTED(...) is counted: a call of the FMU that
@@ -109,5 +109,19 @@ static inline int alloc_count_set(int on) {
 /* `call`, its allocations counted: the value of `call` (an FMI status). */
 #define COUNTED(call) (alloc_count_set(1), counted_status = (int)(call), alloc_count_set(0), counted_status)
 static int counted_status;
+
+/* `call` counted as COUNTED does, its allocations added to the AllocCount `total` instead of the counts running
+ * (the control calls, which allocate, amid a pass). */
+#define COUNTED_APART(total, call) (alloc_apart_begin(), alloc_apart_end(&(total), COUNTED(call)))
+static AllocCount alloc_running;
+static inline void alloc_apart_begin(void) {
+    alloc_running = alloc_counted;
+    alloc_count_reset();
+}
+static inline int alloc_apart_end(AllocCount *total, int status) {
+    total->allocations += alloc_counted.allocations, total->frees += alloc_counted.frees;
+    alloc_counted = alloc_running;
+    return status;
+}
 
 #endif
