@@ -89,6 +89,7 @@ class MeHost:
         self.fmu.exitInitializationMode()
         self.time = 0.0
         self.events = 0                         # event modes entered after initialisation
+        self.reset_times = []                   # [s] the events after which reset_count went up, once per reset
         self.counts = {}                        # CVODE's steps and right-hand sides, summed
         self.next_time_event = np.inf
         self._event_iteration()
@@ -151,7 +152,11 @@ class MeHost:
         self._at(t, x)                          # states are set in continuous-time mode
         self.fmu.enterEventMode()
         self.events += 1
+        counted = "reset_count" in self.vrs
+        before = self.get("reset_count") if counted else 0
         self._event_iteration()
+        if counted:
+            self.reset_times += [t] * (self.get("reset_count") - before)
         self.fmu.enterContinuousTimeMode()
         self.time = t
 

@@ -46,6 +46,11 @@ def sine(t):
     return {"u": AMPLITUDE * math.sin(W * t)}
 
 
+def sine_and_cosine(t):
+    """u a sine, the external trigger's u_reset a cosine of the same frequency: resets at its crossings."""
+    return {"u": AMPLITUDE * math.sin(W * t), "u_reset": math.cos(W * t)}
+
+
 def crossings(stop):
     return int(math.floor(stop * W / math.pi))
 
@@ -83,6 +88,8 @@ TRIGGERS = {   # name: (parameters, reset instants of a sin(w t) up to STOP)
     "dwell time": ({"gamma": 0.0, "dwell_time": 0.015}, [0.01, 0.03, 0.05]),
     "fixed instants": ({"gamma": 0.4, "reset_period": 0.0073, "reset_phase": 0.002},
                        [0.002 + j * 0.0073 for j in range(8)]),
+    # u_reset = cos(w t) watched instead of u: resets at its crossings, u still drives the states
+    "external": ({"gamma": 0.4, "external_reset": True}, [(k + 0.5) * math.pi / W for k in range(6)]),
 }
 
 
@@ -95,7 +102,8 @@ def against_exact(path, folder, trigger, **run_options):
     md = read_model_description(str(path))
     start = {v.name: float(v.start) for v in md.modelVariables
              if v.type in ("Real", "Float64") and v.causality == "parameter"}
-    host = MeHost(path, folder, parameters, sine, solver=solver)
+    host = MeHost(path, folder, parameters, sine_and_cosine if parameters.get("external_reset") else sine,
+                  solver=solver)
     grid = np.arange(5e-5, STOP, 1e-4)        # no sample at a reset, where y jumps
     got = host.run(STOP, grid, ("y", "reset_count"), **run_options)
     host.close()
@@ -106,6 +114,9 @@ def against_exact(path, folder, trigger, **run_options):
           f"resets {got['reset_count'][-1]:.0f} of {len(resets)}")
     assert got["reset_count"][-1] == len(resets)
     assert np.array_equal(got["reset_count"], np.searchsorted(resets, grid))   # each at its instant
+    off = np.abs(np.array(host.reset_times) - resets)
+    print(f"  reset events at most {off.max():.2g} s off the exact instants")
+    assert len(host.reset_times) == len(resets) and off.max() <= 1e-9
     return host, error
 
 
@@ -116,8 +127,9 @@ def test_cglp_me_equals_the_exact_continuous_solution(native_fmus, tmp_path, tri
     assert error <= 1e-6
     if trigger.startswith("zero crossing"):
         assert len(resets) == crossings(STOP) == 5
-    # no chattering: one event to arm and one per crossing; the band adds one per exit
-    assert host.events == {"reset band": 1 + 2 * 5, "fixed instants": 8}.get(trigger, 1 + 5)
+    # no chattering: one event to arm (u starts at 0; u_reset = 1 arms at the start) and one per crossing; the
+    # band adds one per exit
+    assert host.events == {"reset band": 1 + 2 * 5, "fixed instants": 8, "external": 6}.get(trigger, 1 + 5)
 
 
 FMU_SETS = {"2.0": "native_fmus", "3.0": "native3_fmus"}
