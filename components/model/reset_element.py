@@ -235,7 +235,7 @@ class Trigger:
     def fixed_within(self, k: int, frac: float, state: TriggerState) -> int:
         """The fixed instants that reset in (k, k + frac] samples (0 <= frac < 1, within TOL) from the
         trigger state after sample k: those reset_count counts at k + frac, before the sample that closes
-        their interval. None for the other triggers (located from that sample) nor for the sampled method
+        their interval. 0 for the other triggers (located from that sample) and for the sampled method
         (its resets are at the sample)."""
         if self.period <= 0.0 or self.sampled or frac <= 0.0:
             return 0
