@@ -73,6 +73,11 @@ class Unzipped:
         return (self.folder / "resources").as_uri()
 
 
+def unzip_all(fmus, tmp_path_factory, tag, models=None):
+    """model -> Unzipped of ``fmus[model]`` (every model, or those of ``models``), each in a folder of its own."""
+    return {model: Unzipped(fmus[model], tmp_path_factory.mktemp(f"{model}-{tag}")) for model in models or fmus}
+
+
 def wine_path(path):
     """A Linux path as wine's Z: drive sees it."""
     return "Z:" + str(Path(path).resolve()).replace("/", "\\")

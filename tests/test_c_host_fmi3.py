@@ -28,6 +28,7 @@ event mode without early return ("end": the events are handled at the step's end
 7. components/build/fmu_check.py knows FMI 3.0's platform folders: a modelIdentifier that names no library in
    binaries/x86_64-linux/ is found.
 """
+import functools
 import math
 import shutil
 import subprocess
@@ -64,8 +65,7 @@ LINUX, WINDOWS = "x86_64-linux", "x86_64-windows"
 @pytest.fixture(scope="module")
 def unzipped3(native3_fmus, tmp_path_factory):
     """model -> c_host.Unzipped of the FMI 3.0 native FMU."""
-    return {model: c_host.Unzipped(native3_fmus[model], tmp_path_factory.mktemp(f"{model}-fmi3"))
-            for model in MODELS}
+    return c_host.unzip_all(native3_fmus, tmp_path_factory, "fmi3", MODELS)
 
 
 @pytest.fixture(scope="module")
@@ -129,12 +129,11 @@ def event_times(stdout, mode, early):
 @pytest.fixture(scope="module")
 def runs(unzipped3, host3, tmp_path_factory):
     """model -> the host's output of the model's job in the three modes, each run once."""
-    folder, done = tmp_path_factory.mktemp("fmi3-jobs"), {}
+    folder = tmp_path_factory.mktemp("fmi3-jobs")
 
+    @functools.cache
     def get(model):
-        if model not in done:
-            done[model] = run_ok(host3, job(unzipped3[model], folder, modes=" ".join(MODES)))
-        return done[model]
+        return run_ok(host3, job(unzipped3[model], folder, modes=" ".join(MODES)))
     return get
 
 
@@ -322,12 +321,11 @@ def me_job(fmu, folder, case, platform=LINUX):
 @pytest.fixture(scope="module")
 def me_runs(unzipped3, host3, tmp_path_factory):
     """(model, case) -> the host's output of the FMI 3.0 ME job, each run once."""
-    folder, done = tmp_path_factory.mktemp("fmi3-me-jobs"), {}
+    folder = tmp_path_factory.mktemp("fmi3-me-jobs")
 
+    @functools.cache
     def get(model, case):
-        if (model, case) not in done:
-            done[model, case] = run_ok(host3, me_job(unzipped3[model], folder, case))
-        return done[model, case]
+        return run_ok(host3, me_job(unzipped3[model], folder, case))
     return get
 
 

@@ -17,6 +17,7 @@ bisection, fmi2NewDiscreteStates at time and state events.
 4. The win64 DLLs under wine, through the same host source cross-compiled, round-trip alike and give
    the linux64 binaries' numbers (wine: no counter, a DLL's C library cannot be interposed).
 """
+import functools
 import math
 import sys
 from pathlib import Path
@@ -109,12 +110,11 @@ IDS = [m + (" interpolated" if i else "") for m, i in CASES]
 @pytest.fixture(scope="module")
 def runs(unzipped, linux_host, tmp_path_factory):
     """(model, interpolate) -> the host's output of the ME job, each run once."""
-    folder, done = tmp_path_factory.mktemp("me-jobs"), {}
+    folder = tmp_path_factory.mktemp("me-jobs")
 
+    @functools.cache
     def get(model, interpolate):
-        if (model, interpolate) not in done:
-            done[model, interpolate] = run_ok(linux_host, me_job(unzipped[model], folder, interpolate))
-        return done[model, interpolate]
+        return run_ok(linux_host, me_job(unzipped[model], folder, interpolate))
     return get
 
 

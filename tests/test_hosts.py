@@ -38,8 +38,7 @@ def host(tmp_path_factory):
 @pytest.fixture(scope="module")
 def unzipped(fmus, tmp_path_factory):
     """model -> c_host.Unzipped (binary, resources URI, GUID, value references)."""
-    return {model: c_host.Unzipped(fmus[model], tmp_path_factory.mktemp(model))
-            for model in ("HinfController", "Sum")}
+    return c_host.unzip_all(fmus, tmp_path_factory, "unzipped", ("HinfController", "Sum"))
 
 
 def bare_env():

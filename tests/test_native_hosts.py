@@ -49,8 +49,7 @@ def native(request):
 @pytest.fixture(scope="module")
 def unzipped(native, tmp_path_factory):
     """model -> c_host.Unzipped of the native FMU."""
-    return {model: c_host.Unzipped(native[model], tmp_path_factory.mktemp(f"{model}-unzipped"))
-            for model in MODELS}
+    return c_host.unzip_all(native, tmp_path_factory, "unzipped", MODELS)
 
 
 @pytest.fixture(scope="module")
