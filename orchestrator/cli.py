@@ -35,8 +35,8 @@ def _one_line(*errors: type[BaseException], path: str = "") -> Iterator[None]:
 
 
 def _build(args: argparse.Namespace) -> int:
-    from components.build.native_build import NativeBuildError
-    from components.build.pythonfmu_build import BuildError
+    from components.packaging.native_build import NativeBuildError
+    from components.packaging.pythonfmu_build import BuildError
     if args.fmi_version == 3 and not args.native:
         raise CliError("--fmi-version 3: only the native FMUs are built as FMI 3.0 (add --native)")
     if args.fmi_version == 3 and args.cross_check:
@@ -49,7 +49,7 @@ def _build(args: argparse.Namespace) -> int:
 def _build_kind(args: argparse.Namespace) -> int:
     out = args.out
     if args.native:
-        from components.build.native_build import MINGW, build_native, windows_compiler
+        from components.packaging.native_build import MINGW, build_native, windows_compiler
         if not windows_compiler():
             if args.require_win64:
                 raise CliError(f"--require-win64: no {MINGW} on PATH (Debian: apt-get install gcc-mingw-w64-x86-64)")
@@ -57,7 +57,7 @@ def _build_kind(args: argparse.Namespace) -> int:
                   f"(Debian: apt-get install gcc-mingw-w64-x86-64)", file=sys.stderr)
         paths = build_native(out, fmi_version=args.fmi_version)
     else:
-        from components.build.pythonfmu_build import build_all
+        from components.packaging.pythonfmu_build import build_all
         paths = build_all(out)
     for path in paths:
         print(f"built {path}")
@@ -87,7 +87,7 @@ def _info(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from .cosim import interrupt
     restore = interrupt.install()            # SIGINT/SIGTERM end the run at its next chunk, never in FMU code
-    from components.build.native_build import NativeBuildError
+    from components.packaging.native_build import NativeBuildError
 
     from .cosim import scratch
     from .cosim.executor import ExecutorUnavailable
@@ -169,7 +169,7 @@ def _check_main_job_overrides(overrides: dict[str, dict[str, object]]) -> None:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from components.build.native_build import NativeBuildError
+    from components.packaging.native_build import NativeBuildError
 
     from .cosim.info import FMUFileError
     from .sweep.runner import SpecError, sweep
@@ -194,7 +194,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _export_ssp(args: argparse.Namespace) -> int:
-    from components.build.native_build import NativeBuildError
+    from components.packaging.native_build import NativeBuildError
 
     from .cosim.fmu import FMUError
     from .cosim.info import FMUFileError

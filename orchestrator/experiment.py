@@ -202,12 +202,12 @@ def ensure_fmus(fmu_dir: str | Path, native: bool = False) -> dict[str, Path]:
     """{model: path}: the pythonfmu FMUs in fmu_dir or, with ``native``, the self-contained C
     FMUs in fmu_dir/native, each built alone when missing and rebuilt (named on stderr) when
     stale or damaged; FMUFileError for a file that is not rdob-cosim's or cannot be told to be
-    (components.build.fmu_check.verdict)."""
+    (components.packaging.fmu_check.verdict)."""
     fmu_dir = Path(fmu_dir)
     if native:
-        from components.build.native_build import ensure_native
+        from components.packaging.native_build import ensure_native
         return {p.stem: p for p in ensure_native(fmu_dir / "native")}
-    from components.build.pythonfmu_build import ensure_built  # here: the analysis imports run without pythonfmu
+    from components.packaging.pythonfmu_build import ensure_built  # here: the analysis imports run without pythonfmu
     return {p.stem: p for p in ensure_built(fmu_dir)}
 
 

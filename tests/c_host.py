@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from components.build.fmu_check import FMI3_LIBRARY_SUFFIXES, LIBRARY_SUFFIXES
+from components.packaging.fmu_check import FMI3_LIBRARY_SUFFIXES, LIBRARY_SUFFIXES
 
 HOSTS = Path(__file__).parent / "hosts"
 SOURCE = HOSTS / "fmi2_host.c"

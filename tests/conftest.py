@@ -1,7 +1,7 @@
 """Shared fixtures: the six FMUs, built once per test session."""
 import pytest
 
-from components.build.pythonfmu_build import build_all
+from components.packaging.pythonfmu_build import build_all
 from orchestrator.cosim.fmu import Instance
 
 
@@ -53,7 +53,7 @@ def drive(inst, inputs, outputs=("y",), Ts=1e-4):
 @pytest.fixture(scope="session")
 def native_fmus(tmp_path_factory):
     """{model name: path} of freshly built self-contained (C) FMUs."""
-    from components.build.native_build import build_native
+    from components.packaging.native_build import build_native
     out = tmp_path_factory.mktemp("native")
     return {p.stem: p for p in build_native(out)}
 
@@ -72,7 +72,7 @@ def native_fmu_dir(native_fmus, tmp_path_factory):
 @pytest.fixture(scope="session")
 def native3_fmus(tmp_path_factory):
     """{model name: path} of freshly built FMI 3.0 native FMUs."""
-    from components.build.native_build import build_native
+    from components.packaging.native_build import build_native
     return {p.stem: p for p in build_native(tmp_path_factory.mktemp("native3"), fmi_version=3)}
 
 

@@ -25,7 +25,7 @@ event mode without early return ("end": the events are handled at the step's end
    fmi3GetContinuousStates, the getters and setters) allocate nothing; every row is the FMI 2.0 FMU's in
    fmi2_host.c, to the bit; CgLp's reset_count is the number of sign changes of its input samples, or of its
    fixed reset instants (time events) before each grid point; the DLLs under wine as in 5.
-7. components/build/fmu_check.py knows FMI 3.0's platform folders: a modelIdentifier that names no library in
+7. components/packaging/fmu_check.py knows FMI 3.0's platform folders: a modelIdentifier that names no library in
    binaries/x86_64-linux/ is found.
 """
 import functools
@@ -42,7 +42,7 @@ import pytest
 import c_host
 import test_c_host_me
 import test_native_hosts
-from components.build.fmu_check import check_fmu_file
+from components.packaging.fmu_check import check_fmu_file
 from test_c_host_me import inputs_of, run_ok
 
 # the FMI 2.0 native FMUs unzipped, their Linux host, wine: test_native_hosts' fixtures

@@ -142,11 +142,11 @@ def test_an_earlier_build_of_ours_is_rebuilt_and_named(kind, fmus, native_fmus, 
     """An FMU rdob-cosim built before its generationTool named the source digest (pythonfmu:
     'PythonFMU 0.7.0' with our slave module in resources/; native: 'rdob-cosim ... (C99)') is
     stale, not foreign: `rdob run` rebuilds it and says so."""
-    from components.build.pythonfmu_build import build_plan
-    from components.build.fmu_check import REBUILD
-    from components.build.native_build import native_plan
+    from components.packaging.pythonfmu_build import build_plan
+    from components.packaging.fmu_check import REBUILD
+    from components.packaging.native_build import native_plan
     source = (fmus if kind == "pythonfmu" else native_fmus)[MODEL]
-    old_tool = "PythonFMU 0.7.0" if kind == "pythonfmu" else "rdob-cosim components/build/native_build.py (C99)"
+    old_tool = "PythonFMU 0.7.0" if kind == "pythonfmu" else "rdob-cosim components/packaging/native_build.py (C99)"
     for path in source.parent.glob("*.fmu"):
         (tmp_path / path.name).write_bytes(path.read_bytes())
     target = tmp_path / f"{MODEL}.fmu"

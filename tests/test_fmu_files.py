@@ -9,8 +9,8 @@ import zipfile
 
 import pytest
 
-from components.build import pythonfmu_build as build
-from components.build.files import write_atomically
+from components.packaging import pythonfmu_build as build
+from components.packaging.files import write_atomically
 
 
 def test_a_missing_fmu_is_rebuilt_alone_and_a_stale_one_is_detected(fmus, tmp_path, monkeypatch):

@@ -28,7 +28,7 @@ from fmpy.validation import validate_fmu
 import components
 import components.model.cglp
 from components.model import paper
-from components.build.pythonfmu_build import build_all
+from components.packaging.pythonfmu_build import build_all
 from orchestrator.cosim.fmu import FMUError, Instance
 
 TS = paper.TS
@@ -417,7 +417,7 @@ print(json.dumps(growth))
 def test_instantiate_free_cycles_add_less_than_a_megabyte(kind, request):
     """1000 fmi2Instantiate/fmi2FreeInstance cycles of each FMU, after 1000 of warm-up,
     in a fresh process with the FMU's binary loaded once: < 1 MB resident memory each.
-    Before the entry file stopped defining a class per instantiation (components/build/pythonfmu_build.py
+    Before the entry file stopped defining a class per instantiation (components/packaging/pythonfmu_build.py
     ENTRY), pythonfmu's runtime kept ~6.3 MB per 1000 cycles."""
     paths = request.getfixturevalue("fmus" if kind == "pythonfmu" else "native_fmus")
     proc = subprocess.run([sys.executable, "-c", CYCLES_SCRIPT, "1000", *map(str, paths.values())],

@@ -20,10 +20,10 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.validation import validate_fmu
 
 from components.model import paper
-from components.build.files import archive_bytes
+from components.packaging.files import archive_bytes
 from components.model.cglp import lead_tf, lead_tustin
 from components.model.lti import companion_ss, expm
-from components.build.native_build import (FMI_HEADERS, NativeBuildError, fmi_include_dir, me_declaration,
+from components.packaging.native_build import (FMI_HEADERS, NativeBuildError, fmi_include_dir, me_declaration,
                                      native_up_to_date)
 from components.model.plant import nominal_tf, splitmix64, standard_normal, standard_normal_block
 from orchestrator.export.crosscheck import STEP, _structured, _time, reference_inputs
@@ -153,7 +153,7 @@ def test_up_to_date_check(native_fmus, tmp_path):
 
 
 def test_a_failing_compile_shows_the_compiler_output(monkeypatch, tmp_path):
-    import components.build.native_build as nb
+    import components.packaging.native_build as nb
     shutil.copytree(nb.NATIVE_DIR, tmp_path / "native")
     (tmp_path / "native" / "models" / "sum.c").write_text("int model_setup(void) { return syntax error; }\n")
     monkeypatch.setattr(nb, "NATIVE_DIR", tmp_path / "native")

@@ -41,8 +41,8 @@ PLAIN_PATH = {"PATH": "/usr/bin:/bin"}
 @pytest.fixture(scope="module")
 def native(request):
     """{model: path} of the native FMUs (conftest's native_fmus)."""
-    if importlib.util.find_spec("components.build.native_build") is None:
-        pytest.skip("components/build/native_build.py (the native C FMUs) is not there")
+    if importlib.util.find_spec("components.packaging.native_build") is None:
+        pytest.skip("components/packaging/native_build.py (the native C FMUs) is not there")
     return request.getfixturevalue("native_fmus")
 
 

@@ -151,7 +151,7 @@ def test_report_summary_is_strict_json_and_its_legends_name_the_runs_shown(repor
 ANALYSIS = """
 import importlib, json, sys
 from pathlib import Path
-from components.build.files import strict_json
+from components.packaging.files import strict_json
 out, fmu_dir, summary, claims = Path(sys.argv[1]), sys.argv[2], {}, []
 for name in ("describing", "intro_example", "piezo_design", "stability"):
     module = importlib.import_module("orchestrator.report." + name)

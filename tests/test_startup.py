@@ -38,8 +38,8 @@ def test_help_loads_no_heavy_package():
                    "    cli.main(['--help'])\n"
                    "with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
                    "    cli.main(['run', '--help'])")
-    assert not names & {*NEVER, "pyarrow", "fmpy", "pythonfmu", "components.build.native_build",
-                         "components.build.pythonfmu_build"}
+    assert not names & {*NEVER, "pyarrow", "fmpy", "pythonfmu", "components.packaging.native_build",
+                         "components.packaging.pythonfmu_build"}
 
 
 @pytest.mark.parametrize("topology", ["hinf", "rdob1"])

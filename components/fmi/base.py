@@ -95,7 +95,7 @@ class _Marker(type):
 
 
 class EntryNamespace:
-    """What an FMU's entry file (components/build/pythonfmu_build.py ENTRY) hands pythonfmu 0.7.0's
+    """What an FMU's entry file (components/packaging/pythonfmu_build.py ENTRY) hands pythonfmu 0.7.0's
     findClass at each fmi2Instantiate: ``marker``, a class whose ``__mro__`` reads
     (marker, a class whose repr is <class 'm.Fmi2Slave'>), and ``give_back()``, the
     reference to the module's dict that the runtime releases without having taken it."""

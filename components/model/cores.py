@@ -5,7 +5,7 @@ steps it: the one place where parameter names meet the cores.
 description), inputs and outputs (unit, description, the inputs an output
 depends on now). The pythonfmu slaves (components/fmi) declare their variables
 from it and hold the ``Core`` built here; the native FMUs' variable tables are
-generated from those slaves (components/build/native_build.py);
+generated from those slaves (components/packaging/native_build.py);
 ``orchestrator.cosim.core_loop`` (a topology evaluated on the cores alone, the
 tests' reference) and the checks of ``rdob run`` / ``rdob export-ssp``
 (every instance's parameters validated before anything runs) use ``make``.

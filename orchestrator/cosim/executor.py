@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from components.build.files import write_atomically
+from components.packaging.files import write_atomically
 
 from .plan import Junction, RowSink, Runaway, StepPlan
 

@@ -113,7 +113,7 @@ def description(path: str | Path) -> ModelDescription:
 
 
 def _unit(path):
-    """The _Unit of the FMU at ``path``; FMUFileError (components.build.fmu_check) for a file that is not sound."""
+    """The _Unit of the FMU at ``path``; FMUFileError (components.packaging.fmu_check) for a file that is not sound."""
     try:
         digest = content_hash(path)
     except OSError:

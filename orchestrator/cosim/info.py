@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 from fmpy import read_model_description
 
-from components.build.fmu_check import FMUFileError, check_fmu_file
+from components.packaging.fmu_check import FMUFileError, check_fmu_file
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -17,7 +17,7 @@ __all__ = ["FMUFileError", "read_description", "describe"]
 
 
 def read_description(path: str | Path) -> ModelDescription:
-    """fmpy's model description of ``path``, after components.build.fmu_check found the file sound
+    """fmpy's model description of ``path``, after components.packaging.fmu_check found the file sound
     (so that nothing damaged reaches fmpy's extraction or loader); else FMUFileError."""
     problem = check_fmu_file(path)
     if problem is not None:

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from xml.etree.ElementTree import Element, SubElement, register_namespace, tostring
 
-from components.build.files import write_atomically
+from components.packaging.files import write_atomically
 from components.model.paper import TS
 
 from ..cosim.info import read_description

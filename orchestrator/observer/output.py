@@ -37,7 +37,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from components.build.files import strict_json, write_atomically
+from components.packaging.files import strict_json, write_atomically
 
 STAGING = ".rdob-staging-"
 MARKER = "COMMITTED"

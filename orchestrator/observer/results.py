@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from components.build.files import write_atomically
+from components.packaging.files import write_atomically
 from components.model.paper import SENSOR_GAIN
 
 from .outcome import SETTLE_S

@@ -7,7 +7,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from components.build.files import strict_json, write_atomically
+from components.packaging.files import strict_json, write_atomically
 
 from . import common
 

@@ -45,7 +45,7 @@ from pathlib import Path
 from contextlib import contextmanager
 from typing import IO, TYPE_CHECKING, Any
 
-from components.build.files import strict_json, umask, write_atomically
+from components.packaging.files import strict_json, umask, write_atomically
 
 from .spec import HARMONICS, METRICS, SpecError, check_parameters, harmonic_column, harmonic_of, load, points
 

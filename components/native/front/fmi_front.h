@@ -7,7 +7,7 @@
  * same fmi_front.c and brings its own version part beside it. FMI 2.0's part, shared by both
  * FMI 2.0 fronts, is fmi2_front.h/.c (the logger callback, the call checks, the stubs).
  *
- * variables.h, generated per model (components/build/native_build.py), gives MODEL_NAME,
+ * variables.h, generated per model (components/packaging/native_build.py), gives MODEL_NAME,
  * N_VARIABLES and MODEL_VARIABLES, the table this library compiles. */
 #ifndef RDOB_FMI_FRONT_H
 #define RDOB_FMI_FRONT_H

@@ -8,7 +8,7 @@
  * front library's refuse (fmi_front.h), so an FMI 3.0 front could drive the
  * same model files.
  *
- * variables.h is generated per model by components/build/native_build.py from the
+ * variables.h is generated per model by components/packaging/native_build.py from the
  * pythonfmu slave's declarations (components/fmi/): value references VR_*,
  * MODEL_VARIABLES (the table), MODEL_IDENTIFIER, MODEL_GUID, MODEL_DISCRETE,
  * and for Model Exchange (native_build.py ME_DECLARATIONS) MODEL_N_STATES,

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from ..fmi.base import RdobSlave
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]          # components/
-BUILD_DIR = Path(__file__).resolve().parent                 # components/build/: no FMU runs it
+BUILD_DIR = Path(__file__).resolve().parent                 # components/packaging/: no FMU runs it
 SHIM_SOURCE = PACKAGE_DIR / "fmi" / "fmi2_shim.c"
 FRONT_DIR = PACKAGE_DIR / "native" / "front"     # the front library it shares with the native glue
 FRONT_SOURCES = (FRONT_DIR / "fmi_front.c", FRONT_DIR / "fmi2_front.c")
@@ -66,7 +66,7 @@ else:                              # the runtime's run at fmi2Instantiate
 
 
 def _sources(root, pattern="*.py"):
-    """The Python files below ``root`` that an FMU runs: components/build/ builds FMUs and
+    """The Python files below ``root`` that an FMU runs: components/packaging/ builds FMUs and
     no FMU runs it, so none bundles it."""
     return sorted(p for p in root.rglob(pattern) if "__pycache__" not in p.parts
                   and p.parent.name != "tests" and BUILD_DIR not in p.parents)
@@ -167,7 +167,7 @@ def fmu_bytes(slave_cls: type[RdobSlave], shim: bytes | None = None) -> bytes:
 
 def build_plan(out_dir: str | os.PathLike[str] = "fmus") -> dict[str, tuple[str, str]]:
     """{model: (action, reason)} of the FMUs in ``out_dir`` to build (missing) or rebuild (ours, but
-    stale or damaged: components.build.fmu_check.verdict); FMUFileError for a file it must not replace."""
+    stale or damaged: components.packaging.fmu_check.verdict); FMUFileError for a file it must not replace."""
     from ..fmi import SLAVES
     return plan_builds({name: Path(out_dir) / f"{name}.fmu" for name in SLAVES}, PYTHONFMU_BUILDER, _digest)
 

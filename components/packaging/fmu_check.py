@@ -34,13 +34,13 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
 
-PYTHONFMU_BUILDER = "components/build/pythonfmu_build.py"
-NATIVE_BUILDER = "components/build/native_build.py"
+PYTHONFMU_BUILDER = "components/packaging/pythonfmu_build.py"
+NATIVE_BUILDER = "components/packaging/native_build.py"
 NAMESPACES = {PYTHONFMU_BUILDER: uuid.UUID("8a4c3a52-5d0e-4d4b-9f53-1f2d7c3e6b10"),
               NATIVE_BUILDER: uuid.UUID("3f0c2b1e-93a4-4c36-9a8e-6d1f0b8e2a71"),
-              # the same builders under the paths they had before components/build/: FMUs in users'
+              # the same builders under the paths they had before components/packaging/: FMUs in users'
               # folders that name them are ours, so rdob may replace them when stale
-              "components/build.py": uuid.UUID("8a4c3a52-5d0e-4d4b-9f53-1f2d7c3e6b10"),
+              "components/packaging.py": uuid.UUID("8a4c3a52-5d0e-4d4b-9f53-1f2d7c3e6b10"),
               "components/native_build.py": uuid.UUID("3f0c2b1e-93a4-4c36-9a8e-6d1f0b8e2a71")}
 """The GUID namespace of each builder: the same sources give the two kinds different GUIDs."""
 
@@ -68,7 +68,7 @@ def guid_for(builder: str, digest: str) -> str:
 
 
 def generation_tool(builder: str, detail: str, digest: str) -> str:
-    """The generationTool text of our FMUs, e.g. 'rdob-cosim components/build/pythonfmu_build.py (PythonFMU 0.7.0),
+    """The generationTool text of our FMUs, e.g. 'rdob-cosim components/packaging/pythonfmu_build.py (PythonFMU 0.7.0),
     sources sha256:<digest>': it carries the digest the GUID follows from."""
     return f"rdob-cosim {builder} ({detail}), sources sha256:{digest}"
 
