@@ -1,5 +1,6 @@
 """The modelDescription.xml of a slave class: what both FMU builders start from
-(components/packaging/pythonfmu_build.py for the pythonfmu kind, components/packaging/native_build.py for the C kind)."""
+(components/packaging/pythonfmu_build.py for the pythonfmu kind,
+components/packaging/native_build.py for the C kind)."""
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
