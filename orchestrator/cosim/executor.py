@@ -78,15 +78,21 @@ def cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rdob-cosim"
 
 
-def _target():
-    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode()).hexdigest()[:16]
-    return cache_dir() / f"step_executor-{digest}.so"
+def _target(stem, sources, flags):
+    digest = hashlib.sha256(b"".join(src.read_bytes() for src in sources) + " ".join(flags).encode()).hexdigest()[:16]
+    return cache_dir() / f"{stem}-{digest}.so"
 
 
 def compile_executor() -> Path | None:
     """The compiled library's path, compiled now if the cache lacks it; None without a
     C compiler (or off Linux), or if the compile fails."""
-    target = _target()
+    return compile_library("step_executor", (SOURCE,))
+
+
+def compile_library(stem: str, sources: tuple[Path, ...], libraries: tuple[str, ...] = ()) -> Path | None:
+    """``sources[0]`` (which may include the others: all of them are in the digest) compiled with
+    CFLAGS into the cache as <stem>-<digest>.so, linked with ``libraries``; None as compile_executor."""
+    target = _target(stem, sources, CFLAGS + libraries)
     if target.exists():
         return target
     cc = shutil.which(os.environ.get("CC", "cc"))
@@ -95,7 +101,8 @@ def compile_executor() -> Path | None:
     with tempfile.TemporaryDirectory() as tmp:
         built = Path(tmp) / target.name
         try:
-            result = subprocess.run([cc, *CFLAGS, str(SOURCE), "-o", str(built)], capture_output=True, text=True)
+            result = subprocess.run([cc, *CFLAGS, str(sources[0]), "-o", str(built), *libraries],
+                                    capture_output=True, text=True)
         except OSError:
             return None
         if result.returncode != 0:
@@ -127,15 +134,17 @@ def library() -> ctypes.CDLL | None:
     return _LIBRARY[0]
 
 
-def choose(executor: str) -> str:
-    """'c' or 'python' for an ``executor`` argument ('auto' takes C when it can be built)."""
+def choose(executor: str, load: Callable[[], ctypes.CDLL | None] | None = None,
+           what: str = "the C step executor") -> str:
+    """'c' or 'python' for an ``executor`` argument ('auto' takes C when ``load()``, default
+    ``library``, can build it; ``what`` names the compiled loop in the error)."""
     if executor not in CHOICES:
         raise ValueError(f"executor '{executor}' is not one of {', '.join(CHOICES)}")
     if executor == "python":
         return "python"
-    if library() is None:
+    if (load or library)() is None:
         if executor == "c":
-            raise ExecutorUnavailable("the C step executor needs a C compiler (set CC or install cc); "
+            raise ExecutorUnavailable(f"{what} needs a C compiler (set CC or install cc); "
                                       "use executor 'python' or 'auto'")
         return "python"
     return "c"
@@ -207,8 +216,30 @@ def run_c(plan: StepPlan, width: int, record: RowSink, runaway: Runaway, n: int,
     lib = library()
     tables = _Tables(lib, plan, width, runaway, step, n, noop, flags)
     code, which = ctypes.c_int(DONE), ctypes.c_int(-1)
-    k = 0
-    while k < n:
+
+    def execute(k: int, end: int, rows: np.ndarray) -> tuple[int, int]:
+        done = lib.rdob_execute(ctypes.byref(tables.plan), k, end, rows.ctypes.data, ctypes.byref(code),
+                                ctypes.byref(which))
+        return done, code.value
+    code_value, k = run_chunks(n, width, record, progress, execute)
+    if code_value == DIVERGED:
+        runaway.check((k - 1) * step, tables.sig.tolist())
+        raise AssertionError("the C executor saw a runaway that plan.Runaway does not")
+    if code_value == EXCHANGE_FAILED:
+        ex = tables.entries[which.value]
+        raise ex.instance.failure(f"{ex.function.__name__} failed")
+    if code_value == DO_STEP_FAILED:
+        raise instances[tables.names[which.value]].failure("fmi2DoStep failed")
+
+
+def run_chunks(n: int, width: int, record: RowSink, progress: Callable[[int, int], object] | None,
+               execute: Callable[[int, int, np.ndarray], tuple[int, int]]) -> tuple[int, int]:
+    """Communication points 0 .. n-1 by ``execute(k, end, rows)`` (a compiled loop: it fills
+    rows[:done] with the signals of k .. end-1 and returns (done, code)), chunk by chunk into
+    ``record`` (its ``buffer()`` rows of ``width`` signals, handed back by ``commit``), with
+    ``progress(k, n)`` where the Python loop calls it; (the code that ended it, the next k)."""
+    code, k = DONE, 0
+    while k < n and code == DONE:
         buf = record.buffer()
         if not len(buf):
             raise RuntimeError(f"the record has no room for sample {k} of {n}")
@@ -216,23 +247,15 @@ def run_c(plan: StepPlan, width: int, record: RowSink, runaway: Runaway, n: int,
             and buf.ndim == 2 and buf.shape[1] == width
         rows = buf if direct else np.empty((len(buf), width))    # any other buffer gets a copy
         i = 0
-        while i < len(rows) and k < n and code.value == DONE:
+        while i < len(rows) and k < n and code == DONE:
             end = min(n, k + len(rows) - i)
             if progress is not None:                 # return where progress(k) is due: k % 1000 == 0
                 end = min(end, -(-k // PROGRESS_EVERY) * PROGRESS_EVERY + 1)
-            done = lib.rdob_execute(ctypes.byref(tables.plan), k, end, rows[i:].ctypes.data,
-                                    ctypes.byref(code), ctypes.byref(which))
+            done, code = execute(k, end, rows[i:])
             i, k = i + done, k + done
-            if progress is not None and code.value == DONE and (k - 1) % PROGRESS_EVERY == 0:
+            if progress is not None and code == DONE and (k - 1) % PROGRESS_EVERY == 0:
                 progress(k - 1, n)
         if not direct:
             buf[:i] = rows[:i]
         record.commit(i)
-        if code.value == DIVERGED:
-            runaway.check((k - 1) * step, tables.sig.tolist())
-            raise AssertionError("the C executor saw a runaway that plan.Runaway does not")
-        if code.value == EXCHANGE_FAILED:
-            ex = tables.entries[which.value]
-            raise ex.instance.failure(f"{ex.function.__name__} failed")
-        if code.value == DO_STEP_FAILED:
-            raise instances[tables.names[which.value]].failure("fmi2DoStep failed")
+    return code, k

@@ -16,9 +16,14 @@ no Jacobian and no linear solves, and its dense output serves the root finding.
 CVODE (fmpy.sundials) restarts at order 1 at every event, 10 000 times a second
 here: in this loop it took 2.4 to 3.2 times as long at the same tolerances and
 was 1e-7 from the co-simulation where DOP853 is 1e-11 (docs/model-exchange.md). The
-stepper is scipy's tableau with the stage sums written out in a fixed order
-instead of scipy's np.dot, so the same inputs give the same bits under every
-BLAS kernel. The first step of an interval is the last accepted step size.
+stepper is Hairer's tableau (orchestrator.cosim.dop853_tableau, scipy's numbers) with
+the stage sums written out in a fixed order instead of scipy's np.dot, so the same
+inputs give the same bits under every BLAS kernel. The first step of an interval is
+the last accepted step size.
+
+This module is the reference loop (``executor="python"``); orchestrator.cosim.me_executor
+runs the same operations in C over the FMUs' fmi2 functions, to the same bits, and is
+what ``run`` takes by default where a C compiler is there.
 
 Events (FMI 2.0):
 - time events: the earliest nextEventTime of all FMUs (the 10 kHz samples, CgLp's
@@ -48,14 +53,13 @@ from __future__ import annotations
 import math
 import time as clock
 from collections.abc import Callable, Mapping
-from ctypes import POINTER, c_double
+from ctypes import POINTER, c_double, c_longlong
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from fmpy.fmi2 import FMU2Model
-from scipy.integrate._ivp import dop853_coefficients as tableau
-
 from ..defaults import DEFAULTS
+from . import dop853_tableau as tableau, me_executor
 from .fmu import Instance
 from .master import CoSimulation
 from ..observer.outcome import RUNAWAY_BOUND_V
@@ -180,32 +184,37 @@ class MeInstance(Instance):
     interface = "modelExchange"
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.log_count = c_longlong(0)      # ``logged``, where the compiled loop reads it before each call
         super().__init__(*args, **kwargs)
         self.nx = self.description.numberOfContinuousStates
         self.nz = self.description.numberOfEventIndicators
         self._x, self._dx, self._z = np.zeros(self.nx), np.zeros(self.nx), np.zeros(self.nz)
         self._px, self._pdx, self._pz = (_ptr(a) for a in (self._x, self._dx, self._z))
 
+    def _log(self, status: int, category: bytes | None, message: bytes | None) -> None:
+        super()._log(status, category, message)
+        self.log_count.value = self.logged
+
     def put(self, t: float, x: ArrayLike) -> None:
         """fmi2SetTime and fmi2SetContinuousStates (x: this FMU's slice)."""
-        self.fmu.setTime(t)
+        self.call(self.fmu.setTime, t)
         if self.nx:
             self._x[:] = x
-            self.fmu.setContinuousStates(self._px, self.nx)
+            self.call(self.fmu.setContinuousStates, self._px, self.nx)
 
     def states(self) -> np.ndarray:
         if self.nx:
-            self.fmu.getContinuousStates(self._px, self.nx)
+            self.call(self.fmu.getContinuousStates, self._px, self.nx)
         return self._x.copy()
 
     def derivatives(self) -> np.ndarray:
         if self.nx:
-            self.fmu.getDerivatives(self._pdx, self.nx)
+            self.call(self.fmu.getDerivatives, self._pdx, self.nx)
         return self._dx
 
     def indicators(self) -> np.ndarray:
         if self.nz:
-            self.fmu.getEventIndicators(self._pz, self.nz)
+            self.call(self.fmu.getEventIndicators, self._pz, self.nz)
         return self._z
 
 
@@ -260,8 +269,7 @@ class MeSimulation(CoSimulation):
                 if _same(self._sig, before):
                     break
             else:
-                raise EventLoopUnsettled(f"event iteration at t = {self.time:.9g} s found no fixed point "
-                                         f"in {MAX_PASSES} passes (a discrete algebraic loop)")
+                raise self.unsettled()
         finally:
             for inst, state in zip(self.insts, saved):
                 inst.fmu.freeFMUstate(state)
@@ -277,9 +285,19 @@ class MeSimulation(CoSimulation):
         exchange(self._inputs, self._sig)
         infos = [inst.call(inst.fmu.newDiscreteStates) for inst in self.insts]
         if any(info[1] for info in infos):
-            raise self.insts[[i[1] for i in infos].index(True)].failure("terminateSimulation requested")
+            raise self.terminated(self.insts[[i[1] for i in infos].index(True)])
         execute(self._plan, self._sig)
         return infos
+
+    def unsettled(self) -> EventLoopUnsettled:
+        """The error of an event iteration at self.time without a fixed point."""
+        return EventLoopUnsettled(f"event iteration at t = {self.time:.9g} s found no fixed point "
+                                  f"in {MAX_PASSES} passes (a discrete algebraic loop)")
+
+    @staticmethod
+    def terminated(inst: MeInstance) -> Exception:
+        """The error of an FMU whose fmi2NewDiscreteStates asked to terminate."""
+        return inst.failure("terminateSimulation requested")
 
     def _event(self, t, x):
         """An event at t (states x): event mode, the iteration, continuous-time mode; the states after."""
@@ -373,8 +391,11 @@ class MeSimulation(CoSimulation):
     def run(self, stop_time: float, step: float = 1e-4, bound: float = RUNAWAY_BOUND_V,
             progress: Callable[[int, int], object] | None = None, record: RowSink | None = None,
             executor: str = "auto") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Simulate [0, stop_time] (as CoSimulation.run; ``executor`` is not used); returns
-        (columns, status dict) with the solver settings in the status."""
+        """Simulate [0, stop_time] (as CoSimulation.run); returns (columns, status dict) with the
+        solver settings in the status. ``executor``: 'c' (the compiled loop, orchestrator.cosim.me_executor),
+        'python' (this module's loop, the reference) or 'auto' (C when a C compiler is there); both give
+        the same bits, and the status says which ran."""
+        which = me_executor.choose(executor)
         n = int(round(stop_time / step)) + 1
         record = Record(n, len(self.slots)) if record is None else record
         self._plan, self._sig, self._step, self._h = self.plan(), [0.0] * len(self.slots), step, step
@@ -384,11 +405,14 @@ class MeSimulation(CoSimulation):
         start = clock.perf_counter()
         self._initialize()
         try:
-            self._loop(self._plan, record, runaway, n, step, progress)
+            if which == "c":
+                me_executor.run_c(self, record, runaway, n, step, progress)
+            else:
+                self._loop(self._plan, record, runaway, n, step, progress)
         except Diverged as d:
             status = {"status": "diverged", "time": d.t, "signal": d.signal, "value": d.value}
         status.update(wall_time=clock.perf_counter() - start, steps=record.count, bound=bound,
-                      executor="me", interface="me", solver=self.solver, events=self.events)
+                      executor=which, interface="me", solver=self.solver, events=self.events)
         return record.columns(self.slots, step), status
 
 
