@@ -12,6 +12,7 @@ median of --repeat pairs, with the ratio of the two loops' RTFs measured in this
     python benchmarks/bench_me_loop.py [--fmu-dir fmus] [--repeat 3]
 """
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -43,6 +44,7 @@ def main():
     if not native.is_dir():
         subprocess.run([sys.executable, "-m", "orchestrator.cli", "build", "--native", "--out", str(native)],
                        check=True, capture_output=True)
+    print(f"load average at the start: {os.getloadavg()[0]:.2f}", flush=True)
     rtf = {}
     with tempfile.TemporaryDirectory() as tmp:
         for label, (options, short, long) in LOOPS.items():
@@ -57,6 +59,7 @@ def main():
             print(f"{label}: RTF {rtf[label]:.3g} over the {long - short:g} s between a {short} s and a "
                   f"{long} s run (median of {args.repeat} pairs)", flush=True)
     (c, c_rtf), (py, py_rtf) = rtf.items()
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
     print(f"compiled / Python: {c_rtf / py_rtf:.3g} times the real-time factor; target RTF >= 1: "
           f"{'met' if c_rtf >= 1.0 else 'NOT met'}")
 
