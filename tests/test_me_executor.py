@@ -79,24 +79,30 @@ def _files(out):
 
 
 @compiled
-@pytest.mark.parametrize("topology", ["hinf", "dob", "rdob1", "rdob2", "rdob1-gamma0.9"])
-def test_the_compiled_loop_writes_the_python_loops_files(native_fmu_dir, tmp_path, topology):
+@pytest.mark.parametrize("topology, options", [("hinf", ()), ("dob", ()), ("rdob1", ()), ("rdob2", ()),
+                                               ("rdob1-gamma0.9", ()), ("rdob1", ("--set", "cglp.gamma=0.5"))])
+def test_the_compiled_loop_writes_the_python_loops_files(native_fmu_dir, tmp_path, topology, options):
     """`rdob run --interface me` (the compiled loop by default, under OpenBLAS's Sandybridge kernel)
     and `--executor python` (the reference): the CSV and CPSD files byte for byte, the JSON but for
     the wall time, its real-time factor, the run id and the loop's name."""
-    common = ("--topology", topology, "--stop-time", "0.03")
+    common = ("--topology", topology, "--stop-time", "0.03", *options)
     sandybridge = {**os.environ, "OPENBLAS_CORETYPE": "Sandybridge"}
     runs = {}
-    for which, options, env in (("c", (), sandybridge), ("python", ("--executor", "python"), None)):
-        proc = _rdob_run(native_fmu_dir, tmp_path / which, *common, *options, env=env)
+    for which, choice, env in (("c", (), sandybridge), ("python", ("--executor", "python"), None)):
+        proc = _rdob_run(native_fmu_dir, tmp_path / which, *common, *choice, env=env)
         assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
         runs[which] = _files(tmp_path / which)
     (c_files, c_volatile), (py_files, py_volatile) = runs["c"], runs["python"]
-    assert set(c_files) == {f"{topology}.csv", f"{topology}.json", f"{topology}.cpsd.csv"}
+    (record_name,) = [name for name in c_files if name.endswith(".json")]
+    stem = record_name[:-len(".json")]
+    assert set(c_files) == {f"{stem}.csv", record_name, f"{stem}.cpsd.csv"}
     assert c_files == py_files
-    assert c_volatile[f"{topology}.json"]["executor"] == "c"
-    assert py_volatile[f"{topology}.json"]["executor"] == "python"
-    assert c_files[f"{topology}.json"]["steps"] == 301 and c_files[f"{topology}.json"]["events"] == 300
+    assert c_volatile[record_name]["executor"] == "c" and py_volatile[record_name]["executor"] == "python"
+    assert c_files[record_name]["steps"] == 301 and c_files[record_name]["events"] == 300
+    published = {"rdob1": 0.0, "rdob2": 0.0, "rdob1-gamma0.9": 0.9}     # the run is the one asked for
+    if topology in published:
+        gamma = c_files[record_name]["instances"]["cglp"]["parameters"]["gamma"]
+        assert gamma == (0.5 if options else published[topology])
 
 
 def _terminated_plant_run(native_fmus, which):
