@@ -100,9 +100,10 @@ def _combination(coefficients, stages):
 class Dop853:
     """DOP853, the explicit Runge-Kutta 8(5,3) pair of Dormand and Prince with its 7th-order dense
     output (Hairer, Norsett & Wanner, Sec. II.5; the tableau of dop853_tableau, scipy's error norm),
-    from ``t0`` towards ``t_bound``. Every stage sum is ``_combination``'s fixed-order sum and every norm an exactly rounded
-    ``math.fsum``, so the bits are the same under every BLAS kernel (scipy's DOP853 forms the same sums
-    with np.dot); the step factor err^(-1/8) is three correctly rounded square roots."""
+    from ``t0`` towards ``t_bound``. Every stage sum is ``_combination``'s fixed-order sum and every
+    norm an exactly rounded ``math.fsum``, so the bits are the same under every BLAS kernel (scipy's
+    DOP853 forms the same sums with np.dot); the step factor err^(-1/8) is three correctly rounded
+    square roots."""
 
     A, B, C = tableau.A, tableau.B, tableau.C
     STAGES = tableau.N_STAGES
