@@ -50,15 +50,17 @@ if TYPE_CHECKING:
 
 def sore_matrices(omega_r: float, zeta_r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """(A, B, C, D) of R(s) = 1/((s/w_r)^2 + 2 zeta_r s/w_r + 1), eq. Reset-lag."""
-    A = np.array([[0.0, 1.0], [-omega_r ** 2, -2.0 * zeta_r * omega_r]])
-    return A, np.array([0.0, omega_r ** 2]), np.array([1.0, 0.0]), 0.0
+    w2 = omega_r * omega_r              # not ** 2: Python's float ** is libm's pow
+    A = np.array([[0.0, 1.0], [-w2, -2.0 * zeta_r * omega_r]])
+    return A, np.array([0.0, w2]), np.array([1.0, 0.0]), 0.0
 
 
 def lead_tf(omega_r: float, zeta_r: float, omega_f: float, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """(num, den) in s of L(s), eq. Linear-lead, with omega_ra = alpha*omega_r."""
     w_ra = alpha * omega_r
-    num = (omega_f / w_ra) ** 2 * np.array([1.0, 2.0 * zeta_r * w_ra, w_ra ** 2])
-    return num, np.array([1.0, 2.0 * omega_f, omega_f ** 2])
+    ratio = omega_f / w_ra              # products, not libm's pow
+    num = ratio * ratio * np.array([1.0, 2.0 * zeta_r * w_ra, w_ra * w_ra])
+    return num, np.array([1.0, 2.0 * omega_f, omega_f * omega_f])
 
 
 def lead_tustin(omega_r: float, zeta_r: float, omega_f: float, alpha: float,

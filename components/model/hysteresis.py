@@ -33,8 +33,7 @@ motion. (gamma = -beta is refused: h would grow without bound.)
 """
 from __future__ import annotations
 
-import math
-
+from . import detmath
 from .validation import finite, greater, in_range, positive
 
 
@@ -56,7 +55,7 @@ def _regime(h0, rate, k, v):
     if k == 0.0:
         return h0 + rate * v
     h_inf = rate / k
-    return h_inf + (h0 - h_inf) * math.exp(-k * v)
+    return h_inf + (h0 - h_inf) * detmath.exp(-k * v)
 
 
 def _jump(h0, du, a_up, a_down, beta, gamma):
@@ -70,7 +69,7 @@ def _jump(h0, du, a_up, a_down, beta, gamma):
     if s * h0 < 0.0:                     # against the motion: k = beta - gamma
         k = beta - gamma
         # travel to h = 0: exp(-k v*) = h_inf / (h_inf - h0)
-        v_zero = math.log1p(-h0 * k / rate) / k if k else -h0 / rate
+        v_zero = detmath.log1p(-h0 * k / rate) / k if k else -h0 / rate
         if v_zero >= v:
             return _regime(h0, rate, k, v)
         h0, v = 0.0, v - v_zero

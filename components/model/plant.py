@@ -75,7 +75,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from . import paper, polynomial
+from . import detmath, paper, polynomial
 from .hysteresis import BoucWen
 from .lti import companion_ss, expm
 from .validation import finite, non_negative, positive, snapped_step
@@ -85,6 +85,7 @@ NOISE_BLOCK = 4096
 
 _GOLDEN = 0x9E3779B97F4A7C15
 _MASK = (1 << 64) - 1
+_TWO_M53 = math.ldexp(1.0, -53)         # exactly, not through libm's pow
 
 
 def splitmix64(x: int) -> int:
@@ -105,9 +106,9 @@ def _splitmix64_array(x):
 
 def gaussian(w1: int, w2: int) -> float:
     """Standard normal sample from two 64-bit words (Box-Muller, cosine branch)."""
-    u1 = ((w1 >> 11) + 1) * 2.0 ** -53          # (0, 1]: log(u1) is finite
-    u2 = (w2 >> 11) * 2.0 ** -53                 # [0, 1)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    u1 = ((w1 >> 11) + 1) * _TWO_M53            # (0, 1]: log(u1) is finite
+    u2 = (w2 >> 11) * _TWO_M53                   # [0, 1)
+    return math.sqrt(-2.0 * detmath.log(u1)) * detmath.cos(2.0 * math.pi * u2)
 
 
 def standard_normal(seed: int, k: int) -> float:

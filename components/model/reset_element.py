@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import describing
+from . import describing, detmath
 from .validation import non_negative, positive
 
 if TYPE_CHECKING:
@@ -117,13 +117,13 @@ def sore_ramp_propagator(A: Matrix, B: Sequence[float], h: float) -> Propagator:
         q2 = s * s - det
         if q2 > 0.0:
             q = math.sqrt(q2)
-            ch, sh = math.cosh(q * h), math.sinh(q * h) / q
+            ch, sh = detmath.cosh(q * h), detmath.sinh(q * h) / q
         elif q2 < 0.0:
             w = math.sqrt(-q2)
-            ch, sh = math.cos(w * h), math.sin(w * h) / w
+            ch, sh = detmath.cos(w * h), detmath.sin(w * h) / w
         else:
             ch, sh = 1.0, h
-        es = math.exp(s * h)
+        es = detmath.exp(s * h)
         p00, p01 = es * (ch + sh * (a - s)), es * sh * b
         p10, p11 = es * sh * c, es * (ch + sh * (d - s))
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from . import paper
+from . import detmath, paper
 from .validation import finite, non_negative
 
 if TYPE_CHECKING:
@@ -47,5 +47,5 @@ class Reference:
         self._w = 2.0 * math.pi * self.frequency
 
     def output(self, t: float) -> float:
-        r = self.offset + self.amplitude * math.sin(self._w * t + self.phase)
+        r = self.offset + self.amplitude * detmath.sin(self._w * t + self.phase)
         return r + self.step_height if t >= self.step_time and self.step_height else r

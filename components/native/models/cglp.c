@@ -79,14 +79,14 @@ int model_setup(Instance *inst) {
         !check_in_range(inst, "gamma", gamma, -1.0, 1.0) || !check_positive(inst, "Ts", Ts) ||
         !check_trigger(inst, v, Ts))
         return 0;
-    Sore sore = {0.0, 1.0, -pow(omega_r, 2.0), -2.0 * zeta_r * omega_r, 0.0, pow(omega_r, 2.0)};
+    Sore sore = {0.0, 1.0, -(omega_r * omega_r), -2.0 * zeta_r * omega_r, 0.0, omega_r * omega_r};
     m->sore = sore;
     m->method = (int)v[VR_method];
     m->full = m->method == 0 ? sore_ramp_propagator(&m->sore, Ts) : sore_trapezoid(&m->sore, Ts);
-    double w_ra = alpha * omega_r, g = pow(omega_f / w_ra, 2.0);
+    double w_ra = alpha * omega_r, ratio = omega_f / w_ra, g = ratio * ratio; /* products, not libm's pow */
     double K = 2.0 / Ts, K2 = K * K, b[3], a[3];
-    bilinear(g * 1.0, g * (2.0 * zeta_r * w_ra), g * pow(w_ra, 2.0), K, K2, b);
-    bilinear(1.0, 2.0 * omega_f, pow(omega_f, 2.0), K, K2, a);
+    bilinear(g * 1.0, g * (2.0 * zeta_r * w_ra), g * (w_ra * w_ra), K, K2, b);
+    bilinear(1.0, 2.0 * omega_f, omega_f * omega_f, K, K2, a);
     if (!df2t_setup(inst, &m->lead, b, a, 3, "lead b", "lead a", "CgLp lead")) return 0;
     m->x[0] = m->x[1] = 0.0;
     m->e_prev = m->r_prev = 0.0;

@@ -3,6 +3,7 @@
 #include <math.h>
 
 #include "checks.h"
+#include "detmath.h"
 
 #define PI 3.141592653589793 /* Python's math.pi */
 
@@ -32,7 +33,7 @@ int model_setup(Instance *inst) {
 void model_outputs(Instance *inst) {
     const ModelState *m = state_of(inst);
     double t = time_at(inst, 0);
-    double r = m->offset + m->amplitude * sin(m->w * t + m->phase);
+    double r = m->offset + m->amplitude * detmath_sin(m->w * t + m->phase);
     vars(inst)[VR_y] = t >= m->step_time && m->step_height != 0.0 ? r + m->step_height : r;
 }
 

@@ -1,14 +1,13 @@
 /* Bouc-Wen jump, the closed form of components/model/hysteresis.py _jump/_regime:
  * dh/dv = s a_dir - k h along the travelled input v, k = beta + gamma sign(s h). */
-#include <math.h>
-
 #include "bouc_wen.h"
+#include "detmath.h"
 
 /* h after travel v of dh/dv = rate - k h (k >= 0 constant). */
 static double regime(double h0, double rate, double k, double v) {
     if (k == 0.0) return h0 + rate * v;
     double h_inf = rate / k;
-    return h_inf + (h0 - h_inf) * exp(-k * v);
+    return h_inf + (h0 - h_inf) * detmath_exp(-k * v);
 }
 
 static double jump(const BoucWen *bw, double h0, double du) {
@@ -26,7 +25,7 @@ static double jump(const BoucWen *bw, double h0, double du) {
     }
     if (s * h0 < 0.0) { /* against the motion: k = beta - gamma until h = 0 */
         double k = bw->beta - bw->gamma;
-        double v_zero = k != 0.0 ? log1p(-h0 * k / rate) / k : -h0 / rate;
+        double v_zero = k != 0.0 ? detmath_log1p(-h0 * k / rate) / k : -h0 / rate;
         if (v_zero >= v) return regime(h0, rate, k, v);
         h0 = 0.0;
         v = v - v_zero;

@@ -1,7 +1,8 @@
 /* SplitMix64 (Vigna) as a counter-based generator and the Box-Muller cosine
- * branch; the same bits as components/model/plant.py standard_normal with glibc. */
+ * branch; the same bits as components/model/plant.py standard_normal (log and cos of detmath.h). */
 #include <math.h>
 
+#include "detmath.h"
 #include "noise.h"
 
 #define GOLDEN UINT64_C(0x9E3779B97F4A7C15)
@@ -19,5 +20,5 @@ double standard_normal(uint64_t seed, uint64_t k) {
     uint64_t w1 = splitmix64(base), w2 = splitmix64(base + GOLDEN);
     double u1 = (double)((w1 >> 11) + 1) * 0x1p-53; /* (0, 1]: log(u1) finite */
     double u2 = (double)(w2 >> 11) * 0x1p-53;       /* [0, 1) */
-    return sqrt(-2.0 * log(u1)) * cos(2.0 * PI * u2);
+    return sqrt(-2.0 * detmath_log(u1)) * detmath_cos(2.0 * PI * u2);
 }

@@ -3,6 +3,7 @@
  * whose operations (and their order) this repeats so both give the same bits. */
 #include <math.h>
 
+#include "detmath.h"
 #include "sore.h"
 
 RampPropagator sore_ramp_propagator(const Sore *sys, double h) {
@@ -46,17 +47,17 @@ RampPropagator sore_ramp_propagator(const Sore *sys, double h) {
         double s = 0.5 * (a + d), det = a * d - b * c, q2 = s * s - det, ch, sh;
         if (q2 > 0.0) {
             double q = sqrt(q2);
-            ch = cosh(q * h);
-            sh = sinh(q * h) / q;
+            ch = detmath_cosh(q * h);
+            sh = detmath_sinh(q * h) / q;
         } else if (q2 < 0.0) {
             double w = sqrt(-q2);
-            ch = cos(w * h);
-            sh = sin(w * h) / w;
+            ch = detmath_cos(w * h);
+            sh = detmath_sin(w * h) / w;
         } else {
             ch = 1.0;
             sh = h;
         }
-        double es = exp(s * h);
+        double es = detmath_exp(s * h);
         p00 = es * (ch + sh * (a - s));
         p01 = es * sh * b;
         p10 = es * sh * c;
