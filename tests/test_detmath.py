@@ -29,7 +29,7 @@ FUNCTIONS = ("exp", "log", "log1p", "sin", "cos", "sinh", "cosh")
 EXACT = {"exp": mpmath.exp, "log": mpmath.log, "log1p": mpmath.log1p, "sin": mpmath.sin, "cos": mpmath.cos,
          "sinh": mpmath.sinh, "cosh": mpmath.cosh}
 TINY, MIN_NORMAL, MAX = 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308
-# the double closest to a multiple of pi/2 (x 2/pi is 2^-61.9 from an integer): the hardest reduction there is
+# the double closest to a multiple of pi/2 (x 2/pi is 2^-61.5 from an integer): the hardest reduction there is
 HARDEST = 6381956970095103.0 * 2.0 ** 797
 
 
