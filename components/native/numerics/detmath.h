@@ -24,7 +24,8 @@
 #include <stdint.h>
 #include <string.h>
 
-#if !defined(FLT_EVAL_METHOD) || FLT_EVAL_METHOD != 0
+/* x87 arithmetic (32-bit x86 without SSE2) would round to 64 bits first: other bits */
+#if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD != 0
 #error "detmath.h needs doubles evaluated in double precision (FLT_EVAL_METHOD 0; on 32-bit x86: -msse2 -mfpmath=sse)"
 #endif
 
