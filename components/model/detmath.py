@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 SHIFT = 6755399441055744.0            # 1.5 2^52: (x + SHIFT) - SHIFT rounds x to an integer
-LN2_HI = 0.6931471806019545           # ln 2 to 32 bits: k LN2_HI is exact for |k| < 2^21
+LN2_HI = 0.6931471806019545           # ln 2 to a multiple of 2^-32: k LN2_HI is exact, |k| < 2^24
 LN2_LO = -4.2009150726810846e-11      # ln 2 - LN2_HI
 INV_LN2 = 1.4426950408889634
 PIO2_HI = 1.5707963267948966          # pi/2 = PIO2_HI + PIO2_LO to 107 bits
@@ -107,7 +107,7 @@ def exp(x: float) -> float:
 
 
 def _log_kernel(k: int, f: float, c: float) -> float:
-    """k ln2 + log(1 + f) + c for sqrt(2)/2 - 1 <= f < sqrt(2) - 1: log(1 + f) = 2 atanh(s),
+    """k ln2 + log(1 + f) + c for sqrt(2)/2 - 1 < f <= sqrt(2) - 1: log(1 + f) = 2 atanh(s),
     s = f / (2 + f), Taylor series in s^2 to s^25."""
     s = f / (2.0 + f)
     z = s * s

@@ -7,7 +7,7 @@
  * Accuracy (tests/test_detmath.py, against mpmath): below 1 ulp, see docs/reproducibility.md.
  * - exp: Cody-Waite reduction x = k ln2 + r with ln2 split in two (k LN2_HI exact), Taylor
  *   series of degree 14 on |r| <= ln2/2, 1 + r summed exactly, 2^k by exact scaling.
- * - log, log1p: x = 2^k (1 + f), sqrt(2)/2 <= 1 + f < sqrt(2), log(1 + f) = 2 atanh(s),
+ * - log, log1p: x = 2^k (1 + f), sqrt(2)/2 < 1 + f <= sqrt(2), log(1 + f) = 2 atanh(s),
  *   s = f / (2 + f), Taylor series in s^2 to s^25; log1p adds the rounding error of 1 + x.
  * - sin, cos: x = n pi/2 + r with r as a double-double, from the exact product of x's
  *   integer significand with a 192-bit window of the bits of 2/pi (Payne-Hanek in integer
@@ -44,7 +44,7 @@
 #endif
 
 #define DETMATH_SHIFT 6755399441055744.0       /* 1.5 2^52: (x + SHIFT) - SHIFT rounds x to an integer */
-#define DETMATH_LN2_HI 0.6931471806019545      /* ln 2 to 32 bits: k LN2_HI is exact for |k| < 2^21 */
+#define DETMATH_LN2_HI 0.6931471806019545      /* ln 2 to a multiple of 2^-32: k LN2_HI is exact, |k| < 2^24 */
 #define DETMATH_LN2_LO -4.2009150726810846e-11 /* ln 2 - LN2_HI */
 #define DETMATH_INV_LN2 1.4426950408889634
 #define DETMATH_PIO2_HI 1.5707963267948966 /* pi/2 = PIO2_HI + PIO2_LO to 107 bits */
@@ -129,7 +129,7 @@ static inline double detmath_exp(double x) {
     return detmath_scale(hi, k);
 }
 
-/* k ln2 + log(1 + f) + c for sqrt(2)/2 - 1 <= f < sqrt(2) - 1 and a small correction c */
+/* k ln2 + log(1 + f) + c for sqrt(2)/2 - 1 < f <= sqrt(2) - 1 and a small correction c */
 static inline double detmath_log_kernel(int k, double f, double c) {
     double s = f / (2.0 + f), z = s * s, hfsq = 0.5 * f * f, dk = (double)k;
     /* 2/(2k+1) */
