@@ -18,7 +18,7 @@ import pytest
 import scipy.signal as sg
 
 from components.model import cores
-from orchestrator.cosim.fmu import FMUError, Instance
+from orchestrator.cosim.fmu import Instance
 
 TS = 1e-4
 MODELS = ("HinfController", "LinearFilter", "CgLp")
@@ -214,12 +214,20 @@ def test_refusals_between_instants_leave_the_instance_as_it_was(open_fmu, kind, 
     assert inst.get("y") == pytest.approx(want[-1, 0], rel=1e-12)
 
 
-@pytest.mark.parametrize("model", ("Sum", "Reference"))
-def test_the_whole_sample_blocks_still_refuse_a_step_between_instants(open_fmu, model):
-    inst = open_fmu(model)
-    with pytest.raises(FMUError, match="not a positive integer multiple of Ts"):
-        inst.step(0.0, 1.5 * TS)
-    inst.step(0.0, 2 * TS)
+def test_the_stateless_blocks_take_a_step_between_instants_and_hold_their_output(open_fmu):
+    """Sum and Reference take any step too: between instants y is the last instant's."""
+    ref = open_fmu("Reference")
+    ref.step(0.0, 1.5 * TS)                                   # instant 1 reached, half a sample on
+    assert ref.get("y") == pytest.approx(0.2 * math.sin(2 * math.pi * 30.0 * TS), rel=1e-12)
+    ref.step(1.5 * TS, 0.5 * TS)                              # instant 2
+    assert ref.get("y") == pytest.approx(0.2 * math.sin(2 * math.pi * 30.0 * 2 * TS), rel=1e-12)
+    junction = open_fmu("Sum")
+    junction.set({"u1": 1.0, "u2": 0.25})
+    junction.step(0.0, 1.5 * TS)
+    junction.set({"u1": 3.0})                                 # between instants: instant 1's inputs
+    assert junction.get("y") == 0.75
+    junction.step(1.5 * TS, 0.5 * TS)
+    assert junction.get("y") == 2.75
 
 
 @pytest.mark.parametrize("model", MODELS)

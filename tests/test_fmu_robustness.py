@@ -347,18 +347,16 @@ def test_invalid_parameter_is_refused_at_initialisation(fmus, model, parameters,
 
 
 @pytest.mark.parametrize("model", ("Sum", "Reference"))
-def test_step_must_be_a_whole_number_of_samples(instance, model):
-    """Sum and Reference step whole samples; the other discrete blocks take any
-    step (tests/test_any_step.py)."""
+def test_a_step_between_instants_is_taken(instance, model):
+    """Sum and Reference take any step, as the other discrete blocks (tests/test_any_step.py):
+    a step of 1.5 Ts reaches instant 1, the next of 1.5 Ts instant 3."""
     inst = instance(model)
     if model in SIGNAL_INPUT:
         inst.set({SIGNAL_INPUT[model]: 1.0})
-    with pytest.raises(FMUError, match="not a positive integer multiple of Ts"):
-        inst.step(0.0, 1.5 * TS)
-    inst.step(0.0, 3 * TS)                                  # accepted, three samples
-    if model == "Reference":                                # refused step did not advance it
-        assert inst.get("y") == pytest.approx(0.2 * math.sin(2 * math.pi * 30.0 * 3 * TS),
-                                              rel=1e-12)
+    inst.step(0.0, 1.5 * TS)
+    inst.step(1.5 * TS, 1.5 * TS)
+    if model == "Reference":
+        assert inst.get("y") == pytest.approx(0.2 * math.sin(2 * math.pi * 30.0 * 3 * TS), rel=1e-12)
 
 
 @pytest.mark.parametrize("model", ["HinfController", "LinearFilter", "CgLp"])

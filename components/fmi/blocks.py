@@ -40,9 +40,11 @@ class CgLpSlave(RdobSlave):
 class SumSlave(RdobSlave):
     model_name = "Sum"
     model_description = "Signed summing junction y = sum_i sign_i * u_i, up to 4 inputs."
+    any_step = True
 
 
 class ReferenceSlave(RdobSlave):
     model_name = "Reference"
     model_description = ("Reference source r(k) = offset + amplitude*sin(2 pi f k Ts + phase) "
                          "+ step_height*[k Ts >= step_time]; default the paper's 30 Hz sine.")
+    any_step = True

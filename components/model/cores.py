@@ -196,6 +196,37 @@ def defaults(model: str) -> dict[str, bool | int | float]:
     return {name: p.default for name, p in interface(model).parameters.items()}
 
 
+def state_nominals(model: str, p: Mapping[str, Any]) -> tuple[float, ...]:
+    """Nominal magnitude of each Model Exchange state of ``model`` (the ``nominal`` attribute, an
+    importer's absolute tolerance rtol * nominal): the size a state reaches for an input of its
+    scale. PiezoPlant (input scale u_max): P_n's companion state x[i] = s^(4-i) u / den(s) of eq.
+    plantnominal is u_max / w_c^i at w_c = den(0)^(1/4) = (Pn_a0 Pn_b0)^(1/4), the extra mode's
+    u_max / w_m and u_max / w_m^2, the amplifier pole's u_max, 1 for a state the parameters leave
+    unused. CgLp (an input of 1 V) of eq. Arhocglp: x_R 1 and omega_r, the lead's x_L 1/omega_f^2
+    and 1/omega_f. components/native/models repeat these operations; 1 for a parameter out of range."""
+    if model == "CgLp":
+        w_f = float(p["omega_f"])
+        return (1.0, float(p["omega_r"]), 1.0 / (w_f * w_f), 1.0 / w_f)
+    if model != "PiezoPlant":
+        return ()
+    u_max, den0 = float(p["u_max"]), float(p["Pn_a0"]) * float(p["Pn_b0"])
+    nominal = [1.0] * 7
+    if not (u_max > 0.0 and den0 > 0.0):
+        return tuple(nominal)
+    w_c, x = math.sqrt(math.sqrt(den0)), u_max
+    for i in range(4):
+        x = x / w_c
+        nominal[i] = x
+    n = 4
+    if p["mode_gain"] != 0.0:
+        w_m = 2.0 * math.pi * float(p["mode_frequency"])
+        nominal[4], nominal[5] = u_max / w_m, u_max / w_m / w_m
+        n = 6
+    if p["amp_bandwidth"] != 0.0:
+        nominal[n] = u_max
+    return tuple(nominal)
+
+
 def make_plant(p: Mapping[str, Any]) -> PiezoPlant:
     """PiezoPlant core from FMI parameters ``p`` (all of the PiezoPlant table's names)."""
     try:

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Callable, NamedTuple
 from xml.dom.minidom import parseString
 
 from ..fmi.description import model_description
+from ..model.cores import defaults, state_nominals
 from .files import archive_bytes, write_atomically
 from .fmu_check import NATIVE_BUILDER, FMUFileError, announce_rebuilds, generation_tool, guid_for, plan_builds
 
@@ -85,6 +86,8 @@ ME_DECLARATIONS: dict[str, MEDeclaration] = {
                         ("x_L[2]", "Lead state x_L[2] (eq. Arhocglp)")),
              "indicators": 1, "continuous": ("u", "u_reset", "y")},
     "PiezoPlant": {"states": PLANT_STATES, "indicators": 0, "continuous": ()},
+    # r(t) in ME, at the time SetTime gives (its step at step_time a time event)
+    "Reference": {"states": (), "indicators": 0, "continuous": ("y",)},
 }
 NO_ME_STATES: MEDeclaration = {"states": (), "indicators": 0, "continuous": ()}
 
@@ -206,6 +209,10 @@ def variables_header(model: str, guid: str | None = None, model_exchange: bool =
         rows.append((len(rows), "time", "REAL", "LOCAL", 0.0))
     lines.append(f"#define N_VARIABLES {len(rows)}")
     lines.append(f"#define N_INPUTS {sum(row[3] == 'INPUT' for row in rows)}")
+    for causality in ("INPUT", "OUTPUT"):      # constant tables: nothing to initialise at run time
+        vrs = [str(row[0]) for row in rows if row[3] == causality]
+        lines.append(f"#define N_{causality}_VRS {len(vrs)}")
+        lines.append(f"#define {causality}_VRS {{{', '.join(vrs) or '0'}}}")
     lines += [f"#define VR_{_c_name(name)} {vr}" for vr, name, *_ in rows if "(" not in name]
     lines.append("")
     lines.append("/* X(value reference, name, type, causality, start) */")
@@ -245,9 +252,8 @@ def native_model_description(model: str, digest: str) -> bytes:
     root.set("generationTool", generation_tool(NATIVE_BUILDER, "C99", digest))
     cs = root.find("CoSimulation")
     cs.set("needsExecutionTool", "false")
-    # "true" for all: the step size may change between calls. HinfController,
-    # LinearFilter and CgLp take any h > 0 (the sample instants inside it); Sum and
-    # Reference take whole samples, a further rule FMI 2.0 has no flag for.
+    # "true" for all: the step size may change between calls, and every block takes any h > 0
+    # (a discrete one runs the sample instants inside it and holds its outputs between them)
     cs.set("canHandleVariableCommunicationStepSize", "true")
     cs.set("canGetAndSetFMUstate", "true")
     cs.set("canSerializeFMUstate", "true")
@@ -256,7 +262,13 @@ def native_model_description(model: str, digest: str) -> bytes:
     for name in _sources(model)[0]:
         ET.SubElement(files, "File", name=name)
     _add_model_exchange(model, root, cs)
-    for element in root.iter():        # drop the old indentation before indenting again
+    return _pretty(root)
+
+
+def _pretty(root):
+    """The document, indented once: the old indentation of elements taken over is dropped first,
+    or minidom indents it again into blank lines."""
+    for element in root.iter():
         if element.text is not None and not element.text.strip():
             element.text = None
         element.tail = None
@@ -281,12 +293,13 @@ def _add_model_exchange(model, root, cs):
             sv.set("variability", "continuous")
     first = len(variables) + 1                          # 1-based index of the first state
     states = me["states"]
+    nominals = state_nominals(model, defaults(model))   # at the defaults; GetNominals follows the parameters
     for i, (name, text) in enumerate(states):
         sv = ET.SubElement(variables, "ScalarVariable", name=name, valueReference=str(first - 1 + i),
                            description=f"{text}; Model Exchange (0 in co-simulation)",
                            causality="local", variability="continuous",
                            initial="calculated")
-        ET.SubElement(sv, "Real")
+        ET.SubElement(sv, "Real", nominal=repr(nominals[i]))
     for i, (name, text) in enumerate(states):
         sv = ET.SubElement(variables, "ScalarVariable", name=f"der({name})",
                            valueReference=str(first - 1 + len(states) + i),
@@ -341,7 +354,7 @@ def native_model_description3(model: str, digest: str) -> bytes:
               "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
               "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false"}
     ET.SubElement(root, "ModelExchange", common, needsCompletedIntegratorStep="true")
-    # any step size (the sample instants inside it; Sum and Reference whole samples); events in a
+    # any step size (the sample instants inside it); events in a
     # step handed to the importer in event mode, at their time with early return (fmi3_glue.c)
     ET.SubElement(root, "CoSimulation", common, canHandleVariableCommunicationStepSize="true",
                   hasEventMode="true", mightReturnEarlyFromDoStep="true",
@@ -371,8 +384,13 @@ def native_model_description3(model: str, digest: str) -> bytes:
                       causality="local", variability="continuous", initial="calculated")
     ET.SubElement(variables, "Float64", name="time", valueReference=str(first + me["indicators"]),
                   causality="independent", variability="continuous", description="Simulation time")
-    if any(unit.get("name") == "s" for unit in root.iter("Unit")):     # a unit must be defined to be named
-        variables[-1].set("unit", "s")
+    variables[-1].set("unit", "s")
+    units = root.find("UnitDefinitions")
+    if units is None:
+        units = ET.Element("UnitDefinitions")
+        root.insert(list(root).index(root.find("LogCategories")), units)
+    if not any(unit.get("name") == "s" for unit in units):     # a unit must be defined to be named
+        ET.SubElement(ET.SubElement(units, "Unit", name="s"), "BaseUnit", s="1")
     structure = ET.SubElement(root, "ModelStructure")
     old = root2.find("ModelStructure")
     for list2, tag in FMI3_STRUCTURE:
@@ -384,7 +402,7 @@ def native_model_description3(model: str, digest: str) -> bytes:
                 element.set("dependenciesKind", unknown.get("dependenciesKind"))
     for i in range(me["indicators"]):
         ET.SubElement(structure, "EventIndicator", valueReference=str(first + i))
-    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
+    return _pretty(root)
 
 
 class _Kind(NamedTuple):

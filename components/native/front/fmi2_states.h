@@ -41,8 +41,8 @@ typedef enum {
 #define MASK_SetContinuousStates ContinuousTimeMode
 #define MASK_GetEventIndicators (InitializationMode | ME_MODES | Terminated | Error)
 #define MASK_GetContinuousStates MASK_GetEventIndicators
-#define MASK_GetDerivatives (ME_MODES | Terminated | Error)
-#define MASK_GetNominals (Instantiated | ME_MODES | Terminated | Error)
+#define MASK_GetDerivatives (InitializationMode | ME_MODES | Terminated | Error)
+#define MASK_GetNominals (Instantiated | InitializationMode | ME_MODES | Terminated | Error)
 
 static inline const char *state_name(int state) {
     switch (state) {

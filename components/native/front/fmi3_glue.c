@@ -193,17 +193,10 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          size_t nRequiredIntermediateVariables,
                                          fmi3InstanceEnvironment instanceEnvironment, fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
+    /* providesIntermediateUpdate is false: the callback is never called, so the variables an
+     * importer would read in it (requiredIntermediateVariables) are not an error (FMI 3.0 4.2.1) */
     (void)resourcePath, (void)visible, (void)requiredIntermediateVariables, (void)intermediateUpdate;
-    if (nRequiredIntermediateVariables > 0) { /* providesIntermediateUpdate is false */
-        Instance probe;
-        memset(&probe, 0, sizeof probe);
-        probe.logger = logMessage;
-        probe.environment = instanceEnvironment;
-        probe_init(&probe, instanceName);
-        return refuse(&probe, "fmi3InstantiateCoSimulation: %s provides no intermediate variables (%lu asked for)",
-                      MODEL_NAME, (unsigned long)nRequiredIntermediateVariables),
-               NULL;
-    }
+    (void)nRequiredIntermediateVariables;
     return instantiate(instanceName, instantiationToken, loggingOn, instanceEnvironment, logMessage, 0, eventModeUsed,
                        eventModeUsed && earlyReturnAllowed, "fmi3InstantiateCoSimulation");
 }

@@ -128,21 +128,13 @@ int exit_initialization(Instance *inst, int running) {
 
 /* --- held inputs and outputs -------------------------------------------------------------------- */
 
-/* The value references of one causality (INPUT: Machine.held's order), in table order (found
- * once: the table is constant), so that a step checks its one to three outputs, not every
- * variable. */
+/* The value references of one causality (INPUT: Machine.held's order), in table order: constant
+ * tables of variables.h, so that a step checks its one to three outputs, not every variable, and
+ * nothing is initialised at run time (two threads may instantiate at once). */
 static size_t vrs_of(Causality causality, const size_t **vrs) {
-    static size_t list[2][N_VARIABLES];
-    static long count[2] = {-1, -1};
-    int which = causality == INPUT;
-    if (count[which] < 0) {
-        long found = 0;
-        for (size_t vr = 0; vr < N_VARIABLES; vr++)
-            if (VARIABLES[vr].causality == causality) list[which][found++] = vr;
-        count[which] = found;
-    }
-    *vrs = list[which];
-    return (size_t)count[which];
+    static const size_t inputs[] = INPUT_VRS, outputs[] = OUTPUT_VRS;
+    *vrs = causality == INPUT ? inputs : outputs;
+    return causality == INPUT ? N_INPUT_VRS : N_OUTPUT_VRS;
 }
 
 /* Exchange the current inputs with those instant k took (Machine.held); twice restores them.
@@ -468,17 +460,13 @@ int me_set_time(Instance *inst, double time, const char *call) {
 }
 
 int me_array(Instance *inst, MeArray what, double x[], size_t n, const char *call) {
-    static const char *const names[] = {"states", "states", "derivatives", "event indicators"};
-    if (what == ME_NOMINALS) {
-        if (n != MODEL_N_STATES || (n > 0 && !x))
-            return refuse(inst, "%s%s: %lu nominals asked for, %s has %d states", VERSION.prefix, call,
-                          (unsigned long)n, MODEL_NAME, MODEL_N_STATES);
-        for (size_t i = 0; i < n; i++) x[i] = 1.0;
-        return 1;
-    }
+    static const char *const names[] = {"states", "states", "derivatives", "event indicators", "nominals"};
     if (!check_length(inst, x, n, what == ME_INDICATORS ? MODEL_N_INDICATORS : MODEL_N_STATES, call, names[what]))
         return 0;
     switch (what) {
+    case ME_NOMINALS: /* of the parameters as set: those of the model description at their defaults */
+        if (n > 0) model_me_nominals(inst, x);
+        return 1;
     case ME_SET_STATES:
         for (size_t i = 0; i < n; i++)
             if (!isfinite(x[i]))

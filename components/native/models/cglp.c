@@ -340,6 +340,16 @@ void model_me_derivatives(Instance *inst, double dx[]) {
     dx[3] = x[0] - m->wf * m->wf * x[2] - 2.0 * m->wf * x[3];
 }
 
+/* components/model/cores.py state_nominals: x_R 1 and omega_r, x_L 1/omega_f^2 and 1/omega_f. */
+void model_me_nominals(Instance *inst, double nominal[]) {
+    const double *v = vars(inst);
+    double w_f = v[VR_omega_f];
+    nominal[0] = 1.0;
+    nominal[1] = v[VR_omega_r];
+    nominal[2] = 1.0 / (w_f * w_f);
+    nominal[3] = 1.0 / w_f;
+}
+
 void model_me_event_indicators(Instance *inst, double z[]) {
     const ModelState *m = state_of(inst);
     double e = trigger_input(inst);

@@ -110,6 +110,10 @@ int model_me_setup(Instance *inst);
 void model_me_get_states(Instance *inst, double x[]);
 void model_me_set_states(Instance *inst, const double x[]);
 void model_me_derivatives(Instance *inst, double dx[]);
+
+/* The states' nominal magnitudes (components/model/cores.py state_nominals: the same operations),
+ * each > 0: an importer's solver takes its absolute tolerance as rtol times nominal. */
+void model_me_nominals(Instance *inst, double nominal[]);
 void model_me_event_indicators(Instance *inst, double z[]);
 
 /* Outputs at the current time, states and inputs, written into vars(). */
@@ -126,14 +130,15 @@ int model_me_step_event(Instance *inst);
 double model_me_next_time_event(Instance *inst);
 
 /* The ME functions of a model without continuous states or event indicators. */
-#define MODEL_ME_NO_STATES                                                              \
-    void model_me_get_states(Instance *inst, double x[]) { (void)inst, (void)x; }       \
-    void model_me_set_states(Instance *inst, const double x[]) { (void)inst, (void)x; } \
-    void model_me_derivatives(Instance *inst, double dx[]) { (void)inst, (void)dx; }    \
-    void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; } \
-    int model_me_step_event(Instance *inst) {                                           \
-        (void)inst;                                                                     \
-        return 0;                                                                       \
+#define MODEL_ME_NO_STATES                                                                  \
+    void model_me_get_states(Instance *inst, double x[]) { (void)inst, (void)x; }           \
+    void model_me_set_states(Instance *inst, const double x[]) { (void)inst, (void)x; }     \
+    void model_me_derivatives(Instance *inst, double dx[]) { (void)inst, (void)dx; }        \
+    void model_me_nominals(Instance *inst, double nominal[]) { (void)inst, (void)nominal; } \
+    void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; }     \
+    int model_me_step_event(Instance *inst) {                                               \
+        (void)inst;                                                                         \
+        return 0;                                                                           \
     }
 
 /* ... and also without a discrete state: an algebraic function of the inputs and the

@@ -20,6 +20,7 @@ struct ModelState {
     double A[STATES_MAX][STATES_MAX]; /* components/model/plant.py augmented() */
     double B[INPUTS_MAX][STATES_MAX]; /* input columns */
     double C[4];                      /* (1 + gain_error) C_P on x_P */
+    double nominal[STATES_MAX];       /* model exchange: the states' nominals (cores.state_nominals) */
     int n, inputs, pole;              /* states, input columns, amplifier pole on */
     double u_max, noise_std, sensor_gain, slew_rate;
     int hysteresis;
@@ -96,6 +97,22 @@ static void augment(ModelState *m, double gain_error, int mode, double w_m, doub
     m->inputs = 2;
 }
 
+/* components/model/cores.py state_nominals: P_n's companion states u_max / w_c^i, w_c = den(0)^(1/4),
+ * the extra mode's u_max / w_m and u_max / w_m^2, the amplifier pole's u_max, unused ones 1. */
+static void nominals(ModelState *m, double den0, int mode, double w_m) {
+    double w_c = sqrt(sqrt(den0)), x = m->u_max;
+    for (int i = 0; i < STATES_MAX; i++) m->nominal[i] = 1.0;
+    for (int i = 0; i < 4; i++) {
+        x = x / w_c;
+        m->nominal[i] = x;
+    }
+    if (mode) {
+        m->nominal[4] = m->u_max / w_m;
+        m->nominal[5] = m->u_max / w_m / w_m;
+    }
+    if (m->pole) m->nominal[m->n - 1] = m->u_max;
+}
+
 int model_setup(Instance *inst) {
     ModelState *m = state_of(inst);
     const double *v = vars(inst);
@@ -146,6 +163,7 @@ int model_setup(Instance *inst) {
     augment(m, gain_error, v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency], v[VR_mode_damping], v[VR_mode_gain],
             2.0 * PI * v[VR_amp_bandwidth]);
     m->u_max = v[VR_u_max];
+    nominals(m, den[4], v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency]);
     m->slew_rate = v[VR_slew_rate];
     m->hysteresis = v[VR_hysteresis] != 0.0;
     m->noise_std = v[VR_noise_std];
@@ -278,6 +296,11 @@ void model_me_derivatives(Instance *inst, double dx[]) {
         }
         dx[i] = acc;
     }
+}
+
+void model_me_nominals(Instance *inst, double nominal[]) {
+    const ModelState *m = state_of(inst);
+    for (int i = 0; i < STATES_MAX; i++) nominal[i] = m->nominal[i];
 }
 
 void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; }

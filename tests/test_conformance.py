@@ -1,0 +1,253 @@
+"""What an FMI importer relies on, one finding a row: each test here names what the native FMUs
+declare or what FMI 2.0.4 / 3.0 allow, and checks it in another tool (fmusim, OMSimulator, fmpy)
+or against a closed form.
+
+| finding                                                  | test                                              |
+| -------------------------------------------------------- | ------------------------------------------------- |
+| states carry nominals that fit their scale                | test_states_have_nominals_of_their_scale          |
+| fmusim's CVODE at rtol 1e-8 integrates CgLp to the end    | test_fmusim_cvode_at_tight_tolerance_completes    |
+| fmusim at its default tolerance near the tight run        | test_fmusim_cvode_default_tolerance_is_near_tight |
+| Sum and Reference take any communication step             | test_sum_and_reference_take_any_step_in_fmusim    |
+| OMSimulator runs the README's native dob SSP              | test_omsimulator_runs_the_native_dob_ssp          |
+| Reference's ME output is continuous and declared so       | test_reference_me_output_is_continuous_r_of_t     |
+| FMI 2.0 getters in Initialization Mode                    | test_fmi2_me_getters_in_initialization_mode       |
+| no lazily initialised static state in the front           | test_the_front_has_no_lazily_initialised_cache    |
+| FMI 3.0 XML without blank lines, time with its unit       | test_fmi3_description_is_clean_and_time_has_unit  |
+| a non-empty requiredIntermediateVariables is accepted     | test_required_intermediate_variables_accepted     |
+"""
+import ctypes
+import math
+import re
+import subprocess
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Model
+from fmpy.fmi3 import FMU3Slave
+
+from components.model.cores import defaults, state_nominals
+from orchestrator.export.ssp import export_ssp
+from test_native_hosts import PLAIN_PATH, omsimulator, tool  # noqa: F401 (a fixture)
+
+FRONT = Path(__file__).resolve().parents[1] / "components" / "native" / "front"
+TS = 1e-4
+
+
+def ask(function, n):
+    """The n values an FMI 2.0 array function of fmpy's FMU2Model writes."""
+    values = (ctypes.c_double * n)()
+    function(values, n)
+    return list(values)
+
+
+def read_csv(path):
+    return np.genfromtxt(path, delimiter=",", names=True)
+
+
+def model2(path, tmp_path, name="m"):
+    """An instantiated FMI 2.0 model-exchange instance through fmpy's low-level API."""
+    md = read_model_description(str(path))
+    fmu = FMU2Model(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / f"unzipped-{name}")),
+                    modelIdentifier=md.modelExchange.modelIdentifier, instanceName=name)
+    fmu.instantiate()
+    return md, fmu
+
+
+# --- nominals and the importer's solver ---------------------------------------------------------
+
+# parameters that switch on the extra mode and the amplifier pole, and move P_n's second mode
+PLANT_VARIANT = {"mode_gain": 0.5, "mode_frequency": 1800.0, "amp_bandwidth": 3000.0, "Pn_b0": 2.5e7}
+
+
+@pytest.mark.parametrize("model, parameters", [("PiezoPlant", {}), ("PiezoPlant", PLANT_VARIANT),
+                                               ("CgLp", {}), ("CgLp", {"omega_f": 2.0e4, "omega_r": 900.0})])
+def test_states_have_nominals_of_their_scale(native_fmus, tmp_path, model, parameters):
+    """The nominal attributes at the defaults, and fmi2GetNominalsOfContinuousStates for the parameters
+    set, are components.model.cores.state_nominals; P_n's companion states span 9 decades."""
+    md, fmu = model2(native_fmus[model], tmp_path)
+    states = [v for v in md.modelVariables if v.derivative is not None]
+    states = [v.derivative for v in states]
+    at_defaults = state_nominals(model, defaults(model))
+    assert [float(v.nominal) for v in states] == list(at_defaults)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu.setupExperiment(startTime=0.0)
+    for name, value in parameters.items():
+        fmu.setReal([vr[name]], [value])
+    fmu.enterInitializationMode()
+    got = ask(fmu.getNominalsOfContinuousStates, len(states))
+    want = state_nominals(model, {**defaults(model), **parameters})
+    np.testing.assert_allclose(got, want, rtol=1e-15)
+    if model == "PiezoPlant":
+        assert max(want) / min(want) > 1e8 and all(x > 0 for x in want)
+        if parameters:       # the extra mode's and the pole's states have their own
+            assert want[4] != 1.0 and want[5] != 1.0 and want[6] == defaults(model)["u_max"]
+    fmu.freeInstance()
+
+
+def fmusim_me(fmu, rows, stop, out, tolerance=None):
+    """fmusim's model exchange with CVODE on a CSV input of (time, u) rows; the process."""
+    with open(out.with_suffix(".in.csv"), "w") as f:
+        f.write("time,u\n" + "".join(f"{float(t)!r},{float(u)!r}\n" for t, u in rows))
+    command = [str(tool("fmusim.linux64")), "--interface-type", "me", "--solver", "cvode", "--stop-time", repr(stop),
+               "--output-interval", repr(TS), "--input-file", str(out.with_suffix(".in.csv")),
+               "--output-file", str(out), str(fmu)]
+    if tolerance is not None:
+        command[1:1] = ["--tolerance", repr(tolerance)]
+    return subprocess.run(command, capture_output=True, text=True, timeout=300, env=PLAIN_PATH)
+
+
+def sine_rows(amplitude, frequency, offset, stop, step=1e-5):
+    t = np.arange(0.0, stop + step / 2, step)
+    return list(zip(t, offset + amplitude * np.sin(2 * math.pi * frequency * t)))
+
+
+# inputs of this file only: a 37 Hz sine with an offset into CgLp, 80 sin(2 pi 31 t) + 15 V into the plant
+ME_CASES = {"CgLp": (sine_rows(0.8, 37.0, 0.1, 0.06), 0.06, "y"),
+            "PiezoPlant": (sine_rows(80.0, 31.0, 15.0, 0.05), 0.05, "displacement")}
+
+
+def test_fmusim_cvode_at_tight_tolerance_completes(native_fmus, tmp_path):
+    """With every nominal 1, CVODE's mxstep error stopped CgLp at rtol 1e-8 before 3e-5 s: x_L is
+    ~1e-9, below its absolute tolerance."""
+    rows, stop, name = ME_CASES["CgLp"]
+    proc = fmusim_me(native_fmus["CgLp"], rows, stop, tmp_path / "tight.csv", tolerance=1e-8)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
+    result = read_csv(tmp_path / "tight.csv")
+    assert abs(result["time"][-1] - stop) < 1e-9 and np.isfinite(result[name]).all()
+    # the resets of the 37 Hz sine with offset 0.1: where 0.8 sin(w t) = -0.1, two a period
+    w = 2 * math.pi * 37.0
+    first, second = (math.pi + math.asin(0.125)) / w, (2 * math.pi - math.asin(0.125)) / w
+    expected = sum(1 for k in range(4) for t in (first + k * 2 * math.pi / w, second + k * 2 * math.pi / w)
+                   if t <= stop)
+    assert int(result["reset_count"][-1]) == expected
+
+
+@pytest.mark.xfail(strict=True, reason="fmusim restarts CVODE at every time event (the plant's input is sampled "
+                   "at Ts: 1e4 restarts a second) and holds a continuous input between its solver stops; "
+                   "measured 2.3e-2 (plant) and 1.3e-1 (CgLp, at its resets) of max |.|")
+@pytest.mark.parametrize("model", sorted(ME_CASES))
+def test_fmusim_cvode_default_tolerance_is_near_tight(native_fmus, tmp_path, model):
+    rows, stop, name = ME_CASES[model]
+    runs = []
+    for tolerance in (None, 1e-8):
+        out = tmp_path / f"{tolerance}.csv"
+        proc = fmusim_me(native_fmus[model], rows, stop, out, tolerance)
+        assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
+        runs.append(read_csv(out))
+    loose, tight = runs
+    assert len(loose) == len(tight) and np.array_equal(loose["time"], tight["time"])
+    error = np.max(np.abs(loose[name] - tight[name])) / np.max(np.abs(tight[name]))
+    print(f"{model}: max |default - rtol 1e-8| = {error:.3g} of max |{name}|")
+    assert error <= 1e-3
+
+
+# --- what is declared holds ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("version", (2, 3))
+@pytest.mark.parametrize("model", ("Sum", "Reference"))
+def test_sum_and_reference_take_any_step_in_fmusim(native_fmus, native3_fmus, tmp_path, model, version):
+    """canHandleVariableCommunicationStepSize: steps of 1.5e-4 s. Between sample instants the outputs
+    hold the last instant's: Reference's y at t = 1.5e-4 j is r(floor(1.5 j) Ts), the closed form."""
+    path = (native_fmus if version == 2 else native3_fmus)[model]
+    proc = subprocess.run([str(tool("fmusim.linux64")), "--interface-type", "cs", "--stop-time", "0.006",
+                           "--output-interval", "1.5e-4", "--output-file", str(tmp_path / "out.csv"), str(path)],
+                          capture_output=True, text=True, timeout=120, env=PLAIN_PATH)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
+    result = read_csv(tmp_path / "out.csv")
+    assert len(result) == 41
+    if model == "Reference":
+        p = defaults("Reference")
+        k = np.floor(result["time"] / TS + 1e-9)
+        r = p["offset"] + p["amplitude"] * np.sin(2 * math.pi * p["frequency"] * k * TS + p["phase"])
+        np.testing.assert_allclose(result["y"], r, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stop", (1.0, 0.5))
+def test_omsimulator_runs_the_native_dob_ssp(omsimulator, native_fmu_dir, tmp_path, stop):  # noqa: F811
+    """The README's hand-off: OMSimulator's last step is a round-off remainder (9.4e-14 s at 1 s)."""
+    ssp = export_ssp("dob", tmp_path / "dob.ssp", fmu_dir=native_fmu_dir, native=True, stop_time=stop)
+    proc = subprocess.run([str(omsimulator), str(ssp), "--resultFile=dob.csv"], cwd=tmp_path, env=PLAIN_PATH,
+                          capture_output=True, text=True, timeout=600)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0, text[-3000:]
+    assert not re.search(r"^error:", text, re.M), text[-3000:]
+    assert "0 errors" in text or "error" not in text.lower(), text[-3000:]
+
+
+def test_reference_me_output_is_continuous_r_of_t(native_fmus, tmp_path):
+    """In model exchange y = r(t) at the time fmi2SetTime gives, off the sample grid too, so it is
+    declared continuous."""
+    md, fmu = model2(native_fmus["Reference"], tmp_path)
+    y = next(v for v in md.modelVariables if v.name == "y")
+    assert y.variability == "continuous"
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.newDiscreteStates()
+    fmu.enterContinuousTimeMode()
+    p = defaults("Reference")
+    for t in (1.234e-4, 3.3333e-3, 0.0171):
+        fmu.setTime(t)
+        want = p["offset"] + p["amplitude"] * math.sin(2 * math.pi * p["frequency"] * t + p["phase"])
+        assert fmu.getReal([y.valueReference])[0] == pytest.approx(want, rel=1e-14, abs=1e-16)
+    fmu.terminate()
+    fmu.freeInstance()
+
+
+@pytest.mark.parametrize("model", ("PiezoPlant", "CgLp"))
+def test_fmi2_me_getters_in_initialization_mode(native_fmus, tmp_path, model):
+    """FMI 2.0.4's state table allows fmi2GetDerivatives and fmi2GetNominalsOfContinuousStates in
+    Initialization Mode; at rest the derivatives are 0."""
+    md, fmu = model2(native_fmus[model], tmp_path)
+    n = md.numberOfContinuousStates
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    assert ask(fmu.getDerivatives, n) == [0.0] * n
+    assert ask(fmu.getNominalsOfContinuousStates, n) == list(state_nominals(model, defaults(model)))
+    fmu.exitInitializationMode()
+    fmu.terminate()
+    fmu.freeInstance()
+
+
+def test_the_front_has_no_lazily_initialised_cache():
+    """Two threads instantiating at once must not race: no static variable that a call writes (a
+    static in a function that is not const)."""
+    for path in sorted(FRONT.glob("*.c")):
+        for number, line in enumerate(path.read_text().splitlines(), start=1):
+            if re.match(r"\s+static\s+(?!const\b|inline\b)", line):
+                pytest.fail(f"{path.name}:{number}: {line.strip()}")
+
+
+@pytest.mark.parametrize("model", ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference"))
+def test_fmi3_description_is_clean_and_time_has_unit(native3_fmus, model):
+    with zipfile.ZipFile(native3_fmus[model]) as archive:
+        text = archive.read("modelDescription.xml").decode()
+    assert not [n for n, line in enumerate(text.splitlines(), 1) if not line.strip()]
+    md = read_model_description(str(native3_fmus[model]))
+    time = next(v for v in md.modelVariables if v.causality == "independent")
+    assert time.unit == "s" and "s" in [unit.name for unit in md.unitDefinitions]
+
+
+def test_required_intermediate_variables_accepted(native3_fmus, tmp_path):
+    """FMI 3.0 fmi3InstantiateCoSimulation with requiredIntermediateVariables: the FMU provides no
+    intermediate update (providesIntermediateUpdate="false") and goes on without one."""
+    path = native3_fmus["HinfController"]
+    md = read_model_description(str(path))
+    fmu = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / "unzipped")),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
+    y = next(v.valueReference for v in md.modelVariables if v.name == "y")
+    fmu.instantiate(requiredIntermediateVariables=[y])
+    assert fmu.component is not None and ctypes.cast(fmu.component, ctypes.c_void_p).value
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.doStep(0.0, TS)
+    fmu.terminate()
+    fmu.freeInstance()
+    proc = subprocess.run([str(tool("fmusim.linux64")), "--interface-type", "cs", "--record-intermediate-values",
+                           "--stop-time", "0.001", "--output-file", str(tmp_path / "out.csv"), str(path)],
+                          capture_output=True, text=True, timeout=120, env=PLAIN_PATH)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
