@@ -77,9 +77,9 @@ def test_a_runaway_stops_both_at_the_same_sample(kinds, kind):
 
 @pytest.mark.parametrize("junctions", (True, False))
 @pytest.mark.parametrize("kind", KINDS)
-@pytest.mark.parametrize("case, overrides", [("doStep", {"reference": {"Ts": 2e-4}}), ("setReal", OVERFLOW)])
+@pytest.mark.parametrize("case, overrides", [("doStep", {"controller": {"b[0]": 1e308}}), ("setReal", OVERFLOW)])
 def test_an_fmi_failure_gives_the_same_error(kinds, kind, junctions, case, overrides):
-    """doStep refused (h is not a multiple of the Reference's Ts, a whole-sample block), and fmi2SetReal refused
+    """doStep refused (the controller's output overflows in its step, b[0] = 1e308), and fmi2SetReal refused
     (an infinite reference into the junction err, or into the Sum FMU err)."""
     messages = []
     for which in ("python", "c"):
@@ -87,7 +87,7 @@ def test_an_fmi_failure_gives_the_same_error(kinds, kind, junctions, case, overr
             simulate(kinds[kind], "hinf", which, junctions=junctions, bound=math.inf, overrides=overrides)
         messages.append(str(failure.value))
     assert messages[0] == messages[1]
-    assert ("multiple of Ts" if case == "doStep" else "not finite") in messages[0]
+    assert ("with u = 0.0435" if case == "doStep" else "not finite") in messages[0]
 
 
 def test_progress_and_small_sink_chunks_are_the_python_loops(kinds, monkeypatch):

@@ -214,7 +214,7 @@ class Raw:
 def test_refusals_with_logging_off_return_error_and_reach_the_logger(native_fmus):
     cases = [("CgLp", lambda r: r.fmu.setReal([r.vrs["u"]], [math.nan]), "input 'u' = nan"),
              ("LinearFilter", lambda r: r.fmu.setReal([r.vrs["u"]], [math.inf]), "input 'u' = inf"),
-             ("Sum", lambda r: r.fmu.doStep(0.0, 1.5e-4), "step size 0.00015 s is not a positive integer multiple"),
+             ("Sum", lambda r: r.fmu.doStep(0.0, math.nan), "step size dt = nan must be a finite number > 0"),
              ("PiezoPlant", lambda r: r.fmu.doStep(0.0, -1e-4), "step size dt = -0.0001")]
     for model, call, text in cases:
         raw = Raw(native_fmus[model], logging_on=False).init()
