@@ -14,6 +14,10 @@ or against a closed form.
 | no lazily initialised static state in the front           | test_the_front_has_no_lazily_initialised_cache    |
 | FMI 3.0 XML without blank lines, time with its unit       | test_fmi3_description_is_clean_and_time_has_unit  |
 | a non-empty requiredIntermediateVariables is accepted     | test_required_intermediate_variables_accepted     |
+| event mode: the sample happens in fmi3UpdateDiscreteStates | test_event_mode_samples_in_update_discrete_states |
+| event mode: the resets of the run without event mode       | test_event_mode_counts_the_resets_of_a_sine       |
+| eventHandlingNeeded, lastSuccessfulTime for any step       | test_event_flags_of_a_step_between_instants       |
+| no model's variables in the FMI 3.0 front                  | test_the_fmi3_front_knows_no_model                |
 """
 import ctypes
 import math
@@ -24,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
+from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Slave
 
@@ -251,3 +255,85 @@ def test_required_intermediate_variables_accepted(native3_fmus, tmp_path):
                            "--stop-time", "0.001", "--output-file", str(tmp_path / "out.csv"), str(path)],
                           capture_output=True, text=True, timeout=120, env=PLAIN_PATH)
     assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
+
+
+# --- FMI 3.0 co-simulation in event mode ---------------------------------------------------------
+
+def slave3(path, tmp_path, **instantiate):
+    md = read_model_description(str(path))
+    fmu = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / "unzipped3")),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="s3")
+    fmu.instantiate(**instantiate)
+    return {v.name: v.valueReference for v in md.modelVariables}, fmu
+
+
+def test_event_mode_samples_in_update_discrete_states(native3_fmus, tmp_path):
+    """FMI 3.0 4.2: the event at a sample instant is handled in Event Mode; fmi3DoStep shows its left
+    limit. HinfController's y is unchanged by each fmi3DoStep of 1.5e-4 s with early return, and
+    changes at fmi3UpdateDiscreteStates, where it is b[0] u(k) + the state's part: the input set there."""
+    vr, fmu = slave3(native3_fmus["HinfController"], tmp_path, eventModeUsed=True, earlyReturnAllowed=True)
+    fmu.enterInitializationMode()
+    fmu.setFloat64([vr["u"]], [1.0])
+    fmu.exitInitializationMode()
+    fmu.updateDiscreteStates()
+    fmu.enterStepMode()
+    b0 = fmu.getFloat64([vr["b[0]"]])[0]
+    t, unchanged, moved = 0.0, 0, 0
+    for i in range(50):
+        y_before = fmu.getFloat64([vr["y"]])[0]
+        event, _, early, t = fmu.doStep(t, 1.5e-4)
+        assert event and early and abs(t / TS - round(t / TS)) < 1e-9
+        unchanged += fmu.getFloat64([vr["y"]])[0] == y_before
+        fmu.enterEventMode()
+        fmu.setFloat64([vr["u"]], [1.0])
+        fmu.updateDiscreteStates()
+        y_one = fmu.getFloat64([vr["y"]])[0]
+        fmu.setFloat64([vr["u"]], [2.0])                     # direct feedthrough of the input set here
+        y_two = fmu.getFloat64([vr["y"]])[0]
+        moved += y_one != y_before and y_two - y_one == pytest.approx(b0, rel=1e-12)
+        fmu.setFloat64([vr["u"]], [1.0])
+        fmu.enterStepMode()
+    fmu.terminate()
+    fmu.freeInstance()
+    assert (unchanged, moved) == (50, 50)
+
+
+SINE_STOP = 0.0555                  # a 50 Hz sine crosses zero every 10 ms: 5 resets, the stop between two
+
+
+def test_event_mode_counts_the_resets_of_a_sine(native3_fmus):
+    """fmpy with event mode (with and without early return) counts CgLp's resets of the run without it.
+    fmusim 0.0.39 sets an input only once in event mode (its loop applies inputs with `discrete` =
+    `!settings->eventModeUsed` and at input events), so its event-mode run holds u(0): docs/interop.md."""
+    t = np.arange(0.0, SINE_STOP + 5e-6, 1e-5)
+    table = np.array(list(zip(t, np.sin(2 * math.pi * 50.0 * t), np.zeros_like(t))),
+                     dtype=[("time", float), ("u", float), ("u_reset", float)])
+    counts = []
+    for event_mode, early in ((False, False), (True, True), (True, False)):
+        result = simulate_fmu(str(native3_fmus["CgLp"]), stop_time=SINE_STOP, output_interval=1e-3, input=table,
+                              use_event_mode=event_mode, early_return_allowed=early)
+        counts.append(int(result["reset_count"][-1]))
+    assert counts == [5, 5, 5]
+
+
+def test_event_flags_of_a_step_between_instants(native3_fmus, tmp_path):
+    """Without early return a step of 1.5e-4 s from 0 holds the sample instant 1e-4 s inside: handled
+    there, so no event to hand over at 1.5e-4 s; the next step of 0.5e-4 s ends on instant 2: an event
+    at its end, lastSuccessfulTime its time."""
+    vr, fmu = slave3(native3_fmus["HinfController"], tmp_path, eventModeUsed=True, earlyReturnAllowed=False)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.updateDiscreteStates()
+    fmu.enterStepMode()
+    assert fmu.doStep(0.0, 1.5e-4) == (False, False, False, 1.5e-4)
+    event, _, early, last = fmu.doStep(1.5e-4, 0.5e-4)
+    assert (event, early) == (True, False) and last == pytest.approx(2e-4, rel=1e-15)
+    fmu.freeInstance()
+
+
+def test_the_fmi3_front_knows_no_model():
+    """A model's own events come through model.h's model_next_event: no value reference of a model in
+    the front."""
+    text = (FRONT / "fmi3_glue.c").read_text()
+    found = sorted(set(re.findall(r"\bVR_(?!time\b|Ts\b|FIRST_)\w+", text)))
+    assert not found, found

@@ -5,9 +5,11 @@
 2. Co-simulation with event mode and early return, a communication step of 10 Ts, CgLp with
    fixed reset instants off the sample grid: fmusim (Reference-FMUs) records a row at each
    instant t_j = reset_phase + j reset_period (<= 1e-9 s), and reset_count counts them:
-   in every row, at t_j itself too, it is the number of t_j <= t. fmpy's event mode gives the same instants.
-   The sample instants inside a long step are events too: fmpy sets each instant's input there,
-   and the outputs are the FMI 2.0 run's with steps of Ts, to the bit.
+   in every row it is the number of t_j <= t, but in the row of t_j's left limit (before its event is
+   handled). fmpy's event mode gives the same instants.
+   The sample instants inside a long step are events too: fmi3DoStep stops at each, its outputs
+   unchanged; fmpy sets the instant's input in event mode, and after fmi3UpdateDiscreteStates the
+   outputs are the FMI 2.0 FMU's at that sample with that input, to the bit.
    OMSimulator runs each in co-simulation and agrees with fmpy.
 3. Model exchange: fmusim (CVode) and fmpy (CVode) run each FMU; CgLp's reset_count on a sine
    equals the number of its zero crossings.
@@ -24,6 +26,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
@@ -102,11 +105,16 @@ def fixed_instants(stop):
 
 
 def check_event_rows(time, reset_count, what):
+    """A row at each instant; reset_count is the number of instants up to the row's time, but in a row
+    recorded at an instant before its event was handled (the left limit), which does not count it yet."""
     instants = fixed_instants(EVENT_STOP)
     misses = [t for t in instants if np.min(np.abs(time - t)) > 1e-9]
     assert not misses, f"{what}: no row at {misses}"
-    expected = np.array([sum(t_j <= t + 1e-12 for t_j in instants) for t in time])
-    wrong = [(t, int(c), int(e)) for t, c, e in zip(time, reset_count, expected) if c != e]
+    expected = np.array([sum(t_j <= t + 1e-9 for t_j in instants) for t in time])
+    at_instant = np.array([np.min(np.abs(np.array(instants) - t)) <= 1e-9 for t in time])
+    last_of_time = np.append(np.diff(time) > 1e-9, True)
+    wrong = [(t, int(c), int(e)) for t, c, e, at, last in zip(time, reset_count, expected, at_instant, last_of_time)
+             if not (c == e or (at and not last and c == e - 1))]
     assert not wrong, f"{what}: (t [s], reset_count, t_j <= t) {wrong[:5]}"
     assert reset_count[-1] == len(instants)
     print(f"{what}: {len(instants)} reset instants, {len(time)} rows, reset_count {int(reset_count[-1])}")
@@ -144,19 +152,43 @@ def test_without_early_return_the_events_are_reported_at_the_step_end(native3_fm
     assert result["reset_count"][-1] == len(fixed_instants(EVENT_STOP))
 
 
+def fmi2_sampled(path, inputs, steps, tmp_path):
+    """The FMI 2.0 FMU sample by sample, each output read after its input is set: [(t_k, y(k), ...)]."""
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / "fmi2")),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="two")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    names, rows = inputs.dtype.names[1:], []
+    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+    for k in range(steps + 1):
+        fmu.setReal([vr[n] for n in names], [float(inputs[n][k]) for n in names])
+        rows.append(tuple(fmu.getReal([vr[outputs[0]]]) + fmu.getInteger([vr[n] for n in outputs[1:]])))
+        fmu.doStep(k * TS, TS)
+    fmu.terminate()
+    fmu.freeInstance()
+    return rows
+
+
 @pytest.mark.parametrize("model", ["HinfController", "LinearFilter", "CgLp"])
 def test_sample_instants_inside_a_long_step_are_events_that_take_the_inputs(model, native_fmus, native3_fmus,
                                                                            tmp_path):
-    """Communication steps of 10 Ts with early return stop at every sample instant k Ts, where this
-    importer sets the input of sample k (by its index: an importer that evaluates its input table
-    at 11 * 1e-3 s instead of 110 * 1e-4 s reads another last bit): the outputs are the FMI 2.0 run's
-    with steps of Ts in fmpy, to the bit (both read after the step, before the next input is set)."""
+    """Communication steps of 10 Ts with early return stop at every sample instant k Ts and show its
+    left limit: the outputs are those before the step (fmi3DoStep takes no sample). There this importer
+    sets the input of sample k (by its index: an importer that evaluates its input table at 11 * 1e-3 s
+    instead of 110 * 1e-4 s reads another last bit), and fmi3UpdateDiscreteStates takes the sample: the
+    outputs are the FMI 2.0 FMU's at sample k with input k set, to the bit."""
     stop, steps = 0.02, 200
     inputs = random_inputs(native_fmus[model], stop, seed=7)
-    every_sample = simulate_fmu(str(native_fmus[model]), stop_time=stop, output_interval=TS, input=inputs)
+    every_sample = fmi2_sampled(native_fmus[model], inputs, steps, tmp_path)
     s = Slave(native3_fmus[model], tmp_path, eventModeUsed=True, earlyReturnAllowed=True)
     names = inputs.dtype.names[1:]
-    inputs_vr, outputs_vr = [s.vr[n] for n in names], [s.vr[n] for n in every_sample.dtype.names[1:]]
+    inputs_vr = [s.vr[n] for n in names]
+    outputs_vr = [v.valueReference for v in read_model_description(str(native3_fmus[model])).modelVariables
+                  if v.causality == "output"]
 
     def take(k):
         s.fmu.setFloat64(inputs_vr, [float(inputs[n][k]) for n in names])
@@ -171,16 +203,18 @@ def test_sample_instants_inside_a_long_step_are_events_that_take_the_inputs(mode
     s.fmu.enterStepMode()
     rows, t, k = [outputs()], 0.0, 0
     while k < steps:
+        before = outputs()
         event, _, early, t = s.fmu.doStep(t, min(10 * TS, stop - t))
         k = round(t / TS)
         assert event and abs(t - k * TS) < 1e-15, (k, t)
-        rows.append(outputs())
+        assert outputs() == before                            # the left limit: no sample taken yet
         s.fmu.enterEventMode()
         take(k)
         s.fmu.updateDiscreteStates()
+        rows.append(outputs())
         s.fmu.enterStepMode()
     s.close()
-    assert rows == [tuple(row)[1:] for row in every_sample]
+    assert rows == every_sample
 
 
 def test_an_instant_just_after_a_communication_point_is_not_taken_for_it(native3_fmus):

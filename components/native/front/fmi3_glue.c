@@ -11,24 +11,21 @@
  *
  * Co-simulation runs the FMI 2.0 kind's steps: the sample instants k Ts in (t, t + h] with
  * the inputs held (machine.c step_instants, advance_step), the same bits. With eventModeUsed the
- * events inside a step are the importer's to handle (FMI 3.0 section 4.2.2):
- * - the sample instants of a block with a discrete state are time events, and so are
- *   CgLp's fixed reset instants start + reset_phase + j reset_period (off the sample
- *   grid too); a crossing of the interpolated input is located, and its reset made, in
- *   the interval that ends at the sample instant where the input that crossed is taken,
- *   so it is handed over at that instant;
- * - with earlyReturnAllowed fmi3DoStep stops at the first event before the step's end
- *   (earlyReturn, eventHandlingNeeded, lastSuccessfulTime the event's time); without it
- *   the step runs to its end and eventHandlingNeeded says that it held an event;
- * - event positions are sample counts (the integer k and the fraction in [0, 1) of the
- *   sample arithmetic), compared as such: an event is never mistaken for a communication
- *   point that is close in seconds;
- * - at a fixed reset instant reset_count already counts it (cglp.c fixed_within, as between
- *   the instants of any FMI 2.0 step); the jump stays inside the exact solution over the
- *   sample interval that holds it (cglp.c advance), so the discrete y shows it at the sample
- *   instant that ends that interval, as in the FMI 2.0 kind. fmi3UpdateDiscreteStates changes
- *   no state of a co-simulation instance: it makes the outputs those of the inputs set in
- *   event mode.
+ * events are the importer's to handle (FMI 3.0 section 4.2, fmi3DoStep's eventHandlingNeeded,
+ * earlyReturn and lastSuccessfulTime; docs/interop.md):
+ * - the events are the sample instants k Ts of a block with a discrete state and the model's own
+ *   (model.h model_next_event: CgLp's fixed reset instants, off the sample grid too); the front
+ *   knows no model's variables;
+ * - fmi3DoStep stops at an event, at the step's end or, with earlyReturnAllowed, at the first one
+ *   inside the step (earlyReturn, lastSuccessfulTime its time), and shows its left limit: the
+ *   outputs held since the instant before, the sample not taken; events inside a step without
+ *   early return are handled in the step, as without event mode;
+ * - fmi3UpdateDiscreteStates takes the sample with the inputs the importer set in event mode
+ *   (the state from the inputs held over the interval before it, the outputs from those set), or
+ *   passes the model's event (reset_count then counts a fixed reset instant);
+ * - event positions are sample counts (the integer k and the fraction in [0, 1) of the sample
+ *   arithmetic), compared as such: an event is never mistaken for a communication point that is
+ *   close in seconds.
  * Without event mode the FMU handles its events itself and gives the FMI 2.0 outputs.
  *
  * Model exchange is machine.c's, as in FMI 2.0: the model's discrete state changes in
@@ -38,7 +35,6 @@
  * the derivatives, indicators and event update allocate nothing. Only fmi3GetFMUState and
  * fmi3DeserializeFMUState allocate (a state copy).
  */
-#include <limits.h>
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -98,7 +94,8 @@ static const char *state_name(int state) {
 /* The co-simulation events' part of an FMU state, beside machine.h's Machine. */
 typedef struct {
     int event_mode, early_return; /* eventModeUsed, earlyReturnAllowed */
-    double next_instant;          /* event mode: index j of the next fixed reset instant */
+    int pending;                  /* fmi3DoStep stopped at the left limit of an event */
+    double pending_frac;          /* its position after its instant [samples] (0: a sample instant) */
 } Events;
 
 struct Instance {
@@ -108,13 +105,16 @@ struct Instance {
     Events ev;
 };
 
-/* The words of the shared messages and the FMU state's header ("RDB3", layout 2: Events after
- * Machine), in machine.h's order. */
+/* The words of the shared messages and the FMU state's header ("RDB3", layout 3: Events, with the
+ * pending event, after Machine), in machine.h's order. */
 const Version VERSION = {
-    "fmi3",     Instantiated,        ANY_LIVE,      MASK_SetFixed, 0x33424452u, 2u, "FMI 3.0 FMU state", "token",
+    "fmi3",     Instantiated,        ANY_LIVE,      MASK_SetFixed, 0x33424452u, 3u, "FMI 3.0 FMU state", "token",
     "FMUState", sizeof(fmi3Boolean), sizeof(Events)};
 
-void rest_extra(Instance *inst) { inst->ev.next_instant = 0.0; }
+void rest_extra(Instance *inst) {
+    inst->ev.pending = 0;
+    inst->ev.pending_frac = 0.0;
+}
 
 int state_fits(Instance *inst, const Machine *m, const void *extra) {
     const Events *ev = (const Events *)extra;
@@ -355,51 +355,57 @@ typedef struct {
     double frac;
 } Position;
 
+/* How far before an event its left limit stands [samples]: closer than any two instants can be
+ * (SAMPLE_TOL), so that a model counting what lies up to the position (CgLp's fixed instants)
+ * does not count the event itself. */
+#define LEFT (2.0 * SAMPLE_TOL)
+
 #if MODEL_DISCRETE
 /* a before b on the grid */
 static int before(Position a, Position b) { return a.k < b.k || (a.k == b.k && a.frac < b.frac); }
 
-/* The fixed reset instant j of CgLp (reset_period > 0) on the grid, as cglp.c instants() places
- * it: within SAMPLE_TOL of an instant it is that instant. */
-#ifdef VR_reset_period
-static Position fixed_instant(const Machine *m, double j) {
-    double s = (m->v[VR_reset_phase] + j * m->v[VR_reset_period]) / m->v[VR_Ts], r = floor(s + 0.5);
-    if (fabs(s - r) <= SAMPLE_TOL) s = r;
-    Position p = {(long long)floor(s), s - floor(s)};
-    return p;
+/* The first event strictly after `now`: the next sample instant of a block with a discrete state,
+ * or the model's own next event (model.h model_next_event), whichever comes first; 0 for none. */
+static int next_event(Instance *inst, Position now, Position *event) {
+    int stateful = model_mutable_offset < model_state_size, found = stateful;
+    Position own;
+    if (stateful) event->k = now.k + 1, event->frac = 0.0;
+    if (model_next_event(inst, now.k, now.frac, &own.k, &own.frac) && (!found || before(own, *event)))
+        *event = own, found = 1;
+    return found;
+}
+
+/* Stand at the left limit of the event `at` (after the position now, at or before the step's end):
+ * every sample before it taken, its own sample or jump left to fmi3UpdateDiscreteStates. */
+static int advance_to_event(Instance *inst, Position at, double h) {
+    Machine *m = &inst->core.m;
+    long long n = at.k - m->k;
+    double frac = at.frac > 0.0 ? at.frac - LEFT : 1.0 - LEFT;
+    if (at.frac == 0.0) n -= 1; /* a sample instant: the samples before it */
+    if (!advance_step(inst, n, frac, h)) return 0;
+    inst->ev.pending = 1;
+    inst->ev.pending_frac = at.frac;
+    return 1;
 }
 #endif
 
-/* The first event strictly after the position now, up to `end`: the next instant of a block with a
- * discrete state, a fixed reset instant; 0 when there is none up to end. */
-static int first_event(const Instance *inst, Position now, Position end, Position *event) {
-    const Machine *m = &inst->core.m;
-    Position next = {now.k + 1, 0.0}, none = {end.k + 1, 0.0};
-    *event = model_mutable_offset < model_state_size ? next : none;
-#ifdef VR_reset_period
-    if (m->v[VR_reset_period] > 0.0) {
-        double j = inst->ev.next_instant;
-        Position p = fixed_instant(m, j);
-        while (!before(now, p)) p = fixed_instant(m, ++j); /* instants reached before now (a state set back) */
-        if (before(p, *event)) *event = p;
+/* The event the last fmi3DoStep stopped at: a sample instant is taken (its state from the inputs
+ * held over the interval before it, its outputs from the inputs set since), the model's own event
+ * passed. */
+static int complete_event(Instance *inst) {
+    Machine *m = &inst->core.m;
+    if (!inst->ev.pending) return 1;
+#if MODEL_DISCRETE
+    if (inst->ev.pending_frac == 0.0) {
+        if (!advance_step(inst, 1, 0.0, m->v[VR_Ts])) return 0;
+    } else {
+        m->frac = inst->ev.pending_frac;
     }
-#else
-    (void)m;
 #endif
-    return !before(end, *event);
+    inst->ev.pending = 0;
+    m->outputs_valid = 0;
+    return 1;
 }
-
-/* After a step to `now`: the fixed instants it passed are behind. */
-static void pass_instants(Instance *inst, Position now) {
-#ifdef VR_reset_period
-    const Machine *m = &inst->core.m;
-    if (m->v[VR_reset_period] > 0.0)
-        while (!before(now, fixed_instant(m, inst->ev.next_instant))) inst->ev.next_instant += 1.0;
-#else
-    (void)inst, (void)now;
-#endif
-}
-#endif
 
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
@@ -411,35 +417,38 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     NEED_ARRAY(earlyReturn, 1, "earlyReturn");
     NEED_ARRAY(lastSuccessfulTime, 1, "lastSuccessfulTime");
     Machine *m = &inst->core.m;
-    double h = communicationStepSize;
+    double h = communicationStepSize, reached = currentCommunicationPoint + communicationStepSize;
     if (!check_step(inst, currentCommunicationPoint, h)) return fmi3Error;
+    if (!complete_event(inst)) return fmi3Error; /* an event the importer left unhandled */
     long long n = 1;
     double frac_end = 0.0;
     int event = 0, early = 0;
     if (!step_instants(inst, h, 1, &n, &frac_end)) return fmi3Error;
 #if MODEL_DISCRETE
-    if (inst->ev.event_mode) {
-        Position now = {m->k, m->frac}, end = {m->k + n, frac_end}, at;
-        event = first_event(inst, now, end, &at);
-        if (event && inst->ev.early_return && before(at, end)) { /* stop at the event */
-            early = 1;
-            n = at.k - m->k;
-            frac_end = at.frac;
-            h = ((double)n + frac_end - m->frac) * m->v[VR_Ts];
+    Position now = {m->k, m->frac}, end = {m->k + n, frac_end}, at;
+    if (inst->ev.event_mode && next_event(inst, now, &at) && !before(end, at)) {
+        /* an event at the step's end, or inside it with early return, is the importer's to handle;
+         * those inside a step without early return are handled here, as without event mode */
+        if (!inst->ev.early_return) { /* the event at the end, if any: the first after its left limit */
+            Position left = {end.frac > 0.0 ? end.k : end.k - 1, end.frac > 0.0 ? end.frac - LEFT : 1.0 - LEFT};
+            if (before(left, now) || !next_event(inst, left, &at)) at = now;
+        }
+        if (inst->ev.early_return || (at.k == end.k && at.frac == end.frac)) {
+            event = 1;
+            early = before(at, end);
+            if (early) reached = m->start_time + ((double)at.k + at.frac) * m->v[VR_Ts];
+            if (!advance_to_event(inst, at, h)) return fmi3Error;
         }
     }
+    if (!event && !advance_step(inst, n, frac_end, h)) return fmi3Error;
 #else
     (void)m;
-#endif
     if (!advance_step(inst, n, frac_end, h)) return fmi3Error;
-#if MODEL_DISCRETE
-    Position reached = {m->k, m->frac};
-    pass_instants(inst, reached);
 #endif
     *eventHandlingNeeded = event != 0;
     *terminateSimulation = false;
     *earlyReturn = early != 0;
-    *lastSuccessfulTime = early ? time_now(inst) : currentCommunicationPoint + communicationStepSize;
+    *lastSuccessfulTime = reached;
     if (early) log_message(inst, LOG_EVENTS, "early return at t = %.9f s for an event", *lastSuccessfulTime);
     return fmi3OK;
 }
@@ -460,11 +469,11 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
 }
 
 /* The next event of a co-simulation instance in event mode [s], INFINITY for none. */
-static double next_cs_event(const Instance *inst) {
+static double next_cs_event(Instance *inst) {
 #if MODEL_DISCRETE
     const Machine *m = &inst->core.m;
-    Position now = {m->k, m->frac}, far = {LLONG_MAX / 2, 0.0}, at;
-    if (!first_event(inst, now, far, &at)) return INFINITY;
+    Position now = {m->k, m->frac}, at;
+    if (!next_event(inst, now, &at)) return INFINITY;
     return m->start_time + ((double)at.k + at.frac) * m->v[VR_Ts];
 #else
     (void)inst;
@@ -484,6 +493,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
         model_event_update(inst, &changed);
         next = model_me_next_time_event(inst);
     } else {
+        if (!complete_event(inst)) return fmi3Error;
         next = next_cs_event(inst);
     }
     inst->core.m.outputs_valid = 0;

@@ -226,6 +226,24 @@ static int fixed_within(const ModelState *m, double frac, TriggerState t) {
     }
 }
 
+/* Fixed instant j on the sample grid (instant and fraction), as instants() places it: within TOL of
+ * an instant it is that instant. */
+static void fixed_position(const ModelState *m, double j, long long *k, double *frac) {
+    double s = snap((m->phase + j * m->period) / m->Ts), whole = floor(s);
+    *k = (long long)whole;
+    *frac = s - whole;
+}
+
+/* CgLp's own events: its fixed reset instants (method 0; method 1 resets at the sample instants). */
+int model_next_event(Instance *inst, long long k, double frac, long long *at_k, double *at_frac) {
+    const ModelState *m = state_of(inst);
+    if (m->period <= 0.0 || m->method == 1) return 0;
+    for (double j = m->trigger.next_j;; j += 1.0) { /* the first not in a committed interval */
+        fixed_position(m, j, at_k, at_frac);
+        if (*at_k > k || (*at_k == k && *at_frac > frac)) return 1;
+    }
+}
+
 void model_outputs(Instance *inst) {
     ModelState *m = state_of(inst);
     double *v = vars(inst);

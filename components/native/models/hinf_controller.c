@@ -37,3 +37,5 @@ void model_event_update(Instance *inst, int *states_changed) {
     for (double Ts = vars(inst)[VR_Ts]; sampler_due(inst, &m->me, Ts); m->me.samples++)
         m->me.y = df2t_update(&m->c, &m->x, vars(inst)[VR_u]);
 }
+
+MODEL_NO_OWN_EVENTS

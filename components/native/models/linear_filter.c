@@ -50,3 +50,5 @@ void model_event_update(Instance *inst, int *states_changed) {
     for (; sampler_due(inst, &m->me, v[VR_Ts]); m->me.samples++)
         m->me.y = df2t_update(&m->f, &m->x, v[VR_u]) + df2t_update(&m->f_b, &m->x_b, v[VR_u_b]);
 }
+
+MODEL_NO_OWN_EVENTS

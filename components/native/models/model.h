@@ -96,6 +96,20 @@ void model_outputs(Instance *inst);
  * runs) or one step of h seconds (continuous). Returns 0 after refuse(). */
 int model_step(Instance *inst, long long n, double h);
 
+/* Co-simulation of a discrete block: the first of the model's own events (besides its sample
+ * instants) strictly after the sample position now, instant k plus frac samples (0 <= frac < 1):
+ * 1 and its position (*at_k, *at_frac, 0 <= *at_frac < 1), or 0 for none. Events are positions on
+ * the sample grid, never times compared in seconds (Reference-FMUs' nextEventTime, for a front
+ * that hands the events to the importer: FMI 3.0 event mode). */
+int model_next_event(Instance *inst, long long k, double frac, long long *at_k, double *at_frac);
+
+/* model_next_event of a block without events of its own. */
+#define MODEL_NO_OWN_EVENTS                                                                            \
+    int model_next_event(Instance *inst, long long k, double frac, long long *at_k, double *at_frac) { \
+        (void)inst, (void)k, (void)frac, (void)at_k, (void)at_frac;                                    \
+        return 0;                                                                                      \
+    }
+
 /* --- Model Exchange (FMI 2.0 chapter 3), provided by each model file ------------
  * Continuous states x (MODEL_N_STATES), their derivatives and the event
  * indicators (MODEL_N_INDICATORS) are functions of the time (time_at(inst, 0)),

@@ -334,3 +334,5 @@ void model_event_update(Instance *inst, int *states_changed) {
 }
 
 double model_me_next_time_event(Instance *inst) { return sampler_next(inst, &state_of(inst)->me, MODEL_DEFAULT_STEP); }
+
+MODEL_NO_OWN_EVENTS

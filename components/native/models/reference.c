@@ -49,3 +49,5 @@ double model_me_next_time_event(Instance *inst) {
     const ModelState *m = state_of(inst);
     return m->step_height != 0.0 && time_at(inst, 0) < m->step_time ? m->step_time : INFINITY;
 }
+
+MODEL_NO_OWN_EVENTS

@@ -43,3 +43,5 @@ double model_me_next_time_event(Instance *inst) {
     (void)inst;
     return INFINITY;
 }
+
+MODEL_NO_OWN_EVENTS
