@@ -337,3 +337,112 @@ def test_the_fmi3_front_knows_no_model():
     text = (FRONT / "fmi3_glue.c").read_text()
     found = sorted(set(re.findall(r"\bVR_(?!time\b|Ts\b|FIRST_)\w+", text)))
     assert not found, found
+
+
+# --- directional derivatives (model exchange) ----------------------------------------------------
+
+# the plant with its pole and extra mode too; CgLp at its defaults
+DD_CASES = [("PiezoPlant", {}), ("PiezoPlant", PLANT_VARIANT), ("CgLp", {})]
+
+
+def _me_at(fmu, vr, md, rng, state_scale, u, initialization):
+    """The instance at random states (of the states' nominals) and input u: in initialization mode, or
+    past the first event in continuous-time mode."""
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    if not initialization:
+        fmu.exitInitializationMode()
+        fmu.newDiscreteStates()
+        fmu.enterContinuousTimeMode()
+    n = md.numberOfContinuousStates
+    x = [float(v) for v in rng.normal(0.0, 1.0, n) * state_scale]
+    if not initialization:
+        fmu.setContinuousStates((ctypes.c_double * n)(*x), n)
+        fmu.setTime(3.3e-5)
+    fmu.setReal([vr["u"]], [u])
+    return x
+
+
+def _evaluate(fmu, md, vr, x, u, unknowns, initialization):
+    """The unknowns at states x (continuous-time mode) and input u."""
+    n = md.numberOfContinuousStates
+    if not initialization:
+        fmu.setContinuousStates((ctypes.c_double * n)(*x), n)
+    fmu.setReal([vr["u"]], [u])
+    return np.array(fmu.getReal(unknowns))
+
+
+@pytest.mark.parametrize("initialization", (False, True), ids=("continuous-time", "initialization"))
+@pytest.mark.parametrize("model, parameters", DD_CASES, ids=("plant", "plant-mode-pole", "cglp"))
+def test_directional_derivatives_equal_central_differences(native_fmus, tmp_path, model, parameters, initialization):
+    """fmi2GetDirectionalDerivative of every state derivative and Real output along random seeds of the
+    states and the input equals the central difference (f(x + e v) - f(x - e v)) / 2e to 1e-6 relative;
+    in initialization mode the plant's h and u_amp are functions of u through the clip and Bouc-Wen."""
+    md, fmu = model2(native_fmus[model], tmp_path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    for name, value in parameters.items():
+        fmu.setReal([vr[name]], [value])
+    assert md.modelExchange.providesDirectionalDerivative
+    rng = np.random.default_rng(5)
+    nominals = np.array(state_nominals(model, {**defaults(model), **parameters}))
+    u = 37.0 if model == "PiezoPlant" else 0.4
+    x = _me_at(fmu, vr, md, rng, nominals, u, initialization)
+    states = [v for v in md.modelVariables if v.derivative is not None]
+    unknowns = [v.valueReference for v in states] + [v.valueReference for v in md.modelVariables
+                                                     if v.causality == "output" and v.type == "Real"]
+    knowns = [v.derivative.valueReference for v in states] + [vr["u"]]
+    for trial in range(3):
+        v_x = rng.normal(0.0, 1.0, len(states)) * nominals
+        v_u = float(rng.normal(0.0, 1.0)) * (5.0 if model == "PiezoPlant" else 0.1)
+        seed = list(v_x) + [v_u]
+        if initialization:            # the states are at rest there: along the input only
+            seed = [0.0] * len(states) + [v_u]
+        got = np.array(fmu.getDirectionalDerivative(unknowns, knowns, seed))
+        eps = 1e-6
+        up = _evaluate(fmu, md, vr, list(np.array(x) + eps * np.array(seed[:-1])), u + eps * seed[-1], unknowns,
+                       initialization)
+        down = _evaluate(fmu, md, vr, list(np.array(x) - eps * np.array(seed[:-1])), u - eps * seed[-1], unknowns,
+                         initialization)
+        central = (up - down) / (2 * eps)
+        scale = np.maximum(np.abs(central), 1e-300)
+        worst = np.max(np.abs(got - central) / np.maximum(scale, np.abs(central).max() * 1e-9))
+        print(f"{model} {parameters or ''} {'init' if initialization else 'ct'} trial {trial}: "
+              f"max relative |J v - central difference| = {worst:.2g}")
+        np.testing.assert_allclose(got, central, rtol=1e-6, atol=1e-9 * np.abs(central).max())
+        _evaluate(fmu, md, vr, x, u, unknowns, initialization)
+    fmu.freeInstance()
+
+
+def test_fmi3_directional_derivatives_are_the_fmi2_ones(native_fmus, native3_fmus, tmp_path):
+    """The same model file behind both fronts: fmi3GetDirectionalDerivative of CgLp in continuous-time
+    mode at the state the FMI 2.0 test sets gives the FMI 2.0 numbers to the bit."""
+    from fmpy.fmi3 import FMU3Model
+    md3 = read_model_description(str(native3_fmus["CgLp"]))
+    fmu3 = FMU3Model(guid=md3.guid, unzipDirectory=extract(str(native3_fmus["CgLp"]), str(tmp_path / "u3")),
+                     modelIdentifier=md3.modelExchange.modelIdentifier, instanceName="m3")
+    fmu3.instantiate()
+    vr3 = {v.name: v.valueReference for v in md3.modelVariables}
+    fmu3.enterInitializationMode(startTime=0.0)
+    fmu3.exitInitializationMode()
+    fmu3.updateDiscreteStates()
+    fmu3.enterContinuousTimeMode()
+    x = [0.3, -40.0, 2e-10, -3e-6]
+    fmu3.setContinuousStates((ctypes.c_double * 4)(*x), 4)
+    fmu3.setFloat64([vr3["u"]], [0.4])
+    unknowns = [vr3["der(x_R[1])"], vr3["der(x_L[2])"], vr3["y"]]
+    knowns = [vr3["x_R[1]"], vr3["x_L[1]"], vr3["u"]]
+    got3 = fmu3.getDirectionalDerivative(unknowns, knowns, [1.0, 1e-9, 0.5])
+    fmu3.freeInstance()
+    md, fmu = model2(native_fmus["CgLp"], tmp_path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.newDiscreteStates()
+    fmu.enterContinuousTimeMode()
+    fmu.setContinuousStates((ctypes.c_double * 4)(*x), 4)
+    fmu.setReal([vr["u"]], [0.4])
+    got2 = fmu.getDirectionalDerivative([vr["der(x_R[1])"], vr["der(x_L[2])"], vr["y"]],
+                                        [vr["x_R[1]"], vr["x_L[1]"], vr["u"]], [1.0, 1e-9, 0.5])
+    fmu.freeInstance()
+    assert list(got3) == list(got2)

@@ -195,7 +195,8 @@ def variables_header(model: str, guid: str | None = None, model_exchange: bool =
              f'#define MODEL_GUID "{{{guid}}}"' if guid else "/* MODEL_GUID follows from the digest */",
              f"#define MODEL_DISCRETE {int(bool(cls.discrete))}",
              f"#define MODEL_ANY_STEP {int(bool(cls.discrete and cls.any_step))}",
-             f"#define MODEL_DEFAULT_STEP {step!r}"]
+             f"#define MODEL_DEFAULT_STEP {step!r}",
+             f"#define MODEL_DIRECTIONAL {int(model_exchange)}  /* fmi2GetDirectionalDerivative: machine.c */"]
     rows = _variables(xml)
     me = me_declaration(model) if model_exchange else NO_ME_STATES
     lines += [f"#define MODEL_N_STATES {len(me['states'])}",
@@ -283,7 +284,8 @@ def _add_model_exchange(model, root, cs):
                          completedIntegratorStepNotNeeded="false",
                          canBeInstantiatedOnlyOncePerProcess="false",
                          canNotUseMemoryManagementFunctions="true",
-                         canGetAndSetFMUstate="true", canSerializeFMUstate="true")
+                         canGetAndSetFMUstate="true", canSerializeFMUstate="true",
+                         providesDirectionalDerivative="true")     # exact: model.h model_me_directional
     element.append(ET.fromstring(ET.tostring(cs.find("SourceFiles"))))
     root.insert(list(root).index(cs), element)
     root.set("numberOfEventIndicators", str(me["indicators"]))
@@ -352,11 +354,13 @@ def native_model_description3(model: str, digest: str) -> bytes:
     root.set("generationTool", generation_tool(NATIVE_BUILDER, "C99, FMI 3.0", digest))
     common = {"modelIdentifier": model, "needsExecutionTool": "false",
               "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
-              "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false"}
-    ET.SubElement(root, "ModelExchange", common, needsCompletedIntegratorStep="true")
+              "canSerializeFMUState": "true"}
+    ET.SubElement(root, "ModelExchange", common, needsCompletedIntegratorStep="true",
+                  providesDirectionalDerivatives="true")       # exact: model.h model_me_directional
     # any step size (the sample instants inside it); events in a
     # step handed to the importer in event mode, at their time with early return (fmi3_glue.c)
-    ET.SubElement(root, "CoSimulation", common, canHandleVariableCommunicationStepSize="true",
+    ET.SubElement(root, "CoSimulation", common, providesDirectionalDerivatives="false",
+                  canHandleVariableCommunicationStepSize="true",
                   hasEventMode="true", mightReturnEarlyFromDoStep="true",
                   canReturnEarlyAfterIntermediateUpdate="false", providesIntermediateUpdate="false",
                   maxOutputDerivativeOrder="0")

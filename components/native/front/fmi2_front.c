@@ -67,6 +67,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 /* --- not provided (the model description says so) ------------------------------------------------ */
 
+#if !MODEL_DIRECTIONAL /* the native front's: fmi2_glue.c */
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
                                         const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],
                                         fmi2Real dvUnknown[]) {
@@ -74,6 +75,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     ENTER(c, ANY_LIVE, "GetDirectionalDerivative");
     NOT_PROVIDED("GetDirectionalDerivative", "providesDirectionalDerivative is false");
 }
+#endif
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                                        const fmi2Integer order[], const fmi2Real value[]) {

@@ -184,3 +184,12 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
 /* Continuous-time mode, the time, the states, derivatives, event indicators and nominals: machine.h. */
 #define ME_ENTER ENTER
 ME_FUNCTIONS(fmi2Status, fmi2Component, fmi2Real, fmi2Boolean, GetDerivatives)
+
+/* The derivatives' and outputs' sensitivities to the states and inputs (model exchange): machine.h. */
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[]) {
+    ENTER(c, MASK_GetDirectionalDerivative, "GetDirectionalDerivative");
+    return STATUS(me_directional(inst, vUnknown_ref, nUnknown, vKnown_ref, nKnown, dvKnown, dvUnknown,
+                                 "GetDirectionalDerivative"));
+}

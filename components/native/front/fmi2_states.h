@@ -43,6 +43,7 @@ typedef enum {
 #define MASK_GetContinuousStates MASK_GetEventIndicators
 #define MASK_GetDerivatives (InitializationMode | ME_MODES | Terminated | Error)
 #define MASK_GetNominals (Instantiated | InitializationMode | ME_MODES | Terminated | Error)
+#define MASK_GetDirectionalDerivative MASK_GetDerivatives
 
 static inline const char *state_name(int state) {
     switch (state) {

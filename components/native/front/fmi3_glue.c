@@ -519,6 +519,19 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
 #define MASK_GetContinuousStates MASK_GetStates
 ME_FUNCTIONS(fmi3Status, fmi3Instance, fmi3Float64, fmi3Boolean, GetContinuousStateDerivatives)
 
+/* The derivatives' and outputs' sensitivities to the states and inputs: machine.h (one value a
+ * variable: no arrays among the variables). */
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                        size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
+    ME_ENTER(instance, MASK_GetStates, "GetDirectionalDerivative");
+    if (nSeed != nKnowns || nSensitivity != nUnknowns)
+        FAIL("fmi3GetDirectionalDerivative: %lu seeds for %lu knowns, %lu sensitivities for %lu unknowns",
+             (unsigned long)nSeed, (unsigned long)nKnowns, (unsigned long)nSensitivity, (unsigned long)nUnknowns);
+    return STATUS(
+        me_directional(inst, unknowns, nUnknowns, knowns, nKnowns, seed, sensitivity, "GetDirectionalDerivative"));
+}
+
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     ENTER(instance, ANY_LIVE, "GetNumberOfEventIndicators");
     NEED_ARRAY(nEventIndicators, 1, "nEventIndicators");
@@ -572,7 +585,6 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
         (void)nSensitivity;                                                                                           \
         NOT_PROVIDED(#fname, flag " is false");                                                                       \
     }
-DERIVATIVE_FUNCTION(GetDirectionalDerivative, "providesDirectionalDerivatives")
 DERIVATIVE_FUNCTION(GetAdjointDerivative, "providesAdjointDerivatives")
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,

@@ -490,3 +490,46 @@ int me_array(Instance *inst, MeArray what, double x[], size_t n, const char *cal
         return 1;
     }
 }
+
+/* A derivative of a continuous state, or a Real output: what a directional derivative is of. */
+static int is_unknown(unsigned vr) {
+    if (vr >= VR_FIRST_DERIVATIVE && vr < VR_FIRST_DERIVATIVE + MODEL_N_STATES) return 1;
+    return vr < N_VARIABLES && VARIABLES[vr].causality == OUTPUT && VARIABLES[vr].type == REAL;
+}
+
+/* A continuous state or an input: what a directional derivative is taken along. */
+static int is_known(unsigned vr) {
+    if (vr >= VR_FIRST_STATE && vr < VR_FIRST_STATE + MODEL_N_STATES) return 1;
+    return vr < N_VARIABLES && VARIABLES[vr].causality == INPUT;
+}
+
+int me_directional(Instance *inst, const unsigned unknowns[], size_t n_unknowns, const unsigned knowns[],
+                   size_t n_knowns, const double seed[], double sensitivity[], const char *call) {
+    double s[N_VARIABLES], d[N_VARIABLES]; /* seeds and sensitivities by value reference */
+    if (!core(inst)->m.me)
+        return refuse(inst,
+                      "%s%s: directional derivatives are those of model exchange, this instance runs co-simulation",
+                      VERSION.prefix, call);
+    if (!check_array(inst, unknowns, n_unknowns, "unknowns") || !check_array(inst, knowns, n_knowns, "knowns") ||
+        !check_array(inst, seed, n_knowns, "seed") || !check_array(inst, sensitivity, n_unknowns, "sensitivity"))
+        return 0;
+    for (size_t i = 0; i < n_unknowns; i++)
+        if (!is_unknown(unknowns[i]))
+            return refuse(inst, "%s%s: value reference %u is not a state derivative or a Real output of %s",
+                          VERSION.prefix, call, unknowns[i], MODEL_NAME);
+    memset(s, 0, sizeof s);
+    for (size_t i = 0; i < n_knowns; i++) {
+        if (!is_known(knowns[i]))
+            return refuse(inst, "%s%s: value reference %u is not a continuous state or an input of %s", VERSION.prefix,
+                          call, knowns[i], MODEL_NAME);
+        if (!isfinite(seed[i]))
+            return refuse(inst, "%s%s: seed %lu = %s is not finite", VERSION.prefix, call, (unsigned long)i + 1,
+                          nonfinite_text(seed[i]));
+        s[knowns[i]] += seed[i];
+    }
+    if (core(inst)->m.stale && !machine_setup(inst)) return 0;
+    memset(d, 0, sizeof d);
+    model_me_directional(inst, s, d);
+    for (size_t j = 0; j < n_unknowns; j++) sensitivity[j] = d[unknowns[j]];
+    return 1;
+}

@@ -205,6 +205,11 @@ typedef enum { ME_SET_STATES, ME_GET_STATES, ME_DERIVATIVES, ME_INDICATORS, ME_N
 /* An array x of n values (written but for ME_SET_STATES), n as the model has them. */
 int me_array(Instance *inst, MeArray what, double x[], size_t n, const char *call);
 
+/* GetDirectionalDerivative: sensitivity[j] = sum_i d unknowns[j] / d knowns[i] seed[i], the unknowns
+ * derivatives or Real outputs, the knowns states or inputs (model_me_directional). */
+int me_directional(Instance *inst, const unsigned unknowns[], size_t n_unknowns, const unsigned knowns[],
+                   size_t n_knowns, const double seed[], double sensitivity[], const char *call);
+
 /* The function of one array, `ctype` its values' type. */
 #define ME_ARRAY_FUNCTION(Status, Handle, name, mask, what, ctype)  \
     Status FMI(name)(Handle c, ctype x[], size_t n) {               \

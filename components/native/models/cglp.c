@@ -368,6 +368,19 @@ void model_me_nominals(Instance *inst, double nominal[]) {
     nominal[3] = 1.0 / w_f;
 }
 
+/* A_r, B_r and C_r of eq. Arhocglp: the derivatives and y are linear in x and u. */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    const Sore *r = &m->sore;
+    const double *x = s + VR_FIRST_STATE, *c = m->c;
+    double e = s[VR_u], *dx = d + VR_FIRST_DERIVATIVE;
+    dx[0] = r->a * x[0] + r->b * x[1] + r->b0 * e;
+    dx[1] = r->c * x[0] + r->d * x[1] + r->b1 * e;
+    dx[2] = x[3];
+    dx[3] = x[0] - m->wf * m->wf * x[2] - 2.0 * m->wf * x[3];
+    d[VR_y] = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+}
+
 void model_me_event_indicators(Instance *inst, double z[]) {
     const ModelState *m = state_of(inst);
     double e = trigger_input(inst);

@@ -39,3 +39,9 @@ void model_event_update(Instance *inst, int *states_changed) {
 }
 
 MODEL_NO_OWN_EVENTS
+
+/* y is held between samples; before the first, y = b[0] u + the state's part (df2t_output). */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    d[VR_y] = m->me.samples ? 0.0 : m->c.b[0] * s[VR_u];
+}

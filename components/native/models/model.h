@@ -130,6 +130,13 @@ void model_me_derivatives(Instance *inst, double dx[]);
 void model_me_nominals(Instance *inst, double nominal[]);
 void model_me_event_indicators(Instance *inst, double z[]);
 
+/* Directional derivatives at the current time, states, inputs and discrete state (the ME part of
+ * fmi2/3GetDirectionalDerivative): d[vr] of each state derivative (VR_FIRST_DERIVATIVE + i) and
+ * Real output for the seeds s[vr] of the states (VR_FIRST_STATE + i) and the inputs, both indexed
+ * by value reference (the rest of d is 0). Exact: the linear parts' matrices, and 0 for what is
+ * constant between events (a held sample). */
+void model_me_directional(Instance *inst, const double s[], double d[]);
+
 /* Outputs at the current time, states and inputs, written into vars(). */
 void model_me_outputs(Instance *inst);
 

@@ -303,6 +303,37 @@ void model_me_nominals(Instance *inst, double nominal[]) {
     for (int i = 0; i < STATES_MAX; i++) nominal[i] = m->nominal[i];
 }
 
+/* dx/dt = A x + B w with w held between the samples: A alone; y and displacement C x. h and u_amp
+ * are held after the first sample (u_amp follows the pole's state); before it they are
+ * model_outputs' functions of u: the clip (1 inside +-u_max), the slew limit (0 where it limits),
+ * the pole, Bouc-Wen's slope (bouc_wen_slope). */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    const double *x = s + VR_FIRST_STATE, *c = m->C;
+    double *dx = d + VR_FIRST_DERIVATIVE;
+    for (int i = 0; i < STATES_MAX; i++) {
+        double acc = 0.0;
+        if (i < m->n) {
+            acc = m->A[i][0] * x[0];
+            for (int j = 1; j < m->n; j++) acc += m->A[i][j] * x[j];
+        }
+        dx[i] = acc;
+    }
+    double ds = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+    d[VR_y] = ds;
+    d[VR_displacement] = ds / m->sensor_gain;
+    if (m->me.samples) {
+        d[VR_u_amp] = m->pole ? x[m->n - 1] : 0.0;
+        d[VR_h] = 0.0;
+        return;
+    }
+    double u = vars(inst)[VR_u], u_c = command(m, u);
+    int passes = -m->u_max < u && u < m->u_max && u_c == u; /* neither clipped nor slew-limited */
+    double du_amp = m->pole ? x[m->n - 1] : passes ? s[VR_u] : 0.0;
+    d[VR_u_amp] = du_amp;
+    d[VR_h] = m->hysteresis ? bouc_wen_slope(&m->bw, voltage(m, u_c)) * du_amp : 0.0;
+}
+
 void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; }
 
 int model_me_step_event(Instance *inst) {

@@ -51,3 +51,9 @@ double model_me_next_time_event(Instance *inst) {
 }
 
 MODEL_NO_OWN_EVENTS
+
+/* r(t) has neither states nor inputs. */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    (void)inst, (void)s;
+    d[VR_y] = 0.0;
+}

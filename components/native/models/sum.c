@@ -45,3 +45,11 @@ double model_me_next_time_event(Instance *inst) {
 }
 
 MODEL_NO_OWN_EVENTS
+
+/* y = sum_i sign_i u_i: linear. */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    double y = 0.0;
+    for (int i = 0; i < 4; i++) y += m->sign[i] * s[INPUTS[i]];
+    d[VR_y] = y;
+}

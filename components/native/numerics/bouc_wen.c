@@ -41,3 +41,9 @@ double bouc_wen_commit(BoucWen *bw, double u) {
     bw->u_last = u;
     return bw->h;
 }
+
+double bouc_wen_slope(const BoucWen *bw, double u) {
+    double du = u - bw->u_last, s = du < 0.0 ? -1.0 : 1.0, rate = du < 0.0 ? -bw->a_down : bw->a_up;
+    double h = jump(bw, bw->h, du), k = s * h < 0.0 ? bw->beta - bw->gamma : bw->beta + bw->gamma;
+    return s * (rate - k * h);
+}

@@ -8,6 +8,10 @@ typedef struct {
 } BoucWen;
 
 /* h after a jump of the input to u, not committed (BoucWen.peek). */
+/* d bouc_wen_peek / du: dh/dv = rate - k h at the travel's end (v = sign(du) du); at du = 0, where
+ * the two branches meet, the rising one's. */
+double bouc_wen_slope(const BoucWen *bw, double u);
+
 double bouc_wen_peek(const BoucWen *bw, double u);
 
 /* Make the jump to u; returns the new h (BoucWen.commit). */
