@@ -130,8 +130,9 @@ def test_fmusim_cvode_at_tight_tolerance_completes(native_fmus, tmp_path):
 
 
 @pytest.mark.xfail(strict=True, reason="fmusim restarts CVODE at every time event (the plant's input is sampled "
-                   "at Ts: 1e4 restarts a second) and holds a continuous input between its solver stops; "
-                   "measured 2.3e-2 (plant) and 1.3e-1 (CgLp, at its resets) of max |.|")
+                   "at Ts: 1e4 restarts a second), CgLp's y is a near-cancellation of its states after a "
+                   "reset, and fmusim holds a continuous input between root-function calls; measured "
+                   "2.0e-2 (plant) and 1.6e-1 (CgLp) of max |.| (docs/interop.md)")
 @pytest.mark.parametrize("model", sorted(ME_CASES))
 def test_fmusim_cvode_default_tolerance_is_near_tight(native_fmus, tmp_path, model):
     rows, stop, name = ME_CASES[model]
