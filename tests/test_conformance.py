@@ -13,6 +13,7 @@ or against a closed form.
 | FMI 2.0 getters in Initialization Mode                    | test_fmi2_me_getters_in_initialization_mode       |
 | no lazily initialised static state in the front           | test_the_front_has_no_lazily_initialised_cache    |
 | FMI 3.0 XML without blank lines, time with its unit       | test_fmi3_description_is_clean_and_time_has_unit  |
+| a unit on every state and derivative, der(x) in unit(x)/s | test_states_and_derivatives_have_units            |
 | a non-empty requiredIntermediateVariables is accepted     | test_required_intermediate_variables_accepted     |
 | event mode: the sample happens in fmi3UpdateDiscreteStates | test_event_mode_samples_in_update_discrete_states |
 | event mode: the resets of the run without event mode       | test_event_mode_counts_the_resets_of_a_sine       |
@@ -235,6 +236,28 @@ def test_fmi3_description_is_clean_and_time_has_unit(native3_fmus, model):
     md = read_model_description(str(native3_fmus[model]))
     time = next(v for v in md.modelVariables if v.causality == "independent")
     assert time.unit == "s" and "s" in [unit.name for unit in md.unitDefinitions]
+
+
+@pytest.mark.parametrize("version", (2, 3))
+@pytest.mark.parametrize("model", ("PiezoPlant", "CgLp"))
+def test_states_and_derivatives_have_units(native_fmus, native3_fmus, model, version):
+    """Each continuous state has a unit, and its derivative the unit divided by s (the base units'
+    exponents: s one less, the others equal)."""
+    md = read_model_description(str((native_fmus if version == 2 else native3_fmus)[model]))
+    units = {unit.name: unit.baseUnit for unit in md.unitDefinitions}
+
+    def exponents(name):
+        base = units[name]
+        return {k: getattr(base, k) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")}
+
+    derivatives = [v for v in md.modelVariables if v.derivative is not None]
+    assert len(derivatives) == md.numberOfContinuousStates > 0
+    for der in derivatives:
+        x = der.derivative
+        assert x.unit and der.unit, (x.name, x.unit, der.name, der.unit)
+        want = exponents(x.unit)
+        want["s"] -= 1
+        assert exponents(der.unit) == want, (x.name, x.unit, der.unit)
 
 
 def test_required_intermediate_variables_accepted(native3_fmus, tmp_path):

@@ -201,8 +201,8 @@ def state_nominals(model: str, p: Mapping[str, Any]) -> tuple[float, ...]:
     importer's absolute tolerance rtol * nominal): the size a state reaches for an input of its
     scale. PiezoPlant (input scale u_max): P_n's companion state x[i] = s^(4-i) u / den(s) of eq.
     plantnominal is u_max / w_c^i at w_c = den(0)^(1/4) = (Pn_a0 Pn_b0)^(1/4), the extra mode's
-    u_max / w_m and u_max / w_m^2, the amplifier pole's u_max, 1 for a state the parameters leave
-    unused. CgLp (an input of 1 V) of eq. Arhocglp: x_R 1 and omega_r, the lead's x_L 1/omega_f^2
+    u_max / w_m and u_max / w_m^2 (states 5, 6), the amplifier pole's u_max (state 7), 1 for a state
+    the parameters leave unused. CgLp (an input of 1 V) of eq. Arhocglp: x_R 1 and omega_r, the lead's x_L 1/omega_f^2
     and 1/omega_f. components/native/models repeat these operations; 1 for a parameter out of range."""
     if model == "CgLp":
         w_f = float(p["omega_f"])
@@ -217,13 +217,11 @@ def state_nominals(model: str, p: Mapping[str, Any]) -> tuple[float, ...]:
     for i in range(4):
         x = x / w_c
         nominal[i] = x
-    n = 4
     if p["mode_gain"] != 0.0:
         w_m = 2.0 * math.pi * float(p["mode_frequency"])
         nominal[4], nominal[5] = u_max / w_m, u_max / w_m / w_m
-        n = 6
     if p["amp_bandwidth"] != 0.0:
-        nominal[n] = u_max
+        nominal[6] = u_max
     return tuple(nominal)
 
 

@@ -50,7 +50,7 @@ if TYPE_CHECKING:
 
     class MEDeclaration(TypedDict):
         """One model's Model Exchange interface, as ME_DECLARATIONS holds it."""
-        states: tuple[tuple[str, str], ...]     # (name, description) of each continuous state
+        states: tuple[tuple[str, str, str, str], ...]   # (name, description, unit, derivative's unit)
         indicators: int
         continuous: tuple[str, ...]
 
@@ -77,13 +77,22 @@ COMMON_SOURCES_FMI3 = ("fmi3_glue.c", "machine.c", "fmi_front.c", "checks.c")
 # Model Exchange, declared here once for the XML and variables.h: each model's continuous
 # states (name, description), its number of event indicators, and the variables that are
 # continuous-time in ME although the CS kind samples them (variability "continuous").
-PLANT_STATES = tuple((f"x[{i}]", f"Plant state {i}: P_n (1-4, eq. plantnominal), extra mode "
-                      "(5-6), amplifier pole (last); unused ones stay 0") for i in range(1, 8))
+# (name, description, unit, the derivative's unit): P_n's companion states x[i] = s^(4-i) u / den(s)
+# of eq. plantnominal, the extra mode's, the amplifier pole's (a slot each, 0 when unused)
+PLANT_STATES = tuple((f"x[{i}]", f"Plant state {i}: {part}; 0 when the parameters leave it unused",
+                      unit, der) for i, part, unit, der in (
+    (1, "P_n companion state s^3 u / den(s) (eq. plantnominal)", "V.s", "V"),
+    (2, "P_n companion state s^2 u / den(s) (eq. plantnominal)", "V.s2", "V.s"),
+    (3, "P_n companion state s u / den(s) (eq. plantnominal)", "V.s3", "V.s2"),
+    (4, "P_n companion state u / den(s) (eq. plantnominal)", "V.s4", "V.s3"),
+    (5, "extra mode state 1", "V.s", "V"),
+    (6, "extra mode state 2", "V.s2", "V.s"),
+    (7, "amplifier pole: the amplifier's output voltage", "V", "V/s")))
 ME_DECLARATIONS: dict[str, MEDeclaration] = {
-    "CgLp": {"states": (("x_R[1]", "SORE state x_R[1] = R's output (eq. Arhocglp)"),
-                        ("x_R[2]", "SORE state x_R[2] (eq. Arhocglp)"),
-                        ("x_L[1]", "Lead state x_L[1] (eq. Arhocglp)"),
-                        ("x_L[2]", "Lead state x_L[2] (eq. Arhocglp)")),
+    "CgLp": {"states": (("x_R[1]", "SORE state x_R[1] = R's output (eq. Arhocglp)", "V", "V/s"),
+                        ("x_R[2]", "SORE state x_R[2] (eq. Arhocglp)", "V/s", "V/s2"),
+                        ("x_L[1]", "Lead state x_L[1] (eq. Arhocglp)", "V.s2", "V.s"),
+                        ("x_L[2]", "Lead state x_L[2] (eq. Arhocglp)", "V.s", "V")),
              "indicators": 1, "continuous": ("u", "u_reset", "y")},
     "PiezoPlant": {"states": PLANT_STATES, "indicators": 0, "continuous": ()},
     # r(t) in ME, at the time SetTime gives (its step at step_time a time event)
@@ -104,7 +113,7 @@ def _indicator_names(me):
 
 def _me_rows(me, first_vr):
     """variables.h rows of the continuous states and their derivatives, after the slave's."""
-    states = [name for name, _ in me["states"]]
+    states = [name for name, *_ in me["states"]]
     names = states + [f"der({name})" for name in states]
     return [(first_vr + i, name, "REAL", "LOCAL", 0.0) for i, name in enumerate(names)]
 
@@ -296,20 +305,44 @@ def _add_model_exchange(model, root, cs):
     first = len(variables) + 1                          # 1-based index of the first state
     states = me["states"]
     nominals = state_nominals(model, defaults(model))   # at the defaults; GetNominals follows the parameters
-    for i, (name, text) in enumerate(states):
+    for i, (name, text, unit, _) in enumerate(states):
         sv = ET.SubElement(variables, "ScalarVariable", name=name, valueReference=str(first - 1 + i),
                            description=f"{text}; Model Exchange (0 in co-simulation)",
                            causality="local", variability="continuous",
                            initial="calculated")
-        ET.SubElement(sv, "Real", nominal=repr(nominals[i]))
-    for i, (name, text) in enumerate(states):
+        ET.SubElement(sv, "Real", unit=unit, nominal=repr(nominals[i]))
+    for i, (name, text, _, unit) in enumerate(states):
         sv = ET.SubElement(variables, "ScalarVariable", name=f"der({name})",
                            valueReference=str(first - 1 + len(states) + i),
                            description=f"Derivative of {name}; Model Exchange (0 in co-simulation)",
                            causality="local",
                            variability="continuous", initial="calculated")
-        ET.SubElement(sv, "Real", derivative=str(first + i))
+        ET.SubElement(sv, "Real", unit=unit, derivative=str(first + i))
+    _define_units(root, [u for _, _, unit, der in states for u in (unit, der)])
     _me_structure(root.find("ModelStructure"), first, len(states))
+
+
+# SI decomposition of the states' units beyond the slaves' (components.fmi.base.UNITS)
+STATE_UNITS = {"V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
+               "V/s2": {"kg": 1, "m": 2, "s": -5, "A": -1}, "V.s": {"kg": 1, "m": 2, "s": -2, "A": -1},
+               "V.s2": {"kg": 1, "m": 2, "s": -1, "A": -1}, "V.s3": {"kg": 1, "m": 2, "A": -1},
+               "V.s4": {"kg": 1, "m": 2, "s": 1, "A": -1}}
+
+
+def _define_units(root, names):
+    """<Unit> definitions of the named units that the description does not define yet, in order."""
+    units = root.find("UnitDefinitions")
+    if units is None and names:
+        units = ET.Element("UnitDefinitions")
+        root.insert(list(root).index(root.find("ModelExchange")) + 2, units)
+    known = {unit.get("name") for unit in units} if units is not None else set()
+    for name in dict.fromkeys(names):
+        if name not in known:
+            ET.SubElement(ET.SubElement(units, "Unit", name=name), "BaseUnit",
+                          {k: str(v) for k, v in STATE_UNITS[name].items()})
+            known.add(name)
+    if units is not None:      # sorted by name, as the slaves write theirs
+        units[:] = sorted(units, key=lambda unit: unit.get("name"))
 
 
 def _me_structure(structure, first, n):
@@ -384,8 +417,9 @@ def native_model_description3(model: str, digest: str) -> bytes:
     first = len(vr_of)
     for i, name in enumerate(_indicator_names(me)):
         ET.SubElement(variables, "Float64", name=name, valueReference=str(first + i),
-                      description=f"Event indicator {i + 1} (Model Exchange; 0 in co-simulation)",
-                      causality="local", variability="continuous", initial="calculated")
+                      description=f"Event indicator {i + 1} (Model Exchange; 0 in co-simulation): the trigger "
+                      "input's distance to its crossing", causality="local", variability="continuous",
+                      initial="calculated", unit="V")
     ET.SubElement(variables, "Float64", name="time", valueReference=str(first + me["indicators"]),
                   causality="independent", variability="continuous", description="Simulation time")
     variables[-1].set("unit", "s")

@@ -275,32 +275,37 @@ int model_me_setup(Instance *inst) {
     return 1;
 }
 
+/* The ME state vector has a slot for each part, whether the parameters use it or not: P_n 0-3, the
+ * extra mode 4-5, the amplifier pole 6 (each slot one meaning and one unit); the state i of A the
+ * slot it fills. */
+static int slot(const ModelState *m, int i) { return m->pole && i == m->n - 1 ? STATES_MAX - 1 : i; }
+
 void model_me_get_states(Instance *inst, double x[]) {
     const ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) x[i] = m->x[i];
+    for (int i = 0; i < STATES_MAX; i++) x[i] = 0.0;
+    for (int i = 0; i < m->n; i++) x[slot(m, i)] = m->x[i];
 }
 
 void model_me_set_states(Instance *inst, const double x[]) {
     ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) m->x[i] = i < m->n ? x[i] : 0.0;
+    for (int i = 0; i < STATES_MAX; i++) m->x[i] = i < m->n ? x[slot(m, i)] : 0.0;
 }
 
 void model_me_derivatives(Instance *inst, double dx[]) {
     const ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) {
-        double acc = 0.0;
-        if (i < m->n) {
-            acc = m->A[i][0] * m->x[0];
-            for (int j = 1; j < m->n; j++) acc += m->A[i][j] * m->x[j];
-            for (int q = 0; q < m->inputs; q++) acc += m->B[q][i] * m->w[q];
-        }
-        dx[i] = acc;
+    for (int i = 0; i < STATES_MAX; i++) dx[i] = 0.0;
+    for (int i = 0; i < m->n; i++) {
+        double acc = m->A[i][0] * m->x[0];
+        for (int j = 1; j < m->n; j++) acc += m->A[i][j] * m->x[j];
+        for (int q = 0; q < m->inputs; q++) acc += m->B[q][i] * m->w[q];
+        dx[slot(m, i)] = acc;
     }
 }
 
 void model_me_nominals(Instance *inst, double nominal[]) {
     const ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) nominal[i] = m->nominal[i];
+    for (int i = 0; i < STATES_MAX; i++) nominal[i] = 1.0;
+    for (int i = 0; i < m->n; i++) nominal[slot(m, i)] = m->nominal[i];
 }
 
 /* dx/dt = A x + B w with w held between the samples: A alone; y and displacement C x. h and u_amp
@@ -309,15 +314,14 @@ void model_me_nominals(Instance *inst, double nominal[]) {
  * the pole, Bouc-Wen's slope (bouc_wen_slope). */
 void model_me_directional(Instance *inst, const double s[], double d[]) {
     const ModelState *m = state_of(inst);
-    const double *x = s + VR_FIRST_STATE, *c = m->C;
-    double *dx = d + VR_FIRST_DERIVATIVE;
-    for (int i = 0; i < STATES_MAX; i++) {
-        double acc = 0.0;
-        if (i < m->n) {
-            acc = m->A[i][0] * x[0];
-            for (int j = 1; j < m->n; j++) acc += m->A[i][j] * x[j];
-        }
-        dx[i] = acc;
+    const double *c = m->C;
+    double x[STATES_MAX], *dx = d + VR_FIRST_DERIVATIVE;
+    for (int i = 0; i < STATES_MAX; i++) x[i] = i < m->n ? s[VR_FIRST_STATE + slot(m, i)] : 0.0;
+    for (int i = 0; i < STATES_MAX; i++) dx[i] = 0.0;
+    for (int i = 0; i < m->n; i++) {
+        double acc = m->A[i][0] * x[0];
+        for (int j = 1; j < m->n; j++) acc += m->A[i][j] * x[j];
+        dx[slot(m, i)] = acc;
     }
     double ds = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
     d[VR_y] = ds;
