@@ -67,7 +67,7 @@ def test_native_interface_equals_pythonfmu_except_what_must_differ(model, fmus, 
               "unit", "description")
     # what must differ: Model Exchange's continuous-time variables and states (native_build.py)
     me = me_declaration(model)
-    states = [name for name, _ in me["states"]]
+    states = [name for name, *_ in me["states"]]
     n = len(py.modelVariables)
     expected = [[getattr(v, f) for f in fields] for v in py.modelVariables]
     for row in expected:
