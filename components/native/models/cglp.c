@@ -226,6 +226,24 @@ static int fixed_within(const ModelState *m, double frac, TriggerState t) {
     }
 }
 
+/* Fixed instant j on the sample grid (instant and fraction), as instants() places it: within TOL of
+ * an instant it is that instant. */
+static void fixed_position(const ModelState *m, double j, long long *k, double *frac) {
+    double s = snap((m->phase + j * m->period) / m->Ts), whole = floor(s);
+    *k = (long long)whole;
+    *frac = s - whole;
+}
+
+/* CgLp's own events: its fixed reset instants (method 0; method 1 resets at the sample instants). */
+int model_next_event(Instance *inst, long long k, double frac, long long *at_k, double *at_frac) {
+    const ModelState *m = state_of(inst);
+    if (m->period <= 0.0 || m->method == 1) return 0;
+    for (double j = m->trigger.next_j;; j += 1.0) { /* the first not in a committed interval */
+        fixed_position(m, j, at_k, at_frac);
+        if (*at_k > k || (*at_k == k && *at_frac > frac)) return 1;
+    }
+}
+
 void model_outputs(Instance *inst) {
     ModelState *m = state_of(inst);
     double *v = vars(inst);
@@ -338,6 +356,29 @@ void model_me_derivatives(Instance *inst, double dx[]) {
     dx[1] = r->c * x[0] + r->d * x[1] + r->b1 * e;
     dx[2] = x[3];
     dx[3] = x[0] - m->wf * m->wf * x[2] - 2.0 * m->wf * x[3];
+}
+
+/* components/model/cores.py state_nominals: x_R 1 and omega_r, x_L 1/omega_f^2 and 1/omega_f. */
+void model_me_nominals(Instance *inst, double nominal[]) {
+    const double *v = vars(inst);
+    double w_f = v[VR_omega_f];
+    nominal[0] = 1.0;
+    nominal[1] = v[VR_omega_r];
+    nominal[2] = 1.0 / (w_f * w_f);
+    nominal[3] = 1.0 / w_f;
+}
+
+/* A_r, B_r and C_r of eq. Arhocglp: the derivatives and y are linear in x and u. */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    const Sore *r = &m->sore;
+    const double *x = s + VR_FIRST_STATE, *c = m->c;
+    double e = s[VR_u], *dx = d + VR_FIRST_DERIVATIVE;
+    dx[0] = r->a * x[0] + r->b * x[1] + r->b0 * e;
+    dx[1] = r->c * x[0] + r->d * x[1] + r->b1 * e;
+    dx[2] = x[3];
+    dx[3] = x[0] - m->wf * m->wf * x[2] - 2.0 * m->wf * x[3];
+    d[VR_y] = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
 }
 
 void model_me_event_indicators(Instance *inst, double z[]) {
