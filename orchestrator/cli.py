@@ -218,30 +218,17 @@ def _host_env(args: argparse.Namespace) -> int:
     return 0
 
 
-TABLE = (   # heading, metric key, format
-    ("RMS e [nm]", "rms_error_nm", ".2f"), ("max|e| [nm]", "max_abs_error_nm", ".2f"),
-    ("E<200Hz [nm2]", "error_energy_below_200hz_nm2", ".1f"),
-    ("E>200Hz [nm2]", "error_energy_above_200hz_nm2", ".1f"), ("resets", "reset_count", "d"),
-    ("clip [%]", "clip_fraction", ".1%"), ("max|u_p| [V]", "max_abs_u_p_v", ".4g"),
-)
-
-
 def _table(results: Sequence[RunResult]) -> None:
-    """Every metric of every run, whatever its status; wall time and RTF last."""
-    head = ("topology", "status") + tuple(h for h, _, _ in TABLE) + ("largest signal [V]", "wall [s]", "RTF")
+    """Every metric of every run that has a column (orchestrator.observer.metrics), whatever its status;
+    wall time and RTF last."""
+    from .observer.metrics import cell as metric_cell, table
+    columns = table()
+    head = ("topology", "status") + tuple(h for h, _, _ in columns) + ("wall [s]", "RTF")
     lines = [head]
     for r in results:
         m, s = r.metrics, r.status
-
-        def num(key: str, fmt: str) -> str:
-            value = m.get(key)
-            if value is None or value != value:            # not applicable, or no settled data
-                return "-"
-            return format(value, fmt).replace("%", "")
-        big = m["largest_internal"]
-        lines.append((r.topology, s["status"]) + tuple(num(k, f) for _, k, f in TABLE)
-                     + (f"{big['signal']} {big['value_v']:.4g}", f"{s['wall_time']:.2f}",
-                        f"{s['real_time_factor']:.2f}"))
+        lines.append((r.topology, s["status"]) + tuple(metric_cell(m.get(k), f) for _, k, f in columns)
+                     + (f"{s['wall_time']:.2f}", f"{s['real_time_factor']:.2f}"))
     widths = [max(len(row[i]) for row in lines) for i in range(len(head))]
     for row in lines:
         print("  ".join(cell.rjust(w) if i else cell.ljust(w) for i, (cell, w) in enumerate(zip(row, widths))))

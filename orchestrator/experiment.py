@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 import sys
 import time as clock
-from collections.abc import Callable, Iterable, Mapping
-from dataclasses import KW_ONLY, dataclass, field, fields
+from collections.abc import Callable, Collection, Iterable, Mapping
+from dataclasses import KW_ONLY, dataclass, field, fields, replace
 from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,8 +24,9 @@ from components.model.validation import finite, non_negative, positive, step_cou
 from .cosim import interrupt
 from .cosim.master import CoSimulation
 from .defaults import DEFAULTS
+from .observer import metrics as registry
 from .observer import outcome, output, sink
-from .observer.results import CPSD_COLUMNS, SPECTRUM_METRICS, cpsd_bytes, harmonic_count, spectral_analysis
+from .observer.results import CPSD_COLUMNS, cpsd_bytes, harmonic_count
 from .topologies import COLUMNS, DOB_INPUTS, TOPOLOGIES, VARIANTS, Topology, with_dob_input
 
 if TYPE_CHECKING:
@@ -274,8 +275,9 @@ def run(experiment: Experiment | str | None = None, *, progress: Progress | None
     called every 1000 steps. The run's ``status`` (ok, saturated, growing, diverged; interrupted by
     SIGINT/SIGTERM in a streamed run) and its criteria are in the summary; every metric is computed
     whatever the status, from every step, whatever is recorded. ``metrics`` (default all): the names
-    of the metrics to compute; the periodogram and the harmonic fit run only for the ones they give
-    (results.spectral_analysis; a streamed run keeps its CPSD file), the others come with the status.
+    of the metrics to compute (orchestrator.observer.metrics.REGISTRY; ValueError for another); the
+    periodogram and the harmonic fit run only for the ones they give (a streamed run keeps its CPSD
+    file), the others come with the status.
     ``fmus`` = {model: FMU file} runs those files as they are (checked by the caller: a sweep's
     workers run the bytes its client checked) instead of ensure_fmus(fmu_dir).
 
@@ -292,7 +294,7 @@ def run(experiment: Experiment | str | None = None, *, progress: Progress | None
     check_memory(experiment.stop_time, n, len(setup.topology.connections) + len(setup.topology.signals),
                  streamed=out is not None)
     paths = ensure_fmus(experiment.fmu_dir, experiment.kind.native) if fmus is None else fmus
-    wanted = None if metrics is None else set(metrics)
+    wanted = None if metrics is None else registry.check_names(metrics)
     if out is None:
         return _in_memory(experiment, paths, progress, wanted)
     with output.folder(out):
@@ -322,11 +324,21 @@ def simulation(experiment: Experiment, paths: Mapping[str, Path]) -> CoSimulatio
     """The master of the experiment's interface on the FMUs ``paths``: CoSimulation ('cs') or
     me_master.MeSimulation ('me')."""
     setup = experiment.setup
+    topology = observed_topology(setup.topology)
     if experiment.kind.interface == "cs":
-        return CoSimulation(setup.topology, paths, mode=experiment.master.mode,
+        return CoSimulation(topology, paths, mode=experiment.master.mode,
                             junctions=experiment.master.junctions, overrides=setup.parameters)
     from .cosim.me_master import MeSimulation     # here: only Model Exchange needs its solver (scipy)
-    return MeSimulation(setup.topology, paths, overrides=setup.parameters, rtol=setup.rtol, atol=setup.atol)
+    return MeSimulation(topology, paths, overrides=setup.parameters, rtol=setup.rtol, atol=setup.atol)
+
+
+def observed_topology(topo: Topology) -> Topology:
+    """``topo`` with a signal for every port the metrics read that it does not record (registry.ports_needed:
+    each CgLp's reset_count), so that the master gives it a slot; the recorded columns stay the topology's."""
+    missing = [p for p in registry.ports_needed(topo) if p not in topo.signals.values()]
+    if not missing:
+        return topo
+    return replace(topo, signals={**topo.signals, **{p: p for p in missing}})
 
 
 def reference_frequency(topo: Topology, params: Overrides) -> float:
@@ -336,16 +348,6 @@ def reference_frequency(topo: Topology, params: Overrides) -> float:
         return 0.0
     reference = {**topo.blocks["reference"].parameters, **params.get("reference", {})}
     return float(reference.get("frequency", 0.0))
-
-
-def _spectra(summary: dict[str, Any], time: np.ndarray, e: np.ndarray, step: float, f0: float,
-             wanted: set[str] | None = None) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray] | None]:
-    """(metrics, cpsd) of the error (results.spectral_analysis); summary['spectra'] says how they were made."""
-    summary["spectra"] = {"reference_frequency_hz": f0, "harmonics": harmonic_count(f0, step),
-                          "harmonics_estimator": "joint least squares of e on a constant and cos/sin at every "
-                                                 "harmonic k f0 below Nyquist; power (a^2 + b^2)/2 [nm^2]",
-                          "cpsd": "one-sided periodogram of e [nm] after settling, summed from 0 Hz up [nm^2]"}
-    return spectral_analysis(time, e, step, f0, wanted)
 
 
 def recorded_columns(topo: Topology, chosen: str | Iterable[str] | None = None) -> list[str]:
@@ -421,10 +423,9 @@ def _in_memory(experiment: Experiment, paths: Mapping[str, Path], progress: Prog
     for column in tuple(COLUMNS) + tuple(c for c in setup.topology.signals if c not in COLUMNS):
         port = sim.columns.get(column)
         signals[column] = raw[port] if port else np.zeros_like(raw["time"])
-    metrics, cpsd = _spectra(summary, signals["time"], signals["e"], step, setup.f0, wanted)
-    if "reset_count" in signals:
-        metrics["reset_count"] = int(signals["reset_count"][-1])
-    _label_outcome(summary, metrics, signals, outcome.largest_voltage(raw["time"], raw, sim.units))
+    last = {port: raw[port][-1] for port in registry.reset_ports(setup.topology)}
+    metrics, cpsd = _observe(summary, experiment, signals, last,
+                             outcome.largest_voltage(raw["time"], raw, sim.units), wanted)
     summary["run"] = setup.label
     every = setup.every
     kept = {"time": signals["time"][::every], **{c: signals[c][::every] for c in setup.columns}}
@@ -456,8 +457,8 @@ def _streamed(experiment: Experiment, paths: Mapping[str, Path], progress: Progr
         rows = staged.guard(staged.out / staged.data_name, sink.WRITERS[staged.fmt], staged.data,
                             ["time"] + names, staged.run_id)
         stream = sink.Stream(experiment.steps + 1, len(sim.slots), step, [(c, slot(c)) for c in names], setup.every,
-                             slot("e"), slot("u_p"),
-                             slot("reset_count") if "reset_count" in setup.topology.signals else None,
+                             {signal: slot(signal) for signal in registry.SERIES},
+                             {port: sim.slots[port] for port in registry.reset_ports(setup.topology)},
                              [(p, s) for p, s in sim.slots.items() if sim.units.get(p) == "V"],
                              _Guarded(rows, staged))
         start = clock.perf_counter()
@@ -473,14 +474,10 @@ def _streamed(experiment: Experiment, paths: Mapping[str, Path], progress: Progr
         sim.close()
         if stream is not None:
             stream.close()
-    kept = stream.metric_signals()
-    spectrum = None if wanted is None else wanted | set(SPECTRUM_METRICS)    # the CPSD file needs it
-    metrics, cpsd = _spectra(summary, kept["time"], kept["e"], step, setup.f0, spectrum)
+    metrics, cpsd = _observe(summary, experiment, stream.metric_signals(), stream.last, stream.largest_voltage(),
+                             wanted, made={"periodogram"})                  # the CPSD file needs it
     summary["spectra"]["cpsd_file"] = {**staged.extra(f"{setup.label}.cpsd.csv", cpsd_bytes(*cpsd)),
                                        "rows": len(cpsd[0]), "columns": list(CPSD_COLUMNS)}
-    if "reset_count" in setup.topology.signals:
-        metrics["reset_count"] = stream.reset
-    _label_outcome(summary, metrics, kept, stream.largest_voltage())
     summary["run"] = setup.label
     summary["run_id"] = staged.run_id
     summary["data"] = staged.data_entry(stream.written, ["time"] + names, setup.every)
@@ -488,25 +485,35 @@ def _streamed(experiment: Experiment, paths: Mapping[str, Path], progress: Progr
     return RunResult(setup.label, {}, summary, metrics, cpsd)
 
 
-def _label_outcome(summary: dict[str, Any], metrics: dict[str, Any], signals: Mapping[str, np.ndarray],
-                   largest: dict[str, Any]) -> None:
-    """Status (orchestrator.observer.outcome) and the metrics behind it, into summary and metrics;
-    ``signals`` holds time, e and u_p at every step, ``largest`` the largest voltage."""
+def _observe(summary: dict[str, Any], experiment: Experiment, signals: Mapping[str, np.ndarray],
+             last: Mapping[str, float], largest: dict[str, Any], wanted: set[str] | None,
+             made: Collection[str] = ()) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray] | None]:
+    """(metrics, cpsd): the status (orchestrator.observer.outcome) and the metrics of the registry
+    (orchestrator.observer.metrics: ``wanted``, the free ones and those of the analyses ``made``),
+    into summary. ``signals`` holds time and the registry's SERIES at every step, ``last`` the last
+    value of the ports the registry reads so, ``largest`` the largest voltage; cpsd is None when the
+    periodogram was not made (``made`` makes it)."""
+    setup, step = experiment.setup, summary["step_s"]
+    summary["spectra"] = {"reference_frequency_hz": setup.f0, "harmonics": harmonic_count(setup.f0, step),
+                          "harmonics_estimator": "joint least squares of e on a constant and cos/sin at every "
+                                                 "harmonic k f0 below Nyquist; power (a^2 + b^2)/2 [nm^2]",
+                          "cpsd": "one-sided periodogram of e [nm] after settling, summed from 0 Hz up [nm^2]"}
     plants = [e for e in summary["instances"].values() if e["model"] == "PiezoPlant"]
     u_max = plants[0]["parameters"]["u_max"] if plants else math.inf
     status, evidence = outcome.classify(summary["status"], signals["time"], signals["e"],
-                                        signals["u_p"], u_max, summary["step_s"],
-                                        summary["spectra"]["reference_frequency_hz"])
+                                        signals["u_p"], u_max, step, setup.f0)
     if summary["status"] != "interrupted":
         summary["status"] = status
     summary["status_criteria"] = {"bound_v": summary["bound"], "u_max_v": u_max, **outcome.CRITERIA}
-    u_p = np.abs(signals["u_p"])
-    metrics.update(clip_fraction=evidence["clip_fraction"], growth_ratio=evidence["growth_ratio"],
-                   max_abs_u_p_v=float(u_p.max()) if u_p.size else 0.0, largest_internal=largest)
+    observed = registry.Observed(signals["time"], signals["e"], signals["u_p"], step, setup.f0,
+                                 registry.resets_of(last), largest, evidence)
+    metrics = registry.compute(registry.chosen(setup.topology, wanted, made), observed)
+    cpsd = observed.error.cpsd if made or observed.error.periodogram_made else None
     summary["metrics"] = metrics
     if evidence["too_short"]:
         summary["too_short"] = evidence["too_short"]
     summary["null_metrics"] = _null_reasons(metrics, evidence["too_short"])
+    return metrics, cpsd
 
 
 def _null_reasons(metrics: Mapping[str, Any], too_short: str | None) -> dict[str, str]:

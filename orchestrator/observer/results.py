@@ -29,6 +29,7 @@ import numpy as np
 from components.packaging.files import write_atomically
 from components.model.paper import SENSOR_GAIN
 
+from . import kernel
 from .outcome import SETTLE_S
 
 if TYPE_CHECKING:
@@ -123,22 +124,38 @@ def harmonic_powers(e_nm: np.ndarray, Ts: float, f0: float) -> dict[int, float]:
     return harmonic_fit(e_nm, Ts, f0)[0]
 
 
-def harmonic_fit(e_nm: np.ndarray, Ts: float, f0: float) -> tuple[dict[int, float], float | None]:
+def harmonic_fit(e_nm: np.ndarray, Ts: float, f0: float,
+                 compiled: bool | None = None) -> tuple[dict[int, float], float | None]:
     """(harmonic_powers, removed): ``removed`` = mean(e^2) - mean((e - h)^2) [nm^2], h the fitted
     harmonics (without the constant), which is sum_k A_k^2/2 on a whole number of periods; None
-    when there is no fit."""
+    when there is no fit. The projection, the substitutions and ``removed`` run in C (kernel.py,
+    fit_kernel.c) where it can be built, else (and with ``compiled`` False) in numpy, to the same bits."""
     n, K = e_nm.size, harmonic_count(f0, Ts)
     if K == 0 or n * Ts * f0 < 1.0 or n < 2 * K + 1:
         return {}, None
     cycles = f0 * Ts                                      # of harmonic 1 per sample
     gram, L = _normal_matrix(n, cycles, K)
-    projection = _projections(e_nm, cycles, K)            # sum e_n exp(i k theta n), k = 0..K
-    rhs = np.concatenate([projection.real, projection.imag[1:]])
-    beta = cholesky_substitute(L, rhs)
+    lib = None if compiled is False else kernel.library()
+    if compiled and lib is None:
+        raise RuntimeError("the harmonic fit's C kernel needs a C compiler (set CC or install cc)")
+    if lib is None:
+        projection = _projections(e_nm, cycles, K)        # sum e_n exp(i k theta n), k = 0..K
+        rhs = np.concatenate([projection.real, projection.imag[1:]])
+        beta = cholesky_substitute(L, rhs)
+        h = beta[1:]                                      # the harmonics' coefficients, the constant left out
+        removed = (2.0 * np.sum(h * rhs[1:]) - np.sum(h * np.sum(gram[1:, 1:] * h, axis=1))) / n
+    else:
+        projection = _projections_compiled(lib, np.ascontiguousarray(e_nm, float), cycles, K)
+        rhs = np.concatenate([projection.real, projection.imag[1:]])
+        upper, diagonal = _substitution_tables(n, cycles, K)
+        beta, y, scratch = np.empty(2 * K + 1), np.empty(2 * K + 1), np.empty(4 * K + 2)
+        lib.rdob_substitute(L.ctypes.data, upper.ctypes.data, diagonal.ctypes.data, rhs.ctypes.data, 2 * K + 1,
+                            y.ctypes.data, beta.ctypes.data, scratch.ctypes.data)
+        h, tail = beta[1:], np.ascontiguousarray(rhs[1:])
+        removed = lib.rdob_removed(gram.ctypes.data, h.ctypes.data, tail.ctypes.data, 2 * K, float(n),
+                                   scratch.ctypes.data)
     a, b = beta[1:K + 1], beta[K + 1:]
-    h = beta[1:]                                          # the harmonics' coefficients, the constant left out
-    removed = (2.0 * np.sum(h * rhs[1:]) - np.sum(h * np.sum(gram[1:, 1:] * h, axis=1))) / n
-    return {k: float(0.5 * (a[k - 1] ** 2 + b[k - 1] ** 2)) for k in range(1, K + 1)}, float(removed)
+    return dict(zip(range(1, K + 1), (0.5 * (a ** 2 + b ** 2)).tolist())), float(removed)
 
 
 @functools.lru_cache(maxsize=4)     # the same for every run of a sweep with one window and f0
@@ -172,6 +189,36 @@ def _phasors(cycles, K):
     cos, sin = np.cos(within), np.sin(within)
     cos.flags.writeable = sin.flags.writeable = False
     return cos, sin
+
+
+@functools.lru_cache(maxsize=4)
+def _substitution_tables(n, cycles, K):
+    """(L^T as a contiguous array, L's diagonal) of _normal_matrix: what the C substitution reads."""
+    L = _normal_matrix(n, cycles, K)[1]
+    upper, diagonal = np.ascontiguousarray(L.T), np.ascontiguousarray(np.diagonal(L))
+    upper.flags.writeable = diagonal.flags.writeable = False
+    return upper, diagonal
+
+
+@functools.lru_cache(maxsize=4)
+def _block_phases(n, cycles, K):
+    """exp(i 2 pi k cycles start) of every block's first sample (rows), k = 0..K: _projections' factors."""
+    k = np.arange(K + 1)
+    phases = np.stack([np.exp(2j * np.pi * ((start * k * cycles) % 1.0)) for start in range(0, n, _BLOCK)])
+    phases.flags.writeable = False
+    return phases
+
+
+def _projections_compiled(lib, e_nm, cycles, K):
+    """_projections with each block's row sums in C (fit_kernel.c) and its complex factors in numpy, as there."""
+    n = e_nm.size
+    cos, sin = _phasors(cycles, K)
+    blocks = -(-n // _BLOCK)
+    c, s = np.empty((blocks, K + 1)), np.empty((blocks, K + 1))
+    lib.rdob_block_sums(e_nm.ctypes.data, n, cos.ctypes.data, sin.ctypes.data, K + 1, _BLOCK, c.ctypes.data,
+                        s.ctypes.data)
+    per_block = c + 1j * s
+    return np.sum(_block_phases(n, cycles, K) * per_block, axis=0)   # block after block, as _projections adds
 
 
 def _projections(e_nm, cycles, K):
@@ -230,63 +277,83 @@ def cholesky_substitute(L: np.ndarray, r: np.ndarray) -> np.ndarray:
     return x
 
 
-SPECTRUM_METRICS = ("error_energy_below_200hz_nm2", "error_energy_above_200hz_nm2")
-"""The metrics read off the periodogram (which the CPSD needs too)."""
-FIT_METRICS = ("harmonics_nm2", "overtone_power_nm2", "broadband_power_nm2")
-"""The metrics of the harmonic fit (harmonic_fit), the costliest by far: ~20 ms of a 0.5 s run at 10 kHz."""
+class ErrorWindow:
+    """The error e = r - y [sensor V] after settling and what its metrics read off it, each analysis
+    made once, on first use: rms, max_abs (of e [nm]); the periodogram's energy_below/above SPLIT_HZ
+    and its ``cpsd`` (the periodogram summed from 0 Hz up, DC included, so its last value is
+    mean(e^2), at the frequencies ``cpsd_rows`` keeps); the joint harmonic fit at the harmonics of
+    ``f0`` (``harmonics`` {"k": power}, empty for f0 = 0), overtone (harmonics >= 2, the hysteresis and
+    reset residual) and broadband: the mean square of e less the fitted harmonics (its constant kept).
+    On a whole number of periods that is mean(e^2) - sum A_k^2/2; on others it differs from it,
+    rightly: there the mean square of a sinusoid is not A^2/2 (by up to ~A^2/(4 pi periods), 12 nm^2 for
+    the DOB's 4190 nm^2 fundamental over 28.5 periods, more than its broadband power). NaN where the
+    window cannot give them (fewer than 2 samples, or no fit)."""
+
+    def __init__(self, time: ArrayLike, e: ArrayLike, Ts: float, f0: float = 0.0) -> None:
+        self.e_nm, self.Ts, self.f0 = settled_nm(time, e), Ts, f0
+        self.empty = self.e_nm.size < 2
+
+    @functools.cached_property
+    def rms(self) -> float:
+        return float("nan") if self.empty else float(np.sqrt(np.mean(self.e_nm ** 2)))
+
+    @functools.cached_property
+    def max_abs(self) -> float:
+        return float("nan") if self.empty else float(np.max(np.abs(self.e_nm)))
+
+    @functools.cached_property
+    def _periodogram(self) -> tuple[float, float, tuple[np.ndarray, np.ndarray]]:
+        """(energy below, energy above, cpsd); the spectrum itself is freed at once (a long run's is large)."""
+        if self.empty:
+            return float("nan"), float("nan"), (np.zeros(0), np.zeros(0))
+        f, spectrum = power_spectrum(self.e_nm, self.Ts)
+        below = f < SPLIT_HZ
+        energies = float(spectrum[below].sum()), float(spectrum[~below].sum())
+        cumulative = np.cumsum(spectrum)
+        del spectrum
+        keep = cpsd_rows(f.size, int(np.count_nonzero(below)))
+        return (*energies, (f[keep], cumulative[keep]))
+
+    energy_below = property(lambda self: self._periodogram[0])
+    energy_above = property(lambda self: self._periodogram[1])
+    cpsd = property(lambda self: self._periodogram[2])
+    periodogram_made = property(lambda self: "_periodogram" in self.__dict__)
+
+    @functools.cached_property
+    def _fit(self) -> tuple[dict[int, float], float | None]:
+        """(harmonic_fit's powers, the mean square it removes: 0 without a reference, None without a fit)."""
+        if self.empty:
+            return {}, None
+        harmonics, removed = harmonic_fit(self.e_nm, self.Ts, self.f0)
+        if removed is None and harmonic_count(self.f0, self.Ts) == 0:
+            removed = 0.0                                 # no reference frequency: all of e is broadband
+        return harmonics, removed
+
+    @property
+    def harmonics(self) -> dict[str, float]:
+        return {str(k): p for k, p in self._fit[0].items()}
+
+    @property
+    def overtone(self) -> float:
+        harmonics, removed = self._fit
+        return float(sum(p for k, p in harmonics.items() if k >= 2)) if removed is not None else float("nan")
+
+    @property
+    def broadband(self) -> float:
+        removed = self._fit[1]
+        return float(np.mean(self.e_nm ** 2)) - removed if removed is not None else float("nan")
 
 
 def spectral_analysis(time: ArrayLike, e: ArrayLike, Ts: float, ref_freq: float = 0.0,
                       wanted: Collection[str] | None = None) -> tuple[dict[str, Any],
                                                                      tuple[np.ndarray, np.ndarray] | None]:
-    """(metrics, (f, cumulative power)) of the sensor-volt error e = r - y after settling:
-
-    rms_error_nm, max_abs_error_nm; error_energy_below/above_200hz_nm2 (the periodogram
-    summed below and from SPLIT_HZ); harmonics_nm2 {"k": power} at the harmonics of
-    ``ref_freq`` (empty for 0); overtone_power_nm2 (harmonics >= 2, the hysteresis and
-    reset residual) and broadband_power_nm2: the mean square minus all harmonics, i.e. the
-    mean square of e less the fitted harmonics (its constant kept). On a whole number of periods
-    that is mean(e^2) - sum A_k^2/2; on others it differs from it, rightly: there the mean square of
-    a sinusoid is not A^2/2 (by up to ~A^2/(4 pi periods), 12 nm^2 for the DOB's 4190 nm^2
-    fundamental over 28.5 periods, more than its broadband power). NaN where the window cannot
-    give them.
-    The CPSD is the one-sided periodogram summed from 0 Hz up (DC included, so its last
-    value is mean(e^2)), at the frequencies ``cpsd_rows`` keeps.
-    ``wanted`` (default all): the metric names to compute; the periodogram (SPECTRUM_METRICS and the
-    CPSD, None without them) and the harmonic fit (FIT_METRICS) are left out when none of theirs is
-    asked. rms_error_nm and max_abs_error_nm always come; a metric has the same bits whichever
-    others are asked."""
-    spectrum_wanted = wanted is None or not set(SPECTRUM_METRICS).isdisjoint(wanted)
-    fit_wanted = wanted is None or not set(FIT_METRICS).isdisjoint(wanted)
-    e_nm = settled_nm(time, e)
-    nan = float("nan")
-    if e_nm.size < 2:
-        return ({"rms_error_nm": nan, "max_abs_error_nm": nan, "error_energy_below_200hz_nm2": nan,
-                 "error_energy_above_200hz_nm2": nan, "harmonics_nm2": {}, "overtone_power_nm2": nan,
-                 "broadband_power_nm2": nan}, (np.zeros(0), np.zeros(0)))
-    metrics = {"rms_error_nm": float(np.sqrt(np.mean(e_nm ** 2))),
-               "max_abs_error_nm": float(np.max(np.abs(e_nm)))}
-    cpsd = None
-    if spectrum_wanted:
-        f, spectrum = power_spectrum(e_nm, Ts)
-        below = f < SPLIT_HZ
-        metrics["error_energy_below_200hz_nm2"] = float(spectrum[below].sum())
-        metrics["error_energy_above_200hz_nm2"] = float(spectrum[~below].sum())
-        cumulative = np.cumsum(spectrum)
-        del spectrum
-        keep = cpsd_rows(f.size, int(np.count_nonzero(below)))
-        cpsd = (f[keep], cumulative[keep])
-        del f, cumulative, below
-    if not fit_wanted:
-        return metrics, cpsd
-    harmonics, removed = harmonic_fit(e_nm, Ts, ref_freq)
-    if removed is None and harmonic_count(ref_freq, Ts) == 0:
-        removed = 0.0                                     # no reference frequency: all of e is broadband
-    metrics["harmonics_nm2"] = {str(k): p for k, p in harmonics.items()}
-    metrics["overtone_power_nm2"] = (float(sum(p for k, p in harmonics.items() if k >= 2)) if removed is not None
-                                     else nan)
-    metrics["broadband_power_nm2"] = float(np.mean(e_nm ** 2)) - removed if removed is not None else nan
-    return metrics, cpsd
+    """(metrics, (f, cumulative power)) of the sensor-volt error e = r - y after settling
+    (ErrorWindow): the metrics of orchestrator.observer.metrics.REGISTRY that read e alone, ``wanted``
+    (default all) and the free ones; the CPSD when the periodogram was made, else None."""
+    from .metrics import Observed, chosen_for_error, compute
+    observed = Observed(time, e, np.zeros(0), Ts, ref_freq, {}, {}, {})
+    values = compute(chosen_for_error(wanted), observed)
+    return values, observed.error.cpsd if observed.error.periodogram_made else None
 
 
 def error_metrics(time: ArrayLike, e: ArrayLike, Ts: float, ref_freq: float = 0.0) -> dict[str, Any]:

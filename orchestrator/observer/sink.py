@@ -6,10 +6,12 @@ signal slot) and hands it back with ``commit(m)``. Each committed block is
 
 * written to the output file at once (``--record-every N`` rows, the
   ``--record`` columns), as CSV or Parquet, so no signal is held in memory;
-* reduced to what the metrics need: e and u_p at every step (16 bytes a
-  step, preallocated: 9.6 MB for 60 s at 10 kHz), the last reset count and
-  the largest |value| of every voltage, which is folded in block by block
-  exactly as ``outcome.largest_voltage`` finds it over the whole run.
+* reduced to what the metrics need (orchestrator.observer.metrics.SIGNALS):
+  the SERIES, e and u_p, at every step (16 bytes a step, preallocated:
+  9.6 MB for 60 s at 10 kHz), the last value of the ports read so (every
+  CgLp's reset count) and the largest |value| of every voltage, which is
+  folded in block by block exactly as ``outcome.largest_voltage`` finds it
+  over the whole run.
 
 The metrics of a streamed run therefore equal those of an in-memory run to
 the bit, whatever is written. ``commit`` and ``buffer`` also end the run
@@ -25,13 +27,14 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from ..cosim import interrupt
+from .metrics import SERIES
 from .results import csv_header, csv_lines
 
 if TYPE_CHECKING:
     from pathlib import Path
 
-BYTES_PER_STEP = 8 * 8
-"""Memory a streamed run needs per step, for the metrics: e and u_p kept (2 x 8 bytes), and at the
+BYTES_PER_STEP = 8 * (len(SERIES) + 6)
+"""Memory a streamed run needs per step, for the metrics: the SERIES kept (e and u_p, 2 x 8 bytes), and at the
 end the time axis and the spectrum's temporaries (about 6 arrays of 8 bytes) in
 results.spectral_analysis; its harmonic fit's block copy of e comes after the spectrum's are freed,
 and the CPSD it keeps is at most results.CPSD_MAX_ROWS rows, whatever the run's length."""
@@ -103,24 +106,25 @@ class Stream:
 
     ``n`` steps at most, ``width`` signal slots; ``columns`` [(name, slot or
     None)] written after the time column (None: constant 0); ``every`` keeps
-    rows 0, N, 2N, ...; ``e``/``u_p``/``reset`` are the slots the metrics read
-    (None: constant 0); ``volts`` [(port, slot)] the voltages whose largest
+    rows 0, N, 2N, ...; ``series`` {signal: slot or None (constant 0)} the signals
+    kept at every step, ``last`` {port: slot} those whose last value is kept
+    (``last`` then holds it); ``volts`` [(port, slot)] the voltages whose largest
     value is reported; ``rows`` a CsvRows/ParquetRows or None.
     """
 
     CHUNK = 1000
 
     def __init__(self, n: int, width: int, step: float, columns: Sequence[tuple[str, int | None]], every: int,
-                 e: int | None, u_p: int | None, reset: int | None, volts: Sequence[tuple[str, int]],
+                 series: Mapping[str, int | None], last: Mapping[str, int], volts: Sequence[tuple[str, int]],
                  rows: RowWriter | None) -> None:
         self.step, self.every, self.rows = step, every, rows
         self.block = np.zeros((self.CHUNK, width))
         self.slots = [s for _, s in columns]
-        self.e, self.u_p = np.empty(n), np.empty(n)
-        self.e_slot, self.u_p_slot, self.reset_slot = e, u_p, reset
+        self.series = {name: (np.empty(n), slot) for name, slot in series.items()}
+        self.last_slots = dict(last)
+        self.last = {port: 0.0 for port in last}
         self.volts = volts
         self.largest = {}                      # port -> (value, index) of its first largest |value|
-        self.reset = 0
         self.count = 0
         self.written = 0
         self.stopped = None
@@ -134,10 +138,10 @@ class Stream:
         if self.stopped is not None or m == 0:
             return
         rows, k0 = self.block[:m], self.count
-        for kept, slot in ((self.e, self.e_slot), (self.u_p, self.u_p_slot)):
+        for kept, slot in self.series.values():
             kept[k0:k0 + m] = rows[:, slot] if slot is not None else 0.0
-        if self.reset_slot is not None:
-            self.reset = int(rows[m - 1, self.reset_slot])
+        for port, slot in self.last_slots.items():
+            self.last[port] = rows[m - 1, slot]
         for port, slot in self.volts:
             self._fold(port, rows[:, slot], k0)
         if self.rows is not None:
@@ -174,8 +178,9 @@ class Stream:
         return {"time": np.arange(self.count) * step}
 
     def metric_signals(self) -> dict[str, np.ndarray]:
-        """time, e and u_p of every committed step: what results.spectral_analysis and outcome.classify read."""
-        return {"time": np.arange(self.count) * self.step, "e": self.e[:self.count], "u_p": self.u_p[:self.count]}
+        """time and the series of every committed step: what the metrics and outcome.classify read."""
+        kept = {name: values[:self.count] for name, (values, _) in self.series.items()}
+        return {"time": np.arange(self.count) * self.step, **kept}
 
     def largest_voltage(self) -> dict[str, str | float | None]:
         """outcome.largest_voltage over the whole run, from the folded maxima (same order, same ties)."""

@@ -13,7 +13,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .spec import Spec, harmonic_of
+from ..observer import metrics as registry
+from .spec import Spec
 
 if TYPE_CHECKING:
     from fmpy.model_description import ModelVariable
@@ -22,19 +23,8 @@ if TYPE_CHECKING:
 STATUS_ORDER = ("ok", "too-short", "saturated", "growing", "diverged", "failed")
 MARKERS = {"ok": "o", "too-short": ".", "saturated": "s", "growing": "^", "diverged": "X", "failed": "x"}
 
-METRIC_LABELS = {
-    "rms_error_nm": "RMS tracking error [nm]",
-    "max_abs_error_nm": "largest |tracking error| [nm]",
-    "error_energy_below_200hz_nm2": "tracking error energy below 200 Hz [nm²]",
-    "error_energy_above_200hz_nm2": "tracking error energy above 200 Hz [nm²]",
-    "reset_count": "number of resets",
-    "clip_fraction": "fraction of time the amplifier clips",
-    "growth_ratio": "error growth ratio (last / first window)",
-    "max_abs_u_p_v": "largest |u_p| [V]",
-    "largest_internal_value_v": "largest internal signal [V]",
-    "largest_internal_time_s": "time of the largest internal signal [s]",
-    "wall_time": "wall time per point [s]",
-}
+OTHER_LABELS = {"wall_time": "wall time per point [s]"}
+"""Labels of the table's columns that are not metrics (those come from orchestrator.observer.metrics)."""
 SETTING_LABELS = {
     "stop_time": "simulated time [s]", "ref_freq": "reference frequency [Hz]",
     "ref_amp": "reference amplitude [V]", "noise": "sensor noise std [V]", "seed": "noise seed",
@@ -44,10 +34,7 @@ SETTING_LABELS = {
 
 
 def metric_label(metric: str) -> str:
-    k = harmonic_of(metric)
-    if k is not None:
-        return f"tracking error power at harmonic {k} of the reference [nm²]"
-    return METRIC_LABELS.get(metric, metric)
+    return OTHER_LABELS.get(metric) or registry.label(metric)
 
 
 def label(name: str, variables: Mapping[str, ModelVariable]) -> str:

@@ -47,7 +47,8 @@ from typing import IO, TYPE_CHECKING, Any
 
 from components.packaging.files import strict_json, umask, write_atomically
 
-from .spec import HARMONICS, METRICS, SpecError, check_parameters, harmonic_column, harmonic_of, load, points
+from ..observer import metrics as registry
+from .spec import METRICS, SpecError, check_parameters, load, points
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
@@ -164,17 +165,10 @@ def run_point(point: Point, key: str, token: str, wanted: Collection[str] | None
 
 
 def outcome_columns(result: RunResult) -> Row:
-    """A RunResult as table columns: status, every metric it has (largest_internal flattened as
-    largest_internal_<key>, harmonics_nm2 as harmonics_nm2.<k>), wall_time, guid_<model>; and
-    ``metrics``, the names of the run's metrics (what a rerun may take from the journal)."""
-    row = {"status": result.status["status"]}
-    for name, value in result.metrics.items():
-        if name == "largest_internal":
-            row |= {f"largest_internal_{k}": v for k, v in value.items()}
-        elif name == HARMONICS:
-            row |= {harmonic_column(k): v for k, v in value.items()}
-        else:
-            row[name] = value
+    """A RunResult as table columns: status, every metric it has (registry.as_columns: largest_internal
+    flattened as largest_internal_<field>, harmonics_nm2 as harmonics_nm2.<k>), wall_time, guid_<model>;
+    and ``metrics``, the names of the run's metrics (what a rerun may take from the journal)."""
+    row = {"status": result.status["status"], **registry.as_columns(result.metrics)}
     row["wall_time"] = result.status["wall_time"]
     for entry in result.status["instances"].values():
         if "guid" in entry:
@@ -185,16 +179,8 @@ def outcome_columns(result: RunResult) -> Row:
 
 def run_metrics(spec: Spec) -> set[str]:
     """The names of orchestrator.run's metrics the spec's columns come from (harmonics_nm2.<k>:
-    harmonics_nm2, largest_internal_<key>: largest_internal)."""
-    names = set()
-    for metric in spec.metrics:
-        if metric == HARMONICS or harmonic_of(metric) is not None:
-            names.add(HARMONICS)
-        elif metric.startswith("largest_internal_"):
-            names.add("largest_internal")
-        else:
-            names.add(metric)
-    return names
+    harmonics_nm2, largest_internal_<field>: largest_internal)."""
+    return {(registry.BY_NAME.get(column) or registry.owner(column)).name for column in spec.metrics}
 
 
 def _one_line(exc: BaseException) -> str:
@@ -294,10 +280,10 @@ def check_metric(metric: str | None) -> None:
     """A metric the heat maps can show (None: the default): a metric column, wall_time, or
     harmonics_nm2.<k> (the error power at the k-th harmonic of the reference; empty cells where
     a run has none)."""
-    if metric is None or metric in METRICS or metric == "wall_time" or harmonic_of(metric) is not None:
+    if metric is None or metric in METRICS or metric == "wall_time" or registry.keyed_of(metric) is not None:
         return
-    raise SpecError(f"--metric: unknown metric {metric!r} (metrics: {', '.join(METRICS)}, wall_time, "
-                    f"{HARMONICS}.<k> for k = 1, 2, ...)")
+    keyed = ", ".join(f"{m.name}.<{'k' if m.indexed else 'instance'}>" for m in registry.REGISTRY if m.keyed)
+    raise SpecError(f"--metric: unknown metric {metric!r} (metrics: {', '.join(METRICS)}, wall_time, {keyed})")
 
 
 def heat_map_metric(spec: Spec, metric: str | None) -> str:
@@ -306,8 +292,13 @@ def heat_map_metric(spec: Spec, metric: str | None) -> str:
     if metric is None:
         if spec.wants(DEFAULT_METRIC):
             return DEFAULT_METRIC
-        first = spec.metrics[0]
-        return harmonic_column(1) if first == HARMONICS else first
+        for first in spec.metrics:             # a keyed metric's first column is known only for indexed keys
+            keyed = registry.BY_NAME.get(first)
+            if keyed is None or not keyed.keyed:
+                return first
+            if keyed.indexed:
+                return f"{first}.1"
+        return "wall_time"
     if metric != "wall_time" and not spec.wants(metric):
         raise SpecError(f"--metric: {metric!r} is not among the spec's metrics ({', '.join(spec.metrics)})")
     return metric
@@ -318,6 +309,7 @@ def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, 
     """Run the spec into ``out``; returns the exit status (0, or 1 when some point failed).
     The summary line goes to ``stream`` (stdout), the progress bar to stderr on a terminal.
     ``metric``: the heat maps' (heat_map_metric)."""
+    from ..experiment import resolve
     stream = stream or sys.stdout
     check_metric(metric)
     spec, todo_points, files, met = prepare(spec_path, fmu_dir)
@@ -326,7 +318,8 @@ def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     journal = Journal(out / "points.jsonl")
-    todo = [p for p in todo_points if not journal.done(p.point_id, wanted)]
+    has = {name: wanted & {m.name for m in registry.chosen(resolve(name)[0], None)} for name in spec.topologies}
+    todo = [p for p in todo_points if not journal.done(p.point_id, has[p.topology])]   # of the metrics it has
     from ..progress import Points
     progress = Points(len(todo_points), len(todo_points) - len(todo))
     started = time.monotonic()
@@ -365,7 +358,7 @@ def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
         row["status"] = outcome["status"]
         row |= {m: outcome.get(m) for m in METRICS}
         row["wall_time"] = outcome["wall_time"]
-        row |= {k: v for k, v in outcome.items() if k.startswith("guid_") or harmonic_of(k) is not None}
+        row |= {k: v for k, v in outcome.items() if k.startswith("guid_") or registry.keyed_of(k) is not None}
         error, computed = None, outcome["metrics"]
     else:
         row["status"] = FAILED
@@ -497,29 +490,47 @@ def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], 
 def columns(spec: Spec, rows: Iterable[Row]) -> list[str]:
     """Column order: point_id, topology, the spec's names, status, the spec's metrics (metric_columns),
     wall_time, GUIDs, worker, attempts, error."""
-    guids, order = set(), 0
+    guids, keys = set(), {}
     for r in rows:
         guids.update(k for k in r if k.startswith("guid_"))
-        order = max(order, max((harmonic_of(k) or 0 for k in r), default=0))
-    return _columns(spec, guids, order)
+        _seen_keys(keys, r)
+    return _columns(spec, guids, keys)
 
 
-def _columns(spec, guids, order):
-    """columns, from the GUID columns and the highest harmonic of the rows."""
-    return (["point_id", "topology"] + spec.columns + ["status"] + _metric_columns(spec, order)
+def _seen_keys(keys: dict[str, dict[str, None]], row: Row) -> None:
+    """Add the keys of the row's keyed metric columns (name.<key>) to ``keys`` {metric: {key: None}}."""
+    for column in row:
+        keyed = registry.keyed_of(column)
+        if keyed is not None:
+            keys.setdefault(keyed[0].name, {})[keyed[1]] = None
+
+
+def _columns(spec, guids, keys):
+    """columns, from the GUID columns and the keys of the keyed metrics seen in the rows."""
+    return (["point_id", "topology"] + spec.columns + ["status"] + _metric_columns(spec, keys)
             + ["wall_time"] + sorted(guids) + ["worker", "attempts", "error"])
 
 
 def metric_columns(spec: Spec, rows: Iterable[Row]) -> list[str]:
-    """The metrics the spec asks for, in its order; harmonics_nm2 stands for harmonics_nm2.1, .2, ...,
-    as many as the row with the most."""
-    return _metric_columns(spec, max((harmonic_of(k) or 0 for r in rows for k in r), default=0))
+    """The metrics the spec asks for, in its order; a keyed metric stands for its columns: harmonics_nm2
+    for harmonics_nm2.1, .2, ..., as many as the row with the most; reset_counts for reset_counts.<instance>
+    of every instance the rows have, in the order they come."""
+    keys = {}
+    for r in rows:
+        _seen_keys(keys, r)
+    return _metric_columns(spec, keys)
 
 
-def _metric_columns(spec, order):
+def _metric_columns(spec, keys):
     names = []
     for metric in spec.metrics:
-        group = [harmonic_column(k) for k in range(1, order + 1)] if metric == HARMONICS else [metric]
+        keyed = registry.BY_NAME.get(metric)
+        if keyed is not None and keyed.keyed:
+            seen = keys.get(metric, {})
+            order = range(1, max(map(int, seen), default=0) + 1) if keyed.indexed else seen
+            group = [f"{metric}.{k}" for k in order]
+        else:
+            group = [metric]
         names += [name for name in group if name not in names]
     return names
 
@@ -529,17 +540,17 @@ def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
     """results.csv and results.parquet from ``rows()`` (one row per point, in spec order; called twice:
     once for the columns and their types, once to write), both streamed, the Parquet file in row
     groups of ROW_GROUP rows. Returns (columns, {status: count}, every row cut to the names ``keep``)."""
-    guids, order, kinds, statuses, kept = set(), 0, {}, {}, []
+    guids, keys, kinds, statuses, kept = set(), {}, {}, {}, []
     for row in rows():
+        _seen_keys(keys, row)
         for name, value in row.items():
             if name.startswith("guid_"):
                 guids.add(name)
-            order = max(order, harmonic_of(name) or 0)
             if value is not None:
                 kinds.setdefault(name, set()).add(_kind(value))
         statuses[row["status"]] = statuses.get(row["status"], 0) + 1
         kept.append({n: row.get(n) for n in keep})
-    names = _columns(spec, guids, order)
+    names = _columns(spec, guids, keys)
     import pyarrow as pa
     import pyarrow.parquet as pq
     types = [_ARROW_TYPES.get(frozenset(kinds.get(n, ())), "string") for n in names]

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from ..defaults import DEFAULTS
+from ..observer import metrics as registry
 from ..topologies import choices
 
 try:
@@ -93,29 +94,20 @@ SETTINGS = {"stop_time": _positive, "ref_freq": _non_negative, "ref_amp": _numbe
 """The experiment settings of ``rdob run`` (keyword arguments of orchestrator.run) and their checks."""
 RUN_DEFAULTS = {**DEFAULTS, "native": False}
 
-METRICS = ("rms_error_nm", "max_abs_error_nm", "error_energy_below_200hz_nm2", "error_energy_above_200hz_nm2",
-           "overtone_power_nm2", "broadband_power_nm2", "reset_count", "clip_fraction", "growth_ratio",
-           "max_abs_u_p_v", "largest_internal_signal", "largest_internal_value_v", "largest_internal_time_s")
-"""The metric columns (a run's ``metrics``, largest_internal flattened); the harmonics' powers
-(harmonics_nm2) are columns harmonics_nm2.<k> of every table besides (orchestrator.sweep.runner.columns)."""
+METRICS = registry.flat_columns()
+"""The metric columns of fixed name (orchestrator.observer.metrics.REGISTRY, largest_internal flattened as
+largest_internal_<field>); a keyed metric's columns are <metric>.<key> (the harmonics' powers harmonics_nm2.<k>,
+every CgLp's resets reset_counts.<instance>) in every table besides (orchestrator.sweep.runner.columns)."""
 
 HARMONICS = "harmonics_nm2"
 """The nested metric {k: power}: one column per harmonic in the table, harmonics_nm2.1, .2, ... (as many as
 the row with the most; empty where a point has fewer, e.g. at a higher reference frequency)."""
+KEYED = tuple(m.name for m in registry.REGISTRY if m.keyed)
+"""The keyed metrics (harmonics_nm2, reset_counts): asking for one asks for every key's column."""
 
 
-def harmonic_column(k: int) -> str:
-    return f"{HARMONICS}.{k}"
-
-
-def harmonic_of(column: str) -> int | None:
-    """k of a column harmonics_nm2.<k> (k >= 1), else None."""
-    kind, _, k = column.partition(".")
-    return int(k) if kind == HARMONICS and k.isdigit() and int(k) >= 1 else None
-
-
-ALL_METRICS = METRICS + (HARMONICS,)
-"""What a spec that names no metrics gets: every metric column and every harmonic's power."""
+ALL_METRICS = METRICS + KEYED
+"""What a spec that names no metrics gets: every metric column and every key of the keyed ones."""
 
 TOP_KEYS = {"topology", "topologies", "set", "grid", "random", "metrics"} | set(SETTINGS)
 RANDOM_KEYS = {"n", "draw_seed"}
@@ -132,11 +124,12 @@ class Spec:
     ranges: dict[str, tuple[float, float, bool]] = field(default_factory=dict)   # name -> (low, high, log)
     n: int = 0
     draw_seed: int = 0
-    metrics: tuple[str, ...] = ALL_METRICS          # as asked: METRICS names, harmonics_nm2[.k]
+    metrics: tuple[str, ...] = ALL_METRICS          # as asked: METRICS names, keyed metrics [.key]
 
     def wants(self, column: str) -> bool:
         """True when the table keeps the metric column ``column`` (harmonics_nm2 asks for every .k)."""
-        return column in self.metrics or (harmonic_of(column) is not None and HARMONICS in self.metrics)
+        keyed = registry.keyed_of(column)
+        return column in self.metrics or (keyed is not None and keyed[0].name in self.metrics)
 
     @property
     def swept(self) -> list[str]:
@@ -245,12 +238,13 @@ def parse(raw: dict[str, Any]) -> Spec:
         raise SpecError("metrics: must be a non-empty list of metric names")
     wanted = []
     for name in metrics:
-        expanded = ([m for m in METRICS if m.startswith("largest_internal_")]
-                    if name == "largest_internal" else [name])
+        metric = registry.BY_NAME.get(name) if isinstance(name, str) else None
+        expanded = list(metric.columns()) if metric is not None and metric.fields else [name]
         for m in expanded:
-            if m not in ALL_METRICS and not (isinstance(m, str) and harmonic_of(m) is not None):
+            if m not in ALL_METRICS and not (isinstance(m, str) and registry.keyed_of(m) is not None):
                 raise SpecError(f"metrics: unknown metric {name!r} (metrics: {', '.join(METRICS)}, "
-                                f"{HARMONICS} for every harmonic's power, {HARMONICS}.<k> for one)")
+                                f"{HARMONICS} for every harmonic's power, {HARMONICS}.<k> for one, "
+                                f"reset_counts for every CgLp's resets, reset_counts.<instance> for one)")
             if m not in wanted:
                 wanted.append(m)
     return Spec(raw, list(topologies), settings, fixed, grid, ranges, n, draw_seed, tuple(wanted))

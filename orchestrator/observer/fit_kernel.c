@@ -1,0 +1,93 @@
+/* The harmonic fit's per-run arithmetic (orchestrator/observer/results.py, harmonic_fit), in C with the
+ * rounding of the numpy code it replaces, operation for operation:
+ *   - a sum over a 1-D array is numpy's pairwise sum (numpy/_core/src/umath/loops_utils.h.src,
+ *     DOUBLE_pairwise_sum, from the identity 0), the order numpy's add.reduce uses on a contiguous array;
+ *   - a sum over the rows of a block (numpy's reduction over the first axis) adds row after row;
+ *   - every product is rounded before it is added: compiled with -ffp-contract=off (no fused multiply-add).
+ * So the C and the numpy code give the same bits on every machine (tests/test_metric_registry.py). */
+#include <stddef.h>
+
+#define PW_BLOCKSIZE 128
+
+static double pairwise_sum(const double *a, ptrdiff_t n) {
+    if (n < 8) {
+        double res = 0.0;
+        for (ptrdiff_t i = 0; i < n; i++) res += a[i];
+        return res;
+    }
+    if (n <= PW_BLOCKSIZE) {
+        double r[8];
+        ptrdiff_t i;
+        for (int j = 0; j < 8; j++) r[j] = a[j];
+        for (i = 8; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++) r[j] += a[i + j];
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++) res += a[i];
+        return res;
+    }
+    ptrdiff_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
+}
+
+/* Four lanes of doubles (GCC's and clang's vector extension; unaligned access allowed): each lane rounds as a
+ * scalar does, so a lane-wise product and sum are those of the scalar loop, only several at a time. */
+typedef double lanes __attribute__((vector_size(32), aligned(8)));
+
+/* c[b k], s[b k] = sum over the rows r of block b (block rows, the last one shorter) of e[r] cos[r k], e[r] sin[r k];
+ * cos and sin are block x width (results._phasors), the same table for every block. Each sum adds row after row;
+ * GROUP blocks at a time take each row of the table, so that the table (MBs) is read once per group, not per block. */
+enum { GROUP = 8 };
+void rdob_block_sums(const double *e, ptrdiff_t n, const double *cos, const double *sin, ptrdiff_t width,
+                     ptrdiff_t block, double *c, double *s) {
+    ptrdiff_t wide = width - width % 4, blocks = (n + block - 1) / block;
+    for (ptrdiff_t k = 0; k < blocks * width; k++) c[k] = s[k] = 0.0;
+    for (ptrdiff_t g = 0; g < blocks; g += GROUP) {
+        ptrdiff_t last = g + GROUP < blocks ? g + GROUP : blocks;
+        for (ptrdiff_t r = 0; r < block; r++) {
+            const double *cr = cos + r * width, *sr = sin + r * width;
+            for (ptrdiff_t b = g; b < last && b * block + r < n; b++) {
+                double v = e[b * block + r], *cb = c + b * width, *sb = s + b * width;
+                for (ptrdiff_t k = 0; k < wide; k += 4) {
+                    *(lanes *)(cb + k) += v * *(const lanes *)(cr + k);
+                    *(lanes *)(sb + k) += v * *(const lanes *)(sr + k);
+                }
+                for (ptrdiff_t k = wide; k < width; k++) {
+                    cb[k] += v * cr[k];
+                    sb[k] += v * sr[k];
+                }
+            }
+        }
+    }
+}
+
+/* x with L L^T x = r (results.cholesky_substitute): L and upper = L^T row-major n x n, diagonal its diagonal;
+ * y and scratch n doubles each. */
+void rdob_substitute(const double *L, const double *upper, const double *diagonal, const double *r, ptrdiff_t n,
+                     double *y, double *x, double *scratch) {
+    for (ptrdiff_t i = 0; i < n; i++) {
+        for (ptrdiff_t j = 0; j < i; j++) scratch[j] = L[i * n + j] * y[j];
+        y[i] = (r[i] - pairwise_sum(scratch, i)) / diagonal[i];
+    }
+    for (ptrdiff_t i = n - 1; i >= 0; i--) {
+        ptrdiff_t m = n - 1 - i;
+        for (ptrdiff_t j = 0; j < m; j++) scratch[j] = upper[i * n + i + 1 + j] * x[i + 1 + j];
+        x[i] = (y[i] - pairwise_sum(scratch, m)) / diagonal[i];
+    }
+}
+
+/* (2 sum h rhs - sum h (G h)) / count, G = gram[1:, 1:] (gram row-major (m+1) x (m+1)), h and rhs m doubles
+ * (results.harmonic_fit's ``removed``); scratch 2 m doubles. */
+double rdob_removed(const double *gram, const double *h, const double *rhs, ptrdiff_t m, double count,
+                    double *scratch) {
+    double *products = scratch, *gh = scratch + m;
+    for (ptrdiff_t i = 0; i < m; i++) {
+        const double *row = gram + (i + 1) * (m + 1) + 1;
+        for (ptrdiff_t j = 0; j < m; j++) products[j] = row[j] * h[j];
+        gh[i] = pairwise_sum(products, m);
+    }
+    for (ptrdiff_t i = 0; i < m; i++) products[i] = h[i] * rhs[i];
+    double first = 2.0 * pairwise_sum(products, m);
+    for (ptrdiff_t i = 0; i < m; i++) products[i] = h[i] * gh[i];
+    return (first - pairwise_sum(products, m)) / count;
+}
