@@ -30,33 +30,56 @@ static double pairwise_sum(const double *a, ptrdiff_t n) {
     return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
 }
 
-/* Four lanes of doubles (GCC's and clang's vector extension; unaligned access allowed): each lane rounds as a
- * scalar does, so a lane-wise product and sum are those of the scalar loop, only several at a time. */
-typedef double lanes __attribute__((vector_size(32), aligned(8)));
+/* Two lanes of doubles (GCC's and clang's vector extension, SSE2 or NEON; unaligned access allowed): each lane
+ * rounds as a scalar does, so a lane-wise product and sum are those of the scalar loop, two at a time. */
+typedef double lanes __attribute__((vector_size(16), aligned(8)));
 
 /* c[b k], s[b k] = sum over the rows r of block b (block rows, the last one shorter) of e[r] cos[r k], e[r] sin[r k];
- * cos and sin are block x width (results._phasors), the same table for every block. Each sum adds row after row;
- * GROUP blocks at a time take each row of the table, so that the table (MBs) is read once per group, not per block. */
-enum { GROUP = 8 };
+ * cos and sin are block x width (results._phasors), the same table for every block. Each sum adds row after row,
+ * from 0, in registers: 8 columns at a time, for every block in turn, so that those columns of the table stay in
+ * the cache from one block to the next. */
 void rdob_block_sums(const double *e, ptrdiff_t n, const double *cos, const double *sin, ptrdiff_t width,
                      ptrdiff_t block, double *c, double *s) {
-    ptrdiff_t wide = width - width % 4, blocks = (n + block - 1) / block;
-    for (ptrdiff_t k = 0; k < blocks * width; k++) c[k] = s[k] = 0.0;
-    for (ptrdiff_t g = 0; g < blocks; g += GROUP) {
-        ptrdiff_t last = g + GROUP < blocks ? g + GROUP : blocks;
-        for (ptrdiff_t r = 0; r < block; r++) {
-            const double *cr = cos + r * width, *sr = sin + r * width;
-            for (ptrdiff_t b = g; b < last && b * block + r < n; b++) {
-                double v = e[b * block + r], *cb = c + b * width, *sb = s + b * width;
-                for (ptrdiff_t k = 0; k < wide; k += 4) {
-                    *(lanes *)(cb + k) += v * *(const lanes *)(cr + k);
-                    *(lanes *)(sb + k) += v * *(const lanes *)(sr + k);
-                }
-                for (ptrdiff_t k = wide; k < width; k++) {
-                    cb[k] += v * cr[k];
-                    sb[k] += v * sr[k];
-                }
+    ptrdiff_t blocks = (n + block - 1) / block, wide = width - width % 8;
+    for (ptrdiff_t k = 0; k < wide; k += 8) {
+        for (ptrdiff_t b = 0; b < blocks; b++) {
+            const double *eb = e + b * block;
+            ptrdiff_t rows = n - b * block < block ? n - b * block : block;
+            lanes c0 = {0.0, 0.0}, c1 = c0, c2 = c0, c3 = c0, s0 = c0, s1 = c0, s2 = c0, s3 = c0;
+            for (ptrdiff_t r = 0; r < rows; r++) {
+                const double *cr = cos + r * width + k, *sr = sin + r * width + k;
+                double v = eb[r];
+                c0 += v * *(const lanes *)cr;
+                c1 += v * *(const lanes *)(cr + 2);
+                c2 += v * *(const lanes *)(cr + 4);
+                c3 += v * *(const lanes *)(cr + 6);
+                s0 += v * *(const lanes *)sr;
+                s1 += v * *(const lanes *)(sr + 2);
+                s2 += v * *(const lanes *)(sr + 4);
+                s3 += v * *(const lanes *)(sr + 6);
             }
+            double *cb = c + b * width + k, *sb = s + b * width + k;
+            *(lanes *)cb = c0;
+            *(lanes *)(cb + 2) = c1;
+            *(lanes *)(cb + 4) = c2;
+            *(lanes *)(cb + 6) = c3;
+            *(lanes *)sb = s0;
+            *(lanes *)(sb + 2) = s1;
+            *(lanes *)(sb + 4) = s2;
+            *(lanes *)(sb + 6) = s3;
+        }
+    }
+    for (ptrdiff_t k = wide; k < width; k++) {
+        for (ptrdiff_t b = 0; b < blocks; b++) {
+            const double *eb = e + b * block;
+            ptrdiff_t rows = n - b * block < block ? n - b * block : block;
+            double ck = 0.0, sk = 0.0;
+            for (ptrdiff_t r = 0; r < rows; r++) {
+                ck += eb[r] * cos[r * width + k];
+                sk += eb[r] * sin[r * width + k];
+            }
+            c[b * width + k] = ck;
+            s[b * width + k] = sk;
         }
     }
 }

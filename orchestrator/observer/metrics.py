@@ -205,6 +205,7 @@ def flat_columns() -> tuple[str, ...]:
     return tuple(c for m in REGISTRY for c in m.columns())
 
 
+@functools.lru_cache(maxsize=4096)         # a sweep's table asks of every column of every row
 def keyed_of(column: str) -> tuple[Metric, str] | None:
     """(metric, key) of a column name.<key> of a keyed metric (indexed: key 1, 2, ...), else None."""
     name, dot, key = column.partition(".")

@@ -35,6 +35,7 @@ import hashlib
 import io
 import json
 import logging
+import math
 import os
 import sys
 import tempfile
@@ -74,6 +75,11 @@ and a lost task's rerun small."""
 TASKS_PER_WORKER = 4
 """Tasks per worker a sweep is cut into (fewer points per task for a small sweep, so that every worker
 has some), and in flight at a time."""
+WORKER_ENVIRON = {"MALLOC_TRIM_THRESHOLD_": None}
+"""The local workers' environment beside Dask's (None: not set). Dask sets MALLOC_TRIM_THRESHOLD_=65536 by
+default, which also fixes glibc's mmap threshold at 128 KiB: every larger temporary of a point (its rows, the
+FFT's buffers) is then mapped and unmapped anew, page by page, and a point's metrics cost 1.3 ms more CPU.
+A point frees what it allocates, so the workers' memory stays flat without it."""
 ROW_GROUP = 4096
 """Rows per row group of results.parquet: what the tables hold in memory while they are written."""
 
@@ -253,12 +259,15 @@ class Journal:
                 sink.write(b"\n")
                 self.torn = False
 
+            offset = sink.seek(0, os.SEEK_END)
+
             def append(row: Row) -> None:
-                data = (strict_json(row) + "\n").encode()
-                offset = sink.tell()
+                nonlocal offset
+                data = (_line(row) + "\n").encode()
                 sink.write(data)
                 sink.flush()
                 self._index(row, offset, len(data))
+                offset += len(data)
             yield append
 
     def rows(self, todo: Sequence[Point]) -> Iterator[Row]:
@@ -271,6 +280,16 @@ class Journal:
                 else:
                     f.seek(entry[0])
                     yield json.loads(f.read(entry[1]))
+
+
+def _line(row: Row) -> str:
+    """strict_json of a journal row, the common case first: its values are Python scalars and lists of names,
+    and only a float that is not finite needs more than json.dumps (a point's 200 values cost 2 ms otherwise)."""
+    plain = {k: None if type(v) is float and not math.isfinite(v) else v for k, v in row.items()}
+    try:
+        return json.dumps(plain, allow_nan=False)
+    except (TypeError, ValueError):    # a numpy scalar or another type: strict_json's conversions
+        return strict_json(row)
 
 
 DEFAULT_METRIC = "rms_error_nm"
@@ -347,6 +366,10 @@ def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, 
     return 1 if statuses.get(FAILED) else 0
 
 
+_FIXED = {"status", "wall_time", "metrics", *METRICS}
+"""The columns of outcome_columns that journal_row places itself."""
+
+
 def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
     """One row of the journal (points.jsonl): point_id, topology, the point's names, every outcome column
     (null for a metric the run did not compute), attempts, error, and ``metrics``, the run's metrics
@@ -358,7 +381,7 @@ def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
         row["status"] = outcome["status"]
         row |= {m: outcome.get(m) for m in METRICS}
         row["wall_time"] = outcome["wall_time"]
-        row |= {k: v for k, v in outcome.items() if k.startswith("guid_") or registry.keyed_of(k) is not None}
+        row |= {k: v for k, v in outcome.items() if k not in _FIXED}         # the GUIDs and the keyed metrics
         error, computed = None, outcome["metrics"]
     else:
         row["status"] = FAILED
@@ -396,8 +419,11 @@ def execute(todo: Sequence[Point], files: dict[str, bytes], record: Recorder, sc
     begin = time.monotonic()
     try:
         if scheduler is None:
-            # the local scheduler runs here: a task that kills its worker is tried on one more
-            with dask.config.set({"distributed.scheduler.allowed-failures": TRIES - 1}):
+            # the local scheduler runs here: a task that kills its worker is tried on one more; the workers keep
+            # glibc's own malloc thresholds (WORKER_ENVIRON)
+            with dask.config.set({"distributed.scheduler.allowed-failures": TRIES - 1,
+                                  **{f"distributed.nanny.pre-spawn-environ.{k}": v
+                                     for k, v in WORKER_ENVIRON.items()}}):
                 cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                        processes=True, host="127.0.0.1", dashboard_address=None,
                                        silence_logs=logging.CRITICAL)   # shutdown races log ERRORs
