@@ -1,33 +1,41 @@
 """Points per second of `rdob sweep` on the local cluster: 40- and 400-point sweeps, and their difference.
 
 rdob1, 0.5 s points, native FMUs, the points drawn at random (cglp.gamma in [0, 0.9],
-``[random] n = N``), two metrics (rms_error_nm, error_energy_above_200hz_nm2; --all-metrics
-for every one), a LocalCluster of one worker per core, each sweep into a fresh temporary
-folder (nothing resumed). Prints, per sweep, the whole command's time, the points' time
-(first submission to last result, from sweep.json) and the cluster's start-up; then the
-rate over the difference of the two sweeps, (400 - 40) / (T400 - T40), in which start-up
-and the tables' fixed cost cancel: the sweep's steady rate, target >= 100 points/s.
-With --repeat N the pair is run N times and the median rate printed (the machine may be
-shared: load is printed too).
+``[random] n = N``), a LocalCluster of one worker per core, each sweep a new process (as `rdob sweep`
+starts) into a fresh temporary folder (nothing resumed). Two specs in the same run: one naming two
+metrics (rms_error_nm, error_energy_above_200hz_nm2) and one naming none (every metric: the harmonic
+fit, the periodogram, 166 harmonics' columns), targets >= 100 and >= 200 points/s. Prints, per sweep,
+the whole command's time, the points' time (first submission to last result, from sweep.json) and the
+cluster's start-up; then the rate over the difference of the two sweeps, (400 - 40) / (T400 - T40),
+in which start-up and the tables' fixed cost cancel: the sweep's steady rate, and the CPU time per
+point over the difference (all processes: the client, the scheduler, the workers), which the load of a
+shared machine moves less than the wall time. With --repeat N the pairs are run N times, in turn
+for every spec (and tree), and the medians and ranges printed, with the load average.
+With --before PATH (another checkout, e.g. main in a temporary git worktree) every sweep is also run
+with that code (PYTHONPATH), alternating with this tree's, so that both see the same load.
 
 --random N runs one N-point sweep instead and prints its wall time and the peak resident
-memory of the process tree (this process, with the local scheduler, and the workers),
+memory of the process tree (the sweep's process, with the local scheduler, and the workers),
 sampled every 0.1 s (printed for the pair's sweeps too). --profile N runs N points in this
 process, one orchestrator.run each, and prints where a point's time goes.
 
-    python benchmarks/bench_sweep.py [--sizes 40 400] [--repeat 1] [--all-metrics] [--chunk-max K] [--fmu-dir fmus]
+    python benchmarks/bench_sweep.py [--sizes 40 400] [--repeat 1] [--only two|every] [--before PATH]
+                                     [--chunk-max K] [--fmu-dir fmus]
     python benchmarks/bench_sweep.py --random 10000
-    python benchmarks/bench_sweep.py --profile 20
+    python benchmarks/bench_sweep.py --profile 20 [--all-metrics]
 """
 import argparse
 import json
 import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parent.parent
 SPEC = """\
 topology = "rdob1"
 stop_time = 0.5
@@ -38,90 +46,109 @@ n = {n}
 draw_seed = 1
 "cglp.gamma" = {{ low = 0.0, high = 0.9 }}
 """
-TWO = 'metrics = ["rms_error_nm", "error_energy_above_200hz_nm2"]'
+SPECS = {"two": 'metrics = ["rms_error_nm", "error_energy_above_200hz_nm2"]', "every": ""}
+TARGETS = {"two": 100, "every": 200}
+DRIVER = """
+import json, resource, sys, time
+from pathlib import Path
+if __name__ == "__main__":
+    from orchestrator.sweep import runner
+    if sys.argv[4] != "0":
+        runner.CHUNK_MAX = int(sys.argv[4])
+    start = time.monotonic()
+    status = runner.sweep(sys.argv[1], sys.argv[2], fmu_dir=sys.argv[3], stream=sys.stderr)
+    whole = time.monotonic() - start
+    cpu = sum(resource.getrusage(who).ru_utime + resource.getrusage(who).ru_stime
+              for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+    print(json.dumps({"status": status, "whole": whole, "cpu": cpu}))
+"""
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs=2, default=(40, 400), metavar=("SMALL", "LARGE"))
     parser.add_argument("--repeat", type=int, default=1)
-    parser.add_argument("--all-metrics", action="store_true")
+    parser.add_argument("--only", choices=tuple(SPECS), default=None, help="one of the two specs")
+    parser.add_argument("--all-metrics", action="store_true", help="--profile and --random: every metric")
+    parser.add_argument("--before", default=None, help="another checkout, run alternately with this one")
     parser.add_argument("--random", type=int, default=None, metavar="N", help="one N-point sweep: wall time, peak RSS")
     parser.add_argument("--profile", type=int, default=None, metavar="N", help="a point's time, over N in-process runs")
-    parser.add_argument("--chunk-max", type=int, default=None, metavar="K",
+    parser.add_argument("--chunk-max", type=int, default=0, metavar="K",
                         help="at most K points per task (runner.CHUNK_MAX; 1: a task per point)")
-    parser.add_argument("--fmu-dir", default="fmus")
+    parser.add_argument("--fmu-dir", default=str(ROOT / "fmus"))
     args = parser.parse_args()
-    if args.chunk_max:
-        from orchestrator.sweep import runner
-        runner.CHUNK_MAX = args.chunk_max
-    metrics = "" if args.all_metrics else TWO
-    print(f"cores: {os.cpu_count()}; rdob1, 0.5 s points, native FMUs, "
-          f"{'every metric' if args.all_metrics else 'two metrics'}")
+    print(f"cores: {os.cpu_count()}; rdob1, 0.5 s points, native FMUs")
     if args.profile:
         return profile(args.profile, args.fmu_dir, args.all_metrics)
     if args.random:
-        whole, record, peak = one_sweep(args.random, metrics, args.fmu_dir)
+        metrics = SPECS["every" if args.all_metrics else "two"]
+        whole, record, peak = one_sweep(ROOT, args.random, metrics, args.fmu_dir, args.chunk_max)
         print(f"{args.random} points: {whole:.1f} s ({args.random / whole:.1f} points/s; points alone "
               f"{record['timing']['points_seconds']:.1f} s; CPU {record['cpu_seconds']:.0f} s), peak RSS of the "
               f"process tree {peak / 2 ** 20:.0f} MiB, statuses {record['statuses']}")
         return
+    trees = {"this tree": ROOT} | ({"before": Path(args.before).resolve()} if args.before else {})
+    specs = [args.only] if args.only else list(SPECS)
     small, large = args.sizes
-    rates = []
+    rates = {(tree, spec): [] for tree in trees for spec in specs}
     for attempt in range(args.repeat):
-        print(f"pair {attempt + 1} (load average {os.getloadavg()[0]:.2f})")
-        print(f"{'points':>7} {'command [s]':>12} {'points [s]':>11} {'cluster start [s]':>18} {'points/s':>9} "
-              f"{'CPU [s]':>8} {'per task':>9} {'peak RSS [MiB]':>15}")
-        timing = {}
-        for n in (small, large):
-            whole, record, peak = one_sweep(n, metrics, args.fmu_dir)
-            points = record["timing"]["points_seconds"]
-            timing[n] = (whole, points, record["cpu_seconds"])
-            print(f"{n:>7} {whole:12.2f} {points:11.2f} {record['timing']['cluster_seconds']:18.2f} "
-                  f"{n / whole:9.1f} {record['cpu_seconds']:8.1f} {record['timing']['points_per_task']:>9} "
-                  f"{peak / 2 ** 20:15.0f}")
-        rate = (large - small) / (timing[large][0] - timing[small][0])
-        rates.append(rate)
-        cpu = (timing[large][2] - timing[small][2]) / (large - small)
-        print(f"rate over the difference: {rate:.1f} points/s (points alone: "
-              f"{(large - small) / (timing[large][1] - timing[small][1]):.1f}); target 100")
-        print(f"CPU per point over the difference: {cpu * 1e3:.1f} ms, all processes: at most "
-              f"{os.cpu_count() / cpu:.1f} points/s on {os.cpu_count()} idle cores")
-    if len(rates) > 1:
-        print(f"median over {len(rates)} pairs: {statistics.median(rates):.1f} points/s")
+        for spec in specs:
+            order = list(trees.items()) if attempt % 2 == 0 else list(trees.items())[::-1]
+            for name, tree in order:
+                print(f"pair {attempt + 1}, {spec} metrics, {name} (load average {os.getloadavg()[0]:.2f})")
+                print(f"{'points':>7} {'command [s]':>12} {'points [s]':>11} {'cluster start [s]':>18} "
+                      f"{'points/s':>9} {'CPU [s]':>8} {'per task':>9} {'peak RSS [MiB]':>15}")
+                timing = {}
+                for n in (small, large):
+                    whole, record, peak = one_sweep(tree, n, SPECS[spec], args.fmu_dir, args.chunk_max)
+                    points = record["timing"]["points_seconds"]
+                    timing[n] = (whole, points, record["cpu_seconds"])
+                    print(f"{n:>7} {whole:12.2f} {points:11.2f} {record['timing']['cluster_seconds']:18.2f} "
+                          f"{n / whole:9.1f} {record['cpu_seconds']:8.1f} {record['timing']['points_per_task']:>9} "
+                          f"{peak / 2 ** 20:15.0f}")
+                rate = (large - small) / (timing[large][0] - timing[small][0])
+                cpu = (timing[large][2] - timing[small][2]) / (large - small)
+                rates[name, spec].append((rate, cpu))
+                print(f"rate over the difference: {rate:.1f} points/s (points alone: "
+                      f"{(large - small) / (timing[large][1] - timing[small][1]):.1f}); target {TARGETS[spec]}; "
+                      f"CPU per point {cpu * 1e3:.1f} ms: at most {os.cpu_count() / cpu:.0f} points/s on "
+                      f"{os.cpu_count()} idle cores")
+    print(f"\nover {args.repeat} pair(s); load average now {os.getloadavg()[0]:.2f}")
+    print(f"{'code':10s} {'metrics':8s} {'points/s, median [range]':>28s} {'CPU ms per point':>26s} "
+          f"{'idle-core bound':>16s}")
+    for (name, spec), values in rates.items():
+        r, c = [v[0] for v in values], [v[1] * 1e3 for v in values]
+        print(f"{name:10s} {spec:8s} {statistics.median(r):10.1f} [{min(r):.1f}, {max(r):.1f}]{'':6s} "
+              f"{statistics.median(c):8.2f} [{min(c):.2f}, {max(c):.2f}]{'':4s} "
+              f"{os.cpu_count() * 1e3 / statistics.median(c):10.0f}")
 
 
-def cpu_seconds():
-    """CPU time [s] of this process and its finished children (the local cluster's processes)."""
-    import resource
-    return sum(resource.getrusage(who).ru_utime + resource.getrusage(who).ru_stime
-               for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
-
-
-def one_sweep(n, metrics, fmu_dir):
+def one_sweep(tree, n, metrics, fmu_dir, chunk_max=0):
     """(command seconds, sweep.json with 'cpu_seconds' added, peak RSS of the process tree in bytes) of
-    an n-point sweep into a fresh folder."""
-    from orchestrator.sweep.runner import sweep
+    an n-point sweep into a fresh folder, in a new process running the code of ``tree``."""
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / "bench.toml"
         spec.write_text(SPEC.format(metrics=metrics, n=n))
-        sampler = RssSampler()
-        start, cpu = time.monotonic(), cpu_seconds()
-        status = sweep(spec, Path(tmp) / "out", fmu_dir=fmu_dir)
-        whole = time.monotonic() - start
+        env = {**os.environ, "PYTHONPATH": str(tree)}
+        proc = subprocess.Popen([sys.executable, "-c", DRIVER, str(spec), str(Path(tmp) / "out"), str(fmu_dir),
+                                 str(chunk_max)], env=env, cwd=tree, stdout=subprocess.PIPE,
+                                stderr=subprocess.DEVNULL, text=True)
+        sampler = RssSampler(proc.pid)
+        out, _ = proc.communicate()
         peak = sampler.stop()
+        result = json.loads(out.strip().splitlines()[-1])
         record = json.loads((Path(tmp) / "out" / "sweep.json").read_text())
-        record["cpu_seconds"] = cpu_seconds() - cpu
-        assert status == 0 and record["points"] == n, record
-    return whole, record, peak
+        record["cpu_seconds"] = result["cpu"]
+        assert result["status"] == 0 and record["points"] == n, record
+    return result["whole"], record, peak
 
 
 class RssSampler:
-    """The largest sum of resident memory over this process and its descendants, sampled in a thread."""
+    """The largest sum of resident memory over a process and its descendants, sampled in a thread."""
 
-    def __init__(self, every=0.1):
+    def __init__(self, pid, every=0.1):
         import psutil
-        self.me, self.every, self.peak = psutil.Process(), every, 0
+        self.me, self.every, self.peak = psutil.Process(pid), every, 0
         self.done = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
@@ -130,7 +157,11 @@ class RssSampler:
         import psutil
         while not self.done.is_set():
             total = 0
-            for proc in [self.me] + self.me.children(recursive=True):
+            try:
+                tree = [self.me] + self.me.children(recursive=True)
+            except psutil.Error:                     # the sweep's process has ended
+                tree = []
+            for proc in tree:
                 try:
                     total += proc.memory_info().rss
                 except psutil.Error:                 # gone between the listing and the reading

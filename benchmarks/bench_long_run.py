@@ -1,0 +1,93 @@
+"""Benchmark of a long `rdob run`: rdob1-gamma0.9, 100 s at 10 kHz, native FMUs, Parquet, every signal recorded,
+as a user starts it (a new process each time), target RTF >= 150.
+
+Each run is a new process that times the CLI's main() (everything `rdob run` does: FMU checks and loading,
+the loop, the metrics, the files; not the interpreter's start and the imports), in wall time and in CPU
+time (time.process_time: on a shared machine the wall time also counts the moments the process waited for
+a core). RTF = 100 s / main()'s time. With --before PATH (a checkout of another version, e.g. main in a
+temporary git worktree), the runs alternate between this tree and that one (PYTHONPATH), so that both see
+the same load; the medians and ranges of both are printed side by side, with their ratio. Also the
+stages of one run of this tree, from a profile of main() (--profile).
+
+    python benchmarks/bench_long_run.py [--repeat 5] [--stop-time 100] [--before /tmp/main] [--fmu-dir fmus]
+"""
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DRIVER = ("import sys, time\n"
+          "from orchestrator.cli import main\n"
+          "t0, c0 = time.perf_counter(), time.process_time()\n"
+          "code = main(sys.argv[1:])\n"
+          "print(f'main {time.perf_counter() - t0!r} {time.process_time() - c0!r}', file=sys.stderr)\n"
+          "sys.exit(code)\n")
+
+
+def one_run(tree, stop, fmu_dir):
+    """(wall, CPU) [s] of main() in a new process running `rdob run` with the code of ``tree``."""
+    with tempfile.TemporaryDirectory() as out:
+        env = {**os.environ, "PYTHONPATH": str(tree)}
+        proc = subprocess.run([sys.executable, "-c", DRIVER, "run", "--native", "--format", "parquet",
+                               "--topology", "rdob1-gamma0.9", "--stop-time", str(stop), "--out", out,
+                               "--fmu-dir", str(fmu_dir)], env=env, cwd=tree, capture_output=True, text=True)
+    if proc.returncode:
+        raise SystemExit(f"rdob run in {tree} failed:\n{proc.stderr}")
+    _, wall, cpu = proc.stderr.rstrip().rsplit("\n", 1)[-1].split()
+    return float(wall), float(cpu)
+
+
+def summary(values):
+    return f"{statistics.median(values):7.3f} [{min(values):.3f}, {max(values):.3f}]"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--stop-time", type=float, default=100.0)
+    parser.add_argument("--before", default=None, help="another checkout, run alternately with this one")
+    parser.add_argument("--fmu-dir", default=str(ROOT / "fmus"))
+    parser.add_argument("--profile", action="store_true", help="the stages of one run of this tree")
+    args = parser.parse_args()
+    trees = {"this tree": ROOT} | ({"before": Path(args.before).resolve()} if args.before else {})
+    print(f"rdob run --native --format parquet --topology rdob1-gamma0.9 --stop-time {args.stop_time:g}; "
+          f"load average {os.getloadavg()[0]:.1f}")
+    one_run(ROOT, 0.2, args.fmu_dir)                                  # the FMUs built, the caches warm
+    times = {name: [] for name in trees}
+    for k in range(args.repeat):
+        for name, tree in (trees.items() if k % 2 == 0 else reversed(trees.items())):
+            times[name].append(one_run(tree, args.stop_time, args.fmu_dir))
+    print(f"{'code':10s} {'main() wall [s]':>26s} {'main() CPU [s]':>26s} {'RTF (wall)':>10s} {'RTF (CPU)':>10s}")
+    for name, runs in times.items():
+        wall, cpu = [w for w, _ in runs], [c for _, c in runs]
+        print(f"{name:10s} {summary(wall):>26s} {summary(cpu):>26s} {args.stop_time / statistics.median(wall):10.1f} "
+              f"{args.stop_time / statistics.median(cpu):10.1f}")
+    if args.before:
+        ratio = statistics.median(c for _, c in times["before"]) / statistics.median(c for _, c in times["this tree"])
+        print(f"before / this tree, CPU: {ratio:.2f}x; load average now {os.getloadavg()[0]:.1f}")
+    if args.profile:
+        profile(args.stop_time, args.fmu_dir)
+
+
+def profile(stop, fmu_dir):
+    """The largest stages of main() by cumulative time, one run in this process."""
+    import cProfile
+    import pstats
+
+    from orchestrator.cli import main as cli
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        cProfile.runctx("cli(['run', '--native', '--format', 'parquet', '--topology', 'rdob1-gamma0.9', "
+                        f"'--stop-time', '{stop}', '--out', out, '--fmu-dir', fmu_dir])",
+                        globals(), {"cli": cli, "out": out, "fmu_dir": str(fmu_dir)}, str(Path(out) / "prof"))
+        print(f"profiled run: {time.perf_counter() - start:.2f} s")
+        pstats.Stats(str(Path(out) / "prof")).sort_stats("cumulative").print_stats(25)
+
+
+if __name__ == "__main__":
+    main()
