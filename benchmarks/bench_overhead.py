@@ -3,8 +3,8 @@ simulation and the metrics when one process runs many (a sweep worker, a script)
 
 For rdob1, 0.5 s at 10 kHz, native FMUs, rows kept in memory: after a warm-up, each of
 ``--runs`` runs is timed whole (orchestrator.run), and inside it the simulation (the C step
-loop, master.run_c) and the metrics (results.spectral_analysis: periodogram, CPSD rows,
-harmonic fit) are timed as they run, by wrapping the two calls. The overhead is
+loop, master.run_c) and the metrics (metrics.compute: every metric of the registry, the periodogram,
+CPSD rows and harmonic fit among them) are timed as they run, by wrapping the two calls. The overhead is
 whole - simulation - metrics, per run; the figure is the median over the runs (target <= 5 ms),
 in wall time and in CPU time (time.process_time: on a loaded machine the wall time also counts
 the moments the process waited for a core, the CPU time does not).
@@ -25,6 +25,7 @@ T0 = time.perf_counter()
 import orchestrator  # noqa: E402  (timed: the first run's cost includes nothing of the imports)
 from orchestrator import experiment  # noqa: E402
 from orchestrator.cosim import master  # noqa: E402
+from orchestrator.observer import metrics as registry  # noqa: E402
 from orchestrator.observer import results  # noqa: E402
 
 IMPORTS_S = time.perf_counter() - T0
@@ -71,7 +72,7 @@ def main(argv=None):
         orchestrator.run("rdob1", **settings)
     simulation, metrics = Clock(), Clock()
     master.run_c = simulation.wrap(master.run_c)                  # the step loop, as CoSimulation.run calls it
-    experiment.spectral_analysis = metrics.wrap(experiment.spectral_analysis)
+    registry.compute = metrics.wrap(registry.compute)               # every metric, as experiment calls it
     rows = {k: [] for k in ("wall", "simulation", "metrics", "overhead", "cpu", "simulation cpu", "metrics cpu",
                             "overhead cpu", "experiment", "ensure_fmus", "master", "periodogram", "harmonic fit",
                             "harmonic fit, new window")}
@@ -97,8 +98,9 @@ def main(argv=None):
         e_nm = results.settled_nm(t, e)
         rows["periodogram"].append(timed(results.power_spectrum, e_nm, STEP_S)[1])
         rows["harmonic fit"].append(timed(results.harmonic_fit, e_nm, STEP_S, f0)[1])
-        results._normal_matrix.cache_clear()
-        results._phasors.cache_clear()
+        for cached in (results._normal_matrix, results._phasors, results._substitution_tables,
+                       results._block_phases):
+            cached.cache_clear()
         rows["harmonic fit, new window"].append(timed(results.harmonic_fit, e_nm, STEP_S, f0)[1])
     ms = {k: 1e3 * statistics.median(v) for k, v in rows.items()}
     print(f"rdob1, {STOP_S:g} s, native, in memory: medians of {args.runs} runs after a warm-up [ms]")
@@ -106,7 +108,7 @@ def main(argv=None):
     print(f"  {'first run of the process (loads the FMUs)':<42} {1e3 * first:8.2f}")
     print(f"  {'':<42} {'wall':>8} {'CPU':>8}")
     for key, label in (("wall", "orchestrator.run"), ("simulation", "  simulation (step loop)"),
-                       ("metrics", "  metrics (spectral_analysis)"), ("overhead", "  overhead = the rest")):
+                       ("metrics", "  metrics (metrics.compute)"), ("overhead", "  overhead = the rest")):
         print(f"  {label:<42} {ms[key]:8.2f} {ms[key.replace('wall', 'cpu') if key == 'wall' else key + ' cpu']:8.2f}")
     for key, label in (("experiment", "    Experiment checks"), ("ensure_fmus", "    ensure_fmus (up to date?)"),
                        ("master", "    master built and closed"), ("periodogram", "  metrics: periodogram"),

@@ -203,8 +203,8 @@ def _substitution_tables(n, cycles, K):
 @functools.lru_cache(maxsize=4)
 def _block_phases(n, cycles, K):
     """exp(i 2 pi k cycles start) of every block's first sample (rows), k = 0..K: _projections' factors."""
-    k = np.arange(K + 1)
-    phases = np.stack([np.exp(2j * np.pi * ((start * k * cycles) % 1.0)) for start in range(0, n, _BLOCK)])
+    starts = np.arange(0, n, _BLOCK)[:, None]
+    phases = np.exp(2j * np.pi * ((starts * np.arange(K + 1)[None, :] * cycles) % 1.0))
     phases.flags.writeable = False
     return phases
 

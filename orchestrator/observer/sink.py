@@ -20,7 +20,6 @@ committed so far are kept, later commits are ignored.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Protocol
 
@@ -80,15 +79,16 @@ class ParquetRows:
         self.pending, self.count = [], 0
 
     def write(self, rows: np.ndarray) -> None:
-        self.pending.append(np.array(rows))
+        """Keep ``rows`` (a new array: Stream.commit makes one per block, its columns contiguous) for the group."""
+        self.pending.append(rows)
         self.count += len(rows)
         if self.count >= self.GROUP:
             self.flush()
 
     def flush(self) -> None:
         if self.pending:
-            block = np.concatenate(self.pending)
-            self.writer.write_table(self.pa.table({n: block[:, i] for i, n in enumerate(self.names)}))
+            columns = {n: np.concatenate([rows[:, i] for rows in self.pending]) for i, n in enumerate(self.names)}
+            self.writer.write_table(self.pa.table(columns))
         self.pending, self.count = [], 0
 
     def close(self) -> None:
@@ -120,11 +120,15 @@ class Stream:
         self.step, self.every, self.rows = step, every, rows
         self.block = np.zeros((self.CHUNK, width))
         self.slots = [s for _, s in columns]
+        self.taken = np.array([0 if s is None else s for s in self.slots], dtype=np.intp)   # one fancy index a block
+        self.zeros = [i for i, s in enumerate(self.slots, 1) if s is None]
+        self.volt_slots = np.array([s for _, s in volts], dtype=np.intp)
         self.series = {name: (np.empty(n), slot) for name, slot in series.items()}
         self.last_slots = dict(last)
         self.last = {port: 0.0 for port in last}
         self.volts = volts
-        self.largest = {}                      # port -> (value, index) of its first largest |value|
+        self.best = np.zeros(len(volts))       # per voltage, its first largest |value| so far (a NaN first of all)
+        self.best_at = np.full(len(volts), -1)  # and its step (-1: none yet)
         self.count = 0
         self.written = 0
         self.stopped = None
@@ -142,29 +146,29 @@ class Stream:
             kept[k0:k0 + m] = rows[:, slot] if slot is not None else 0.0
         for port, slot in self.last_slots.items():
             self.last[port] = rows[m - 1, slot]
-        for port, slot in self.volts:
-            self._fold(port, rows[:, slot], k0)
+        if self.volts:
+            self._fold(rows[:, self.volt_slots], k0)
         if self.rows is not None:
             first = -k0 % self.every
             picked = rows[first::self.every]
             if len(picked):
                 k = np.arange(k0 + first, k0 + m, self.every)
-                out = np.empty((len(picked), 1 + len(self.slots)))
+                out = np.empty((1 + len(self.slots), len(picked))).T   # column-major: the writers take columns
                 out[:, 0] = k * self.step
-                for i, slot in enumerate(self.slots, 1):
-                    out[:, i] = picked[:, slot] if slot is not None else 0.0
+                out[:, 1:] = picked[:, self.taken]
+                out[:, self.zeros] = 0.0
                 self.rows.write(out)
                 self.written += len(out)
         self.count += m
         self._check()
 
-    def _fold(self, port, values, k0):
-        """Keep the first largest |value| (a NaN first of all, as np.argmax finds it)."""
-        k = int(np.argmax(np.abs(values)))
-        value = float(values[k])
-        best = self.largest.get(port)
-        if best is None or (not math.isnan(best[0]) and (math.isnan(value) or abs(value) > abs(best[0]))):
-            self.largest[port] = (value, k0 + k)
+    def _fold(self, values, k0):
+        """Keep, per voltage (column of ``values``, the block from step k0), the first largest |value|, a NaN
+        first of all, as np.argmax finds it over the whole run: the block's is np.argmax of its column."""
+        found = np.argmax(np.abs(values), axis=0)
+        value = values[found, np.arange(values.shape[1])]
+        better = (self.best_at < 0) | (~np.isnan(self.best) & (np.isnan(value) | (np.abs(value) > np.abs(self.best))))
+        self.best[better], self.best_at[better] = value[better], k0 + found[better]
 
     def _check(self):
         try:
@@ -185,10 +189,9 @@ class Stream:
     def largest_voltage(self) -> dict[str, str | float | None]:
         """outcome.largest_voltage over the whole run, from the folded maxima (same order, same ties)."""
         best = {"signal": None, "value_v": 0.0, "time_s": None}
-        for port, _ in self.volts:
-            if port not in self.largest:
+        for (port, _), value, k in zip(self.volts, self.best.tolist(), self.best_at.tolist()):
+            if k < 0:
                 continue
-            value, k = self.largest[port]
             if best["signal"] is None or abs(value) > abs(best["value_v"]):
                 best = {"signal": port, "value_v": value, "time_s": float(k * self.step)}
         return best
