@@ -155,7 +155,8 @@ def harmonic_fit(e_nm: np.ndarray, Ts: float, f0: float,
         removed = lib.rdob_removed(gram.ctypes.data, h.ctypes.data, tail.ctypes.data, 2 * K, float(n),
                                    scratch.ctypes.data)
     a, b = beta[1:K + 1], beta[K + 1:]
-    return dict(zip(range(1, K + 1), (0.5 * (a ** 2 + b ** 2)).tolist())), float(removed)
+    # numpy scalars, as always: a scalar's ** 2 is libm's pow, which differs from the array's x * x in ~1e-3 of cases
+    return {k: float(0.5 * (a[k - 1] ** 2 + b[k - 1] ** 2)) for k in range(1, K + 1)}, float(removed)
 
 
 @functools.lru_cache(maxsize=4)     # the same for every run of a sweep with one window and f0
