@@ -95,6 +95,34 @@ static void release_runtime_state(void) {
     if (finalize_runtime) finalize_runtime();
 }
 
+/* A host that is not Python and sets PYTHONHOME to a folder without the standard library of the
+ * libpython it loaded: Py_InitializeEx would abort the whole host ("Fatal Python error:
+ * init_fs_encoding"), so refuse to start it. Python's own rule (Modules/getpath.py): the prefix is
+ * PYTHONHOME up to its first ':', and <prefix>/lib/pythonX.Y/encodings/ must be there. */
+static int python_home_usable(void) {
+    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    const char *(*version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
+    const char *home = getenv("PYTHONHOME");
+    if (!is_initialized || !version || is_initialized() || !home || !*home) return 1;
+    int major = 0, minor = 0;
+    if (sscanf(version(), "%d.%d", &major, &minor) != 2) return 1;
+    size_t prefix = strcspn(home, ":");
+    char encodings[4096];
+    snprintf(encodings, sizeof encodings, "%.*s/lib/python%d.%d/encodings/__init__.py", (int)prefix, home, major,
+             minor);
+    FILE *probe = fopen(encodings, "rb");
+    if (probe) {
+        fclose(probe);
+        return 1;
+    }
+    snprintf(
+        load_error, sizeof load_error,
+        "PYTHONHOME=%.800s has no Python %d.%d standard library (no %.800s), so the libpython in this process cannot "
+        "start: unset PYTHONHOME or set it to that Python's prefix (rdob host-env prints it)",
+        home, major, minor, encodings);
+    return 0;
+}
+
 static int load_runtime(void) {
     if (runtime) return 1;
     Dl_info self;
@@ -264,6 +292,7 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
         return refuse(&probe, "fmi2Instantiate: GUID '%s' is not this FMU's (%s %s)", guid ? guid : "(null)",
                       MODEL_NAME, MODEL_GUID),
                NULL;
+    if (!python_home_usable()) return refuse(&probe, "fmi2Instantiate: %s", load_error), NULL;
     if (!load_runtime()) {
         if (functions->logger)
             functions->logger(functions->componentEnvironment, instanceName, fmi2Fatal, "logStatusFatal", "%s",

@@ -67,13 +67,44 @@ def umask() -> int:
     return mask
 
 
+STAGING = ".rdob-staging-"
+"""Start of the name of a file being written (write_atomically): .rdob-staging-<name>.<pid>.<random>."""
+
+
+def remove_stale_staging(folder: str | os.PathLike[str]) -> None:
+    """Remove the staging files in ``folder`` whose writer is gone (killed before its rename: SIGKILL,
+    power loss), told by the process id in their name; a live writer's file is left alone."""
+    try:
+        staged = [p for p in Path(folder).glob(STAGING + "*.*.*") if p.is_file()]
+    except OSError:
+        return
+    for path in staged:
+        pid = path.name.rsplit(".", 2)[1]
+        if pid.isdigit() and not _alive(int(pid)):
+            try:
+                path.unlink()
+            except OSError:
+                pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:                    # EPERM: another user's live process
+        return True
+    return True
+
+
 def write_atomically(path: str | os.PathLike[str], data: bytes, mode: int = 0o666) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder, then
-    rename it into place. The file gets ``mode`` less the umask, as open() gives
-    (mkstemp's 0600 would make results and FMUs unreadable to the group)."""
+    """Write ``data`` to ``path`` through a staging file in the same folder (removing those that
+    killed writers left there), then rename it into place. The file gets ``mode`` less the umask,
+    as open() gives (mkstemp's 0600 would make results and FMUs unreadable to the group)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    remove_stale_staging(path.parent)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f"{STAGING}{path.name}.{os.getpid()}.")
     try:
         with os.fdopen(fd, "wb") as f:
             os.fchmod(f.fileno(), mode & ~umask())

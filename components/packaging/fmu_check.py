@@ -31,6 +31,8 @@ import zlib
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from .files import remove_stale_staging
+
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
 
@@ -289,6 +291,8 @@ def plan_builds(paths: Mapping[str, str | os.PathLike[str]], builder: str,
     """{model: reason} of the FMUs to (re)build among ``paths`` ({model: path}), ``digest_of(model)``
     the current source digest; FMUFileError naming every file it refuses to replace (one line)."""
     todo, refused = {}, []
+    for folder in {os.path.dirname(os.fspath(p)) or "." for p in paths.values()}:
+        remove_stale_staging(folder)             # what a build killed before its renames left
     for model, path in paths.items():
         action, reason = verdict(path, model, builder, digest_of(model))
         if action == REFUSE:
