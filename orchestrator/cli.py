@@ -1,14 +1,15 @@
-"""The ``rdob`` command line: build and inspect the FMUs, run the paper's set-ups."""
+"""The rdob command line: build and inspect the FMUs, run the paper's set-ups."""
 from __future__ import annotations
 
 import argparse
 import os
 import sys
 from contextlib import contextmanager
+from dataclasses import replace
 from typing import TYPE_CHECKING, NoReturn
 
 from .cosim.executor import CHOICES as EXECUTORS
-from .defaults import DEFAULTS
+from .defaults import DEFAULTS, KIND, KINDS
 from .observer.outcome import CRITERIA, STATUSES
 from .topologies import DOB_INPUTS, MAIN_JOB, choices
 
@@ -38,7 +39,7 @@ def _build(args: argparse.Namespace) -> int:
     from components.packaging.native_build import NativeBuildError
     from components.packaging.pythonfmu_build import BuildError
     if args.fmi_version == 3 and not args.native:
-        raise CliError("--fmi-version 3: only the native FMUs are built as FMI 3.0 (add --native)")
+        raise CliError("--fmi-version 3: only the native FMUs are built as FMI 3.0 (not --kind pythonfmu)")
     if args.fmi_version == 3 and args.cross_check:
         raise CliError("--fmi-version 3: the FMI Cross-Check files are written for FMI 2.0 FMUs only")
     args.out = args.out or (("fmus/native3" if args.fmi_version == 3 else "fmus/native") if args.native else "fmus")
@@ -73,7 +74,20 @@ def _build_kind(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    from .cosim.info import FMUFileError, describe
+    from .cosim.info import FMUFileError, describe, listing
+    if not args.fmu:
+        if not os.path.isdir(args.fmu_dir):
+            raise CliError(f"no folder {args.fmu_dir}/: rdob build writes the FMUs there (or name an FMU: "
+                           "rdob info FILE.fmu)")
+        rows = listing(args.fmu_dir)
+        if not rows:
+            raise CliError(f"no FMU under {args.fmu_dir}/: rdob build writes them (or name an FMU: "
+                           "rdob info FILE.fmu)")
+        print(f"FMUs under {args.fmu_dir}/ (path, kind, FMI version, interfaces, platforms):")
+        print("\n".join(f"  {row}" for row in rows))
+        print(f"rdob info FILE.fmu shows one's inputs, outputs and parameters, e.g. rdob info "
+              f"{rows[0].split('  ')[0]}")
+        return 0
     status = 0
     for path in args.fmu:
         try:
@@ -95,7 +109,7 @@ def _run(args: argparse.Namespace) -> int:
     from .cosim.info import FMUFileError
     from .cosim.master import AlgebraicLoop
     from .cosim.plan import EventLoopUnsettled
-    from .experiment import Experiment, Kind, Master, Recording, ReferenceSignal, run
+    from .experiment import Experiment, Kind, Master, Recording, ReferenceSignal, described_name, run
     from .observer import output
     from .progress import RunProgress
     names = MAIN_JOB if args.topology == "all" else (args.topology,)
@@ -105,6 +119,9 @@ def _run(args: argparse.Namespace) -> int:
                        ExecutorUnavailable, output.OutputBusy):
             if args.topology == "all":
                 _check_main_job_overrides(args.set or {})
+                if args.name:
+                    raise ValueError(f"--name {args.name}: names one run, and the main job has "
+                                     f"{len(MAIN_JOB)}; choose it with --topology")
             scratch.per_process_root()       # FMU extraction folders: removed at exit, on signals, after a kill
             with output.folder(args.out):    # one job, one lock: a second run on this --out fails at once
                 for name in names:
@@ -119,9 +136,12 @@ def _run(args: argparse.Namespace) -> int:
                         recording=Recording(out=args.out, every=args.record_every, columns=args.record,
                                             data_format=args.format),
                         fmu_dir=args.fmu_dir)
-                    progress = RunProgress(name, experiment.step)
+                    experiment = replace(experiment, name=args.name or described_name(experiment))
+                    progress = RunProgress(experiment.setup.label, experiment.step)
                     try:
                         rows.append(run(experiment, progress=progress))
+                    except FMUError as exc:
+                        raise FMUError(_traced(exc, experiment)) from None
                     finally:
                         progress.close()
     finally:
@@ -139,7 +159,7 @@ def _run(args: argparse.Namespace) -> int:
     for reason, names in short.items():
         print(f"{', '.join(names)}: too-short: {reason}")
     if rows:
-        print(f"results in {args.out}/<topology>.{args.format}, .json and .cpsd.csv")
+        print(f"results in {args.out}/<run>.{args.format}, .json and .cpsd.csv")
     stopped = interrupt.received()
     if stopped:
         kept = [f"{r.topology} ({r.status['steps']} steps)" for r in rows if r.status["status"] == "interrupted"]
@@ -150,6 +170,16 @@ def _run(args: argparse.Namespace) -> int:
     if failing:
         print(f"rdob run: --fail-on {','.join(sorted(args.fail_on))}: {', '.join(failing)}", file=sys.stderr)
     return 1 if failing else 0
+
+
+def _traced(error: Exception, experiment: object) -> str:
+    """An FMU's refusal of a non-finite value, with the run's settings that differ from its topology's
+    (the likely cause: the paper's set-ups stay finite)."""
+    from .experiment import differences
+    changed = differences(experiment)
+    if "not finite" not in str(error) or not changed:
+        return str(error)
+    return f"{error}; this run's settings beyond {experiment.topology}'s: {', '.join(changed)}"
 
 
 def _check_main_job_overrides(overrides: dict[str, dict[str, object]]) -> None:
@@ -175,7 +205,7 @@ def _sweep(args: argparse.Namespace) -> int:
     from .sweep.runner import SpecError, sweep
     with _one_line(SpecError, NativeBuildError, FMUFileError):
         return sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                     fmu_dir=args.fmu_dir, metric=args.metric)
+                     fmu_dir=args.fmu_dir, metric=args.metric, native=args.native)
 
 
 def _report(args: argparse.Namespace) -> int:
@@ -183,7 +213,7 @@ def _report(args: argparse.Namespace) -> int:
     from .report import build
     progress = Stages("report")
     try:
-        summary = build(args.out, fmu_dir=args.fmu_dir, progress=progress)
+        summary = build(args.out, fmu_dir=args.fmu_dir, progress=progress, native=args.native)
     except (ValueError, OSError) as exc:
         raise CliError(str(exc)) from None
     finally:
@@ -298,31 +328,36 @@ def _fmu_dir_option(p: argparse.ArgumentParser, note: str = "") -> None:
     p.add_argument("--fmu-dir", default="fmus", help=f"where the FMUs are (built if missing){note}")
 
 
-def _native_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--native", action="store_true",
-                   help="use the self-contained C FMUs in <fmu-dir>/native (built when missing or out of date)")
+def _kind_option(p: argparse.ArgumentParser, where: str = "in <fmu-dir>/native, built when missing or out of date",
+                 python_where: str = "in <fmu-dir>") -> None:
+    p.add_argument("--kind", choices=KINDS, default=KIND,
+                   help=f"which FMUs: native, the self-contained C ones {where}; or pythonfmu, the ones "
+                        f"{python_where} that run Python code (default %(default)s)")
+    p.add_argument("--native", dest="kind", action="store_const", const="native", help="the same as --kind native")
 
 
 def _parser() -> _Parser:
     parser = _Parser(prog="rdob", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     p = sub.add_parser("build", help="build all component FMUs")
-    p.add_argument("--out", default=None, help="output folder (default: fmus/, with --native fmus/native/)")
-    p.add_argument("--native", action="store_true",
-                   help="self-contained FMUs compiled from C (no Python needed by the importer; "
-                        "linux64, and win64 when x86_64-w64-mingw32-gcc is installed)")
+    p.add_argument("--out", default=None, help="output folder (default: fmus/native/, fmus/native3/ with "
+                                               "--fmi-version 3, fmus/ with --kind pythonfmu)")
+    _kind_option(p, "compiled from C, needing no Python in the importer (linux64, and win64 when "
+                    "x86_64-w64-mingw32-gcc is installed)", "for Python hosts")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
-                   help="with --native: 3 writes FMI 3.0 FMUs (model exchange and co-simulation with event "
+                   help="native only: 3 writes FMI 3.0 FMUs (model exchange and co-simulation with event "
                         "mode) to fmus/native3/ unless --out; default 2")
     p.add_argument("--require-win64", action="store_true",
-                   help="with --native: fail (exit 2) instead of leaving out the win64 binaries when "
+                   help="native only: fail (exit 2) instead of leaving out the win64 binaries when "
                         "x86_64-w64-mingw32-gcc is missing")
     p.add_argument("--cross-check", action="store_true",
                    help="also write FMI Cross-Check files per FMU (reference input, reference result "
                         "from fmpy, options, README) under <out>/cross-check/")
     p.set_defaults(func=_build)
-    p = sub.add_parser("info", help="print an FMU's inputs, outputs and parameters")
-    p.add_argument("fmu", nargs="+", help="FMU file(s)")
+    p = sub.add_parser("info", help="print an FMU's inputs, outputs and parameters; without a path, list the FMUs "
+                                    "under --fmu-dir")
+    p.add_argument("fmu", nargs="*", help="FMU file(s) (none: list the FMUs under --fmu-dir)")
+    p.add_argument("--fmu-dir", default="fmus", help="the folder listed when no FMU is named (default fmus)")
     p.set_defaults(func=_info)
     p = sub.add_parser("run", help="co-simulate the paper's set-ups (default: all, 30 Hz reference)",
                        description="Co-simulate and label each run by what happened: "
@@ -353,19 +388,22 @@ def _parser() -> _Parser:
                         f"(statuses: {', '.join(STATUSES)}; default: never)")
     _set_option(p, ", e.g. cglp.gamma=0.5")
     _fmu_dir_option(p)
-    _native_option(p)
+    _kind_option(p)
     p.add_argument("--executor", default="auto", choices=EXECUTORS,
                    help="step loop: the compiled one (c), the Python one, or auto (c when a C compiler is there)")
     p.add_argument("--interface", default=DEFAULTS["interface"], choices=("cs", "me"),
                    help="cs: co-simulation (default); me: the native FMUs' Model Exchange, integrated "
-                        "together by DOP853 (needs --native)")
+                        "together by DOP853 (not with --kind pythonfmu)")
     p.add_argument("--rtol", type=float, default=DEFAULTS["rtol"], help="with --interface me: DOP853's relative "
                    "tolerance (default %(default)g)")
     p.add_argument("--atol", type=float, default=DEFAULTS["atol"], help="with --interface me: DOP853's absolute "
                    "tolerance, in the states' units (default %(default)g)")
     p.add_argument("--out", default="out",
-                   help="folder for <topology>.csv (or .parquet) and .json, written as one pair under a lock "
+                   help="folder for <run>.csv (or .parquet), .json and .cpsd.csv, written as one set under a lock "
                         "on the folder (default out/)")
+    p.add_argument("--name", default=None,
+                   help="the run's name, which names its files (default: the topology's, followed by each "
+                        "setting that differs from it, e.g. rdob1+master=jacobi+cglp.gamma=0.5)")
     p.add_argument("--record-every", type=int, default=1, metavar="N",
                    help="keep every N-th step in the data file (default 1: every step); "
                         "the metrics use every step whatever is kept")
@@ -382,7 +420,7 @@ def _parser() -> _Parser:
     _set_option(p)
     _dob_input_option(p)
     _fmu_dir_option(p)
-    _native_option(p)
+    _kind_option(p)
     p.set_defaults(func=_export_ssp)
     p = sub.add_parser("sweep", help="run every point of a TOML spec (grid, random draws) on Dask; "
                                      "results table, figures; resumable",
@@ -404,11 +442,14 @@ def _parser() -> _Parser:
                         "harmonics_nm2.K, the error power at the K-th harmonic of the reference "
                         "(default rms_error_nm, or the spec's first metric when it does not ask for that)")
     _fmu_dir_option(p, "; the client sends them to the workers")
+    _kind_option(p, "in <fmu-dir>/native, for the points whose spec does not set native; built when missing "
+                    "or out of date")
     p.set_defaults(func=_sweep)
     p = sub.add_parser("report", help="regenerate the paper's analysis and results (figures, summary.json, "
                                       "README.md with the claims table)")
     p.add_argument("--out", default="report", help="output folder (default report/)")
     _fmu_dir_option(p)
+    _kind_option(p)
     p.set_defaults(func=_report)
     p = sub.add_parser("host-env", help="print the environment a non-Python FMI host (ecos, cosim, a C "
                                         "program) needs to run the FMUs: libpython preloaded, PYTHONHOME, "
@@ -433,6 +474,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             for instance, parameter, value in args.set:
                 merged.setdefault(instance, {})[parameter] = value
             args.set = merged
+        if getattr(args, "kind", None) is not None:
+            args.native = args.kind == "native"
         return args.func(args)
     except CliError as exc:
         print(f"rdob {args.command}: {exc}", file=sys.stderr)

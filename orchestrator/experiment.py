@@ -7,7 +7,9 @@ orchestrator.observer.results), the set moved into place as one unit.
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import re
 import sys
 import time as clock
 from collections.abc import Callable, Iterable, Mapping
@@ -118,7 +120,9 @@ class Experiment:
     on top of the topology's and the experiment's values; ``stop_time`` and the communication ``step``
     [s]; the ``reference``; the plant's sensor ``noise`` std [V], ``hysteresis`` and noise ``seed``; the
     runaway ``bound`` [V] on every voltage; the ``master``, the FMUs' ``kind`` (found or built in
-    ``fmu_dir``) and the ``recording``. A setting that cannot be run as asked is refused, in one line,
+    ``fmu_dir``) and the ``recording``; the run's ``name`` (its files' <name>.csv, .json, ...) when
+    given, else the topology's (with '-clipped' where ``dob_input`` changes the loop; described_name
+    says how the settings differ). A setting that cannot be run as asked is refused, in one line,
     by the constructor; ``setup`` holds what the checks made of it."""
     topology: str = "rdob1"
     _: KW_ONLY
@@ -135,6 +139,7 @@ class Experiment:
     kind: Kind = Kind()
     recording: Recording = Recording()
     fmu_dir: str | Path = "fmus"
+    name: str | None = None
     setup: Setup = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -142,6 +147,7 @@ class Experiment:
         topo, overrides = resolve(self.topology, self.overrides, self.dob_input)
         check_experiment(self.stop_time, self.reference.frequency, self.reference.amplitude, self.noise,
                          self.seed, self.step)
+        check_within_bound(positive("bound", self.bound), self.reference.amplitude, self.noise)
         params = experiment_overrides(topo, self.reference.frequency, self.reference.amplitude, self.noise,
                                       self.hysteresis, self.seed, overrides)
         check_parameters(topo, params)
@@ -150,6 +156,7 @@ class Experiment:
         if self.recording.data_format not in sink.WRITERS:
             raise ValueError(f"format '{self.recording.data_format}' is not one of {', '.join(sink.WRITERS)}")
         label = self.topology if topo.signals.get("u_amp") is None else f"{self.topology}-clipped"
+        label = label if self.name is None else check_name(self.name)
         object.__setattr__(self, "setup", Setup(topo, params, label, columns, every, positive("bound", self.bound),
                                                 rtol, atol, reference_frequency(topo, params)))
 
@@ -184,6 +191,63 @@ class Experiment:
         return round(self.stop_time / self.step)
 
 
+NAME_LIMIT = 200
+"""Characters of a run's name at most: <name>.cpsd.csv stays within the 255 bytes of a file name."""
+_UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]")
+
+
+def check_name(name: str) -> str:
+    """``name`` if it can name a run's files in any folder on any file system, else ValueError."""
+    if not isinstance(name, str) or not name or name[0] in ".-" or _UNSAFE.search(name) or len(name) > NAME_LIMIT:
+        raise ValueError(f"--name {name!r}: a run's name is up to {NAME_LIMIT} letters, digits and . _ = + - "
+                         "(not starting with . or -), as it names its files")
+    return name
+
+
+def described_name(experiment: Experiment) -> str:
+    """The run's name that says how it differs from its topology as named: the topology's name
+    (or its variant's, '-clipped' where the DOB input changes the loop), then +<setting>=<value> for
+    each of master, step, ref-freq, ref-amp, noise, seed, hysteresis that is not its default, and
+    +<instance>.<parameter>=<value> for each override the topology (or variant) does not have, e.g.
+    rdob1+master=jacobi+cglp.gamma=0.5. Safe as a file name; a longer one than NAME_LIMIT keeps its
+    start and a hash of the whole."""
+    e = experiment
+    base = e.topology if e.setup.topology.signals.get("u_amp") is None else f"{e.topology}-clipped"
+    name = _UNSAFE.sub("_", "+".join([base, *differences(e)]))
+    if len(name) > NAME_LIMIT:
+        name = f"{name[:NAME_LIMIT - 17]}+{hashlib.sha256(name.encode()).hexdigest()[:16]}"
+    return name
+
+
+def differences(experiment: Experiment) -> list[str]:
+    """<setting>=<value> for each setting of ``experiment`` that is not the default, then
+    <instance>.<parameter>=<value> for each override its topology (or variant) does not have."""
+    e = experiment
+    settings = (("master", e.master.mode, DEFAULTS["master"]), ("step", e.step, DEFAULTS["step"]),
+                ("ref-freq", e.reference.frequency, DEFAULTS["ref_freq"]),
+                ("ref-amp", e.reference.amplitude, DEFAULTS["ref_amp"]), ("noise", e.noise, DEFAULTS["noise"]),
+                ("seed", e.seed, DEFAULTS["seed"]), ("hysteresis", e.hysteresis, DEFAULTS["hysteresis"]))
+    parts = [f"{key}={_value_text(value)}" for key, value, default in settings if value != default]
+    topo, own = resolve(e.topology)
+    for instance, params in sorted((e.overrides or {}).items()):
+        block = topo.blocks.get(instance)
+        for parameter, value in sorted(params.items()):
+            known = {**(block.parameters if block else {}), **(own or {}).get(instance, {})}
+            if parameter not in known or known[parameter] != value:
+                parts.append(f"{instance}.{parameter}={_value_text(value)}")
+    return parts
+
+
+def _value_text(value: object) -> str:
+    """A setting's value in a run's name: true/false, an integer, or the shortest text of the float."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        short = format(value, "g")
+        return short if float(short) == value else repr(value)
+    return str(value)
+
+
 def resolve(name: str, overrides: Overrides | None = None,
             dob_input: str = "commanded") -> tuple[Topology, Overrides | None]:
     """(Topology, overrides) for a topology name or a variant of one (topologies.VARIANTS), its
@@ -202,13 +266,30 @@ def ensure_fmus(fmu_dir: str | Path, native: bool = False) -> dict[str, Path]:
     """{model: path}: the pythonfmu FMUs in fmu_dir or, with ``native``, the self-contained C
     FMUs in fmu_dir/native, each built alone when missing and rebuilt (named on stderr) when
     stale or damaged; FMUFileError for a file that is not rdob-cosim's or cannot be told to be
-    (components.packaging.fmu_check.verdict)."""
-    fmu_dir = Path(fmu_dir)
+    (components.packaging.fmu_check.verdict). A ``fmu_dir`` that does not exist is named on stderr
+    as it is created; one that is a file is refused (FMUFileError)."""
+    fmu_dir = fmu_folder(fmu_dir)
     if native:
         from components.packaging.native_build import ensure_native
         return {p.stem: p for p in ensure_native(fmu_dir / "native")}
     from components.packaging.pythonfmu_build import ensure_built  # here: the analysis imports run without pythonfmu
     return {p.stem: p for p in ensure_built(fmu_dir)}
+
+
+def fmu_folder(fmu_dir: str | Path) -> Path:
+    """``fmu_dir`` as a Path, created (and named on stderr: a typo would go unnoticed) when missing;
+    FMUFileError, in one line, when it or a folder above it is a file."""
+    from components.packaging.fmu_check import FMUFileError
+    fmu_dir = Path(fmu_dir)
+    if fmu_dir.is_dir():
+        return fmu_dir
+    blocking = next((p for p in (fmu_dir, *fmu_dir.parents) if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        what = "is a file" if blocking == fmu_dir else f"is under {blocking}, a file"
+        raise FMUFileError(f"--fmu-dir {fmu_dir}: {what}, not a folder for the FMUs")
+    print(f"rdob: --fmu-dir {fmu_dir} does not exist: creating it and building the FMUs there", file=sys.stderr)
+    fmu_dir.mkdir(parents=True, exist_ok=True)
+    return fmu_dir
 
 
 def experiment_overrides(topology: Topology, ref_freq: float, ref_amp: float, noise: float, hysteresis: bool,
@@ -243,6 +324,16 @@ def check_experiment(stop_time: float, ref_freq: float, ref_amp: float, noise: f
         raise ValueError(f"seed = {seed!r} must be an integer in [0, {cores.INT32[1]}] (an FMI Integer)")
 
 
+def check_within_bound(bound: float, ref_amp: float, noise: float) -> None:
+    """Refuse a reference amplitude or a sensor noise std [V] beyond the runaway ``bound``: the
+    signal alone would end the run as diverged, or overflow the loop's arithmetic to inf before
+    (the controller's 778x gain on 1e308 V), which the run would then report far from its cause."""
+    for option, value in (("--ref-amp", ref_amp), ("--noise", noise)):
+        if abs(value) > bound:
+            raise ValueError(f"{option} {value:g} V is beyond the runaway bound of {bound:g} V (--bound) on every "
+                             f"signal in volts, and the amplifier gives at most +-{paper.AMPLIFIER_LIMIT:g} V")
+
+
 _CHECKED = set()
 """(model, instance, parameters with their types) whose core was built without complaint: a
 sweep's points share most of them, and building the cores was a third of a run's overhead."""
@@ -259,7 +350,13 @@ def check_parameters(topology: Topology, parameters: Overrides) -> None:
         except TypeError:           # an unhashable value: checked every time
             key = None
         if key is None or key not in _CHECKED:
-            cores.make(block.model, merged, name)
+            try:
+                cores.make(block.model, merged, name)
+            except (OverflowError, FloatingPointError) as exc:     # e.g. a frequency of 1e200 rad/s squared
+                given = ", ".join(f"{k} = {v:g}" for k, v in parameters.get(name, {}).items()
+                                  if isinstance(v, float))
+                raise ValueError(f"{name}: its parameters overflow {block.model}'s coefficients "
+                                 f"({exc.args[-1] if exc.args else exc}){': ' + given if given else ''}") from None
             if key is not None and len(_CHECKED) < 100_000:
                 _CHECKED.add(key)
 
@@ -311,7 +408,8 @@ def _check_interface(kind: Kind, mode: str) -> tuple[float, float]:
     if kind.interface != "me":
         raise ValueError(f"interface '{kind.interface}' is not 'cs' or 'me'")
     if not kind.native:
-        raise ValueError("--interface me needs --native: only the C FMUs have a Model Exchange interface")
+        raise ValueError("--interface me needs --native: only the C FMUs have a Model Exchange interface, "
+                         "the pythonfmu ones have none")
     if mode != "gauss-seidel":
         raise ValueError(f"--interface me has no master '{mode}': its connections are evaluated "
                          "in dependency order at every solver call")

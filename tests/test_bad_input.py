@@ -62,7 +62,8 @@ def test_bad_input_gives_one_line_and_changes_nothing(workdir, args, says):
 def test_build_into_an_unwritable_folder_is_one_line(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "build", "--out", str(blocker / "fmus")],
+    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "build", "--kind", "pythonfmu",
+                           "--out", str(blocker / "fmus")],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and str(blocker) in proc.stderr

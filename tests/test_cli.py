@@ -27,7 +27,7 @@ def _refuse_constant(name):
 
 def test_run_writes_csv_and_json(fmu_dir, tmp_path):
     out = tmp_path / "out"
-    proc = rdob("run", "--topology", "rdob1", "--stop-time", "0.05", "--fmu-dir", str(fmu_dir),
+    proc = rdob("run", "--topology", "rdob1", "--stop-time", "0.05", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu",
                 "--out", str(out))
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     header = (out / "rdob1.csv").read_text().splitlines()[0]
@@ -45,7 +45,7 @@ def test_run_writes_csv_and_json(fmu_dir, tmp_path):
 
 def test_partial_reset_run_prints_the_table(fmu_dir, tmp_path):
     proc = rdob("run", "--topology", "rdob2-gamma0.9-wf1250", "--stop-time", "0.2", "--fmu-dir", str(fmu_dir),
-                "--out", str(tmp_path))
+                "--kind", "pythonfmu", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     header, row = proc.stdout.splitlines()[:2]
     assert header.split()[:4] == ["topology", "status", "RMS", "e"]
@@ -68,7 +68,7 @@ def test_corrupt_and_unsafe_fmus_give_one_line(fmu_dir, tmp_path):
     plant = (fmu_dir / "PiezoPlant.fmu").stat().st_mtime_ns
     (fmu_dir / "HinfController.fmu").write_bytes(b"this is no zip")
     proc = rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir),
-                "--out", str(tmp_path / "out"))
+                "--kind", "pythonfmu", "--out", str(tmp_path / "out"))
     assert proc.returncode == 2
     assert f"{fmu_dir / 'HinfController.fmu'}: not an FMU (not a ZIP archive)" in one_line_error(proc)
     assert (fmu_dir / "HinfController.fmu").read_bytes() == b"this is no zip"
@@ -78,7 +78,7 @@ def test_corrupt_and_unsafe_fmus_give_one_line(fmu_dir, tmp_path):
 def test_missing_fmus_are_built_and_an_unwritable_folder_is_one_line(tmp_path):
     fresh = tmp_path / "fresh"
     proc = rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fresh),
-                "--out", str(tmp_path / "o"))
+                "--kind", "pythonfmu", "--out", str(tmp_path / "o"))
     assert proc.returncode == 0, proc.stderr
     assert len(list(fresh.glob("*.fmu"))) == 6
     blocker = tmp_path / "file"

@@ -120,7 +120,7 @@ def test_rdob_run_rebuilds_its_own_damaged_fmus_and_refuses_the_rest(case, kind,
     bad = damage(good)
     path.write_bytes(bad)
     proc = rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir),
-                "--out", str(tmp_path / "out"), *(["--native"] if kind == "native" else []))
+                "--out", str(tmp_path / "out"), "--kind", kind)
     line = one_stderr_line(proc)
     assert str(path) in line and says in line, line
     if policy == "rebuild":

@@ -37,7 +37,7 @@ def env(fmu_dir, tmp_path):
 
 def start(fmu_dir, out, environ, *extra):
     return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "--stop-time", STOP,
-                             "--fmu-dir", str(fmu_dir), "--out", str(out), *extra],
+                             "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu", "--out", str(out), *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environ)
 
 
@@ -157,7 +157,7 @@ def test_sigterm_ends_the_run_with_its_partial_pair(env, tmp_path):
     fmu_dir, tmp, environ = env
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "run", "--topology", "dob",
-                             "--stop-time", "30", "--fmu-dir", str(fmu_dir), "--out", str(out)],
+                             "--stop-time", "30", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environ)
     deadline = time.monotonic() + 60
     while not list(out.glob(output.STAGING + "*/dob.csv")) and time.monotonic() < deadline:

@@ -165,7 +165,7 @@ def test_build_all_is_byte_reproducible(tmp_path):
 
 def test_cli_build_writes_six_fmus(tmp_path):
     out = tmp_path / "cli"
-    proc = rdob("build", "--out", out)
+    proc = rdob("build", "--kind", "pythonfmu", "--out", out)
     assert proc.returncode == 0, proc.stderr
     built = [line.split(" ", 1)[1] for line in proc.stdout.splitlines()]
     assert sorted(Path(p).name for p in built) == sorted(f"{m}.fmu" for m in MODELS)

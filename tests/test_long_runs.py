@@ -61,7 +61,7 @@ def test_record_every_columns_and_parquet(fmu_dir, tmp_path):
                              "for the metrics), and "),
 ])
 def test_bad_record_options_give_one_line(fmu_dir, tmp_path, args, says):
-    proc = rdob("run", "--topology", "dob", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir),
+    proc = rdob("run", "--topology", "dob", "--stop-time", "0.01", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu",
                 "--out", str(tmp_path / "out"), *args)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     line, = proc.stderr.strip().splitlines()
@@ -87,7 +87,7 @@ def test_peak_rss_of_a_60_s_run(fmu_dir, tmp_path):
     (~28 MB; numpy's rfft of that length needs ~87 MB)."""
     def command(stop):
         return (sys.executable, "-m", "orchestrator.cli", "run", "--topology", "dob", "--stop-time", stop,
-                "--record-every", "10", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / stop))
+                "--record-every", "10", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu", "--out", str(tmp_path / stop))
     short, long = peak_mb(*command("1")), peak_mb(*command("60"))
     print(f"peak RSS: 1 s {short:.0f} MB, 60 s {long:.0f} MB, difference {long - short:.0f} MB")
     assert long - short < 50

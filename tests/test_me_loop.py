@@ -63,7 +63,7 @@ def test_me_loop_gives_the_same_bits_on_a_repeated_run(native_fmu_dir):
 
 
 @pytest.mark.parametrize("options, says", [
-    (("--interface", "me"), "--interface me needs --native"),
+    (("--interface", "me", "--kind", "pythonfmu"), "--interface me needs --native"),
     (("--interface", "me", "--native", "--master", "jacobi"), "--interface me has no master 'jacobi'"),
     (("--interface", "me", "--native", "--rtol", "0"), "rtol"),
 ])

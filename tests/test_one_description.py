@@ -43,7 +43,7 @@ def fmu_dir(fmus):
 
 def test_the_cli_runs_it(registered, fmu_dir, tmp_path, capsys):
     assert main(["run", "--topology", "hinf-twice", "--stop-time", "0.05", "--fmu-dir", str(fmu_dir),
-                 "--out", str(tmp_path)]) == 0
+                 "--kind", "pythonfmu", "--out", str(tmp_path)]) == 0
     record = json.loads((tmp_path / "hinf-twice.json").read_text())
     assert record["status"] == "too-short" and "again" in record["instances"]   # 0.05 s: no metric window
     assert "hinf-twice" in capsys.readouterr().out

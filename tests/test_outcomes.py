@@ -34,7 +34,7 @@ def fmu_dir(fmus, tmp_path_factory):
 
 
 def run_one(fmu_dir, out, *args):
-    proc = rdob("run", "--fmu-dir", str(fmu_dir), "--out", str(out), *args)
+    proc = rdob("run", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu", "--out", str(out), *args)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     return proc
 
@@ -121,7 +121,7 @@ def test_counters_are_never_compared_with_the_voltage_bound(fmu_dir, tmp_path):
 def main_job(fmu_dir, tmp_path_factory):
     cwd = tmp_path_factory.mktemp("main")
     shutil.copytree(fmu_dir, cwd / "fmus")
-    return cwd, rdob("run", cwd=cwd)
+    return cwd, rdob("run", "--kind", "pythonfmu", cwd=cwd)
 
 
 def table_rows(text, drop=2):
@@ -154,7 +154,8 @@ def test_readme_shows_the_table_the_main_job_prints(main_job):
 
 
 def test_fail_on_turns_chosen_statuses_into_exit_1(fmu_dir, tmp_path):
-    args = ("run", "--topology", "rdob2", "--stop-time", "0.3", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path))
+    args = ("run", "--topology", "rdob2", "--stop-time", "0.3", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu",
+            "--out", str(tmp_path))
     failing = rdob(*args, "--fail-on", "saturated")
     assert failing.returncode == 1 and "rdob2" in failing.stderr and "Traceback" not in failing.stderr
     assert rdob(*args, "--fail-on", "diverged,growing").returncode == 0

@@ -202,7 +202,7 @@ def test_bad_value_from_rdob_run_set(fmus, tmp_path, capsys):
     from orchestrator.cli import CliError
     try:
         code = main(["run", "--topology", "dob", "--stop-time", "0.01",
-                     "--fmu-dir", str(next(iter(fmus.values())).parent),
+                     "--fmu-dir", str(next(iter(fmus.values())).parent), "--kind", "pythonfmu",
                      "--out", str(tmp_path), "--set", "plant.amp_bandwidth=-3"])
     except CliError as exc:
         message = str(exc)
@@ -247,11 +247,11 @@ def test_dob_input_from_the_cli_run_and_export_ssp(fmus, tmp_path):
     import zipfile
     fmu_dir = str(next(iter(fmus.values())).parent)
     assert main(["run", "--topology", "dob", "--dob-input", "clipped", "--stop-time", "0.01", "--fmu-dir", fmu_dir,
-                 "--out", str(tmp_path)]) == 0
+                 "--kind", "pythonfmu", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "dob-clipped.csv").read_text().splitlines()[0].endswith(",displacement,u_amp")
     path = tmp_path / "dob.ssp"
     assert main(["export-ssp", "--topology", "dob", "--dob-input", "clipped", "--fmu-dir", fmu_dir,
-                 "--out", str(path)]) == 0
+                 "--kind", "pythonfmu", "--out", str(path)]) == 0
     with zipfile.ZipFile(path) as archive:
         ssd = archive.read("SystemStructure.ssd").decode()
     assert 'startElement="plant" startConnector="u_amp" endElement="dob" endConnector="u_b"' in ssd

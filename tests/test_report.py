@@ -30,7 +30,8 @@ def report(fmus, tmp_path_factory):
     fmu_dir = next(iter(fmus.values())).parent
     started = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "report", "--out", str(out),
-                           "--fmu-dir", str(fmu_dir)], capture_output=True, text=True, timeout=1800)
+                           "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu"], capture_output=True, text=True,
+                          timeout=1800)
     return out, proc, time.perf_counter() - started
 
 

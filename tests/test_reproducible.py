@@ -144,8 +144,8 @@ def _main_job(env, out, native):
     reduced to what the run computed (metrics, status, instances' parameters)."""
     command = [sys.executable, "-m", "orchestrator.cli", "run", "--stop-time", "0.3", "--seed", "11",
                "--out", str(out), "--fmu-dir", str(out.parent / "fmus")]      # the fmu_dir fixture's copy
-    proc = subprocess.run(command + (["--native"] if native else []), env=env, capture_output=True, text=True,
-                          timeout=600)
+    proc = subprocess.run(command + ["--kind", "native" if native else "pythonfmu"], env=env, capture_output=True,
+                          text=True, timeout=600)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     files = {}
     for path in sorted(out.iterdir()):

@@ -123,7 +123,8 @@ def dob_run(fmus, tmp_path_factory):
     out, fmu_dir = tmp_path_factory.mktemp("dob"), tmp_path_factory.mktemp("fmus")
     for path in fmus.values():
         shutil.copy(path, fmu_dir)
-    proc = rdob("run", "--topology", "dob", "--stop-time", "1", "--fmu-dir", str(fmu_dir), "--out", str(out))
+    proc = rdob("run", "--topology", "dob", "--stop-time", "1", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu",
+                "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     head = (out / "dob.csv").read_text().split("\n", 1)[0].split(",")
     data = np.loadtxt(out / "dob.csv", delimiter=",", skiprows=1)
@@ -168,8 +169,8 @@ def test_run_cpsd_file_ends_on_the_mean_square_and_splits_at_200_hz(dob_run):
 
 def test_streamed_parquet_run_writes_the_same_cpsd(dob_run, fmu_dir, tmp_path):
     out, record, _, _ = dob_run
-    proc = rdob("run", "--topology", "dob", "--stop-time", "1", "--fmu-dir", str(fmu_dir), "--out",
-                str(tmp_path / "out"), "--format", "parquet", "--record-every", "10", "--record", "e")
+    proc = rdob("run", "--topology", "dob", "--stop-time", "1", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu",
+                "--out", str(tmp_path / "out"), "--format", "parquet", "--record-every", "10", "--record", "e")
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "out" / "dob.cpsd.csv").read_bytes() == (out / "dob.cpsd.csv").read_bytes()
     again = json.loads((tmp_path / "out" / "dob.json").read_text())

@@ -19,7 +19,8 @@ def fmu_dir(fmus):
 def test_export_validates_and_wires_the_topology(fmus, tmp_path, topology):
     out = tmp_path / f"{topology}.ssp"
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "export-ssp", "--topology", topology,
-                           "--out", str(out), "--stop-time", "0.5", "--fmu-dir", str(fmu_dir(fmus))],
+                           "--out", str(out), "--stop-time", "0.5", "--fmu-dir", str(fmu_dir(fmus)),
+                           "--kind", "pythonfmu"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     ssd = read_ssd(str(out), validate=True)          # SSP 1.0 XML schema, shipped with fmpy

@@ -46,7 +46,7 @@ def fmu_dir(fmus):
 
 
 def sweep_cli(spec, out, fmus, *extra):
-    return main(["sweep", str(spec), "--out", str(out), "--fmu-dir", fmu_dir(fmus), *extra])
+    return main(["sweep", str(spec), "--out", str(out), "--fmu-dir", fmu_dir(fmus), "--kind", "pythonfmu", *extra])
 
 
 def rows_of(out):
@@ -365,7 +365,8 @@ def test_killing_a_worker_mid_sweep_still_records_every_point_once(dask_cluster,
     journal = out / "points.jsonl"
     client_log = open(tmp_path / "client.log", "w")
     proc = _start([sys.executable, "-m", "orchestrator.cli", "sweep", str(spec), "--out", str(out),
-                   "--scheduler", address, "--fmu-dir", fmu_dir(fmus)], REPO, dict(os.environ), client_log)
+                   "--scheduler", address, "--fmu-dir", fmu_dir(fmus), "--kind", "pythonfmu"], REPO, dict(os.environ),
+                  client_log)
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:

@@ -23,14 +23,16 @@ SUMMARY_KEYS = ("describing_function", "intro_example", "stability", "piezo", "b
 
 
 def build(out_dir: str | Path = "report", fmu_dir: str | Path = "fmus",
-          progress: Callable[[int, int, str], object] | None = None) -> dict[str, Any]:
-    """Compute every section, write figures, summary.json and README.md; returns the summary."""
+          progress: Callable[[int, int, str], object] | None = None, native: bool = False) -> dict[str, Any]:
+    """Compute every section, write figures, summary.json and README.md; returns the summary.
+    Its runs take the FMUs in ``fmu_dir`` or, ``native``, the C ones in <fmu_dir>/native."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     sections, summary = [], {}
     started = time.perf_counter()
     common._RUNS.clear()
     common.LEGENDS.clear()
+    common.KIND["native"] = native
     for i, (item, name, module, cosimulates) in enumerate(SECTIONS):
         if progress:
             progress(i, len(SECTIONS), name)

@@ -71,6 +71,8 @@ def bode_axes(title: str) -> tuple[Figure, Axes, Axes]:
 
 _RUNS = {}
 """Runs of the report being built (report.build empties it before and after)."""
+KIND = {"native": False}
+"""The FMU kind of the report being built, passed to every run (report.build sets it)."""
 
 
 def cosimulate(name: str, fmu_dir: str | Path, overrides: Overrides | None = None, **settings: Any) -> RunResult:
@@ -86,6 +88,6 @@ def cosimulate(name: str, fmu_dir: str | Path, overrides: Overrides | None = Non
         # the run is named by what it is, whoever asks first: a documented variant's settings
         # on its topology is that variant (rdob1 with gamma 0.9 is rdob1-gamma0.9)
         variant = next((v for v, (t, s) in VARIANTS.items() if t == topology.name and s == merged), None)
-        _RUNS[key] = (run(variant, fmu_dir=fmu_dir, **settings) if variant else
-                      run(name, fmu_dir=fmu_dir, overrides=overrides, **settings))
+        _RUNS[key] = (run(variant, fmu_dir=fmu_dir, **KIND, **settings) if variant else
+                      run(name, fmu_dir=fmu_dir, overrides=overrides, **KIND, **settings))
     return _RUNS[key]

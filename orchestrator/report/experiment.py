@@ -20,7 +20,7 @@ from ..observer.results import SPLIT_HZ
 from ..experiment import run
 from ..topologies import PARTIAL_RESET_SETTINGS, variant_name
 
-from .common import NOT_COMPARABLE, Claim, Section, cosimulate, plt, save, verdict
+from .common import KIND, NOT_COMPARABLE, Claim, Section, cosimulate, plt, save, verdict
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -100,7 +100,7 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
     fig, ax = plt.subplots(figsize=(6.5, 5))
     openings = {}
     for f in (10.0, 50.0):
-        res = run("openloop", stop_time=4.0 / f, ref_amp=100.0, ref_freq=f, fmu_dir=fmu_dir)
+        res = run("openloop", stop_time=4.0 / f, ref_amp=100.0, ref_freq=f, fmu_dir=fmu_dir, **KIND)
         p = last_period(res.signals, f)
         openings[f] = loop_opening(p["u"], p["displacement"]) / np.ptp(p["displacement"])
         ax.plot(p["u"], p["displacement"], label=f"{f:.0f} Hz (opening {100 * openings[f]:.1f} % of p-p)")
@@ -177,7 +177,7 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
     # --- noise alone ------------------------------------------------------------
     noise_rms = {}
     for name in LOOPS:
-        res = run(_variant(name), fmu_dir=fmu_dir, hysteresis=False, ref_amp=0.0)
+        res = run(_variant(name), fmu_dir=fmu_dir, hysteresis=False, ref_amp=0.0, **KIND)
         moved = res.signals["displacement"][res.signals["time"] >= 0.1] * 1e3
         noise_rms[name] = float(np.sqrt(np.mean(moved ** 2)))    # true motion caused by sensor noise
         tick()

@@ -202,17 +202,18 @@ def _one_line(exc: BaseException) -> str:
 
 
 # --- the sweep -------------------------------------------------------------------------
-def prepare(spec_path: str | Path,
-            fmu_dir: str | Path = "fmus") -> tuple[Spec, list[Point], dict[str, bytes], dict[str, ModelVariable]]:
+def prepare(spec_path: str | Path, fmu_dir: str | Path = "fmus",
+            native: bool = False) -> tuple[Spec, list[Point], dict[str, bytes], dict[str, ModelVariable]]:
     """(spec, points, files): the spec read and checked against the topologies and the FMUs'
-    model descriptions before anything runs; the FMU bundle the points need."""
+    model descriptions before anything runs; the FMU bundle the points need (``native``: the
+    kind of the points whose spec does not set it)."""
     from ..cosim.info import read_description
     from ..experiment import resolve
     spec = load(spec_path)
     topologies = {}
     for name in spec.topologies:
         topologies[name], _ = resolve(name)
-    kinds = {spec.settings.get("native", False)} | set(spec.grid.get("native", []))
+    kinds = set(spec.grid.get("native", [])) or {spec.settings.get("native", native)}
     files = bundle(fmu_dir, kinds)
     descriptions = {}
     prefix = "" if False in kinds else "native/"
@@ -224,7 +225,7 @@ def prepare(spec_path: str | Path,
                 descriptions[path.stem] = read_description(str(path))
     met = check_parameters(spec, topologies, descriptions)
     integer = {"seed"} | {name for name, variable in met.items() if variable.type == "Integer"}
-    return spec, points(spec, integer), files, met
+    return spec, points(spec, integer, native), files, met
 
 
 class Journal:
@@ -314,13 +315,15 @@ def heat_map_metric(spec: Spec, metric: str | None) -> str:
 
 
 def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, workers: int | None = None,
-          fmu_dir: str | Path = "fmus", metric: str | None = None, stream: IO[str] | None = None) -> int:
+          fmu_dir: str | Path = "fmus", metric: str | None = None, stream: IO[str] | None = None,
+          native: bool = False) -> int:
     """Run the spec into ``out``; returns the exit status (0, or 1 when some point failed).
+    ``native``: the C FMUs for the points whose spec does not set native.
     The summary line goes to ``stream`` (stdout), the progress bar to stderr on a terminal.
     ``metric``: the heat maps' (heat_map_metric)."""
     stream = stream or sys.stdout
     check_metric(metric)
-    spec, todo_points, files, met = prepare(spec_path, fmu_dir)
+    spec, todo_points, files, met = prepare(spec_path, fmu_dir, native)
     metric = heat_map_metric(spec, metric)
     wanted = run_metrics(spec)
     out = Path(out)

@@ -364,9 +364,9 @@ def draws(spec: Spec, integer: Collection[str] = ()) -> dict[str, list[float | i
     return out
 
 
-def points(spec: Spec, integer: Collection[str] = ()) -> list[Point]:
+def points(spec: Spec, integer: Collection[str] = (), native: bool = RUN_DEFAULTS["native"]) -> list[Point]:
     """Every point of the spec, in order: topologies, then grid combinations (the last name
-    varying fastest), then random draws."""
+    varying fastest), then random draws; ``native`` where the spec does not set it."""
     drawn = draws(spec, integer)
     combos = list(itertools.product(*spec.grid.values())) if spec.grid else [()]
     randoms = [{name: drawn[name][i] for name in drawn} for i in range(spec.n)] if spec.ranges else [{}]
@@ -375,7 +375,7 @@ def points(spec: Spec, integer: Collection[str] = ()) -> list[Point]:
         for combo in combos:
             for draw in randoms:
                 values = {**spec.settings, **spec.fixed, **dict(zip(spec.grid, combo)), **draw}
-                settings = dict(RUN_DEFAULTS)
+                settings = {**RUN_DEFAULTS, "native": native}
                 overrides = {}
                 for name, value in values.items():
                     if "." in name:
