@@ -25,7 +25,7 @@ def _column(path, name):
 @pytest.mark.parametrize("topology", ["hinf", "dob"])
 def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block(native_fmu_dir, tmp_path, topology):
     """Noise off, 0.2 s: y of the ME loop within 1e-6 of max |y| of the CS loop (measured: ~1e-11)."""
-    common = ("--topology", topology, "--noise", "0", "--stop-time", "0.2")
+    common = ("--topology", topology, "--noise", "0", "--stop-time", "0.2", "--name", topology)
     for interface in ("cs", "me"):
         proc = _rdob_run(native_fmu_dir, tmp_path / interface, *common, "--interface", interface)
         assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr

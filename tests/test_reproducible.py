@@ -165,7 +165,8 @@ def test_runs_are_byte_identical_under_every_blas_kernel(environments, fmu_dir, 
     runs = {label: _main_job(env, fmu_dir.parent / f"out{i}", native)
             for i, (label, env) in enumerate(environments.items())}
     (first_label, first), *others = runs.items()
-    assert {"rdob2.csv", "rdob1-gamma0.9.csv", "rdob2.json", "rdob1-gamma0.9.cpsd.csv"} <= set(first)
+    assert {"rdob2+seed=11.csv", "rdob1-gamma0.9+seed=11.csv", "rdob2+seed=11.json",
+            "rdob1-gamma0.9+seed=11.cpsd.csv"} <= set(first)
     for label, files in others:
         assert files.keys() == first.keys()
         for name in first:

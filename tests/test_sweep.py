@@ -416,7 +416,8 @@ def plain_run_metrics(tmp_path, native_fmu_dir, gamma, omega_f):
     """The metrics of `rdob run --native` of one point, as its <run>.json has them."""
     out = tmp_path / f"plain-{gamma}-{omega_f}"
     assert main(["run", "--topology", "rdob1", "--stop-time", "0.2", "--native", "--fmu-dir", str(native_fmu_dir),
-                 "--set", f"cglp.gamma={gamma!r}", "--set", f"cglp.omega_f={omega_f!r}", "--out", str(out)]) == 0
+                 "--set", f"cglp.gamma={gamma!r}", "--set", f"cglp.omega_f={omega_f!r}", "--name", "rdob1",
+                 "--out", str(out)]) == 0
     return json.loads((out / "rdob1.json").read_text())["metrics"]
 
 
