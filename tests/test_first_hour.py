@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -271,3 +273,53 @@ def test_a_non_finite_value_names_the_settings_that_caused_it(native_fmu_dir):
                          str(native_fmu_dir)))
     assert line == ("rdob run: cglp: its parameters overflow CgLp's coefficients (Numerical result out of range): "
                     "omega_f = 1e+200")
+
+
+# --- 5. the README's numbers are what the code prints ----------------------------------------------
+def _agrees(shown, value):
+    """``value`` rounds to the README's ``shown`` text (e.g. '183.4', '2.851e4', '3295') at its last digit."""
+    import decimal
+    exponent = decimal.Decimal(shown).as_tuple().exponent
+    return abs(float(shown) - value) <= 0.5 * 10.0 ** exponent * (1 + 1e-9)
+
+
+def test_the_readmes_example_with_other_settings_ends_as_it_says(native_fmu_dir, tmp_path):
+    """The README's "one set-up with other settings": its status and RMS e are what the command prints.
+    If this fails, run the command and copy its status and RMS e into the README's sentence."""
+    import re
+    import shlex
+    readme = (REPO / "README.md").read_text()
+    found = re.search(r"which ends ok \(RMS e ([\d.]+) nm\):\n\n +\.venv/bin/rdob (run [^\n]+)\n", readme)
+    assert found, "README: no example 'which ends ok (RMS e N nm):' followed by its command"
+    shown, command = found.group(1), shlex.split(found.group(2))
+    proc = rdob(*command, "--fmu-dir", str(native_fmu_dir), "--out", str(tmp_path))
+    assert proc.returncode == 0, proc.stderr
+    name = proc.stdout.splitlines()[1].split()[0]
+    assert f"Its files are `out/{name}.*`" in readme.replace("\n", " ")
+    record = json.loads((tmp_path / f"{name}.json").read_text())
+    assert record["status"] == "ok", record["status"]
+    assert _agrees(shown, record["metrics"]["rms_error_nm"]), (shown, record["metrics"]["rms_error_nm"])
+
+
+@pytest.mark.slow
+def test_the_readmes_model_exchange_table_is_what_the_runs_print(native_fmu_dir, tmp_path):
+    """The README's CS / ME table (0.5 s of the default run): every status, RMS e, E>200Hz and reset count.
+    If this fails, run `rdob run --topology T --stop-time 0.5` with and without `--interface me` for each
+    row's T and copy the numbers (4 significant digits) into the table."""
+    readme = (REPO / "README.md").read_text()
+    rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in readme.splitlines()
+            if line.strip().startswith("| rdob")]
+    assert [r[0] for r in rows] == ["rdob1", "rdob2", "rdob1-gamma0.9", "rdob2-gamma0.9-wf1250"]
+    for topology, statuses, rms, energy, resets in rows:
+        for i, interface in enumerate(("cs", "me")):
+            out = tmp_path / f"{topology}-{interface}"
+            proc = rdob("run", "--topology", topology, "--stop-time", "0.5", "--interface", interface,
+                        "--fmu-dir", str(native_fmu_dir), "--out", str(out))
+            assert proc.returncode == 0, proc.stderr
+            record = json.loads((out / f"{topology}.json").read_text())
+            m = record["metrics"]
+            where = f"{topology} {interface}"
+            assert statuses.split(" / ")[i] == record["status"], where
+            assert _agrees(rms.split(" / ")[i], m["rms_error_nm"]), (where, rms, m["rms_error_nm"])
+            assert _agrees(energy.split(" / ")[i], m["error_energy_above_200hz_nm2"]), (where, energy)
+            assert int(resets.split(" / ")[i]) == m["reset_count"], (where, resets, m["reset_count"])
