@@ -16,7 +16,7 @@ from .topologies import DOB_INPUTS, MAIN_JOB, choices
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence
 
-    from .experiment import RunResult
+    from .experiment import Experiment, RunResult
 
 
 class CliError(Exception):
@@ -172,7 +172,7 @@ def _run(args: argparse.Namespace) -> int:
     return 1 if failing else 0
 
 
-def _traced(error: Exception, experiment: object) -> str:
+def _traced(error: Exception, experiment: Experiment) -> str:
     """An FMU's refusal of a non-finite value, with the run's settings that differ from its topology's
     (the likely cause: the paper's set-ups stay finite)."""
     from .experiment import differences
