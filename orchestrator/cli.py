@@ -39,7 +39,8 @@ def _build(args: argparse.Namespace) -> int:
     from components.packaging.native_build import NativeBuildError
     from components.packaging.pythonfmu_build import BuildError
     if args.fmi_version == 3 and not args.native:
-        raise CliError("--fmi-version 3: only the native FMUs are built as FMI 3.0 (not --kind pythonfmu)")
+        raise CliError("--fmi-version 3: only the native FMUs are built as FMI 3.0, not --kind pythonfmu "
+                       "(add --native or leave out --kind)")
     if args.fmi_version == 3 and args.cross_check:
         raise CliError("--fmi-version 3: the FMI Cross-Check files are written for FMI 2.0 FMUs only")
     args.out = args.out or (("fmus/native3" if args.fmi_version == 3 else "fmus/native") if args.native else "fmus")

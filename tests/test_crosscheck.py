@@ -119,7 +119,7 @@ def test_plant_reference_shows_the_hysteresis(xc):
 @pytest.mark.parametrize("native", [False, True])
 def test_cli_build_cross_check(tmp_path, native):
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "build", "--out", str(tmp_path),
-                           "--cross-check"] + (["--native"] if native else []),
+                           "--cross-check", "--kind", "native" if native else "pythonfmu"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert "cross-check" in proc.stdout

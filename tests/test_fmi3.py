@@ -384,5 +384,5 @@ def test_rdob_build_writes_fmi3_fmus_that_rdob_info_reads(tmp_path, capsys):
     capsys.readouterr()
     assert main(["info", str(tmp_path / "native3" / "CgLp.fmu")]) == 0
     assert "FMI 3.0 co-simulation and model exchange" in capsys.readouterr().out
-    assert main(["build", "--fmi-version", "3"]) == 2
+    assert main(["build", "--kind", "pythonfmu", "--fmi-version", "3"]) == 2
     assert "add --native" in capsys.readouterr().err
