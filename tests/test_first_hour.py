@@ -40,6 +40,17 @@ def test_a_run_after_the_native_build_runs_native_and_builds_nothing_else(tmp_pa
     assert "rebuil" not in proc.stderr and "built" not in proc.stdout
 
 
+def test_kind_pythonfmu_runs_those_and_native_stays_a_spelling_of_the_default(fmu_dir, native_fmu_dir, tmp_path):
+    runs = {"pythonfmu": ("--kind", "pythonfmu", "--fmu-dir", str(fmu_dir)),
+            "native": ("--native", "--fmu-dir", str(native_fmu_dir))}
+    for kind, options in runs.items():
+        proc = rdob("run", "--topology", "hinf", "--stop-time", "0.01", *options, "--out", str(tmp_path / kind))
+        assert proc.returncode == 0, proc.stderr
+        assert json.loads((tmp_path / kind / "hinf.json").read_text())["fmu_kind"] == kind
+    assert not (fmu_dir / "native").exists()                          # nothing of the other kind built
+    assert (tmp_path / "pythonfmu" / "hinf.csv").read_bytes() == (tmp_path / "native" / "hinf.csv").read_bytes()
+
+
 # --- 2. a run with other settings keeps its own files ------------------------------------------
 def test_a_run_with_other_settings_leaves_the_main_jobs_files_alone(native_fmu_dir, tmp_path):
     out = tmp_path / "out"
