@@ -207,8 +207,8 @@ def check_name(name: str) -> str:
 def described_name(experiment: Experiment) -> str:
     """The run's name that says how it differs from its topology as named: the topology's name
     (or its variant's, '-clipped' where the DOB input changes the loop), then +<setting>=<value> for
-    each of master, step, ref-freq, ref-amp, noise, seed, hysteresis that is not its default, and
-    +<instance>.<parameter>=<value> for each override the topology (or variant) does not have, e.g.
+    each of master, step, ref-freq, ref-amp, noise, seed, hysteresis, interface that is not its default,
+    and +<instance>.<parameter>=<value> for each override the topology (or variant) does not have, e.g.
     rdob1+master=jacobi+cglp.gamma=0.5. Safe as a file name; a longer one than NAME_LIMIT keeps its
     start and a hash of the whole."""
     e = experiment
@@ -226,7 +226,8 @@ def differences(experiment: Experiment) -> list[str]:
     settings = (("master", e.master.mode, DEFAULTS["master"]), ("step", e.step, DEFAULTS["step"]),
                 ("ref-freq", e.reference.frequency, DEFAULTS["ref_freq"]),
                 ("ref-amp", e.reference.amplitude, DEFAULTS["ref_amp"]), ("noise", e.noise, DEFAULTS["noise"]),
-                ("seed", e.seed, DEFAULTS["seed"]), ("hysteresis", e.hysteresis, DEFAULTS["hysteresis"]))
+                ("seed", e.seed, DEFAULTS["seed"]), ("hysteresis", e.hysteresis, DEFAULTS["hysteresis"]),
+                ("interface", e.kind.interface, DEFAULTS["interface"]))
     parts = [f"{key}={_value_text(value)}" for key, value, default in settings if value != default]
     topo, own = resolve(e.topology)
     for instance, params in sorted((e.overrides or {}).items()):

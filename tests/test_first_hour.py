@@ -327,7 +327,7 @@ def test_the_readmes_model_exchange_table_is_what_the_runs_print(native_fmu_dir,
             proc = rdob("run", "--topology", topology, "--stop-time", "0.5", "--interface", interface,
                         "--fmu-dir", str(native_fmu_dir), "--out", str(out))
             assert proc.returncode == 0, proc.stderr
-            record = json.loads((out / f"{topology}.json").read_text())
+            record = json.loads((out / f"{topology}{'+interface=me' * (interface == 'me')}.json").read_text())
             m = record["metrics"]
             where = f"{topology} {interface}"
             assert statuses.split(" / ")[i] == record["status"], where

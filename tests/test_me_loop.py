@@ -40,7 +40,8 @@ def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block
 
 @pytest.mark.parametrize("topology", ["rdob1", "rdob2"])
 def test_rdobs_run_to_the_end_as_model_exchange(native_fmu_dir, tmp_path, topology):
-    proc = _rdob_run(native_fmu_dir, tmp_path, "--topology", topology, "--stop-time", "0.2", "--interface", "me")
+    proc = _rdob_run(native_fmu_dir, tmp_path, "--topology", topology, "--stop-time", "0.2", "--interface", "me",
+                     "--name", topology)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     record = json.loads((tmp_path / f"{topology}.json").read_text())
     assert record["interface"] == "me" and record["steps"] == 2001
@@ -123,7 +124,8 @@ def test_me_runs_are_byte_identical_under_every_blas_kernel(environments, native
                                               sort_keys=True) if path.suffix == ".json" else path.read_bytes())
                        for path in sorted(out.iterdir())}
     (first_label, first), *others = runs.items()
-    assert {"rdob1.csv", "rdob2.csv", "rdob1.json", "rdob1.cpsd.csv"} <= set(first)
+    assert {"rdob1+interface=me.csv", "rdob2+interface=me.csv", "rdob1+interface=me.json",
+            "rdob1+interface=me.cpsd.csv"} <= set(first)
     for label, files in others:
         assert files.keys() == first.keys()
         for name in first:
