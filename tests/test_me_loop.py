@@ -25,7 +25,7 @@ def _column(path, name):
 @pytest.mark.parametrize("topology", ["hinf", "dob"])
 def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block(native_fmu_dir, tmp_path, topology):
     """Noise off, 0.2 s: y of the ME loop within 1e-6 of max |y| of the CS loop (measured: ~1e-11)."""
-    common = ("--topology", topology, "--noise", "0", "--stop-time", "0.2")
+    common = ("--topology", topology, "--noise", "0", "--stop-time", "0.2", "--name", topology)
     for interface in ("cs", "me"):
         proc = _rdob_run(native_fmu_dir, tmp_path / interface, *common, "--interface", interface)
         assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
@@ -40,7 +40,8 @@ def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block
 
 @pytest.mark.parametrize("topology", ["rdob1", "rdob2"])
 def test_rdobs_run_to_the_end_as_model_exchange(native_fmu_dir, tmp_path, topology):
-    proc = _rdob_run(native_fmu_dir, tmp_path, "--topology", topology, "--stop-time", "0.2", "--interface", "me")
+    proc = _rdob_run(native_fmu_dir, tmp_path, "--topology", topology, "--stop-time", "0.2", "--interface", "me",
+                     "--name", topology)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     record = json.loads((tmp_path / f"{topology}.json").read_text())
     assert record["interface"] == "me" and record["steps"] == 2001
@@ -63,7 +64,7 @@ def test_me_loop_gives_the_same_bits_on_a_repeated_run(native_fmu_dir):
 
 
 @pytest.mark.parametrize("options, says", [
-    (("--interface", "me"), "--interface me needs --native"),
+    (("--interface", "me", "--kind", "pythonfmu"), "--interface me needs --native"),
     (("--interface", "me", "--native", "--master", "jacobi"), "--interface me has no master 'jacobi'"),
     (("--interface", "me", "--native", "--rtol", "0"), "rtol"),
 ])
@@ -123,7 +124,8 @@ def test_me_runs_are_byte_identical_under_every_blas_kernel(environments, native
                                               sort_keys=True) if path.suffix == ".json" else path.read_bytes())
                        for path in sorted(out.iterdir())}
     (first_label, first), *others = runs.items()
-    assert {"rdob1.csv", "rdob2.csv", "rdob1.json", "rdob1.cpsd.csv"} <= set(first)
+    assert {"rdob1+interface=me.csv", "rdob2+interface=me.csv", "rdob1+interface=me.json",
+            "rdob1+interface=me.cpsd.csv"} <= set(first)
     for label, files in others:
         assert files.keys() == first.keys()
         for name in first:
