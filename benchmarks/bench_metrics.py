@@ -1,5 +1,5 @@
 """Benchmark of a 0.5 s point's error metrics: the harmonic fit, the periodogram, the CPSD rows and the error
-energies together (results.spectral_analysis, every metric), target <= 2 ms.
+energies together (metrics.spectral_analysis, every metric), target <= 2 ms.
 
 rdob1, 0.5 s at 10 kHz, native FMUs: one run gives e, then spectral_analysis of it is timed --calls times
 after a warm-up (the fit's normal matrix is cached per window, as in a sweep), in wall and CPU time; the
@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PROBE = """
 import sys, time
 from orchestrator import run
-from orchestrator.observer.results import spectral_analysis
+from orchestrator.observer.metrics import spectral_analysis
 r = run("rdob1", stop_time=0.5, native=True, fmu_dir=sys.argv[1])
 t, e = r.signals["time"], r.signals["e"]
 for _ in range(5):

@@ -353,12 +353,13 @@ def check_parameters(topology: Topology, parameters: Overrides) -> None:
             key = None
         if key is None or key not in _CHECKED:
             try:
-                cores.make(block.model, merged, name)
-            except (OverflowError, FloatingPointError) as exc:     # e.g. a frequency of 1e200 rad/s squared
+                with np.errstate(over="raise", invalid="raise"):    # an overflow in numpy scalars raises too
+                    cores.make(block.model, merged, name)
+            except (OverflowError, FloatingPointError):     # e.g. a frequency of 1e200 rad/s squared
                 given = ", ".join(f"{k} = {v:g}" for k, v in parameters.get(name, {}).items()
                                   if isinstance(v, float))
-                raise ValueError(f"{name}: its parameters overflow {block.model}'s coefficients "
-                                 f"({exc.args[-1] if exc.args else exc}){': ' + given if given else ''}") from None
+                raise ValueError(f"{name}: its parameters overflow {block.model}'s coefficients beyond the range "
+                                 f"of a double{': ' + given if given else ''}") from None
             if key is not None and len(_CHECKED) < 100_000:
                 _CHECKED.add(key)
 

@@ -282,7 +282,7 @@ def test_a_non_finite_value_names_the_settings_that_caused_it(native_fmu_dir):
     assert "is not finite" in line and line.endswith("; this run's settings beyond dob's: plant.Pn_K=1e+308")
     line = one_line(rdob("run", "--topology", "rdob1", "--set", "cglp.omega_f=1e200", "--fmu-dir",
                          str(native_fmu_dir)))
-    assert line == ("rdob run: cglp: its parameters overflow CgLp's coefficients (Numerical result out of range): "
+    assert line == ("rdob run: cglp: its parameters overflow CgLp's coefficients beyond the range of a double: "
                     "omega_f = 1e+200")
 
 

@@ -134,12 +134,13 @@ def test_an_fmu_error_in_the_compiled_loop_is_the_python_loops_line(native_fmus)
 
 @compiled
 def test_a_refused_input_in_the_compiled_loop_is_the_python_loops_line(native_fmu_dir, tmp_path):
-    """A reference of 1e308 V overflows the controller's output inside the first interval: the plant's
-    fmi2SetReal refuses it, on one line, exit 2, the same words from both loops."""
+    """A plant gain of 1e308 overflows the plant's output in the first interval: the controller's
+    fmi2SetReal refuses the non-finite input, on one line, exit 2, the same words from both loops.
+    (A reference beyond the amplifier's range is refused before either loop starts.)"""
     lines = []
     for which in ("c", "python"):
         proc = _rdob_run(native_fmu_dir, tmp_path / which, "--topology", "dob", "--stop-time", "0.01",
-                         "--ref-amp", "1e308", "--executor", which)
+                         "--set", "plant.Pn_K=1e308", "--executor", which)
         assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
         lines.append(proc.stderr.strip())
     assert lines[0] == lines[1] and len(lines[0].splitlines()) == 1 and "not finite" in lines[0], lines

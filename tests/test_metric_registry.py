@@ -150,7 +150,8 @@ def test_a_point_of_an_every_metric_sweep_equals_a_plain_run_of_it(tmp_path, nat
     for row in rows:
         plain = tmp_path / f"plain-{row['cglp.gamma']}"
         assert main(["run", "--topology", "rdob1", "--stop-time", "0.5", "--native", "--fmu-dir",
-                     str(native_fmu_dir), "--set", f"cglp.gamma={row['cglp.gamma']!r}", "--out", str(plain)]) == 0
+                     str(native_fmu_dir), "--set", f"cglp.gamma={row['cglp.gamma']!r}", "--name", "rdob1",
+                     "--out", str(plain)]) == 0
         expected = registry.as_columns(json.loads((plain / "rdob1.json").read_text())["metrics"])
         assert len(expected) > 150                                     # the harmonics are there
         for column, value in expected.items():

@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 from components.model.paper import SENSOR_GAIN
+from orchestrator.observer.metrics import spectral_analysis
 from orchestrator.observer.results import (CPSD_MAX_ROWS, SPLIT_HZ, cpsd_rows, harmonic_count, harmonic_powers,
-                                  read_cpsd, spectral_analysis)
+                                           read_cpsd)
 from orchestrator.experiment import run
 from orchestrator.sweep.runner import columns, outcome_columns
 from orchestrator.sweep.spec import parse

@@ -18,7 +18,7 @@ import ctypes
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from fmpy.fmi1 import FMICallException
@@ -27,9 +27,6 @@ from . import dop853_tableau as tableau
 from .executor import DIVERGED, _Plan, _Stage, _Tables, compile_library, run_chunks
 from .executor import choose as executor_choose
 from .plan import Diverged, RowSink, Runaway
-
-if TYPE_CHECKING:
-    from .me_master import MeSimulation
 
 HERE = Path(__file__).resolve().parent
 SOURCES = (HERE / "me_executor.c", HERE / "step_executor.c")       # the first includes the second
@@ -109,9 +106,10 @@ class _MeTables:
                       ctypes.addressof(inst.log_count))
 
 
-def run_c(sim: MeSimulation, record: RowSink, runaway: Runaway, n: int, step: float,
+def run_c(sim: Any, record: RowSink, runaway: Runaway, n: int, step: float,
           progress: Callable[[int, int], object] | None) -> None:
-    """The n communication points of the initialised ``sim`` in the C loop, into ``record``; leaves
+    """The n communication points of the initialised ``sim`` (a me_master.MeSimulation, not named in
+    the annotation: me_master imports this module) in the C loop, into ``record``; leaves
     ``sim``'s time, states, next event, step size, event count and signals as the Python loop does,
     and raises what it raises (plan.Diverged, the instances' FMUError, EventLoopUnsettled)."""
     lib = library()

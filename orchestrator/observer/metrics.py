@@ -25,7 +25,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .results import ErrorWindow
+
 if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
     from ..topologies import Topology
 
 SIGNALS = {
@@ -100,8 +104,7 @@ class Observed:
         self.resets, self.largest, self.evidence = dict(resets), dict(largest), dict(evidence)
 
     @functools.cached_property
-    def error(self) -> Any:
-        from .results import ErrorWindow
+    def error(self) -> ErrorWindow:
         return ErrorWindow(self.time, self.e, self.step, self.f0)
 
 
@@ -175,7 +178,7 @@ def chosen(topology: Topology | None, wanted: Collection[str] | None, made: Coll
 
 
 def chosen_for_error(wanted: Collection[str] | None) -> list[Metric]:
-    """The metrics of ``chosen`` that read e alone (results.spectral_analysis)."""
+    """The metrics of ``chosen`` that read e alone (spectral_analysis)."""
     return [m for m in chosen(None, wanted) if m.needs <= {"e", *ANALYSES}]
 
 
@@ -259,3 +262,14 @@ def cell(value: Any, fmt: str | Callable[[Any], str]) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "-"
     return fmt(value) if callable(fmt) else format(value, fmt).replace("%", "")
+
+
+def spectral_analysis(time: ArrayLike, e: ArrayLike, Ts: float, ref_freq: float = 0.0,
+                      wanted: Collection[str] | None = None) -> tuple[dict[str, Any],
+                                                                     tuple[np.ndarray, np.ndarray] | None]:
+    """(metrics, (f, cumulative power)) of the sensor-volt error e = r - y after settling
+    (results.ErrorWindow): the metrics of REGISTRY that read e alone, ``wanted``
+    (default all) and the free ones; the CPSD when the periodogram was made, else None."""
+    observed = Observed(time, e, np.zeros(0), Ts, ref_freq, {}, {}, {})
+    values = compute(chosen_for_error(wanted), observed)
+    return values, observed.error.cpsd if observed.error.periodogram_made else None

@@ -21,8 +21,8 @@ import csv
 import functools
 import io
 import math
-from collections.abc import Collection, Iterable, Mapping
-from typing import TYPE_CHECKING, Any
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -343,23 +343,6 @@ class ErrorWindow:
     def broadband(self) -> float:
         removed = self._fit[1]
         return float(np.mean(self.e_nm ** 2)) - removed if removed is not None else float("nan")
-
-
-def spectral_analysis(time: ArrayLike, e: ArrayLike, Ts: float, ref_freq: float = 0.0,
-                      wanted: Collection[str] | None = None) -> tuple[dict[str, Any],
-                                                                     tuple[np.ndarray, np.ndarray] | None]:
-    """(metrics, (f, cumulative power)) of the sensor-volt error e = r - y after settling
-    (ErrorWindow): the metrics of orchestrator.observer.metrics.REGISTRY that read e alone, ``wanted``
-    (default all) and the free ones; the CPSD when the periodogram was made, else None."""
-    from .metrics import Observed, chosen_for_error, compute
-    observed = Observed(time, e, np.zeros(0), Ts, ref_freq, {}, {}, {})
-    values = compute(chosen_for_error(wanted), observed)
-    return values, observed.error.cpsd if observed.error.periodogram_made else None
-
-
-def error_metrics(time: ArrayLike, e: ArrayLike, Ts: float, ref_freq: float = 0.0) -> dict[str, Any]:
-    """The metrics of ``spectral_analysis`` (without the CPSD)."""
-    return spectral_analysis(time, e, Ts, ref_freq)[0]
 
 
 def cpsd_rows(bins: int, below: int) -> np.ndarray:

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 BYTES_PER_STEP = 8 * (len(SERIES) + 6)
 """Memory a streamed run needs per step, for the metrics: the SERIES kept (e and u_p, 2 x 8 bytes), and at the
 end the time axis and the spectrum's temporaries (about 6 arrays of 8 bytes) in
-results.spectral_analysis; its harmonic fit's block copy of e comes after the spectrum's are freed,
+metrics.spectral_analysis; its harmonic fit's block copy of e comes after the spectrum's are freed,
 and the CPSD it keeps is at most results.CPSD_MAX_ROWS rows, whatever the run's length."""
 
 

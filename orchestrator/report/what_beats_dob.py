@@ -273,7 +273,7 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus") -> Section:
         "the linear DOB above 200 Hz in this model? Each RDOB run is compared with the linear DOB under the same "
         "modelling option; 'beats' means less error power above 200 Hz with status ok. Experiment: "
         f"{DEFAULTS['stop_time']:g} s, 30 Hz reference of 1 µm, 0.5 nm sensor noise, hysteresis on, seed "
-        f"{DEFAULTS['seed']}; powers in nm² after {SETTLE_S:g} s (orchestrator.observer.results.spectral_analysis); "
+        f"{DEFAULTS['seed']}; powers in nm² after {SETTLE_S:g} s (orchestrator.observer.metrics.spectral_analysis); "
         "H1, H3, H5: error power at the harmonics 1, 3, 5 of 30 Hz; overtones: harmonics 2 and up; broadband: the "
         "rest. Each row is reproduced by its command line (`rdob run ... --out out`).",
         "Why these settings. Reset band: "
