@@ -5,6 +5,7 @@ Shared by tests/test_hosts.py (pythonfmu FMUs under a C host), tests/test_native
 (Model Exchange, FMU state round trips, allocations counted); fmi3_host.c by tests/test_c_host_fmi3.py. The job
 keys: tests/hosts/host_common.h.
 """
+import math
 import os
 import shutil
 import subprocess
@@ -16,6 +17,7 @@ import pytest
 from fmpy import read_model_description
 
 from components.packaging.fmu_check import FMI3_LIBRARY_SUFFIXES, LIBRARY_SUFFIXES
+from helpers import H     # [s] the communication step of the Model Exchange jobs
 
 HOSTS = Path(__file__).parent / "hosts"
 SOURCE = HOSTS / "fmi2_host.c"
@@ -152,3 +154,54 @@ lib.fmi2Instantiate.argtypes = [c_char_p, c_int, c_char_p, c_char_p, POINTER(Cal
 '''
 """Lines a test's subprocess script runs after setting ``so``: the FMU's library as ``lib``, a
 logger that appends (status, message) to ``seen``, callbacks ``cb``, fmi2Instantiate's types."""
+
+
+# --- Model Exchange jobs (tests/test_c_host_me.py, tests/test_c_host_fmi3.py) ---------------------
+
+STEPS = 600              # 60 ms: three CgLp resets after the snapshot
+SNAPSHOT = 317           # the mid-run point of the round trip, between two resets
+CGLP_FREQUENCY = 50.0    # [Hz] CgLp's u: a zero crossing every 10 ms
+
+
+def inputs_of(fmu, steps=STEPS, step=H):
+    """Rows of every input at t_k [its unit]: sines, none at a multiple of the sample rate; the plant's
+    in volts; CgLp's u at CGLP_FREQUENCY (u_reset 0)."""
+    if not fmu.inputs:
+        return None
+    t = np.arange(steps + 1) * step
+    columns = [np.sin(2 * math.pi * (70.0 + 37.0 * i) * t + 0.3 * i) for i in range(len(fmu.inputs))]
+    if fmu.model == "PiezoPlant":
+        columns = [120.0 * np.sin(2 * math.pi * 150.0 * t) + 40.0 * np.sin(2 * math.pi * 900.0 * t)]
+    if fmu.model == "CgLp":
+        columns = [np.sin(2 * math.pi * CGLP_FREQUENCY * t) if n == "u" else 0.0 * t for n in fmu.inputs]
+    return np.column_stack(columns)
+
+
+def run_ok(host, job, env=None, command=()):
+    proc = run(host, job, env={} if env is None else env, timeout=300, command=command)
+    assert proc.returncode == 0, (proc.returncode, proc.stdout[-3000:], proc.stderr[-3000:])
+    assert proc.stdout.rstrip().endswith("done")
+    return proc.stdout
+
+
+def text_rows(stdout, run):
+    """{K: the row's text after "me P R"} of pass ``run``: the printed bits."""
+    rows = {}
+    for line in stdout.splitlines():
+        if line.startswith(f"me {run} "):
+            _, _, _, k, rest = line.split(" ", 4)
+            rows[int(k)] = rest
+    return rows
+
+
+def sign_changes(u):
+    """The resets of the zero-crossing trigger after each sample: the input's strict sign changed (a
+    zero is no sign and keeps the last one)."""
+    last, count, counts = 0.0, 0, []
+    for value in u:
+        sign = float(np.sign(value))
+        if sign != 0.0:
+            count += last != 0.0 and sign != last
+            last = sign
+        counts.append(count)
+    return np.array(counts)

@@ -1,15 +1,87 @@
-"""Shared fixtures: the six FMUs, built once per test session."""
-import pytest
+"""Shared fixtures: the six FMUs of each kind, built once per test run (once for all pytest-xdist
+workers too); the independent tools and C hosts; the BLAS kernels. Plain helpers are in helpers.py."""
+import importlib.util
+import os
+import shutil
+import subprocess
+import tarfile
+from pathlib import Path
 
+import pytest
+from filelock import FileLock
+
+import c_host
 from components.packaging.pythonfmu_build import build_all
+from helpers import KERNELS, MODELS, PLAIN_PATH, TOOLS, blas_kernel, numpy_avx512_off, shared_folder
 from orchestrator.cosim.fmu import Instance
+
+
+ONE_WORKER = {
+    "test_report.py": "one `rdob report` (the report fixture) for all its tests",
+    "test_report_frequency.py": "the report sections computed once (intro, piezo)",
+    "test_outcomes.py": "one `rdob run` of the main job for all its tests",
+    "test_engines.py": "the SSPs exported and run once (cases)",
+    "test_spectra.py": "one 1 s `rdob run` (dob_run)",
+    "test_sweep.py": "one local sweep (local_sweep)",
+    "test_crosscheck.py": "the cross-check folders written once per kind (xc)",
+    "test_c_host_me.py": "each host job run once (runs)",
+    "test_c_host_fmi3.py": "the FMI 3.0 host built and each job run once (host3, runs, me_runs)",
+}
+"""{test module: what its module-scoped fixtures make}: under pytest-xdist such a module runs on one
+worker (--dist loadgroup), so that is made once and not once per worker."""
+
+WALL_CLOCK = {
+    "test_progress.py": "rates checked against the wall time the test spends",
+    "test_faults.py": "signals sent at random moments of a run whose duration the test measures",
+    "test_heap_at_exit.py": "400 lifecycles beside two busy loops of its own",
+    "test_sweep.py::test_killing_a_worker_mid_sweep_still_records_every_point_once": "a worker killed mid-sweep",
+}
+"""Tests that time themselves or load the CPU on purpose: one at a time on one worker. Each compares
+times the test itself measured (never against a fixed duration), so another worker's load slows it
+but does not change its verdict."""
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """The xdist_group of each test (ONE_WORKER, WALL_CLOCK; every test under wine in one, since
+    wine's server is kept running across a module's runs and stopped at its end)."""
+    for item in items:
+        module = item.path.name
+        test = f"{module}::{item.originalname}"
+        if test in WALL_CLOCK or module in WALL_CLOCK:
+            group = "wall-clock"
+        elif "wine" in item.fixturenames:
+            group = "wine"
+        elif module in ONE_WORKER:
+            group = module
+        else:
+            continue
+        item.add_marker(pytest.mark.xdist_group(group))
+
+
+def built_once(tmp_path_factory, name, make):
+    """(folder, [paths]) of what ``make(folder)`` writes (and returns), made once per test run: the
+    first worker to take the folder's lock makes it, the others wait for it and reuse it."""
+    folder = shared_folder(tmp_path_factory) / name
+    done = folder / ".done"                  # the paths made, in make's order; written last
+    with FileLock(f"{folder}.lock"):
+        if not done.is_file():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir(parents=True)
+            made = make(folder) or ()
+            done.write_text("".join(f"{Path(p).name}\n" for p in made))
+    return folder, [folder / line for line in done.read_text().splitlines()]
+
+
+def _fmus_in(built):
+    """{model name: path} of built_once's FMUs."""
+    return {p.stem: p for p in built[1]}
 
 
 @pytest.fixture(scope="session")
 def fmus(tmp_path_factory):
     """{model name: path} of freshly built FMUs."""
-    out = tmp_path_factory.mktemp("fmus")
-    return {p.stem: p for p in build_all(out)}
+    return _fmus_in(built_once(tmp_path_factory, "fmus", build_all))
 
 
 def _instances(paths):
@@ -39,23 +111,11 @@ def native_instance(native_fmus):
     yield from _instances(native_fmus)
 
 
-def drive(inst, inputs, outputs=("y",), Ts=1e-4):
-    """Run a single-input FMU sample by sample through FMI: set u(k), read y(k), step."""
-    import numpy as np
-    result = np.empty((len(inputs), len(outputs)))
-    for k, u in enumerate(inputs):
-        inst.set({"u": float(u)})
-        result[k] = [inst.get(name) for name in outputs]
-        inst.step(k * Ts, Ts)
-    return result
-
-
 @pytest.fixture(scope="session")
 def native_fmus(tmp_path_factory):
     """{model name: path} of freshly built self-contained (C) FMUs."""
     from components.packaging.native_build import build_native
-    out = tmp_path_factory.mktemp("native")
-    return {p.stem: p for p in build_native(out)}
+    return _fmus_in(built_once(tmp_path_factory, "native", build_native))
 
 
 @pytest.fixture(scope="session")
@@ -73,7 +133,7 @@ def native_fmu_dir(native_fmus, tmp_path_factory):
 def native3_fmus(tmp_path_factory):
     """{model name: path} of freshly built FMI 3.0 native FMUs."""
     from components.packaging.native_build import build_native
-    return {p.stem: p for p in build_native(tmp_path_factory.mktemp("native3"), fmi_version=3)}
+    return _fmus_in(built_once(tmp_path_factory, "native3", lambda folder: build_native(folder, fmi_version=3)))
 
 
 @pytest.fixture
@@ -85,3 +145,95 @@ def fmu_dir(fmus, tmp_path):
     for path in fmus.values():
         shutil.copy(path, folder)
     return folder
+
+
+# --- the native FMUs in C hosts and other tools ---------------------------------------------------
+
+@pytest.fixture(scope="session")
+def native(request):
+    """{model: path} of the native FMUs (native_fmus), or a skip where their builder is not there."""
+    if importlib.util.find_spec("components.packaging.native_build") is None:
+        pytest.skip("components/packaging/native_build.py (the native C FMUs) is not there")
+    return request.getfixturevalue("native_fmus")
+
+
+@pytest.fixture(scope="session")
+def unzipped(native, tmp_path_factory):
+    """model -> c_host.Unzipped of the native FMU (tests/test_hosts.py has its own, of the pythonfmu FMUs)."""
+    return c_host.unzip_all(native, tmp_path_factory, "unzipped", MODELS)
+
+
+@pytest.fixture(scope="session")
+def linux_host(tmp_path_factory):
+    """The C host (tests/hosts/fmi2_host.c) built for this machine."""
+    return c_host.build_host(tmp_path_factory.mktemp("host"))
+
+
+@pytest.fixture(scope="session")
+def windows_host(tmp_path_factory):
+    """The same C host cross-compiled for win64 (mingw-w64), run under wine."""
+    return c_host.build_host(tmp_path_factory.mktemp("winhost"), windows=True)
+
+
+@pytest.fixture(scope="session")
+def wine(tmp_path_factory):
+    """(command, environment) of a wine with a fresh prefix, initialised once per session."""
+    program = shutil.which("wine")
+    if program is None:
+        pytest.skip("no wine on PATH")
+    prefix = tmp_path_factory.mktemp("wineprefix")
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(prefix), "WINEPREFIX": str(prefix / "wine"),
+           "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}   # no Mono/Gecko prompts
+    try:
+        probe = subprocess.run([program, "cmd", "/c", "echo", "wine-probe"], env=env, capture_output=True,
+                               text=True, timeout=180)
+    except subprocess.TimeoutExpired:
+        pytest.skip("wine did not initialise its prefix within 180 s")
+    if probe.returncode != 0 or "wine-probe" not in probe.stdout:
+        pytest.skip(f"wine does not run here: {(probe.stderr or probe.stdout)[-300:]}")
+    return [program], env
+
+
+@pytest.fixture(scope="session")
+def omsimulator(tmp_path_factory):
+    """OMSimulator extracted once per test run (it needs Debian's libicu72)."""
+    archive = TOOLS / "omsimulator-linux64.tar.xz"
+    if not archive.is_file():
+        pytest.skip(f"no {archive}")
+
+    def extract(folder):
+        with tarfile.open(archive) as tar:
+            if hasattr(tarfile, "data_filter"):
+                tar.extractall(folder, filter="tar")
+            else:
+                tar.extractall(folder)
+    folder, _ = built_once(tmp_path_factory, "omsimulator", extract)
+    binary = folder / "install" / "bin" / "OMSimulator"
+    probe = subprocess.run([str(binary), "--version"], env=PLAIN_PATH, capture_output=True, text=True,
+                           timeout=60, cwd=folder)
+    if probe.returncode != 0:
+        pytest.skip(f"OMSimulator does not run here (needs libicu72): {(probe.stderr or probe.stdout)[-300:]}")
+    return binary
+
+
+# --- BLAS kernels ---------------------------------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def environments():
+    """{label: environment}: three distinct OpenBLAS kernels, the second with 2 BLAS threads and
+    the third, where this numpy and CPU have them, with numpy's AVX-512 kernels off."""
+    base = {k: v for k, v in os.environ.items() if not k.startswith(("OPENBLAS_", "NPY_"))}
+    found = {}
+    for kernel in KERNELS:
+        arch = blas_kernel({**base, "OPENBLAS_CORETYPE": kernel})
+        if arch and arch not in found.values():
+            found[kernel] = arch
+        if len(found) == 3:
+            break
+    assert len(found) == 3, f"this machine's OpenBLAS ran only the kernels {found}"
+    (k1, a1), (k2, a2), (k3, a3) = found.items()
+    third = {**base, "OPENBLAS_CORETYPE": k3}
+    off = numpy_avx512_off(third)
+    return {f"{k1} ({a1})": {**base, "OPENBLAS_CORETYPE": k1},
+            f"{k2} ({a2}), 2 BLAS threads": {**base, "OPENBLAS_CORETYPE": k2, "OPENBLAS_NUM_THREADS": "2"},
+            f"{k3} ({a3})" + (", numpy without AVX-512" if off else ""): off or third}

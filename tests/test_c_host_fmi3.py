@@ -40,18 +40,12 @@ import numpy as np
 import pytest
 
 import c_host
-import test_c_host_me
-import test_native_hosts
+from c_host import inputs_of, run_ok
 from components.packaging.fmu_check import check_fmu_file
-from test_c_host_me import inputs_of, run_ok
-
-# the FMI 2.0 native FMUs unzipped, their Linux host, wine: test_native_hosts' fixtures
-unzipped, linux_host, wine = test_native_hosts.unzipped, test_native_hosts.linux_host, test_native_hosts.wine
-native = test_native_hosts.native
+from helpers import MODELS
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux host (dlopen, malloc interposed; wine)")
 
-MODELS = test_native_hosts.MODELS
 MODES = ("plain", "early", "end")
 TS = 1e-4                    # [s] the blocks' sample period
 H = 10 * TS                  # [s] communication step
@@ -85,7 +79,7 @@ def parameters(fmu):
 
 def job(fmu, folder, platform=LINUX, step=H, steps=STEPS, snapshot=SNAPSHOT, logging=False, fixed=True, **keys):
     """A job of ``fmu`` (c_host.Unzipped, FMI 2.0 or 3.0) on ``platform``: every Float64 input from
-    test_c_host_me.inputs_of, every Float64, Int32 and (FMI 3.0 co-simulation) Boolean variable of interest read,
+    c_host.inputs_of, every Float64, Int32 and (FMI 3.0 co-simulation) Boolean variable of interest read,
     CgLp's fixed reset instants set if ``fixed``; ``keys``: more job keys (modes; interface, states...)."""
     resources = fmu.folder / "resources"
     if platform == WINDOWS:
@@ -313,7 +307,7 @@ ME_IDS = [f"{m} {case}".strip() for m, case in ME_CASES]
 def me_job(fmu, folder, case, platform=LINUX):
     """test_c_host_me's Model Exchange job of ``fmu`` (FMI 2.0 or 3.0): its steps, snapshot and inputs; CgLp's
     inputs interpolated, or its fixed reset instants set (time events)."""
-    return job(fmu, folder, platform, test_c_host_me.H, test_c_host_me.STEPS, test_c_host_me.SNAPSHOT,
+    return job(fmu, folder, platform, c_host.H, c_host.STEPS, c_host.SNAPSHOT,
                fixed=case == "fixed instants", interface="me", states=fmu.md.numberOfContinuousStates,
                indicators=fmu.md.numberOfEventIndicators, interpolate=int(case == "interpolated"))
 
@@ -332,9 +326,9 @@ def me_runs(unzipped3, host3, tmp_path_factory):
 @pytest.mark.parametrize("model, case", ME_CASES, ids=ME_IDS)
 def test_me_round_trips_bit_for_bit_and_allocates_nothing(me_runs, model, case):
     stdout = me_runs(model, case)
-    run, restored, deserialized = (test_c_host_me.text_rows(stdout, p) for p in (0, 1, 2))
-    rest = range(test_c_host_me.SNAPSHOT, test_c_host_me.STEPS)
-    assert sorted(run) == list(range(test_c_host_me.STEPS)) and sorted(restored) == sorted(deserialized) == list(rest)
+    run, restored, deserialized = (c_host.text_rows(stdout, p) for p in (0, 1, 2))
+    rest = range(c_host.SNAPSHOT, c_host.STEPS)
+    assert sorted(run) == list(range(c_host.STEPS)) and sorted(restored) == sorted(deserialized) == list(rest)
     assert all(restored[k] == deserialized[k] == run[k] for k in rest)
     counts = c_host.allocations(stdout)
     print(f"{model} {case}".strip() + f": rows {rest.start}..{rest.stop - 1} bit for bit after fmi3SetFMUState and "
@@ -364,7 +358,7 @@ def test_me_cglp_reset_count(me_runs, unzipped3, case):
     if case == "fixed instants":
         expected = np.array([np.sum(fixed_instants(t[-1] + TS) <= time + 1e-12) for time in t])
     else:
-        expected = test_c_host_me.sign_changes(inputs_of(fmu)[:len(t), fmu.inputs.index("u")])
+        expected = c_host.sign_changes(inputs_of(fmu)[:len(t), fmu.inputs.index("u")])
     print(f"CgLp model exchange {case or 'zero crossings'}: reset_count {reset_count[-1]:.0f}, expected {expected[-1]}")
     assert np.array_equal(reset_count, expected) and expected[-1] > 0
 
@@ -374,14 +368,14 @@ def test_me_cglp_reset_count(me_runs, unzipped3, case):
 def test_me_windows_dll_under_wine(warm_wine, windows_host3, me_runs, unzipped3, tmp_path, model, case):
     stdout = warm_wine(windows_host3, me_job(unzipped3[model], tmp_path, case, WINDOWS))
     assert c_host.allocations(stdout) is None                         # no counter on Windows
-    windows, restored, deserialized = (test_c_host_me.text_rows(stdout, p) for p in (0, 1, 2))
+    windows, restored, deserialized = (c_host.text_rows(stdout, p) for p in (0, 1, 2))
     assert all(restored[k] == deserialized[k] == windows[k] for k in restored)
-    assert sorted(restored) == list(range(test_c_host_me.SNAPSHOT, test_c_host_me.STEPS))
+    assert sorted(restored) == list(range(c_host.SNAPSHOT, c_host.STEPS))
     linux = me_runs(model, case)
     table = [c_host.me_rows(out)[0] for out in (stdout, linux)]
     print(f"{model} {case}".strip() + f" model exchange, wine {WINDOWS} vs {LINUX}: " + compared(
-        windows == test_c_host_me.text_rows(linux, 0),
-        *(np.array([rows[k] for k in range(test_c_host_me.STEPS)]) for rows in table)))
+        windows == c_host.text_rows(linux, 0),
+        *(np.array([rows[k] for k in range(c_host.STEPS)]) for rows in table)))
 
 
 # --- 7. fmu_check knows the FMI 3.0 platform folders ----------------------------------------------

@@ -26,36 +26,10 @@ import numpy as np
 import pytest
 
 import c_host
-import test_native_hosts
-
-# the native FMUs unzipped, the Linux and Windows hosts, wine: test_native_hosts' fixtures
-native, unzipped, linux_host, windows_host, wine = (test_native_hosts.native, test_native_hosts.unzipped,
-                                                     test_native_hosts.linux_host, test_native_hosts.windows_host,
-                                                     test_native_hosts.wine)
+from c_host import CGLP_FREQUENCY, H, SNAPSHOT, STEPS, inputs_of, run_ok, sign_changes, text_rows
+from helpers import MODELS, exact_cglp
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux host (dlopen, malloc interposed; wine)")
-
-H = 1e-4                 # [s] communication step
-STEPS = 600              # 60 ms: three CgLp resets after the snapshot
-SNAPSHOT = 317           # the mid-run point of the round trip, between two resets
-MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
-
-
-CGLP_FREQUENCY = 50.0    # [Hz] CgLp's u: a zero crossing every 10 ms
-
-
-def inputs_of(fmu, steps=STEPS, step=H):
-    """Rows of every input at t_k [its unit]: sines, none at a multiple of the sample rate; the plant's
-    in volts; CgLp's u at CGLP_FREQUENCY (u_reset 0)."""
-    if not fmu.inputs:
-        return None
-    t = np.arange(steps + 1) * step
-    columns = [np.sin(2 * math.pi * (70.0 + 37.0 * i) * t + 0.3 * i) for i in range(len(fmu.inputs))]
-    if fmu.model == "PiezoPlant":
-        columns = [120.0 * np.sin(2 * math.pi * 150.0 * t) + 40.0 * np.sin(2 * math.pi * 900.0 * t)]
-    if fmu.model == "CgLp":
-        columns = [np.sin(2 * math.pi * CGLP_FREQUENCY * t) if n == "u" else 0.0 * t for n in fmu.inputs]
-    return np.column_stack(columns)
 
 
 def me_job(fmu, folder, interpolate=False, platform="linux64", steps=STEPS, snapshot=SNAPSHOT, logging=False,
@@ -77,13 +51,6 @@ def me_job(fmu, folder, interpolate=False, platform="linux64", steps=STEPS, snap
                             integers=integers, interpolate=int(interpolate))
 
 
-def run_ok(host, job, env=None, command=()):
-    proc = c_host.run(host, job, env={} if env is None else env, timeout=300, command=command)
-    assert proc.returncode == 0, (proc.returncode, proc.stdout[-3000:], proc.stderr[-3000:])
-    assert proc.stdout.rstrip().endswith("done")
-    return proc.stdout
-
-
 def columns(fmu):
     """Names of the values of a host row: t, the Real and Integer outputs, states, derivatives, indicators."""
     md = fmu.md
@@ -91,16 +58,6 @@ def columns(fmu):
     states = [f"x{i + 1}" for i in range(md.numberOfContinuousStates)]
     return (["t", *fmu.outputs, *integers, *states, *(f"der({s})" for s in states),
              *(f"z{i + 1}" for i in range(md.numberOfEventIndicators))])
-
-
-def text_rows(stdout, run):
-    """{K: the row's text after "me P R"} of pass ``run``: the printed bits."""
-    rows = {}
-    for line in stdout.splitlines():
-        if line.startswith(f"me {run} "):
-            _, _, _, k, rest = line.split(" ", 4)
-            rows[int(k)] = rest
-    return rows
 
 
 CASES = [(m, False) for m in MODELS] + [("CgLp", True)]     # CgLp interpolated: state events inside steps
@@ -147,19 +104,6 @@ def test_me_state_round_trip_is_bit_for_bit(runs, unzipped, model, interpolate):
 
 # --- 2. the run is right ------------------------------------------------------------------------
 
-def sign_changes(u):
-    """The resets of the zero-crossing trigger after each sample: the input's strict sign changed (a
-    zero is no sign and keeps the last one)."""
-    last, count, counts = 0.0, 0, []
-    for value in u:
-        sign = float(np.sign(value))
-        if sign != 0.0:
-            count += last != 0.0 and sign != last
-            last = sign
-        counts.append(count)
-    return np.array(counts)
-
-
 @pytest.mark.parametrize("interpolate", [False, True], ids=["held", "interpolated"])
 def test_cglp_resets_at_the_sign_changes_of_its_input(runs, unzipped, interpolate):
     fmu = unzipped["CgLp"]
@@ -174,13 +118,12 @@ def test_cglp_resets_at_the_sign_changes_of_its_input(runs, unzipped, interpolat
 
 def test_cglp_interpolated_equals_the_exact_continuous_solution(unzipped, linux_host, tmp_path):
     """y of a 50 Hz sine sampled every 2.5e-5 s and interpolated linearly, against the closed form for
-    the sine itself (test_model_exchange.exact_cglp, resets at k pi / w), away from the resets (where
+    the sine itself (helpers.exact_cglp, resets at k pi / w), away from the resets (where
     the sample that holds the sine's zero decides the side). The difference is the interpolation's: the
     lead (omega_f = 31416 rad/s) passes the slope error of the straight segments, 2.7e-5 of max |y|
     in the samples just after a reset and 6.4e-6 elsewhere; RK4's and the root's are below it (16 RK4
     steps per sample give the same error as 4; samples of 1e-4 s, 2.9e-3)."""
     from fmpy import read_model_description
-    from test_model_exchange import exact_cglp
     fmu, step = unzipped["CgLp"], H / 4
     steps = 4 * STEPS
     start = {v.name: float(v.start) for v in read_model_description(str(fmu.fmu)).modelVariables
@@ -192,7 +135,7 @@ def test_cglp_interpolated_equals_the_exact_continuous_solution(unzipped, linux_
     w = 2 * math.pi * CGLP_FREQUENCY
     resets = [k * math.pi / w for k in range(1, 6)]
     exact = exact_cglp(t, start["gamma"], (start["omega_r"], start["zeta_r"], start["omega_f"], start["alpha"]),
-                       resets)
+                       resets, amplitude=1.0, frequency=CGLP_FREQUENCY)
     away = np.min(np.abs(t[:, None] - np.array(resets)[None, :]), axis=1) > step   # y jumps at a reset
     error = float(np.max(np.abs(y - exact)[away]) / np.max(np.abs(exact)))
     print(f"CgLp, sine interpolated every {step:g} s, RK4 4 steps per sample: max |y - exact| / max |y| = {error:.3g}")

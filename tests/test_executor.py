@@ -9,9 +9,10 @@ from orchestrator.cosim import executor, plan
 from orchestrator.cosim.fmu import FMUError
 from orchestrator.cosim.master import CoSimulation
 from orchestrator.experiment import DEFAULTS, experiment_overrides, resolve
-from orchestrator.topologies import MAIN_JOB
+from orchestrator.topologies import choices
 
-TOPOLOGIES = MAIN_JOB + ("openloop",)
+TOPOLOGIES = choices()
+"""Every topology of the registry and every variant: a topology added there is tested here too."""
 MODES = ("gauss-seidel", "jacobi")
 KINDS = ("pythonfmu", "native")
 OVERFLOW = {"reference": {"offset": 1e308, "step_height": 1e308, "step_time": 0.002}}

@@ -27,10 +27,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
-from test_native_hosts import PLAIN_PATH, assert_equal_to_fmpy, fmpy_reference, read_omsimulator_csv, tool
-from test_native_hosts import omsimulator  # noqa: F401 (a fixture)
+from helpers import MODELS, PLAIN_PATH, assert_equal_to_fmpy, fmpy_reference, read_omsimulator_csv, tool
 
-MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
 TS = 1e-4
 ERROR = 3
 PERIOD, PHASE = 3.7 * TS, 0.3 * TS          # CgLp's fixed reset instants, off the sample grid

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.signal as sg
 
-from conftest import drive
+from helpers import drive
 
 FMI2_ERROR = 3
 

@@ -7,7 +7,7 @@ import scipy.signal as sg
 
 from components.model import paper
 from components.model.cglp import CgLp, lead_tf, sore_matrices
-from conftest import drive
+from helpers import drive
 
 TS = 1e-4
 RNG = np.random.default_rng(2024)

@@ -8,12 +8,9 @@ of `rdob host-env` the FMUs must run, and the process must exit cleanly (the
 front keeps pythonfmu's runtime from finalising the interpreter, which
 corrupts the heap once scipy is imported).
 """
-import csv
-import importlib.util
 import os
 import shutil
 import signal
-import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -22,6 +19,7 @@ import numpy as np
 import pytest
 
 import c_host
+from helpers import ecos_binary, ecos_csv, ecos_like_reference
 from components.model import paper
 from components.model.lti import z_inverse
 from orchestrator.export.hostenv import format_env, host_env
@@ -138,66 +136,11 @@ def test_with_host_env_the_process_exits_cleanly_every_time(host, unzipped, pyth
         assert np.array_equal(outputs(proc.stdout), [1.5, 1.5, 1.5])   # y = u1 - u2, u2 = 0
 
 
-# --- ecos's command-line runner (shipped inside ecospy; not a dependency) -----------------------
-
-def _ecos_binary(tmp_path):
-    spec = importlib.util.find_spec("ecospy")
-    if spec is None:
-        pytest.skip("ecospy is not installed (pip install ecospy) for its ecos CLI")
-    binary = Path(spec.origin).parent / "binaries" / "ecos"
-    if not binary.is_file():
-        pytest.skip(f"no ecos binary in {binary.parent}")
-    copy = tmp_path / "ecos"                    # the wheel installs it without the x bit
-    shutil.copyfile(binary, copy)
-    copy.chmod(copy.stat().st_mode | stat.S_IXUSR)
-    if subprocess.run([str(copy), "--version"], capture_output=True).returncode != 0:
-        pytest.skip("the ecos binary does not run here (needs libtbb12)")
-    return copy
-
-
-def _ecos_like_reference(fmu_dir, stop, h=1e-4):
-    """plant.y of hinf under ecos's master: Jacobi (step every instance, then pass every
-    output on), with the inputs at t = 0 propagated to a fixed point first."""
-    from orchestrator.cosim.fmu import Instance
-    from orchestrator.experiment import experiment_overrides, resolve
-    topo, extra = resolve("hinf")
-    params = experiment_overrides(topo, 30.0, 0.2, 1e-4, True, 0, extra)
-    inst = {n: Instance(Path(fmu_dir) / f"{b.model}.fmu", n, {**b.parameters, **params.get(n, {})})
-            for n, b in topo.blocks.items()}
-    try:
-        for i in inst.values():
-            i.initialize(0.0)
-
-        def transfer():
-            values = {src: inst[src.split(".")[0]].get(src.split(".", 1)[1]) for src, _ in topo.connections}
-            for src, dst in topo.connections:
-                name, var = dst.split(".", 1)
-                inst[name].set({var: values[src]})
-        for _ in range(len(inst)):
-            transfer()
-        y = []
-        for k in range(int(round(stop / h))):
-            y.append(inst["plant"].get("y"))
-            for i in inst.values():
-                i.step(k * h, h)
-            transfer()
-        return np.array(y)
-    finally:
-        for i in inst.values():
-            i.close()
-
-
-def _ecos_csv(path):
-    with open(path) as f:
-        rows = list(csv.reader(f, skipinitialspace=True))
-    names = [name.split("[")[0] for name in rows[0]]
-    data = np.array([[float(x) for x in row] for row in rows[1:]])
-    return {name: data[:, i] for i, name in enumerate(names)}
-
+# --- ecos's command-line runner (helpers.ecos_binary) -----------------------------------------
 
 def test_ecos_cli_runs_the_hinf_ssp_with_host_env(fmus, tmp_path, python_env):
     from orchestrator.export.ssp import export_ssp
-    ecos = _ecos_binary(tmp_path)
+    ecos = ecos_binary(tmp_path)
     fmu_dir = next(iter(fmus.values())).parent
     ssp = export_ssp("hinf", tmp_path / "hinf.ssp", stop_time=0.05, fmu_dir=fmu_dir)
     command = [str(ecos), "simulate", "--path", str(ssp), "--stepSize", "1e-4", "--stopTime", "0.05"]
@@ -211,9 +154,9 @@ def test_ecos_cli_runs_the_hinf_ssp_with_host_env(fmus, tmp_path, python_env):
     proc = subprocess.run(command, cwd=tmp_path, env={**python_env, "TMPDIR": str(tmp_path)},
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, (proc.returncode, proc.stderr[-2000:])
-    result = _ecos_csv(tmp_path / "hinf.csv")
+    result = ecos_csv(tmp_path / "hinf.csv")
     assert len(result["time"]) == 500 and all(np.isfinite(v).all() for v in result.values())
     y = result["plant::y"]
     assert 0.01 < np.max(np.abs(y)) < 10.0
     # the CSV has 6 decimals: equal to an ecos-style master driving the same FMUs from Python
-    np.testing.assert_allclose(y, _ecos_like_reference(fmu_dir, 0.05), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(y, ecos_like_reference(fmu_dir, 0.05), rtol=0, atol=1e-6)

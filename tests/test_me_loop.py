@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from orchestrator.experiment import run
-from test_reproducible import environments  # noqa: F401 (a fixture: three OpenBLAS kernels, confirmed)
 
 
 def _rdob_run(fmu_dir, out, *options, env=None):

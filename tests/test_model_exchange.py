@@ -26,16 +26,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import scipy.linalg
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu, validate_model_description
 
-from components.model.cglp import cglp_matrices
+from helpers import MODELS, PLAIN_PATH, SUMMARY, exact_cglp, tool
 from me_host import MeHost
-from test_native_hosts import PLAIN_PATH, SUMMARY, TOOLS, omsimulator, tool  # noqa: F401 (a fixture)
 
-MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
 TS = 1e-4
 AMPLITUDE, FREQUENCY = 1.0, 50.0           # CgLp's sine: crossings every 10 ms
 W = 2.0 * math.pi * FREQUENCY
@@ -56,26 +53,6 @@ def crossings(stop):
 
 
 # --- 1. CgLp against the exact continuous solution ------------------------------------
-
-def exact_cglp(times, gamma, parameters, resets):
-    """y(t) of the reset system for u = a sin(w t) from rest: between resets the linear
-    solution x_p + e^{A (t - t_k)} (x(t_k+) - x_p(t_k)), x_R -> gamma x_R at each t_k of
-    ``resets``."""
-    A, B, C, _, _ = cglp_matrices(*parameters)        # eq. Arhocglp as printed
-    phasor = AMPLITUDE * np.linalg.solve(1j * W * np.eye(4) - A, B)
-
-    def x_p(t):
-        return np.imag(phasor * np.exp(1j * W * t))
-    rho = np.diag([gamma, gamma, 1.0, 1.0])
-    t_k, x_k, pending, y = 0.0, np.zeros(4), list(resets), np.empty(len(times))
-    for i, t in enumerate(times):
-        while pending and pending[0] <= t:
-            t_next = pending.pop(0)
-            x_minus = x_p(t_next) + scipy.linalg.expm(A * (t_next - t_k)) @ (x_k - x_p(t_k))
-            t_k, x_k = t_next, rho @ x_minus
-        y[i] = C @ (x_p(t) + scipy.linalg.expm(A * (t - t_k)) @ (x_k - x_p(t_k)))
-    return y
-
 
 DELTA = 0.3
 TRIGGERS = {   # name: (parameters, reset instants of a sin(w t) up to STOP)
@@ -108,7 +85,7 @@ def against_exact(path, folder, trigger, **run_options):
     got = host.run(STOP, grid, ("y", "reset_count"), **run_options)
     host.close()
     exact = exact_cglp(grid, parameters["gamma"], (start["omega_r"], start["zeta_r"], start["omega_f"],
-                                                    start["alpha"]), resets)
+                                                    start["alpha"]), resets, AMPLITUDE, FREQUENCY)
     error = float(np.max(np.abs(got["y"] - exact)) / np.max(np.abs(exact)))
     print(f"{trigger} ({md.fmiVersion}, {solver}): max |dy|/max|y| = {error:.3g}, "
           f"resets {got['reset_count'][-1]:.0f} of {len(resets)}")

@@ -13,48 +13,23 @@ The external tools are looked up in ../shared/tools beside the project (RDOB_TOO
 skips its tests with the reason.
 """
 import csv
-import importlib.util
 import math
-import os
 import re
 import shutil
 import subprocess
 import sys
-import tarfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import c_host
+from helpers import H, MODELS, PLAIN_PATH, SUMMARY, assert_equal_to_fmpy, fmpy_reference, read_omsimulator_csv, tool
 from orchestrator.export import crosscheck
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux hosts and tools (wine for win64)")
 
-MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
-TOOLS = Path(os.environ.get("RDOB_TOOLS", Path(__file__).resolve().parents[2] / "shared" / "tools"))
-H = 1e-4
 STEPS = 1000
-PLAIN_PATH = {"PATH": "/usr/bin:/bin"}
-
-
-@pytest.fixture(scope="module")
-def native(request):
-    """{model: path} of the native FMUs (conftest's native_fmus)."""
-    if importlib.util.find_spec("components.packaging.native_build") is None:
-        pytest.skip("components/packaging/native_build.py (the native C FMUs) is not there")
-    return request.getfixturevalue("native_fmus")
-
-
-@pytest.fixture(scope="module")
-def unzipped(native, tmp_path_factory):
-    """model -> c_host.Unzipped of the native FMU."""
-    return c_host.unzip_all(native, tmp_path_factory, "unzipped", MODELS)
-
-
-@pytest.fixture(scope="module")
-def linux_host(tmp_path_factory):
-    return c_host.build_host(tmp_path_factory.mktemp("host"))
 
 
 def crosscheck_inputs(model):
@@ -130,55 +105,6 @@ def test_runs_in_an_empty_environment(unzipped, linux_host, tmp_path, model):
 
 # --- 2. OMSimulator ----------------------------------------------------------------------------
 
-@pytest.fixture(scope="session")
-def omsimulator(tmp_path_factory):
-    """OMSimulator extracted once per session (it needs Debian's libicu72)."""
-    archive = TOOLS / "omsimulator-linux64.tar.xz"
-    if not archive.is_file():
-        pytest.skip(f"no {archive}")
-    folder = tmp_path_factory.mktemp("omsimulator")
-    with tarfile.open(archive) as tar:
-        if hasattr(tarfile, "data_filter"):
-            tar.extractall(folder, filter="tar")
-        else:
-            tar.extractall(folder)
-    binary = folder / "install" / "bin" / "OMSimulator"
-    probe = subprocess.run([str(binary), "--version"], env=PLAIN_PATH, capture_output=True, text=True,
-                           timeout=60, cwd=folder)
-    if probe.returncode != 0:
-        pytest.skip(f"OMSimulator does not run here (needs libicu72): {(probe.stderr or probe.stdout)[-300:]}")
-    return binary
-
-
-def read_omsimulator_csv(path):
-    """(names, rows) of an OMSimulator result, keeping the last row of every time (it writes
-    each communication point twice: before and after event handling)."""
-    with open(path) as f:
-        rows = list(csv.reader(f, skipinitialspace=True))
-    names, data = rows[0], np.array([[float(x) for x in r] for r in rows[1:] if r])
-    last = np.append(data[1:, 0] != data[:-1, 0], True)
-    return names, data[last]
-
-
-def fmpy_reference(fmu_path, names, stop=0.1, start_values=None):
-    """fmpy's simulation of the FMU with its default (start) inputs, one row per step."""
-    from fmpy import simulate_fmu
-    return simulate_fmu(str(fmu_path), start_time=0.0, stop_time=stop, step_size=H, output_interval=H,
-                        output=list(names), start_values=start_values or {})
-
-
-def assert_equal_to_fmpy(model, names, rows, reference, what="OMSimulator"):
-    """Every column of an OMSimulator result (12 significant digits) equals fmpy's to 1e-10."""
-    assert len(reference) == len(rows)
-    for i, name in enumerate(names[1:], start=1):
-        expected = np.asarray(reference[name.split(".")[-1]], dtype=float)
-        scale = np.abs(expected).max()
-        difference = np.abs(rows[:, i] - expected)
-        print(f"{model}.{name}: max |{what} - fmpy| = {difference.max():.3g}, max |fmpy| = {scale:.3g}"
-              + (f", relative {difference.max() / scale:.3g}" if scale else ""))
-        np.testing.assert_allclose(rows[:, i], expected, rtol=1e-10, atol=1e-10 * scale, err_msg=name)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)
 def test_omsimulator_runs_it_and_agrees_with_fmpy(omsimulator, native, unzipped, tmp_path, model):
@@ -242,18 +168,6 @@ def test_omsimulator_with_constant_inputs_agrees_with_fmpy(omsimulator, native, 
 
 # --- 3. FMU Compliance Checker -----------------------------------------------------------------
 
-SUMMARY = re.compile(r"FMU check summary:\s*FMU reported:\s*(\d+) warning\(s\) and error\(s\)\s*"
-                     r"Checker reported:\s*(\d+) Warning\(s\)\s*(\d+) Error\(s\)", re.S)
-
-
-def tool(name):
-    """The executable ``name`` of the tools folder; skips the test when it is not there."""
-    binary = TOOLS / name
-    if not binary.is_file() or not os.access(binary, os.X_OK):
-        pytest.skip(f"no executable {binary}")
-    return binary
-
-
 @pytest.fixture(scope="session")
 def fmucheck():
     return tool("fmuCheck.linux64")
@@ -307,30 +221,6 @@ def test_compliance_checker_with_the_crosscheck_inputs(fmucheck, native, tmp_pat
 
 
 # --- 4. the win64 DLLs under wine --------------------------------------------------------------
-
-@pytest.fixture(scope="session")
-def wine(tmp_path_factory):
-    """(command, environment) of a wine with a fresh prefix, initialised once per session."""
-    program = shutil.which("wine")
-    if program is None:
-        pytest.skip("no wine on PATH")
-    prefix = tmp_path_factory.mktemp("wineprefix")
-    env = {"PATH": "/usr/bin:/bin", "HOME": str(prefix), "WINEPREFIX": str(prefix / "wine"),
-           "WINEDEBUG": "-all", "WINEDLLOVERRIDES": "mscoree,mshtml="}   # no Mono/Gecko prompts
-    try:
-        probe = subprocess.run([program, "cmd", "/c", "echo", "wine-probe"], env=env, capture_output=True,
-                               text=True, timeout=180)
-    except subprocess.TimeoutExpired:
-        pytest.skip("wine did not initialise its prefix within 180 s")
-    if probe.returncode != 0 or "wine-probe" not in probe.stdout:
-        pytest.skip(f"wine does not run here: {(probe.stderr or probe.stdout)[-300:]}")
-    return [program], env
-
-
-@pytest.fixture(scope="module")
-def windows_host(tmp_path_factory):
-    return c_host.build_host(tmp_path_factory.mktemp("winhost"), windows=True)
-
 
 @pytest.mark.slow
 @pytest.mark.parametrize("model", MODELS)

@@ -11,9 +11,8 @@ import pytest
 
 from orchestrator import run
 from orchestrator.export.ssp import export_ssp
-from orchestrator.topologies import MAIN_JOB
-from test_hosts import _ecos_binary, _ecos_csv, _ecos_like_reference
-from test_native_hosts import PLAIN_PATH, omsimulator, read_omsimulator_csv  # noqa: F401 (fixture)
+from orchestrator.topologies import choices
+from helpers import PLAIN_PATH, ecos_binary, ecos_csv, ecos_like_reference, read_omsimulator_csv
 
 COLUMNS = ("y", "u", "u_p", "d_hat", "e", "displacement")
 
@@ -45,7 +44,7 @@ def agreement(a, b, tol=1e-10):
     return worst, a.signals["time"][first - 1] if first else 0.0
 
 
-@pytest.mark.parametrize("topology", MAIN_JOB)
+@pytest.mark.parametrize("topology", choices())
 def test_native_loop_equals_the_pythonfmu_loop(fmu_dir, topology):
     """1 s, hysteresis and noise on, seed 3: published and partial-reset settings alike. The C
     models keep the Python cores' order of operations (compiled without FP contraction), so
@@ -89,7 +88,7 @@ def test_native_ssp_packs_the_c_fmus_with_the_openmodelica_master(fmu_dir, tmp_p
     assert float(master.get("stepSize")) == 1e-4
 
 
-def test_omsimulator_runs_the_native_dob_ssp_as_exported(omsimulator, fmu_dir, tmp_path):  # noqa: F811
+def test_omsimulator_runs_the_native_dob_ssp_as_exported(omsimulator, fmu_dir, tmp_path):
     """Under env -i PATH=..., OMSimulator's command line on the archive as written; its
     plant.y (12 significant digits) equals `rdob run --native` to 1e-10."""
     ssp = export_ssp("dob", tmp_path / "dob.ssp", stop_time=0.1, fmu_dir=fmu_dir, native=True)
@@ -107,13 +106,13 @@ def test_omsimulator_runs_the_native_dob_ssp_as_exported(omsimulator, fmu_dir, t
 
 def test_ecos_cli_runs_the_native_ssp_without_python(fmu_dir, tmp_path):
     """No host-env lines: the native FMUs need nothing but libc and libm."""
-    ecos = _ecos_binary(tmp_path)
+    ecos = ecos_binary(tmp_path)
     ssp = export_ssp("hinf", tmp_path / "hinf.ssp", stop_time=0.05, fmu_dir=fmu_dir, native=True)
     proc = subprocess.run([str(ecos), "simulate", "--path", str(ssp), "--stepSize", "1e-4", "--stopTime", "0.05"],
                           cwd=tmp_path, env={**PLAIN_PATH, "TMPDIR": str(tmp_path)},
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    y = _ecos_csv(tmp_path / "hinf.csv")["plant::y"]
+    y = ecos_csv(tmp_path / "hinf.csv")["plant::y"]
     assert len(y) == 500
     # the CSV has 6 decimals: equal to an ecos-style master driving the same native FMUs from Python
-    np.testing.assert_allclose(y, _ecos_like_reference(fmu_dir / "native", 0.05), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(y, ecos_like_reference(fmu_dir / "native", 0.05), rtol=0, atol=1e-6)

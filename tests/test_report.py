@@ -186,10 +186,10 @@ def test_report_analysis_is_the_same_under_another_blas_kernel(report, fmus, tmp
     agree to 1e-6 relative, or 1e-9 absolute for quantities at rounding level (an optimiser's
     location of a flat peak moves by ~1e-7 with the last bits)."""
     import os
-    from test_reproducible import KERNELS, _probe
+    from helpers import KERNELS, blas_kernel
     out, _, _ = report
-    here = _probe(dict(os.environ))
-    other = next((k for k in KERNELS if _probe({**os.environ, "OPENBLAS_CORETYPE": k}) not in (None, here)), None)
+    here = blas_kernel(dict(os.environ))
+    other = next((k for k in KERNELS if blas_kernel({**os.environ, "OPENBLAS_CORETYPE": k}) not in (None, here)), None)
     assert other, f"no OpenBLAS kernel other than {here}"
     proc = subprocess.run([sys.executable, "-c", ANALYSIS, str(tmp_path), str(next(iter(fmus.values())).parent)],
                           capture_output=True, text=True, timeout=600, env={**os.environ, "OPENBLAS_CORETYPE": other})

@@ -3,7 +3,6 @@ and fixed to the bit, and whole `rdob run`s byte-identical under every BLAS kern
 machine's OpenBLAS offers (and with numpy's AVX-512 kernels off where it has them)."""
 import hashlib
 import json
-import os
 import subprocess
 import sys
 
@@ -15,11 +14,16 @@ from components.model import cores, designs, paper
 from components.model.lti import z_inverse
 from orchestrator import topologies
 
-KERNELS = ("Haswell", "Sandybridge", "Prescott", "SkylakeX", "Nehalem")
-"""OPENBLAS_CORETYPE values to try; the test keeps those this machine's OpenBLAS really runs."""
-
-COEFFICIENTS_SHA256 = "b6bc60fc6308118547b6fa81185369f587ffff2acd02723796f2e9b155234c5d"
-"""sha256 of every derived coefficient (``coefficient_text``): a change of one bit anywhere fails."""
+COEFFICIENTS_SHA256 = {
+    "hinf": "e53b23e49245f1c395fea645e630d7c5a9a1072c6d02952c9e14e19770e4d686",
+    "dob": "36774649a754919dc26bd7ce68f790c0e8048c84a5ee37e353c469f2767feca8",
+    "rdob1": "41957fefb7aad9bdfea0e8a949947ce9c83bbc20eb691a6674dfd5549434c1b3",
+    "rdob2": "297a0529dc1de32acd826892a3ff5a5ef942732639a738e7c0804c2657bc341a",
+    "openloop": "f05dd1b512524876d1273a0a805a1514d0df54f73ff23f91ec4e4cbdd368f58f",
+    "defaults": "208e7c39e58ca62a1165487cfc1e40058ca7a279642ad4779aeff1dcfeae0449",
+}
+"""{topology (or DEFAULTS): sha256 of its derived coefficients (``coefficient_lines``)}: a change of one bit
+anywhere fails, and a new topology adds its line (the failing test prints it)."""
 
 
 def _rel(ours, ref):
@@ -79,66 +83,37 @@ def test_the_derived_coefficients_equal_scipy_designs():
     assert _rel(np.trim_zeros(product_a, "b"), ac) <= 1e-12
 
 
-def coefficient_text():
-    """Every coefficient derived for a topology or a default, as exact hex floats, one per line."""
+DEFAULTS = "defaults"
+"""The pin of the FMUs' default coefficients and the nominal plant, beside one per topology."""
+
+
+def coefficient_lines(name):
+    """Every coefficient derived for topology ``name`` (or, for DEFAULTS, every default), as exact
+    hex floats, one per line."""
+    if name != DEFAULTS:
+        return [f"{name}.{instance}.{key} {float(value).hex()}"
+                for instance, block in sorted(topologies.TOPOLOGIES[name]().blocks.items())
+                for key, value in sorted(block.parameters.items())]
     lines = []
-    for name, make in topologies.TOPOLOGIES.items():
-        for instance, block in sorted(make().blocks.items()):
-            for key, value in sorted(block.parameters.items()):
-                lines.append(f"{name}.{instance}.{key} {float(value).hex()}")
     for model, (b, a) in sorted(cores.DEFAULT_TF.items()):
         lines += [f"default {model} b {float(v).hex()}" for v in b] + [f"default {model} a {float(v).hex()}" for v in a]
     num, den = paper.plant_nominal()
-    lines += [f"P_n {float(v).hex()}" for v in list(num) + list(den)]
-    return "\n".join(lines) + "\n"
+    return lines + [f"P_n {float(v).hex()}" for v in list(num) + list(den)]
 
 
-def test_the_derived_coefficients_have_fixed_bits():
-    assert hashlib.sha256(coefficient_text().encode()).hexdigest() == COEFFICIENTS_SHA256
+@pytest.mark.parametrize("name", [*topologies.TOPOLOGIES, DEFAULTS])
+def test_the_derived_coefficients_have_fixed_bits(name):
+    digest = hashlib.sha256("".join(f"{line}\n" for line in coefficient_lines(name)).encode()).hexdigest()
+    assert name in COEFFICIENTS_SHA256, (f"{name} has no pin: add the line  {name!r}: {digest!r},  to "
+                                         "COEFFICIENTS_SHA256 in tests/test_reproducible.py")
+    assert digest == COEFFICIENTS_SHA256[name], f"a coefficient of {name} changed: its sha256 is now {digest}"
+
+
+def test_every_pin_belongs_to_a_topology():
+    assert set(COEFFICIENTS_SHA256) <= {*topologies.TOPOLOGIES, DEFAULTS}
 
 
 # --- whole runs under several BLAS kernels ----------------------------------------------------
-def _probe(env):
-    """The OpenBLAS kernel numpy runs under ``env`` (threadpoolctl), in a fresh interpreter."""
-    code = ("import numpy, threadpoolctl; "
-            "print(','.join(sorted({str(i.get('architecture')) for i in threadpoolctl.threadpool_info() "
-            "if i.get('internal_api') == 'openblas'})))")
-    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
-    return proc.stdout.strip() if proc.returncode == 0 else None
-
-
-def _numpy_avx512_off(env):
-    """``env`` with numpy's AVX-512 kernels disabled (its exp/log differ there), or None where
-    this numpy or this CPU has none to disable."""
-    code = ("import numpy._core._multiarray_umath as m; "
-            "print(' '.join(f for f in m.__cpu_dispatch__ if f in ('X86_V4', 'AVX512_ICL', 'AVX512_SPR') "
-            "and m.__cpu_features__.get(f)))")
-    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
-    features = proc.stdout.strip() if proc.returncode == 0 else ""
-    return {**env, "NPY_DISABLE_CPU_FEATURES": features} if features else None
-
-
-@pytest.fixture(scope="module")
-def environments():
-    """{label: environment}: three distinct OpenBLAS kernels, the second with 2 BLAS threads and
-    the third, where this numpy and CPU have them, with numpy's AVX-512 kernels off."""
-    base = {k: v for k, v in os.environ.items() if not k.startswith(("OPENBLAS_", "NPY_"))}
-    found = {}
-    for kernel in KERNELS:
-        arch = _probe({**base, "OPENBLAS_CORETYPE": kernel})
-        if arch and arch not in found.values():
-            found[kernel] = arch
-        if len(found) == 3:
-            break
-    assert len(found) == 3, f"this machine's OpenBLAS ran only the kernels {found}"
-    (k1, a1), (k2, a2), (k3, a3) = found.items()
-    third = {**base, "OPENBLAS_CORETYPE": k3}
-    off = _numpy_avx512_off(third)
-    return {f"{k1} ({a1})": {**base, "OPENBLAS_CORETYPE": k1},
-            f"{k2} ({a2}), 2 BLAS threads": {**base, "OPENBLAS_CORETYPE": k2, "OPENBLAS_NUM_THREADS": "2"},
-            f"{k3} ({a3})" + (", numpy without AVX-512" if off else ""): off or third}
-
-
 def _main_job(env, out, native):
     """`rdob run` (every set-up of the main job), 0.3 s, seed 11: {file name: bytes}, the JSONs
     reduced to what the run computed (metrics, status, instances' parameters)."""

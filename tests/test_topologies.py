@@ -9,7 +9,7 @@ from orchestrator.cosim.master import AlgebraicLoop, CoSimulation
 from orchestrator.cosim import core_loop
 from orchestrator.defaults import DEFAULTS
 from orchestrator.experiment import experiment_overrides, resolve
-from orchestrator.topologies import MAIN_JOB, Block, Topology
+from orchestrator.topologies import MAIN_JOB, Block, Topology, choices
 
 
 def fmu_dir(fmus):
@@ -28,7 +28,7 @@ def derived_reference(name, n, seed=3):
     return topo, core_loop.simulate(topo, n, params)
 
 
-@pytest.mark.parametrize("topology", MAIN_JOB + ("openloop",))
+@pytest.mark.parametrize("topology", choices())
 def test_cosimulation_equals_the_loop_derived_from_the_topology(fmus, topology):
     """Hysteresis and noise on, seed 3; the RDOBs both as published and with partial reset."""
     res = run(topology, stop_time=0.05, fmu_dir=fmu_dir(fmus), seed=3)
@@ -45,7 +45,8 @@ def test_cosimulation_equals_the_loop_derived_from_the_topology(fmus, topology):
 
 @pytest.mark.parametrize("topology", MAIN_JOB)
 def test_hand_written_witnesses_agree_with_the_derived_loop(topology):
-    """Fixed witnesses: one loop per set-up written out by hand (tests/monolithic.py)."""
+    """Fixed witnesses: one loop per set-up of the paper written out by hand (tests/monolithic.py); a
+    topology added to the registry is checked against its derived loop above, and needs no witness."""
     topo, ref = derived_reference(topology, 2000)
     overrides = resolve(topology)[1] or {}
     y, u_p = simulate(topo.name, 2000, plant={"seed": 3}, cglp=overrides.get("cglp", {}))
