@@ -18,6 +18,7 @@ process, which has libpython loaded already, as pythonfmu's runtime needs.
 from __future__ import annotations
 
 import ctypes
+import os
 import tempfile
 import zipfile
 from collections.abc import Mapping, Sequence
@@ -45,16 +46,38 @@ def require(engine: str) -> ModuleType | tuple[ModuleType, ...]:
     ImportError saying how to install it. Returns the package's modules."""
     try:
         if engine == "libcosim":
+            import libcosimpy
             from libcosimpy import CosimEnums, CosimExecution, CosimLogging, CosimManipulator, CosimObserver
-            from libcosimpy import _internal
-            _internal.libcosimc()                 # loads libcosimc.so
-            return CosimEnums, CosimExecution, CosimLogging, CosimManipulator, CosimObserver, _internal
+            return CosimEnums, CosimExecution, CosimLogging, CosimManipulator, CosimObserver, _libcosimc(libcosimpy)
         if engine == "ecos":
             import ecospy                         # loads libecosc.so, which needs libtbb.so.12
             return ecospy
     except (ImportError, OSError) as exc:
         raise ImportError(f"{engine} is not usable ({exc}): {HINTS[engine]}") from exc
     raise ValueError(f"unknown engine '{engine}' (choose from {', '.join(HINTS)})")
+
+
+def _libcosimc(libcosimpy: ModuleType) -> ctypes.CDLL:
+    """libcosimc, the C library libcosimpy wraps, opened from the file libcosimpy loads (the dynamic
+    loader opens a library once, so this is the same library, with the same last error). libcosimpy's
+    public modules offer neither libcosim's last error message nor a sample reader that keeps step 0
+    (run_libcosim); only its private ``_internal`` module reaches libcosimc, so libcosimc's public C API
+    (cosim.h) is called here through ctypes."""
+    name = "cosimc.dll" if os.name == "nt" else "libcosimc.so"
+    path = Path(libcosimpy.__file__).resolve().parent / "libcosimc" / name
+    return ctypes.CDLL(str(path) if path.is_file() else name)      # else where the loader looks, as libcosimpy
+
+
+def _c_function(library: ctypes.CDLL, name: str, restype: type | None, argtypes: list[type]):
+    """The C function ``name`` of ``library``, typed."""
+    function = getattr(library, name)
+    function.restype, function.argtypes = restype, argtypes
+    return function
+
+
+def _last_error(libcosimc: ctypes.CDLL) -> str:
+    """libcosim's message about the call that failed last (cosim_last_error_message)."""
+    return _c_function(libcosimc, "cosim_last_error_message", ctypes.c_char_p, [])().decode("utf-8", "replace")
 
 
 def read_ssd(ssp_path: str | Path) -> tuple[dict[str, str], list[tuple[str, str]],
@@ -129,7 +152,7 @@ def run_libcosim(ssp_path: str | Path, stop_time: float, step: float = 1e-4, rec
       * SSP parameters: libcosim's default parameter set takes each
           component's first ParameterSet, whatever its name.
     """
-    CosimEnums, CosimExecution, CosimLogging, CosimManipulator, CosimObserver, internal = require("libcosim")
+    CosimEnums, CosimExecution, CosimLogging, CosimManipulator, CosimObserver, libcosimc = require("libcosim")
     REAL, INTEGER = CosimEnums.CosimVariableType.REAL, CosimEnums.CosimVariableType.INTEGER
     n = _step_total(stop_time, step)
     step_ns = round(step * 1e9)
@@ -140,7 +163,7 @@ def run_libcosim(ssp_path: str | Path, stop_time: float, step: float = 1e-4, rec
         execution = CosimExecution.CosimExecution.from_ssp_file(str(Path(ssp_path).resolve()),
                                                                 step_size=step_ns)
     except AssertionError:
-        raise RuntimeError(f"libcosim cannot load {ssp_path}: {internal.get_last_error_message()}") from None
+        raise RuntimeError(f"libcosim cannot load {ssp_path}: {_last_error(libcosimc)}") from None
     observer = CosimObserver.CosimObserver.create_time_series()
     manipulator = CosimManipulator.CosimManipulator.create_override()
     try:
@@ -175,7 +198,7 @@ def run_libcosim(ssp_path: str | Path, stop_time: float, step: float = 1e-4, rec
         if ok and n > 1:
             ok = execution.step(n - 1)
         if not ok:
-            raise RuntimeError(f"libcosim: {internal.get_last_error_message()}")
+            raise RuntimeError(f"libcosim: {_last_error(libcosimc)}")
         out = {}
         for port, (index, ref, kind) in targets.items():
             # libcosimpy's time_series_real_samples trims by counting step
@@ -184,9 +207,9 @@ def run_libcosim(ssp_path: str | Path, stop_time: float, step: float = 1e-4, rec
             ctype, name = ((ctypes.c_double, "cosim_observer_slave_get_real_samples") if kind == REAL
                            else (ctypes.c_int, "cosim_observer_slave_get_integer_samples"))
             values, steps, times = (ctype * (n + 1))(), (ctypes.c_int64 * (n + 1))(), (ctypes.c_int64 * (n + 1))()
-            get = internal.wrap_function(internal.libcosimc(), name, ctypes.c_int64,
-                                         [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_int64,
-                                          ctypes.c_size_t, type(values), type(steps), type(times)])
+            get = _c_function(libcosimc, name, ctypes.c_int64,
+                              [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_int64,
+                               ctypes.c_size_t, type(values), type(steps), type(times)])
             count = get(ctypes.cast(observer.ptr(), ctypes.c_void_p), index, ref, 0, n + 1, values, steps, times)
             if count != n + 1 or list(steps) != list(range(n + 1)):
                 raise RuntimeError(f"libcosim recorded {count} samples of {port}, expected {n + 1}")
