@@ -101,6 +101,7 @@ def _path_without_mingw(folder):
     return str(folder)
 
 
+@pytest.mark.slow
 def test_native_build_says_when_it_leaves_out_win64(tmp_path):
     env = {**os.environ, "PATH": _path_without_mingw(tmp_path / "bin")}
     out = tmp_path / "native"

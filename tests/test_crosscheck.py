@@ -116,6 +116,7 @@ def test_plant_reference_shows_the_hysteresis(xc):
     assert 0.5 < np.max(np.abs(ref["displacement"])) < 1.2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("native", [False, True])
 def test_cli_build_cross_check(tmp_path, native):
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "build", "--out", str(tmp_path),

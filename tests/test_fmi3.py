@@ -373,6 +373,7 @@ def test_model_exchange_calls_in_co_simulation_are_refused(native3_fmus, tmp_pat
 
 # --- 5. the command line ---------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_rdob_build_writes_fmi3_fmus_that_rdob_info_reads(tmp_path, capsys):
     from orchestrator.cli import main
     assert main(["build", "--native", "--fmi-version", "3", "--out", str(tmp_path / "native3")]) == 0

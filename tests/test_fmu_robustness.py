@@ -152,6 +152,7 @@ def test_physical_variables_carry_units(fmus, model):
 
 
 # --- 2. reproducible builds -------------------------------------------------------
+@pytest.mark.slow
 def test_build_all_is_byte_reproducible(tmp_path):
     out = tmp_path / "fresh"
     build_all(out)
@@ -163,6 +164,7 @@ def test_build_all_is_byte_reproducible(tmp_path):
     assert snapshot(tmp_path / "other") == once
 
 
+@pytest.mark.slow
 def test_cli_build_writes_six_fmus(tmp_path):
     out = tmp_path / "cli"
     proc = rdob("build", "--out", out)

@@ -21,6 +21,7 @@ def _column(path, name):
         return np.array([float(row[name]) for row in csv.DictReader(f)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("topology", ["hinf", "dob"])
 def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block(native_fmu_dir, tmp_path, topology):
     """Noise off, 0.2 s: y of the ME loop within 1e-6 of max |y| of the CS loop (measured: ~1e-11)."""
@@ -37,6 +38,7 @@ def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block
     assert record["events"] == 2000                  # one time event per 10 kHz sample after t = 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("topology", ["rdob1", "rdob2"])
 def test_rdobs_run_to_the_end_as_model_exchange(native_fmu_dir, tmp_path, topology):
     proc = _rdob_run(native_fmu_dir, tmp_path, "--topology", topology, "--stop-time", "0.2", "--interface", "me")
@@ -54,6 +56,7 @@ def test_me_loop_with_noise_and_hysteresis_follows_the_cs_loop(native_fmu_dir):
     assert np.max(np.abs(me.signals["y"] - cs.signals["y"])) / np.max(np.abs(cs.signals["y"])) < 1e-6
 
 
+@pytest.mark.slow
 def test_me_loop_gives_the_same_bits_on_a_repeated_run(native_fmu_dir):
     a = run("rdob1", stop_time=0.03, fmu_dir=native_fmu_dir, native=True, interface="me")
     b = run("rdob1", stop_time=0.03, fmu_dir=native_fmu_dir, native=True, interface="me")
@@ -75,6 +78,7 @@ def test_a_combination_that_cannot_run_is_one_line_and_exit_2(tmp_path, options,
     assert not (tmp_path / "none").exists()           # refused before anything is built
 
 
+@pytest.mark.slow
 def test_state_events_of_a_continuous_input_are_located_as_a_single_fmu_host_does(native_fmus, tmp_path):
     """A sine (Reference, algebraic) into CgLp: the resets are state events inside the 10 kHz
     intervals, found by the master's root finding; y equals tests/me_host.py's run of CgLp alone
@@ -108,7 +112,7 @@ def test_state_events_of_a_continuous_input_are_located_as_a_single_fmu_host_doe
 
 
 @pytest.mark.slow
-def test_me_runs_are_byte_identical_under_every_blas_kernel(environments, native_fmu_dir, tmp_path):  # noqa: F811
+def test_me_runs_are_byte_identical_under_every_blas_kernel(environments, native_fmu_dir, tmp_path):
     """The main job in Model Exchange, 0.1 s (rdob1 and rdob2 saturate there: one ulp in a stage
     sum grows into another row), under three OpenBLAS kernels: every CSV and CPSD file, metric,
     status and parameter byte for byte."""

@@ -61,6 +61,7 @@ def test_native_loop_equals_the_pythonfmu_loop(fmu_dir, topology):
     assert a.metrics == b.metrics
 
 
+@pytest.mark.slow
 def test_rdob_run_native_builds_what_is_missing_and_records_the_kind(fmus, tmp_path):
     fresh = tmp_path / "fmus"
     proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "run", "--native", "--topology", "dob",

@@ -255,6 +255,7 @@ def test_discrete_rdob1_reset_cannot_act_with_nominal_plant():
 
 
 # ------------------------------------------------------------------- section
+@pytest.mark.slow
 def test_section_runs(tmp_path, fmus):
     sec = st.section(tmp_path, fmu_dir=next(iter(fmus.values())).parent)
     assert sec.figures and all((tmp_path / name).stat().st_size > 1000 for name, _ in sec.figures)

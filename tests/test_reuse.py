@@ -70,7 +70,8 @@ def folders(fmus, native_fmus, tmp_path_factory):
     return root
 
 
-@pytest.mark.parametrize("native, interface", [(True, "cs"), (False, "cs"), (True, "me")],
+@pytest.mark.parametrize("native, interface", [(True, "cs"), (False, "cs"),
+                                               pytest.param(True, "me", marks=pytest.mark.slow)],
                          ids=["native", "pythonfmu", "native-model-exchange"])
 def test_a_reused_instance_gives_a_fresh_instances_bits(folders, native, interface, tmp_path):
     fresh_out = tmp_path / "fresh"

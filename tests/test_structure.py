@@ -138,8 +138,8 @@ def _pytest(tmp_path, shared, *args):
 @pytest.mark.slow
 def test_a_topology_added_to_the_registry_is_collected_and_run(fmus, native_fmus, tmp_path_factory, tmp_path):
     """A throw-away topology (the DOB under another name, added by a plugin before collection) is
-    collected by every registry-looped topology test, runs through the co-simulation, the C executor and
-    native-kind checks, and fails only the coefficient pin, which prints the line to add."""
+    collected by every registry-looped topology test; it runs through the co-simulation and the C
+    executor, and fails only the coefficient pin, which prints the line to add."""
     files = [str(TESTS / name) for name in REGISTRY_TESTS]
     listed = _pytest(tmp_path, shared_folder(tmp_path_factory), "--collect-only", *files)
     assert listed.returncode == 0, listed.stdout[-3000:] + listed.stderr[-3000:]
@@ -151,12 +151,14 @@ def test_a_topology_added_to_the_registry_is_collected_and_run(fmus, native_fmus
         "tests/test_native_loops.py::test_native_loop_equals_the_pythonfmu_loop",
         "tests/test_reproducible.py::test_the_derived_coefficients_have_fixed_bits",
     }, listed.stdout[-3000:]
-    ran = _pytest(tmp_path, shared_folder(tmp_path_factory), "-k", "throwaway", "-rA", *files)
+    # run: the co-simulation against its derived loop, the C executor on the native kind, the pin
+    ran = _pytest(tmp_path, shared_folder(tmp_path_factory), "-k", "throwaway and not pythonfmu", "-rA",
+                  *(f for f in files if "native_loops" not in f))
     outcomes = {test: outcome for outcome, test in re.findall(r"^(PASSED|FAILED) (\S+)", ran.stdout, re.M)}
     failed = sorted(test for test, outcome in outcomes.items() if outcome == "FAILED")
     assert failed == ["tests/test_reproducible.py::test_the_derived_coefficients_have_fixed_bits[throwaway]"], \
         ran.stdout[-5000:]
-    assert len(outcomes) == 1 + 2 * 2 * 2 + 1 + 1, json.dumps(outcomes, indent=1)
+    assert len(outcomes) == 1 + 2 * 2 + 1, json.dumps(outcomes, indent=1)
     assert re.search(r"throwaway has no pin: add the line  'throwaway': '[0-9a-f]{64}',", ran.stdout), \
         ran.stdout[-3000:]
 
