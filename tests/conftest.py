@@ -41,22 +41,25 @@ times the test itself measured (never against a fixed duration), so another work
 but does not change its verdict."""
 
 
+def _group(item):
+    """The xdist_group of a test: ONE_WORKER, WALL_CLOCK, or every test under wine in one (wine's
+    server is kept running across a module's runs and stopped at its end); None for the rest."""
+    module = item.path.name
+    if f"{module}::{item.originalname}" in WALL_CLOCK or module in WALL_CLOCK:
+        return "wall-clock"
+    if "wine" in item.fixturenames:
+        return "wine"
+    return module if module in ONE_WORKER else None
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    """The xdist_group of each test (ONE_WORKER, WALL_CLOCK; every test under wine in one, since
-    wine's server is kept running across a module's runs and stopped at its end)."""
+    """Each test's xdist_group; the wall-clock group first, so that its minutes on one worker overlap
+    the rest of the suite on the others instead of trailing it."""
     for item in items:
-        module = item.path.name
-        test = f"{module}::{item.originalname}"
-        if test in WALL_CLOCK or module in WALL_CLOCK:
-            group = "wall-clock"
-        elif "wine" in item.fixturenames:
-            group = "wine"
-        elif module in ONE_WORKER:
-            group = module
-        else:
-            continue
-        item.add_marker(pytest.mark.xdist_group(group))
+        if _group(item):
+            item.add_marker(pytest.mark.xdist_group(_group(item)))
+    items.sort(key=lambda item: _group(item) != "wall-clock")
 
 
 def built_once(tmp_path_factory, name, make):
