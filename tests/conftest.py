@@ -66,10 +66,10 @@ def built_once(tmp_path_factory, name, make):
     """(folder, [paths]) of what ``make(folder)`` writes (and returns), made once per test run: the
     first worker to take the folder's lock makes it, the others wait for it and reuse it."""
     folder = shared_folder(tmp_path_factory) / name
-    done = folder / ".done"                  # the paths made, in make's order; written last
+    done = folder.with_name(f"{name}.done")  # the paths made, in make's order; written last, beside the folder
     with FileLock(f"{folder}.lock"):
         if not done.is_file():
-            shutil.rmtree(folder, ignore_errors=True)
+            shutil.rmtree(folder, ignore_errors=True)      # what a failed make left
             folder.mkdir(parents=True)
             made = make(folder) or ()
             done.write_text("".join(f"{Path(p).name}\n" for p in made))
