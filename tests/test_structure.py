@@ -25,11 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 TESTS = ROOT / "tests"
 OWN = ("components", "orchestrator")
 
-PENDING = {
-    ("orchestrator/cosim/me_master.py", "scipy.integrate._ivp"):
-        "DOP853's tableau: it becomes numbers in our code with their source named (branch meloop); "
-        "remove this exemption then",
-}
+PENDING = {}
 """{(module, private import): why it is still there}; each entry must still be needed."""
 
 
