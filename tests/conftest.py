@@ -36,9 +36,9 @@ WALL_CLOCK = {
     "test_heap_at_exit.py": "400 lifecycles beside two busy loops of its own",
     "test_sweep.py::test_killing_a_worker_mid_sweep_still_records_every_point_once": "a worker killed mid-sweep",
 }
-"""Tests that time themselves or load the CPU on purpose: one at a time on one worker. Each compares
-times the test itself measured (never against a fixed duration), so another worker's load slows it
-but does not change its verdict."""
+"""Tests that time themselves or load the CPU on purpose: one at a time on one worker. Their verdicts
+rest on times they measure themselves, or on deadlines far above what they wait for, so another
+worker's load slows them without changing the verdict."""
 
 
 def _group(item):

@@ -3,7 +3,8 @@
 1. No module of components/ or orchestrator/ imports a private module or name of another package
    (``x._y`` or ``from x import _y``): those change without notice between releases.
 2. A test module imports shared helpers from the helper modules (helpers.py, c_host.py, me_host.py,
-   monolithic.py) or gets them as conftest fixtures, never from another test module or from conftest.
+   monolithic.py) or gets them as conftest fixtures, never from another test module or from conftest;
+   the worker groups conftest names are there.
 3. The topology tests loop over the registry (orchestrator/topologies.py): a topology added there is
    collected and run by them with no other edit (shown with a throw-away topology).
 4. The README's count of the suite's tests is the suite's, and the quick tier (``-m "not slow"``)
@@ -97,6 +98,18 @@ def test_test_modules_import_helpers_from_helper_modules_only():
                 wrong.append(f"{path.name}:{line}: {name}")
     assert not wrong, "move these helpers into a helper module (" + ", ".join(sorted(HELPER_MODULES)) + \
         ") or conftest.py fixtures:\n" + "\n".join(wrong)
+
+
+def test_the_worker_groups_name_tests_that_exist(request):
+    """conftest's ONE_WORKER and WALL_CLOCK name test modules (and tests) that are there: a renamed one
+    would silently lose its group."""
+    conftest = next(p for p in request.config.pluginmanager.get_plugins()
+                    if Path(getattr(p, "__file__", "") or "-") == TESTS / "conftest.py")
+    for key in [*conftest.ONE_WORKER, *conftest.WALL_CLOCK]:
+        module, _, test = key.partition("::")
+        assert (TESTS / module).is_file(), f"conftest names {key}: no tests/{module}"
+        if test:
+            assert re.search(rf"^def {test}\(", (TESTS / module).read_text(), re.M), f"conftest names {key}: no {test}"
 
 
 # --- 3. a throw-away topology goes under the topology tests ----------------------------------------
