@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Callable, NamedTuple
 from xml.dom.minidom import parseString
 
 from ..fmi.description import model_description
+from ..model.cores import defaults, state_nominals
 from .files import archive_bytes, write_atomically
 from .fmu_check import NATIVE_BUILDER, FMUFileError, announce_rebuilds, generation_tool, guid_for, plan_builds
 
@@ -49,7 +50,7 @@ if TYPE_CHECKING:
 
     class MEDeclaration(TypedDict):
         """One model's Model Exchange interface, as ME_DECLARATIONS holds it."""
-        states: tuple[tuple[str, str], ...]     # (name, description) of each continuous state
+        states: tuple[tuple[str, str, str, str], ...]   # (name, description, unit, derivative's unit)
         indicators: int
         continuous: tuple[str, ...]
 
@@ -76,15 +77,26 @@ COMMON_SOURCES_FMI3 = ("fmi3_glue.c", "machine.c", "fmi_front.c", "checks.c")
 # Model Exchange, declared here once for the XML and variables.h: each model's continuous
 # states (name, description), its number of event indicators, and the variables that are
 # continuous-time in ME although the CS kind samples them (variability "continuous").
-PLANT_STATES = tuple((f"x[{i}]", f"Plant state {i}: P_n (1-4, eq. plantnominal), extra mode "
-                      "(5-6), amplifier pole (last); unused ones stay 0") for i in range(1, 8))
+# (name, description, unit, the derivative's unit): P_n's companion states x[i] = s^(4-i) u / den(s)
+# of eq. plantnominal, the extra mode's, the amplifier pole's (a slot each, 0 when unused)
+PLANT_STATES = tuple((f"x[{i}]", f"Plant state {i}: {part}; 0 when the parameters leave it unused",
+                      unit, der) for i, part, unit, der in (
+    (1, "P_n companion state s^3 u / den(s) (eq. plantnominal)", "V.s", "V"),
+    (2, "P_n companion state s^2 u / den(s) (eq. plantnominal)", "V.s2", "V.s"),
+    (3, "P_n companion state s u / den(s) (eq. plantnominal)", "V.s3", "V.s2"),
+    (4, "P_n companion state u / den(s) (eq. plantnominal)", "V.s4", "V.s3"),
+    (5, "extra mode state 1", "V.s", "V"),
+    (6, "extra mode state 2", "V.s2", "V.s"),
+    (7, "amplifier pole: the amplifier's output voltage", "V", "V/s")))
 ME_DECLARATIONS: dict[str, MEDeclaration] = {
-    "CgLp": {"states": (("x_R[1]", "SORE state x_R[1] = R's output (eq. Arhocglp)"),
-                        ("x_R[2]", "SORE state x_R[2] (eq. Arhocglp)"),
-                        ("x_L[1]", "Lead state x_L[1] (eq. Arhocglp)"),
-                        ("x_L[2]", "Lead state x_L[2] (eq. Arhocglp)")),
+    "CgLp": {"states": (("x_R[1]", "SORE state x_R[1] = R's output (eq. Arhocglp)", "V", "V/s"),
+                        ("x_R[2]", "SORE state x_R[2] (eq. Arhocglp)", "V/s", "V/s2"),
+                        ("x_L[1]", "Lead state x_L[1] (eq. Arhocglp)", "V.s2", "V.s"),
+                        ("x_L[2]", "Lead state x_L[2] (eq. Arhocglp)", "V.s", "V")),
              "indicators": 1, "continuous": ("u", "u_reset", "y")},
     "PiezoPlant": {"states": PLANT_STATES, "indicators": 0, "continuous": ()},
+    # r(t) in ME, at the time SetTime gives (its step at step_time a time event)
+    "Reference": {"states": (), "indicators": 0, "continuous": ("y",)},
 }
 NO_ME_STATES: MEDeclaration = {"states": (), "indicators": 0, "continuous": ()}
 
@@ -101,7 +113,7 @@ def _indicator_names(me):
 
 def _me_rows(me, first_vr):
     """variables.h rows of the continuous states and their derivatives, after the slave's."""
-    states = [name for name, _ in me["states"]]
+    states = [name for name, *_ in me["states"]]
     names = states + [f"der({name})" for name in states]
     return [(first_vr + i, name, "REAL", "LOCAL", 0.0) for i, name in enumerate(names)]
 
@@ -192,7 +204,8 @@ def variables_header(model: str, guid: str | None = None, model_exchange: bool =
              f'#define MODEL_GUID "{{{guid}}}"' if guid else "/* MODEL_GUID follows from the digest */",
              f"#define MODEL_DISCRETE {int(bool(cls.discrete))}",
              f"#define MODEL_ANY_STEP {int(bool(cls.discrete and cls.any_step))}",
-             f"#define MODEL_DEFAULT_STEP {step!r}"]
+             f"#define MODEL_DEFAULT_STEP {step!r}",
+             f"#define MODEL_DIRECTIONAL {int(model_exchange)}  /* fmi2GetDirectionalDerivative: machine.c */"]
     rows = _variables(xml)
     me = me_declaration(model) if model_exchange else NO_ME_STATES
     lines += [f"#define MODEL_N_STATES {len(me['states'])}",
@@ -206,6 +219,10 @@ def variables_header(model: str, guid: str | None = None, model_exchange: bool =
         rows.append((len(rows), "time", "REAL", "LOCAL", 0.0))
     lines.append(f"#define N_VARIABLES {len(rows)}")
     lines.append(f"#define N_INPUTS {sum(row[3] == 'INPUT' for row in rows)}")
+    for causality in ("INPUT", "OUTPUT"):      # constant tables: nothing to initialise at run time
+        vrs = [str(row[0]) for row in rows if row[3] == causality]
+        lines.append(f"#define N_{causality}_VRS {len(vrs)}")
+        lines.append(f"#define {causality}_VRS {{{', '.join(vrs) or '0'}}}")
     lines += [f"#define VR_{_c_name(name)} {vr}" for vr, name, *_ in rows if "(" not in name]
     lines.append("")
     lines.append("/* X(value reference, name, type, causality, start) */")
@@ -245,9 +262,8 @@ def native_model_description(model: str, digest: str) -> bytes:
     root.set("generationTool", generation_tool(NATIVE_BUILDER, "C99", digest))
     cs = root.find("CoSimulation")
     cs.set("needsExecutionTool", "false")
-    # "true" for all: the step size may change between calls. HinfController,
-    # LinearFilter and CgLp take any h > 0 (the sample instants inside it); Sum and
-    # Reference take whole samples, a further rule FMI 2.0 has no flag for.
+    # "true" for all: the step size may change between calls, and every block takes any h > 0
+    # (a discrete one runs the sample instants inside it and holds its outputs between them)
     cs.set("canHandleVariableCommunicationStepSize", "true")
     cs.set("canGetAndSetFMUstate", "true")
     cs.set("canSerializeFMUstate", "true")
@@ -256,7 +272,13 @@ def native_model_description(model: str, digest: str) -> bytes:
     for name in _sources(model)[0]:
         ET.SubElement(files, "File", name=name)
     _add_model_exchange(model, root, cs)
-    for element in root.iter():        # drop the old indentation before indenting again
+    return _pretty(root)
+
+
+def _pretty(root):
+    """The document, indented once: the old indentation of elements taken over is dropped first,
+    or minidom indents it again into blank lines."""
+    for element in root.iter():
         if element.text is not None and not element.text.strip():
             element.text = None
         element.tail = None
@@ -271,7 +293,8 @@ def _add_model_exchange(model, root, cs):
                          completedIntegratorStepNotNeeded="false",
                          canBeInstantiatedOnlyOncePerProcess="false",
                          canNotUseMemoryManagementFunctions="true",
-                         canGetAndSetFMUstate="true", canSerializeFMUstate="true")
+                         canGetAndSetFMUstate="true", canSerializeFMUstate="true",
+                         providesDirectionalDerivative="true")     # exact: model.h model_me_directional
     element.append(ET.fromstring(ET.tostring(cs.find("SourceFiles"))))
     root.insert(list(root).index(cs), element)
     root.set("numberOfEventIndicators", str(me["indicators"]))
@@ -281,20 +304,45 @@ def _add_model_exchange(model, root, cs):
             sv.set("variability", "continuous")
     first = len(variables) + 1                          # 1-based index of the first state
     states = me["states"]
-    for i, (name, text) in enumerate(states):
+    nominals = state_nominals(model, defaults(model))   # at the defaults; GetNominals follows the parameters
+    for i, (name, text, unit, _) in enumerate(states):
         sv = ET.SubElement(variables, "ScalarVariable", name=name, valueReference=str(first - 1 + i),
                            description=f"{text}; Model Exchange (0 in co-simulation)",
                            causality="local", variability="continuous",
                            initial="calculated")
-        ET.SubElement(sv, "Real")
-    for i, (name, text) in enumerate(states):
+        ET.SubElement(sv, "Real", unit=unit, nominal=repr(nominals[i]))
+    for i, (name, text, _, unit) in enumerate(states):
         sv = ET.SubElement(variables, "ScalarVariable", name=f"der({name})",
                            valueReference=str(first - 1 + len(states) + i),
                            description=f"Derivative of {name}; Model Exchange (0 in co-simulation)",
                            causality="local",
                            variability="continuous", initial="calculated")
-        ET.SubElement(sv, "Real", derivative=str(first + i))
+        ET.SubElement(sv, "Real", unit=unit, derivative=str(first + i))
+    _define_units(root, [u for _, _, unit, der in states for u in (unit, der)])
     _me_structure(root.find("ModelStructure"), first, len(states))
+
+
+# SI decomposition of the states' units beyond the slaves' (components.fmi.base.UNITS)
+STATE_UNITS = {"V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
+               "V/s2": {"kg": 1, "m": 2, "s": -5, "A": -1}, "V.s": {"kg": 1, "m": 2, "s": -2, "A": -1},
+               "V.s2": {"kg": 1, "m": 2, "s": -1, "A": -1}, "V.s3": {"kg": 1, "m": 2, "A": -1},
+               "V.s4": {"kg": 1, "m": 2, "s": 1, "A": -1}}
+
+
+def _define_units(root, names):
+    """<Unit> definitions of the named units that the description does not define yet, in order."""
+    units = root.find("UnitDefinitions")
+    if units is None and names:
+        units = ET.Element("UnitDefinitions")
+        root.insert(list(root).index(root.find("ModelExchange")) + 2, units)
+    known = {unit.get("name") for unit in units} if units is not None else set()
+    for name in dict.fromkeys(names):
+        if name not in known:
+            ET.SubElement(ET.SubElement(units, "Unit", name=name), "BaseUnit",
+                          {k: str(v) for k, v in STATE_UNITS[name].items()})
+            known.add(name)
+    if units is not None:      # sorted by name, as the slaves write theirs
+        units[:] = sorted(units, key=lambda unit: unit.get("name"))
 
 
 def _me_structure(structure, first, n):
@@ -339,11 +387,13 @@ def native_model_description3(model: str, digest: str) -> bytes:
     root.set("generationTool", generation_tool(NATIVE_BUILDER, "C99, FMI 3.0", digest))
     common = {"modelIdentifier": model, "needsExecutionTool": "false",
               "canBeInstantiatedOnlyOncePerProcess": "false", "canGetAndSetFMUState": "true",
-              "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false"}
-    ET.SubElement(root, "ModelExchange", common, needsCompletedIntegratorStep="true")
-    # any step size (the sample instants inside it; Sum and Reference whole samples); events in a
+              "canSerializeFMUState": "true"}
+    ET.SubElement(root, "ModelExchange", common, needsCompletedIntegratorStep="true",
+                  providesDirectionalDerivatives="true")       # exact: model.h model_me_directional
+    # any step size (the sample instants inside it); events in a
     # step handed to the importer in event mode, at their time with early return (fmi3_glue.c)
-    ET.SubElement(root, "CoSimulation", common, canHandleVariableCommunicationStepSize="true",
+    ET.SubElement(root, "CoSimulation", common, providesDirectionalDerivatives="false",
+                  canHandleVariableCommunicationStepSize="true",
                   hasEventMode="true", mightReturnEarlyFromDoStep="true",
                   canReturnEarlyAfterIntermediateUpdate="false", providesIntermediateUpdate="false",
                   maxOutputDerivativeOrder="0")
@@ -367,12 +417,18 @@ def native_model_description3(model: str, digest: str) -> bytes:
     first = len(vr_of)
     for i, name in enumerate(_indicator_names(me)):
         ET.SubElement(variables, "Float64", name=name, valueReference=str(first + i),
-                      description=f"Event indicator {i + 1} (Model Exchange; 0 in co-simulation)",
-                      causality="local", variability="continuous", initial="calculated")
+                      description=f"Event indicator {i + 1} (Model Exchange; 0 in co-simulation): the trigger "
+                      "input's distance to its crossing", causality="local", variability="continuous",
+                      initial="calculated", unit="V")
     ET.SubElement(variables, "Float64", name="time", valueReference=str(first + me["indicators"]),
                   causality="independent", variability="continuous", description="Simulation time")
-    if any(unit.get("name") == "s" for unit in root.iter("Unit")):     # a unit must be defined to be named
-        variables[-1].set("unit", "s")
+    variables[-1].set("unit", "s")
+    units = root.find("UnitDefinitions")
+    if units is None:
+        units = ET.Element("UnitDefinitions")
+        root.insert(list(root).index(root.find("LogCategories")), units)
+    if not any(unit.get("name") == "s" for unit in units):     # a unit must be defined to be named
+        ET.SubElement(ET.SubElement(units, "Unit", name="s"), "BaseUnit", s="1")
     structure = ET.SubElement(root, "ModelStructure")
     old = root2.find("ModelStructure")
     for list2, tag in FMI3_STRUCTURE:
@@ -384,7 +440,7 @@ def native_model_description3(model: str, digest: str) -> bytes:
                 element.set("dependenciesKind", unknown.get("dependenciesKind"))
     for i in range(me["indicators"]):
         ET.SubElement(structure, "EventIndicator", valueReference=str(first + i))
-    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
+    return _pretty(root)
 
 
 class _Kind(NamedTuple):

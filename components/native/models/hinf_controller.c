@@ -37,3 +37,11 @@ void model_event_update(Instance *inst, int *states_changed) {
     for (double Ts = vars(inst)[VR_Ts]; sampler_due(inst, &m->me, Ts); m->me.samples++)
         m->me.y = df2t_update(&m->c, &m->x, vars(inst)[VR_u]);
 }
+
+MODEL_NO_OWN_EVENTS
+
+/* y is held between samples; before the first, y = b[0] u + the state's part (df2t_output). */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    d[VR_y] = m->me.samples ? 0.0 : m->c.b[0] * s[VR_u];
+}

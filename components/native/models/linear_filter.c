@@ -50,3 +50,11 @@ void model_event_update(Instance *inst, int *states_changed) {
     for (; sampler_due(inst, &m->me, v[VR_Ts]); m->me.samples++)
         m->me.y = df2t_update(&m->f, &m->x, v[VR_u]) + df2t_update(&m->f_b, &m->x_b, v[VR_u_b]);
 }
+
+MODEL_NO_OWN_EVENTS
+
+/* y is held between samples; before the first, y = b[0] u + b_b[0] u_b + the states' part (df2t_output). */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    d[VR_y] = m->me.samples ? 0.0 : m->f.b[0] * s[VR_u] + m->f_b.b[0] * s[VR_u_b];
+}
