@@ -34,8 +34,8 @@ from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Slave
 
 from components.model.cores import defaults, state_nominals
+from helpers import PLAIN_PATH, tool
 from orchestrator.export.ssp import export_ssp
-from test_native_hosts import PLAIN_PATH, omsimulator, tool  # noqa: F401 (a fixture)
 
 FRONT = Path(__file__).resolve().parents[1] / "components" / "native" / "front"
 TS = 1e-4
@@ -173,7 +173,7 @@ def test_sum_and_reference_take_any_step_in_fmusim(native_fmus, native3_fmus, tm
 
 @pytest.mark.slow
 @pytest.mark.parametrize("stop", (1.0, 0.5))
-def test_omsimulator_runs_the_native_dob_ssp(omsimulator, native_fmu_dir, tmp_path, stop):  # noqa: F811
+def test_omsimulator_runs_the_native_dob_ssp(omsimulator, native_fmu_dir, tmp_path, stop):
     """The README's hand-off: OMSimulator's last step is a round-off remainder (9.4e-14 s at 1 s)."""
     ssp = export_ssp("dob", tmp_path / "dob.ssp", fmu_dir=native_fmu_dir, native=True, stop_time=stop)
     proc = subprocess.run([str(omsimulator), str(ssp), "--resultFile=dob.csv"], cwd=tmp_path, env=PLAIN_PATH,
