@@ -30,10 +30,8 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
-from test_native_hosts import PLAIN_PATH, assert_equal_to_fmpy, fmpy_reference, read_omsimulator_csv, tool
-from test_native_hosts import omsimulator  # noqa: F401 (a fixture)
+from helpers import MODELS, PLAIN_PATH, assert_equal_to_fmpy, fmpy_reference, read_omsimulator_csv, tool
 
-MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
 TS = 1e-4
 ERROR = 3
 PERIOD, PHASE = 3.7 * TS, 0.3 * TS          # CgLp's fixed reset instants, off the sample grid
@@ -409,6 +407,7 @@ def test_model_exchange_calls_in_co_simulation_are_refused(native3_fmus, tmp_pat
 
 # --- 5. the command line ---------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_rdob_build_writes_fmi3_fmus_that_rdob_info_reads(tmp_path, capsys):
     from orchestrator.cli import main
     assert main(["build", "--native", "--fmi-version", "3", "--out", str(tmp_path / "native3")]) == 0
