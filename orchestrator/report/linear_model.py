@@ -44,7 +44,7 @@ class Pieces(NamedTuple):
     blocks: dict            # piece -> (A, B, C, D), or for kind 'frequency' f [Hz] -> complex array
     connections: list       # (source piece, destination piece, sign)
     inputs: list            # (external input, destination piece, sign)
-    reset: tuple | None     # (piece, state indices) of the CgLp's resetting states, or None
+    resets: tuple           # ((piece, state indices, gamma), ...): every CgLp's resetting states
     outputs: dict           # "instance.output" -> piece
     ports: dict             # "instance.input" -> [(piece, sign)]
 
@@ -114,74 +114,93 @@ def _cglp(name, params, kind):
     return {f"{name}/sore": sore, name: ztf_ss(np.squeeze(b), a)}, f"{name}/sore", name, (f"{name}/sore", (0, 1))
 
 
+class _Wiring:
+    """What pieces() gathers block by block: the pieces, the chains inside blocks, the
+    input ports, the output ports, the external inputs and the reset states."""
+
+    def __init__(self, kind: str) -> None:
+        self.kind = kind
+        self.blocks, self.inputs_of, self.outputs, self.chain, self.external, self.resets = {}, {}, {}, [], set(), []
+        self.static = (lambda f: np.ones(np.size(f), complex)) if kind == "frequency" else STATIC
+
+    def reference(self, name, params, topology):
+        self.external.add(f"{name}.y")
+
+    def sum(self, name, params, topology):
+        self.blocks[name] = self.static
+        self.inputs_of.update({f"{name}.u{i}": [(name, float(params.get(f"sign{i}", s)))]
+                               for i, s in enumerate((1.0, -1.0, 0.0, 0.0), start=1)})
+        self.outputs[f"{name}.y"] = name
+
+    def filter(self, name, params, topology):
+        """F on u and, where its coefficients are not zero, F_b on u_b, summed."""
+        model = topology.blocks[name].model
+        b, a = (_coefficients(params, c, d) for c, d in zip(("b", "a"), DEFAULT_TF[model]))
+        bb, ab = _coefficients(params, "b_b", [0.0]), _coefficients(params, "a_b", [1.0])
+        self.blocks[f"{name}/u"], self.blocks[name] = _tf(b, a, self.kind), self.static
+        self.chain.append((f"{name}/u", name, 1.0))
+        self.inputs_of[f"{name}.u"] = [(f"{name}/u", 1.0)]
+        if np.any(bb):
+            self.blocks[f"{name}/u_b"] = _tf(bb, ab, self.kind)
+            self.chain.append((f"{name}/u_b", name, 1.0))
+            self.inputs_of[f"{name}.u_b"] = [(f"{name}/u_b", 1.0)]
+        self.outputs[f"{name}.y"] = name
+
+    def plant(self, name, params, topology):
+        self.blocks[name] = _plant(params, self.kind)
+        self.inputs_of[f"{name}.u"] = [(name, 1.0)]
+        self.outputs[f"{name}.y"] = name
+        if any(src == f"{name}.u_amp" for src, _ in topology.connections):
+            amplifier = make_plant({**defaults("PiezoPlant"), **params}).amplifier_state_space()
+            self.blocks[f"{name}/u_amp"] = _ss(amplifier, self.kind) if len(amplifier[0]) else self.static
+            self.inputs_of[f"{name}.u"].append((f"{name}/u_amp", 1.0))
+            self.outputs[f"{name}.u_amp"] = f"{name}/u_amp"
+
+    def cglp(self, name, params, topology):
+        parts, first, last, reset = _cglp(name, params, self.kind)
+        self.blocks.update(parts)
+        if first != last:
+            self.chain.append((first, last, 1.0))
+        self.inputs_of[f"{name}.u"] = [(first, 1.0)]
+        self.outputs[f"{name}.y"] = last
+        if reset is not None:
+            self.resets.append((*reset, float(params.get("gamma", CGLP_DEFAULTS["gamma"]))))
+
+
+_BUILDERS = {"Reference": _Wiring.reference, "Sum": _Wiring.sum, "PiezoPlant": _Wiring.plant,
+             "CgLp": _Wiring.cglp, **{model: _Wiring.filter for model in DEFAULT_TF}}
+"""Block model -> the _Wiring method that turns one block of it into pieces."""
+
+
 def pieces(topology: Topology, kind: str, overrides: Overrides | None = None) -> Pieces:
     """The Pieces of ``topology`` for kind 'continuous', 'discrete' or 'frequency'."""
     if kind not in ("continuous", "discrete", "frequency"):
         raise ValueError(f"kind = {kind!r} is not 'continuous', 'discrete' or 'frequency'")
     overrides = overrides or {}
-    blocks, inputs_of, outputs, chain, external, reset = {}, {}, {}, [], set(), None
-    static = (lambda f: np.ones(np.size(f), complex)) if kind == "frequency" else STATIC
+    w = _Wiring(kind)
     for name, block in topology.blocks.items():
-        params = {**block.parameters, **overrides.get(name, {})}
-        model = block.model
-        if model == "Reference":
-            external.add(f"{name}.y")
-        elif model == "Sum":
-            blocks[name] = static
-            inputs_of.update({f"{name}.u{i}": [(name, float(params.get(f"sign{i}", s)))]
-                              for i, s in enumerate((1.0, -1.0, 0.0, 0.0), start=1)})
-            outputs[f"{name}.y"] = name
-        elif model in DEFAULT_TF:
-            b, a = (_coefficients(params, c, d) for c, d in zip(("b", "a"), DEFAULT_TF[model]))
-            bb, ab = _coefficients(params, "b_b", [0.0]), _coefficients(params, "a_b", [1.0])
-            blocks[f"{name}/u"], blocks[name] = _tf(b, a, kind), static
-            chain.append((f"{name}/u", name, 1.0))
-            inputs_of[f"{name}.u"] = [(f"{name}/u", 1.0)]
-            if np.any(bb):
-                blocks[f"{name}/u_b"] = _tf(bb, ab, kind)
-                chain.append((f"{name}/u_b", name, 1.0))
-                inputs_of[f"{name}.u_b"] = [(f"{name}/u_b", 1.0)]
-            outputs[f"{name}.y"] = name
-        elif model == "PiezoPlant":
-            blocks[name] = _plant(params, kind)
-            inputs_of[f"{name}.u"] = [(name, 1.0)]
-            outputs[f"{name}.y"] = name
-            if any(src == f"{name}.u_amp" for src, _ in topology.connections):
-                amplifier = make_plant({**defaults("PiezoPlant"), **params}).amplifier_state_space()
-                blocks[f"{name}/u_amp"] = _ss(amplifier, kind) if len(amplifier[0]) else static
-                inputs_of[f"{name}.u"].append((f"{name}/u_amp", 1.0))
-                outputs[f"{name}.u_amp"] = f"{name}/u_amp"
-        elif model == "CgLp":
-            parts, first, last, reset = _cglp(name, params, kind)
-            blocks.update(parts)
-            if first != last:
-                chain.append((first, last, 1.0))
-            inputs_of[f"{name}.u"] = [(first, 1.0)]
-            outputs[f"{name}.y"] = last
-        else:
-            raise ValueError(f"block '{name}': no linear model of {model}")
-    connections, inputs = list(chain), []
+        if block.model not in _BUILDERS:
+            raise ValueError(f"block '{name}': no linear model of {block.model}")
+        _BUILDERS[block.model](w, name, {**block.parameters, **overrides.get(name, {})}, topology)
+    connections, inputs = list(w.chain), []
     for src, dst in topology.connections:
-        for piece, sign in inputs_of.get(dst, []):
-            if src in external:
+        for piece, sign in w.inputs_of.get(dst, []):
+            if src in w.external:
                 inputs.append((src, piece, sign))
-            elif src in outputs:
-                connections.append((outputs[src], piece, sign))
+            elif src in w.outputs:
+                connections.append((w.outputs[src], piece, sign))
             else:
                 raise ValueError(f"connection {src} -> {dst}: {src} has no linear model")
-    return Pieces(blocks, connections, inputs, reset, outputs, inputs_of)
+    return Pieces(w.blocks, connections, inputs, tuple(w.resets), w.outputs, w.inputs_of)
 
 
 def state_space(topology: Topology, kind: str, overrides: Overrides | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(A, A_rho) of the closed loop (external inputs set to zero); A_rho is 1 except
-    the CgLp's reset factor gamma on its resetting states (eq. resetstab)."""
+    each CgLp's reset factor gamma on its own resetting states (eq. resetstab)."""
     p = pieces(topology, kind, overrides)
     loop = interconnect(p.blocks, p.connections, p.inputs)
     rho = np.ones(len(loop.A))
-    if p.reset is not None:
-        piece, states = p.reset
-        gamma = float({**topology.blocks[piece.split("/")[0]].parameters,
-                       **(overrides or {}).get(piece.split("/")[0], {})}.get("gamma", CGLP_DEFAULTS["gamma"]))
+    for piece, states, gamma in p.resets:
         rho[loop.slices[piece].start + np.asarray(states)] = gamma
     return loop.A, np.diag(rho)
 
