@@ -123,7 +123,9 @@ class CoSimulation:
                 inst.vr(var)                              # unknown names fail here, by name
             deps = {u.variable.name: {d.name for d in u.dependencies} if u.dependencies is not None
                     else set(node.inputs) for u in inst.description.outputs}
-            node.dependent = {v for v in node.outputs if deps.get(v)}
+            # a Model Exchange FMU lists its states among an output's dependencies (FMI 2.0.4
+            # section 3.2.2); only inputs make an output direct feedthrough
+            node.dependent = {v for v in node.outputs if deps.get(v, set()) & set(node.inputs)}
             node.feedthrough = set().union(*(deps[v] for v in node.dependent)) & set(node.inputs)
 
     def _unit(self, port):
