@@ -4,6 +4,7 @@ table. Every number is computed in the run that writes it."""
 import importlib
 import time
 from collections.abc import Callable, Mapping
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any
 
@@ -22,27 +23,76 @@ SECTIONS = (      # (paper section, label, module, co-simulates); module.section
 SUMMARY_KEYS = ("describing_function", "intro_example", "stability", "piezo", "beats_dob")
 
 
+def compute(modules: tuple[str, ...], out_dir: Path, fmu_dir: str | Path, native: bool = True,
+            progress: Callable[[str], object] | None = None) -> list[tuple[common.Section, dict]]:
+    """[(Section, its figures' legends)] of the named section modules, computed in this process
+    in that order; the co-simulating ones share their runs (common.cosimulate)."""
+    common._RUNS.clear()
+    common.KIND["native"] = native
+    done = []
+    try:
+        for module in modules:
+            if progress:
+                progress(module)
+            cosimulates = next(c for _, _, m, c in SECTIONS if m == module)
+            section = importlib.import_module(f"{__name__}.{module}")
+            common.LEGENDS.clear()
+            done.append((section.section(out_dir, fmu_dir=fmu_dir) if cosimulates else section.section(out_dir),
+                         dict(common.LEGENDS)))
+    finally:
+        common._RUNS.clear()
+        common.LEGENDS.clear()
+    return done
+
+
+def _helper(modules: tuple[str, ...], *args: Any) -> Future | None:
+    """compute(modules, *args) started in a second process, or None where there is none to be had.
+    Forked when this process runs no other thread (nothing to import again), else spawned."""
+    import multiprocessing
+    import threading
+    from concurrent.futures import ProcessPoolExecutor
+    method = "fork" if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods() \
+        else "spawn"
+    try:
+        pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context(method))
+        future = pool.submit(compute, modules, *args)
+    except OSError:
+        return None
+    pool.shutdown(wait=False)
+    return future
+
+
 def build(out_dir: str | Path = "report", fmu_dir: str | Path = "fmus",
-          progress: Callable[[int, int, str], object] | None = None) -> dict[str, Any]:
-    """Compute every section, write figures, summary.json and README.md; returns the summary."""
+          progress: Callable[[int, int, str], object] | None = None, native: bool = True,
+          processes: int = 2) -> dict[str, Any]:
+    """Compute every section, write figures, summary.json and README.md; returns the summary.
+
+    ``native``: co-simulate with the native FMUs (<fmu_dir>/native, through the compiled step
+    executor), else the pythonfmu ones. With ``processes`` 2 the frequency-domain sections run in
+    a second process beside the co-simulating ones: the same numbers, sections are independent."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    sections, summary = [], {}
     started = time.perf_counter()
-    common._RUNS.clear()
-    common.LEGENDS.clear()
-    for i, (item, name, module, cosimulates) in enumerate(SECTIONS):
-        if progress:
-            progress(i, len(SECTIONS), name)
-        module = importlib.import_module(f"{__name__}.{module}")
-        section = module.section(out, fmu_dir=fmu_dir) if cosimulates else module.section(out)
+    here = tuple(m for _, _, m, cosimulates in SECTIONS if cosimulates or processes < 2)
+    there = tuple(m for _, _, m, _ in SECTIONS if m not in here)
+    future = _helper(there, out, fmu_dir, native) if there else None
+    if future is None:
+        here, there = tuple(m for _, _, m, _ in SECTIONS), ()
+    labels = {m: (i, name) for i, (_, name, m, _) in enumerate(SECTIONS)}
+    tell = (lambda m: progress(labels[m][0], len(SECTIONS), labels[m][1])) if progress else None
+    results = dict(zip(here, compute(here, out, fmu_dir, native, tell)))
+    if future is not None:
+        results |= dict(zip(there, future.result()))
+    sections, summary, legends = [], {}, {}
+    for item, _, module, _ in SECTIONS:
+        section, figures = results[module]
         sections.append((item, section))
         summary.update(section.summary)
+        legends.update(figures)
     missing = [k for k in SUMMARY_KEYS if k not in summary]
     if missing:
         raise RuntimeError(f"report sections left out summary keys {missing}")
-    common._RUNS.clear()
-    summary["figure_legends"] = dict(common.LEGENDS)
+    summary["figure_legends"] = legends
     summary["report_seconds"] = time.perf_counter() - started
     write_atomically(out / "summary.json", (strict_json(summary, indent=2) + "\n").encode())
     write_atomically(out / "README.md", render(sections, summary).encode())

@@ -72,16 +72,26 @@ def bode_axes(title: str) -> tuple[Figure, Axes, Axes]:
 _RUNS = {}
 """Runs of the report being built (report.build empties it before and after)."""
 
+KIND = {"native": True}
+"""The FMUs the report co-simulates: the native ones in <fmu_dir>/native (built when missing; their
+step loop is the compiled executor) unless report.build is asked for the pythonfmu ones."""
+
+
+def run(name: str, fmu_dir: str | Path = "fmus", **settings: Any) -> RunResult:
+    """orchestrator.run(name, ...) on the report's FMUs (KIND)."""
+    from ..experiment import run as run_experiment
+    return run_experiment(name, fmu_dir=fmu_dir, **{**KIND, **settings})
+
 
 def cosimulate(name: str, fmu_dir: str | Path, overrides: Overrides | None = None, **settings: Any) -> RunResult:
     """orchestrator.run(name, ...) once per report: sections that need the same run share it
     (a variant and its topology with the same overrides are the same run)."""
     from ..defaults import DEFAULTS
-    from ..experiment import resolve, run
+    from ..experiment import resolve
     from ..topologies import VARIANTS
     topology, merged = resolve(name, overrides)
     key = (topology.name, str(fmu_dir), repr(sorted((merged or {}).items())),
-           repr(sorted({**DEFAULTS, **settings}.items())))
+           repr(sorted({**DEFAULTS, **KIND, **settings}.items())))
     if key not in _RUNS:
         # the run is named by what it is, whoever asks first: a documented variant's settings
         # on its topology is that variant (rdob1 with gamma 0.9 is rdob1-gamma0.9)

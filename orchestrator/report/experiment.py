@@ -17,10 +17,9 @@ import numpy as np
 from components.model.paper import SENSOR_GAIN, TS
 from ..defaults import DEFAULTS
 from ..observer.results import SPLIT_HZ
-from ..experiment import run
 from ..topologies import PARTIAL_RESET_SETTINGS, variant_name
 
-from .common import NOT_COMPARABLE, Claim, Section, cosimulate, plt, save, verdict
+from .common import NOT_COMPARABLE, Claim, Section, cosimulate, plt, run, save, verdict
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -1,4 +1,5 @@
 """Frequency-response helpers shared by the report's design sections."""
+import functools
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -13,6 +14,37 @@ if TYPE_CHECKING:
 
 Response = Callable[[np.ndarray], np.ndarray]
 """A frequency response: frequencies -> complex values."""
+
+
+def cached(fun: Callable[..., np.ndarray]) -> Callable[..., np.ndarray]:
+    """``fun(x, *parameters)`` computed once per input: x (an array of frequencies) by its bytes,
+    the parameters by value. A hit returns the first call's array, read-only: the same bits as a
+    new call, since the computation depends on nothing else. The report asks for the same
+    describing function and the same loop response on the same grid several times (the peak, the
+    figure, the claims); the last 64 inputs are kept."""
+    memo = {}
+
+    @functools.wraps(fun)
+    def once(x: ArrayLike, *parameters: object) -> np.ndarray:
+        x = np.atleast_1d(np.asarray(x, float))
+        key = (x.shape, x.tobytes(), parameters)
+        if key not in memo:
+            if len(memo) >= 64:
+                memo.pop(next(iter(memo)))
+            value = fun(x, *parameters)
+            value.flags.writeable = False
+            memo[key] = value
+        return memo[key]
+    return once
+
+
+@cached
+def cglp_df(omega: ArrayLike, omega_r: float, zeta_r: float, omega_f: float, alpha: float,
+            gamma: float) -> np.ndarray:
+    """First-harmonic describing function (eq. eq:tf) of a CgLp at omega [rad/s]."""
+    from components.model.cglp import CgLp
+    element = CgLp(omega_r=omega_r, zeta_r=zeta_r, omega_f=omega_f, alpha=alpha, gamma=gamma)
+    return element.describing_function(omega)[0]
 
 
 def db(x: ArrayLike) -> np.ndarray | float:

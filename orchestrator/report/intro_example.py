@@ -18,7 +18,7 @@ from components.model import paper, describing
 from components.model.cglp import cglp_matrices
 
 from .common import Claim, Section, plt, save, verdict
-from .frequency import db, magnitude_axes, overall_sensitivity_figure, peak
+from .frequency import cached, db, magnitude_axes, overall_sensitivity_figure, peak
 
 # eqs. eq_pn, eq_c, eq_q and the text around Fig. fig:Example_1 [rad/s]
 W_P, W_I, W_1, W_2, W_F, W_Q = 1e3, 1e3, 3333.0, 3e4, 1e5, 1e4
@@ -57,8 +57,13 @@ def q1(w: ArrayLike) -> np.ndarray | complex:
 def cglp_df(w: ArrayLike, omega_r: float, omega_f: float, zeta_r: float = ZETA_R,
             alpha: float = ALPHA) -> np.ndarray:
     """Describing function (eq. eq:tf) of CgLp (eq. Arhocglp, full reset)."""
+    return _cglp_df(w, omega_r, omega_f, zeta_r, alpha)
+
+
+@cached
+def _cglp_df(w, omega_r, omega_f, zeta_r, alpha):
     A, B, C, D, A_rho = cglp_matrices(omega_r, zeta_r, omega_f, alpha)
-    return describing.describing_function(np.atleast_1d(w), A, B, C, D, A_rho)[0]
+    return describing.describing_function(w, A, B, C, D, A_rho)[0]
 
 
 def loop(w: ArrayLike, K: float) -> np.ndarray | complex:

@@ -34,6 +34,7 @@ from components.model.cores import CGLP_PARAMETERS, DEFAULT_TF, defaults, make_p
 from components.model.lti import check_coefficients, d2c_tustin_ss, interconnect, z_inverse, ztf_ss
 
 from ..topologies import Overrides, Topology
+from .frequency import cglp_df
 
 CGLP_DEFAULTS = {name: default for name, (default, *_) in CGLP_PARAMETERS.items()}
 STATIC = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), 1.0)
@@ -102,9 +103,10 @@ def _cglp(name, params, kind):
     p = {k: float(params.get(k, v)) for k, v in CGLP_DEFAULTS.items()}
     design = (p["omega_r"], p["zeta_r"], p["omega_f"], p["alpha"])
     if kind == "frequency":
-        element = cglp.CgLp(omega_r=p["omega_r"], zeta_r=p["zeta_r"], omega_f=p["omega_f"], alpha=p["alpha"],
-                            gamma=p["gamma"])
-        return {name: lambda f: element.describing_function(2 * np.pi * np.atleast_1d(f))[0]}, name, name, None
+        def df(f: ArrayLike) -> np.ndarray:
+            return cglp_df(2 * np.pi * np.atleast_1d(f), p["omega_r"], p["zeta_r"], p["omega_f"], p["alpha"],
+                           p["gamma"])
+        return {name: df}, name, name, None
     if kind == "continuous":
         A, B, C, D, _ = cglp.cglp_matrices(*design)
         return {name: (A, B, C, D)}, name, name, (name, (0, 1))
@@ -237,9 +239,6 @@ def frequency_response(topology: Topology, f: ArrayLike, inject: str, output: st
     for piece, sign in p.ports[inject]:
         E[index[piece]] += sign
     G = np.array([p.blocks[n](f) for n in names]).T          # (frequency, piece)
-    out = np.empty(len(f), complex)
-    for k in range(len(f)):
-        Gk = np.diag(G[k])
-        y = np.linalg.solve(np.eye(len(names)) - Gk @ M, Gk @ E)
-        out[k] = y[index[p.outputs[output]]]
-    return out
+    # all frequencies at once: diag(G_k) M is G_k's row scaling of M, the same products
+    y = np.linalg.solve(np.eye(len(names)) - G[:, :, None] * M, (G * E)[..., None])[..., 0]
+    return y[:, index[p.outputs[output]]]

@@ -17,7 +17,6 @@ from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 
 from components.model import designs, paper
-from components.model.cglp import CgLp
 from components.model.lti import z_inverse
 from . import linear_model
 from ..topologies import TOPOLOGIES
@@ -51,16 +50,19 @@ def blocks() -> dict[str, tuple[np.ndarray, np.ndarray]]:
     }
 
 
-_CGLP1 = CgLp()                                   # config-1, section 5.4
-_CGLP2 = CgLp(**paper.CGLP_CONFIG2)               # config-2, section 5.4
+def _cglp_df(config: dict, f: ArrayLike) -> np.ndarray:
+    return frequency.cglp_df(2 * np.pi * np.atleast_1d(f), config["omega_r"], config["zeta_r"], config["omega_f"],
+                             paper.CGLP_ALPHA, 0.0)
 
 
 def cglp1_df(f: ArrayLike) -> np.ndarray:
-    return _CGLP1.describing_function(2 * np.pi * np.atleast_1d(f))[0]
+    """Config-1 CgLp (section 5.4) by its describing function at f [Hz]."""
+    return _cglp_df(paper.CGLP_CONFIG1, f)
 
 
 def cglp2_df(f: ArrayLike) -> np.ndarray:
-    return _CGLP2.describing_function(2 * np.pi * np.atleast_1d(f))[0]
+    """Config-2 CgLp (section 5.4) by its describing function at f [Hz]."""
+    return _cglp_df(paper.CGLP_CONFIG2, f)
 
 
 def functions(B: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None) -> dict[str, Response]:
@@ -88,7 +90,13 @@ def overall_sensitivity(loop: str, f: ArrayLike, P: Response | None = None) -> n
     """(d -> y) / P_nd of a topology's frequency model: S S_c for the DOB, S_nl S_c for
     RDOB-1, S S_c_nl for RDOB-2 (CgLp by its describing function)."""
     P = P or (lambda f: response(blocks()["P_nd"], f))
-    return linear_model.frequency_response(TOPOLOGIES[loop](), f, "plant.u", "plant.y") / P(f)
+    return _disturbance_response(f, loop) / P(f)
+
+
+@frequency.cached
+def _disturbance_response(f: np.ndarray, loop: str) -> np.ndarray:
+    """d -> y of a topology's frequency model, d added to the plant's input."""
+    return linear_model.frequency_response(TOPOLOGIES[loop](), f, "plant.u", "plant.y")
 
 
 def peak(fun: Response, grid: np.ndarray = F) -> tuple[float, float]:
