@@ -16,20 +16,20 @@ def _deg(H):
     return np.degrees(np.unwrap(np.angle(H)))
 
 
-def section(out_dir: Path) -> Section:
-    figures, claims = [], []
-    # Clegg integrator (section 3): A = 0, B = C = 1, full reset
-    clegg = float(np.degrees(np.angle(
+def clegg_phase() -> float:
+    """Phase [deg] of the Clegg integrator's describing function (section 3): A = 0, B = C = 1, full reset."""
+    return float(np.degrees(np.angle(
         describing.describing_function([1.0], [[0.0]], [1.0], [1.0], 0.0, [[0.0]])[0, 0])))
-    claims.append(Claim("Clegg integrator phase (section 3)", "-38.1 deg", f"{clegg:.2f} deg",
-                        verdict(abs(clegg + 38.1) < 0.1), "eq. eq:tf with A_r = 0, A_rho = 0"))
 
-    # Fig. fig:GFORE: SORE vs linear 2nd-order low-pass, zeta_r = 1 (any omega_r)
+
+def sore_against_low_pass() -> tuple[np.ndarray, np.ndarray]:
+    """(SORE first, third and fifth harmonics, linear second-order low-pass) over W, zeta_r = 1 (any omega_r)."""
     A, B, C, D = sore_matrices(1.0, 1.0)
     sore = describing.describing_function(W, A, B, C, D, np.zeros((2, 2)), harmonics=(1, 3, 5))
-    linear = 1.0 / ((1j * W) ** 2 + 2j * W + 1)
-    advantage = _deg(sore[0]) - _deg(linear)
-    limit = float(advantage[-1])
+    return sore, 1.0 / ((1j * W) ** 2 + 2j * W + 1)
+
+
+def sore_figure(sore: np.ndarray, linear: np.ndarray, advantage: np.ndarray, out_dir: Path) -> str:
     fig, mag, ph = bode_axes("SORE (describing function) vs linear 2nd-order low-pass, zeta_r = 1")
     for H, label in ((sore[0], "SORE, first harmonic (eq. eq:tf)"), (linear, "linear low-pass")):
         mag.plot(W, 20 * np.log10(np.abs(H)), label=label)
@@ -38,15 +38,11 @@ def section(out_dir: Path) -> Section:
     for ax in (mag, ph):
         ax.set_xlabel("normalised frequency omega / omega_r [-]")
         ax.legend()
-    figures.append((save(fig, out_dir, "fig_GFORE_sore.png"),
-                    "Fig. fig:GFORE: SORE describing function against the linear second-order low-pass"))
-    claims.append(Claim("SORE phase advantage over the linear low-pass at high frequency (Fig. fig:GFORE)",
-                        "128.2 deg", f"{limit:.2f} deg at 10^4 omega_r", verdict(abs(limit - 128.2) < 0.1),
-                        "the limit is 128.15 deg; the paper rounds it to 128.2"))
+    return save(fig, out_dir, "fig_GFORE_sore.png")
 
-    # Fig. fig:CgLp: omega_f = 100 omega_r, zeta_r = 1, with HOSIDF
-    c100 = CgLp(omega_r=1.0, omega_f=100.0, zeta_r=1.0, Ts=1e-9)
-    H = c100.describing_function(W, harmonics=(1, 3, 5))
+
+def cglp_figure(H: np.ndarray, out_dir: Path) -> str:
+    """Fig. fig:CgLp: first harmonic (magnitude, phase) and the 3rd and 5th relative to it."""
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 8), sharex=True)
     axes[0].plot(W, 20 * np.log10(np.abs(H[0])))
     axes[0].set_ylabel("|H1| [dB]")
@@ -61,19 +57,16 @@ def section(out_dir: Path) -> Section:
     for ax in axes:
         ax.set_xscale("log")
         ax.grid(True, which="both", alpha=0.3)
-    figures.append((save(fig, out_dir, "fig_CgLp.png"),
-                    "Fig. fig:CgLp: CgLp describing function (omega_f = 100 omega_r) and its 3rd and 5th harmonics"))
-    band = (W > 3) & (W < 30)
-    gain_spread = float(np.ptp(20 * np.log10(np.abs(H[0][band]))))
-    lead_100 = float(_deg(H[0]).max())
-    claims.append(Claim("CgLp: near-constant gain with broadband lead (Fig. fig:CgLp)", "0 dB",
-                        f"gain varies {gain_spread:.1f} dB over 3-30 omega_r; max lead {lead_100:.1f} deg",
-                        verdict(gain_spread < 3.0), "read as gain within 3 dB where the lead acts"))
+    return save(fig, out_dir, "fig_CgLp.png")
 
-    # maximum lead as omega_f / omega_r grows
-    ratios = np.logspace(1, 5, 17)
-    leads = np.array([_deg(CgLp(omega_r=1.0, omega_f=r, zeta_r=1.0, Ts=1e-9).describing_function(
+
+def max_leads(ratios: np.ndarray) -> np.ndarray:
+    """The CgLp's maximum lead [deg] (zeta_r = 1) for each omega_f / omega_r."""
+    return np.array([_deg(CgLp(omega_r=1.0, omega_f=r, zeta_r=1.0, Ts=1e-9).describing_function(
         np.logspace(-1, np.log10(r), 400))[0]).max() for r in ratios])
+
+
+def max_lead_figure(ratios: np.ndarray, leads: np.ndarray, out_dir: Path) -> str:
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.semilogx(ratios, leads, "o-")
     ax.axhline(128.1, ls="--", c="k", label="paper: up to 128.1 deg")
@@ -82,30 +75,63 @@ def section(out_dir: Path) -> Section:
     ax.set_title("CgLp maximum lead (zeta_r = 1)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    figures.append((save(fig, out_dir, "fig_CgLp_max_lead.png"), "Maximum CgLp lead as omega_f/omega_r grows"))
+    return save(fig, out_dir, "fig_CgLp_max_lead.png")
+
+
+def config1_claims(H1: complex, H3: complex, H5: complex) -> list[Claim]:
+    """The config-1 CgLp at omega_q = 228 Hz: its lead, Q's remaining lag, its reset harmonics."""
+    lead228 = float(np.degrees(np.angle(H1)))
+    return [Claim("Config-1 CgLp lead at omega_q = 228 Hz (section 5.4)", "almost 79 deg",
+                  f"{lead228:.2f} deg (gain {20 * np.log10(abs(H1)):.1f} dB)", verdict(abs(lead228 - 79) < 1.0)),
+            Claim("... leaving 11 deg of lag with Q at 228 Hz", "11 deg", f"{90 - lead228:.1f} deg",
+                  verdict(abs(90 - lead228 - 11) < 1.0), "Q's phase is -90 deg at 228 Hz by design"),
+            Claim("Reset harmonics 'may hurt' (Recommendations): their size for config-1 at 228 Hz", "",
+                  f"|H3|/|H1| = {abs(H3) / abs(H1):.2f}, |H5|/|H1| = {abs(H5) / abs(H1):.2f}",
+                  "not comparable", "the paper gives no number; these are large (HOSIDF of eq. eq:tf)")]
+
+
+def section(out_dir: Path) -> Section:
+    figures, claims = [], []
+    clegg = clegg_phase()
+    claims.append(Claim("Clegg integrator phase (section 3)", "-38.1 deg", f"{clegg:.2f} deg",
+                        verdict(abs(clegg + 38.1) < 0.1), "eq. eq:tf with A_r = 0, A_rho = 0"))
+    sore, linear = sore_against_low_pass()
+    advantage = _deg(sore[0]) - _deg(linear)
+    limit = float(advantage[-1])
+    figures.append((sore_figure(sore, linear, advantage, out_dir),
+                    "Fig. fig:GFORE: SORE describing function against the linear second-order low-pass"))
+    claims.append(Claim("SORE phase advantage over the linear low-pass at high frequency (Fig. fig:GFORE)",
+                        "128.2 deg", f"{limit:.2f} deg at 10^4 omega_r", verdict(abs(limit - 128.2) < 0.1),
+                        "the limit is 128.15 deg; the paper rounds it to 128.2"))
+    H = CgLp(omega_r=1.0, omega_f=100.0, zeta_r=1.0, Ts=1e-9).describing_function(W, harmonics=(1, 3, 5))
+    figures.append((cglp_figure(H, out_dir), "Fig. fig:CgLp: CgLp describing function (omega_f = 100 omega_r) "
+                                             "and its 3rd and 5th harmonics"))
+    claims.append(gain_claim(H[0]))
+    ratios = np.logspace(1, 5, 17)
+    leads = max_leads(ratios)
+    figures.append((max_lead_figure(ratios, leads, out_dir), "Maximum CgLp lead as omega_f/omega_r grows"))
     max_lead = float(leads[-1])
     claims.append(Claim("CgLp maximum lead for omega_f >> omega_r (section 3.4)", "up to 128.1 deg",
                         f"{max_lead:.1f} deg at omega_f = 10^5 omega_r", verdict(127.0 < max_lead < 128.2),
                         "rises monotonically towards the SORE limit 128.15 deg"))
-
-    # config-1 at 228 Hz, and its harmonics
-    c1 = CgLp()
-    w228 = 2 * np.pi * 228.0
-    H1, H3, H5 = c1.describing_function([w228], harmonics=(1, 3, 5))[:, 0]
-    lead228 = float(np.degrees(np.angle(H1)))
-    claims.append(Claim("Config-1 CgLp lead at omega_q = 228 Hz (section 5.4)", "almost 79 deg",
-                        f"{lead228:.2f} deg (gain {20 * np.log10(abs(H1)):.1f} dB)", verdict(abs(lead228 - 79) < 1.0)))
-    claims.append(Claim("... leaving 11 deg of lag with Q at 228 Hz", "11 deg", f"{90 - lead228:.1f} deg",
-                        verdict(abs(90 - lead228 - 11) < 1.0), "Q's phase is -90 deg at 228 Hz by design"))
-    claims.append(Claim("Reset harmonics 'may hurt' (Recommendations): their size for config-1 at 228 Hz", "",
-                        f"|H3|/|H1| = {abs(H3) / abs(H1):.2f}, |H5|/|H1| = {abs(H5) / abs(H1):.2f}",
-                        "not comparable", "the paper gives no number; these are large (HOSIDF of eq. eq:tf)"))
+    H1, H3, H5 = CgLp().describing_function([2 * np.pi * 228.0], harmonics=(1, 3, 5))[:, 0]
+    claims += config1_claims(H1, H3, H5)
     summary = {"describing_function": {
         "clegg_phase_deg": clegg, "sore_phase_advantage_deg": limit,
-        "cglp_config1_phase_228hz_deg": lead228, "cglp_max_lead_deg": max_lead,
+        "cglp_config1_phase_228hz_deg": float(np.degrees(np.angle(H1))), "cglp_max_lead_deg": max_lead,
         "cglp_config1_h3_over_h1_228hz": float(abs(H3) / abs(H1)),
         "cglp_config1_h5_over_h1_228hz": float(abs(H5) / abs(H1))}}
     notes = ["Describing functions from eq. eq:tf with its matrix fraction read as the left division "
              "(I + A_rho e^{A pi/w})^-1 (I - A_rho) (see the project README); HOSIDF for odd n from the same "
              "steady state. Both are checked against an exact piecewise simulation in tests/test_reset.py."]
     return Section("1-2. Describing functions (SORE, CgLp)", summary, claims, figures, notes)
+
+
+def gain_claim(H1: np.ndarray) -> Claim:
+    """Fig. fig:CgLp's 'near-constant gain': the first harmonic's spread over 3-30 omega_r."""
+    band = (W > 3) & (W < 30)
+    gain_spread = float(np.ptp(20 * np.log10(np.abs(H1[band]))))
+    lead_100 = float(_deg(H1).max())
+    return Claim("CgLp: near-constant gain with broadband lead (Fig. fig:CgLp)", "0 dB",
+                 f"gain varies {gain_spread:.1f} dB over 3-30 omega_r; max lead {lead_100:.1f} deg",
+                 verdict(gain_spread < 3.0), "read as gain within 3 dB where the lead acts")
