@@ -25,6 +25,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from ..experiment import RunResult
+
 LOOPS = ("hinf", "dob", "rdob1", "rdob2")
 F_REF = DEFAULTS["ref_freq"]          # Hz, the closed-loop reference
 NM_PER_V = 1e3 / SENSOR_GAIN
@@ -91,11 +93,8 @@ def last_period(signals: Mapping[str, np.ndarray], f: float) -> dict[str, np.nda
     return {k: v[-n:] for k, v in signals.items()}
 
 
-def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], object] | None = None) -> Section:
-    figures, claims, notes = [], [], []
-    tick = progress or (lambda: None)
-
-    # --- open loop: Figs. fig:hyst1 and fig:CPSD1 ---------------------------
+def open_loop(out_dir: Path, fmu_dir: str | Path, tick: Callable[[], object]) -> tuple[list, list, dict]:
+    """Figs. fig:hyst1 and fig:CPSD1 from the plant FMU alone: (claims, figures, loop openings)."""
     fig, ax = plt.subplots(figsize=(6.5, 5))
     openings = {}
     for f in (10.0, 50.0):
@@ -107,20 +106,36 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
             ol = res
         tick()
     _hysteresis_axes(ax, "amplifier voltage u [V]", "Open-loop hysteresis, 100 V sine")
-    figures.append((save(fig, out_dir, "fig_hyst1_openloop.png"),
-                    "Fig. fig:hyst1: open-loop hysteresis at 10 and 50 Hz"))
-    claims.append(Claim("The piezo's hysteresis is frequency dependent (Fig. fig:hyst1)", "",
-                        f"loop opening {100 * openings[10.0]:.1f} % (10 Hz) vs {100 * openings[50.0]:.1f} % (50 Hz)",
-                        verdict(openings[50.0] > 1.05 * openings[10.0]),
-                        "here through P_n's lag only: the Bouc-Wen model itself is rate independent"))
-    claims.append(Claim("... and asymmetric (Fig. fig:hyst1)", "", "symmetric with the default asymmetry = 0",
-                        NOT_COMPARABLE, "a modelling choice: the PiezoPlant parameter 'asymmetry' makes it so"))
-    # open-loop error: what the plant does beyond its nominal linear model
+    figures = [(save(fig, out_dir, "fig_hyst1_openloop.png"), "Fig. fig:hyst1: open-loop hysteresis at 10 and 50 Hz")]
+    claims = [Claim("The piezo's hysteresis is frequency dependent (Fig. fig:hyst1)", "",
+                    f"loop opening {100 * openings[10.0]:.1f} % (10 Hz) vs {100 * openings[50.0]:.1f} % (50 Hz)",
+                    verdict(openings[50.0] > 1.05 * openings[10.0]),
+                    "here through P_n's lag only: the Bouc-Wen model itself is rate independent"),
+              Claim("... and asymmetric (Fig. fig:hyst1)", "", "symmetric with the default asymmetry = 0",
+                    NOT_COMPARABLE, "a modelling choice: the PiezoPlant parameter 'asymmetry' makes it so")]
+    f_ol, c_ol = open_loop_error_cpsd(ol)
+    figures.append((open_loop_figure(f_ol, c_ol, out_dir), "Fig. fig:CPSD1: CPSD of the open-loop error, 10 Hz"))
+    spectrum = np.diff(np.r_[0.0, c_ol])
+    harmonic = (np.abs(f_ol - 10.0 * np.round(f_ol / 10.0)) < 0.5 * (f_ol[1] - f_ol[0])) & (f_ol > 0)
+    share = float(spectrum[harmonic].sum() / spectrum.sum())
+    claims.append(Claim("Open-loop error: power at integer multiples of 10 Hz (Fig. fig:CPSD1)", "",
+                        f"{100 * share:.1f} % of the error power at multiples of 10 Hz",
+                        verdict(share > 0.9), "error = y - P_nd u (what the nominal model misses)"))
+    tick()
+    return claims, figures, openings
+
+
+def open_loop_error_cpsd(ol: "RunResult") -> tuple[np.ndarray, np.ndarray]:
+    """What the plant does beyond its nominal linear model at 10 Hz: CPSD of y - P_nd u [nm^2]
+    over the last three whole periods."""
     import scipy.signal as sg
     from components.model.designs import p_nd
     linear = sg.lfilter(*_ba(p_nd()), ol.signals["u"])
     e_ol = (ol.signals["y"] - linear) * NM_PER_V
-    f_ol, c_ol = cpsd(e_ol[-int(round(3 / (10.0 * TS))):])      # the last three whole periods
+    return cpsd(e_ol[-int(round(3 / (10.0 * TS))):])
+
+
+def open_loop_figure(f_ol: np.ndarray, c_ol: np.ndarray, out_dir: Path) -> str:
     fig, ax = plt.subplots(figsize=(7, 4.5))
     ax.semilogx(f_ol[1:], c_ol[1:])
     for k in range(1, 10):
@@ -129,16 +144,11 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
     ax.set_ylabel("cumulative PSD of open-loop error [nm²]")
     ax.set_title("Open-loop error y - P_n u at 10 Hz actuation: cumulative PSD")
     ax.grid(True, which="both", alpha=0.3)
-    figures.append((save(fig, out_dir, "fig_CPSD1_openloop.png"), "Fig. fig:CPSD1: CPSD of the open-loop error, 10 Hz"))
-    spectrum = np.diff(np.r_[0.0, c_ol])
-    harmonic = (np.abs(f_ol - 10.0 * np.round(f_ol / 10.0)) < 0.5 * (f_ol[1] - f_ol[0])) & (f_ol > 0)
-    share = float(spectrum[harmonic].sum() / spectrum.sum())
-    claims.append(Claim("Open-loop error: power at integer multiples of 10 Hz (Fig. fig:CPSD1)", "",
-                        f"{100 * share:.1f} % of the error power at multiples of 10 Hz",
-                        verdict(share > 0.9), "error = y - P_nd u (what the nominal model misses)"))
-    tick()
+    return save(fig, out_dir, "fig_CPSD1_openloop.png")
 
-    # --- closed loop at 30 Hz -------------------------------------------------
+
+def closed_loop(fmu_dir: str | Path, tick: Callable[[], object]) -> tuple[dict, dict, dict]:
+    """(runs compared, runs as published, overtone error power [nm^2]) at the 30 Hz reference."""
     results, published = {}, {}
     for name in LOOPS:
         results[name] = cosimulate(_variant(name), fmu_dir)
@@ -153,6 +163,12 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
         k = np.round(f / F_REF)
         overtone = (np.abs(f - F_REF * k) < 0.5 * (f[1] - f[0])) & (k >= 2)
         distortion[name] = float(power[overtone].sum())     # hysteresis residual: harmonics of 30 Hz
+    return results, published, distortion
+
+
+def closed_loop_figures(results: dict, out_dir: Path) -> tuple[list, dict]:
+    """Figs. fig:CPSD2, fig:set_1_CPSD and fig:hyst4a, and each loop's hysteresis opening [um]."""
+    figures = []
     for fname, names, title, caption in (
             ("fig_CPSD2_hinf_dob.png", ("hinf", "dob"), "H-infinity control with and without the DOB",
              "Fig. fig:CPSD2: H-inf with and without DOB"),
@@ -172,19 +188,25 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
     _hysteresis_axes(ax, "reference [µm]", "Closed-loop hysteresis at 30 Hz")
     figures.append((save(fig, out_dir, "fig_hyst4a_closedloop.png"),
                     "Fig. fig:hyst4a: displacement against reference at 30 Hz"))
+    return figures, widths
 
-    # --- noise alone ------------------------------------------------------------
+
+def noise_alone(fmu_dir: str | Path, tick: Callable[[], object]) -> dict[str, float]:
+    """RMS displacement [nm] the sensor noise causes in each loop (hysteresis off, zero reference)."""
     noise_rms = {}
     for name in LOOPS:
         res = run(_variant(name), fmu_dir=fmu_dir, hysteresis=False, ref_amp=0.0)
         moved = res.signals["displacement"][res.signals["time"] >= 0.1] * 1e3
         noise_rms[name] = float(np.sqrt(np.mean(moved ** 2)))    # true motion caused by sensor noise
         tick()
+    return noise_rms
 
-    m = {name: res.metrics for name, res in results.items()}
+
+def closed_loop_claims(m: dict, distortion: dict, widths: dict, noise_rms: dict) -> list[Claim]:
+    """Figs. fig:CPSD2, fig:set_1_CPSD, fig:hyst4a and the conclusions, from the runs' metrics ``m``."""
     low = {n: m[n]["error_energy_below_200hz_nm2"] for n in LOOPS}
     high = {n: m[n]["error_energy_above_200hz_nm2"] for n in LOOPS}
-    claims += [
+    return [
         Claim("Linear DOB better than H-inf alone below Q's corner (Fig. fig:CPSD2)", "",
               f"error energy < 200 Hz: dob {low['dob']:.0f} vs hinf {low['hinf']:.0f} nm^2",
               verdict(low["dob"] < low["hinf"])),
@@ -214,6 +236,10 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
               ", ".join(f"{_label(n)} {m[n]['rms_error_nm']:.1f} nm RMS" for n in ("dob", "rdob1", "rdob2")),
               verdict(max(m["rdob1"]["rms_error_nm"], m["rdob2"]["rms_error_nm"]) < m["dob"]["rms_error_nm"])),
     ]
+
+
+def published_claims(published: dict) -> list[Claim]:
+    claims = []
     for name, res in published.items():
         st, pm = res.status, res.metrics
         claims.append(Claim(f"{_label(name)} as published runs on the piezo (section 5.7)", "",
@@ -222,13 +248,14 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
                             verdict(st["status"] == "ok"),
                             "co-simulation, 10 kHz, default plant; 'runs' read as status ok (bounded, "
                             "amplifier clipping < 1 % of the samples)"))
-    notes.append("Closed-loop runs: 1 s, 30 Hz reference of 0.2 V = 1 um, sensor noise 1e-4 V (0.5 nm), default "
-                 "Bouc-Wen hysteresis, seed 0, Gauss-Seidel master; metrics after 0.1 s. RDOBs compared in "
-                 "their partial-reset settings: " + "; ".join(_variant(n) for n in PARTIAL_RESET_SETTINGS)
-                 + ". As published: " + "; ".join(f"{n} {_outcome(r)}" for n, r in published.items()) + ".")
-    piezo = {name: {"rms_error": m[name]["rms_error_nm"], "error_energy_below_200hz": low[name],
-                    "error_energy_above_200hz": high[name], "hysteresis_loop_width_um": widths[name],
-                    "overtone_error_energy": distortion[name],
+    return claims
+
+
+def summary(m: dict, distortion: dict, widths: dict, noise_rms: dict, published: dict, openings: dict) -> dict:
+    piezo = {name: {"rms_error": m[name]["rms_error_nm"], "error_energy_below_200hz": m[name][
+                        "error_energy_below_200hz_nm2"],
+                    "error_energy_above_200hz": m[name]["error_energy_above_200hz_nm2"],
+                    "hysteresis_loop_width_um": widths[name], "overtone_error_energy": distortion[name],
                     "noise_displacement_rms": noise_rms[name],
                     "settings": PARTIAL_RESET_SETTINGS.get(name, {}),
                     "published_status": published[name].status["status"] if name in published else "ok"}
@@ -237,7 +264,23 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], 
                       "hysteresis_loop_width_um": "um", "noise_displacement_rms": "nm",
                       "overtone_error_energy": "nm^2"}
     piezo["openloop_opening_fraction"] = {"10hz": openings[10.0], "50hz": openings[50.0]}
-    return Section("6. Simulated piezo experiment (section 5.7)", {"piezo": piezo}, claims, figures, notes)
+    return {"piezo": piezo}
+
+
+def section(out_dir: Path, fmu_dir: str | Path = "fmus", progress: Callable[[], object] | None = None) -> Section:
+    tick = progress or (lambda: None)
+    claims, figures, openings = open_loop(out_dir, fmu_dir, tick)
+    results, published, distortion = closed_loop(fmu_dir, tick)
+    more, widths = closed_loop_figures(results, out_dir)
+    noise_rms = noise_alone(fmu_dir, tick)
+    m = {name: res.metrics for name, res in results.items()}
+    claims += closed_loop_claims(m, distortion, widths, noise_rms) + published_claims(published)
+    notes = ["Closed-loop runs: 1 s, 30 Hz reference of 0.2 V = 1 um, sensor noise 1e-4 V (0.5 nm), default "
+             "Bouc-Wen hysteresis, seed 0, Gauss-Seidel master; metrics after 0.1 s. RDOBs compared in "
+             "their partial-reset settings: " + "; ".join(_variant(n) for n in PARTIAL_RESET_SETTINGS)
+             + ". As published: " + "; ".join(f"{n} {_outcome(r)}" for n, r in published.items()) + "."]
+    return Section("6. Simulated piezo experiment (section 5.7)",
+                   summary(m, distortion, widths, noise_rms, published, openings), claims, figures + more, notes)
 
 
 def _variant(name):

@@ -207,11 +207,8 @@ def _hidden_mode(config, kind):
     return lam[np.argmax(lam.real)] if kind == "continuous" else lam[np.argmax(np.abs(lam))]
 
 
-def section(out_dir: Path, fmu_dir: str | Path = "fmus",
-            settings: Mapping[str, Overrides] = PARTIAL_RESET_SETTINGS) -> Section:
-    """eq. resetstab for the published and the partial-reset ``settings``, beside the
-    co-simulated outcome of the same settings (report.outcomes)."""
-    t0 = time.perf_counter()
+def compute(fmu_dir: str | Path, settings: Mapping[str, Overrides]) -> tuple[dict, dict, dict]:
+    """(results {config: {setting: analyse()}}, co-simulated outcomes, summary {config: entry})."""
     results = {}
     for c in ("rdob1", "rdob2"):
         results[c] = {"published": analyse(c), "partial reset": analyse(c, settings[c]["cglp"])}
@@ -219,7 +216,6 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus",
         results[c]["partial reset"]["changed"] = settings[c]["cglp"]
     cosim = outcomes.outcomes(fmu_dir, settings)
     summary = {}
-    claims = []
     for config in ("rdob1", "rdob2"):
         pub, part = results[config]["published"], results[config]["partial reset"]
         runs = cosim[config]
@@ -233,9 +229,24 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus",
             kind: bool(pub[kind]["stable"] == ok["published"] and part[kind]["stable"] == ok["partial_reset"])
             for kind in ("continuous", "discrete")}
         summary[config] = entry
-        c, d = pub["continuous"], pub["discrete"]
+    return results, cosim, summary
+
+
+def claims(results: dict, cosim: dict, summary: dict, settings: Mapping[str, Overrides]) -> list[Claim]:
+    """The base loops' stability, then eq. resetstab for each configuration as published."""
+    bases = {cfg: results[cfg]["published"] for cfg in results}
+    base_ok = all(r[k]["base_stable"] for r in bases.values() for k in ("continuous", "discrete"))
+    out = [Claim(
+        "§4.1 / eq. resetstab premise: the base linear closed loops (CgLp without reset) are stable",
+        "", "; ".join(f"{cfg}: max Re(lambda) = {r['continuous']['base']:.4g} 1/s, "
+                      f"max |z| = {r['discrete']['base']:.6f}" for cfg, r in bases.items()),
+        verdict(base_ok), "eigenvalues of the closed loops, published CgLp designs with gamma = 1 "
+        "(continuous and 10 kHz discrete).")]
+    for config in ("rdob1", "rdob2"):
+        c, d = results[config]["published"]["continuous"], results[config]["published"]["discrete"]
+        runs = cosim[config]
         label = "config-1 (RDOB-1, eq. A_2)" if config == "rdob1" else "config-2 (RDOB-2, eq. A_3)"
-        claims.append(Claim(
+        out.append(Claim(
             f"§5 'The eigenvalues satisfy the stability condition' (eq. resetstab, Fig. fig:stabplots), {label}",
             "max |lambda| < 1 (no number)",
             f"max |lambda| = {c['max']:.4g} at {c['f_max_hz']:.4g} Hz (continuous), "
@@ -243,58 +254,62 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus",
             verdict(c["stable"]),
             f"continuous A of the implemented blocks (Tustin equivalents, P_n, eq. Arhocglp) over "
             f"1 Hz..5 kHz; discrete {'agrees' if c['stable'] == d['stable'] else 'disagrees'}; "
-            f"co-simulation {'agrees' if entry['agrees_with_cosim']['continuous'] else 'disagrees'} "
+            f"co-simulation {'agrees' if summary[config]['agrees_with_cosim']['continuous'] else 'disagrees'} "
             f"(published: {runs['published']['status']}; {outcomes.describe_settings(settings[config]['cglp'])}: "
             f"{runs['partial reset']['status']})."))
+    return out
+
+
+METHOD_NOTES = [
+    "Augmented systems (eqs. A_2, A_3) are built from the blocks this project implements "
+    "(components.model.designs), closed by a generic SISO interconnection with the direct "
+    "feedthrough solved as (I - D M)^-1; the controller loop e = r - y is closed for both "
+    "configurations (the printed A_2 treats u as an external input).",
+    "Continuous time: plant P_n(s), CgLp of eq. Arhocglp, and the bilinear (Tustin) equivalents "
+    "of the discrete filters (exact inverse of the substitution; stable maps to stable, products "
+    "to products). The paper's matrices treat P_n^-1 as proper; it is not. We use the implemented "
+    "proper blocks instead: Q P_nd^-1 and Q1 z^-1 P_nd^-1 are biproper in discrete time and their "
+    "Tustin equivalents are proper.",
+    "Discrete time (10 kHz, what runs): P_nd = ZOH{P_n}, the filters as implemented, the SORE by "
+    "its triangle-hold (FOH) equivalent and the lead by its bilinear equivalent, as in "
+    "components/model/cglp.py. The half period must be N samples: f = 5000/N Hz, N = 1..5000, "
+    "condition max |lambda(A_rho Ad^N)| < 1.",
+    "Grid: continuous 400 log-spaced frequencies 1 Hz..5 kHz; A_rho = 1 except gamma on the two "
+    "SORE states. Verdict 'stable per eq. resetstab' = base linear loop stable and max < 1.",
+]
+"""What the section's method is, in words: the same for any setting."""
+
+
+def _where_the_maximum_sits(results: dict) -> str:
     bases = {cfg: results[cfg]["published"] for cfg in results}
-    base_ok = all(r[k]["base_stable"] for r in bases.values() for k in ("continuous", "discrete"))
-    claims.insert(0, Claim(
-        "§4.1 / eq. resetstab premise: the base linear closed loops (CgLp without reset) are stable",
-        "", "; ".join(f"{cfg}: max Re(lambda) = {r['continuous']['base']:.4g} 1/s, "
-                      f"max |z| = {r['discrete']['base']:.6f}" for cfg, r in bases.items()),
-        verdict(base_ok), "eigenvalues of the closed loops, published CgLp designs with gamma = 1 "
-        "(continuous and 10 kHz discrete)."))
-    figs = _figure(results, out_dir)
     zeros = np.roots(paper.P_N_ZEROS[0])
     zero = zeros[np.argmax(zeros.imag)]
     modes = {cfg: (_hidden_mode(cfg, "continuous"), _hidden_mode(cfg, "discrete")) for cfg in results}
+    return ("Where the maximum sits: " + "; ".join(
+        f"{cfg} at {r['continuous']['f_max_hz']:.4g} Hz (continuous) / {r['discrete']['f_max_hz']:.4g} Hz "
+        f"(discrete)" for cfg, r in bases.items())
+        + ". The slowest closed-loop modes are " + "; ".join(
+        f"{cfg}: {m[0].real:.4g} {'+-' if m[0].imag else ''}{abs(m[0].imag):.4g}j rad/s continuous, "
+        f"|z| = {abs(m[1]):.6f} discrete" for cfg, m in modes.items())
+        + f", beside the lightly damped P_n zero pair ({zero.real:.4g} +- {zero.imag:.4g}j rad/s) that the "
+        "estimator's P_nd^-1 cancels and so keeps as a hidden mode; max |lambda| follows "
+        "e^{Re(lambda) pi/omega}. As omega -> infinity A_rho e^{A pi/omega} -> A_rho, whose eigenvalue is 1, "
+        "so the supremum over all omega is 1 for any loop and the strict inequality can only be checked "
+        "on a bounded grid.")
+
+
+def notes(results: dict, cosim: dict, summary: dict, runtime: float) -> list[str]:
     resetstab = {cfg: {"published": pub_stable, "published, hysteresis off": pub_stable,
                        "partial reset": results[cfg]["partial reset"]["continuous"]["stable"]}
                  for cfg in results for pub_stable in [results[cfg]["published"]["continuous"]["stable"]]}
     disagree = [f"{cfg} {case}" for cfg in cosim for case, row in cosim[cfg].items()
                 if (row["status"] == "ok") != resetstab[cfg][case]]
-    runtime = time.perf_counter() - t0
-    notes = [
-        "Augmented systems (eqs. A_2, A_3) are built from the blocks this project implements "
-        "(components.model.designs), closed by a generic SISO interconnection with the direct "
-        "feedthrough solved as (I - D M)^-1; the controller loop e = r - y is closed for both "
-        "configurations (the printed A_2 treats u as an external input).",
-        "Continuous time: plant P_n(s), CgLp of eq. Arhocglp, and the bilinear (Tustin) equivalents "
-        "of the discrete filters (exact inverse of the substitution; stable maps to stable, products "
-        "to products). The paper's matrices treat P_n^-1 as proper; it is not. We use the implemented "
-        "proper blocks instead: Q P_nd^-1 and Q1 z^-1 P_nd^-1 are biproper in discrete time and their "
-        "Tustin equivalents are proper.",
-        "Discrete time (10 kHz, what runs): P_nd = ZOH{P_n}, the filters as implemented, the SORE by "
-        "its triangle-hold (FOH) equivalent and the lead by its bilinear equivalent, as in "
-        "components/model/cglp.py. The half period must be N samples: f = 5000/N Hz, N = 1..5000, "
-        "condition max |lambda(A_rho Ad^N)| < 1.",
-        "Grid: continuous 400 log-spaced frequencies 1 Hz..5 kHz; A_rho = 1 except gamma on the two "
-        "SORE states. Verdict 'stable per eq. resetstab' = base linear loop stable and max < 1.",
+    return METHOD_NOTES + [
         "Co-simulated outcomes of the same settings (1 s, the main job's experiment: 30 Hz reference "
         "of 1 um, default hysteresis, 0.5 nm sensor noise, seed 0), computed in this run, beside eq. "
         "resetstab's continuous verdict:\n\n" + outcomes.markdown(cosim, resetstab) + "\n\n"
         + outcomes.criteria_note(),
-        "Where the maximum sits: " + "; ".join(
-            f"{cfg} at {r['continuous']['f_max_hz']:.4g} Hz (continuous) / {r['discrete']['f_max_hz']:.4g} Hz "
-            f"(discrete)" for cfg, r in bases.items())
-        + ". The slowest closed-loop modes are " + "; ".join(
-            f"{cfg}: {m[0].real:.4g} {'+-' if m[0].imag else ''}{abs(m[0].imag):.4g}j rad/s continuous, "
-            f"|z| = {abs(m[1]):.6f} discrete" for cfg, m in modes.items())
-        + f", beside the lightly damped P_n zero pair ({zero.real:.4g} +- {zero.imag:.4g}j rad/s) that the "
-        "estimator's P_nd^-1 cancels and so keeps as a hidden mode; max |lambda| follows "
-        "e^{Re(lambda) pi/omega}. As omega -> infinity A_rho e^{A pi/omega} -> A_rho, whose eigenvalue is 1, "
-        "so the supremum over all omega is 1 for any loop and the strict inequality can only be checked "
-        "on a bounded grid.",
+        _where_the_maximum_sits(results),
         "What the reset changes (second figure): RDOB-1 "
         f"{summary['rdob1']['discrete_reset_excess']:.3g} (discrete) / {summary['rdob1']['reset_excess']:.3g} "
         "(continuous) at most: with the nominal plant F P_nd + F_b = Q1 z^-1 (P_nd^-1 P_nd - 1) = 0, so "
@@ -312,10 +327,21 @@ def section(out_dir: Path, fmu_dir: str | Path = "fmus",
         + ".",
         f"Section computed in {runtime:.1f} s.",
     ]
+
+
+def section(out_dir: Path, fmu_dir: str | Path = "fmus",
+            settings: Mapping[str, Overrides] = PARTIAL_RESET_SETTINGS) -> Section:
+    """eq. resetstab for the published and the partial-reset ``settings``, beside the
+    co-simulated outcome of the same settings (report.outcomes)."""
+    t0 = time.perf_counter()
+    results, cosim, summary = compute(fmu_dir, settings)
+    said = claims(results, cosim, summary, settings)
+    figs = _figure(results, out_dir)
     return Section("Stability of the RDOB configurations (eq. resetstab)", {"stability": summary},
-                   claims, [(figs[0], "max |lambda(A_rho e^{A pi/omega})| (continuous, solid) and "
-                                      "max |lambda(A_rho Ad^N)| (discrete, dashed) against the input "
-                                      "frequency, published and partial-reset CgLp settings; dotted: no "
-                                      "reset (A_rho = I) (paper Fig. fig:stabplots)."),
-                            (figs[1], "What the reset adds: max |lambda| with A_rho minus max |lambda| "
-                                      "with A_rho = I (E = e^{A pi/omega}, discrete Ad^N).")], notes)
+                   said, [(figs[0], "max |lambda(A_rho e^{A pi/omega})| (continuous, solid) and "
+                                    "max |lambda(A_rho Ad^N)| (discrete, dashed) against the input "
+                                    "frequency, published and partial-reset CgLp settings; dotted: no "
+                                    "reset (A_rho = I) (paper Fig. fig:stabplots)."),
+                          (figs[1], "What the reset adds: max |lambda| with A_rho minus max |lambda| "
+                                    "with A_rho = I (E = e^{A pi/omega}, discrete Ad^N).")],
+                   notes(results, cosim, summary, time.perf_counter() - t0))
