@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
-from components.model import describing
+from components.model import describing, paper
 from components.model.cglp import CgLp, sore_matrices
 
 from .common import Claim, Section, bode_axes, plt, save, verdict
@@ -127,11 +127,44 @@ def section(out_dir: Path) -> Section:
     return Section("1-2. Describing functions (SORE, CgLp)", summary, claims, figures, notes)
 
 
+GAIN_TOLERANCE_DB = 3.0
+"""Section 3.4's "a gain of one (0 dB)" over the lead band [omega_r, omega_f], read as the first
+harmonic's gain within this many dB of 0 dB (0.71 to 1.41) everywhere in the band."""
+CONFIG1_BANDS_HZ = ((paper.CGLP_CONFIG1["omega_r"] / (2 * np.pi), paper.CGLP_CONFIG1["omega_f"] / (2 * np.pi)),
+                    (30.0, 500.0))
+"""Where the config-1 CgLp's gain is reported: its lead band omega_r..omega_f, and 30-500 Hz (the
+reference's harmonics up to Q's corner and the |S_c| peak)."""
+
+
+def gain_range(H1: np.ndarray) -> tuple[float, float]:
+    """(min, max) of |H1|."""
+    return float(np.abs(H1).min()), float(np.abs(H1).max())
+
+
+def config1_gains() -> list[tuple[float, float, float, float]]:
+    """[(f_lo, f_hi [Hz], min |H1|, max |H1|)] of the config-1 CgLp over CONFIG1_BANDS_HZ (400 log-spaced points)."""
+    out = []
+    for lo, hi in CONFIG1_BANDS_HZ:
+        f = np.logspace(np.log10(lo), np.log10(hi), 400)
+        out.append((lo, hi, *gain_range(CgLp().describing_function(2 * np.pi * f)[0])))
+    return out
+
+
 def gain_claim(H1: np.ndarray) -> Claim:
-    """Fig. fig:CgLp's 'near-constant gain': the first harmonic's spread over 3-30 omega_r."""
-    band = (W > 3) & (W < 30)
-    gain_spread = float(np.ptp(20 * np.log10(np.abs(H1[band]))))
-    lead_100 = float(_deg(H1).max())
-    return Claim("CgLp: near-constant gain with broadband lead (Fig. fig:CgLp)", "0 dB",
-                 f"gain varies {gain_spread:.1f} dB over 3-30 omega_r; max lead {lead_100:.1f} deg",
-                 verdict(gain_spread < 3.0), "read as gain within 3 dB where the lead acts")
+    """Section 3.4 / Fig. fig:CgLp: 'a gain of one (0 dB)' with lead over [omega_r, omega_f]: the first
+    harmonic over W (omega_f = 100 omega_r, zeta_r = 1) and the config-1 CgLp, within GAIN_TOLERANCE_DB."""
+    lo, hi = gain_range(H1[(W >= 1.0) & (W <= 100.0)])
+    config1 = config1_gains()
+    ranges = [(lo, hi)] + [(a, b) for _, _, a, b in config1]
+    ok = all(abs(20 * np.log10(x)) <= GAIN_TOLERANCE_DB for r in ranges for x in r)
+    text = "; ".join([f"|H1| {lo:.2f} to {hi:.2f} ({_db(lo)} to {_db(hi)} dB) over omega_r..omega_f "
+                      "(omega_f = 100 omega_r)"] + [f"config-1 {a:.2f} to {b:.2f} ({_db(a)} to {_db(b)} dB) "
+                                                   f"from {f0:g} to {f1:g} Hz" for f0, f1, a, b in config1])
+    return Claim("CgLp: constant gain of one (0 dB) with lead over omega_r..omega_f (section 3.4, Fig. fig:CgLp)",
+                 "0 dB", f"{text}; max lead {float(_deg(H1).max()):.1f} deg", verdict(ok),
+                 f"criterion: |H1| within {GAIN_TOLERANCE_DB:g} dB of 0 dB "
+                 f"({10 ** (-GAIN_TOLERANCE_DB / 20):.2f} to {10 ** (GAIN_TOLERANCE_DB / 20):.2f}) across the band")
+
+
+def _db(x: float) -> str:
+    return f"{20 * np.log10(x):.1f}"
