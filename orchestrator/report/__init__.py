@@ -45,14 +45,27 @@ def compute(modules: tuple[str, ...], out_dir: Path, fmu_dir: str | Path, native
     return done
 
 
+def _warm() -> None:
+    """Import every section's modules and draw a log-scaled tick label once: what both processes
+    need is then loaded before the fork, once (scipy, the fonts, the mathtext parser)."""
+    for _, _, module, _ in SECTIONS:
+        importlib.import_module(f"{__name__}.{module}")
+    fig, ax = common.plt.subplots()
+    ax.set_xscale("log")
+    fig.canvas.draw()
+    common.plt.close(fig)
+
+
 def _helper(modules: tuple[str, ...], *args: Any) -> Future | None:
     """compute(modules, *args) started in a second process, or None where there is none to be had.
-    Forked when this process runs no other thread (nothing to import again), else spawned."""
+    Forked when this process runs no other thread (what it has loaded serves the child), else spawned."""
     import multiprocessing
     import threading
     from concurrent.futures import ProcessPoolExecutor
     method = "fork" if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods() \
         else "spawn"
+    if method == "fork":
+        _warm()
     try:
         pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context(method))
         future = pool.submit(compute, modules, *args)
@@ -62,17 +75,26 @@ def _helper(modules: tuple[str, ...], *args: Any) -> Future | None:
     return future
 
 
+def free_cores() -> float:
+    """Cores not in use now: the CPU count less the last minute's load average."""
+    import os
+    return (os.cpu_count() or 1) - (os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0)
+
+
 def build(out_dir: str | Path = "report", fmu_dir: str | Path = "fmus",
           progress: Callable[[int, int, str], object] | None = None, native: bool = True,
-          processes: int = 2) -> dict[str, Any]:
+          processes: int | None = None) -> dict[str, Any]:
     """Compute every section, write figures, summary.json and README.md; returns the summary.
 
     ``native``: co-simulate with the native FMUs (<fmu_dir>/native, through the compiled step
     executor), else the pythonfmu ones. With ``processes`` 2 the frequency-domain sections run in
-    a second process beside the co-simulating ones: the same numbers, sections are independent."""
+    a second process beside the co-simulating ones (the same numbers: sections are independent);
+    the default takes 2 when a core is free (free_cores), else 1: on a busy machine a second
+    process only adds its own start."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
+    processes = processes or (2 if free_cores() >= 1.0 else 1)
     here = tuple(m for _, _, m, cosimulates in SECTIONS if cosimulates or processes < 2)
     there = tuple(m for _, _, m, _ in SECTIONS if m not in here)
     future = _helper(there, out, fmu_dir, native) if there else None

@@ -47,10 +47,14 @@ LEGENDS = {}
 """{figure file: its legend entries}, of the report being built (summary.json's figure_legends)."""
 
 
+DPI = 130
+
+
 def save(fig: Figure, out_dir: Path, name: str) -> str:
-    """Write ``fig`` as out_dir/name (PNG, 130 dpi), note its legend entries and close it; returns name."""
+    """Write ``fig`` as out_dir/name (PNG, DPI), note its legend entries and close it; returns name."""
+    fig.set_dpi(DPI)        # lay out at the resolution it is drawn at: the text sizes measured once serve both
     fig.tight_layout()
-    fig.savefig(out_dir / name, dpi=130)
+    fig.savefig(out_dir / name, dpi=DPI)
     LEGENDS[name] = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
     plt.close(fig)
     return name
