@@ -96,6 +96,20 @@ void model_outputs(Instance *inst);
  * runs) or one step of h seconds (continuous). Returns 0 after refuse(). */
 int model_step(Instance *inst, long long n, double h);
 
+/* Co-simulation of a discrete block: the first of the model's own events (besides its sample
+ * instants) strictly after the sample position now, instant k plus frac samples (0 <= frac < 1):
+ * 1 and its position (*at_k, *at_frac, 0 <= *at_frac < 1), or 0 for none. Events are positions on
+ * the sample grid, never times compared in seconds (Reference-FMUs' nextEventTime, for a front
+ * that hands the events to the importer: FMI 3.0 event mode). */
+int model_next_event(Instance *inst, long long k, double frac, long long *at_k, double *at_frac);
+
+/* model_next_event of a block without events of its own. */
+#define MODEL_NO_OWN_EVENTS                                                                            \
+    int model_next_event(Instance *inst, long long k, double frac, long long *at_k, double *at_frac) { \
+        (void)inst, (void)k, (void)frac, (void)at_k, (void)at_frac;                                    \
+        return 0;                                                                                      \
+    }
+
 /* --- Model Exchange (FMI 2.0 chapter 3), provided by each model file ------------
  * Continuous states x (MODEL_N_STATES), their derivatives and the event
  * indicators (MODEL_N_INDICATORS) are functions of the time (time_at(inst, 0)),
@@ -110,7 +124,18 @@ int model_me_setup(Instance *inst);
 void model_me_get_states(Instance *inst, double x[]);
 void model_me_set_states(Instance *inst, const double x[]);
 void model_me_derivatives(Instance *inst, double dx[]);
+
+/* The states' nominal magnitudes (components/model/cores.py state_nominals: the same operations),
+ * each > 0: an importer's solver takes its absolute tolerance as rtol times nominal. */
+void model_me_nominals(Instance *inst, double nominal[]);
 void model_me_event_indicators(Instance *inst, double z[]);
+
+/* Directional derivatives at the current time, states, inputs and discrete state (the ME part of
+ * fmi2/3GetDirectionalDerivative): d[vr] of each state derivative (VR_FIRST_DERIVATIVE + i) and
+ * Real output for the seeds s[vr] of the states (VR_FIRST_STATE + i) and the inputs, both indexed
+ * by value reference (the rest of d is 0). Exact: the linear parts' matrices, and 0 for what is
+ * constant between events (a held sample). */
+void model_me_directional(Instance *inst, const double s[], double d[]);
 
 /* Outputs at the current time, states and inputs, written into vars(). */
 void model_me_outputs(Instance *inst);
@@ -126,14 +151,15 @@ int model_me_step_event(Instance *inst);
 double model_me_next_time_event(Instance *inst);
 
 /* The ME functions of a model without continuous states or event indicators. */
-#define MODEL_ME_NO_STATES                                                              \
-    void model_me_get_states(Instance *inst, double x[]) { (void)inst, (void)x; }       \
-    void model_me_set_states(Instance *inst, const double x[]) { (void)inst, (void)x; } \
-    void model_me_derivatives(Instance *inst, double dx[]) { (void)inst, (void)dx; }    \
-    void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; } \
-    int model_me_step_event(Instance *inst) {                                           \
-        (void)inst;                                                                     \
-        return 0;                                                                       \
+#define MODEL_ME_NO_STATES                                                                  \
+    void model_me_get_states(Instance *inst, double x[]) { (void)inst, (void)x; }           \
+    void model_me_set_states(Instance *inst, const double x[]) { (void)inst, (void)x; }     \
+    void model_me_derivatives(Instance *inst, double dx[]) { (void)inst, (void)dx; }        \
+    void model_me_nominals(Instance *inst, double nominal[]) { (void)inst, (void)nominal; } \
+    void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; }     \
+    int model_me_step_event(Instance *inst) {                                               \
+        (void)inst;                                                                         \
+        return 0;                                                                           \
     }
 
 /* ... and also without a discrete state: an algebraic function of the inputs and the
