@@ -144,8 +144,8 @@ def _main_job(env, out, native):
     reduced to what the run computed (metrics, status, instances' parameters)."""
     command = [sys.executable, "-m", "orchestrator.cli", "run", "--stop-time", "0.3", "--seed", "11",
                "--out", str(out), "--fmu-dir", str(out.parent / "fmus")]      # the fmu_dir fixture's copy
-    proc = subprocess.run(command + (["--native"] if native else []), env=env, capture_output=True, text=True,
-                          timeout=600)
+    proc = subprocess.run(command + ["--kind", "native" if native else "pythonfmu"], env=env, capture_output=True,
+                          text=True, timeout=600)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     files = {}
     for path in sorted(out.iterdir()):
@@ -165,7 +165,8 @@ def test_runs_are_byte_identical_under_every_blas_kernel(environments, fmu_dir, 
     runs = {label: _main_job(env, fmu_dir.parent / f"out{i}", native)
             for i, (label, env) in enumerate(environments.items())}
     (first_label, first), *others = runs.items()
-    assert {"rdob2.csv", "rdob1-gamma0.9.csv", "rdob2.json", "rdob1-gamma0.9.cpsd.csv"} <= set(first)
+    assert {"rdob2+seed=11.csv", "rdob1-gamma0.9+seed=11.csv", "rdob2+seed=11.json",
+            "rdob1-gamma0.9+seed=11.cpsd.csv"} <= set(first)
     for label, files in others:
         assert files.keys() == first.keys()
         for name in first:

@@ -75,7 +75,6 @@ def bode_axes(title: str) -> tuple[Figure, Axes, Axes]:
 
 _RUNS = {}
 """Runs of the report being built (report.build empties it before and after)."""
-
 KIND = {"native": True}
 """The FMUs the report co-simulates: the native ones in <fmu_dir>/native (built when missing; their
 step loop is the compiled executor) unless report.build is asked for the pythonfmu ones."""
