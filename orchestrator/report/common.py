@@ -47,10 +47,14 @@ LEGENDS = {}
 """{figure file: its legend entries}, of the report being built (summary.json's figure_legends)."""
 
 
+DPI = 130
+
+
 def save(fig: Figure, out_dir: Path, name: str) -> str:
-    """Write ``fig`` as out_dir/name (PNG, 130 dpi), note its legend entries and close it; returns name."""
+    """Write ``fig`` as out_dir/name (PNG, DPI), note its legend entries and close it; returns name."""
+    fig.set_dpi(DPI)        # lay out at the resolution it is drawn at: the text sizes measured once serve both
     fig.tight_layout()
-    fig.savefig(out_dir / name, dpi=130)
+    fig.savefig(out_dir / name, dpi=DPI)
     LEGENDS[name] = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
     plt.close(fig)
     return name
@@ -71,23 +75,30 @@ def bode_axes(title: str) -> tuple[Figure, Axes, Axes]:
 
 _RUNS = {}
 """Runs of the report being built (report.build empties it before and after)."""
-KIND = {"native": False}
-"""The FMU kind of the report being built, passed to every run (report.build sets it)."""
+KIND = {"native": True}
+"""The FMUs the report co-simulates: the native ones in <fmu_dir>/native (built when missing; their
+step loop is the compiled executor) unless report.build is asked for the pythonfmu ones."""
+
+
+def run(name: str, fmu_dir: str | Path = "fmus", **settings: Any) -> RunResult:
+    """orchestrator.run(name, ...) on the report's FMUs (KIND)."""
+    from ..experiment import run as run_experiment
+    return run_experiment(name, fmu_dir=fmu_dir, **{**KIND, **settings})
 
 
 def cosimulate(name: str, fmu_dir: str | Path, overrides: Overrides | None = None, **settings: Any) -> RunResult:
     """orchestrator.run(name, ...) once per report: sections that need the same run share it
     (a variant and its topology with the same overrides are the same run)."""
     from ..defaults import DEFAULTS
-    from ..experiment import resolve, run
+    from ..experiment import resolve
     from ..topologies import VARIANTS
     topology, merged = resolve(name, overrides)
     key = (topology.name, str(fmu_dir), repr(sorted((merged or {}).items())),
-           repr(sorted({**DEFAULTS, **settings}.items())))
+           repr(sorted({**DEFAULTS, **KIND, **settings}.items())))
     if key not in _RUNS:
         # the run is named by what it is, whoever asks first: a documented variant's settings
         # on its topology is that variant (rdob1 with gamma 0.9 is rdob1-gamma0.9)
         variant = next((v for v, (t, s) in VARIANTS.items() if t == topology.name and s == merged), None)
-        _RUNS[key] = (run(variant, fmu_dir=fmu_dir, **KIND, **settings) if variant else
-                      run(name, fmu_dir=fmu_dir, overrides=overrides, **KIND, **settings))
+        _RUNS[key] = (run(variant, fmu_dir=fmu_dir, **settings) if variant else
+                      run(name, fmu_dir=fmu_dir, overrides=overrides, **settings))
     return _RUNS[key]
