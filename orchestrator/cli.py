@@ -49,12 +49,14 @@ def _build(args: argparse.Namespace) -> int:
 def _build_kind(args: argparse.Namespace) -> int:
     out = args.out
     if args.native:
-        from components.packaging.native_build import MINGW, build_native, windows_compiler
-        if not windows_compiler():
-            if args.require_win64:
-                raise CliError(f"--require-win64: no {MINGW} on PATH (Debian: apt-get install gcc-mingw-w64-x86-64)")
-            print(f"rdob build: no {MINGW} on PATH: the native FMUs carry linux64 binaries only, no win64 "
-                  f"(Debian: apt-get install gcc-mingw-w64-x86-64)", file=sys.stderr)
+        from components.packaging.native_build import build_native
+        from components.packaging.toolchains import install_hint, missing_platforms
+        missing = missing_platforms()
+        if missing and args.require_platforms:
+            raise CliError(f"--require-platforms: no C compiler for {', '.join(missing)} ({install_hint()})")
+        for name in missing:
+            print(f"rdob build: no C compiler for {name}: the native FMUs carry no {name} binary ({install_hint()})",
+                  file=sys.stderr)
         paths = build_native(out, fmi_version=args.fmi_version)
     else:
         from components.packaging.pythonfmu_build import build_all
@@ -309,14 +311,14 @@ def _parser() -> _Parser:
     p = sub.add_parser("build", help="build all component FMUs")
     p.add_argument("--out", default=None, help="output folder (default: fmus/, with --native fmus/native/)")
     p.add_argument("--native", action="store_true",
-                   help="self-contained FMUs compiled from C (no Python needed by the importer; "
-                        "linux64, and win64 when x86_64-w64-mingw32-gcc is installed)")
+                   help="self-contained FMUs compiled from C (no Python needed by the importer), for Linux, "
+                        "Windows and macOS on x86-64 and aarch64 (FMI 2.0: linux64, win64, darwin64)")
     p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
                    help="with --native: 3 writes FMI 3.0 FMUs (model exchange and co-simulation with event "
                         "mode) to fmus/native3/ unless --out; default 2")
-    p.add_argument("--require-win64", action="store_true",
-                   help="with --native: fail (exit 2) instead of leaving out the win64 binaries when "
-                        "x86_64-w64-mingw32-gcc is missing")
+    p.add_argument("--require-platforms", "--require-win64", action="store_true", dest="require_platforms",
+                   help="with --native: fail (exit 2) instead of leaving out the binaries of a platform that no "
+                        "installed compiler builds")
     p.add_argument("--cross-check", action="store_true",
                    help="also write FMI Cross-Check files per FMU (reference input, reference result "
                         "from fmpy, options, README) under <out>/cross-check/")

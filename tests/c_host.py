@@ -84,11 +84,11 @@ def wine_path(path):
 
 
 def write_job(path, library, resources, guid, inputs=(), outputs=(), u=None, steps=1000, step=1e-4,
-              repeat=1, strict=True, null="fail", logging=False, parameters=(), **keys):
+              repeat=1, strict=True, null="fail", logging=False, parameters=(), switches=(), **keys):
     """A job file for the host. ``inputs``/``outputs``: value references; ``u``: rows of input
     values per step (the last row is held), one row for constant inputs; ``parameters``: (value
-    reference, value) of the Real parameters to set; ``keys``: the other job keys (interface, snapshot,
-    states, indicators, substeps, interpolate; integers: value references)."""
+    reference, value) of the Real parameters to set, ``switches`` those of the Boolean ones; ``keys``: the other
+    job keys (interface, snapshot, states, indicators, substeps, interpolate, prefix; integers: value references)."""
     lines = [f"library {library}", f"resources {resources}", f"guid {guid}", f"steps {steps}",
              f"step {step!r}", f"repeat {repeat}", f"strict {int(bool(strict))}", f"null {null}",
              f"logging {int(bool(logging))}",
@@ -97,6 +97,7 @@ def write_job(path, library, resources, guid, inputs=(), outputs=(), u=None, ste
     lines += [f"{key} " + (" ".join(str(int(v)) for v in value) if isinstance(value, (list, tuple)) else str(value))
               for key, value in keys.items()]
     lines += [f"parameter {int(vr)} {float(value)!r}" for vr, value in parameters]
+    lines += [f"switch {int(vr)} {int(bool(value))}" for vr, value in switches]
     if inputs:
         rows = np.atleast_2d(np.asarray(u, dtype=float))
         assert rows.shape[1] == len(inputs), (rows.shape, inputs)

@@ -1,6 +1,5 @@
 """`rdob run` from the command line: results, divergence, bad input."""
 import json
-import os
 import subprocess
 import sys
 import zipfile
@@ -86,40 +85,6 @@ def test_missing_fmus_are_built_and_an_unwritable_folder_is_one_line(tmp_path):
     line = one_line_error(rdob("run", "--topology", "hinf", "--stop-time", "0.01",
                                "--fmu-dir", str(blocker / "fmus")))
     assert line.startswith("rdob run:")
-
-
-def _path_without_mingw(folder):
-    """A PATH of one folder holding links to every program on PATH but the mingw-w64 cross-compilers."""
-    folder.mkdir()
-    for directory in os.environ.get("PATH", "").split(os.pathsep):
-        if not os.path.isdir(directory):
-            continue
-        for name in os.listdir(directory):
-            target = os.path.join(directory, name)
-            if "mingw" not in name and not (folder / name).exists() and os.access(target, os.X_OK):
-                (folder / name).symlink_to(target)
-    return str(folder)
-
-
-def test_native_build_says_when_it_leaves_out_win64(tmp_path):
-    env = {**os.environ, "PATH": _path_without_mingw(tmp_path / "bin")}
-    out = tmp_path / "native"
-    proc = subprocess.run([sys.executable, "-m", "orchestrator.cli", "build", "--native", "--out", str(out)],
-                          capture_output=True, text=True, env=env, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    notice = [line for line in proc.stderr.splitlines() if "win64" in line]
-    assert notice == ["rdob build: no x86_64-w64-mingw32-gcc on PATH: the native FMUs carry linux64 binaries "
-                      "only, no win64 (Debian: apt-get install gcc-mingw-w64-x86-64)"]
-    for fmu in out.glob("*.fmu"):
-        assert not [n for n in zipfile.ZipFile(fmu).namelist() if n.startswith("binaries/win64/")]
-    info = rdob("info", str(out / "CgLp.fmu"))
-    assert "  platforms: linux64" in info.stdout.splitlines()
-    required = subprocess.run([sys.executable, "-m", "orchestrator.cli", "build", "--native", "--require-win64",
-                               "--out", str(tmp_path / "required")], capture_output=True, text=True, env=env,
-                              timeout=600)
-    assert one_line_error(required) == ("rdob build: --require-win64: no x86_64-w64-mingw32-gcc on PATH "
-                                        "(Debian: apt-get install gcc-mingw-w64-x86-64)")
-    assert not (tmp_path / "required").exists()
 
 
 def test_set_on_an_instance_the_main_job_lacks_suggests_topology(tmp_path):

@@ -6,8 +6,13 @@ each FMU is compiled from components/native/ (front/: fmi2_glue.c, the FMI 2.0
 front shared by all, on the instance machine machine.c and the front library fmi_front.c
 and fmi2_front.c; models/: one
 small C file of equations per model; numerics/: the shared numerics) and carries its
-sources (flat, in sources/), so an FMI tool can rebuild it with nothing but an
-FMI 2.0 header set.
+sources (flat, in sources/, with the standard's FMI headers), so an FMI tool can rebuild it
+with nothing else. Binaries for every platform of components/packaging/toolchains.py (Linux,
+Windows and macOS on x86-64 and aarch64; the Linux ones load with glibc 2.17 on). Every C
+file includes front/portable.h first: floating-point contraction off whatever the compiler's
+flags, and the generated symbols.h (``symbols_header``), which gives each internal name of
+external linkage the model's prefix, so that the six FMUs link into one binary. FMI 3.0
+FMUs also carry sources/buildDescription.xml (``build_description``).
 
 One definition of the interface: the variable table (value references,
 names, types, causalities, start values) and modelDescription.xml are both
@@ -30,8 +35,6 @@ import functools
 import hashlib
 import os
 import re
-import shutil
-import subprocess
 import tempfile
 import xml.etree.ElementTree as ET
 from concurrent.futures import ThreadPoolExecutor
@@ -42,6 +45,7 @@ from xml.dom.minidom import parseString
 from ..fmi.description import model_description
 from .files import archive_bytes, write_atomically
 from .fmu_check import NATIVE_BUILDER, FMUFileError, announce_rebuilds, generation_tool, guid_for, plan_builds
+from .toolchains import PLATFORMS, Platform, ToolchainError, build, external_symbols, standard_header, universal_macho
 
 if TYPE_CHECKING:
     from collections.abc import Iterable
@@ -58,6 +62,7 @@ FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 NATIVE3_OUT = "fmus/native3"          # where `rdob build --native --fmi-version 3` writes by default
 
+GENERATED = ("variables.h", "symbols.h")    # per model, by variables_header and symbols_header
 # model -> its C files besides COMMON_SOURCES (shared by all)
 MODEL_SOURCES = {
     "PiezoPlant": ("piezo_plant.c", "bouc_wen.c", "expm.c", "noise.c"),
@@ -106,18 +111,8 @@ def _me_rows(me, first_vr):
     return [(first_vr + i, name, "REAL", "LOCAL", 0.0) for i, name in enumerate(names)]
 
 
-# -ffp-contract=off: no fused multiply-add, so every operation rounds as Python's does (-O3
-# reorders no floating-point operation without -ffast-math; it made the loop ~10 % faster).
-# -flto: the glue and the model are optimised as one, so vars() and state_of() inline and
-# the rollback copy of fmi2DoStep has a constant size (the loop ran ~1.25x faster with it)
-CFLAGS = ("-std=c99", "-O3", "-flto", "-ffp-contract=off", "-Wall", "-Wextra")
-LINUX_FLAGS = ("-fPIC", "-shared", "-fvisibility=hidden", "-s")
-WINDOWS_FLAGS = ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp")
-MINGW = "x86_64-w64-mingw32-gcc"
-
-
-class NativeBuildError(RuntimeError):
-    """A C compile failed; the message carries the compiler's output."""
+NativeBuildError = ToolchainError
+"""A C compile failed, or no compiler builds a required platform; the message carries the compiler's output."""
 
 
 def fmi_include_dir() -> Path:
@@ -145,7 +140,7 @@ def _sources(model, common=COMMON_SOURCES):
     headers, todo = set(), list(files)
     while todo:
         for name in re.findall(r'#include "([^"]+)"', native_file(todo.pop()).read_text()):
-            if name not in headers and name not in FMI_HEADERS + FMI3_HEADERS and name != "variables.h":
+            if name not in headers and name not in FMI_HEADERS + FMI3_HEADERS + GENERATED:
                 headers.add(name)
                 todo.append(name)
     return files, sorted(headers)
@@ -227,10 +222,11 @@ def source_digest(model: str, fmi_version: int = 2) -> str:
         h.update(name.encode())
         h.update(native_file(name).read_bytes())
     for name in kind.headers:
-        h.update((fmi_include_dir() / name).read_bytes())
+        h.update(standard_header(fmi_include_dir() / name))
     h.update(variables_header(model, fmi3_variables=fmi_version == 3).encode())
     h.update(model_description(_slaves()[model], "00000000-0000-0000-0000-000000000000"))
     h.update(Path(__file__).read_bytes())
+    h.update((Path(__file__).parent / "toolchains.py").read_bytes())     # the compilers and their flags
     return h.hexdigest()
 
 
@@ -392,80 +388,98 @@ class _Kind(NamedTuple):
     common: tuple[str, ...]
     headers: tuple[str, ...]
     description: Callable[[str, str], bytes]
-    platforms: tuple[str, str]       # the binaries/ folders of linux64 and win64
+    folder: Callable[[Platform], str | None]      # a platform's binaries/ folder, None where the version names none
 
 
-KINDS = {2: _Kind(COMMON_SOURCES, FMI_HEADERS, native_model_description, ("linux64", "win64")),
-         3: _Kind(COMMON_SOURCES_FMI3, FMI3_HEADERS, native_model_description3, ("x86_64-linux", "x86_64-windows"))}
+KINDS = {2: _Kind(COMMON_SOURCES, FMI_HEADERS, native_model_description, lambda p: p.fmi2),
+         3: _Kind(COMMON_SOURCES_FMI3, FMI3_HEADERS, native_model_description3, lambda p: p.name)}
 
 
-def _compile(cc, flags, folder, sources, target, libs=()):
-    command = [cc, *CFLAGS, *flags, "-I", ".", "-I", str(fmi_include_dir()), *sources,
-               "-o", target, *libs]
-    try:
-        result = subprocess.run(command, cwd=folder, capture_output=True, text=True)
-    except OSError as exc:
-        raise NativeBuildError(f"cannot run the C compiler {cc!r}: {exc}") from None
-    output = (result.stdout + result.stderr).strip()
-    if result.returncode != 0 or output:       # warnings are errors: the sources are kept clean
-        raise NativeBuildError(f"{' '.join(command)} (in {folder}) "
-                               f"{'failed' if result.returncode else 'warned'}:\n{output}")
-    return (Path(folder) / target).read_bytes()
+def symbols_header(model: str, names: Iterable[str]) -> str:
+    """symbols.h of one model: each of ``names`` (the internal names of external linkage,
+    toolchains.external_symbols) defined as itself with the model's prefix, so that the FMUs link into one
+    binary; front/portable.h, which every C file includes first, includes it."""
+    lines = [f"/* {model}: generated by components/packaging/native_build.py from the names of external linkage "
+             "that its", " * object files define; do not edit. */", "#ifndef RDOB_SYMBOLS_H", "#define RDOB_SYMBOLS_H",
+             ""]
+    lines += [f"#define {name} {model}_{name}" for name in names]
+    return "\n".join(lines + ["", "#endif", ""])
 
 
-def windows_compiler() -> bool:
-    """True when the win64 cross-compiler (MINGW) is on PATH."""
-    return shutil.which(MINGW) is not None
+def build_description(model: str, files: Iterable[str]) -> bytes:
+    """sources/buildDescription.xml of an FMI 3.0 FMU (FMI 3.0 2.5.1): one build configuration, every platform,
+    the C files in one C99 set; the importer's own flags suffice (portable.h pins what the bits need)."""
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model,
+                           description="one shared library; FMI3_FUNCTION_PREFIX may be defined to link several "
+                                       "FMUs into one binary")
+    fileset = ET.SubElement(config, "SourceFileSet", language="C99")
+    for name in files:
+        ET.SubElement(fileset, "SourceFile", name=name)
+    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
 
 
-def _want_windows(windows):
-    found = windows_compiler()
-    if windows and not found:
-        raise NativeBuildError(f"win64 binaries requested but {MINGW} is not on PATH")
-    return found if windows is None else bool(windows)
+def available_platforms() -> list[Platform]:
+    """The platforms an installed compiler builds (toolchains.compiler)."""
+    from .toolchains import compiler
+    return [p for p in PLATFORMS if compiler(p) is not None]
 
 
-def fmu_entries(model: str, windows: bool = False, fmi_version: int = 2) -> dict[str, bytes]:
-    """{archive name: bytes} of one native FMU of FMI version 2 or 3."""
+def _binaries(model, kind, folder, files, platforms):
+    """{archive name: bytes} of the binaries/ entries; FMI 2.0's darwin64 is both macOS slices in one file."""
+    built = {}
+    for platform in platforms:
+        name = kind.folder(platform)
+        if name is not None:
+            target = f"{model}-{platform.name}{platform.suffix}"
+            built.setdefault(f"binaries/{name}/{model}{platform.suffix}", []).append(
+                build(platform, folder, files, target))
+    return {name: slices[0] if len(slices) == 1 else universal_macho(slices) for name, slices in built.items()}
+
+
+def fmu_entries(model: str, platforms: Iterable[Platform] | None = None, fmi_version: int = 2) -> dict[str, bytes]:
+    """{archive name: bytes} of one native FMU of FMI version 2 or 3, with binaries for ``platforms`` (default:
+    available_platforms())."""
     kind = KINDS[fmi_version]
+    platforms = available_platforms() if platforms is None else list(platforms)
     digest = source_digest(model, fmi_version)
     header = variables_header(model, guid_for(NATIVE_BUILDER, digest), fmi3_variables=fmi_version == 3)
     files, headers = _sources(model, kind.common)
-    sources = {name: native_file(name).read_bytes() for name in files + headers}
+    sources = {name: native_file(name).read_bytes() for name in files + headers + ["symbols.h"]}
     sources["variables.h"] = header.encode()
     for name in kind.headers:     # the standard's headers, 2-clause BSD: free to ship
-        sources[name] = (fmi_include_dir() / name).read_bytes()
-    entries = {f"sources/{name}": data for name, data in sources.items()}
-    entries["modelDescription.xml"] = kind.description(model, digest)
+        sources[name] = standard_header(fmi_include_dir() / name)
     with tempfile.TemporaryDirectory(prefix=f"rdob-native-{model}-") as folder:
         for name, data in sources.items():
             (Path(folder) / name).write_bytes(data)
-        cc = shutil.which(os.environ.get("CC", "cc"))
-        if cc is None:
-            raise NativeBuildError("no C compiler: set CC or install cc")
-        entries[f"binaries/{kind.platforms[0]}/{model}.so"] = _compile(
-            cc, LINUX_FLAGS, folder, files, f"{model}.so", ("-lm",))
-        if windows:
-            entries[f"binaries/{kind.platforms[1]}/{model}.dll"] = _compile(
-                MINGW, WINDOWS_FLAGS, folder, files, f"{model}.dll")
+        sources["symbols.h"] = symbols_header(model, external_symbols(folder, files)).encode()
+        (Path(folder) / "symbols.h").write_bytes(sources["symbols.h"])
+        binaries = _binaries(model, kind, folder, files, platforms)
+    if fmi_version == 3:
+        sources["buildDescription.xml"] = build_description(model, files)
+    entries = {f"sources/{name}": data for name, data in sources.items()}
+    entries["modelDescription.xml"] = kind.description(model, digest)
+    entries.update(binaries)
     return entries
 
 
-def build_native(out_dir: str | os.PathLike[str] = "fmus/native", windows: bool | None = None,
+def build_native(out_dir: str | os.PathLike[str] = "fmus/native", require_platforms: bool = False,
                  models: Iterable[str] | None = None, fmi_version: int = 2) -> list[Path]:
     """Build the six native FMUs (or those in ``models``) into ``out_dir``; returns their paths.
 
-    windows=None builds win64 binaries too when x86_64-w64-mingw32-gcc is on
-    PATH, True requires it, False skips them. ``fmi_version`` 3 builds the FMI 3.0 FMUs
-    (fmi3_glue.c; ``native_model_description3``). Raises NativeBuildError with
-    the compiler's output when a compile fails.
+    Binaries for every platform an installed compiler builds (toolchains.PLATFORMS); with ``require_platforms``
+    a platform none builds is a NativeBuildError. ``fmi_version`` 3 builds the FMI 3.0 FMUs (fmi3_glue.c;
+    ``native_model_description3``). Raises NativeBuildError with the compiler's output when a compile fails.
     """
     if fmi_version not in KINDS:
         raise NativeBuildError(f"FMI version {fmi_version!r}: the native FMUs are FMI 2 or 3")
-    windows = _want_windows(windows)
+    platforms = available_platforms()
+    if require_platforms and len(platforms) < len(PLATFORMS):
+        from .toolchains import install_hint, missing_platforms
+        raise NativeBuildError(f"no C compiler for {', '.join(missing_platforms())}: {install_hint()}")
     models = list(_slaves()) if models is None else list(models)
-    with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1)) as pool:
-        built = list(pool.map(lambda model: fmu_entries(model, windows, fmi_version), models))   # compilers in parallel
+    with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1)) as pool:    # compilers in parallel
+        built = list(pool.map(lambda model: fmu_entries(model, platforms, fmi_version), models))
     paths = []
     for model, entries in zip(models, built):
         path = Path(out_dir) / f"{model}.fmu"
@@ -490,11 +504,11 @@ def native_up_to_date(out_dir: str | os.PathLike[str] = "fmus/native") -> bool:
         return False
 
 
-def ensure_native(out_dir: str | os.PathLike[str] = "fmus/native", windows: bool | None = None) -> list[Path]:
+def ensure_native(out_dir: str | os.PathLike[str] = "fmus/native") -> list[Path]:
     """The native FMU paths in ``out_dir``, building first those that are missing, stale or
     damaged (native_plan), each rebuilt one named on stderr with the reason."""
     todo = native_plan(out_dir)
     if todo:
         announce_rebuilds(out_dir, todo)
-        build_native(out_dir, windows, list(todo))
+        build_native(out_dir, models=list(todo))
     return [Path(out_dir) / f"{model}.fmu" for model in _slaves()]

@@ -53,6 +53,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
     X(fmi2EnterInitializationMode) \
     X(fmi2ExitInitializationMode)  \
     X(fmi2SetReal)                 \
+    X(fmi2SetBoolean)              \
     X(fmi2GetReal)                 \
     X(fmi2Terminate)
 #define STATES(X)                 \
@@ -207,6 +208,9 @@ static int lifecycle(long r) {
     Clock clock = {0.0, 0.0, 0};
     Run run = me ? run_me : run_cs;
     if (npar) CHECK(fmi2SetReal(c, vpar, npar, par), -1, 5)
+    fmi2Boolean switch_values[MAXV];
+    for (size_t i = 0; i < nswitch; i++) switch_values[i] = switches[i] ? fmi2True : fmi2False;
+    if (nswitch) CHECK(fmi2SetBoolean(c, vswitch, nswitch, switch_values), -1, 5)
     CHECK(fmi2SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0), -1, 5)
     CHECK(fmi2EnterInitializationMode(c), -1, 6)
     if (me && nin) CHECK(fmi2SetReal(c, vin, nin, input_row(0)), -1, 6)

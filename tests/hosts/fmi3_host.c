@@ -105,6 +105,7 @@ static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String ca
     X(fmi3EnterInitializationMode) \
     X(fmi3ExitInitializationMode)  \
     X(fmi3SetFloat64)              \
+    X(fmi3SetBoolean)              \
     X(fmi3GetFloat64)              \
     X(fmi3GetInt32)                \
     X(fmi3EnterEventMode)          \
@@ -303,6 +304,9 @@ static int lifecycle(long r) {
     Run run = me ? run_me : run_cs;
     snprintf(count_prefix, sizeof count_prefix, "%s%s", me ? "" : MODE_NAMES[mode], me ? "" : "/");
     if (npar) CHECK(fmi3SetFloat64(c, vpar, npar, par, npar), -1, 5)
+    fmi3Boolean switch_values[MAXV];
+    for (size_t i = 0; i < nswitch; i++) switch_values[i] = switches[i] ? fmi3True : fmi3False;
+    if (nswitch) CHECK(fmi3SetBoolean(c, vswitch, nswitch, switch_values, nswitch), -1, 5)
     CHECK(fmi3EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3False, 0.0), -1, 6)
     if (me && nin) CHECK(fmi3SetFloat64(c, vin, nin, input_row(0), nin), -1, 6)
     CHECK(fmi3ExitInitializationMode(c), -1, 6)

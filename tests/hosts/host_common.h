@@ -21,9 +21,12 @@
  *     outputs VR...  value references of the Real outputs read every step
  *     integers VR... value references of the Integer outputs read every step (may be empty)
  *     parameter VR V one line a Real parameter: VR set to V after instantiation, before initialisation mode
+ *     switch VR B    one line a Boolean parameter (B 0 or 1), set with the Real ones
  *     u V...    one line per step k = 0, 1, ...: the input values; after the last line the last values are held
  *               (one "u" line = constant inputs)
  *     snapshot K   take the FMU state at t_K, run to the end, restore it and run t_K ... again (0: no snapshot)
+ *     prefix P  the FMI functions' names begin with P (FMI2_FUNCTION_PREFIX / FMI3_FUNCTION_PREFIX: several FMUs
+ *               linked into one library), rest of the line; default none
  *
  * Model exchange only:
  *
@@ -59,11 +62,15 @@
 /* --- the job ---------------------------------------------------------------------------------- */
 
 static char library[4096], resources[4096], guid[512], null_mode[32] = "fail", interface_type[8] = "cs";
+static char function_prefix[64] = "";
 static long steps = 1000, repeat = 1, snapshot_at = 0, substeps = 4;
 static double h = 1e-4;
 static int strict = 1, logging = 0, interpolate = 0, me = 0; /* me: interface me */
 static unsigned vin[MAXV], vout[MAXV], vint[MAXV], vpar[MAXV];
 static double par[MAXV]; /* [the parameter's unit] */
+static unsigned vswitch[MAXV];
+static int switches[MAXV];
+static size_t nswitch = 0;
 static size_t nin = 0, nout = 0, nint = 0, npar = 0, nx = 0, nz = 0, nrows = 0;
 static double *rows = NULL; /* nrows x nin */
 
@@ -110,6 +117,7 @@ static int read_job(const char *path) {
         if (!strcmp(key, "library")) rest_of_line(library, sizeof library, rest);
         else if (!strcmp(key, "resources")) rest_of_line(resources, sizeof resources, rest);
         else if (!strcmp(key, "guid")) rest_of_line(guid, sizeof guid, rest);
+        else if (!strcmp(key, "prefix")) rest_of_line(function_prefix, sizeof function_prefix, rest);
         else if (!strcmp(key, "interface")) sscanf(rest, "%7s", interface_type);
         else if (!strcmp(key, "steps")) steps = strtol(rest, NULL, 10);
         else if (!strcmp(key, "step")) h = strtod(rest, NULL);
@@ -131,6 +139,12 @@ static int read_job(const char *path) {
                 return 0;
             }
             vpar[npar] = (unsigned)tmp[0], par[npar++] = tmp[1];
+        } else if (!strcmp(key, "switch")) {
+            if (nswitch == MAXV || numbers(rest, tmp, 2) != 2) {
+                printf("FAIL switch line %zu: not \"switch VR 0|1\" or more than %d\n", nswitch + 1, MAXV);
+                return 0;
+            }
+            vswitch[nswitch] = (unsigned)tmp[0], switches[nswitch++] = tmp[1] != 0.0;
         } else if (!strcmp(key, "u")) {
             if (numbers(rest, tmp, MAXV) != nin) {
                 printf("FAIL u row %zu: not %zu values\n", nrows, nin);
@@ -191,11 +205,18 @@ static void unload(Library lib) { dlclose(lib); }
 static const char *load_error(void) { return dlerror(); }
 #endif
 
+/* The FMI function `name` of the library: its name after the job's prefix. */
+static void *fmi_function(Library lib, const char *name) {
+    char full[256];
+    snprintf(full, sizeof full, "%s%s", function_prefix, name);
+    return symbol(lib, full);
+}
+
 /* Load `f` (a pointer of the FMI headers' type fTYPE, declared by the host) from the library, or return 0. */
-#define LOAD_FUNCTION(f)                     \
-    if (!(f = (f##TYPE *)symbol(lib, #f))) { \
-        printf("FAIL missing " #f "\n");     \
-        return 0;                            \
+#define LOAD_FUNCTION(f)                           \
+    if (!(f = (f##TYPE *)fmi_function(lib, #f))) { \
+        printf("FAIL missing " #f "\n");           \
+        return 0;                                  \
     }
 
 /* --- statuses and printing ---------------------------------------------------------------------- */

@@ -1,6 +1,8 @@
 /* The front library, FMI 2.0 part: fmi2_front.h. The FMI functions here are those that both
  * FMI 2.0 fronts answer alike: the inquiries, the log choice, the String variables (there are
  * none) and what neither provides. */
+#include "portable.h"
+
 #include "fmi2_front.h"
 
 #include <math.h>

@@ -13,6 +13,8 @@
  * get/set value functions allocate nothing and do no I/O but the logger.
  * Only fmi2GetFMUstate/fmi2DeSerializeFMUstate allocate (a state copy).
  */
+#include "portable.h"
+
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>

@@ -38,6 +38,8 @@
  * the derivatives, indicators and event update allocate nothing. Only fmi3GetFMUState and
  * fmi3DeserializeFMUState allocate (a state copy).
  */
+#include "portable.h"
+
 #include <limits.h>
 #include <math.h>
 #include <stdint.h>

@@ -1,4 +1,6 @@
 /* The front library, version-neutral part: fmi_front.h. */
+#include "portable.h"
+
 #include "fmi_front.h"
 
 #include <math.h>

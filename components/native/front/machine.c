@@ -1,4 +1,6 @@
 /* The instance machine both FMI fronts drive: machine.h. */
+#include "portable.h"
+
 #include "machine.h"
 
 #include <math.h>

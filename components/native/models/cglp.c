@@ -3,6 +3,8 @@
  * trigger gives, in series with the Tustin lead L (eq. Linear-lead).
  * Same operations as components/model/reset_element.py ResetElement and Trigger and
  * components/model/cglp.py CgLp; see their docstrings for the rules and why. */
+#include "portable.h"
+
 #include <math.h>
 
 #include "checks.h"

@@ -1,5 +1,7 @@
 /* The paper's discrete H-infinity controller C(z), eq. eq_controller1, as the
  * transfer function y = b(z^-1)/a(z^-1) u (components/fmi/blocks.py). */
+#include "portable.h"
+
 #include "df2t.h"
 #include "sampler.h"
 

@@ -1,6 +1,8 @@
 /* y = F(z) u + F_b(z) u_b (components/fmi/blocks.py LinearFilterSlave): Q, Q1,
  * Q2 = Q/Q1 (eq. Q-filter, eq. Qfilter) and the DOB estimate
  * d_hat = Q P_nd^-1 y - Q u_p, whose u_b path is strictly proper. */
+#include "portable.h"
+
 #include "checks.h"
 #include "df2t.h"
 #include "sampler.h"

@@ -3,6 +3,8 @@
  * u_eff = v - h (Bouc-Wen of v(t_k)) -> (1 + gain_error) P_n(s) M(s) (eq. plantnominal and
  * the optional extra mode, ZOH-exact per step) -> y = C x + sensor noise.
  * Same operations as the Python core, in the same order. */
+#include "portable.h"
+
 #include <math.h>
 #include <stdint.h>
 

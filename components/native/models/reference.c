@@ -1,5 +1,7 @@
 /* Reference source r(t) = offset + amplitude sin(2 pi f t + phase)
  * + step_height [t >= step_time] (components/model/sources.py Reference), t = t_k. */
+#include "portable.h"
+
 #include <math.h>
 
 #include "checks.h"

@@ -1,5 +1,7 @@
 /* Signed summing junction y = sum_i sign_i u_i, sign_i in {-1, 0, +1}
  * (components/model/sources.py Sum): the loop's error and DOB junctions. */
+#include "portable.h"
+
 #include <math.h>
 #include <stdio.h>
 

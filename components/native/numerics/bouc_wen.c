@@ -1,5 +1,7 @@
 /* Bouc-Wen jump, the closed form of components/model/hysteresis.py _jump/_regime:
  * dh/dv = s a_dir - k h along the travelled input v, k = beta + gamma sign(s h). */
+#include "portable.h"
+
 #include <math.h>
 
 #include "bouc_wen.h"

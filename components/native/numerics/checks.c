@@ -1,4 +1,6 @@
 /* Parameter checks, same tests and messages as components/model/validation.py. */
+#include "portable.h"
+
 #include <math.h>
 
 #include "checks.h"

@@ -1,4 +1,6 @@
 /* Transposed direct form II, same operations as components/model/lti.py DiscreteTF. */
+#include "portable.h"
+
 #include <math.h>
 #include <stdio.h>
 #include <string.h>

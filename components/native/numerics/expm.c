@@ -1,6 +1,8 @@
 /* Balanced scaling-and-squaring Taylor expm, operation for operation as
  * components/model/lti.py balance() and expm(), so the plant's ZOH propagator
  * (eq. plantnominal, exact per step) has the same bits in C and Python. */
+#include "portable.h"
+
 #include <math.h>
 #include <string.h>
 

@@ -1,5 +1,7 @@
 /* SplitMix64 (Vigna) as a counter-based generator and the Box-Muller cosine
  * branch; the same bits as components/model/plant.py standard_normal with glibc. */
+#include "portable.h"
+
 #include <math.h>
 
 #include "noise.h"

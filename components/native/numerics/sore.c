@@ -1,6 +1,8 @@
 /* SORE ramp propagator: the Taylor series for h|A| < 1, Cayley-Hamilton's closed
  * form in real arithmetic beyond; see components/model/reset_element.py sore_ramp_propagator,
  * whose operations (and their order) this repeats so both give the same bits. */
+#include "portable.h"
+
 #include <math.h>
 
 #include "sore.h"
