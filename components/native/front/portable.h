@@ -2,14 +2,13 @@
  * link several FMUs into one binary, whatever the compiler and its default flags.
  *
  * Floating-point contraction off: a * b + c is a multiplication rounded, then an addition rounded, as in the
- * Python cores, never one fused multiply-add (which clang does by default within an expression, and GCC across
- * expressions in its GNU modes, on any target with FMA: aarch64, x86-64 with -march=haswell). Each compiler
- * reads its own form and ignores the others':
+ * Python cores, never one fused multiply-add (which clang does by default within an expression, GCC across
+ * expressions in its GNU modes, and MSVC before Visual Studio 2022 with /arch:AVX2, on any target with FMA:
+ * aarch64, x86-64 with -march=haswell). Each compiler reads its own form, and none sees the others':
  *   clang (and clang-cl, Apple clang, zig cc, icx)   #pragma STDC FP_CONTRACT OFF, the C99 form (C99 7.12.2)
- *   MSVC                                             #pragma fp_contract(off)
+ *   MSVC                                             #pragma fp_contract(off), which holds under /fp:fast too
  *   GCC, which ignores the STDC form                 #pragma GCC optimize("fp-contract=off"), as -ffp-contract=off
- * Flags that change floating-point semantics on purpose (-ffast-math, -ffp-contract=fast with clang, /fp:fast)
- * override these; the defaults do not.
+ * clang's -ffp-contract=fast and -ffast-math override the pragma: an importer must not ask for them.
  *
  * symbols.h (generated per model by components/packaging/native_build.py): each internal name of external
  * linkage as a name with the model's prefix (CgLp_machine_setup), so that the six FMUs link into one binary;
