@@ -8,9 +8,10 @@ source builds by an importer, and several FMUs linked into one binary.
    input that calls no libm function (PiezoPlant: hysteresis off, no noise, so neither Bouc-Wen's exp nor the
    noise's log and cos; CgLp: omega_r = 50 rad/s, where R's propagator is its Taylor series, not cosh/cos/exp;
    the filters use none). The shipped x86-64 Linux binary's bits are also those of the shipped aarch64-linux
-   binaries under qemu-user, of the Windows DLLs under wine, and of the FMU's own sources rebuilt by zig cc (clang)
-   with its default floating-point flags at -O2, for aarch64-linux under qemu and for x86-64 with -march=haswell:
-   both fuse a * b + c into one FMA unless the sources say otherwise (a control shows it).
+   binaries under qemu-user, of the Windows DLLs under wine, and of the FMU's own sources rebuilt with the
+   compiler's default floating-point flags at -O2: by zig cc (clang) for aarch64-linux under qemu and for x86-64
+   with -march=haswell, and by GCC for x86-64 with -march=haswell. Each fuses a * b + c into one FMA unless the
+   sources say otherwise (a control shows it).
 3. fmpy.build.build_platform_binary builds each FMI 3.0 FMU from its sources/buildDescription.xml (valid against
    the schema fmpy ships), and the rebuilt FMU gives the shipped one's bits in fmpy.
 4. The six FMUs of one FMI version, each compiled with its FMI2_FUNCTION_PREFIX / FMI3_FUNCTION_PREFIX against the
@@ -228,14 +229,28 @@ def source_files(fmu):
 
 
 def rebuild(fmu, folder, target, flags=(), sources=None):
-    """The FMU's sources/ compiled as an importer would: zig cc -target ``target`` -O2, clang's default
-    floating-point flags (contraction on), ``flags`` added; the library's path."""
+    """The FMU's sources/ compiled as an importer would: -O2 and the compiler's default floating-point flags
+    (contraction on), ``flags`` added; by zig cc -target ``target``, or by GCC (``target`` "gcc"); the library's
+    path."""
     sources = Path(sources or fmu.folder / "sources")
     out = Path(folder) / f"{fmu.model}-{target}.so"
-    proc = subprocess.run([*zig_or_skip(), "-target", target, "-O2", "-fPIC", "-shared", *flags,
-                           *source_files(fmu), "-o", str(out), "-lm"], cwd=sources, capture_output=True, text=True)
+    command = [gcc_or_skip()] if target == "gcc" else [*zig_or_skip(), "-target", target]
+    proc = subprocess.run([*command, "-O2", "-fPIC", "-shared", *flags, *source_files(fmu), "-o", str(out), "-lm"],
+                          cwd=sources, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return out
+
+
+def gcc_or_skip():
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        pytest.skip("no gcc")
+    return gcc
+
+
+def haswell_or_skip():
+    if not {"fma", "avx2"} <= set(Path("/proc/cpuinfo").read_text().split()):
+        pytest.skip("this CPU runs no -march=haswell code (FMA, AVX2)")
 
 
 @pytest.mark.parametrize("model", STATEFUL)
@@ -255,26 +270,33 @@ def test_sources_rebuilt_by_clang_for_aarch64_give_the_shipped_bits(unzipped, ho
 
 
 @pytest.mark.parametrize("model", STATEFUL)
-def test_sources_rebuilt_by_clang_for_haswell_give_the_shipped_bits(unzipped, hosts, shipped, model, tmp_path):
-    if not {"fma", "avx2"} <= set(Path("/proc/cpuinfo").read_text().split()):
-        pytest.skip("this CPU runs no -march=haswell code (FMA, AVX2)")
+@pytest.mark.parametrize("compiler", ("clang", "gcc"))
+def test_sources_rebuilt_for_haswell_give_the_shipped_bits(unzipped, hosts, shipped, model, compiler, tmp_path):
+    """GCC in its default GNU mode contracts across expressions (-ffp-contract=fast), clang within one."""
+    haswell_or_skip()
     fmu = unzipped[model]
-    library = rebuild(fmu, tmp_path, "x86_64-linux-gnu.2.17", ["-march=haswell"])
+    library = rebuild(fmu, tmp_path, "gcc" if compiler == "gcc" else "x86_64-linux-gnu.2.17", ["-march=haswell"])
     assert run_host(hosts["x86_64"], write_job(fmu, tmp_path, library)) == shipped[model]
 
 
-def test_without_the_pragmas_the_same_rebuild_fuses_and_differs(unzipped, version, hosts, shipped, tmp_path):
-    """The control of the two tests above: with portable.h's pragmas taken out, clang's rebuild for aarch64 gives
-    other bits, so those tests see contraction where it happens."""
+@pytest.mark.parametrize("compiler", ("clang-aarch64", "gcc-haswell"))
+def test_without_the_pragmas_the_same_rebuild_fuses_and_differs(unzipped, version, hosts, shipped, compiler,
+                                                                 tmp_path):
+    """The control of the tests above: with portable.h's pragmas taken out, the same rebuild gives other bits, so
+    those tests see contraction where it happens."""
     fmu = unzipped["HinfController"]
     sources = tmp_path / "sources"
     shutil.copytree(fmu.folder / "sources", sources)
     header = (sources / "portable.h").read_text()
     (sources / "portable.h").write_text(re.sub(r"#pragma [^\n]*", "", header))
-    library = rebuild(fmu, tmp_path, "aarch64-linux-gnu.2.17", sources=sources)
-    found = run_host(aarch64_or_skip(hosts), write_job(fmu, tmp_path, library))
+    if compiler == "gcc-haswell":
+        haswell_or_skip()
+        host, library = hosts["x86_64"], rebuild(fmu, tmp_path, "gcc", ["-march=haswell"], sources=sources)
+    else:
+        host, library = aarch64_or_skip(hosts), rebuild(fmu, tmp_path, "aarch64-linux-gnu.2.17", sources=sources)
+    found = run_host(host, write_job(fmu, tmp_path, library))
     differing = sum(a != b for a, b in zip(found, shipped["HinfController"]))
-    print(f"FMI {version} HinfController without the pragmas: {differing} of {STEPS} rows differ")
+    print(f"FMI {version} HinfController without the pragmas, {compiler}: {differing} of {STEPS} rows differ")
     assert differing > STEPS // 2
 
 

@@ -212,7 +212,8 @@ def _missing_binary(names, model_identifier, suffixes):
         parts = name.split("/")
         if len(parts) == 3 and parts[0] == "binaries" and parts[1] in suffixes and parts[2]:
             folders.setdefault(parts[1], []).append(parts[2])
-    for platform, files in sorted(folders.items()):
+    here = ("linux64", "x86_64-linux")           # the folders an importer on this kind of machine loads: named first
+    for platform, files in sorted(folders.items(), key=lambda item: (item[0] not in here, item[0])):
         library = model_identifier + suffixes[platform]
         if library not in files:
             return (f"modelIdentifier '{model_identifier}' names no binary: binaries/{platform}/ has "

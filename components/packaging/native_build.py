@@ -45,7 +45,8 @@ from xml.dom.minidom import parseString
 from ..fmi.description import model_description
 from .files import archive_bytes, write_atomically
 from .fmu_check import NATIVE_BUILDER, FMUFileError, announce_rebuilds, generation_tool, guid_for, plan_builds
-from .toolchains import PLATFORMS, Platform, ToolchainError, build, external_symbols, standard_header, universal_macho
+from .toolchains import (PLATFORMS, Platform, ToolchainError, build, compiler, external_symbols, install_hint,
+                         missing_platforms, standard_header, universal_macho)
 
 if TYPE_CHECKING:
     from collections.abc import Iterable
@@ -407,7 +408,8 @@ def symbols_header(model: str, names: Iterable[str]) -> str:
 
 
 def build_description(model: str, files: Iterable[str]) -> bytes:
-    """sources/buildDescription.xml of an FMI 3.0 FMU (FMI 3.0 2.5.1): one build configuration, every platform,
+    """sources/buildDescription.xml of an FMI 3.0 FMU (FMI 3.0's build description of source FMUs): one build
+    configuration for every platform,
     the C files in one C99 set; the importer's own flags suffice (portable.h pins what the bits need)."""
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
     config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model,
@@ -421,7 +423,6 @@ def build_description(model: str, files: Iterable[str]) -> bytes:
 
 def available_platforms() -> list[Platform]:
     """The platforms an installed compiler builds (toolchains.compiler)."""
-    from .toolchains import compiler
     return [p for p in PLATFORMS if compiler(p) is not None]
 
 
@@ -475,7 +476,6 @@ def build_native(out_dir: str | os.PathLike[str] = "fmus/native", require_platfo
         raise NativeBuildError(f"FMI version {fmi_version!r}: the native FMUs are FMI 2 or 3")
     platforms = available_platforms()
     if require_platforms and len(platforms) < len(PLATFORMS):
-        from .toolchains import install_hint, missing_platforms
         raise NativeBuildError(f"no C compiler for {', '.join(missing_platforms())}: {install_hint()}")
     models = list(_slaves()) if models is None else list(models)
     with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1)) as pool:    # compilers in parallel

@@ -32,7 +32,7 @@ CFLAGS = ("-std=c99", "-O3", "-ffp-contract=off", "-Wall", "-Wextra")
 LINUX_FLAGS = ("-fPIC", "-shared", "-fvisibility=hidden", "-s", "-lm")
 WINDOWS_FLAGS = ("-shared", "-s")
 MINGW_FLAGS = ("-shared", "-static-libgcc", "-s", "-Wl,--no-insert-timestamp")
-DARWIN_FLAGS = ("-shared", "-fvisibility=hidden")
+DARWIN_FLAGS = ("-shared", "-fvisibility=hidden", "-s")   # -s: no debug map naming the build folder
 MINGW = "x86_64-w64-mingw32-gcc"
 OLDEST_GLIBC = "2.17"
 
