@@ -18,6 +18,7 @@ source builds by an importer, and several FMUs linked into one binary.
    standard's headers, link into one shared library, and the C host runs two of them from it with the shipped bits.
 """
 import os
+import platform
 import re
 import shutil
 import subprocess
@@ -63,13 +64,13 @@ def version(request):
 
 
 @pytest.fixture(scope="module")
-def fmus(request, version):
+def native_of_version(request, version):
     return request.getfixturevalue("native_fmus" if version == 2 else "native3_fmus")
 
 
 @pytest.fixture(scope="module")
-def unzipped(fmus, version, tmp_path_factory):
-    return c_host.unzip_all(fmus, tmp_path_factory, f"portable{version}", MODELS)
+def unzipped(native_of_version, version, tmp_path_factory):
+    return c_host.unzip_all(native_of_version, tmp_path_factory, f"portable{version}", MODELS)
 
 
 def zig_or_skip():
@@ -122,6 +123,7 @@ def without_compilers(tmp_path):
     return {**os.environ, "PATH": str(folder)}, [sys.executable, "-c", code]
 
 
+@pytest.mark.skipif(platform.machine() != "x86_64", reason="the notices of an x86-64 machine")
 def test_a_platform_no_compiler_builds_is_a_notice_or_with_require_platforms_an_error(tmp_path):
     env, rdob = without_compilers(tmp_path)
     out = tmp_path / "native3"
@@ -214,8 +216,8 @@ def aarch64_or_skip(hosts):
 def shipped(unzipped, version, hosts, tmp_path_factory):
     """model -> the rows of the shipped x86-64 Linux binary: the reference."""
     folder = tmp_path_factory.mktemp("shipped")
-    platform = "linux64" if version == 2 else "x86_64-linux"
-    return {model: run_host(hosts["x86_64"], write_job(unzipped[model], folder, unzipped[model].binary(platform)))
+    linux = "linux64" if version == 2 else "x86_64-linux"
+    return {model: run_host(hosts["x86_64"], write_job(unzipped[model], folder, unzipped[model].binary(linux)))
             for model in STATEFUL}
 
 
@@ -312,6 +314,23 @@ def test_windows_dll_under_wine_gives_the_x86_64_bits(unzipped, wine, wine_hosts
     fmu = unzipped[model]
     dll = fmu.binary("win64" if fmu.md.fmiVersion == "2.0" else "x86_64-windows")
     assert run_host([*command, wine_hosts], write_job(fmu, tmp_path, dll, windows=True), env) == shipped[model]
+
+
+@pytest.mark.parametrize("model", ("PiezoPlant", "Reference"))
+def test_the_shipped_binary_gives_the_python_cores_bits_where_libm_is_called(fmus, native_fmus, model):
+    """Bouc-Wen's exp, the noise's log and cos, Reference's sin, at their defaults over 4000 steps: the native FMU
+    (its binary linked against glibc 2.17's symbol versions) and the pythonfmu FMU (the Python cores, CPython's
+    math on this machine's libm) in fmpy."""
+    from fmpy import simulate_fmu
+    t = np.arange(STEPS) * TS
+    signal = None
+    if model == "PiezoPlant":
+        signal = np.zeros(STEPS, dtype=[("time", float), ("u", float)])
+        signal["time"], signal["u"] = t, 20.0 * np.sin(2 * np.pi * 37.0 * t)
+    results = [simulate_fmu(str(kind[model]), stop_time=t[-1], step_size=TS, output_interval=TS, input=signal,
+                            fmi_type="CoSimulation") for kind in (fmus, native_fmus)]
+    for name in results[0].dtype.names:
+        assert np.array_equal(results[0][name], results[1][name]), (model, name)
 
 
 # --- 3. fmpy builds the FMI 3.0 FMUs from their sources -------------------------------------------------------------
