@@ -35,6 +35,7 @@ import hashlib
 import io
 import json
 import logging
+import math
 import os
 import sys
 import tempfile
@@ -47,7 +48,8 @@ from typing import IO, TYPE_CHECKING, Any
 
 from components.packaging.files import strict_json, umask, write_atomically
 
-from .spec import HARMONICS, METRICS, SpecError, check_parameters, harmonic_column, harmonic_of, load, points
+from ..observer import metrics as registry
+from .spec import METRICS, SpecError, check_parameters, load, points
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
@@ -73,6 +75,11 @@ and a lost task's rerun small."""
 TASKS_PER_WORKER = 4
 """Tasks per worker a sweep is cut into (fewer points per task for a small sweep, so that every worker
 has some), and in flight at a time."""
+WORKER_ENVIRON = {"MALLOC_TRIM_THRESHOLD_": None}
+"""The local workers' environment beside Dask's (None: not set). Dask sets MALLOC_TRIM_THRESHOLD_=65536 by
+default, which also fixes glibc's mmap threshold at 128 KiB: every larger temporary of a point (its rows, the
+FFT's buffers) is then mapped and unmapped anew, page by page, and a point's metrics cost 1.3 ms more CPU.
+A point frees what it allocates, so the workers' memory stays flat without it."""
 ROW_GROUP = 4096
 """Rows per row group of results.parquet: what the tables hold in memory while they are written."""
 
@@ -164,17 +171,10 @@ def run_point(point: Point, key: str, token: str, wanted: Collection[str] | None
 
 
 def outcome_columns(result: RunResult) -> Row:
-    """A RunResult as table columns: status, every metric it has (largest_internal flattened as
-    largest_internal_<key>, harmonics_nm2 as harmonics_nm2.<k>), wall_time, guid_<model>; and
-    ``metrics``, the names of the run's metrics (what a rerun may take from the journal)."""
-    row = {"status": result.status["status"]}
-    for name, value in result.metrics.items():
-        if name == "largest_internal":
-            row |= {f"largest_internal_{k}": v for k, v in value.items()}
-        elif name == HARMONICS:
-            row |= {harmonic_column(k): v for k, v in value.items()}
-        else:
-            row[name] = value
+    """A RunResult as table columns: status, every metric it has (registry.as_columns: largest_internal
+    flattened as largest_internal_<field>, harmonics_nm2 as harmonics_nm2.<k>), wall_time, guid_<model>;
+    and ``metrics``, the names of the run's metrics (what a rerun may take from the journal)."""
+    row = {"status": result.status["status"], **registry.as_columns(result.metrics)}
     row["wall_time"] = result.status["wall_time"]
     for entry in result.status["instances"].values():
         if "guid" in entry:
@@ -185,16 +185,8 @@ def outcome_columns(result: RunResult) -> Row:
 
 def run_metrics(spec: Spec) -> set[str]:
     """The names of orchestrator.run's metrics the spec's columns come from (harmonics_nm2.<k>:
-    harmonics_nm2, largest_internal_<key>: largest_internal)."""
-    names = set()
-    for metric in spec.metrics:
-        if metric == HARMONICS or harmonic_of(metric) is not None:
-            names.add(HARMONICS)
-        elif metric.startswith("largest_internal_"):
-            names.add("largest_internal")
-        else:
-            names.add(metric)
-    return names
+    harmonics_nm2, largest_internal_<field>: largest_internal)."""
+    return {(registry.BY_NAME.get(column) or registry.owner(column)).name for column in spec.metrics}
 
 
 def _one_line(exc: BaseException) -> str:
@@ -202,17 +194,18 @@ def _one_line(exc: BaseException) -> str:
 
 
 # --- the sweep -------------------------------------------------------------------------
-def prepare(spec_path: str | Path,
-            fmu_dir: str | Path = "fmus") -> tuple[Spec, list[Point], dict[str, bytes], dict[str, ModelVariable]]:
+def prepare(spec_path: str | Path, fmu_dir: str | Path = "fmus",
+            native: bool = False) -> tuple[Spec, list[Point], dict[str, bytes], dict[str, ModelVariable]]:
     """(spec, points, files): the spec read and checked against the topologies and the FMUs'
-    model descriptions before anything runs; the FMU bundle the points need."""
+    model descriptions before anything runs; the FMU bundle the points need (``native``: the
+    kind of the points whose spec does not set it)."""
     from ..cosim.info import read_description
     from ..experiment import resolve
     spec = load(spec_path)
     topologies = {}
     for name in spec.topologies:
         topologies[name], _ = resolve(name)
-    kinds = {spec.settings.get("native", False)} | set(spec.grid.get("native", []))
+    kinds = set(spec.grid.get("native", [])) or {spec.settings.get("native", native)}
     files = bundle(fmu_dir, kinds)
     descriptions = {}
     prefix = "" if False in kinds else "native/"
@@ -224,7 +217,7 @@ def prepare(spec_path: str | Path,
                 descriptions[path.stem] = read_description(str(path))
     met = check_parameters(spec, topologies, descriptions)
     integer = {"seed"} | {name for name, variable in met.items() if variable.type == "Integer"}
-    return spec, points(spec, integer), files, met
+    return spec, points(spec, integer, native), files, met
 
 
 class Journal:
@@ -267,12 +260,15 @@ class Journal:
                 sink.write(b"\n")
                 self.torn = False
 
+            offset = sink.seek(0, os.SEEK_END)
+
             def append(row: Row) -> None:
-                data = (strict_json(row) + "\n").encode()
-                offset = sink.tell()
+                nonlocal offset
+                data = (_line(row) + "\n").encode()
                 sink.write(data)
                 sink.flush()
                 self._index(row, offset, len(data))
+                offset += len(data)
             yield append
 
     def rows(self, todo: Sequence[Point]) -> Iterator[Row]:
@@ -287,6 +283,16 @@ class Journal:
                     yield json.loads(f.read(entry[1]))
 
 
+def _line(row: Row) -> str:
+    """strict_json of a journal row, the common case first: its values are Python scalars and lists of names,
+    and only a float that is not finite needs more than json.dumps (a point's 200 values cost 2 ms otherwise)."""
+    plain = {k: None if type(v) is float and not math.isfinite(v) else v for k, v in row.items()}
+    try:
+        return json.dumps(plain, allow_nan=False)
+    except (TypeError, ValueError):    # a numpy scalar or another type: strict_json's conversions
+        return strict_json(row)
+
+
 DEFAULT_METRIC = "rms_error_nm"
 
 
@@ -294,10 +300,10 @@ def check_metric(metric: str | None) -> None:
     """A metric the heat maps can show (None: the default): a metric column, wall_time, or
     harmonics_nm2.<k> (the error power at the k-th harmonic of the reference; empty cells where
     a run has none)."""
-    if metric is None or metric in METRICS or metric == "wall_time" or harmonic_of(metric) is not None:
+    if metric is None or metric in METRICS or metric == "wall_time" or registry.keyed_of(metric) is not None:
         return
-    raise SpecError(f"--metric: unknown metric {metric!r} (metrics: {', '.join(METRICS)}, wall_time, "
-                    f"{HARMONICS}.<k> for k = 1, 2, ...)")
+    keyed = ", ".join(f"{m.name}.<{'k' if m.indexed else 'instance'}>" for m in registry.REGISTRY if m.keyed)
+    raise SpecError(f"--metric: unknown metric {metric!r} (metrics: {', '.join(METRICS)}, wall_time, {keyed})")
 
 
 def heat_map_metric(spec: Spec, metric: str | None) -> str:
@@ -306,27 +312,36 @@ def heat_map_metric(spec: Spec, metric: str | None) -> str:
     if metric is None:
         if spec.wants(DEFAULT_METRIC):
             return DEFAULT_METRIC
-        first = spec.metrics[0]
-        return harmonic_column(1) if first == HARMONICS else first
+        for first in spec.metrics:             # a keyed metric's first column is known only for indexed keys
+            keyed = registry.BY_NAME.get(first)
+            if keyed is None or not keyed.keyed:
+                return first
+            if keyed.indexed:
+                return f"{first}.1"
+        return "wall_time"
     if metric != "wall_time" and not spec.wants(metric):
         raise SpecError(f"--metric: {metric!r} is not among the spec's metrics ({', '.join(spec.metrics)})")
     return metric
 
 
 def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, workers: int | None = None,
-          fmu_dir: str | Path = "fmus", metric: str | None = None, stream: IO[str] | None = None) -> int:
+          fmu_dir: str | Path = "fmus", metric: str | None = None, stream: IO[str] | None = None,
+          native: bool = False) -> int:
     """Run the spec into ``out``; returns the exit status (0, or 1 when some point failed).
+    ``native``: the C FMUs for the points whose spec does not set native.
     The summary line goes to ``stream`` (stdout), the progress bar to stderr on a terminal.
     ``metric``: the heat maps' (heat_map_metric)."""
+    from ..experiment import resolve
     stream = stream or sys.stdout
     check_metric(metric)
-    spec, todo_points, files, met = prepare(spec_path, fmu_dir)
+    spec, todo_points, files, met = prepare(spec_path, fmu_dir, native)
     metric = heat_map_metric(spec, metric)
     wanted = run_metrics(spec)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     journal = Journal(out / "points.jsonl")
-    todo = [p for p in todo_points if not journal.done(p.point_id, wanted)]
+    has = {name: wanted & {m.name for m in registry.chosen(resolve(name)[0], None)} for name in spec.topologies}
+    todo = [p for p in todo_points if not journal.done(p.point_id, has[p.topology])]   # of the metrics it has
     from ..progress import Points
     progress = Points(len(todo_points), len(todo_points) - len(todo))
     started = time.monotonic()
@@ -354,6 +369,10 @@ def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, 
     return 1 if statuses.get(FAILED) else 0
 
 
+_FIXED = {"status", "wall_time", "metrics", *METRICS}
+"""The columns of outcome_columns that journal_row places itself."""
+
+
 def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
     """One row of the journal (points.jsonl): point_id, topology, the point's names, every outcome column
     (null for a metric the run did not compute), attempts, error, and ``metrics``, the run's metrics
@@ -365,7 +384,7 @@ def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
         row["status"] = outcome["status"]
         row |= {m: outcome.get(m) for m in METRICS}
         row["wall_time"] = outcome["wall_time"]
-        row |= {k: v for k, v in outcome.items() if k.startswith("guid_") or harmonic_of(k) is not None}
+        row |= {k: v for k, v in outcome.items() if k not in _FIXED}         # the GUIDs and the keyed metrics
         error, computed = None, outcome["metrics"]
     else:
         row["status"] = FAILED
@@ -403,8 +422,11 @@ def execute(todo: Sequence[Point], files: dict[str, bytes], record: Recorder, sc
     begin = time.monotonic()
     try:
         if scheduler is None:
-            # the local scheduler runs here: a task that kills its worker is tried on one more
-            with dask.config.set({"distributed.scheduler.allowed-failures": TRIES - 1}):
+            # the local scheduler runs here: a task that kills its worker is tried on one more; the workers keep
+            # glibc's own malloc thresholds (WORKER_ENVIRON)
+            with dask.config.set({"distributed.scheduler.allowed-failures": TRIES - 1,
+                                  **{f"distributed.nanny.pre-spawn-environ.{k}": v
+                                     for k, v in WORKER_ENVIRON.items()}}):
                 cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
                                        processes=True, host="127.0.0.1", dashboard_address=None,
                                        silence_logs=logging.CRITICAL)   # shutdown races log ERRORs
@@ -497,29 +519,47 @@ def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], 
 def columns(spec: Spec, rows: Iterable[Row]) -> list[str]:
     """Column order: point_id, topology, the spec's names, status, the spec's metrics (metric_columns),
     wall_time, GUIDs, worker, attempts, error."""
-    guids, order = set(), 0
+    guids, keys = set(), {}
     for r in rows:
         guids.update(k for k in r if k.startswith("guid_"))
-        order = max(order, max((harmonic_of(k) or 0 for k in r), default=0))
-    return _columns(spec, guids, order)
+        _seen_keys(keys, r)
+    return _columns(spec, guids, keys)
 
 
-def _columns(spec, guids, order):
-    """columns, from the GUID columns and the highest harmonic of the rows."""
-    return (["point_id", "topology"] + spec.columns + ["status"] + _metric_columns(spec, order)
+def _seen_keys(keys: dict[str, dict[str, None]], row: Row) -> None:
+    """Add the keys of the row's keyed metric columns (name.<key>) to ``keys`` {metric: {key: None}}."""
+    for column in row:
+        keyed = registry.keyed_of(column)
+        if keyed is not None:
+            keys.setdefault(keyed[0].name, {})[keyed[1]] = None
+
+
+def _columns(spec, guids, keys):
+    """columns, from the GUID columns and the keys of the keyed metrics seen in the rows."""
+    return (["point_id", "topology"] + spec.columns + ["status"] + _metric_columns(spec, keys)
             + ["wall_time"] + sorted(guids) + ["worker", "attempts", "error"])
 
 
 def metric_columns(spec: Spec, rows: Iterable[Row]) -> list[str]:
-    """The metrics the spec asks for, in its order; harmonics_nm2 stands for harmonics_nm2.1, .2, ...,
-    as many as the row with the most."""
-    return _metric_columns(spec, max((harmonic_of(k) or 0 for r in rows for k in r), default=0))
+    """The metrics the spec asks for, in its order; a keyed metric stands for its columns: harmonics_nm2
+    for harmonics_nm2.1, .2, ..., as many as the row with the most; reset_counts for reset_counts.<instance>
+    of every instance the rows have, in the order they come."""
+    keys = {}
+    for r in rows:
+        _seen_keys(keys, r)
+    return _metric_columns(spec, keys)
 
 
-def _metric_columns(spec, order):
+def _metric_columns(spec, keys):
     names = []
     for metric in spec.metrics:
-        group = [harmonic_column(k) for k in range(1, order + 1)] if metric == HARMONICS else [metric]
+        keyed = registry.BY_NAME.get(metric)
+        if keyed is not None and keyed.keyed:
+            seen = keys.get(metric, {})
+            order = range(1, max(map(int, seen), default=0) + 1) if keyed.indexed else seen
+            group = [f"{metric}.{k}" for k in order]
+        else:
+            group = [metric]
         names += [name for name in group if name not in names]
     return names
 
@@ -529,17 +569,17 @@ def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
     """results.csv and results.parquet from ``rows()`` (one row per point, in spec order; called twice:
     once for the columns and their types, once to write), both streamed, the Parquet file in row
     groups of ROW_GROUP rows. Returns (columns, {status: count}, every row cut to the names ``keep``)."""
-    guids, order, kinds, statuses, kept = set(), 0, {}, {}, []
+    guids, keys, kinds, statuses, kept = set(), {}, {}, {}, []
     for row in rows():
+        _seen_keys(keys, row)
         for name, value in row.items():
             if name.startswith("guid_"):
                 guids.add(name)
-            order = max(order, harmonic_of(name) or 0)
             if value is not None:
                 kinds.setdefault(name, set()).add(_kind(value))
         statuses[row["status"]] = statuses.get(row["status"], 0) + 1
         kept.append({n: row.get(n) for n in keep})
-    names = _columns(spec, guids, order)
+    names = _columns(spec, guids, keys)
     import pyarrow as pa
     import pyarrow.parquet as pq
     types = [_ARROW_TYPES.get(frozenset(kinds.get(n, ())), "string") for n in names]

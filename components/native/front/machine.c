@@ -130,21 +130,13 @@ int exit_initialization(Instance *inst, int running) {
 
 /* --- held inputs and outputs -------------------------------------------------------------------- */
 
-/* The value references of one causality (INPUT: Machine.held's order), in table order (found
- * once: the table is constant), so that a step checks its one to three outputs, not every
- * variable. */
+/* The value references of one causality (INPUT: Machine.held's order), in table order: constant
+ * tables of variables.h, so that a step checks its one to three outputs, not every variable, and
+ * nothing is initialised at run time (two threads may instantiate at once). */
 static size_t vrs_of(Causality causality, const size_t **vrs) {
-    static size_t list[2][N_VARIABLES];
-    static long count[2] = {-1, -1};
-    int which = causality == INPUT;
-    if (count[which] < 0) {
-        long found = 0;
-        for (size_t vr = 0; vr < N_VARIABLES; vr++)
-            if (VARIABLES[vr].causality == causality) list[which][found++] = vr;
-        count[which] = found;
-    }
-    *vrs = list[which];
-    return (size_t)count[which];
+    static const size_t inputs[] = INPUT_VRS, outputs[] = OUTPUT_VRS;
+    *vrs = causality == INPUT ? inputs : outputs;
+    return causality == INPUT ? N_INPUT_VRS : N_OUTPUT_VRS;
 }
 
 /* Exchange the current inputs with those instant k took (Machine.held); twice restores them.
@@ -470,17 +462,13 @@ int me_set_time(Instance *inst, double time, const char *call) {
 }
 
 int me_array(Instance *inst, MeArray what, double x[], size_t n, const char *call) {
-    static const char *const names[] = {"states", "states", "derivatives", "event indicators"};
-    if (what == ME_NOMINALS) {
-        if (n != MODEL_N_STATES || (n > 0 && !x))
-            return refuse(inst, "%s%s: %lu nominals asked for, %s has %d states", VERSION.prefix, call,
-                          (unsigned long)n, MODEL_NAME, MODEL_N_STATES);
-        for (size_t i = 0; i < n; i++) x[i] = 1.0;
-        return 1;
-    }
+    static const char *const names[] = {"states", "states", "derivatives", "event indicators", "nominals"};
     if (!check_length(inst, x, n, what == ME_INDICATORS ? MODEL_N_INDICATORS : MODEL_N_STATES, call, names[what]))
         return 0;
     switch (what) {
+    case ME_NOMINALS: /* of the parameters as set: those of the model description at their defaults */
+        if (n > 0) model_me_nominals(inst, x);
+        return 1;
     case ME_SET_STATES:
         for (size_t i = 0; i < n; i++)
             if (!isfinite(x[i]))
@@ -503,4 +491,47 @@ int me_array(Instance *inst, MeArray what, double x[], size_t n, const char *cal
                               (unsigned long)i + 1, nonfinite_text(x[i]));
         return 1;
     }
+}
+
+/* A derivative of a continuous state, or a Real output: what a directional derivative is of. */
+static int is_unknown(unsigned vr) {
+    if (vr >= VR_FIRST_DERIVATIVE && vr < VR_FIRST_DERIVATIVE + MODEL_N_STATES) return 1;
+    return vr < N_VARIABLES && VARIABLES[vr].causality == OUTPUT && VARIABLES[vr].type == REAL;
+}
+
+/* A continuous state or an input: what a directional derivative is taken along. */
+static int is_known(unsigned vr) {
+    if (vr >= VR_FIRST_STATE && vr < VR_FIRST_STATE + MODEL_N_STATES) return 1;
+    return vr < N_VARIABLES && VARIABLES[vr].causality == INPUT;
+}
+
+int me_directional(Instance *inst, const unsigned unknowns[], size_t n_unknowns, const unsigned knowns[],
+                   size_t n_knowns, const double seed[], double sensitivity[], const char *call) {
+    double s[N_VARIABLES], d[N_VARIABLES]; /* seeds and sensitivities by value reference */
+    if (!core(inst)->m.me)
+        return refuse(inst,
+                      "%s%s: directional derivatives are those of model exchange, this instance runs co-simulation",
+                      VERSION.prefix, call);
+    if (!check_array(inst, unknowns, n_unknowns, "unknowns") || !check_array(inst, knowns, n_knowns, "knowns") ||
+        !check_array(inst, seed, n_knowns, "seed") || !check_array(inst, sensitivity, n_unknowns, "sensitivity"))
+        return 0;
+    for (size_t i = 0; i < n_unknowns; i++)
+        if (!is_unknown(unknowns[i]))
+            return refuse(inst, "%s%s: value reference %u is not a state derivative or a Real output of %s",
+                          VERSION.prefix, call, unknowns[i], MODEL_NAME);
+    memset(s, 0, sizeof s);
+    for (size_t i = 0; i < n_knowns; i++) {
+        if (!is_known(knowns[i]))
+            return refuse(inst, "%s%s: value reference %u is not a continuous state or an input of %s", VERSION.prefix,
+                          call, knowns[i], MODEL_NAME);
+        if (!isfinite(seed[i]))
+            return refuse(inst, "%s%s: seed %lu = %s is not finite", VERSION.prefix, call, (unsigned long)i + 1,
+                          nonfinite_text(seed[i]));
+        s[knowns[i]] += seed[i];
+    }
+    if (core(inst)->m.stale && !machine_setup(inst)) return 0;
+    memset(d, 0, sizeof d);
+    model_me_directional(inst, s, d);
+    for (size_t j = 0; j < n_unknowns; j++) sensitivity[j] = d[unknowns[j]];
+    return 1;
 }

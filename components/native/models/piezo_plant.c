@@ -22,6 +22,7 @@ struct ModelState {
     double A[STATES_MAX][STATES_MAX]; /* components/model/plant.py augmented() */
     double B[INPUTS_MAX][STATES_MAX]; /* input columns */
     double C[4];                      /* (1 + gain_error) C_P on x_P */
+    double nominal[STATES_MAX];       /* model exchange: the states' nominals (cores.state_nominals) */
     int n, inputs, pole;              /* states, input columns, amplifier pole on */
     double u_max, noise_std, sensor_gain, slew_rate;
     int hysteresis;
@@ -98,6 +99,22 @@ static void augment(ModelState *m, double gain_error, int mode, double w_m, doub
     m->inputs = 2;
 }
 
+/* components/model/cores.py state_nominals: P_n's companion states u_max / w_c^i, w_c = den(0)^(1/4),
+ * the extra mode's u_max / w_m and u_max / w_m^2, the amplifier pole's u_max, unused ones 1. */
+static void nominals(ModelState *m, double den0, int mode, double w_m) {
+    double w_c = sqrt(sqrt(den0)), x = m->u_max;
+    for (int i = 0; i < STATES_MAX; i++) m->nominal[i] = 1.0;
+    for (int i = 0; i < 4; i++) {
+        x = x / w_c;
+        m->nominal[i] = x;
+    }
+    if (mode) {
+        m->nominal[4] = m->u_max / w_m;
+        m->nominal[5] = m->u_max / w_m / w_m;
+    }
+    if (m->pole) m->nominal[m->n - 1] = m->u_max;
+}
+
 int model_setup(Instance *inst) {
     ModelState *m = state_of(inst);
     const double *v = vars(inst);
@@ -148,6 +165,7 @@ int model_setup(Instance *inst) {
     augment(m, gain_error, v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency], v[VR_mode_damping], v[VR_mode_gain],
             2.0 * PI * v[VR_amp_bandwidth]);
     m->u_max = v[VR_u_max];
+    nominals(m, den[4], v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency]);
     m->slew_rate = v[VR_slew_rate];
     m->hysteresis = v[VR_hysteresis] != 0.0;
     m->noise_std = v[VR_noise_std];
@@ -259,27 +277,67 @@ int model_me_setup(Instance *inst) {
     return 1;
 }
 
+/* The ME state vector has a slot for each part, whether the parameters use it or not: P_n 0-3, the
+ * extra mode 4-5, the amplifier pole 6 (each slot one meaning and one unit); the state i of A the
+ * slot it fills. */
+static int slot(const ModelState *m, int i) { return m->pole && i == m->n - 1 ? STATES_MAX - 1 : i; }
+
 void model_me_get_states(Instance *inst, double x[]) {
     const ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) x[i] = m->x[i];
+    for (int i = 0; i < STATES_MAX; i++) x[i] = 0.0;
+    for (int i = 0; i < m->n; i++) x[slot(m, i)] = m->x[i];
 }
 
 void model_me_set_states(Instance *inst, const double x[]) {
     ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) m->x[i] = i < m->n ? x[i] : 0.0;
+    for (int i = 0; i < STATES_MAX; i++) m->x[i] = i < m->n ? x[slot(m, i)] : 0.0;
 }
 
 void model_me_derivatives(Instance *inst, double dx[]) {
     const ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) {
-        double acc = 0.0;
-        if (i < m->n) {
-            acc = m->A[i][0] * m->x[0];
-            for (int j = 1; j < m->n; j++) acc += m->A[i][j] * m->x[j];
-            for (int q = 0; q < m->inputs; q++) acc += m->B[q][i] * m->w[q];
-        }
-        dx[i] = acc;
+    for (int i = 0; i < STATES_MAX; i++) dx[i] = 0.0;
+    for (int i = 0; i < m->n; i++) {
+        double acc = m->A[i][0] * m->x[0];
+        for (int j = 1; j < m->n; j++) acc += m->A[i][j] * m->x[j];
+        for (int q = 0; q < m->inputs; q++) acc += m->B[q][i] * m->w[q];
+        dx[slot(m, i)] = acc;
     }
+}
+
+void model_me_nominals(Instance *inst, double nominal[]) {
+    const ModelState *m = state_of(inst);
+    for (int i = 0; i < STATES_MAX; i++) nominal[i] = 1.0;
+    for (int i = 0; i < m->n; i++) nominal[slot(m, i)] = m->nominal[i];
+}
+
+/* dx/dt = A x + B w with w held between the samples: A alone; y and displacement C x. h and u_amp
+ * are held after the first sample (u_amp follows the pole's state); before it they are
+ * model_outputs' functions of u: the clip (1 inside +-u_max), the slew limit (0 where it limits),
+ * the pole, Bouc-Wen's slope (bouc_wen_slope). */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    const double *c = m->C;
+    double x[STATES_MAX], *dx = d + VR_FIRST_DERIVATIVE;
+    for (int i = 0; i < STATES_MAX; i++) x[i] = i < m->n ? s[VR_FIRST_STATE + slot(m, i)] : 0.0;
+    for (int i = 0; i < STATES_MAX; i++) dx[i] = 0.0;
+    for (int i = 0; i < m->n; i++) {
+        double acc = m->A[i][0] * x[0];
+        for (int j = 1; j < m->n; j++) acc += m->A[i][j] * x[j];
+        dx[slot(m, i)] = acc;
+    }
+    double ds = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+    d[VR_y] = ds;
+    d[VR_displacement] = ds / m->sensor_gain;
+    if (m->me.samples) {
+        d[VR_u_amp] = m->pole ? x[m->n - 1] : 0.0;
+        d[VR_h] = 0.0;
+        return;
+    }
+    double u = vars(inst)[VR_u], u_c = command(m, u);
+    int passes = -m->u_max < u && u < m->u_max && u_c == u; /* neither clipped nor slew-limited */
+    double du_amp = m->pole ? x[m->n - 1] : passes ? s[VR_u] : 0.0;
+    d[VR_u_amp] = du_amp;
+    d[VR_h] = m->hysteresis ? bouc_wen_slope(&m->bw, voltage(m, u_c)) * du_amp : 0.0;
 }
 
 void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; }
@@ -313,3 +371,5 @@ void model_event_update(Instance *inst, int *states_changed) {
 }
 
 double model_me_next_time_event(Instance *inst) { return sampler_next(inst, &state_of(inst)->me, MODEL_DEFAULT_STEP); }
+
+MODEL_NO_OWN_EVENTS

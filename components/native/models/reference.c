@@ -5,6 +5,7 @@
 #include <math.h>
 
 #include "checks.h"
+#include "detmath.h"
 
 #define PI 3.141592653589793 /* Python's math.pi */
 
@@ -34,7 +35,7 @@ int model_setup(Instance *inst) {
 void model_outputs(Instance *inst) {
     const ModelState *m = state_of(inst);
     double t = time_at(inst, 0);
-    double r = m->offset + m->amplitude * sin(m->w * t + m->phase);
+    double r = m->offset + m->amplitude * detmath_sin(m->w * t + m->phase);
     vars(inst)[VR_y] = t >= m->step_time && m->step_height != 0.0 ? r + m->step_height : r;
 }
 
@@ -50,4 +51,12 @@ MODEL_ME_ALGEBRAIC
 double model_me_next_time_event(Instance *inst) {
     const ModelState *m = state_of(inst);
     return m->step_height != 0.0 && time_at(inst, 0) < m->step_time ? m->step_time : INFINITY;
+}
+
+MODEL_NO_OWN_EVENTS
+
+/* r(t) has neither states nor inputs. */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    (void)inst, (void)s;
+    d[VR_y] = 0.0;
 }
