@@ -1,5 +1,7 @@
 /* SplitMix64 (Vigna) as a counter-based generator and the Box-Muller cosine
  * branch; the same bits as components/model/plant.py standard_normal (log and cos of detmath.h). */
+#include "portable.h"
+
 #include <math.h>
 
 #include "detmath.h"
