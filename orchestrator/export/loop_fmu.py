@@ -1,0 +1,427 @@
+"""A topology as one FMI 2.0 Co-Simulation FMU: the loop FMU of ``rdob export-fmu``.
+
+One wiring: the loop is not wired again here. ``loop_plan`` asks the master of ``rdob run``
+(orchestrator.cosim.master.CoSimulation, Gauss-Seidel, junctions computed by the master) for the
+StepPlan of the experiment and writes that plan down as C tables (``plan_header``: loop_plan.h).
+loop_front.c, the FMU's FMI front, runs those tables in step_executor.c, the compiled loop of
+``rdob run``, over the component FMUs' own C sources linked statically into the same binary, each
+model's fmi2 functions under the model's name as FMI2_FUNCTION_PREFIX and its other names of
+external linkage prefixed alike (``prefixed_symbols``). Same calls in the same order with the same
+arithmetic: the loop FMU's outputs are ``rdob run --native``'s bits.
+
+The whole-loop FMU has no inputs; its outputs are the run's columns, its parameters every instance
+parameter of the components, named ``instance.parameter`` as ``rdob run --set`` names them, with the
+experiment's values (topology, variant, experiment settings, ``--set``) as start values. The
+controller FMU (``controller=True``) leaves out the plant and the reference: inputs r and y, outputs
+u_p, e, d_hat and reset_count where the topology has them. The junctions' signs are the topology's,
+fixed in the tables.
+"""
+from __future__ import annotations
+
+import atexit
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+import zipfile
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+from xml.dom.minidom import parseString
+
+from components.packaging.files import archive_bytes, write_atomically
+
+from ..cosim.master import CoSimulation
+from ..cosim.plan import Junction
+from ..topologies import COLUMNS
+
+if TYPE_CHECKING:
+    from ..experiment import Experiment
+
+HERE = Path(__file__).resolve().parent
+FRONT = HERE / "loop_front.c"
+EXECUTOR = HERE.parent / "cosim" / "step_executor.c"
+FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+KINDS = {"fmi2SetReal": "SET_REAL", "fmi2GetReal": "GET_REAL", "fmi2GetInteger": "GET_INTEGER"}
+TYPES = {"Real": "PARAM_REAL", "Integer": "PARAM_INTEGER", "Boolean": "PARAM_BOOLEAN"}
+OUTSIDE = ("plant", "reference")          # what the controller FMU leaves to its importer
+INPUTS = {"r": "reference.y", "y": "plant.y"}
+CONTROLLER_OUTPUTS = ("u_p", "e", "d_hat", "reset_count")
+# the flags of step_executor.c's own build (orchestrator/cosim/executor.py): no fused multiply-add
+CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra")
+
+
+class LoopFMUError(RuntimeError):
+    """A loop FMU cannot be made as asked; the message says why in one line."""
+
+
+@dataclass(frozen=True)
+class Part:
+    name: str                  # the instance name in the topology
+    model: str
+    guid: str
+    fmu: Path                  # the component FMU whose sources are linked in
+
+
+@dataclass(frozen=True)
+class Variable:
+    name: str
+    type: str                  # Real, Integer, Boolean
+    causality: str             # output, input, parameter
+    unit: str | None = None
+    description: str | None = None
+    slot: int = -1             # output, input: its signal slot
+    part: int = -1             # parameter: the part it is set on, its value reference there and its start
+    vr: int = -1
+    start: float | int | bool = 0.0
+
+
+@dataclass(frozen=True)
+class LoopPlan:
+    """What loop_plan.h holds: the parts, one communication point's stages, the doStep order, the
+    signal count and the variables (outputs, then inputs, then parameters: their value references)."""
+    identifier: str
+    description: str
+    parts: tuple[Part, ...]
+    stages: tuple[dict, ...]
+    step_order: tuple[int, ...]
+    n_sig: int
+    variables: tuple[Variable, ...]
+    step: float
+    stop_time: float
+
+
+def model_identifier(topology: str, controller: bool) -> str:
+    """'rdob2_gamma0_9_wf1250' for the variant rdob2-gamma0.9-wf1250: a C name, as FMI 2.0 asks."""
+    name = re.sub(r"\W", "_", topology)
+    return f"{name}_controller" if controller else name
+
+
+def loop_plan(experiment: Experiment, controller: bool = False) -> LoopPlan:
+    """The LoopPlan of ``experiment`` (its topology, parameters, step), from the master of ``rdob run``."""
+    from ..experiment import ensure_fmus
+    setup = experiment.setup
+    if experiment.master.mode != "gauss-seidel":
+        raise LoopFMUError(f"the loop FMU runs the Gauss-Seidel master, not '{experiment.master.mode}'")
+    paths = ensure_fmus(experiment.fmu_dir, native=True)
+    sim = CoSimulation(setup.topology, paths, overrides=setup.parameters)
+    try:
+        return _plan(experiment, sim, paths, controller)
+    finally:
+        sim.close()
+
+
+def _plan(experiment, sim, paths, controller):
+    topo = experiment.setup.topology
+    outside = set(OUTSIDE) if controller else set()
+    if controller and "plant" not in sim.instances:
+        raise LoopFMUError(f"topology '{topo.name}' has no plant to leave out")
+    names = [n for n in sim.instances if n not in outside]
+    part_of = {n: i for i, n in enumerate(names)}
+    parts = tuple(Part(n, sim.instances[n].description.modelName, sim.instances[n].description.guid,
+                       Path(paths[sim.instances[n].description.modelName])) for n in names)
+    plan = sim.plan()
+    items = list(plan.free) + [x for stage in plan.ordered for x in ([stage] if type(stage) is Junction else stage)]
+    stages = []
+    for item in items + list(plan.late):
+        if type(item) is Junction:
+            stages.append({"kind": "JUNCTION", "part": -1, "slot": [s for _, s in item.terms],
+                           "sign": [float(sign) for sign, _ in item.terms], "out": list(item.outputs)})
+        elif item.instance.name not in outside:
+            stages.append({"kind": KINDS[item.function.__name__], "part": part_of[item.instance.name],
+                           "vrs": list(item.vrs), "index": [i for i, _ in item.pairs],
+                           "slot": [s for _, s in item.pairs]})
+    step_order = tuple(part_of[s.name] for s in plan.steps if s.name not in outside)
+    variables = _outputs(sim, controller) + _inputs(sim, stages, outside) + _parameters(experiment, sim, names)
+    return LoopPlan(model_identifier(experiment.topology, controller),
+                    f"{topo.description}{' - the controller: all but the plant' if controller else ''}",
+                    parts, tuple(stages), step_order, len(sim.slots), tuple(variables), experiment.step,
+                    experiment.stop_time)
+
+
+def _port_type(sim, port):
+    name, var = port.split(".", 1)
+    inst = sim.instances.get(name)
+    return inst.variables[var].type if inst is not None else "Real"
+
+
+def _outputs(sim, controller):
+    columns = CONTROLLER_OUTPUTS if controller else COLUMNS + ("reset_count", "u_amp")
+    return [Variable(c, _port_type(sim, sim.columns[c]), "output", sim.units.get(sim.columns[c]),
+                     f"{sim.columns[c]}", slot=sim.slots[sim.columns[c]]) for c in columns if c in sim.columns]
+
+
+def _inputs(sim, stages, outside):
+    if not outside:
+        return []
+    inputs = [Variable(n, "Real", "input", sim.units.get(p), f"what {p} gives in the whole loop", slot=sim.slots[p],
+                       start=0.0) for n, p in INPUTS.items()]
+    given = {v.slot for v in inputs} | {s for st in stages if st["kind"] in ("GET_REAL", "GET_INTEGER", "JUNCTION")
+                                        for s in (st["out"] if st["kind"] == "JUNCTION" else st["slot"])}
+    read = {s for st in stages if st["kind"] in ("SET_REAL", "JUNCTION") for s in st["slot"]}
+    missing = [port for port, slot in sim.slots.items() if slot in read - given]
+    if missing:
+        raise LoopFMUError(f"the controller reads {', '.join(missing)}, which only the plant gives "
+                           "(a controller FMU of this DOB input is not offered)")
+    return inputs
+
+
+def _typed(variable, value):
+    if variable.type == "Boolean":
+        return value in (True, 1, "true", "1") if isinstance(value, str) else bool(value)
+    return int(value) if variable.type == "Integer" else float(value)
+
+
+def _parameters(experiment, sim, names):
+    """Every parameter of every part, ``instance.parameter``, the experiment's value as start value."""
+    setup = experiment.setup
+    params = []
+    for i, name in enumerate(names):
+        inst = sim.instances[name]
+        given = {**setup.topology.blocks[name].parameters, **setup.parameters.get(name, {})}
+        for v in inst.description.modelVariables:
+            if v.causality == "parameter":
+                start = _typed(v, given.get(v.name, v.start))
+                params.append(Variable(f"{name}.{v.name}", v.type, "parameter", getattr(v, "unit", None),
+                                       v.description, part=i, vr=v.valueReference, start=start))
+    return params
+
+
+# --- loop_plan.h ----------------------------------------------------------------------------
+
+def _c(value):
+    """A double as an exact C99 literal (hexadecimal: no decimal rounding on either side)."""
+    return float(value).hex()
+
+
+def _array(ctype, name, values, literal=str):
+    body = ", ".join(literal(v) for v in values) or "0"
+    return f"static const {ctype} {name}[] = {{{body}}};"
+
+
+def plan_header(lp: LoopPlan, guid: str) -> str:
+    """loop_plan.h: the LoopPlan as the tables loop_front.c runs."""
+    models = sorted({p.model for p in lp.parts})
+    outputs = [v for v in lp.variables if v.causality == "output"]
+    inputs = [v for v in lp.variables if v.causality == "input"]
+    params = [v for v in lp.variables if v.causality == "parameter"]
+    lines = [f"/* {lp.identifier}: generated by orchestrator/export/loop_fmu.py from the StepPlan of `rdob run`;",
+             " * do not edit. */", f'#define LOOP_MODEL_IDENTIFIER "{lp.identifier}"', f'#define LOOP_GUID "{guid}"',
+             f"#define LOOP_TS {_c(lp.step)} /* {lp.step!r} s */", f"#define N_PARTS {len(lp.parts)}",
+             f"#define N_SIG {lp.n_sig}", f"#define N_STAGES {len(lp.stages)}", f"#define N_STEPS {len(lp.step_order)}",
+             f"#define N_OUTPUTS {len(outputs)}", f"#define N_INPUTS {len(inputs)}", f"#define N_PARAMS {len(params)}",
+             f"#define N_VARIABLES {len(lp.variables)}",
+             f"#define N_VALUES {sum(len(s['vrs']) for s in lp.stages if s['kind'] != 'JUNCTION')}", ""]
+    lines += [f"DECLARE_API({m})" for m in models]
+    lines.append("static const PartSpec PARTS[N_PARTS] = {")
+    lines += [f'    {{"{p.name}", &API_{p.model}, "{p.guid}"}},' for p in lp.parts]
+    lines += ["};", ""]
+    specs = []
+    for j, s in enumerate(lp.stages):
+        lines.append(_array("int", f"SLOT_{j}", s["slot"]))
+        if s["kind"] == "JUNCTION":
+            lines.append(_array("double", f"SIGN_{j}", s["sign"], _c))
+            lines.append(_array("int", f"OUT_{j}", s["out"]))
+            specs.append(f"    {{JUNCTION, -1, {len(s['slot'])}, NULL, 0, NULL, SLOT_{j}, SIGN_{j}, "
+                         f"{len(s['out'])}, OUT_{j}}},")
+        else:
+            lines.append(_array("unsigned", f"VR_{j}", s["vrs"]))
+            lines.append(_array("int", f"INDEX_{j}", s["index"]))
+            specs.append(f"    {{{s['kind']}, {s['part']}, {len(s['slot'])}, VR_{j}, {len(s['vrs'])}, INDEX_{j}, "
+                         f"SLOT_{j}, NULL, 0, NULL}},")
+    lines += ["static const StageSpec STAGES[N_STAGES] = {", *specs, "};", ""]
+    lines.append(_array("int", "STEP_ORDER", lp.step_order))
+    lines.append(_array("int", "OUTPUT_SLOTS", [v.slot for v in outputs]))
+    lines.append(_array("int", "INPUT_SLOTS", [v.slot for v in inputs]))
+    lines.append("static const ParamSpec PARAMS[N_PARAMS > 0 ? N_PARAMS : 1] = {")
+    lines += [f"    {{{v.part}, {v.vr}, {TYPES[v.type]}}}, /* {v.name} */" for v in params]
+    lines += ["};", _array("double", "PARAM_START", [v.start for v in params], _c),
+              _array("int", "VARIABLE_TYPES", [TYPES[v.type] for v in lp.variables], str), ""]
+    return "\n".join(lines)
+
+
+# --- modelDescription.xml --------------------------------------------------------------------
+
+def _start_text(v):
+    if v.type == "Boolean":
+        return "true" if v.start else "false"
+    return str(int(v.start)) if v.type == "Integer" else repr(float(v.start))
+
+
+def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element]) -> bytes:
+    """The loop FMU's modelDescription.xml (FMI 2.0 Co-Simulation)."""
+    root = ET.Element("fmiModelDescription", fmiVersion="2.0", modelName=lp.identifier, guid=guid,
+                      description=lp.description, generationTool="rdob-cosim orchestrator/export/loop_fmu.py",
+                      variableNamingConvention="structured", numberOfEventIndicators="0")
+    ET.SubElement(root, "CoSimulation", modelIdentifier=lp.identifier, needsExecutionTool="false",
+                  canHandleVariableCommunicationStepSize="true", canInterpolateInputs="false",
+                  canBeInstantiatedOnlyOncePerProcess="false", canNotUseMemoryManagementFunctions="false",
+                  canGetAndSetFMUstate="false", canSerializeFMUstate="false", providesDirectionalDerivative="false")
+    used = sorted({v.unit for v in lp.variables if v.unit})
+    if used:
+        definitions = ET.SubElement(root, "UnitDefinitions")
+        for unit in used:
+            definitions.append(units.get(unit, ET.Element("Unit", name=unit)))
+    ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=repr(float(lp.stop_time)),
+                  stepSize=repr(float(lp.step)))
+    variables = ET.SubElement(root, "ModelVariables")
+    for vr, v in enumerate(lp.variables):
+        attrs = {"name": v.name, "valueReference": str(vr), "causality": v.causality}
+        if v.description:
+            attrs["description"] = v.description
+        if v.causality == "parameter":
+            attrs |= {"variability": "fixed", "initial": "exact"}
+        else:
+            attrs["variability"] = "discrete"
+            if v.causality == "output":
+                attrs["initial"] = "calculated"
+        sv = ET.SubElement(variables, "ScalarVariable", attrs)
+        typed = {}
+        if v.causality != "output":
+            typed["start"] = _start_text(v)
+        if v.unit and v.type == "Real":
+            typed["unit"] = v.unit
+        ET.SubElement(sv, v.type, typed)
+    structure = ET.SubElement(root, "ModelStructure")
+    outputs = [i + 1 for i, v in enumerate(lp.variables) if v.causality == "output"]
+    no_inputs = not any(v.causality == "input" for v in lp.variables)
+    for element in ("Outputs", "InitialUnknowns"):
+        block = ET.SubElement(structure, element)
+        for index in outputs:
+            attrs = {"index": str(index)}
+            if element == "Outputs" and no_inputs:
+                attrs["dependencies"] = ""
+            ET.SubElement(block, "Unknown", attrs)
+    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
+
+
+def _units(parts):
+    """The components' <Unit> elements by name, as their modelDescriptions define them."""
+    units = {}
+    for part in parts:
+        with zipfile.ZipFile(part.fmu) as z:
+            for unit in ET.fromstring(z.read("modelDescription.xml")).iter("Unit"):
+                units.setdefault(unit.get("name"), unit)
+    return units
+
+
+# --- the build -------------------------------------------------------------------------------
+
+def _run(command, folder):
+    try:
+        result = subprocess.run(command, cwd=folder, capture_output=True, text=True)
+    except OSError as exc:
+        raise LoopFMUError(f"cannot run {command[0]}: {exc}") from None
+    if result.returncode != 0:
+        raise LoopFMUError(f"{' '.join(command)} failed: {(result.stdout + result.stderr).strip()}")
+    return result.stdout
+
+
+def _sources(fmu):
+    """{name: bytes} of a component FMU's sources/ and the C files its modelDescription lists."""
+    with zipfile.ZipFile(fmu) as z:
+        files = {n[len("sources/"):]: z.read(n) for n in z.namelist() if n.startswith("sources/") and n[8:]}
+        cs = ET.fromstring(z.read("modelDescription.xml")).find("CoSimulation")
+    return files, [f.get("name") for f in cs.iter("File")]
+
+
+def prefixed_symbols(folder, model, compiled):
+    """The names of external linkage that ``model``'s objects define, besides its prefixed fmi2 functions: each
+    gets the model's prefix (loop_symbols.h), so that the six models link into one binary."""
+    names = {line.split()[0] for line in _run(["nm", "-g", "--defined-only", "-P", *compiled], folder).splitlines()
+             if len(line.split()) >= 2}                        # not the "file.o:" lines
+    names = {n for n in names if not n.startswith(f"{model}_fmi2")}
+    return "".join(f"#define {n} {model}_{n}\n" for n in sorted(names))
+
+
+FMPY_FULL_NAME = b"#define fmi2FullName(name) name\n"
+STANDARD_FULL_NAME = (b"#ifdef FMI2_FUNCTION_PREFIX\n#define fmi2Paste(a,b) a ## b\n"
+                      b"#define fmi2PasteB(a,b) fmi2Paste(a,b)\n"
+                      b"#define fmi2FullName(name) fmi2PasteB(FMI2_FUNCTION_PREFIX, name)\n#else\n"
+                      + FMPY_FULL_NAME + b"#endif\n")
+"""fmi2Functions.h as the standard has it: fmpy's copy, which FMUs of an older build carry, names no prefix."""
+
+
+_OBJECTS = {}
+"""(model, GUID) -> what _compile_model gave: a process compiles each component FMU once for all its loops."""
+
+
+def _compiled(cc, model, fmu, guid):
+    if (model, guid) not in _OBJECTS:
+        root = Path(tempfile.mkdtemp(prefix="rdob-loop-parts-"))
+        atexit.register(shutil.rmtree, root, ignore_errors=True)
+        _OBJECTS[model, guid] = _compile_model(cc, root, model, fmu)
+    return _OBJECTS[model, guid]
+
+
+def _compile_model(cc, root, model, fmu):
+    """The objects of ``model``'s C sources, fmi2 functions prefixed by FMI2_FUNCTION_PREFIX and every
+    other external name by the FMU's own symbols.h or, for an FMU without one, by loop_symbols.h."""
+    folder = root / model
+    folder.mkdir()
+    files, c_files = _sources(fmu)
+    if b"FMI2_FUNCTION_PREFIX," not in files.get("fmi2Functions.h", b""):
+        files["fmi2Functions.h"] = files["fmi2Functions.h"].replace(FMPY_FULL_NAME, STANDARD_FULL_NAME)
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    flags = [cc, *CFLAGS, f"-DFMI2_FUNCTION_PREFIX={model}_", "-I", "."]
+    objects = [f"{Path(c).stem}.o" for c in c_files]
+    if not files.get("symbols.h", b"").count(b"#define"):
+        _run([*flags, "-O0", "-c", *c_files], folder)          # one call: the objects beside their sources
+        files["loop_symbols.h"] = prefixed_symbols(folder, model, objects).encode()
+        (folder / "loop_symbols.h").write_bytes(files["loop_symbols.h"])
+        flags += ["-include", "loop_symbols.h"]
+    _run([*flags, "-c", *c_files], folder)
+    return files, [str(folder / o) for o in objects]
+
+
+def build_loop_fmu(lp: LoopPlan) -> dict[str, bytes]:
+    """{archive name: bytes} of the loop FMU: modelDescription.xml, binaries/linux64, sources/."""
+    from components.packaging.native_build import fmi_include_dir
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise LoopFMUError("no C compiler: set CC or install cc")
+    digest = hashlib.sha256(FRONT.read_bytes() + EXECUTOR.read_bytes())
+    for part in lp.parts:
+        digest.update(part.guid.encode())
+    digest.update(plan_header(lp, "").encode())
+    guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "rdob-cosim/loop-fmu/" + digest.hexdigest())) + "}"
+    header = plan_header(lp, guid)
+    entries = {}
+    with tempfile.TemporaryDirectory(prefix=f"rdob-loop-{lp.identifier}-") as tmp:
+        root = Path(tmp)
+        models = {p.model: p for p in lp.parts}
+        objects = []
+        with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1)) as pool:   # compilers in parallel
+            for model, (files, objs) in zip(models, pool.map(
+                    lambda m: _compiled(cc, m, models[m].fmu, models[m].guid), models)):
+                objects += objs
+                entries |= {f"sources/{model}/{n}": d for n, d in files.items()}
+        loop = root / "loop"
+        loop.mkdir()
+        loop_files = {"loop_front.c": FRONT.read_bytes(), "step_executor.c": EXECUTOR.read_bytes(),
+                      "loop_plan.h": header.encode()}
+        loop_files |= {h: (fmi_include_dir() / h).read_bytes() for h in FMI2_HEADERS}
+        for name, data in loop_files.items():
+            (loop / name).write_bytes(data)
+        (loop / "exports.map").write_text("{ global: fmi2*; local: *; };\n")
+        target = f"{lp.identifier}.so"
+        _run([cc, *CFLAGS, "-shared", "-s", "-Wl,--version-script=exports.map", "-I", ".", "loop_front.c",
+              *objects, "-o", target, "-lm"], loop)
+        entries[f"binaries/linux64/{target}"] = (loop / target).read_bytes()
+        entries |= {f"sources/{n}": d for n, d in loop_files.items()}
+        entries["modelDescription.xml"] = model_description(lp, guid, _units(lp.parts))
+    return entries
+
+
+def export_fmu(experiment: Experiment, out: str | Path, controller: bool = False) -> Path:
+    """Write the loop FMU of ``experiment`` (the controller FMU with ``controller``) to ``out``."""
+    out = Path(out)
+    data = archive_bytes(build_loop_fmu(loop_plan(experiment, controller)))
+    write_atomically(out, data)
+    return out
