@@ -209,6 +209,50 @@ def _export_ssp(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_fmu(args: argparse.Namespace) -> int:
+    from components.packaging.native_build import NativeBuildError
+
+    from .cosim.fmu import FMUError
+    from .cosim.info import FMUFileError
+    from .experiment import Experiment, Kind
+    from .export.loop_fmu import LoopFMUError, export_fmu
+    if args.fmi_version != 2:
+        raise CliError(f"--fmi-version {args.fmi_version}: loop FMUs are FMI 2.0 for now")
+    folder = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
+        raise CliError(f"{args.out}: cannot write there ({folder} is not a writable folder)")
+    if os.path.isdir(args.out):
+        raise CliError(f"{args.out}: is a folder (give the FMU's file name)")
+    with _one_line(ValueError, FMUError, FMUFileError, NativeBuildError, LoopFMUError, path=args.out):
+        experiment = Experiment(args.topology, dob_input=args.dob_input, overrides=args.set,
+                                stop_time=args.stop_time, kind=Kind(native=True), fmu_dir=args.fmu_dir)
+        path = export_fmu(experiment, args.out, controller=args.controller)
+    print(f"wrote {path}")
+    return 0
+
+
+def _export_fmu_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export-fmu", help="write a topology as one self-contained FMI 2.0 Co-Simulation FMU "
+                                          "(the whole loop, or with --controller all but the plant)",
+                       description="Write the loop of `rdob run --native` as one FMU, its component models "
+                                   "compiled in: the same stages in the same order, so its outputs are the "
+                                   "run's bits. Whole loop: no inputs, the run's columns as outputs. "
+                                   "--controller: inputs r and y (sensor voltage), outputs u_p, e, d_hat, "
+                                   "reset_count. Parameters: every instance parameter, named INST.PAR as "
+                                   "--set names them, with this topology's values. Communication step: a "
+                                   "whole number of Ts = 1e-4 s.")
+    p.add_argument("--topology", required=True, choices=choices())
+    p.add_argument("--out", required=True, metavar="PATH.fmu", help="the FMU file to write")
+    p.add_argument("--controller", action="store_true", help="everything but the plant (inputs r and y)")
+    p.add_argument("--fmi-version", type=int, default=2, choices=(2, 3), help="FMI version (2; 3 is not yet offered)")
+    p.add_argument("--stop-time", type=float, default=DEFAULTS["stop_time"], metavar="S",
+                   help="the FMU's default experiment stop time [s]")
+    _set_option(p, ": its default in the FMU")
+    _dob_input_option(p)
+    _fmu_dir_option(p, " (the native ones, in <fmu-dir>/native)")
+    p.set_defaults(func=_export_fmu)
+
+
 def _host_env(args: argparse.Namespace) -> int:
     from .export.hostenv import HostEnvError, format_env, host_env
     try:
@@ -384,6 +428,7 @@ def _parser() -> _Parser:
     _fmu_dir_option(p)
     _native_option(p)
     p.set_defaults(func=_export_ssp)
+    _export_fmu_parser(sub)
     p = sub.add_parser("sweep", help="run every point of a TOML spec (grid, random draws) on Dask; "
                                      "results table, figures; resumable",
                        description="Run the points of SPEC (TOML: topology or topologies, experiment "

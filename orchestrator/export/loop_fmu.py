@@ -151,9 +151,19 @@ def _port_type(sim, port):
 
 
 def _outputs(sim, controller):
+    """The run's columns (or the controller's outputs) there are; a column the topology leaves None (hinf's
+    d_hat, openloop's e) is the constant 0 it is in the run, slot -1."""
     columns = CONTROLLER_OUTPUTS if controller else COLUMNS + ("reset_count", "u_amp")
-    return [Variable(c, _port_type(sim, sim.columns[c]), "output", sim.units.get(sim.columns[c]),
-                     f"{sim.columns[c]}", slot=sim.slots[sim.columns[c]]) for c in columns if c in sim.columns]
+    signals = sim.topology.signals
+    outputs = []
+    for c in columns:
+        if c in sim.columns:
+            port = sim.columns[c]
+            outputs.append(Variable(c, _port_type(sim, port), "output", sim.units.get(port), port,
+                                    slot=sim.slots[port]))
+        elif c in signals and (not controller or c != "d_hat"):
+            outputs.append(Variable(c, "Real", "output", "V", f"constant 0: {sim.topology.name} has none", slot=-1))
+    return outputs
 
 
 def _inputs(sim, stages, outside):

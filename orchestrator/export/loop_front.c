@@ -362,7 +362,7 @@ static int known(Loop *loop, const fmi2ValueReference vr[], size_t nvr, const ch
 }
 
 static double value_of(Loop *loop, fmi2ValueReference vr) {
-    if (vr < N_OUTPUTS) return loop->sig[OUTPUT_SLOTS[vr]];
+    if (vr < N_OUTPUTS) return OUTPUT_SLOTS[vr] < 0 ? 0.0 : loop->sig[OUTPUT_SLOTS[vr]]; /* -1: constant 0 */
     if (vr < N_OUTPUTS + N_INPUTS) return loop->sig[INPUT_SLOTS[vr - N_OUTPUTS]];
     return loop->params[vr - N_OUTPUTS - N_INPUTS];
 }
