@@ -5,7 +5,9 @@ signals bit for bit: for every topology, with parameters set in fmpy that the ex
 and with defaults changed by --set at the export; the controller FMU closed by hand around
 PiezoPlant.fmu gives the run's y bit for bit. Bad requests are one line and exit 2, nothing written.
 """
+import re
 import shutil
+import subprocess
 import zipfile
 import xml.etree.ElementTree as ET
 
@@ -17,6 +19,8 @@ from fmpy.fmi2 import FMU2Slave
 from orchestrator.cli import main
 from orchestrator.experiment import Experiment, run
 from orchestrator.topologies import choices
+from test_native_hosts import PLAIN_PATH, SUMMARY, read_omsimulator_csv, tool
+from test_native_hosts import omsimulator  # noqa: F401 (a fixture)
 
 STOP = 0.1          # 1000 steps at Ts
 TS = 1e-4
@@ -186,3 +190,35 @@ def test_the_archive_carries_its_sources_and_one_binary(export):
     assert "binaries/linux64/hinf.so" in names and "sources/loop_plan.h" in names
     assert "sources/HinfController/hinf_controller.c" in names
     assert root.find("CoSimulation").get("modelIdentifier") == "hinf"
+
+
+@pytest.mark.parametrize("topology, args", [(t, ()) for t in choices()] + [(t, ("--controller",))
+                                                                            for t in ("rdob1", "rdob2")])
+def test_the_compliance_checker_reports_nothing(export, tmp_path, topology, args):
+    """The FMU Compliance Checker at its defaults but the step: 0 warnings, 0 errors, from it and from the FMU."""
+    binary = tool("fmuCheck.linux64")
+    (tmp_path / "unpack").mkdir()
+    proc = subprocess.run([str(binary), "-h", str(TS), "-s", str(STOP), "-t", str(tmp_path / "unpack"),
+                           "-o", str(tmp_path / "out.csv"), str(export(topology, *args))],
+                          env=PLAIN_PATH, capture_output=True, text=True, timeout=300)
+    text = proc.stdout + proc.stderr
+    match = SUMMARY.search(text)
+    assert match and proc.returncode == 0, text[-3000:]
+    bad = [line for line in text.splitlines() if re.search(r"\[(WARNING|ERROR|FATAL)\]", line)]
+    assert tuple(map(int, match.groups())) == (0, 0, 0), bad
+
+
+def test_omsimulator_runs_the_whole_loop_to_the_runs_bits(export, native_fmu_dir, omsimulator, tmp_path):  # noqa: F811
+    """OMSimulator (another FMI importer, its own master) on the rdob1 loop FMU: its y is the run's, to the 12
+    significant digits its result file prints."""
+    result = tmp_path / "rdob1.csv"
+    proc = subprocess.run([str(omsimulator), str(export("rdob1")), "--mode=cs", f"--stopTime={STOP}",
+                           f"--stepSize={TS}", f"--resultFile={result}"], env=PLAIN_PATH, capture_output=True,
+                          text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0 and result.exists(), (proc.stdout + proc.stderr)[-3000:]
+    names, rows = read_omsimulator_csv(result)
+    signals = native_run(native_fmu_dir, "rdob1")
+    y = rows[:, names.index("y")]
+    assert len(y) == len(signals["y"])
+    printed = np.array([float(f"{v:.12g}") for v in signals["y"]])
+    assert np.array_equal(y, printed), float(np.max(np.abs(y - printed)))

@@ -102,8 +102,18 @@ typedef struct {
 
 typedef enum { INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED, BROKEN } LoopState;
 
+typedef struct Loop Loop;
+
+/* What a part's logger callback gets as componentEnvironment: its loop and its index there. */
 typedef struct {
+    Loop *loop;
+    int part;
+} PartEnv;
+
+struct Loop {
     fmi2CallbackFunctions cb;
+    fmi2CallbackFunctions part_cb[N_PARTS]; /* the importer's, but logging through part_logger */
+    PartEnv envs[N_PARTS];
     char name[128];
     int logging;
     LoopState state;
@@ -118,7 +128,7 @@ typedef struct {
     long long k;  /* the communication point the parts are at */
     int stale;    /* the stages of k have not run since the last input or step */
     double start; /* the start time of fmi2SetupExperiment */
-} Loop;
+};
 
 static void say(Loop *loop, fmi2Status status, const char *category, const char *format, ...) {
     if (!loop->cb.logger || (status == fmi2OK && !loop->logging)) return;
@@ -133,6 +143,21 @@ static void say(Loop *loop, fmi2Status status, const char *category, const char 
 static fmi2Status refuse(Loop *loop, const char *format, const char *what) {
     say(loop, fmi2Error, "logStatusError", format, what);
     return fmi2Error;
+}
+
+/* A part's message, as the loop's (the importer's instance name), led by the part's name in the topology. */
+static void part_logger(fmi2ComponentEnvironment env, fmi2String instanceName, fmi2Status status, fmi2String category,
+                        fmi2String message, ...) {
+    (void)instanceName;
+    const PartEnv *e = (const PartEnv *)env;
+    Loop *loop = e->loop;
+    if (!loop->cb.logger) return;
+    char text[1024];
+    va_list args;
+    va_start(args, message);
+    vsnprintf(text, sizeof text, message, args);
+    va_end(args);
+    loop->cb.logger(loop->cb.componentEnvironment, loop->name, status, category, "%s", text); /* text names the part */
 }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -210,8 +235,13 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     *loop = probe;
     loop->logging = loggingOn != fmi2False;
     for (int i = 0; i < N_PARTS; i++) {
+        loop->envs[i].loop = loop;
+        loop->envs[i].part = i;
+        loop->part_cb[i] = *functions;
+        loop->part_cb[i].logger = part_logger;
+        loop->part_cb[i].componentEnvironment = &loop->envs[i];
         loop->parts[i] = PARTS[i].api->instantiate(PARTS[i].name, fmi2CoSimulation, PARTS[i].guid, fmuResourceLocation,
-                                                   functions, visible, loggingOn);
+                                                   &loop->part_cb[i], visible, loggingOn);
         if (!loop->parts[i]) {
             refuse(loop, "fmi2Instantiate: the part %s could not be instantiated", PARTS[i].name);
             for (int j = 0; j < i; j++) PARTS[j].api->free_instance(loop->parts[j]);
