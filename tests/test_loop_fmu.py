@@ -187,7 +187,7 @@ def test_the_archive_carries_its_sources_and_one_binary(export):
     with zipfile.ZipFile(export("hinf")) as z:
         names = z.namelist()
         root = ET.fromstring(z.read("modelDescription.xml"))
-    assert "binaries/linux64/hinf.so" in names and "sources/loop_plan.h" in names
+    assert "binaries/linux64/hinf.so" in names and "sources/loop_plan.h" in names and "sources/portable.h" in names
     assert "sources/HinfController/hinf_controller.c" in names
     assert root.find("CoSimulation").get("modelIdentifier") == "hinf"
 
@@ -222,3 +222,20 @@ def test_omsimulator_runs_the_whole_loop_to_the_runs_bits(export, native_fmu_dir
     assert len(y) == len(signals["y"])
     printed = np.array([float(f"{v:.12g}") for v in signals["y"]])
     assert np.array_equal(y, printed), float(np.max(np.abs(y - printed)))
+
+
+def test_a_c_host_steps_the_loop_100000_times_without_a_heap_call(export, native_fmu_dir, tmp_path):
+    """tests/hosts/fmi2_host.c, its malloc/calloc/realloc/free counted (alloc_count.h) around every fmi2GetReal
+    and fmi2DoStep: none in 100 000 steps of the rdob1 loop FMU; its y is the run's (printed with %.17g)."""
+    import c_host
+    host = c_host.build_host(tmp_path)
+    fmu = c_host.Unzipped(export("rdob1"), tmp_path / "rdob1")
+    steps = 100_000
+    job = c_host.write_job(tmp_path / "loop.job", fmu.binary(), fmu.resources, fmu.guid, (), [fmu.vrs["y"]],
+                           steps=steps, step=TS)
+    proc = c_host.run(host, job, PLAIN_PATH, timeout=300)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-3000:]
+    assert c_host.allocations(proc.stdout)["0"] == (0, 0)
+    y = c_host.outputs(proc.stdout)[:, 0]
+    result = run("rdob1", native=True, stop_time=steps * TS, fmu_dir=native_fmu_dir)
+    assert len(y) == steps and np.array_equal(y, result.signals["y"][:steps])

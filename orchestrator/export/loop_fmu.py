@@ -46,6 +46,7 @@ if TYPE_CHECKING:
 HERE = Path(__file__).resolve().parent
 FRONT = HERE / "loop_front.c"
 EXECUTOR = HERE.parent / "cosim" / "step_executor.c"
+PORTABLE = ("portable.h", "symbols.h")    # of components/native/front: symbols.h empty, the loop's names are its own
 FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 KINDS = {"fmi2SetReal": "SET_REAL", "fmi2GetReal": "GET_REAL", "fmi2GetInteger": "GET_INTEGER"}
 TYPES = {"Real": "PARAM_REAL", "Integer": "PARAM_INTEGER", "Boolean": "PARAM_BOOLEAN"}
@@ -392,7 +393,7 @@ def _compile_model(cc, root, model, fmu):
 
 def build_loop_fmu(lp: LoopPlan) -> dict[str, bytes]:
     """{archive name: bytes} of the loop FMU: modelDescription.xml, binaries/linux64, sources/."""
-    from components.packaging.native_build import fmi_include_dir
+    from components.packaging.native_build import fmi_include_dir, native_file
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         raise LoopFMUError("no C compiler: set CC or install cc")
@@ -417,6 +418,7 @@ def build_loop_fmu(lp: LoopPlan) -> dict[str, bytes]:
         loop_files = {"loop_front.c": FRONT.read_bytes(), "step_executor.c": EXECUTOR.read_bytes(),
                       "loop_plan.h": header.encode()}
         loop_files |= {h: (fmi_include_dir() / h).read_bytes() for h in FMI2_HEADERS}
+        loop_files |= {h: native_file(h).read_bytes() for h in PORTABLE}
         for name, data in loop_files.items():
             (loop / name).write_bytes(data)
         (loop / "exports.map").write_text("{ global: fmi2*; local: *; };\n")

@@ -17,6 +17,8 @@
  *
  * Real-time: the parts allocate in fmi2Instantiate only; fmi2DoStep and the value functions allocate
  * nothing. */
+#include "portable.h" /* first, as in every C file of the FMUs: no contraction whatever the compiler's flags */
+
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
