@@ -74,6 +74,22 @@ def test_rdob1_with_parameters_set_in_fmpy_gives_the_runs_bits(export, native_fm
     assert not np.array_equal(default["y"], signals["y"])  # the parameters did reach the parts
 
 
+def test_a_junctions_sign_is_a_parameter_too(export, native_fmu_dir):
+    """up.sign2 = 0 takes d_hat out of u_p = u - d_hat: the run with --set up.sign2=0, bit for bit."""
+    result = simulate(export("dob"), {"up.sign2": 0.0})
+    signals = native_run(native_fmu_dir, "dob", overrides={"up": {"sign2": 0.0}})
+    assert_same_bits(result, signals)
+    assert np.array_equal(result["u_p"], result["u"]) and np.any(result["d_hat"] != 0)
+
+
+def test_a_sign_the_sum_refuses_is_refused_with_its_name(export):
+    messages = []
+    with pytest.raises(Exception, match="fmi2ExitInitializationMode"):
+        fmpy.simulate_fmu(str(export("dob")), fmi_type="CoSimulation", stop_time=STOP, step_size=TS,
+                          start_values={"up.sign2": 0.5}, logger=lambda *a: messages.append(a[-1].decode()))
+    assert "fmi2ExitInitializationMode: up.sign2 = 0.5 must be -1, 0 or +1" in messages
+
+
 def test_set_at_the_export_changes_the_default(export, native_fmu_dir):
     path = export("rdob2", "--set", "cglp.gamma=0.3125", "--set", "plant.seed=31337")
     md = fmpy.read_model_description(str(path))

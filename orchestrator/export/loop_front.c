@@ -126,6 +126,8 @@ struct Loop {
     void *do_step[N_PARTS];
     void *components[N_PARTS];
     double sig[N_SIG];
+    int term_slot[N_STAGES][4]; /* a junction's terms of non-zero sign: bind_junctions */
+    double term_sign[N_STAGES][4];
     Plan plan;
     long long k;  /* the communication point the parts are at */
     int stale;    /* the stages of k have not run since the last input or step */
@@ -182,8 +184,7 @@ static void bind_plan(Loop *loop) {
         t->kind = s->kind;
         t->n = s->n;
         t->slot = s->slot;
-        if (s->kind == JUNCTION) {
-            t->sign = s->sign;
+        if (s->kind == JUNCTION) { /* its terms: bind_junctions */
             t->n_out = s->n_out;
             t->out = s->out;
             continue;
@@ -284,10 +285,38 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     return fmi2OK;
 }
 
-/* The parameters onto the parts, in the order of PARAMS (each part's in its model's order). */
+/* Each junction's terms from its sign parameters: those of non-zero sign, in input order, as the master's
+ * junctions (orchestrator/cosim/master.py); a sign other than -1, 0, +1 is refused, as the Sum core does. */
+static int bind_junctions(Loop *loop) {
+    for (int j = 0; j < N_STAGES; j++) {
+        const StageSpec *s = &STAGES[j];
+        if (s->kind != JUNCTION) continue;
+        int m = 0;
+        for (int i = 0; i < s->n; i++) {
+            double sign = loop->params[s->index[i]];
+            if (sign != -1.0 && sign != 0.0 && sign != 1.0) {
+                say(loop, fmi2Error, "logStatusError", "fmi2ExitInitializationMode: %s = %g must be -1, 0 or +1",
+                    PARAM_NAMES[s->index[i]], sign);
+                return 0;
+            }
+            if (sign != 0.0) {
+                loop->term_slot[j][m] = s->slot[i];
+                loop->term_sign[j][m++] = sign;
+            }
+        }
+        loop->stages[j].n = m;
+        loop->stages[j].slot = loop->term_slot[j];
+        loop->stages[j].sign = loop->term_sign[j];
+    }
+    return 1;
+}
+
+/* The parameters onto the parts, in the order of PARAMS (each part's in its model's order); the junctions'
+ * signs (part -1) stay with the loop. */
 static int set_parameters(Loop *loop) {
     for (int i = 0; i < N_PARAMS; i++) {
         const ParamSpec *p = &PARAMS[i];
+        if (p->part < 0) continue;
         const Api *api = PARTS[p->part].api;
         fmi2Component part = loop->parts[p->part];
         fmi2Status status;
@@ -308,7 +337,7 @@ static int set_parameters(Loop *loop) {
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     LOOP("fmi2ExitInitializationMode", loop->state == INITIALIZATION);
-    if (!set_parameters(loop)) {
+    if (!bind_junctions(loop) || !set_parameters(loop)) {
         loop->state = BROKEN;
         return fmi2Error;
     }
