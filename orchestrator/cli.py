@@ -218,8 +218,6 @@ def _export_fmu(args: argparse.Namespace) -> int:
     from .cosim.info import FMUFileError
     from .experiment import Experiment, Kind
     from .export.loop_fmu import LoopFMUError, export_fmu
-    if args.fmi_version != 2:
-        raise CliError(f"--fmi-version {args.fmi_version}: loop FMUs are FMI 2.0 for now")
     folder = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
         raise CliError(f"{args.out}: cannot write there ({folder} is not a writable folder)")
@@ -228,13 +226,13 @@ def _export_fmu(args: argparse.Namespace) -> int:
     with _one_line(ValueError, FMUError, FMUFileError, NativeBuildError, LoopFMUError, path=args.out):
         experiment = Experiment(args.topology, dob_input=args.dob_input, overrides=args.set,
                                 stop_time=args.stop_time, kind=Kind(native=True), fmu_dir=args.fmu_dir)
-        path = export_fmu(experiment, args.out, controller=args.controller)
+        path = export_fmu(experiment, args.out, controller=args.controller, fmi_version=args.fmi_version)
     print(f"wrote {path}")
     return 0
 
 
 def _export_fmu_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export-fmu", help="write a topology as one self-contained FMI 2.0 Co-Simulation FMU "
+    p = sub.add_parser("export-fmu", help="write a topology as one self-contained FMI Co-Simulation FMU "
                                           "(the whole loop, or with --controller all but the plant)",
                        description="Write the loop of `rdob run --native` as one FMU, its component models "
                                    "compiled in: the same stages in the same order, so its outputs are the "
@@ -246,7 +244,8 @@ def _export_fmu_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--topology", required=True, choices=choices())
     p.add_argument("--out", required=True, metavar="PATH.fmu", help="the FMU file to write")
     p.add_argument("--controller", action="store_true", help="everything but the plant (inputs r and y)")
-    p.add_argument("--fmi-version", type=int, default=2, choices=(2, 3), help="FMI version (2; 3 is not yet offered)")
+    p.add_argument("--fmi-version", type=int, default=2, choices=(2, 3),
+                   help="FMI version: 2 (default) or 3, both Co-Simulation")
     p.add_argument("--stop-time", type=float, default=DEFAULTS["stop_time"], metavar="S",
                    help="the FMU's default experiment stop time [s]")
     _set_option(p, ": its default in the FMU")

@@ -50,12 +50,13 @@ def native_run(native_fmu_dir, topology, **settings):
 
 
 def simulate(path, start_values=None):
-    return fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", stop_time=STOP, step_size=TS, output_interval=TS,
-                             start_values=start_values or {})
+    return fmpy.simulate_fmu(str(path), fmi_type="CoSimulation", use_event_mode=False, stop_time=STOP, step_size=TS,
+                             output_interval=TS, start_values=start_values or {})
 
 
 def assert_same_bits(fmu_result, signals):
     outputs = [n for n in fmu_result.dtype.names if n != "time"]
+    assert np.array_equal(fmu_result["time"], np.arange(len(fmu_result)) * TS)
     assert "y" in outputs
     for name in outputs:
         got = np.asarray(fmu_result[name], dtype=float)
@@ -64,10 +65,11 @@ def assert_same_bits(fmu_result, signals):
             f"{int(np.argmax(got != signals[name]))}"
 
 
-def test_rdob1_with_parameters_set_in_fmpy_gives_the_runs_bits(export, native_fmu_dir):
-    """cglp.gamma and plant.seed set by fmpy as start values, values no other test runs."""
+@pytest.mark.parametrize("version", ["2", "3"])
+def test_rdob1_with_parameters_set_in_fmpy_gives_the_runs_bits(export, native_fmu_dir, version):
+    """cglp.gamma and plant.seed set by fmpy as start values, values no other test runs; FMI 2.0 and 3.0."""
     signals = native_run(native_fmu_dir, "rdob1", overrides={"cglp": {"gamma": 0.4375}}, seed=90210)
-    result = simulate(export("rdob1"), {"cglp.gamma": 0.4375, "plant.seed": 90210})
+    result = simulate(export("rdob1", "--fmi-version", version), {"cglp.gamma": 0.4375, "plant.seed": 90210})
     assert_same_bits(result, signals)
     assert result["reset_count"][-1] > 0                  # the reset element did reset
     default = native_run(native_fmu_dir, "rdob1")
@@ -99,9 +101,10 @@ def test_set_at_the_export_changes_the_default(export, native_fmu_dir):
                                                 seed=31337))
 
 
+@pytest.mark.parametrize("version", ["2", "3"])
 @pytest.mark.parametrize("topology", choices())
-def test_every_topology_gives_the_runs_bits(export, native_fmu_dir, topology):
-    path = export(topology)
+def test_every_topology_gives_the_runs_bits(export, native_fmu_dir, topology, version):
+    path = export(topology, "--fmi-version", version)
     md = fmpy.read_model_description(str(path))
     assert not [v for v in md.modelVariables if v.causality == "input"]
     signals = native_run(native_fmu_dir, topology)
@@ -224,13 +227,15 @@ def test_the_compliance_checker_reports_nothing(export, tmp_path, topology, args
     assert tuple(map(int, match.groups())) == (0, 0, 0), bad
 
 
-def test_omsimulator_runs_the_whole_loop_to_the_runs_bits(export, native_fmu_dir, omsimulator, tmp_path):  # noqa: F811
-    """OMSimulator (another FMI importer, its own master) on the rdob1 loop FMU: its y is the run's, to the 12
-    significant digits its result file prints."""
+@pytest.mark.parametrize("version", ["2", "3"])
+def test_omsimulator_runs_the_whole_loop_to_the_runs_bits(export, native_fmu_dir, omsimulator,  # noqa: F811
+                                                          tmp_path, version):
+    """OMSimulator (another FMI importer, its own master) on the rdob1 loop FMU, FMI 2.0 and 3.0: its y is the
+    run's, to the 12 significant digits its result file prints."""
     result = tmp_path / "rdob1.csv"
-    proc = subprocess.run([str(omsimulator), str(export("rdob1")), "--mode=cs", f"--stopTime={STOP}",
-                           f"--stepSize={TS}", f"--resultFile={result}"], env=PLAIN_PATH, capture_output=True,
-                          text=True, timeout=300, cwd=tmp_path)
+    proc = subprocess.run([str(omsimulator), str(export("rdob1", "--fmi-version", version)), "--mode=cs",
+                           f"--stopTime={STOP}", f"--stepSize={TS}", f"--resultFile={result}"], env=PLAIN_PATH,
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert proc.returncode == 0 and result.exists(), (proc.stdout + proc.stderr)[-3000:]
     names, rows = read_omsimulator_csv(result)
     signals = native_run(native_fmu_dir, "rdob1")
@@ -255,3 +260,21 @@ def test_a_c_host_steps_the_loop_100000_times_without_a_heap_call(export, native
     y = c_host.outputs(proc.stdout)[:, 0]
     result = run("rdob1", native=True, stop_time=steps * TS, fmu_dir=native_fmu_dir)
     assert len(y) == steps and np.array_equal(y, result.signals["y"][:steps])
+
+
+def test_fmusim_runs_the_fmi3_loop_to_fmpys_digits(export, tmp_path):
+    """fmusim (Reference-FMUs) on the FMI 3.0 rdob1 loop FMU with cglp.gamma and plant.seed set: its CSV is fmpy's
+    run of the same FMU to the 16 significant digits it prints."""
+    out = tmp_path / "out.csv"
+    path = export("rdob1", "--fmi-version", "3")
+    proc = subprocess.run([str(tool("fmusim.linux64")), "--interface-type", "cs", "--stop-time", repr(STOP),
+                           "--output-interval", repr(TS), "--start-value", "cglp.gamma", "0.4375",
+                           "--start-value", "plant.seed", "90210", "--output-file", str(out), str(path)],
+                          capture_output=True, text=True, timeout=300, env=PLAIN_PATH)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-3000:]
+    rows = np.genfromtxt(out, delimiter=",", names=True)
+    reference = simulate(path, {"cglp.gamma": 0.4375, "plant.seed": 90210})
+    assert len(rows) == len(reference)
+    for name in ("y", "u_p", "d_hat", "reset_count"):
+        printed = np.array([float(f"{v:.16g}") for v in reference[name]])
+        assert np.array_equal(rows[name], printed), name

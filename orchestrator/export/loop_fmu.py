@@ -45,9 +45,11 @@ if TYPE_CHECKING:
 
 HERE = Path(__file__).resolve().parent
 FRONT = HERE / "loop_front.c"
+FRONT3 = HERE / "loop_front3.c"
 EXECUTOR = HERE.parent / "cosim" / "step_executor.c"
 PORTABLE = ("portable.h", "symbols.h")    # of components/native/front: symbols.h empty, the loop's names are its own
 FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 KINDS = {"fmi2SetReal": "SET_REAL", "fmi2GetReal": "GET_REAL", "fmi2GetInteger": "GET_INTEGER"}
 TYPES = {"Real": "PARAM_REAL", "Integer": "PARAM_INTEGER", "Boolean": "PARAM_BOOLEAN"}
 OUTSIDE = ("plant", "reference")          # what the controller FMU leaves to its importer
@@ -294,6 +296,32 @@ def _start_text(v):
     return str(int(v.start)) if v.type == "Integer" else repr(float(v.start))
 
 
+def _header(root, lp, units, extra_units=()):
+    """<UnitDefinitions> of the units the variables use, <DefaultExperiment> (the same in FMI 2.0 and 3.0)."""
+    used = sorted({v.unit for v in lp.variables if v.unit} | set(extra_units))
+    if used:
+        definitions = ET.SubElement(root, "UnitDefinitions")
+        for unit in used:
+            definitions.append(units.get(unit, ET.Element("Unit", name=unit)))
+    ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=repr(float(lp.stop_time)),
+                  stepSize=repr(float(lp.step)))
+
+
+def _attributes(vr, v):
+    """A variable's name, value reference, description, causality, variability and initial (FMI 2.0 and 3.0)."""
+    attrs = {"name": v.name, "valueReference": str(vr)}
+    if v.description:
+        attrs["description"] = v.description
+    attrs["causality"] = v.causality
+    if v.causality == "parameter":
+        attrs |= {"variability": "fixed", "initial": "exact"}
+    else:
+        attrs["variability"] = "discrete"
+        if v.causality == "output":
+            attrs["initial"] = "calculated"
+    return attrs
+
+
 def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element]) -> bytes:
     """The loop FMU's modelDescription.xml (FMI 2.0 Co-Simulation)."""
     root = ET.Element("fmiModelDescription", fmiVersion="2.0", modelName=lp.identifier, guid=guid,
@@ -303,25 +331,10 @@ def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element]) -> 
                   canHandleVariableCommunicationStepSize="true", canInterpolateInputs="false",
                   canBeInstantiatedOnlyOncePerProcess="false", canNotUseMemoryManagementFunctions="false",
                   canGetAndSetFMUstate="false", canSerializeFMUstate="false", providesDirectionalDerivative="false")
-    used = sorted({v.unit for v in lp.variables if v.unit})
-    if used:
-        definitions = ET.SubElement(root, "UnitDefinitions")
-        for unit in used:
-            definitions.append(units.get(unit, ET.Element("Unit", name=unit)))
-    ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=repr(float(lp.stop_time)),
-                  stepSize=repr(float(lp.step)))
+    _header(root, lp, units)
     variables = ET.SubElement(root, "ModelVariables")
     for vr, v in enumerate(lp.variables):
-        attrs = {"name": v.name, "valueReference": str(vr), "causality": v.causality}
-        if v.description:
-            attrs["description"] = v.description
-        if v.causality == "parameter":
-            attrs |= {"variability": "fixed", "initial": "exact"}
-        else:
-            attrs["variability"] = "discrete"
-            if v.causality == "output":
-                attrs["initial"] = "calculated"
-        sv = ET.SubElement(variables, "ScalarVariable", attrs)
+        sv = ET.SubElement(variables, "ScalarVariable", _attributes(vr, v))
         typed = {}
         if v.causality != "output":
             typed["start"] = _start_text(v)
@@ -338,6 +351,42 @@ def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element]) -> 
             if element == "Outputs" and no_inputs:
                 attrs["dependencies"] = ""
             ET.SubElement(block, "Unknown", attrs)
+    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
+
+
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+
+
+def model_description3(lp: LoopPlan, guid: str, units: dict[str, ET.Element]) -> bytes:
+    """The loop FMU's modelDescription.xml (FMI 3.0 Co-Simulation): the FMI 2.0 one's variables and value
+    references, then the independent variable time."""
+    root = ET.Element("fmiModelDescription", fmiVersion="3.0", modelName=lp.identifier, instantiationToken=guid,
+                      description=lp.description, generationTool="rdob-cosim orchestrator/export/loop_fmu.py",
+                      variableNamingConvention="structured")
+    ET.SubElement(root, "CoSimulation", modelIdentifier=lp.identifier, needsExecutionTool="false",
+                  canBeInstantiatedOnlyOncePerProcess="false", canGetAndSetFMUState="false",
+                  canSerializeFMUState="false", providesDirectionalDerivatives="false",
+                  canHandleVariableCommunicationStepSize="true", hasEventMode="false",
+                  mightReturnEarlyFromDoStep="false", canReturnEarlyAfterIntermediateUpdate="false",
+                  providesIntermediateUpdate="false", maxOutputDerivativeOrder="0")
+    _header(root, lp, units, extra_units=("s",))          # s: the independent variable time
+    variables = ET.SubElement(root, "ModelVariables")
+    for vr, v in enumerate(lp.variables):
+        attrs = _attributes(vr, v)
+        if v.causality != "output":
+            attrs["start"] = _start_text(v)
+        if v.unit and v.type == "Real":
+            attrs["unit"] = v.unit
+        ET.SubElement(variables, FMI3_TYPES[v.type], attrs)
+    ET.SubElement(variables, "Float64", name="time", valueReference=str(len(lp.variables)), causality="independent",
+                  variability="continuous", description="Simulation time", unit="s")
+    structure = ET.SubElement(root, "ModelStructure")
+    no_inputs = not any(v.causality == "input" for v in lp.variables)
+    outputs = [str(vr) for vr, v in enumerate(lp.variables) if v.causality == "output"]
+    for vr in outputs:
+        ET.SubElement(structure, "Output", {"valueReference": vr, **({"dependencies": ""} if no_inputs else {})})
+    for vr in outputs:
+        ET.SubElement(structure, "InitialUnknown", valueReference=vr)
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
 
 
@@ -421,16 +470,19 @@ def _compile_model(cc, root, model, fmu):
     return files, [str(folder / o) for o in objects]
 
 
-def build_loop_fmu(lp: LoopPlan) -> dict[str, bytes]:
-    """{archive name: bytes} of the loop FMU: modelDescription.xml, binaries/linux64, sources/."""
+def build_loop_fmu(lp: LoopPlan, fmi_version: int = 2) -> dict[str, bytes]:
+    """{archive name: bytes} of the loop FMU: modelDescription.xml, its binary, sources/. FMI 3.0: loop_front3.c
+    over the FMI 2.0 loop, whose fmi2 functions then take the prefix loop2_."""
     from components.packaging.native_build import fmi_include_dir, native_file
+    if fmi_version not in (2, 3):
+        raise LoopFMUError(f"FMI version {fmi_version!r}: a loop FMU is FMI 2.0 or 3.0")
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         raise LoopFMUError("no C compiler: set CC or install cc")
-    digest = hashlib.sha256(FRONT.read_bytes() + EXECUTOR.read_bytes())
+    digest = hashlib.sha256(FRONT.read_bytes() + FRONT3.read_bytes() + EXECUTOR.read_bytes())
     for part in lp.parts:
         digest.update(part.guid.encode())
-    digest.update(plan_header(lp, "").encode())
+    digest.update(plan_header(lp, "").encode() + bytes([fmi_version]))
     guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "rdob-cosim/loop-fmu/" + digest.hexdigest())) + "}"
     header = plan_header(lp, guid)
     entries = {}
@@ -448,22 +500,32 @@ def build_loop_fmu(lp: LoopPlan) -> dict[str, bytes]:
         loop_files = {"loop_front.c": FRONT.read_bytes(), "step_executor.c": EXECUTOR.read_bytes(),
                       "loop_plan.h": header.encode()}
         loop_files |= {h: (fmi_include_dir() / h).read_bytes() for h in FMI2_HEADERS}
+        loop_files["fmi2Functions.h"] = loop_files["fmi2Functions.h"].replace(FMPY_FULL_NAME, STANDARD_FULL_NAME)
         loop_files |= {h: native_file(h).read_bytes() for h in PORTABLE}
+        fronts, flags, platform = ["loop_front.c"], [], "linux64"
+        if fmi_version == 3:
+            loop_files["loop_front3.c"] = FRONT3.read_bytes()
+            loop_files |= {h: (fmi_include_dir() / h).read_bytes() for h in FMI3_HEADERS}
+            fronts.append("loop_front3.c")
+            flags = ["-DFMI2_FUNCTION_PREFIX=loop2_", f"-DLOOP_TIME_VR={len(lp.variables)}"]
+            platform = "x86_64-linux"
         for name, data in loop_files.items():
             (loop / name).write_bytes(data)
-        (loop / "exports.map").write_text("{ global: fmi2*; local: *; };\n")
+        (loop / "exports.map").write_text(f"{{ global: fmi{fmi_version}*; local: *; }};\n")
         target = f"{lp.identifier}.so"
-        _run([cc, *CFLAGS, "-shared", "-s", "-Wl,--version-script=exports.map", "-I", ".", "loop_front.c",
+        _run([cc, *CFLAGS, *flags, "-shared", "-s", "-Wl,--version-script=exports.map", "-I", ".", *fronts,
               *objects, "-o", target, "-lm"], loop)
-        entries[f"binaries/linux64/{target}"] = (loop / target).read_bytes()
+        entries[f"binaries/{platform}/{target}"] = (loop / target).read_bytes()
         entries |= {f"sources/{n}": d for n, d in loop_files.items()}
-        entries["modelDescription.xml"] = model_description(lp, guid, _units(lp.parts))
+        describe = model_description3 if fmi_version == 3 else model_description
+        entries["modelDescription.xml"] = describe(lp, guid, _units(lp.parts))
     return entries
 
 
-def export_fmu(experiment: Experiment, out: str | Path, controller: bool = False) -> Path:
-    """Write the loop FMU of ``experiment`` (the controller FMU with ``controller``) to ``out``."""
+def export_fmu(experiment: Experiment, out: str | Path, controller: bool = False, fmi_version: int = 2) -> Path:
+    """Write the loop FMU of ``experiment`` (the controller FMU with ``controller``; FMI 3.0 with ``fmi_version``
+    3) to ``out``."""
     out = Path(out)
-    data = archive_bytes(build_loop_fmu(loop_plan(experiment, controller)))
+    data = archive_bytes(build_loop_fmu(loop_plan(experiment, controller), fmi_version))
     write_atomically(out, data)
     return out
