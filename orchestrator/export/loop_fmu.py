@@ -529,3 +529,31 @@ def export_fmu(experiment: Experiment, out: str | Path, controller: bool = False
     data = archive_bytes(build_loop_fmu(loop_plan(experiment, controller), fmi_version))
     write_atomically(out, data)
     return out
+
+
+def closed_loop_ssp(experiment: Experiment, controller_fmu: str | Path, out: str | Path) -> Path:
+    """An SSP 1.0 archive of ``controller_fmu`` (``export_fmu(experiment, ..., controller=True)``) closed around the
+    native Reference and PiezoPlant FMUs, their parameters the experiment's: reference.y -> r, plant.y -> y,
+    u_p -> plant.u (orchestrator.export.ssp writes it)."""
+    from ..experiment import ensure_fmus
+    from ..topologies import Block, Topology
+    from .ssp import NS, system_structure, write_archive
+    md = ET.fromstring(zipfile.ZipFile(controller_fmu).read("modelDescription.xml"))
+    model = md.get("modelName")
+    topo = Topology(model, "the controller FMU around the plant",
+                    {"reference": Block("Reference"), "controller": Block(model), "plant": Block("PiezoPlant")},
+                    (("reference.y", "controller.r"), ("plant.y", "controller.y"), ("controller.u_p", "plant.u")),
+                    {})
+    paths = {**ensure_fmus(experiment.fmu_dir, native=True), model: Path(controller_fmu)}
+    params = {n: experiment.setup.parameters.get(n, {}) for n in ("reference", "plant")}
+    ssd = system_structure(topo, params, paths, experiment.stop_time, name=model, step=experiment.step)
+    for component in ssd.iter(f"{{{NS['ssd']}}}Component"):
+        if component.get("name") == "controller":       # its defaults are the export's; OMSimulator reads the
+            for element in list(component):               # dots of controller.cglp.gamma as a hierarchy
+                if element.tag == f"{{{NS['ssd']}}}ParameterBindings":
+                    component.remove(element)
+                elif element.tag == f"{{{NS['ssd']}}}Connectors":
+                    for connector in list(element):
+                        if connector.get("kind") == "parameter":
+                            element.remove(connector)
+    return write_archive(ssd, {m: paths[m] for m in ("Reference", "PiezoPlant", model)}, out)

@@ -121,13 +121,18 @@ def export_ssp(experiment: Experiment | str, out: str | Path, **settings: Any) -
     experiment = Experiment.of(experiment, **settings)
     topo, parameters = experiment.setup.topology, experiment.setup.parameters
     paths = ensure_fmus(experiment.fmu_dir, experiment.kind.native)
-    ssd = b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(
-        system_structure(topo, parameters, paths, experiment.stop_time, name=experiment.topology,
-                         step=experiment.step), encoding="unicode").encode()
+    ssd = system_structure(topo, parameters, paths, experiment.stop_time, name=experiment.topology,
+                           step=experiment.step)
+    return write_archive(ssd, {model: paths[model] for model in {b.model for b in topo.blocks.values()}}, out)
+
+
+def write_archive(ssd: Element, fmus: Mapping[str, str | Path], out: str | Path) -> Path:
+    """The .ssp at ``out``: SystemStructure.ssd and each of ``fmus`` ({model: path}) as resources/<model>.fmu."""
+    data = b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(ssd, encoding="unicode").encode()
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
-        archive.writestr("SystemStructure.ssd", ssd)
-        for model in sorted({b.model for b in topo.blocks.values()}):
-            archive.write(paths[model], f"resources/{model}.fmu")
+        archive.writestr("SystemStructure.ssd", data)
+        for model in sorted(fmus):
+            archive.write(fmus[model], f"resources/{model}.fmu")
     write_atomically(out, buffer.getvalue())
     return Path(out)
