@@ -217,13 +217,14 @@ def _export_fmu(args: argparse.Namespace) -> int:
     from .cosim.fmu import FMUError
     from .cosim.info import FMUFileError
     from .experiment import Experiment, Kind
+    from .cosim.master import AlgebraicLoop
     from .export.loop_fmu import LoopFMUError, export_fmu
     folder = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
         raise CliError(f"{args.out}: cannot write there ({folder} is not a writable folder)")
     if os.path.isdir(args.out):
         raise CliError(f"{args.out}: is a folder (give the FMU's file name)")
-    with _one_line(ValueError, FMUError, FMUFileError, NativeBuildError, LoopFMUError, path=args.out):
+    with _one_line(ValueError, FMUError, FMUFileError, NativeBuildError, LoopFMUError, AlgebraicLoop, path=args.out):
         experiment = Experiment(args.topology, dob_input=args.dob_input, overrides=args.set,
                                 stop_time=args.stop_time, kind=Kind(native=True), fmu_dir=args.fmu_dir)
         path = export_fmu(experiment, args.out, controller=args.controller, fmi_version=args.fmi_version)

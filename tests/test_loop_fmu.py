@@ -176,12 +176,14 @@ def test_controller_closed_by_hand_around_the_plant_gives_the_runs_y(export, nat
     (["--topology", "rdob9"], "invalid choice: 'rdob9'"),
     (["--topology", "rdob1", "--set", "cglp.gama=0.5"], "no parameter gama"),
     (["--topology", "rdob1", "--set", "qq.gamma=0.5"], "no instance 'qq'"),
+    (["--topology", "rdob1", "--fmi-version", "4"], "invalid choice: 4"),
+    (["--topology", "dob", "--dob-input", "clipped"], "algebraic loop"),     # as `rdob run --native` says
 ])
 def test_a_bad_request_is_one_line_exit_2_nothing_written(native_fmu_dir, tmp_path, capsys, args, words):
     out = tmp_path / "x.fmu"
     try:
         code = main(["export-fmu", *args, "--out", str(out), "--fmu-dir", str(native_fmu_dir)])
-    except SystemExit as exc:                     # argparse's refusal of a choice
+    except SystemExit as exc:                     # argparse's refusal of a choice (one line: orchestrator.cli._Parser)
         code = exc.code
     assert code == 2
     err = capsys.readouterr().err
