@@ -7,11 +7,13 @@ orchestrator.observer.results), the set moved into place as one unit.
 """
 from __future__ import annotations
 
+import hashlib
 import math
+import re
 import sys
 import time as clock
-from collections.abc import Callable, Iterable, Mapping
-from dataclasses import KW_ONLY, dataclass, field, fields
+from collections.abc import Callable, Collection, Iterable, Mapping
+from dataclasses import KW_ONLY, dataclass, field, fields, replace
 from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,8 +26,9 @@ from components.model.validation import finite, non_negative, positive, step_cou
 from .cosim import interrupt
 from .cosim.master import CoSimulation
 from .defaults import DEFAULTS
+from .observer import metrics as registry
 from .observer import outcome, output, sink
-from .observer.results import CPSD_COLUMNS, SPECTRUM_METRICS, cpsd_bytes, harmonic_count, spectral_analysis
+from .observer.results import CPSD_COLUMNS, cpsd_bytes, harmonic_count
 from .topologies import COLUMNS, DOB_INPUTS, TOPOLOGIES, VARIANTS, Topology, with_dob_input
 
 if TYPE_CHECKING:
@@ -118,7 +121,9 @@ class Experiment:
     on top of the topology's and the experiment's values; ``stop_time`` and the communication ``step``
     [s]; the ``reference``; the plant's sensor ``noise`` std [V], ``hysteresis`` and noise ``seed``; the
     runaway ``bound`` [V] on every voltage; the ``master``, the FMUs' ``kind`` (found or built in
-    ``fmu_dir``) and the ``recording``. A setting that cannot be run as asked is refused, in one line,
+    ``fmu_dir``) and the ``recording``; the run's ``name`` (its files' <name>.csv, .json, ...) when
+    given, else the topology's (with '-clipped' where ``dob_input`` changes the loop; described_name
+    says how the settings differ). A setting that cannot be run as asked is refused, in one line,
     by the constructor; ``setup`` holds what the checks made of it."""
     topology: str = "rdob1"
     _: KW_ONLY
@@ -135,6 +140,7 @@ class Experiment:
     kind: Kind = Kind()
     recording: Recording = Recording()
     fmu_dir: str | Path = "fmus"
+    name: str | None = None
     setup: Setup = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -142,6 +148,7 @@ class Experiment:
         topo, overrides = resolve(self.topology, self.overrides, self.dob_input)
         check_experiment(self.stop_time, self.reference.frequency, self.reference.amplitude, self.noise,
                          self.seed, self.step)
+        check_within_bound(positive("bound", self.bound), self.reference.amplitude, self.noise)
         params = experiment_overrides(topo, self.reference.frequency, self.reference.amplitude, self.noise,
                                       self.hysteresis, self.seed, overrides)
         check_parameters(topo, params)
@@ -150,6 +157,7 @@ class Experiment:
         if self.recording.data_format not in sink.WRITERS:
             raise ValueError(f"format '{self.recording.data_format}' is not one of {', '.join(sink.WRITERS)}")
         label = self.topology if topo.signals.get("u_amp") is None else f"{self.topology}-clipped"
+        label = label if self.name is None else check_name(self.name)
         object.__setattr__(self, "setup", Setup(topo, params, label, columns, every, positive("bound", self.bound),
                                                 rtol, atol, reference_frequency(topo, params)))
 
@@ -184,6 +192,64 @@ class Experiment:
         return round(self.stop_time / self.step)
 
 
+NAME_LIMIT = 200
+"""Characters of a run's name at most: <name>.cpsd.csv stays within the 255 bytes of a file name."""
+_UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]")
+
+
+def check_name(name: str) -> str:
+    """``name`` if it can name a run's files in any folder on any file system, else ValueError."""
+    if not isinstance(name, str) or not name or name[0] in ".-" or _UNSAFE.search(name) or len(name) > NAME_LIMIT:
+        raise ValueError(f"--name {name!r}: a run's name is up to {NAME_LIMIT} letters, digits and . _ = + - "
+                         "(not starting with . or -), as it names its files")
+    return name
+
+
+def described_name(experiment: Experiment) -> str:
+    """The run's name that says how it differs from its topology as named: the topology's name
+    (or its variant's, '-clipped' where the DOB input changes the loop), then +<setting>=<value> for
+    each of master, step, ref-freq, ref-amp, noise, seed, hysteresis, interface that is not its default,
+    and +<instance>.<parameter>=<value> for each override the topology (or variant) does not have, e.g.
+    rdob1+master=jacobi+cglp.gamma=0.5. Safe as a file name; a longer one than NAME_LIMIT keeps its
+    start and a hash of the whole."""
+    e = experiment
+    base = e.topology if e.setup.topology.signals.get("u_amp") is None else f"{e.topology}-clipped"
+    name = _UNSAFE.sub("_", "+".join([base, *differences(e)]))
+    if len(name) > NAME_LIMIT:
+        name = f"{name[:NAME_LIMIT - 17]}+{hashlib.sha256(name.encode()).hexdigest()[:16]}"
+    return name
+
+
+def differences(experiment: Experiment) -> list[str]:
+    """<setting>=<value> for each setting of ``experiment`` that is not the default, then
+    <instance>.<parameter>=<value> for each override its topology (or variant) does not have."""
+    e = experiment
+    settings = (("master", e.master.mode, DEFAULTS["master"]), ("step", e.step, DEFAULTS["step"]),
+                ("ref-freq", e.reference.frequency, DEFAULTS["ref_freq"]),
+                ("ref-amp", e.reference.amplitude, DEFAULTS["ref_amp"]), ("noise", e.noise, DEFAULTS["noise"]),
+                ("seed", e.seed, DEFAULTS["seed"]), ("hysteresis", e.hysteresis, DEFAULTS["hysteresis"]),
+                ("interface", e.kind.interface, DEFAULTS["interface"]))
+    parts = [f"{key}={_value_text(value)}" for key, value, default in settings if value != default]
+    topo, own = resolve(e.topology)
+    for instance, params in sorted((e.overrides or {}).items()):
+        block = topo.blocks.get(instance)
+        for parameter, value in sorted(params.items()):
+            known = {**(block.parameters if block else {}), **(own or {}).get(instance, {})}
+            if parameter not in known or known[parameter] != value:
+                parts.append(f"{instance}.{parameter}={_value_text(value)}")
+    return parts
+
+
+def _value_text(value: object) -> str:
+    """A setting's value in a run's name: true/false, an integer, or the shortest text of the float."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        short = format(value, "g")
+        return short if float(short) == value else repr(value)
+    return str(value)
+
+
 def resolve(name: str, overrides: Overrides | None = None,
             dob_input: str = "commanded") -> tuple[Topology, Overrides | None]:
     """(Topology, overrides) for a topology name or a variant of one (topologies.VARIANTS), its
@@ -202,13 +268,30 @@ def ensure_fmus(fmu_dir: str | Path, native: bool = False) -> dict[str, Path]:
     """{model: path}: the pythonfmu FMUs in fmu_dir or, with ``native``, the self-contained C
     FMUs in fmu_dir/native, each built alone when missing and rebuilt (named on stderr) when
     stale or damaged; FMUFileError for a file that is not rdob-cosim's or cannot be told to be
-    (components.packaging.fmu_check.verdict)."""
-    fmu_dir = Path(fmu_dir)
+    (components.packaging.fmu_check.verdict). A ``fmu_dir`` that does not exist is named on stderr
+    as it is created; one that is a file is refused (FMUFileError)."""
+    fmu_dir = fmu_folder(fmu_dir)
     if native:
         from components.packaging.native_build import ensure_native
         return {p.stem: p for p in ensure_native(fmu_dir / "native")}
     from components.packaging.pythonfmu_build import ensure_built  # here: the analysis imports run without pythonfmu
     return {p.stem: p for p in ensure_built(fmu_dir)}
+
+
+def fmu_folder(fmu_dir: str | Path) -> Path:
+    """``fmu_dir`` as a Path, created (and named on stderr: a typo would go unnoticed) when missing;
+    FMUFileError, in one line, when it or a folder above it is a file."""
+    from components.packaging.fmu_check import FMUFileError
+    fmu_dir = Path(fmu_dir)
+    if fmu_dir.is_dir():
+        return fmu_dir
+    blocking = next((p for p in (fmu_dir, *fmu_dir.parents) if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        what = "is a file" if blocking == fmu_dir else f"is under {blocking}, a file"
+        raise FMUFileError(f"--fmu-dir {fmu_dir}: {what}, not a folder for the FMUs")
+    print(f"rdob: --fmu-dir {fmu_dir} does not exist: creating it and building the FMUs there", file=sys.stderr)
+    fmu_dir.mkdir(parents=True, exist_ok=True)
+    return fmu_dir
 
 
 def experiment_overrides(topology: Topology, ref_freq: float, ref_amp: float, noise: float, hysteresis: bool,
@@ -243,6 +326,16 @@ def check_experiment(stop_time: float, ref_freq: float, ref_amp: float, noise: f
         raise ValueError(f"seed = {seed!r} must be an integer in [0, {cores.INT32[1]}] (an FMI Integer)")
 
 
+def check_within_bound(bound: float, ref_amp: float, noise: float) -> None:
+    """Refuse a reference amplitude or a sensor noise std [V] beyond the runaway ``bound``: the
+    signal alone would end the run as diverged, or overflow the loop's arithmetic to inf before
+    (the controller's 778x gain on 1e308 V), which the run would then report far from its cause."""
+    for option, value in (("--ref-amp", ref_amp), ("--noise", noise)):
+        if abs(value) > bound:
+            raise ValueError(f"{option} {value:g} V is beyond the runaway bound of {bound:g} V (--bound) on every "
+                             f"signal in volts, and the amplifier gives at most +-{paper.AMPLIFIER_LIMIT:g} V")
+
+
 _CHECKED = set()
 """(model, instance, parameters with their types) whose core was built without complaint: a
 sweep's points share most of them, and building the cores was a third of a run's overhead."""
@@ -259,7 +352,13 @@ def check_parameters(topology: Topology, parameters: Overrides) -> None:
         except TypeError:           # an unhashable value: checked every time
             key = None
         if key is None or key not in _CHECKED:
-            cores.make(block.model, merged, name)
+            try:
+                cores.make(block.model, merged, name)
+            except (OverflowError, FloatingPointError) as exc:     # e.g. a frequency of 1e200 rad/s squared
+                given = ", ".join(f"{k} = {v:g}" for k, v in parameters.get(name, {}).items()
+                                  if isinstance(v, float))
+                raise ValueError(f"{name}: its parameters overflow {block.model}'s coefficients "
+                                 f"({exc.args[-1] if exc.args else exc}){': ' + given if given else ''}") from None
             if key is not None and len(_CHECKED) < 100_000:
                 _CHECKED.add(key)
 
@@ -274,8 +373,9 @@ def run(experiment: Experiment | str | None = None, *, progress: Progress | None
     called every 1000 steps. The run's ``status`` (ok, saturated, growing, diverged; interrupted by
     SIGINT/SIGTERM in a streamed run) and its criteria are in the summary; every metric is computed
     whatever the status, from every step, whatever is recorded. ``metrics`` (default all): the names
-    of the metrics to compute; the periodogram and the harmonic fit run only for the ones they give
-    (results.spectral_analysis; a streamed run keeps its CPSD file), the others come with the status.
+    of the metrics to compute (orchestrator.observer.metrics.REGISTRY; ValueError for another); the
+    periodogram and the harmonic fit run only for the ones they give (a streamed run keeps its CPSD
+    file), the others come with the status.
     ``fmus`` = {model: FMU file} runs those files as they are (checked by the caller: a sweep's
     workers run the bytes its client checked) instead of ensure_fmus(fmu_dir).
 
@@ -292,7 +392,7 @@ def run(experiment: Experiment | str | None = None, *, progress: Progress | None
     check_memory(experiment.stop_time, n, len(setup.topology.connections) + len(setup.topology.signals),
                  streamed=out is not None)
     paths = ensure_fmus(experiment.fmu_dir, experiment.kind.native) if fmus is None else fmus
-    wanted = None if metrics is None else set(metrics)
+    wanted = None if metrics is None else registry.check_names(metrics)
     if out is None:
         return _in_memory(experiment, paths, progress, wanted)
     with output.folder(out):
@@ -311,7 +411,8 @@ def _check_interface(kind: Kind, mode: str) -> tuple[float, float]:
     if kind.interface != "me":
         raise ValueError(f"interface '{kind.interface}' is not 'cs' or 'me'")
     if not kind.native:
-        raise ValueError("--interface me needs --native: only the C FMUs have a Model Exchange interface")
+        raise ValueError("--interface me needs --native: only the C FMUs have a Model Exchange interface, "
+                         "the pythonfmu ones have none")
     if mode != "gauss-seidel":
         raise ValueError(f"--interface me has no master '{mode}': its connections are evaluated "
                          "in dependency order at every solver call")
@@ -322,11 +423,21 @@ def simulation(experiment: Experiment, paths: Mapping[str, Path]) -> CoSimulatio
     """The master of the experiment's interface on the FMUs ``paths``: CoSimulation ('cs') or
     me_master.MeSimulation ('me')."""
     setup = experiment.setup
+    topology = observed_topology(setup.topology)
     if experiment.kind.interface == "cs":
-        return CoSimulation(setup.topology, paths, mode=experiment.master.mode,
+        return CoSimulation(topology, paths, mode=experiment.master.mode,
                             junctions=experiment.master.junctions, overrides=setup.parameters)
     from .cosim.me_master import MeSimulation     # here: only Model Exchange needs its solver (scipy)
-    return MeSimulation(setup.topology, paths, overrides=setup.parameters, rtol=setup.rtol, atol=setup.atol)
+    return MeSimulation(topology, paths, overrides=setup.parameters, rtol=setup.rtol, atol=setup.atol)
+
+
+def observed_topology(topo: Topology) -> Topology:
+    """``topo`` with a signal for every port the metrics read that it does not record (registry.ports_needed:
+    each CgLp's reset_count), so that the master gives it a slot; the recorded columns stay the topology's."""
+    missing = [p for p in registry.ports_needed(topo) if p not in topo.signals.values()]
+    if not missing:
+        return topo
+    return replace(topo, signals={**topo.signals, **{p: p for p in missing}})
 
 
 def reference_frequency(topo: Topology, params: Overrides) -> float:
@@ -336,16 +447,6 @@ def reference_frequency(topo: Topology, params: Overrides) -> float:
         return 0.0
     reference = {**topo.blocks["reference"].parameters, **params.get("reference", {})}
     return float(reference.get("frequency", 0.0))
-
-
-def _spectra(summary: dict[str, Any], time: np.ndarray, e: np.ndarray, step: float, f0: float,
-             wanted: set[str] | None = None) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray] | None]:
-    """(metrics, cpsd) of the error (results.spectral_analysis); summary['spectra'] says how they were made."""
-    summary["spectra"] = {"reference_frequency_hz": f0, "harmonics": harmonic_count(f0, step),
-                          "harmonics_estimator": "joint least squares of e on a constant and cos/sin at every "
-                                                 "harmonic k f0 below Nyquist; power (a^2 + b^2)/2 [nm^2]",
-                          "cpsd": "one-sided periodogram of e [nm] after settling, summed from 0 Hz up [nm^2]"}
-    return spectral_analysis(time, e, step, f0, wanted)
 
 
 def recorded_columns(topo: Topology, chosen: str | Iterable[str] | None = None) -> list[str]:
@@ -421,10 +522,9 @@ def _in_memory(experiment: Experiment, paths: Mapping[str, Path], progress: Prog
     for column in tuple(COLUMNS) + tuple(c for c in setup.topology.signals if c not in COLUMNS):
         port = sim.columns.get(column)
         signals[column] = raw[port] if port else np.zeros_like(raw["time"])
-    metrics, cpsd = _spectra(summary, signals["time"], signals["e"], step, setup.f0, wanted)
-    if "reset_count" in signals:
-        metrics["reset_count"] = int(signals["reset_count"][-1])
-    _label_outcome(summary, metrics, signals, outcome.largest_voltage(raw["time"], raw, sim.units))
+    last = {port: raw[port][-1] for port in registry.reset_ports(setup.topology)}
+    metrics, cpsd = _observe(summary, experiment, signals, last,
+                             outcome.largest_voltage(raw["time"], raw, sim.units), wanted)
     summary["run"] = setup.label
     every = setup.every
     kept = {"time": signals["time"][::every], **{c: signals[c][::every] for c in setup.columns}}
@@ -456,8 +556,8 @@ def _streamed(experiment: Experiment, paths: Mapping[str, Path], progress: Progr
         rows = staged.guard(staged.out / staged.data_name, sink.WRITERS[staged.fmt], staged.data,
                             ["time"] + names, staged.run_id)
         stream = sink.Stream(experiment.steps + 1, len(sim.slots), step, [(c, slot(c)) for c in names], setup.every,
-                             slot("e"), slot("u_p"),
-                             slot("reset_count") if "reset_count" in setup.topology.signals else None,
+                             {signal: slot(signal) for signal in registry.SERIES},
+                             {port: sim.slots[port] for port in registry.reset_ports(setup.topology)},
                              [(p, s) for p, s in sim.slots.items() if sim.units.get(p) == "V"],
                              _Guarded(rows, staged))
         start = clock.perf_counter()
@@ -473,14 +573,10 @@ def _streamed(experiment: Experiment, paths: Mapping[str, Path], progress: Progr
         sim.close()
         if stream is not None:
             stream.close()
-    kept = stream.metric_signals()
-    spectrum = None if wanted is None else wanted | set(SPECTRUM_METRICS)    # the CPSD file needs it
-    metrics, cpsd = _spectra(summary, kept["time"], kept["e"], step, setup.f0, spectrum)
+    metrics, cpsd = _observe(summary, experiment, stream.metric_signals(), stream.last, stream.largest_voltage(),
+                             wanted, made={"periodogram"})                  # the CPSD file needs it
     summary["spectra"]["cpsd_file"] = {**staged.extra(f"{setup.label}.cpsd.csv", cpsd_bytes(*cpsd)),
                                        "rows": len(cpsd[0]), "columns": list(CPSD_COLUMNS)}
-    if "reset_count" in setup.topology.signals:
-        metrics["reset_count"] = stream.reset
-    _label_outcome(summary, metrics, kept, stream.largest_voltage())
     summary["run"] = setup.label
     summary["run_id"] = staged.run_id
     summary["data"] = staged.data_entry(stream.written, ["time"] + names, setup.every)
@@ -488,25 +584,35 @@ def _streamed(experiment: Experiment, paths: Mapping[str, Path], progress: Progr
     return RunResult(setup.label, {}, summary, metrics, cpsd)
 
 
-def _label_outcome(summary: dict[str, Any], metrics: dict[str, Any], signals: Mapping[str, np.ndarray],
-                   largest: dict[str, Any]) -> None:
-    """Status (orchestrator.observer.outcome) and the metrics behind it, into summary and metrics;
-    ``signals`` holds time, e and u_p at every step, ``largest`` the largest voltage."""
+def _observe(summary: dict[str, Any], experiment: Experiment, signals: Mapping[str, np.ndarray],
+             last: Mapping[str, float], largest: dict[str, Any], wanted: set[str] | None,
+             made: Collection[str] = ()) -> tuple[dict[str, Any], tuple[np.ndarray, np.ndarray] | None]:
+    """(metrics, cpsd): the status (orchestrator.observer.outcome) and the metrics of the registry
+    (orchestrator.observer.metrics: ``wanted``, the free ones and those of the analyses ``made``),
+    into summary. ``signals`` holds time and the registry's SERIES at every step, ``last`` the last
+    value of the ports the registry reads so, ``largest`` the largest voltage; cpsd is None when the
+    periodogram was not made (``made`` makes it)."""
+    setup, step = experiment.setup, summary["step_s"]
+    summary["spectra"] = {"reference_frequency_hz": setup.f0, "harmonics": harmonic_count(setup.f0, step),
+                          "harmonics_estimator": "joint least squares of e on a constant and cos/sin at every "
+                                                 "harmonic k f0 below Nyquist; power (a^2 + b^2)/2 [nm^2]",
+                          "cpsd": "one-sided periodogram of e [nm] after settling, summed from 0 Hz up [nm^2]"}
     plants = [e for e in summary["instances"].values() if e["model"] == "PiezoPlant"]
     u_max = plants[0]["parameters"]["u_max"] if plants else math.inf
     status, evidence = outcome.classify(summary["status"], signals["time"], signals["e"],
-                                        signals["u_p"], u_max, summary["step_s"],
-                                        summary["spectra"]["reference_frequency_hz"])
+                                        signals["u_p"], u_max, step, setup.f0)
     if summary["status"] != "interrupted":
         summary["status"] = status
     summary["status_criteria"] = {"bound_v": summary["bound"], "u_max_v": u_max, **outcome.CRITERIA}
-    u_p = np.abs(signals["u_p"])
-    metrics.update(clip_fraction=evidence["clip_fraction"], growth_ratio=evidence["growth_ratio"],
-                   max_abs_u_p_v=float(u_p.max()) if u_p.size else 0.0, largest_internal=largest)
+    observed = registry.Observed(signals["time"], signals["e"], signals["u_p"], step, setup.f0,
+                                 registry.resets_of(last), largest, evidence)
+    metrics = registry.compute(registry.chosen(setup.topology, wanted, made), observed)
+    cpsd = observed.error.cpsd if made or observed.error.periodogram_made else None
     summary["metrics"] = metrics
     if evidence["too_short"]:
         summary["too_short"] = evidence["too_short"]
     summary["null_metrics"] = _null_reasons(metrics, evidence["too_short"])
+    return metrics, cpsd
 
 
 def _null_reasons(metrics: Mapping[str, Any], too_short: str | None) -> dict[str, str]:

@@ -165,7 +165,7 @@ def test_build_all_is_byte_reproducible(tmp_path):
 
 def test_cli_build_writes_six_fmus(tmp_path):
     out = tmp_path / "cli"
-    proc = rdob("build", "--out", out)
+    proc = rdob("build", "--kind", "pythonfmu", "--out", out)
     assert proc.returncode == 0, proc.stderr
     built = [line.split(" ", 1)[1] for line in proc.stdout.splitlines()]
     assert sorted(Path(p).name for p in built) == sorted(f"{m}.fmu" for m in MODELS)
@@ -347,18 +347,16 @@ def test_invalid_parameter_is_refused_at_initialisation(fmus, model, parameters,
 
 
 @pytest.mark.parametrize("model", ("Sum", "Reference"))
-def test_step_must_be_a_whole_number_of_samples(instance, model):
-    """Sum and Reference step whole samples; the other discrete blocks take any
-    step (tests/test_any_step.py)."""
+def test_a_step_between_instants_is_taken(instance, model):
+    """Sum and Reference take any step, as the other discrete blocks (tests/test_any_step.py):
+    a step of 1.5 Ts reaches instant 1, the next of 1.5 Ts instant 3."""
     inst = instance(model)
     if model in SIGNAL_INPUT:
         inst.set({SIGNAL_INPUT[model]: 1.0})
-    with pytest.raises(FMUError, match="not a positive integer multiple of Ts"):
-        inst.step(0.0, 1.5 * TS)
-    inst.step(0.0, 3 * TS)                                  # accepted, three samples
-    if model == "Reference":                                # refused step did not advance it
-        assert inst.get("y") == pytest.approx(0.2 * math.sin(2 * math.pi * 30.0 * 3 * TS),
-                                              rel=1e-12)
+    inst.step(0.0, 1.5 * TS)
+    inst.step(1.5 * TS, 1.5 * TS)
+    if model == "Reference":
+        assert inst.get("y") == pytest.approx(0.2 * math.sin(2 * math.pi * 30.0 * 3 * TS), rel=1e-12)
 
 
 @pytest.mark.parametrize("model", ["HinfController", "LinearFilter", "CgLp"])

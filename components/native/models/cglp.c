@@ -81,14 +81,14 @@ int model_setup(Instance *inst) {
         !check_in_range(inst, "gamma", gamma, -1.0, 1.0) || !check_positive(inst, "Ts", Ts) ||
         !check_trigger(inst, v, Ts))
         return 0;
-    Sore sore = {0.0, 1.0, -pow(omega_r, 2.0), -2.0 * zeta_r * omega_r, 0.0, pow(omega_r, 2.0)};
+    Sore sore = {0.0, 1.0, -(omega_r * omega_r), -2.0 * zeta_r * omega_r, 0.0, omega_r * omega_r};
     m->sore = sore;
     m->method = (int)v[VR_method];
     m->full = m->method == 0 ? sore_ramp_propagator(&m->sore, Ts) : sore_trapezoid(&m->sore, Ts);
-    double w_ra = alpha * omega_r, g = pow(omega_f / w_ra, 2.0);
+    double w_ra = alpha * omega_r, ratio = omega_f / w_ra, g = ratio * ratio; /* products, not libm's pow */
     double K = 2.0 / Ts, K2 = K * K, b[3], a[3];
-    bilinear(g * 1.0, g * (2.0 * zeta_r * w_ra), g * pow(w_ra, 2.0), K, K2, b);
-    bilinear(1.0, 2.0 * omega_f, pow(omega_f, 2.0), K, K2, a);
+    bilinear(g * 1.0, g * (2.0 * zeta_r * w_ra), g * (w_ra * w_ra), K, K2, b);
+    bilinear(1.0, 2.0 * omega_f, omega_f * omega_f, K, K2, a);
     if (!df2t_setup(inst, &m->lead, b, a, 3, "lead b", "lead a", "CgLp lead")) return 0;
     m->x[0] = m->x[1] = 0.0;
     m->e_prev = m->r_prev = 0.0;
@@ -228,6 +228,24 @@ static int fixed_within(const ModelState *m, double frac, TriggerState t) {
     }
 }
 
+/* Fixed instant j on the sample grid (instant and fraction), as instants() places it: within TOL of
+ * an instant it is that instant. */
+static void fixed_position(const ModelState *m, double j, long long *k, double *frac) {
+    double s = snap((m->phase + j * m->period) / m->Ts), whole = floor(s);
+    *k = (long long)whole;
+    *frac = s - whole;
+}
+
+/* CgLp's own events: its fixed reset instants (method 0; method 1 resets at the sample instants). */
+int model_next_event(Instance *inst, long long k, double frac, long long *at_k, double *at_frac) {
+    const ModelState *m = state_of(inst);
+    if (m->period <= 0.0 || m->method == 1) return 0;
+    for (double j = m->trigger.next_j;; j += 1.0) { /* the first not in a committed interval */
+        fixed_position(m, j, at_k, at_frac);
+        if (*at_k > k || (*at_k == k && *at_frac > frac)) return 1;
+    }
+}
+
 void model_outputs(Instance *inst) {
     ModelState *m = state_of(inst);
     double *v = vars(inst);
@@ -340,6 +358,29 @@ void model_me_derivatives(Instance *inst, double dx[]) {
     dx[1] = r->c * x[0] + r->d * x[1] + r->b1 * e;
     dx[2] = x[3];
     dx[3] = x[0] - m->wf * m->wf * x[2] - 2.0 * m->wf * x[3];
+}
+
+/* components/model/cores.py state_nominals: x_R 1 and omega_r, x_L 1/omega_f^2 and 1/omega_f. */
+void model_me_nominals(Instance *inst, double nominal[]) {
+    const double *v = vars(inst);
+    double w_f = v[VR_omega_f];
+    nominal[0] = 1.0;
+    nominal[1] = v[VR_omega_r];
+    nominal[2] = 1.0 / (w_f * w_f);
+    nominal[3] = 1.0 / w_f;
+}
+
+/* A_r, B_r and C_r of eq. Arhocglp: the derivatives and y are linear in x and u. */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    const Sore *r = &m->sore;
+    const double *x = s + VR_FIRST_STATE, *c = m->c;
+    double e = s[VR_u], *dx = d + VR_FIRST_DERIVATIVE;
+    dx[0] = r->a * x[0] + r->b * x[1] + r->b0 * e;
+    dx[1] = r->c * x[0] + r->d * x[1] + r->b1 * e;
+    dx[2] = x[3];
+    dx[3] = x[0] - m->wf * m->wf * x[2] - 2.0 * m->wf * x[3];
+    d[VR_y] = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
 }
 
 void model_me_event_indicators(Instance *inst, double z[]) {
