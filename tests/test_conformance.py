@@ -131,9 +131,10 @@ def test_fmusim_cvode_at_tight_tolerance_completes(native_fmus, tmp_path):
 
 
 @pytest.mark.xfail(strict=True, reason="fmusim restarts CVODE at every time event (the plant's input is sampled "
-                   "at Ts: 1e4 restarts a second), CgLp's y is a near-cancellation of its states after a "
-                   "reset, and fmusim holds a continuous input between root-function calls; measured "
-                   "2.0e-2 (plant) and 1.6e-1 (CgLp) of max |.| (docs/interop.md)")
+                   "at Ts: 1e4 restarts a second), and its CVODE right-hand side does not apply a continuous "
+                   "input (set in the root function and at output points only), which CgLp's lead amplifies; "
+                   "measured 2.0e-2 (plant) and 3.8e-2 (CgLp) of max |.| (docs/interop.md; under an input "
+                   "fmusim applies exactly, tests/test_tolerance.py)")
 @pytest.mark.parametrize("model", sorted(ME_CASES))
 def test_fmusim_cvode_default_tolerance_is_near_tight(native_fmus, tmp_path, model):
     rows, stop, name = ME_CASES[model]

@@ -203,10 +203,15 @@ def state_nominals(model: str, p: Mapping[str, Any]) -> tuple[float, ...]:
     plantnominal is u_max / w_c^i at w_c = den(0)^(1/4) = (Pn_a0 Pn_b0)^(1/4), the extra mode's
     u_max / w_m and u_max / w_m^2 (states 5, 6), the amplifier pole's u_max (state 7), 1 for a state
     the parameters leave unused. CgLp (an input of 1 V) of eq. Arhocglp: x_R 1 and omega_r, the lead's x_L 1/omega_f^2
-    and 1/omega_f. components/native/models repeat these operations; 1 for a parameter out of range."""
+    and 1/omega_f, or 1 / |c_i| where less (c = C_r: y is ~1 V and an error of the nominal in x_i shows
+    in y as c_i times it; y = C_r x nearly cancels x_R[0] against x_L, c_0 = (omega_f / omega_ra)^2).
+    components/native/models repeat these operations; 1 for a parameter out of range."""
     if model == "CgLp":
-        w_f = float(p["omega_f"])
-        return (1.0, float(p["omega_r"]), 1.0 / (w_f * w_f), 1.0 / w_f)
+        w_f, w_ra, zeta = float(p["omega_f"]), float(p["alpha"]) * float(p["omega_r"]), float(p["zeta_r"])
+        wf2, w_ra2 = w_f * w_f, w_ra * w_ra   # C_r of eq. Arhocglp, as cglp.c's output_row multiplies it
+        c = (wf2 / w_ra2, 0.0, wf2 - wf2 * wf2 / w_ra2, 2.0 * wf2 * zeta / w_ra - 2.0 * wf2 * w_f / w_ra2)
+        sizes = (1.0, float(p["omega_r"]), 1.0 / (w_f * w_f), 1.0 / w_f)
+        return tuple(1.0 / abs(ci) if abs(ci) * size > 1.0 else size for ci, size in zip(c, sizes))
     if model != "PiezoPlant":
         return ()
     u_max, den0 = float(p["u_max"]), float(p["Pn_a0"]) * float(p["Pn_b0"])

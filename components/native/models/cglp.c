@@ -312,6 +312,16 @@ static double trigger_input(Instance *inst) {
 
 static double sign_of(double e) { return (double)((e > 0.0) - (e < 0.0)); }
 
+/* C_r of eq. Arhocglp at the parameters as set (components/model/cglp.py cglp_matrices). */
+static void output_row(const double *v, double c[4]) {
+    double wf = v[VR_omega_f], w_ra = v[VR_alpha] * v[VR_omega_r], zeta = v[VR_zeta_r];
+    double wf2 = wf * wf, w_ra2 = w_ra * w_ra;
+    c[0] = wf2 / w_ra2;
+    c[1] = 0.0;
+    c[2] = wf2 - wf2 * wf2 / w_ra2;
+    c[3] = 2.0 * wf2 * zeta / w_ra - 2.0 * wf2 * wf / w_ra2;
+}
+
 /* Refuse the triggers ME does not provide (one line each), set up C_r of eq. Arhocglp. */
 int model_me_setup(Instance *inst) {
     ModelState *m = state_of(inst);
@@ -320,13 +330,8 @@ int model_me_setup(Instance *inst) {
         return refuse(
             inst,
             "method = 1 (sampled) has no meaning in Model Exchange: the solver integrates CgLp in continuous time");
-    double wf = v[VR_omega_f], w_ra = v[VR_alpha] * v[VR_omega_r], zeta = v[VR_zeta_r];
-    double wf2 = wf * wf, w_ra2 = w_ra * w_ra;
-    m->c[0] = wf2 / w_ra2;
-    m->c[1] = 0.0;
-    m->c[2] = wf2 - wf2 * wf2 / w_ra2;
-    m->c[3] = 2.0 * wf2 * zeta / w_ra - 2.0 * wf2 * wf / w_ra2;
-    m->wf = wf;
+    output_row(v, m->c);
+    m->wf = v[VR_omega_f];
     for (int i = 0; i < 4; i++) m->xc[i] = 0.0;
     m->sigma = 0.0;
     m->inside = 1;
@@ -358,14 +363,20 @@ void model_me_derivatives(Instance *inst, double dx[]) {
     dx[3] = x[0] - m->wf * m->wf * x[2] - 2.0 * m->wf * x[3];
 }
 
-/* components/model/cores.py state_nominals: x_R 1 and omega_r, x_L 1/omega_f^2 and 1/omega_f. */
+/* components/model/cores.py state_nominals: each state's size for an input of 1 V (x_R 1 and omega_r,
+ * x_L 1/omega_f^2 and 1/omega_f), or 1 / |c_i| where less: y = C_r x is ~1 V, and an error of the
+ * nominal in x_i shows in y as c_i times it (c_0 = (omega_f / omega_ra)^2, the lead's gain above its
+ * zeros; y a near-cancellation of x_R[0] and x_L). */
 void model_me_nominals(Instance *inst, double nominal[]) {
     const double *v = vars(inst);
-    double w_f = v[VR_omega_f];
+    double w_f = v[VR_omega_f], c[4];
     nominal[0] = 1.0;
     nominal[1] = v[VR_omega_r];
     nominal[2] = 1.0 / (w_f * w_f);
     nominal[3] = 1.0 / w_f;
+    output_row(v, c);
+    for (int i = 0; i < 4; i++)
+        if (fabs(c[i]) * nominal[i] > 1.0) nominal[i] = 1.0 / fabs(c[i]);
 }
 
 /* A_r, B_r and C_r of eq. Arhocglp: the derivatives and y are linear in x and u. */
