@@ -1,10 +1,12 @@
 """What every report section hands back, and the figure conventions."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")                       # files only, no display needed
 import matplotlib.pyplot as plt            # noqa: E402
@@ -18,6 +20,39 @@ if TYPE_CHECKING:
     from ..experiment import Overrides, RunResult
 
 HOLDS, FAILS, NOT_COMPARABLE = "holds", "does not hold", "not comparable"
+
+STORED_DIGITS = 8
+"""Significant digits the frequency-domain sections store. Their numbers pass through LAPACK
+(describing functions, eigenvalues, matrix exponentials), whose last bits follow the BLAS kernel
+(OPENBLAS_CORETYPE): measured up to 2e-10 relative apart between two kernels, so 8 digits are the
+machine's, not the kernel's."""
+PEAK_DIGITS = 5
+"""Significant digits of where a refined maximum sits: at a smooth peak |f(x)| changes by the
+square of the step, so last-bit noise in |f| moves its location by ~1e-7 relative."""
+RESIDUAL_QUANTUM = 1e-9
+"""Absolute resolution of differences of numbers near 1 (eigenvalue magnitudes): measured 2e-11
+apart between kernels; one below this is reported as below it, not as its noise digits."""
+
+
+def kernel_independent(value: Any, peaks: tuple[str, ...] = (), residuals: tuple[str, ...] = ()) -> Any:
+    """``value`` (a summary: dicts, lists, floats) with every float rounded to STORED_DIGITS
+    significant digits, those under a key in ``peaks`` to PEAK_DIGITS and those under a key in
+    ``residuals`` to multiples of RESIDUAL_QUANTUM: the digits no BLAS kernel changes."""
+    def walk(v: Any, rule: str) -> Any:
+        if isinstance(v, dict):
+            return {k: walk(x, "peak" if k in peaks else "residual" if k in residuals else rule)
+                    for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return type(v)(walk(x, rule) for x in v)
+        if isinstance(v, (bool, int, str)) or v is None or not isinstance(v, (float, np.floating)):
+            return v
+        v = float(v)
+        if not math.isfinite(v):
+            return v
+        if rule == "residual":
+            return round(v / RESIDUAL_QUANTUM) * RESIDUAL_QUANTUM + 0.0
+        return float(f"{v:.{PEAK_DIGITS if rule == 'peak' else STORED_DIGITS}g}")
+    return walk(value, "")
 
 
 @dataclass

@@ -7,7 +7,7 @@ import numpy as np
 from components.model import describing, paper
 from components.model.cglp import CgLp, sore_matrices
 
-from .common import Claim, Section, bode_axes, plt, save, verdict
+from .common import Claim, Section, bode_axes, kernel_independent, plt, save, verdict
 
 W = np.logspace(-2, 4, 600)          # omega / omega_r
 
@@ -116,11 +116,11 @@ def section(out_dir: Path) -> Section:
                         "rises monotonically towards the SORE limit 128.15 deg"))
     H1, H3, H5 = CgLp().describing_function([2 * np.pi * 228.0], harmonics=(1, 3, 5))[:, 0]
     claims += config1_claims(H1, H3, H5)
-    summary = {"describing_function": {
+    summary = kernel_independent({"describing_function": {
         "clegg_phase_deg": clegg, "sore_phase_advantage_deg": limit,
         "cglp_config1_phase_228hz_deg": float(np.degrees(np.angle(H1))), "cglp_max_lead_deg": max_lead,
         "cglp_config1_h3_over_h1_228hz": float(abs(H3) / abs(H1)),
-        "cglp_config1_h5_over_h1_228hz": float(abs(H5) / abs(H1))}}
+        "cglp_config1_h5_over_h1_228hz": float(abs(H5) / abs(H1))}})
     notes = ["Describing functions from eq. eq:tf with its matrix fraction read as the left division "
              "(I + A_rho e^{A pi/w})^-1 (I - A_rho) (see the project README); HOSIDF for odd n from the same "
              "steady state. Both are checked against an exact piecewise simulation in tests/test_reset.py."]

@@ -17,7 +17,7 @@ from scipy.optimize import brentq
 from components.model import paper, describing
 from components.model.cglp import cglp_matrices
 
-from .common import Claim, Section, plt, save, verdict
+from .common import Claim, Section, kernel_independent, plt, save, verdict
 from .frequency import cached, db, magnitude_axes, overall_sensitivity_figure, peak
 
 # eqs. eq_pn, eq_c, eq_q and the text around Fig. fig:Example_1 [rad/s]
@@ -231,8 +231,12 @@ def notes(c: dict) -> list[str]:
         "scalar search between the grid neighbours of the maximum."]
 
 
+PEAK_LOCATIONS = ("peak_rad_s", "sc_peak_rad_s", "one_minus_q_peak_rad_s")
+"""Summary keys that are where a refined maximum sits (common.PEAK_DIGITS)."""
+
+
 def summary(c: dict) -> dict:
-    return {"intro_example": {
+    return kernel_independent({"intro_example": {
         "K": c["K"], "crossover_rad_s": c["wc"], "peak_db": c["peak_db"],
         "K_printed": K_PRINTED, "crossover_printed_K_rad_s": c["wc_printed"],
         "phase_margin_deg": c["pm"], "phase_margin_printed_K_deg": c["pm_printed"],
@@ -246,7 +250,7 @@ def summary(c: dict) -> dict:
                            "ratio_to_omega_r": OMEGA_F_RATIO},
         "peak_db_vs_omega_f_ratio": c["by_ratio"],
         "rdob2_quasilinear_crossover_rad_s": c["wc2"], "rdob2_quasilinear_phase_margin_deg": c["pm2"],
-    }}
+    }}, peaks=PEAK_LOCATIONS)
 
 
 def section(out_dir: Path) -> Section:

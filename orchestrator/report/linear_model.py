@@ -74,8 +74,8 @@ def _ss(ss, kind):
 
     def response(f: ArrayLike) -> np.ndarray:
         z = np.exp(2j * np.pi * np.atleast_1d(np.asarray(f, float)) * paper.TS)
-        eye = np.eye(len(Ad))
-        return np.array([(Cd @ np.linalg.solve(zk * eye - Ad, Bd))[0, 0] + Dd[0, 0] for zk in z])
+        x = solve_each(z[:, None, None] * np.eye(len(Ad)) - Ad, np.broadcast_to(Bd[:, 0], (z.size, len(Ad))))
+        return np.sum(x * Cd[0], axis=1) + Dd[0, 0]
     return response
 
 
@@ -240,5 +240,40 @@ def frequency_response(topology: Topology, f: ArrayLike, inject: str, output: st
         E[index[piece]] += sign
     G = np.array([p.blocks[n](f) for n in names]).T          # (frequency, piece)
     # all frequencies at once: diag(G_k) M is G_k's row scaling of M, the same products
-    y = np.linalg.solve(np.eye(len(names)) - G[:, :, None] * M, (G * E)[..., None])[..., 0]
+    y = solve_each(np.eye(len(names)) - G[:, :, None] * M, G * E)
     return y[:, index[p.outputs[output]]]
+
+
+def solve_each(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x with A[k] x[k] = b[k] for every k (A complex (m, n, n), b (m, n)): Gaussian elimination
+    with partial pivoting in a fixed order, in real elementwise arithmetic. LAPACK's solve goes
+    through the BLAS kernel (its summation order and FMA use follow OPENBLAS_CORETYPE), so its
+    last bits, and the report's numbers, would follow the machine; these products and sums do not."""
+    ar, ai = np.array(A.real, float), np.array(np.imag(A), float)
+    br, bi = np.array(np.real(b), float), np.array(np.imag(b), float)
+    m, n = br.shape
+    rows = np.arange(m)
+    for k in range(n):
+        p = k + np.argmax(ar[:, k:, k] ** 2 + ai[:, k:, k] ** 2, axis=1)   # |pivot|^2, no hypot
+        for x in (ar, ai):
+            x[rows, k], x[rows, p] = x[rows, p].copy(), x[rows, k].copy()
+        for x in (br, bi):
+            x[rows, k], x[rows, p] = x[rows, p].copy(), x[rows, k].copy()
+        pr, pi = ar[:, k, k], ai[:, k, k]
+        d = pr * pr + pi * pi
+        lr = (ar[:, k + 1:, k] * pr[:, None] + ai[:, k + 1:, k] * pi[:, None]) / d[:, None]   # a_ik / a_kk
+        li = (ai[:, k + 1:, k] * pr[:, None] - ar[:, k + 1:, k] * pi[:, None]) / d[:, None]
+        ur, ui = ar[:, None, k, k + 1:], ai[:, None, k, k + 1:]
+        ar[:, k + 1:, k + 1:] -= lr[..., None] * ur - li[..., None] * ui
+        ai[:, k + 1:, k + 1:] -= lr[..., None] * ui + li[..., None] * ur
+        vr, vi = br[:, k, None], bi[:, k, None]
+        br[:, k + 1:] -= lr * vr - li * vi
+        bi[:, k + 1:] -= lr * vi + li * vr
+    xr, xi = np.empty_like(br), np.empty_like(bi)
+    for k in range(n - 1, -1, -1):
+        sr = br[:, k] - np.sum(ar[:, k, k + 1:] * xr[:, k + 1:] - ai[:, k, k + 1:] * xi[:, k + 1:], axis=1)
+        si = bi[:, k] - np.sum(ar[:, k, k + 1:] * xi[:, k + 1:] + ai[:, k, k + 1:] * xr[:, k + 1:], axis=1)
+        pr, pi = ar[:, k, k], ai[:, k, k]
+        d = pr * pr + pi * pi
+        xr[:, k], xi[:, k] = (sr * pr + si * pi) / d, (si * pr - sr * pi) / d
+    return xr + 1j * xi

@@ -22,7 +22,7 @@ from . import linear_model
 from ..topologies import TOPOLOGIES
 
 from . import frequency
-from .common import NOT_COMPARABLE, Claim, Section, bode_axes, plt, save, verdict
+from .common import NOT_COMPARABLE, Claim, Section, bode_axes, kernel_independent, plt, save, verdict
 from .frequency import Response, db, deg, magnitude_axes, overall_sensitivity_figure
 
 FS = 1.0 / paper.TS
@@ -315,7 +315,8 @@ def summary(c: dict) -> dict:
     out |= {f"overall_peak_hz_{k}": c["pk"][k][0] for k in ("dob", "rdob1", "rdob2")}
     out |= {"sc_peak_db_rdob2": float(db(c["sc2_pk"])), "sc_peak_hz_rdob2": c["f_sc2"],
             "inner_peak_db_rdob1": float(db(c["snl_pk"])), "inner_peak_hz_rdob1": c["f_snl"]}
-    return {"piezo_design": out}
+    peaks = tuple(k for k in out if "peak_hz" in k)          # where refined maxima sit (common.PEAK_DIGITS)
+    return kernel_independent({"piezo_design": out}, peaks=peaks)
 
 
 def section(out_dir: Path) -> Section:

@@ -50,7 +50,7 @@ from . import linear_model
 from ..topologies import PARTIAL_RESET_SETTINGS, TOPOLOGIES, Overrides
 
 from . import outcomes
-from .common import Claim, Section, save, verdict, plt
+from .common import RESIDUAL_QUANTUM, Claim, Section, kernel_independent, plt, save, verdict
 
 TS = paper.TS
 F_CONT = np.logspace(0.0, math.log10(5000.0), 400)          # Hz, continuous grid
@@ -149,13 +149,14 @@ def analyse(config: str, overrides: Mapping[str, float] | None = None) -> dict[s
 # ------------------------------------------------------------------ the section
 def _entry(res):
     c, d = res["continuous"], res["discrete"]
-    return {"max_abs_eig": c["max"], "stable": c["stable"], "f_max_hz": c["f_max_hz"],
+    return kernel_independent({"max_abs_eig": c["max"], "stable": c["stable"], "f_max_hz": c["f_max_hz"],
             "discrete_max_abs_eig": d["max"], "discrete_stable": d["stable"],
             "discrete_f_max_hz": d["f_max_hz"],
             "reset_excess": c["reset_excess"], "discrete_reset_excess": d["reset_excess"],
             "base_linear_max_real_eig": c["base"], "base_linear_discrete_max_abs_eig": d["base"],
             "base_linear_stable": bool(c["base_stable"] and d["base_stable"]),
-            "continuous_discrete_agree": bool(c["stable"] == d["stable"])}
+            "continuous_discrete_agree": bool(c["stable"] == d["stable"])},
+                              residuals=("reset_excess", "discrete_reset_excess"))
 
 
 def _figure(results, out_dir):
@@ -298,6 +299,11 @@ def _where_the_maximum_sits(results: dict) -> str:
         "on a bounded grid.")
 
 
+def _residual(x: float) -> str:
+    """A difference of eigenvalue magnitudes: its rounding-level part is the BLAS kernel's, not the loop's."""
+    return f"below {RESIDUAL_QUANTUM:.0e}".replace("e-0", "e-") if abs(x) < RESIDUAL_QUANTUM else f"{x:.3g}"
+
+
 def notes(results: dict, cosim: dict, summary: dict, runtime: float) -> list[str]:
     resetstab = {cfg: {"published": pub_stable, "published, hysteresis off": pub_stable,
                        "partial reset": results[cfg]["partial reset"]["continuous"]["stable"]}
@@ -311,12 +317,13 @@ def notes(results: dict, cosim: dict, summary: dict, runtime: float) -> list[str
         + outcomes.criteria_note(),
         _where_the_maximum_sits(results),
         "What the reset changes (second figure): RDOB-1 "
-        f"{summary['rdob1']['discrete_reset_excess']:.3g} (discrete) / {summary['rdob1']['reset_excess']:.3g} "
-        "(continuous) at most: with the nominal plant F P_nd + F_b = Q1 z^-1 (P_nd^-1 P_nd - 1) = 0, so "
+        f"{_residual(summary['rdob1']['discrete_reset_excess'])} (discrete) / "
+        f"{_residual(summary['rdob1']['reset_excess'])} (continuous) at most: with the nominal plant "
+        "F P_nd + F_b = Q1 z^-1 (P_nd^-1 P_nd - 1) = 0, so "
         "the CgLp of RDOB-1 sits in a loop of zero linear gain and its resets cannot move an eigenvalue "
         "in discrete time (continuous: only the small P_n / Tustin mismatch couples it). RDOB-2: the "
-        f"reset raises max |lambda| by up to {summary['rdob2']['discrete_reset_excess']:.3g} (discrete) / "
-        f"{summary['rdob2']['reset_excess']:.3g} (continuous).",
+        f"reset raises max |lambda| by up to {_residual(summary['rdob2']['discrete_reset_excess'])} (discrete) / "
+        f"{_residual(summary['rdob2']['reset_excess'])} (continuous).",
         "Test and co-simulation: eq. resetstab fixes the reset instants at t_k = k pi/omega, the zero "
         "crossings of an exogenous sinusoid, and asks whether the forced periodic response is "
         "attractive. In both RDOBs the CgLp resets on its own input (a loop signal), so its reset "
