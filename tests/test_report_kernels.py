@@ -79,4 +79,4 @@ def test_residual_at_rounding_level_is_printed_as_a_bound():
     assert stability._residual(common.kernel_independent({"r": 8.99e-13}, residuals=("r",))["r"]) == "below 1e-9"
     assert stability._residual(0.0029157611) == "0.00292"
     assert common.kernel_independent({"p": 19340.04513059108, "x": 2.2508826657162992}, peaks=("p",)) == \
-        {"p": 19340.0, "x": 2.2508827}
+        {"p": 19340.0, "x": 2.250882666}

@@ -21,14 +21,14 @@ if TYPE_CHECKING:
 
 HOLDS, FAILS, NOT_COMPARABLE = "holds", "does not hold", "not comparable"
 
-STORED_DIGITS = 8
-"""Significant digits the frequency-domain sections store. Their numbers pass through LAPACK
-(describing functions, eigenvalues, matrix exponentials), whose last bits follow the BLAS kernel
-(OPENBLAS_CORETYPE): measured up to 2e-10 relative apart between two kernels, so 8 digits are the
-machine's, not the kernel's."""
+STORED_DIGITS, STORED_DECIMALS = 10, 9
+"""What the frequency-domain sections store: 10 significant digits, none finer than 1e-9. Their
+numbers pass through LAPACK (describing functions, eigenvalues, matrix exponentials), whose last
+bits follow the BLAS kernel (OPENBLAS_CORETYPE): measured up to 5e-12 relative, or 2e-11 absolute
+for numbers near zero (dB, degrees), apart between two kernels."""
 PEAK_DIGITS = 5
 """Significant digits of where a refined maximum sits: at a smooth peak |f(x)| changes by the
-square of the step, so last-bit noise in |f| moves its location by ~1e-7 relative."""
+square of the step, so last-bit noise in |f| moves its location by ~2e-7 relative."""
 RESIDUAL_QUANTUM = 1e-9
 """Absolute resolution of differences of numbers near 1 (eigenvalue magnitudes): measured 2e-11
 apart between kernels; one below this is reported as below it, not as its noise digits."""
@@ -36,7 +36,7 @@ apart between kernels; one below this is reported as below it, not as its noise 
 
 def kernel_independent(value: Any, peaks: tuple[str, ...] = (), residuals: tuple[str, ...] = ()) -> Any:
     """``value`` (a summary: dicts, lists, floats) with every float rounded to STORED_DIGITS
-    significant digits, those under a key in ``peaks`` to PEAK_DIGITS and those under a key in
+    significant digits and STORED_DECIMALS decimals, those under a key in ``peaks`` to PEAK_DIGITS and those under a key in
     ``residuals`` to multiples of RESIDUAL_QUANTUM: the digits no BLAS kernel changes."""
     def walk(v: Any, rule: str) -> Any:
         if isinstance(v, dict):
@@ -51,7 +51,9 @@ def kernel_independent(value: Any, peaks: tuple[str, ...] = (), residuals: tuple
             return v
         if rule == "residual":
             return round(v / RESIDUAL_QUANTUM) * RESIDUAL_QUANTUM + 0.0
-        return float(f"{v:.{PEAK_DIGITS if rule == 'peak' else STORED_DIGITS}g}")
+        if rule == "peak":
+            return float(f"{v:.{PEAK_DIGITS}g}")
+        return round(float(f"{v:.{STORED_DIGITS}g}"), STORED_DECIMALS) + 0.0
     return walk(value, "")
 
 
