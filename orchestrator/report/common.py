@@ -36,8 +36,8 @@ apart between kernels; one below this is reported as below it, not as its noise 
 
 def kernel_independent(value: Any, peaks: tuple[str, ...] = (), residuals: tuple[str, ...] = ()) -> Any:
     """``value`` (a summary: dicts, lists, floats) with every float rounded to STORED_DIGITS
-    significant digits and STORED_DECIMALS decimals, those under a key in ``peaks`` to PEAK_DIGITS and those under a key in
-    ``residuals`` to multiples of RESIDUAL_QUANTUM: the digits no BLAS kernel changes."""
+    significant digits and STORED_DECIMALS decimals, those under a key in ``peaks`` to PEAK_DIGITS
+    and those under a key in ``residuals`` to multiples of RESIDUAL_QUANTUM: the digits no BLAS kernel changes."""
     def walk(v: Any, rule: str) -> Any:
         if isinstance(v, dict):
             return {k: walk(x, "peak" if k in peaks else "residual" if k in residuals else rule)
