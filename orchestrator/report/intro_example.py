@@ -231,8 +231,9 @@ def notes(c: dict) -> list[str]:
         "scalar search between the grid neighbours of the maximum."]
 
 
-PEAK_LOCATIONS = ("peak_rad_s", "sc_peak_rad_s", "one_minus_q_peak_rad_s")
-"""Summary keys that are where a refined maximum sits (common.PEAK_DIGITS)."""
+PEAK_LOCATIONS = ("peak_rad_s",)
+"""Where the loops' refined maxima sit, the RDOBs' through the CgLp's describing function
+(common.PEAK_DIGITS); S_c's and 1 - Q's are of linear filters and keep all their digits."""
 
 
 def summary(c: dict) -> dict:

@@ -305,6 +305,11 @@ SUMMARY = {   # summary.json key -> (the computed number's key in compute(), in 
 }
 
 
+CGLP_PEAK_LOCATIONS = ("overall_peak_hz_rdob1", "overall_peak_hz_rdob2", "inner_peak_hz_rdob1")
+"""Where a refined maximum of a loop with the CgLp's describing function sits (common.PEAK_DIGITS);
+the other peaks are of linear filters, solved without BLAS, and keep all their digits."""
+
+
 def summary(c: dict) -> dict:
     ops = {"db": lambda x: float(db(x)), "min": lambda x: float(x.min()), "max": lambda x: float(x.max())}
     out = {}
@@ -315,8 +320,7 @@ def summary(c: dict) -> dict:
     out |= {f"overall_peak_hz_{k}": c["pk"][k][0] for k in ("dob", "rdob1", "rdob2")}
     out |= {"sc_peak_db_rdob2": float(db(c["sc2_pk"])), "sc_peak_hz_rdob2": c["f_sc2"],
             "inner_peak_db_rdob1": float(db(c["snl_pk"])), "inner_peak_hz_rdob1": c["f_snl"]}
-    peaks = tuple(k for k in out if "peak_hz" in k)          # where refined maxima sit (common.PEAK_DIGITS)
-    return kernel_independent({"piezo_design": out}, peaks=peaks)
+    return kernel_independent({"piezo_design": out}, peaks=CGLP_PEAK_LOCATIONS)
 
 
 def section(out_dir: Path) -> Section:
