@@ -255,10 +255,9 @@ def solve_each(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     rows = np.arange(m)
     for k in range(n):
         p = k + np.argmax(ar[:, k:, k] ** 2 + ai[:, k:, k] ** 2, axis=1)   # |pivot|^2, no hypot
-        for x in (ar, ai):
-            x[rows, k], x[rows, p] = x[rows, p].copy(), x[rows, k].copy()
-        for x in (br, bi):
-            x[rows, k], x[rows, p] = x[rows, p].copy(), x[rows, k].copy()
+        if np.any(p != k):                                             # swap rows k and p
+            for x in (ar, ai, br, bi):
+                x[rows, k], x[rows, p] = x[rows, p].copy(), x[rows, k].copy()
         pr, pi = ar[:, k, k], ai[:, k, k]
         d = pr * pr + pi * pi
         lr = (ar[:, k + 1:, k] * pr[:, None] + ai[:, k + 1:, k] * pi[:, None]) / d[:, None]   # a_ik / a_kk
