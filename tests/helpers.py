@@ -198,3 +198,28 @@ def exact_cglp(times, gamma, parameters, resets, amplitude=1.0, frequency=50.0):
             t_k, x_k = t_next, rho @ x_minus
         y[i] = C @ (x_p(t) + scipy.linalg.expm(A * (t - t_k)) @ (x_k - x_p(t_k)))
     return y
+
+
+def source_files(path):
+    """<SourceFiles> of an FMU's CoSimulation element (fmpy does not read them for FMI 2.0)."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+    with zipfile.ZipFile(path) as archive:
+        root = ET.fromstring(archive.read("modelDescription.xml"))
+    return [f.get("name") for f in root.find("CoSimulation").find("SourceFiles")]
+
+
+def read_csv(path):
+    return np.genfromtxt(path, delimiter=",", names=True)
+
+
+def fmusim_me(fmu, rows, stop, out, tolerance=None):
+    """fmusim's model exchange with CVODE on a CSV input of (time, u) rows; the process."""
+    with open(out.with_suffix(".in.csv"), "w") as f:
+        f.write("time,u\n" + "".join(f"{float(t)!r},{float(u)!r}\n" for t, u in rows))
+    command = [str(tool("fmusim.linux64")), "--interface-type", "me", "--solver", "cvode", "--stop-time", repr(stop),
+               "--output-interval", repr(1e-4), "--input-file", str(out.with_suffix(".in.csv")),
+               "--output-file", str(out), str(fmu)]
+    if tolerance is not None:
+        command[1:1] = ["--tolerance", repr(tolerance)]
+    return subprocess.run(command, capture_output=True, text=True, timeout=300, env=PLAIN_PATH)

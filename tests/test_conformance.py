@@ -34,7 +34,7 @@ from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Slave
 
 from components.model.cores import defaults, state_nominals
-from helpers import PLAIN_PATH, tool
+from helpers import PLAIN_PATH, fmusim_me, read_csv, tool
 from orchestrator.export.ssp import export_ssp
 
 FRONT = Path(__file__).resolve().parents[1] / "components" / "native" / "front"
@@ -46,10 +46,6 @@ def ask(function, n):
     values = (ctypes.c_double * n)()
     function(values, n)
     return list(values)
-
-
-def read_csv(path):
-    return np.genfromtxt(path, delimiter=",", names=True)
 
 
 def model2(path, tmp_path, name="m"):
@@ -90,18 +86,6 @@ def test_states_have_nominals_of_their_scale(native_fmus, tmp_path, model, param
         if parameters:       # the extra mode's and the pole's states have their own
             assert want[4] != 1.0 and want[5] != 1.0 and want[6] == defaults(model)["u_max"]
     fmu.freeInstance()
-
-
-def fmusim_me(fmu, rows, stop, out, tolerance=None):
-    """fmusim's model exchange with CVODE on a CSV input of (time, u) rows; the process."""
-    with open(out.with_suffix(".in.csv"), "w") as f:
-        f.write("time,u\n" + "".join(f"{float(t)!r},{float(u)!r}\n" for t, u in rows))
-    command = [str(tool("fmusim.linux64")), "--interface-type", "me", "--solver", "cvode", "--stop-time", repr(stop),
-               "--output-interval", repr(TS), "--input-file", str(out.with_suffix(".in.csv")),
-               "--output-file", str(out), str(fmu)]
-    if tolerance is not None:
-        command[1:1] = ["--tolerance", repr(tolerance)]
-    return subprocess.run(command, capture_output=True, text=True, timeout=300, env=PLAIN_PATH)
 
 
 def sine_rows(amplitude, frequency, offset, stop, step=1e-5):

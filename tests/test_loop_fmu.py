@@ -19,8 +19,7 @@ from fmpy.fmi2 import FMU2Slave
 from orchestrator.cli import main
 from orchestrator.experiment import Experiment, run
 from orchestrator.topologies import choices
-from test_native_hosts import PLAIN_PATH, SUMMARY, read_omsimulator_csv, tool
-from test_native_hosts import omsimulator  # noqa: F401 (a fixture)
+from helpers import PLAIN_PATH, SUMMARY, read_omsimulator_csv, tool
 
 STOP = 0.1          # 1000 steps at Ts
 TS = 1e-4

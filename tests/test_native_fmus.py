@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import c_host
+from helpers import source_files
 import scipy.linalg
 import scipy.signal as sg
 from fmpy import extract, read_model_description, simulate_fmu
@@ -38,14 +39,6 @@ def simulate(path, model, parameters=None):
     signals = _structured(_time(stop), inputs) if inputs else None
     return simulate_fmu(str(path), start_time=0.0, stop_time=stop, step_size=STEP,
                         output_interval=STEP, input=signals, start_values=parameters or {})
-
-
-def source_files(path):
-    """<SourceFiles> of an FMU's CoSimulation element (fmpy does not read them for FMI 2.0)."""
-    import xml.etree.ElementTree as ET
-    with zipfile.ZipFile(path) as archive:
-        root = ET.fromstring(archive.read("modelDescription.xml"))
-    return [f.get("name") for f in root.find("CoSimulation").find("SourceFiles")]
 
 
 def max_relative(a, b):

@@ -4,10 +4,9 @@ source builds by an importer, and several FMUs linked into one binary.
 1. Every FMI 3.0 FMU carries x86_64-linux, aarch64-linux, x86_64-windows, x86_64-darwin and aarch64-darwin binaries,
    every FMI 2.0 FMU linux64, win64 and darwin64 (one universal file of both macOS slices), each of the format and
    architecture that `file` reads; no Linux binary needs a glibc symbol newer than 2.17 (`objdump -T`).
-2. A C host (tests/hosts/fmi2_host.c, fmi3_host.c) reads every output of every step of the four stateful FMUs on an
-   input that calls no libm function (PiezoPlant: hysteresis off, no noise, so neither Bouc-Wen's exp nor the
-   noise's log and cos; CgLp: omega_r = 50 rad/s, where R's propagator is its Taylor series, not cosh/cos/exp;
-   the filters use none). The shipped x86-64 Linux binary's bits are also those of the shipped aarch64-linux
+2. A C host (tests/hosts/fmi2_host.c, fmi3_host.c) reads every output of every step of the four stateful FMUs at
+   the paper's parameters (CgLp with partial reset), which call no libm function: Bouc-Wen's exp, the sensor
+   noise's log and cos and R's propagator's cosh/cos/exp are numerics/detmath.h's. The shipped x86-64 Linux binary's bits are also those of the shipped aarch64-linux
    binaries under qemu-user, of the Windows DLLs under wine, and of the FMU's own sources rebuilt with the
    compiler's default floating-point flags at -O2: by zig cc (clang) for aarch64-linux under qemu and for x86-64
    with -march=haswell, and by GCC for x86-64 with -march=haswell. Each fuses a * b + c into one FMA unless the
@@ -31,11 +30,9 @@ import pytest
 from fmpy import read_model_description
 
 import c_host
-import test_native_fmus
-import test_native_hosts
+import helpers
 from components.packaging import toolchains
 
-wine = test_native_hosts.wine          # (command, environment) of a fresh wine prefix, once per session
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux tools (qemu-user, wine, objdump)")
 
@@ -51,8 +48,8 @@ FORMATS = {"x86_64-linux": "ELF 64-bit LSB shared object, x86-64", "linux64": "E
 FOLDERS = {2: ("darwin64", "linux64", "win64"),
            3: ("aarch64-darwin", "aarch64-linux", "x86_64-darwin", "x86_64-linux", "x86_64-windows")}
 TS, STEPS = 1e-4, 4000
-LIBM_FREE = {"PiezoPlant": {"hysteresis": False, "noise_std": 0.0}, "CgLp": {"omega_r": 50.0, "omega_f": 500.0}}
-"""Parameters under which no step calls libm (module docstring, 2)."""
+PARAMETERS = {"CgLp": {"gamma": 0.4}}
+"""Set on top of the defaults (module docstring, 2)."""
 AMPLITUDE = {"PiezoPlant": 20.0}             # [V]; the others' inputs are errors of some um
 QEMU_ROOT = "/usr/aarch64-linux-gnu"          # Debian's libc6-arm64-cross
 HOST_SOURCES = {2: c_host.HOSTS / "fmi2_host.c", 3: c_host.HOSTS / "fmi3_host.c"}
@@ -158,7 +155,7 @@ def inputs(fmu):
 
 
 def write_job(fmu, folder, library, windows=False, prefix=None):
-    """A job of ``fmu`` (c_host.Unzipped) reading every Float64 output of every step under LIBM_FREE's parameters;
+    """A job of ``fmu`` (c_host.Unzipped) reading every Float64 output of every step under PARAMETERS;
     ``library`` the binary the host loads, ``prefix`` its FMI functions' prefix."""
     resources = fmu.folder / "resources"
     if fmu.md.fmiVersion.startswith("3"):
@@ -167,7 +164,7 @@ def write_job(fmu, folder, library, windows=False, prefix=None):
         resources = "file:///" + c_host.wine_path(resources).replace("\\", "/") if windows else resources.as_uri()
     library = c_host.wine_path(library) if windows else library
     boolean = {v.name for v in fmu.md.modelVariables if v.type == "Boolean"}
-    chosen = LIBM_FREE.get(fmu.model, {}).items()
+    chosen = PARAMETERS.get(fmu.model, {}).items()
     parameters = [(fmu.vrs[name], value) for name, value in chosen if name not in boolean]
     keys = {"prefix": prefix} if prefix else {}
     keys["switches"] = [(fmu.vrs[name], value) for name, value in chosen if name in boolean]
@@ -225,7 +222,7 @@ def source_files(fmu):
     """The C files an importer compiles: modelDescription's <SourceFiles> (FMI 2.0), buildDescription.xml's
     <SourceFileSet> (FMI 3.0)."""
     if fmu.md.fmiVersion == "2.0":
-        return test_native_fmus.source_files(fmu.fmu)
+        return helpers.source_files(fmu.fmu)
     from fmpy.model_description import read_build_description
     return list(read_build_description(str(fmu.folder))[0].sourceFileSets[0].sourceFiles)
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from test_conformance import fmusim_me, read_csv
+from helpers import fmusim_me, read_csv
 
 # a 43 Hz square wave of 0.7 V about 0.15 V into CgLp (no other test uses it): the sign of u changes
 # at every edge, so CgLp resets at every input event

@@ -22,6 +22,7 @@ import subprocess
 import sys
 from pathlib import Path
 from platform import machine
+from collections.abc import Iterable, Sequence
 from typing import NamedTuple
 
 # -ffp-contract=off: no fused multiply-add, so every operation rounds as Python's does (the sources pin it too,
@@ -91,7 +92,7 @@ def install_hint() -> str:
     return "pip install ziglang (the project's dependency), or reinstall with pip install -e ."
 
 
-def run_compiler(command: list[str], folder) -> None:
+def run_compiler(command: list[str], folder: str | os.PathLike) -> None:
     """Run one compile in ``folder``; ToolchainError with its output when it fails or warns (the sources are
     kept free of warnings)."""
     try:
@@ -104,7 +105,8 @@ def run_compiler(command: list[str], folder) -> None:
                              f"{'failed' if result.returncode else 'warned'}:\n{output}")
 
 
-def build(platform: Platform, folder, sources, target, includes=()) -> bytes:
+def build(platform: Platform, folder: str | os.PathLike, sources: Sequence[str], target: str,
+          includes: Iterable[str | os.PathLike] = ()) -> bytes:
     """Compile ``sources`` (in ``folder``) into the shared library ``target`` for ``platform``; its bytes."""
     command = compiler(platform)
     if command is None:
@@ -189,7 +191,7 @@ def standard_header(path: Path) -> bytes:
 API = re.compile(r"^fmi[23][A-Z]")          # the FMI functions, prefixed by FMI2/FMI3_FUNCTION_PREFIX
 
 
-def external_symbols(folder, sources) -> list[str]:
+def external_symbols(folder: str | os.PathLike, sources: Sequence[str]) -> list[str]:
     """The names that ``sources`` (in ``folder``) define with external linkage, FMI functions excluded: compiled
     to objects for this machine (by cc in one call, else by zig's, which compiles one file a call) and read by
     nm (binutils)."""

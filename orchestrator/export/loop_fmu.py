@@ -30,6 +30,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 from xml.dom.minidom import parseString
@@ -420,7 +421,7 @@ def _sources(fmu):
     return files, [f.get("name") for f in cs.iter("File")]
 
 
-def prefixed_symbols(folder, model, compiled):
+def prefixed_symbols(folder: str | Path, model: str, compiled: Sequence[str]) -> str:
     """The names of external linkage that ``model``'s objects define, besides its prefixed fmi2 functions: each
     gets the model's prefix (loop_symbols.h), so that the six models link into one binary."""
     names = {line.split()[0] for line in _run(["nm", "-g", "--defined-only", "-P", *compiled], folder).splitlines()
