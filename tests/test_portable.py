@@ -6,7 +6,8 @@ source builds by an importer, and several FMUs linked into one binary.
    architecture that `file` reads; no Linux binary needs a glibc symbol newer than 2.17 (`objdump -T`).
 2. A C host (tests/hosts/fmi2_host.c, fmi3_host.c) reads every output of every step of the four stateful FMUs at
    the paper's parameters (CgLp with partial reset), which call no libm function: Bouc-Wen's exp, the sensor
-   noise's log and cos and R's propagator's cosh/cos/exp are numerics/detmath.h's. The shipped x86-64 Linux binary's bits are also those of the shipped aarch64-linux
+   noise's log and cos and R's propagator's cosh/cos/exp are numerics/detmath.h's. The shipped x86-64 Linux
+   binary's bits are also those of the shipped aarch64-linux
    binaries under qemu-user, of the Windows DLLs under wine, and of the FMU's own sources rebuilt with the
    compiler's default floating-point flags at -O2: by zig cc (clang) for aarch64-linux under qemu and for x86-64
    with -march=haswell, and by GCC for x86-64 with -march=haswell. Each fuses a * b + c into one FMA unless the
