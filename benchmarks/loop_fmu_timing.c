@@ -1,7 +1,9 @@
 /* A C host timing every fmi2DoStep of a loop FMU (rdob export-fmu), as a 10 kHz real-time target calls it:
  * one fmi2DoStep of Ts and one fmi2GetReal of the outputs per cycle, timed together with CLOCK_MONOTONIC.
  *
- *     loop_fmu_timing LIBRARY GUID STEPS VR...
+ *     [FMU_RESOURCES=URI] loop_fmu_timing LIBRARY GUID STEPS VR...
+ *
+ * FMU_RESOURCES: the fmuResourceLocation passed to fmi2Instantiate (default none: a loop FMU needs none).
  *
  * Prints the median, the 99.99th percentile and the maximum of the cycle times [us] and the last outputs. */
 #define _GNU_SOURCE
@@ -44,7 +46,9 @@ int main(int argc, char **argv) {
     double out[64], h = 1e-4;
     for (size_t i = 0; i < n && i < 64; i++) vr[i] = (fmi2ValueReference)atoi(argv[4 + i]);
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
-    fmi2Component c = Instantiate("loop", fmi2CoSimulation, argv[2], "", &cb, fmi2False, fmi2False);
+    const char *resources = getenv("FMU_RESOURCES");
+    fmi2Component c =
+        Instantiate("loop", fmi2CoSimulation, argv[2], resources ? resources : "", &cb, fmi2False, fmi2False);
     if (!c || SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) != fmi2OK ||
         EnterInitializationMode(c) != fmi2OK || ExitInitializationMode(c) != fmi2OK || GetReal(c, vr, n, out))
         return fprintf(stderr, "initialization failed\n"), 1;
