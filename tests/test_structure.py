@@ -84,7 +84,7 @@ def test_libcosims_own_error_message_reaches_the_user_without_its_private_module
         run_libcosim(broken, 0.01)
 
 
-HELPER_MODULES = {"helpers", "c_host", "me_host", "monolithic"}
+HELPER_MODULES = {"helpers", "c_host", "me_host", "monolithic", "fmpy_container"}
 
 
 def test_test_modules_import_helpers_from_helper_modules_only():
