@@ -380,10 +380,19 @@ def csv_lines(data: ArrayLike) -> str:
     data = np.asarray(data, float)
     if not data.size:
         return ""
-    table = pa.table([data[:, i] for i in range(data.shape[1])], names=list(map(str, range(data.shape[1]))))
+    table = pa.Table.from_arrays(float_arrays([data[:, i] for i in range(data.shape[1])]),
+                                 names=list(map(str, range(data.shape[1]))))
     text = pa.BufferOutputStream()
     pa_csv.write_csv(table, text, pa_csv.WriteOptions(include_header=False))
     return text.getvalue().to_pybytes().decode("ascii")
+
+
+def float_arrays(columns: Iterable[np.ndarray]) -> list:
+    """pyarrow float64 arrays of the columns' doubles, without nulls (NaN stays a value), made from
+    their buffers: pa.array and pa.table(dict) ask numpy for numpy.ma, 22 ms to import in a new process."""
+    import pyarrow as pa
+    contiguous = [np.ascontiguousarray(column, float) for column in columns]
+    return [pa.Array.from_buffers(pa.float64(), len(c), [None, pa.py_buffer(c)]) for c in contiguous]
 
 
 def csv_header(names: Iterable[str]) -> str:

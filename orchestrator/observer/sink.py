@@ -27,7 +27,7 @@ import numpy as np
 
 from ..cosim import interrupt
 from .metrics import SERIES
-from .results import csv_header, csv_lines
+from .results import csv_header, csv_lines, float_arrays
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -73,7 +73,7 @@ class ParquetRows:
         import pyarrow as pa
         import pyarrow.parquet as pq
         self.pa, self.path, self.names = pa, path, names
-        schema = pa.schema([(name, pa.float64()) for name in names], metadata={"rdob.run_id": run_id})
+        self.schema = schema = pa.schema([(name, pa.float64()) for name in names], metadata={"rdob.run_id": run_id})
         # no dictionary encoding: float signals rarely repeat, and it took 3/4 of the write time
         self.writer = pq.ParquetWriter(str(path), schema, use_dictionary=False)
         self.pending, self.count = [], 0
@@ -87,8 +87,8 @@ class ParquetRows:
 
     def flush(self) -> None:
         if self.pending:
-            columns = {n: np.concatenate([rows[:, i] for rows in self.pending]) for i, n in enumerate(self.names)}
-            self.writer.write_table(self.pa.table(columns))
+            columns = [np.concatenate([rows[:, i] for rows in self.pending]) for i in range(len(self.names))]
+            self.writer.write_table(self.pa.Table.from_arrays(float_arrays(columns), schema=self.schema))
         self.pending, self.count = [], 0
 
     def close(self) -> None:
