@@ -97,6 +97,14 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def cache_dir() -> Path:
+    """Where rdob keeps what it can make again (the compiled executor, the generated model descriptions):
+    $RDOB_CACHE_DIR, else $XDG_CACHE_HOME/rdob-cosim (default ~/.cache/rdob-cosim)."""
+    if os.environ.get("RDOB_CACHE_DIR"):
+        return Path(os.environ["RDOB_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rdob-cosim"
+
+
 def write_atomically(path: str | os.PathLike[str], data: bytes, mode: int = 0o666) -> None:
     """Write ``data`` to ``path`` through a staging file in the same folder (removing those that
     killed writers left there), then rename it into place. The file gets ``mode`` less the umask,

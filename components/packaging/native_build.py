@@ -33,8 +33,10 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import os
 import re
+import sys
 import tempfile
 import xml.etree.ElementTree as ET
 from concurrent.futures import ThreadPoolExecutor
@@ -44,7 +46,7 @@ from xml.dom.minidom import parseString
 
 from ..fmi.description import model_description
 from ..model.cores import defaults, state_nominals
-from .files import archive_bytes, write_atomically
+from .files import archive_bytes, cache_dir, write_atomically
 from .fmu_check import NATIVE_BUILDER, FMUFileError, announce_rebuilds, generation_tool, guid_for, plan_builds
 from .toolchains import (PLATFORMS, Platform, ToolchainError, build, compiler, external_symbols, install_hint,
                          missing_platforms, standard_header, universal_macho)
@@ -139,9 +141,22 @@ def _slaves():
     return SLAVES
 
 
+NATIVE_FOLDERS = sorted(path for path in NATIVE_DIR.iterdir() if path.is_dir())
+
+
+@functools.lru_cache(maxsize=4)
+def _native_index(mtimes):
+    """{file name: [its paths]} in the folders of components/native/, listed again when a folder's
+    mtime (a file added, removed or renamed there) changes: one listing, not a glob per file."""
+    index = {}
+    for path in sorted(NATIVE_DIR.glob("*/*")):
+        index.setdefault(path.name, []).append(path)
+    return index
+
+
 def native_file(name: str) -> Path:
     """The path of one C file of components/native/ by its name (the FMU's sources/ is flat)."""
-    found = sorted(NATIVE_DIR.glob(f"*/{name}"))
+    found = _native_index(tuple(folder.stat().st_mtime_ns for folder in NATIVE_FOLDERS)).get(name, [])
     if len(found) != 1:
         raise NativeBuildError(f"{name}: {len(found)} files of that name in {NATIVE_DIR}")
     return found[0]
@@ -241,11 +256,51 @@ def source_digest(model: str, fmi_version: int = 2) -> str:
         h.update(native_file(name).read_bytes())
     for name in kind.headers:
         h.update(standard_header(fmi_include_dir() / name))
-    h.update(variables_header(model, fmi3_variables=fmi_version == 3).encode())
-    h.update(model_description(_slaves()[model], "00000000-0000-0000-0000-000000000000"))
+    h.update(_generated(model, fmi_version))
     h.update(Path(__file__).read_bytes())
     h.update((Path(__file__).parent / "toolchains.py").read_bytes())     # the compilers and their flags
     return h.hexdigest()
+
+
+def _generated(model, fmi_version):
+    """The generated part of the digest: the variable table and the pythonfmu description it comes from.
+    Generating them takes ~12 ms a model, every run; they are kept in the cache folder (files.cache_dir)
+    under a key of everything they are generated from (_generator_key), so any change there regenerates them."""
+    name, key = f"{model} FMI {fmi_version}", _generator_key()
+    path = cache_dir() / f"native-descriptions-{key[:16]}.json"     # one a key: checkouts side by side keep theirs
+    try:
+        kept = json.loads(path.read_text())
+        if kept["key"] == key and name in kept["generated"]:
+            return kept["generated"][name].encode()
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        kept = None
+    text = (variables_header(model, fmi3_variables=fmi_version == 3).encode()
+            + model_description(_slaves()[model], "00000000-0000-0000-0000-000000000000")).decode()
+    generated = kept["generated"] if isinstance(kept, dict) and kept.get("key") == key else {}
+    try:
+        write_atomically(path, json.dumps({"key": key, "generated": {**generated, name: text}}).encode())
+    except OSError:                                      # a read-only cache: generated each time, as before
+        pass
+    return text.encode()
+
+
+@functools.cache
+def _generator_key():
+    """sha256 over what the generated tables and descriptions come from: every Python file of components/
+    (the slaves, the cores' parameters and defaults, this builder), pythonfmu's, and the Python and
+    numpy versions (their XML writers and float text)."""
+    import numpy
+    h = hashlib.sha256(f"{sys.version} numpy {numpy.__version__}".encode())
+    for root in _generator_roots():
+        for path in sorted(root.rglob("*.py")):
+            h.update(f"{path.relative_to(root)}\0".encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _generator_roots():
+    import pythonfmu
+    return NATIVE_DIR.parent, Path(pythonfmu.__file__).resolve().parent
 
 
 def guid(model: str, fmi_version: int = 2) -> str:

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from components.packaging.files import write_atomically
+from components.packaging.files import cache_dir, write_atomically
 
 from .plan import Junction, RowSink, Runaway, StepPlan
 
@@ -68,14 +68,6 @@ class _Plan(ctypes.Structure):
                 ("sig", ctypes.c_void_p), ("n_volts", ctypes.c_int), ("volts", ctypes.c_void_p),
                 ("bound", ctypes.c_double), ("h", ctypes.c_double), ("n", ctypes.c_longlong),
                 ("flags", ctypes.c_int)]
-
-
-def cache_dir() -> Path:
-    """Where the compiled executor is kept: $RDOB_CACHE_DIR, else $XDG_CACHE_HOME/rdob-cosim
-    (default ~/.cache/rdob-cosim)."""
-    if os.environ.get("RDOB_CACHE_DIR"):
-        return Path(os.environ["RDOB_CACHE_DIR"])
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "rdob-cosim"
 
 
 def _target(stem, sources, flags):
