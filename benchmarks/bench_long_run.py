@@ -9,6 +9,9 @@ temporary git worktree), the runs alternate between this tree and that one (PYTH
 the same load; the medians and ranges of both are printed side by side, with their ratio. Also the
 stages of one run of this tree, from a profile of main() (--profile).
 
+Each tree runs on its own FMUs (its fmus/ folder, or --fmu-dir): the builder's sources are part of the FMUs'
+digest, so two trees sharing one folder would rebuild the FMUs at every turn.
+
     python benchmarks/bench_long_run.py [--repeat 5] [--stop-time 100] [--before /tmp/main] [--fmu-dir fmus]
 """
 import argparse
@@ -35,7 +38,8 @@ def one_run(tree, stop, fmu_dir):
         env = {**os.environ, "PYTHONPATH": str(tree)}
         proc = subprocess.run([sys.executable, "-c", DRIVER, "run", "--native", "--format", "parquet",
                                "--topology", "rdob1-gamma0.9", "--stop-time", str(stop), "--out", out,
-                               "--fmu-dir", str(fmu_dir)], env=env, cwd=tree, capture_output=True, text=True)
+                               "--fmu-dir", str(fmu_dir or tree / "fmus")],
+                              env=env, cwd=tree, capture_output=True, text=True)
     if proc.returncode:
         raise SystemExit(f"rdob run in {tree} failed:\n{proc.stderr}")
     _, wall, cpu = proc.stderr.rstrip().rsplit("\n", 1)[-1].split()
@@ -51,13 +55,14 @@ def main():
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--stop-time", type=float, default=100.0)
     parser.add_argument("--before", default=None, help="another checkout, run alternately with this one")
-    parser.add_argument("--fmu-dir", default=str(ROOT / "fmus"))
+    parser.add_argument("--fmu-dir", default=None, help="the FMUs of every tree (default: each tree's fmus/)")
     parser.add_argument("--profile", action="store_true", help="the stages of one run of this tree")
     args = parser.parse_args()
     trees = {"this tree": ROOT} | ({"before": Path(args.before).resolve()} if args.before else {})
     print(f"rdob run --native --format parquet --topology rdob1-gamma0.9 --stop-time {args.stop_time:g}; "
           f"load average {os.getloadavg()[0]:.1f}")
-    one_run(ROOT, 0.2, args.fmu_dir)                                  # the FMUs built, the caches warm
+    for tree in trees.values():
+        one_run(tree, 0.2, args.fmu_dir)                              # the FMUs built, the caches warm
     times = {name: [] for name in trees}
     for k in range(args.repeat):
         for name, tree in (trees.items() if k % 2 == 0 else reversed(trees.items())):
@@ -71,7 +76,7 @@ def main():
         ratio = statistics.median(c for _, c in times["before"]) / statistics.median(c for _, c in times["this tree"])
         print(f"before / this tree, CPU: {ratio:.2f}x; load average now {os.getloadavg()[0]:.1f}")
     if args.profile:
-        profile(args.stop_time, args.fmu_dir)
+        profile(args.stop_time, args.fmu_dir or ROOT / "fmus")
 
 
 def profile(stop, fmu_dir):
