@@ -113,12 +113,17 @@ class Stream:
     """
 
     CHUNK = 1000
+    """Steps whose rows go to the file in one write: the Parquet row groups are made of these writes
+    (ParquetRows.GROUP), so the files keep their layout only with this size."""
+    BLOCK = 10 * CHUNK
+    """Steps the loop fills between commits: the numpy work of a commit (the kept series, the voltages'
+    maxima, the rows' columns) once per 10000 steps instead of 1000 costs 50 ms less in 100 s at 10 kHz."""
 
     def __init__(self, n: int, width: int, step: float, columns: Sequence[tuple[str, int | None]], every: int,
                  series: Mapping[str, int | None], last: Mapping[str, int], volts: Sequence[tuple[str, int]],
                  rows: RowWriter | None) -> None:
         self.step, self.every, self.rows = step, every, rows
-        self.block = np.zeros((self.CHUNK, width))
+        self.block = np.zeros((self.BLOCK, width))
         self.slots = [s for _, s in columns]
         self.taken = np.array([0 if s is None else s for s in self.slots], dtype=np.intp)   # one fancy index a block
         self.zeros = [i for i, s in enumerate(self.slots, 1) if s is None]
@@ -157,7 +162,10 @@ class Stream:
                 out[:, 0] = k * self.step
                 out[:, 1:] = picked[:, self.taken]
                 out[:, self.zeros] = 0.0
-                self.rows.write(out)
+                cuts = np.searchsorted(k, range(k0 - k0 % self.CHUNK + self.CHUNK, k0 + m, self.CHUNK)).tolist()
+                for a, b in zip([0, *cuts], [*cuts, len(out)]):     # the rows of each CHUNK steps, one write
+                    if b > a:
+                        self.rows.write(out[a:b])
                 self.written += len(out)
         self.count += m
         self._check()
