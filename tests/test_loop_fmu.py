@@ -112,6 +112,13 @@ def test_every_topology_gives_the_runs_bits(export, native_fmu_dir, topology, ve
     assert_same_bits(simulate(path), signals)
 
 
+def test_the_dob_on_the_clipped_amplifier_output_gives_the_runs_bits(export, native_fmu_dir):
+    """--dob-input clipped: the estimator reads plant.u_amp, which depends on plant.u directly; the strictly
+    proper u_b path closes no algebraic loop, and the loop FMU steps it as `rdob run --native` does."""
+    path = export("dob", "--dob-input", "clipped")
+    assert_same_bits(simulate(path), native_run(native_fmu_dir, "dob", dob_input="clipped"))
+
+
 def test_a_variant_sets_its_own_values(export):
     md = fmpy.read_model_description(str(export("rdob2-gamma0.9-wf1250")))
     starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "parameter" and v.type == "Real"}
@@ -176,7 +183,6 @@ def test_controller_closed_by_hand_around_the_plant_gives_the_runs_y(export, nat
     (["--topology", "rdob1", "--set", "cglp.gama=0.5"], "no parameter gama"),
     (["--topology", "rdob1", "--set", "qq.gamma=0.5"], "no instance 'qq'"),
     (["--topology", "rdob1", "--fmi-version", "4"], "invalid choice: 4"),
-    (["--topology", "dob", "--dob-input", "clipped"], "algebraic loop"),     # as `rdob run --native` says
 ])
 def test_a_bad_request_is_one_line_exit_2_nothing_written(native_fmu_dir, tmp_path, capsys, args, words):
     out = tmp_path / "x.fmu"
