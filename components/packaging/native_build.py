@@ -141,22 +141,20 @@ def _slaves():
     return SLAVES
 
 
-NATIVE_FOLDERS = sorted(path for path in NATIVE_DIR.iterdir() if path.is_dir())
-
-
 @functools.lru_cache(maxsize=4)
-def _native_index(mtimes):
-    """{file name: [its paths]} in the folders of components/native/, listed again when a folder's
-    mtime (a file added, removed or renamed there) changes: one listing, not a glob per file."""
+def _native_index(root, mtimes):
+    """{file name: [its paths]} in the folders of ``root`` (components/native/), listed again when ``root``
+    or a folder's mtime (a file added, removed or renamed there) changes: one listing, not a glob per file."""
     index = {}
-    for path in sorted(NATIVE_DIR.glob("*/*")):
+    for path in sorted(root.glob("*/*")):
         index.setdefault(path.name, []).append(path)
     return index
 
 
 def native_file(name: str) -> Path:
     """The path of one C file of components/native/ by its name (the FMU's sources/ is flat)."""
-    found = _native_index(tuple(folder.stat().st_mtime_ns for folder in NATIVE_FOLDERS)).get(name, [])
+    folders = sorted(path for path in NATIVE_DIR.iterdir() if path.is_dir())
+    found = _native_index(NATIVE_DIR, tuple(folder.stat().st_mtime_ns for folder in folders)).get(name, [])
     if len(found) != 1:
         raise NativeBuildError(f"{name}: {len(found)} files of that name in {NATIVE_DIR}")
     return found[0]
