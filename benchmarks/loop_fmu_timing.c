@@ -4,6 +4,8 @@
  *     [FMU_RESOURCES=URI] loop_fmu_timing LIBRARY GUID STEPS VR...
  *
  * FMU_RESOURCES: the fmuResourceLocation passed to fmi2Instantiate (default none: a loop FMU needs none).
+ * Compiled with -DUNTIMED, the cycles are not timed and nothing is sorted: what an instruction counter
+ * (valgrind --tool=callgrind) sees is then the FMU's work and the loop around it.
  *
  * Prints the median, the 99.99th percentile and the maximum of the cycle times [us] and the last outputs. */
 #define _GNU_SOURCE
@@ -54,6 +56,12 @@ int main(int argc, char **argv) {
         return fprintf(stderr, "initialization failed\n"), 1;
     double *us = malloc(sizeof(double) * (size_t)steps);
     for (long k = 0; k < steps; k++) {
+#ifdef UNTIMED
+        fmi2Status s = DoStep(c, (double)k * h, h, fmi2True);
+        s = s > fmi2Warning ? s : GetReal(c, vr, n, out);
+        if (s > fmi2Warning) return fprintf(stderr, "step %ld failed\n", k), 1;
+        us[k] = 0.0;
+#else
         struct timespec a, b;
         clock_gettime(CLOCK_MONOTONIC, &a);
         fmi2Status s = DoStep(c, (double)k * h, h, fmi2True);
@@ -61,8 +69,11 @@ int main(int argc, char **argv) {
         clock_gettime(CLOCK_MONOTONIC, &b);
         if (s > fmi2Warning) return fprintf(stderr, "step %ld failed\n", k), 1;
         us[k] = (double)(b.tv_sec - a.tv_sec) * 1e6 + (double)(b.tv_nsec - a.tv_nsec) * 1e-3;
+#endif
     }
+#ifndef UNTIMED
     qsort(us, (size_t)steps, sizeof(double), by_value);
+#endif
     printf("cycles %ld median_us %.3f p9999_us %.3f max_us %.3f\n", steps, us[steps / 2],
            us[(long)((double)steps * 0.9999)], us[steps - 1]);
     printf("last");

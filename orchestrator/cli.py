@@ -249,7 +249,7 @@ def _export_fmu(args: argparse.Namespace) -> int:
     from .cosim.info import FMUFileError
     from .experiment import Experiment, Kind
     from .cosim.master import AlgebraicLoop
-    from .export.loop_fmu import LoopFMUError, export_fmu
+    from .export.loop_fmu import LoopFMUError, export_fmu, this_platform
     folder = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(folder) or not os.access(folder, os.W_OK):
         raise CliError(f"{args.out}: cannot write there ({folder} is not a writable folder)")
@@ -258,7 +258,8 @@ def _export_fmu(args: argparse.Namespace) -> int:
     with _one_line(ValueError, FMUError, FMUFileError, NativeBuildError, LoopFMUError, AlgebraicLoop, path=args.out):
         experiment = Experiment(args.topology, dob_input=args.dob_input, overrides=args.set,
                                 stop_time=args.stop_time, kind=Kind(native=True), fmu_dir=args.fmu_dir)
-        path = export_fmu(experiment, args.out, controller=args.controller, fmi_version=args.fmi_version)
+        path = export_fmu(experiment, args.out, controller=args.controller, fmi_version=args.fmi_version,
+                          platforms=[this_platform()] if args.this_platform else None)
     print(f"wrote {path}")
     return 0
 
@@ -278,6 +279,9 @@ def _export_fmu_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--controller", action="store_true", help="everything but the plant (inputs r and y)")
     p.add_argument("--fmi-version", type=int, default=2, choices=(2, 3),
                    help="FMI version: 2 (default) or 3, both Co-Simulation")
+    p.add_argument("--this-platform", action="store_true",
+                   help="a binary for this machine only (default: for every platform a compiler is installed for, "
+                        "as the component FMUs)")
     p.add_argument("--stop-time", type=float, default=DEFAULTS["stop_time"], metavar="S",
                    help="the FMU's default experiment stop time [s]")
     _set_option(p, ": its default in the FMU")

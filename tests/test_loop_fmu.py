@@ -36,7 +36,7 @@ def export(native_fmu_dir, tmp_path_factory):
         if key not in made:
             out = folder / f"{topology}-{len(made)}.fmu"
             assert main(["export-fmu", "--topology", topology, "--out", str(out), "--fmu-dir", str(native_fmu_dir),
-                         "--stop-time", str(STOP), *args]) == 0
+                         "--stop-time", str(STOP), "--this-platform", *args]) == 0
             made[key] = out
         return made[key]
     return make

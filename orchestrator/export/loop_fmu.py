@@ -18,17 +18,17 @@ u_p, e, d_hat and reset_count where the topology has them. The junctions' signs 
 """
 from __future__ import annotations
 
-import atexit
 import hashlib
 import os
+from platform import machine as _machine
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from collections.abc import Sequence
 from pathlib import Path
@@ -56,8 +56,6 @@ TYPES = {"Real": "PARAM_REAL", "Integer": "PARAM_INTEGER", "Boolean": "PARAM_BOO
 OUTSIDE = ("plant", "reference")          # what the controller FMU leaves to its importer
 INPUTS = {"r": "reference.y", "y": "plant.y"}
 CONTROLLER_OUTPUTS = ("u_p", "e", "d_hat", "reset_count")
-# the flags of step_executor.c's own build (orchestrator/cosim/executor.py): no fused multiply-add
-CFLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra")
 
 
 class LoopFMUError(RuntimeError):
@@ -259,7 +257,9 @@ def plan_header(lp: LoopPlan, guid: str) -> str:
              f"#define N_SIG {lp.n_sig}", f"#define N_STAGES {len(lp.stages)}", f"#define N_STEPS {len(lp.step_order)}",
              f"#define N_OUTPUTS {len(outputs)}", f"#define N_INPUTS {len(inputs)}", f"#define N_PARAMS {len(params)}",
              f"#define N_VARIABLES {len(lp.variables)}",
-             f"#define N_VALUES {sum(len(s['vrs']) for s in lp.stages if s['kind'] != 'JUNCTION')}", ""]
+             f"#define N_VALUES {sum(len(s['vrs']) for s in lp.stages if s['kind'] != 'JUNCTION')}",
+             "#define LOOP_TIME_VR N_VARIABLES /* FMI 3.0: the independent variable time */", "",
+             "#ifdef LOOP_PLAN_TABLES /* loop_front.c's; loop_front3.c reads the numbers above only */"]
     lines += [f"DECLARE_API({m})" for m in models]
     lines.append("static const PartSpec PARTS[N_PARTS] = {")
     lines += [f'    {{"{p.name}", &API_{p.model}, "{p.guid}"}},' for p in lp.parts]
@@ -285,7 +285,7 @@ def plan_header(lp: LoopPlan, guid: str) -> str:
     lines += [f"    {{{v.part}, {v.vr}, {TYPES[v.type]}}}, /* {v.name} */" for v in params]
     lines += ["};", _array("double", "PARAM_START", [v.start for v in params], _c),
               _array("char *const", "PARAM_NAMES", [f'"{v.name}"' for v in params]),
-              _array("int", "VARIABLE_TYPES", [TYPES[v.type] for v in lp.variables], str), ""]
+              _array("int", "VARIABLE_TYPES", [TYPES[v.type] for v in lp.variables], str), "#endif", ""]
     return "\n".join(lines)
 
 
@@ -323,8 +323,9 @@ def _attributes(vr, v):
     return attrs
 
 
-def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element]) -> bytes:
-    """The loop FMU's modelDescription.xml (FMI 2.0 Co-Simulation)."""
+def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element], files: Sequence[str] = ()) -> bytes:
+    """The loop FMU's modelDescription.xml (FMI 2.0 Co-Simulation); ``files``: the C files of sources/ that build
+    its binary (<SourceFiles>)."""
     root = ET.Element("fmiModelDescription", fmiVersion="2.0", modelName=lp.identifier, guid=guid,
                       description=lp.description, generationTool="rdob-cosim orchestrator/export/loop_fmu.py",
                       variableNamingConvention="structured", numberOfEventIndicators="0")
@@ -332,6 +333,10 @@ def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element]) -> 
                   canHandleVariableCommunicationStepSize="true", canInterpolateInputs="false",
                   canBeInstantiatedOnlyOncePerProcess="false", canNotUseMemoryManagementFunctions="false",
                   canGetAndSetFMUstate="false", canSerializeFMUstate="false", providesDirectionalDerivative="false")
+    if files:
+        listed = ET.SubElement(root.find("CoSimulation"), "SourceFiles")
+        for name in files:
+            ET.SubElement(listed, "File", name=name)
     _header(root, lp, units)
     variables = ET.SubElement(root, "ModelVariables")
     for vr, v in enumerate(lp.variables):
@@ -358,9 +363,10 @@ def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element]) -> 
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 
 
-def model_description3(lp: LoopPlan, guid: str, units: dict[str, ET.Element]) -> bytes:
+def model_description3(lp: LoopPlan, guid: str, units: dict[str, ET.Element], files: Sequence[str] = ()) -> bytes:
     """The loop FMU's modelDescription.xml (FMI 3.0 Co-Simulation): the FMI 2.0 one's variables and value
-    references, then the independent variable time."""
+    references, then the independent variable time (``files``: buildDescription.xml lists them)."""
+    del files
     root = ET.Element("fmiModelDescription", fmiVersion="3.0", modelName=lp.identifier, instantiationToken=guid,
                       description=lp.description, generationTool="rdob-cosim orchestrator/export/loop_fmu.py",
                       variableNamingConvention="structured")
@@ -438,96 +444,146 @@ STANDARD_FULL_NAME = (b"#ifdef FMI2_FUNCTION_PREFIX\n#define fmi2Paste(a,b) a ##
 """fmi2Functions.h as the standard has it: fmpy's copy, which FMUs of an older build carry, names no prefix."""
 
 
-_OBJECTS = {}
-"""(model, GUID) -> what _compile_model gave: a process compiles each component FMU once for all its loops."""
+_PARTS = {}
+"""(model, GUID) -> what _part_sources gave: a process reads (and for an older FMU, scans) each part once."""
 
 
-def _compiled(cc, model, fmu, guid):
-    if (model, guid) not in _OBJECTS:
-        root = Path(tempfile.mkdtemp(prefix="rdob-loop-parts-"))
-        atexit.register(shutil.rmtree, root, ignore_errors=True)
-        _OBJECTS[model, guid] = _compile_model(cc, root, model, fmu)
-    return _OBJECTS[model, guid]
-
-
-def _compile_model(cc, root, model, fmu):
-    """The objects of ``model``'s C sources, fmi2 functions prefixed by FMI2_FUNCTION_PREFIX and every
-    other external name by the FMU's own symbols.h or, for an FMU without one, by loop_symbols.h."""
-    folder = root / model
-    folder.mkdir()
+def _part_sources(model, fmu):
+    """({name: bytes} of sources/<model>/, the C files to compile there): the component FMU's sources and, for each
+    of its C files, a wrapper ``<model>_<file>`` that names its fmi2 functions ``<model>_fmi2...``
+    (FMI2_FUNCTION_PREFIX); its other external names get the prefix from the FMU's own symbols.h or, for an
+    FMU without one, from loop_symbols.h."""
     files, c_files = _sources(fmu)
     if b"FMI2_FUNCTION_PREFIX," not in files.get("fmi2Functions.h", b""):
         files["fmi2Functions.h"] = files["fmi2Functions.h"].replace(FMPY_FULL_NAME, STANDARD_FULL_NAME)
-    for name, data in files.items():
-        (folder / name).write_bytes(data)
-    flags = [cc, *CFLAGS, f"-DFMI2_FUNCTION_PREFIX={model}_", "-I", "."]
-    objects = [f"{Path(c).stem}.o" for c in c_files]
-    if not files.get("symbols.h", b"").count(b"#define"):
-        _run([*flags, "-O0", "-c", *c_files], folder)          # one call: the objects beside their sources
-        files["loop_symbols.h"] = prefixed_symbols(folder, model, objects).encode()
-        (folder / "loop_symbols.h").write_bytes(files["loop_symbols.h"])
-        flags += ["-include", "loop_symbols.h"]
-    _run([*flags, "-c", *c_files], folder)
-    return files, [str(folder / o) for o in objects]
+    own = b"" if files.get("symbols.h", b"").count(b"#define") else b'#include "loop_symbols.h"\n'
+    if own:
+        with tempfile.TemporaryDirectory(prefix=f"rdob-loop-{model}-") as folder:
+            for name, data in files.items():
+                (Path(folder) / name).write_bytes(data)
+            cc = shutil.which("cc") or shutil.which("gcc")
+            if cc is None:
+                raise LoopFMUError(f"{fmu}: an FMU without symbols.h needs a C compiler (cc) to list its names")
+            _run([cc, "-std=c99", "-O0", f"-DFMI2_FUNCTION_PREFIX={model}_", "-I", ".", "-c", *c_files], folder)
+            files["loop_symbols.h"] = prefixed_symbols(folder, model, [f"{Path(c).stem}.o" for c in c_files]).encode()
+    wrappers = []
+    for c in c_files:
+        wrappers.append(f"{model}_{c}")
+        files[wrappers[-1]] = (f"/* {c} of {model}, one part of the loop FMU: its fmi2 functions named {model}_fmi2..."
+                               f"; generated\n * by orchestrator/export/loop_fmu.py. */\n#define FMI2_FUNCTION_PREFIX "
+                               f'{model}_\n').encode() + own + f'#include "{c}"\n'.encode()
+    return files, [f"{model}/{w}" for w in wrappers]
 
 
-def build_loop_fmu(lp: LoopPlan, fmi_version: int = 2) -> dict[str, bytes]:
-    """{archive name: bytes} of the loop FMU: modelDescription.xml, its binary, sources/. FMI 3.0: loop_front3.c
-    over the FMI 2.0 loop, whose fmi2 functions then take the prefix loop2_."""
+def _parts(model, fmu, guid):
+    if (model, guid) not in _PARTS:
+        _PARTS[model, guid] = _part_sources(model, fmu)
+    return _PARTS[model, guid]
+
+
+LOOP2 = b"""/* The FMI 2.0 loop under the FMI 3.0 front (loop_front3.c): its fmi2 functions named loop2_fmi2...;
+ * generated by orchestrator/export/loop_fmu.py. */
+#define FMI2_FUNCTION_PREFIX loop2_
+#include "loop_front.c"
+"""
+
+
+def build_description(identifier: str, files: Sequence[str]) -> bytes:
+    """sources/buildDescription.xml of the FMI 3.0 loop FMU (FMI 3.0's build description of source FMUs): one
+    build configuration for every platform, the C files in one C99 set; each names its own prefix and folder."""
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=identifier,
+                           description="one shared library; each part's files include their own folder's headers")
+    fileset = ET.SubElement(config, "SourceFileSet", language="C99")
+    for name in files:
+        ET.SubElement(fileset, "SourceFile", name=name)
+    return parseString(ET.tostring(root, "UTF-8")).toprettyxml(encoding="UTF-8")
+
+
+def _compile(platform, folder, files, target):
+    """The bytes of ``target``, the loop's shared library for ``platform``, compiled from ``files`` in ``folder`` as
+    the component FMUs are (components/packaging/toolchains.py: their compilers and flags); GCC's link-time
+    optimisation in one partition, so that it does not note its serial jobs for a program of this size."""
+    from components.packaging.toolchains import ToolchainError, compiler, run_compiler
+    command = compiler(platform)
+    if "gcc" in Path(os.path.realpath(command[0])).name:
+        command.append("-flto-partition=one")
+    libraries = [f for f in command if f == "-lm"]          # after the sources
+    try:
+        run_compiler([*(f for f in command if f != "-lm"), "-I", ".", *files, "-o", target, *libraries], folder)
+    except ToolchainError as exc:
+        raise LoopFMUError(" ".join(str(exc).split())) from None
+    return (Path(folder) / target).read_bytes()
+
+
+def this_platform() -> str:
+    """The platform of this machine, as toolchains.PLATFORMS names it: 'x86_64-linux', ..."""
+    machine = {"amd64": "x86_64", "arm64": "aarch64"}.get(_machine().lower(), _machine().lower())
+    return f"{machine}-{ {'win32': 'windows', 'darwin': 'darwin'}.get(sys.platform, sys.platform)}"
+
+
+def _binaries(identifier, fmi_version, folder, files, only=None):
+    """{archive name: bytes} of the binaries of every platform an installed compiler builds (or of those named in
+    ``only``), in the folders of the component FMUs of ``fmi_version``; FMI 2.0's darwin64 is both macOS slices in
+    one file."""
+    from components.packaging.toolchains import PLATFORMS, compiler, universal_macho
+    built = {}
+    for platform in PLATFORMS:
+        name = platform.fmi2 if fmi_version == 2 else platform.name
+        if name is not None and compiler(platform) is not None and (only is None or platform.name in only):
+            built.setdefault(f"binaries/{name}/{identifier}{platform.suffix}", []).append(
+                _compile(platform, folder, files, f"{identifier}-{platform.name}{platform.suffix}"))
+    if not built:
+        raise LoopFMUError("no C compiler: pip install ziglang, or install cc")
+    return {name: slices[0] if len(slices) == 1 else universal_macho(slices) for name, slices in built.items()}
+
+
+def build_loop_fmu(lp: LoopPlan, fmi_version: int = 2, platforms: Sequence[str] | None = None) -> dict[str, bytes]:
+    """{archive name: bytes} of the loop FMU: modelDescription.xml, its binaries (every platform a compiler is
+    installed for, or those of ``platforms``), sources/. FMI 3.0: loop_front3.c over the FMI 2.0 loop, whose fmi2
+    functions then take the prefix loop2_ (loop2.c)."""
     from components.packaging.native_build import fmi_include_dir, native_file
     if fmi_version not in (2, 3):
         raise LoopFMUError(f"FMI version {fmi_version!r}: a loop FMU is FMI 2.0 or 3.0")
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        raise LoopFMUError("no C compiler: set CC or install cc")
     digest = hashlib.sha256(FRONT.read_bytes() + FRONT3.read_bytes() + EXECUTOR.read_bytes())
     for part in lp.parts:
         digest.update(part.guid.encode())
     digest.update(plan_header(lp, "").encode() + bytes([fmi_version]))
     guid = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "rdob-cosim/loop-fmu/" + digest.hexdigest())) + "}"
-    header = plan_header(lp, guid)
-    entries = {}
+    sources = {"loop_front.c": FRONT.read_bytes(), "step_executor.c": EXECUTOR.read_bytes(),
+               "loop_plan.h": plan_header(lp, guid).encode()}
+    sources |= {h: (fmi_include_dir() / h).read_bytes() for h in FMI2_HEADERS}
+    sources["fmi2Functions.h"] = sources["fmi2Functions.h"].replace(FMPY_FULL_NAME, STANDARD_FULL_NAME)
+    sources |= {h: native_file(h).read_bytes() for h in PORTABLE}
+    fronts = ["loop_front.c"]
+    if fmi_version == 3:
+        sources |= {"loop_front3.c": FRONT3.read_bytes(), "loop2.c": LOOP2}
+        sources |= {h: (fmi_include_dir() / h).read_bytes() for h in FMI3_HEADERS}
+        fronts = ["loop2.c", "loop_front3.c"]
+    files = list(fronts)
+    for model, part in {p.model: p for p in lp.parts}.items():
+        part_files, compiled = _parts(model, part.fmu, part.guid)
+        sources |= {f"{model}/{n}": d for n, d in part_files.items()}
+        files += compiled
     with tempfile.TemporaryDirectory(prefix=f"rdob-loop-{lp.identifier}-") as tmp:
-        root = Path(tmp)
-        models = {p.model: p for p in lp.parts}
-        objects = []
-        with ThreadPoolExecutor(max_workers=min(len(models), os.cpu_count() or 1)) as pool:   # compilers in parallel
-            for model, (files, objs) in zip(models, pool.map(
-                    lambda m: _compiled(cc, m, models[m].fmu, models[m].guid), models)):
-                objects += objs
-                entries |= {f"sources/{model}/{n}": d for n, d in files.items()}
-        loop = root / "loop"
-        loop.mkdir()
-        loop_files = {"loop_front.c": FRONT.read_bytes(), "step_executor.c": EXECUTOR.read_bytes(),
-                      "loop_plan.h": header.encode()}
-        loop_files |= {h: (fmi_include_dir() / h).read_bytes() for h in FMI2_HEADERS}
-        loop_files["fmi2Functions.h"] = loop_files["fmi2Functions.h"].replace(FMPY_FULL_NAME, STANDARD_FULL_NAME)
-        loop_files |= {h: native_file(h).read_bytes() for h in PORTABLE}
-        fronts, flags, platform = ["loop_front.c"], [], "linux64"
-        if fmi_version == 3:
-            loop_files["loop_front3.c"] = FRONT3.read_bytes()
-            loop_files |= {h: (fmi_include_dir() / h).read_bytes() for h in FMI3_HEADERS}
-            fronts.append("loop_front3.c")
-            flags = ["-DFMI2_FUNCTION_PREFIX=loop2_", f"-DLOOP_TIME_VR={len(lp.variables)}"]
-            platform = "x86_64-linux"
-        for name, data in loop_files.items():
-            (loop / name).write_bytes(data)
-        (loop / "exports.map").write_text(f"{{ global: fmi{fmi_version}*; local: *; }};\n")
-        target = f"{lp.identifier}.so"
-        _run([cc, *CFLAGS, *flags, "-shared", "-s", "-Wl,--version-script=exports.map", "-I", ".", *fronts,
-              *objects, "-o", target, "-lm"], loop)
-        entries[f"binaries/{platform}/{target}"] = (loop / target).read_bytes()
-        entries |= {f"sources/{n}": d for n, d in loop_files.items()}
-        describe = model_description3 if fmi_version == 3 else model_description
-        entries["modelDescription.xml"] = describe(lp, guid, _units(lp.parts))
+        for name, data in sources.items():
+            (Path(tmp) / name).parent.mkdir(exist_ok=True)
+            (Path(tmp) / name).write_bytes(data)
+        entries = _binaries(lp.identifier, fmi_version, tmp, files, platforms)
+    if fmi_version == 3:
+        sources["buildDescription.xml"] = build_description(lp.identifier, files)
+    entries |= {f"sources/{n}": d for n, d in sources.items()}
+    describe = model_description3 if fmi_version == 3 else model_description
+    entries["modelDescription.xml"] = describe(lp, guid, _units(lp.parts), files)
     return entries
 
 
-def export_fmu(experiment: Experiment, out: str | Path, controller: bool = False, fmi_version: int = 2) -> Path:
+def export_fmu(experiment: Experiment, out: str | Path, controller: bool = False, fmi_version: int = 2,
+               platforms: Sequence[str] | None = None) -> Path:
     """Write the loop FMU of ``experiment`` (the controller FMU with ``controller``; FMI 3.0 with ``fmi_version``
-    3) to ``out``."""
+    3; binaries for ``platforms`` only, default every platform a compiler is installed for) to ``out``."""
     out = Path(out)
-    data = archive_bytes(build_loop_fmu(loop_plan(experiment, controller), fmi_version))
+    data = archive_bytes(build_loop_fmu(loop_plan(experiment, controller), fmi_version, platforms))
     write_atomically(out, data)
     return out
 

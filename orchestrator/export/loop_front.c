@@ -100,6 +100,7 @@ typedef struct {
     int type;
 } ParamSpec;
 
+#define LOOP_PLAN_TABLES
 #include "loop_plan.h"
 
 typedef enum { INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED, BROKEN } LoopState;
@@ -374,6 +375,18 @@ static int execute(Loop *loop, long long k0, long long k1, long long end) {
     return 0;
 }
 
+/* The parts' steps from point k, its stages run (step_executor.c's order and arguments); 0 on a failure. */
+static int step_parts(Loop *loop, long long k) {
+    for (int j = 0; j < N_STEPS; j++)
+        if (((DoStepFn)loop->do_step[j])(loop->components[j], (double)k * LOOP_TS, LOOP_TS, 1) > FMI2_WARNING) {
+            loop->state = BROKEN;
+            say(loop, fmi2Error, "logStatusError", "fmi2DoStep of the part %s failed at t = %.17g s",
+                PARTS[STEP_ORDER[j]].name, (double)k * LOOP_TS);
+            return 0;
+        }
+    return 1;
+}
+
 /* The stages of the current point, where an input or a step made them stale. */
 static int fresh(Loop *loop) {
     if (loop->stale && loop->state == STEPPING) {
@@ -403,8 +416,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
             currentCommunicationPoint, now);
         return fmi2Error;
     }
-    long long n = (long long)m;
-    if (!execute(loop, loop->k, loop->k + n, loop->k + n + 1)) return fmi2Error;
+    long long n = (long long)m, k = loop->k;
+    if (!loop->stale) { /* the stages of k ran since the last input: only the parts' steps are left of k */
+        if (!step_parts(loop, k)) return fmi2Error;
+        k += 1;
+    }
+    if (k < loop->k + n && !execute(loop, k, loop->k + n, loop->k + n + 1)) return fmi2Error;
     loop->k += n;
     loop->stale = 1;
     return fmi2OK;
@@ -507,7 +524,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
-    (void)value;
+    (void)vr, (void)value;
     LOOP("fmi2GetString", 1);
     return nvr ? refuse(loop, "%s: the loop has no String variables", "fmi2GetString") : fmi2OK;
 }
@@ -543,7 +560,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
-    (void)value;
+    (void)vr, (void)value;
     LOOP("fmi2SetString", 1);
     return nvr ? refuse(loop, "%s: the loop has no String variables", "fmi2SetString") : fmi2OK;
 }

@@ -1,15 +1,17 @@
 /* The FMI 3.0 Co-Simulation front of a loop FMU: each call is the FMI 2.0 loop's (loop_front.c, compiled in the
- * same binary with FMI2_FUNCTION_PREFIX loop2_), so the FMI 3.0 loop FMU gives the FMI 2.0 one's bits. The value
- * references are the FMI 2.0 loop's; LOOP_TIME_VR (set by orchestrator/export/loop_fmu.py) is the independent
- * variable time. No event mode, no early return, no FMU state; the types the loop has are Float64, Int32 and
- * Boolean, any other type's call is refused. */
+ * same binary with FMI2_FUNCTION_PREFIX loop2_: loop2.c), so the FMI 3.0 loop FMU gives the FMI 2.0 one's bits. The
+ * value references are the FMI 2.0 loop's; LOOP_TIME_VR (loop_plan.h) is the independent variable time. No event mode,
+ * no early return, no FMU state; the types the loop has are Float64, Int32 and Boolean, any other type's call is
+ * refused. */
 #include "portable.h"
 
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 
-#include "fmi2Functions.h" /* with FMI2_FUNCTION_PREFIX: the loop2_fmi2... functions of loop_front.c */
+#define FMI2_FUNCTION_PREFIX loop2_
+#include "fmi2Functions.h" /* the loop2_fmi2... functions of loop_front.c */
+#include "loop_plan.h"
 #include "fmi3Functions.h"
 
 #define MAX_BATCH 64
