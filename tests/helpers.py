@@ -223,3 +223,20 @@ def fmusim_me(fmu, rows, stop, out, tolerance=None):
     if tolerance is not None:
         command[1:1] = ["--tolerance", repr(tolerance)]
     return subprocess.run(command, capture_output=True, text=True, timeout=300, env=PLAIN_PATH)
+
+
+def loop_fmu_exporter(fmu_dir, folder, stop):
+    """make(topology, *args) -> the path of the loop FMU `rdob export-fmu --this-platform` wrote into ``folder``
+    (args: more options), each exported once; the FMUs of ``fmu_dir``, default stop time ``stop``."""
+    from orchestrator.cli import main
+    made = {}
+
+    def make(topology, *args):
+        key = (topology, *args)
+        if key not in made:
+            out = Path(folder) / f"{topology}-{len(made)}.fmu"
+            assert main(["export-fmu", "--topology", topology, "--out", str(out), "--fmu-dir", str(fmu_dir),
+                         "--stop-time", str(stop), "--this-platform", *args]) == 0
+            made[key] = out
+        return made[key]
+    return make

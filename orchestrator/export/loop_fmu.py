@@ -54,7 +54,11 @@ FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 KINDS = {"fmi2SetReal": "SET_REAL", "fmi2GetReal": "GET_REAL", "fmi2GetInteger": "GET_INTEGER"}
 TYPES = {"Real": "PARAM_REAL", "Integer": "PARAM_INTEGER", "Boolean": "PARAM_BOOLEAN"}
 OUTSIDE = ("plant", "reference")          # what the controller FMU leaves to its importer
-INPUTS = {"r": "reference.y", "y": "plant.y"}
+INPUTS = {"r": "reference.y", "y": "plant.y", "u_amp": "plant.u_amp"}
+INPUT_DESCRIPTIONS = {"r": "the reference: what reference.y gives in the whole loop",
+                      "y": "the sensor voltage: what plant.y gives in the whole loop",
+                      "u_amp": "the amplifier output the DOB takes (--dob-input clipped): what plant.u_amp gives in "
+                               "the whole loop"}
 CONTROLLER_OUTPUTS = ("u_p", "e", "d_hat", "reset_count")
 
 
@@ -197,17 +201,19 @@ def _outputs(sim, controller):
 
 
 def _inputs(sim, stages, outside):
+    """The controller's inputs: r and y, and u_amp where the DOB takes the clipped amplifier output (plant.u_amp,
+    ``--dob-input clipped``): what the plant and the reference give the stages that remain."""
     if not outside:
         return []
-    inputs = [Variable(n, "Real", "input", sim.units.get(p), f"what {p} gives in the whole loop", slot=sim.slots[p],
-                       start=0.0) for n, p in INPUTS.items()]
+    read = {s for st in stages if st["kind"] in ("SET_REAL", "JUNCTION") for s in st["slot"]}
+    inputs = [Variable(n, "Real", "input", sim.units.get(p), INPUT_DESCRIPTIONS[n], slot=sim.slots[p], start=0.0)
+              for n, p in INPUTS.items() if n != "u_amp" or (p in sim.slots and sim.slots[p] in read)]
     given = {v.slot for v in inputs} | {s for st in stages if st["kind"] in ("GET_REAL", "GET_INTEGER", "JUNCTION")
                                         for s in (st["out"] if st["kind"] == "JUNCTION" else st["slot"])}
-    read = {s for st in stages if st["kind"] in ("SET_REAL", "JUNCTION") for s in st["slot"]}
     missing = [port for port, slot in sim.slots.items() if slot in read - given]
     if missing:
         raise LoopFMUError(f"the controller reads {', '.join(missing)}, which only the plant gives "
-                           "(a controller FMU of this DOB input is not offered)")
+                           "(a controller FMU of this topology is not offered)")
     return inputs
 
 
@@ -323,6 +329,30 @@ def _attributes(vr, v):
     return attrs
 
 
+def dependencies(lp: LoopPlan, output: int) -> list[int]:
+    """The inputs (their indices in ``lp.variables``) that the output ``lp.variables[output]`` may depend on at the
+    same communication point: those the stages, in their causal order, read before they last write the output
+    (or in the stage that writes it, a junction).
+    The DOB's u_amp of --dob-input clipped goes into a strictly proper filter after u_p is computed: u_p does not
+    depend on it, so an importer sees no algebraic loop through the plant's u_amp."""
+    def stage_reads(stage):
+        return stage["slot"] if stage["kind"] in ("SET_REAL", "JUNCTION") else ()
+
+    def stage_writes(stage):
+        return stage["out"] if stage["kind"] == "JUNCTION" else stage["slot"] if stage["kind"] != "SET_REAL" else ()
+    slot = lp.variables[output].slot
+    written = [j for j, stage in enumerate(lp.stages) if slot in stage_writes(stage)]
+    if not written:
+        return []
+    found = []
+    for i, v in enumerate(lp.variables):
+        if v.causality == "input":
+            read = [j for j, stage in enumerate(lp.stages) if v.slot in stage_reads(stage)]
+            if read and read[0] <= written[-1]:    # a junction reads and writes in one stage
+                found.append(i)
+    return found
+
+
 def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element], files: Sequence[str] = ()) -> bytes:
     """The loop FMU's modelDescription.xml (FMI 2.0 Co-Simulation); ``files``: the C files of sources/ that build
     its binary (<SourceFiles>)."""
@@ -332,7 +362,7 @@ def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element], fil
     ET.SubElement(root, "CoSimulation", modelIdentifier=lp.identifier, needsExecutionTool="false",
                   canHandleVariableCommunicationStepSize="true", canInterpolateInputs="false",
                   canBeInstantiatedOnlyOncePerProcess="false", canNotUseMemoryManagementFunctions="false",
-                  canGetAndSetFMUstate="false", canSerializeFMUstate="false", providesDirectionalDerivative="false")
+                  canGetAndSetFMUstate="true", canSerializeFMUstate="true", providesDirectionalDerivative="false")
     if files:
         listed = ET.SubElement(root.find("CoSimulation"), "SourceFiles")
         for name in files:
@@ -348,14 +378,13 @@ def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element], fil
             typed["unit"] = v.unit
         ET.SubElement(sv, v.type, typed)
     structure = ET.SubElement(root, "ModelStructure")
-    outputs = [i + 1 for i, v in enumerate(lp.variables) if v.causality == "output"]
-    no_inputs = not any(v.causality == "input" for v in lp.variables)
+    outputs = [i for i, v in enumerate(lp.variables) if v.causality == "output"]
     for element in ("Outputs", "InitialUnknowns"):
         block = ET.SubElement(structure, element)
-        for index in outputs:
-            attrs = {"index": str(index)}
-            if element == "Outputs" and no_inputs:
-                attrs["dependencies"] = ""
+        for i in outputs:
+            attrs = {"index": str(i + 1)}
+            if element == "Outputs":
+                attrs["dependencies"] = " ".join(str(j + 1) for j in dependencies(lp, i))
             ET.SubElement(block, "Unknown", attrs)
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
 
@@ -371,8 +400,8 @@ def model_description3(lp: LoopPlan, guid: str, units: dict[str, ET.Element], fi
                       description=lp.description, generationTool="rdob-cosim orchestrator/export/loop_fmu.py",
                       variableNamingConvention="structured")
     ET.SubElement(root, "CoSimulation", modelIdentifier=lp.identifier, needsExecutionTool="false",
-                  canBeInstantiatedOnlyOncePerProcess="false", canGetAndSetFMUState="false",
-                  canSerializeFMUState="false", providesDirectionalDerivatives="false",
+                  canBeInstantiatedOnlyOncePerProcess="false", canGetAndSetFMUState="true",
+                  canSerializeFMUState="true", providesDirectionalDerivatives="false",
                   canHandleVariableCommunicationStepSize="true", hasEventMode="false",
                   mightReturnEarlyFromDoStep="false", canReturnEarlyAfterIntermediateUpdate="false",
                   providesIntermediateUpdate="false", maxOutputDerivativeOrder="0")
@@ -388,12 +417,12 @@ def model_description3(lp: LoopPlan, guid: str, units: dict[str, ET.Element], fi
     ET.SubElement(variables, "Float64", name="time", valueReference=str(len(lp.variables)), causality="independent",
                   variability="continuous", description="Simulation time", unit="s")
     structure = ET.SubElement(root, "ModelStructure")
-    no_inputs = not any(v.causality == "input" for v in lp.variables)
-    outputs = [str(vr) for vr, v in enumerate(lp.variables) if v.causality == "output"]
+    outputs = [vr for vr, v in enumerate(lp.variables) if v.causality == "output"]
     for vr in outputs:
-        ET.SubElement(structure, "Output", {"valueReference": vr, **({"dependencies": ""} if no_inputs else {})})
+        ET.SubElement(structure, "Output", valueReference=str(vr),
+                      dependencies=" ".join(str(j) for j in dependencies(lp, vr)))
     for vr in outputs:
-        ET.SubElement(structure, "InitialUnknown", valueReference=vr)
+        ET.SubElement(structure, "InitialUnknown", valueReference=str(vr))
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
 
 

@@ -21,6 +21,7 @@
 
 #include <math.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -42,6 +43,12 @@ typedef struct {
     fmi2GetRealTYPE *get_real;
     fmi2GetIntegerTYPE *get_integer;
     fmi2DoStepTYPE *do_step;
+    fmi2GetFMUstateTYPE *get_state;
+    fmi2SetFMUstateTYPE *set_state;
+    fmi2FreeFMUstateTYPE *free_state;
+    fmi2SerializedFMUstateSizeTYPE *state_size;
+    fmi2SerializeFMUstateTYPE *serialize;
+    fmi2DeSerializeFMUstateTYPE *deserialize;
 } Api;
 
 #define DECLARE_API(model)                                               \
@@ -58,6 +65,12 @@ typedef struct {
     fmi2GetRealTYPE model##_fmi2GetReal;                                 \
     fmi2GetIntegerTYPE model##_fmi2GetInteger;                           \
     fmi2DoStepTYPE model##_fmi2DoStep;                                   \
+    fmi2GetFMUstateTYPE model##_fmi2GetFMUstate;                         \
+    fmi2SetFMUstateTYPE model##_fmi2SetFMUstate;                         \
+    fmi2FreeFMUstateTYPE model##_fmi2FreeFMUstate;                       \
+    fmi2SerializedFMUstateSizeTYPE model##_fmi2SerializedFMUstateSize;   \
+    fmi2SerializeFMUstateTYPE model##_fmi2SerializeFMUstate;             \
+    fmi2DeSerializeFMUstateTYPE model##_fmi2DeSerializeFMUstate;         \
     static const Api API_##model = {model##_fmi2Instantiate,             \
                                     model##_fmi2FreeInstance,            \
                                     model##_fmi2SetupExperiment,         \
@@ -70,7 +83,13 @@ typedef struct {
                                     model##_fmi2SetBoolean,              \
                                     model##_fmi2GetReal,                 \
                                     model##_fmi2GetInteger,              \
-                                    model##_fmi2DoStep};
+                                    model##_fmi2DoStep,                  \
+                                    model##_fmi2GetFMUstate,             \
+                                    model##_fmi2SetFMUstate,             \
+                                    model##_fmi2FreeFMUstate,            \
+                                    model##_fmi2SerializedFMUstateSize,  \
+                                    model##_fmi2SerializeFMUstate,       \
+                                    model##_fmi2DeSerializeFMUstate};
 
 typedef struct {
     const char *name; /* the instance name in the topology: cglp, plant, ... */
@@ -130,10 +149,24 @@ struct Loop {
     int term_slot[N_STAGES][4]; /* a junction's terms of non-zero sign: bind_junctions */
     double term_sign[N_STAGES][4];
     Plan plan;
-    long long k;  /* the communication point the parts are at */
-    int stale;    /* the stages of k have not run since the last input or step */
+    long long k;  /* the last sample instant reached: the parts are at k Ts */
+    double frac;  /* [samples] since instant k, 0 <= frac < 1 (a step that is not a whole number of Ts) */
+    int stale;    /* the stages of k have not run since the last input or step (never between instants) */
     double start; /* the start time of fmi2SetupExperiment */
 };
+
+/* The logger takes a printf format: '%' escaped, so that a message is passed as it is (to loggers that format it,
+ * and to those that do not), as the component FMUs pass theirs. */
+static void pass_on(Loop *loop, fmi2Status status, const char *category, const char *text) {
+    char escaped[2 * 1024 + 1];
+    size_t j = 0;
+    for (const char *p = text; *p && j + 2 < sizeof escaped; p++) {
+        if (*p == '%') escaped[j++] = '%';
+        escaped[j++] = *p;
+    }
+    escaped[j] = '\0';
+    loop->cb.logger(loop->cb.componentEnvironment, loop->name, status, category, escaped);
+}
 
 static void say(Loop *loop, fmi2Status status, const char *category, const char *format, ...) {
     if (!loop->cb.logger || (status == fmi2OK && !loop->logging)) return;
@@ -142,7 +175,7 @@ static void say(Loop *loop, fmi2Status status, const char *category, const char 
     va_start(args, format);
     vsnprintf(text, sizeof text, format, args);
     va_end(args);
-    loop->cb.logger(loop->cb.componentEnvironment, loop->name, status, category, "%s", text);
+    pass_on(loop, status, category, text);
 }
 
 static fmi2Status refuse(Loop *loop, const char *format, const char *what) {
@@ -162,7 +195,7 @@ static void part_logger(fmi2ComponentEnvironment env, fmi2String instanceName, f
     va_start(args, message);
     vsnprintf(text, sizeof text, message, args);
     va_end(args);
-    loop->cb.logger(loop->cb.componentEnvironment, loop->name, status, category, "%s", text); /* text names the part */
+    pass_on(loop, status, category, text); /* text names the part */
 }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -352,6 +385,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
         }
     }
     loop->k = 0;
+    loop->frac = 0.0;
     loop->stale = 1;
     loop->state = STEPPING;
     return fmi2OK;
@@ -396,36 +430,62 @@ static int fresh(Loop *loop) {
     return 1;
 }
 
+#define SAMPLE_TOL 1e-9 /* [samples] machine.h's, validation.SAMPLE_TOL */
+
+/* machine.c's sample_instants, the same operations: the instants a step of h [s] reaches from frac samples after
+ * an instant, and the samples after the last of them at its end. */
+static void sample_instants(double frac, double h, double *n, double *frac_end) {
+    double x = frac + h / LOOP_TS;
+    *n = floor(x + SAMPLE_TOL);
+    double rest = x - *n; /* exact (Sterbenz) */
+    *frac_end = rest > SAMPLE_TOL ? rest : 0.0;
+}
+
+/* The time now [s]: frac samples after instant k (the component FMUs' time_now). */
+static double time_now(const Loop *loop) { return loop->start + (double)loop->k * LOOP_TS + loop->frac * LOOP_TS; }
+
+/* Any step h > 0, as the discrete component FMUs take it (docs/components.md, sampling and communication steps):
+ * every sample instant the step covers runs the loop's stages and its parts' steps of Ts, each instant with the
+ * inputs set before the step that contains it; between instants the outputs are the last instant's. */
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
     LOOP("fmi2DoStep", loop->state == STEPPING);
-    double h = communicationStepSize, now = (double)loop->k * LOOP_TS;
-    double m = round(h / LOOP_TS);
-    if (!(m >= 1.0 && m < 1e15 && fabs(h - m * LOOP_TS) <= 1e-9 * h)) {
-        say(loop, fmi2Error, "logStatusError",
-            "fmi2DoStep: communicationStepSize = %.17g s is not a positive whole "
-            "number of the loop's step Ts = %.17g s",
-            h, LOOP_TS);
+    double h = communicationStepSize, now = time_now(loop), r, frac_end;
+    if (!(isfinite(h) && h > 0.0)) {
+        say(loop, fmi2Error, "logStatusError", "fmi2DoStep: communicationStepSize = %g s must be a finite number > 0",
+            h);
         return fmi2Error;
     }
     if (!(fabs(currentCommunicationPoint - now) <= 1e-9 * (fabs(now) + LOOP_TS))) {
         say(loop, fmi2Error, "logStatusError",
-            "fmi2DoStep: communication point %.17g s does not continue from "
-            "t = %.17g s",
-            currentCommunicationPoint, now);
+            "fmi2DoStep: communication point %.17g s does not continue from t = %.17g s", currentCommunicationPoint,
+            now);
         return fmi2Error;
     }
-    long long n = (long long)m, k = loop->k;
-    if (!loop->stale) { /* the stages of k ran since the last input: only the parts' steps are left of k */
-        if (!step_parts(loop, k)) return fmi2Error;
-        k += 1;
+    sample_instants(loop->frac, h, &r, &frac_end);
+    if (!(r <= 9.0e15)) {
+        say(loop, fmi2Error, "logStatusError", "fmi2DoStep: step size %g s is more than 9e15 samples of Ts = %g s", h,
+            LOOP_TS);
+        return fmi2Error;
     }
-    if (k < loop->k + n && !execute(loop, k, loop->k + n, loop->k + n + 1)) return fmi2Error;
-    loop->k += n;
-    loop->stale = 1;
+    long long n = (long long)r, k = loop->k;
+    if (n > 0) {
+        if (!loop->stale) { /* instant k took its inputs already: only its parts' steps are left */
+            if (!step_parts(loop, k)) return fmi2Error;
+            k += 1;
+        }
+        if (k < loop->k + n && !execute(loop, k, loop->k + n, loop->k + n + 1)) return fmi2Error;
+        loop->k += n;
+        loop->stale = 1;
+    }
+    loop->frac = frac_end;
+    if (frac_end > 0.0 && !fresh(loop)) return fmi2Error; /* an instant inside the step takes its inputs */
     return fmi2OK;
 }
+
+/* The time now [s], for the FMI 3.0 front's independent variable (not exported). */
+double fmi2FullName(LoopTime)(fmi2Component c) { return time_now((const Loop *)c); }
 
 /* --- values: outputs, inputs, parameters by the loop's value references (loop_plan.h) --- */
 
@@ -483,7 +543,7 @@ static fmi2Status set(Loop *loop, const fmi2ValueReference vr[], size_t nvr, int
     for (size_t i = 0; i < nvr; i++) {
         if (vr[i] < N_OUTPUTS + N_INPUTS) {
             loop->sig[INPUT_SLOTS[vr[i] - N_OUTPUTS]] = in[i];
-            loop->stale = 1;
+            if (loop->frac == 0.0) loop->stale = 1; /* between instants the next instant takes it */
         } else {
             loop->params[vr[i] - N_OUTPUTS - N_INPUTS] = in[i];
         }
@@ -582,43 +642,197 @@ fmi2Status fmi2Reset(fmi2Component c) {
     memcpy(loop->params, PARAM_START, sizeof(double) * N_PARAMS);
     memset(loop->sig, 0, sizeof loop->sig);
     loop->k = 0;
+    loop->frac = 0.0;
     loop->start = 0.0;
     loop->state = INSTANTIATED;
     return fmi2OK;
 }
 
-/* --- what a loop FMU does not offer (canGetAndSetFMUstate etc. false in its modelDescription) --- */
+/* --- FMU states: the loop's own values and each part's FMU state ------------------------------------------ */
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
+#define STATE_MAGIC 0x524c4f50u /* "RLOP" */
+#define STATE_VERSION 1u
+
+/* What a state holds of the loop itself: plain data, serialised as it is. */
+typedef struct {
+    uint32_t magic, version;
+    uint64_t size; /* of the whole serialised state */
+    char guid[40]; /* LOOP_GUID: a state fits only the FMU it came from */
+    int state;     /* a LoopState */
+    int stale;
+    long long k;
+    double frac;
+    double start;
+    double sig[N_SIG];
+    double params[N_PARAMS > 0 ? N_PARAMS : 1];
+} LoopValues;
+
+typedef struct {
+    LoopValues v;
+    fmi2FMUstate parts[N_PARTS]; /* each part's own FMU state */
+} Snapshot;
+
+static void values_header(LoopValues *v, uint64_t size) {
+    memset(v, 0, sizeof *v);
+    v->magic = STATE_MAGIC;
+    v->version = STATE_VERSION;
+    v->size = size;
+    snprintf(v->guid, sizeof v->guid, "%s", LOOP_GUID);
+}
+
+/* The snapshot's header is this FMU's (0 after refusing). */
+static int snapshot_ok(Loop *loop, const LoopValues *v, const char *function) {
+    LoopValues expect;
+    values_header(&expect, v->size);
+    if (v->magic != STATE_MAGIC || v->version != STATE_VERSION)
+        return say(loop, fmi2Error, "logStatusError", "%s: not an rdob-cosim loop FMU state (version %u)", function,
+                   STATE_VERSION),
+               0;
+    if (memcmp(v->guid, expect.guid, sizeof expect.guid) != 0)
+        return say(loop, fmi2Error, "logStatusError", "%s: the FMU state is of another FMU (GUID %.39s)", function,
+                   v->guid),
+               0;
+    if (v->state < INSTANTIATED || v->state > BROKEN || !(v->frac >= 0.0 && v->frac < 1.0))
+        return say(loop, fmi2Error, "logStatusError", "%s: the FMU state is damaged", function), 0;
+    return 1;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     LOOP("fmi2GetFMUstate", 1);
-    return refuse(loop, "%s: no FMU state", "fmi2GetFMUstate");
+    if (!FMUstate) return refuse(loop, "%s: FMUstate is NULL", "fmi2GetFMUstate");
+    Snapshot *s = (Snapshot *)*FMUstate;
+    if (s && !snapshot_ok(loop, &s->v, "fmi2GetFMUstate")) return fmi2Error;
+    if (!s && !(s = (Snapshot *)loop->cb.allocateMemory(1, sizeof(Snapshot))))
+        return refuse(loop, "%s: out of memory", "fmi2GetFMUstate");
+    for (int i = 0; i < N_PARTS; i++)
+        if (PARTS[i].api->get_state(loop->parts[i], &s->parts[i]) > fmi2Warning) {
+            if (!*FMUstate) { /* a new one: nothing of it is kept */
+                for (int j = 0; j < i; j++) PARTS[j].api->free_state(loop->parts[j], &s->parts[j]);
+                loop->cb.freeMemory(s);
+            }
+            return refuse(loop, "fmi2GetFMUstate: the part %s gave no FMU state", PARTS[i].name);
+        }
+    values_header(&s->v, 0);
+    s->v.state = (int)loop->state;
+    s->v.stale = loop->stale;
+    s->v.k = loop->k;
+    s->v.frac = loop->frac;
+    s->v.start = loop->start;
+    memcpy(s->v.sig, loop->sig, sizeof loop->sig);
+    memcpy(s->v.params, loop->params, sizeof loop->params);
+    *FMUstate = s;
+    return fmi2OK;
 }
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
-    (void)s;
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     LOOP("fmi2SetFMUstate", 1);
-    return refuse(loop, "%s: no FMU state", "fmi2SetFMUstate");
+    const Snapshot *s = (const Snapshot *)FMUstate;
+    if (!s) return refuse(loop, "%s: FMUstate is NULL", "fmi2SetFMUstate");
+    if (!snapshot_ok(loop, &s->v, "fmi2SetFMUstate")) return fmi2Error;
+    for (int i = 0; i < N_PARTS; i++)
+        if (PARTS[i].api->set_state(loop->parts[i], s->parts[i]) > fmi2Warning) {
+            loop->state = BROKEN;
+            return refuse(loop, "fmi2SetFMUstate: the part %s refused its FMU state", PARTS[i].name);
+        }
+    loop->state = (LoopState)s->v.state;
+    loop->stale = s->v.stale;
+    loop->k = s->v.k;
+    loop->frac = s->v.frac;
+    loop->start = s->v.start;
+    memcpy(loop->sig, s->v.sig, sizeof loop->sig);
+    memcpy(loop->params, s->v.params, sizeof loop->params);
+    if ((loop->state == STEPPING || loop->state == TERMINATED) && !bind_junctions(loop)) loop->state = BROKEN;
+    return fmi2OK;
 }
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
-    (void)s;
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     LOOP("fmi2FreeFMUstate", 1);
-    return refuse(loop, "%s: no FMU state", "fmi2FreeFMUstate");
+    if (!FMUstate || !*FMUstate) return fmi2OK;
+    Snapshot *s = (Snapshot *)*FMUstate;
+    for (int i = 0; i < N_PARTS; i++) PARTS[i].api->free_state(loop->parts[i], &s->parts[i]);
+    loop->cb.freeMemory(s);
+    *FMUstate = NULL;
+    return fmi2OK;
 }
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) {
-    (void)s, (void)n;
+
+/* Serialised: LoopValues, then each part's size (uint64_t) and serialised state. */
+static int serialized_size(Loop *loop, const Snapshot *s, size_t *size) {
+    *size = sizeof(LoopValues);
+    for (int i = 0; i < N_PARTS; i++) {
+        size_t n = 0;
+        if (PARTS[i].api->state_size(loop->parts[i], s->parts[i], &n) > fmi2Warning) return 0;
+        *size += sizeof(uint64_t) + n;
+    }
+    return 1;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
     LOOP("fmi2SerializedFMUstateSize", 1);
-    return refuse(loop, "%s: no FMU state", "fmi2SerializedFMUstateSize");
+    const Snapshot *s = (const Snapshot *)FMUstate;
+    if (!s || !size) return refuse(loop, "%s: FMUstate or size is NULL", "fmi2SerializedFMUstateSize");
+    if (!snapshot_ok(loop, &s->v, "fmi2SerializedFMUstateSize") || !serialized_size(loop, s, size)) return fmi2Error;
+    return fmi2OK;
 }
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) {
-    (void)s, (void)b, (void)n;
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
     LOOP("fmi2SerializeFMUstate", 1);
-    return refuse(loop, "%s: no FMU state", "fmi2SerializeFMUstate");
+    const Snapshot *s = (const Snapshot *)FMUstate;
+    size_t needed = 0;
+    if (!s || !serializedState) return refuse(loop, "%s: FMUstate or serializedState is NULL", "fmi2SerializeFMUstate");
+    if (!snapshot_ok(loop, &s->v, "fmi2SerializeFMUstate") || !serialized_size(loop, s, &needed)) return fmi2Error;
+    if (size != needed) {
+        say(loop, fmi2Error, "logStatusError", "fmi2SerializeFMUstate: %lu bytes given, the state has %lu",
+            (unsigned long)size, (unsigned long)needed);
+        return fmi2Error;
+    }
+    LoopValues v = s->v;
+    v.size = (uint64_t)needed;
+    memcpy(serializedState, &v, sizeof v);
+    size_t at = sizeof v;
+    for (int i = 0; i < N_PARTS; i++) {
+        size_t n = 0;
+        PARTS[i].api->state_size(loop->parts[i], s->parts[i], &n);
+        uint64_t n64 = (uint64_t)n;
+        memcpy(serializedState + at, &n64, sizeof n64);
+        at += sizeof n64;
+        if (PARTS[i].api->serialize(loop->parts[i], s->parts[i], serializedState + at, n) > fmi2Warning)
+            return refuse(loop, "fmi2SerializeFMUstate: the part %s did not serialise its state", PARTS[i].name);
+        at += n;
+    }
+    return fmi2OK;
 }
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate *s) {
-    (void)s, (void)b, (void)n;
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate *FMUstate) {
     LOOP("fmi2DeSerializeFMUstate", 1);
-    return refuse(loop, "%s: no FMU state", "fmi2DeSerializeFMUstate");
+    if (!serializedState || !FMUstate) return refuse(loop, "%s: an argument is NULL", "fmi2DeSerializeFMUstate");
+    LoopValues v;
+    if (size < sizeof v) return refuse(loop, "%s: too few bytes for a loop FMU state", "fmi2DeSerializeFMUstate");
+    memcpy(&v, serializedState, sizeof v);
+    if (!snapshot_ok(loop, &v, "fmi2DeSerializeFMUstate")) return fmi2Error;
+    if (v.size != (uint64_t)size) return refuse(loop, "%s: the state's size is not its own", "fmi2DeSerializeFMUstate");
+    Snapshot *s = (Snapshot *)loop->cb.allocateMemory(1, sizeof(Snapshot));
+    if (!s) return refuse(loop, "%s: out of memory", "fmi2DeSerializeFMUstate");
+    s->v = v;
+    size_t at = sizeof v;
+    for (int i = 0; i < N_PARTS; i++) {
+        uint64_t n64 = 0;
+        if (size - at >= sizeof n64) memcpy(&n64, serializedState + at, sizeof n64);
+        at += sizeof n64;
+        if (at > size || n64 > (uint64_t)(size - at) ||
+            PARTS[i].api->deserialize(loop->parts[i], serializedState + at, (size_t)n64, &s->parts[i]) > fmi2Warning) {
+            for (int j = 0; j < i; j++) PARTS[j].api->free_state(loop->parts[j], &s->parts[j]);
+            loop->cb.freeMemory(s);
+            return refuse(loop, "fmi2DeSerializeFMUstate: the part %s's state is damaged", PARTS[i].name);
+        }
+        at += (size_t)n64;
+    }
+    *FMUstate = s;
+    return fmi2OK;
 }
+
+/* --- what a loop FMU does not offer (providesDirectionalDerivative etc. false in its modelDescription) --- */
+
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
                                         const fmi2ValueReference z[], size_t nz, const fmi2Real du[], fmi2Real dz[]) {
     (void)u, (void)nu, (void)z, (void)nz, (void)du, (void)dz;

@@ -1,7 +1,7 @@
 /* The FMI 3.0 Co-Simulation front of a loop FMU: each call is the FMI 2.0 loop's (loop_front.c, compiled in the
  * same binary with FMI2_FUNCTION_PREFIX loop2_: loop2.c), so the FMI 3.0 loop FMU gives the FMI 2.0 one's bits. The
  * value references are the FMI 2.0 loop's; LOOP_TIME_VR (loop_plan.h) is the independent variable time. No event mode,
- * no early return, no FMU state; the types the loop has are Float64, Int32 and Boolean, any other type's call is
+ * no early return; the types the loop has are Float64, Int32 and Boolean, any other type's call is
  * refused. */
 #include "portable.h"
 
@@ -14,6 +14,8 @@
 #include "loop_plan.h"
 #include "fmi3Functions.h"
 
+double loop2_LoopTime(fmi2Component c); /* loop_front.c's time now */
+
 #define MAX_BATCH 64
 
 typedef struct {
@@ -21,7 +23,6 @@ typedef struct {
     fmi2CallbackFunctions cb;
     fmi3LogMessageCallback log;
     fmi3InstanceEnvironment env;
-    double time;
 } Front;
 
 static void forward(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
@@ -60,7 +61,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
     (void)earlyReturnAllowed, (void)requiredIntermediateVariables, (void)nRequiredIntermediateVariables;
     (void)intermediateUpdate;
-    Front probe = {NULL, {NULL, NULL, NULL, NULL, NULL}, logMessage, instanceEnvironment, 0.0};
+    Front probe = {NULL, {NULL, NULL, NULL, NULL, NULL}, logMessage, instanceEnvironment};
     if (eventModeUsed) {
         refuse(&probe, "fmi3InstantiateCoSimulation: a loop FMU has no event mode (hasEventMode=\"false\")");
         return NULL;
@@ -84,7 +85,7 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3InstanceEnvironment instanceEnvironment,
                                           fmi3LogMessageCallback logMessage) {
     (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
-    Front probe = {NULL, {NULL, NULL, NULL, NULL, NULL}, logMessage, instanceEnvironment, 0.0};
+    Front probe = {NULL, {NULL, NULL, NULL, NULL, NULL}, logMessage, instanceEnvironment};
     refuse(&probe, "fmi3InstantiateModelExchange: a loop FMU has Co-Simulation only");
     return NULL;
 }
@@ -97,7 +98,7 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
                                                fmi3UnlockPreemptionCallback unlockPreemption) {
     (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
     (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
-    Front probe = {NULL, {NULL, NULL, NULL, NULL, NULL}, logMessage, instanceEnvironment, 0.0};
+    Front probe = {NULL, {NULL, NULL, NULL, NULL, NULL}, logMessage, instanceEnvironment};
     refuse(&probe, "fmi3InstantiateScheduledExecution: a loop FMU has Co-Simulation only");
     return NULL;
 }
@@ -117,7 +118,6 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     LOOP_OF(instance);
     fmi2Status s = fmi2SetupExperiment(f->loop, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
-    f->time = startTime;
     return (fmi3Status)(s > fmi2Warning ? s : fmi2EnterInitializationMode(f->loop));
 }
 
@@ -135,7 +135,6 @@ fmi3Status fmi3Terminate(fmi3Instance instance) {
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     LOOP_OF(instance);
-    f->time = 0.0;
     return (fmi3Status)fmi2Reset(f->loop);
 }
 
@@ -145,11 +144,10 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     LOOP_OF(instance);
     fmi2Status s = fmi2DoStep(f->loop, currentCommunicationPoint, communicationStepSize,
                               noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False);
-    if (s <= fmi2Warning) f->time = currentCommunicationPoint + communicationStepSize;
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
-    if (lastSuccessfulTime) *lastSuccessfulTime = f->time;
+    if (lastSuccessfulTime) *lastSuccessfulTime = loop2_LoopTime(f->loop);
     return (fmi3Status)s;
 }
 
@@ -160,7 +158,7 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     LOOP_OF(instance);
     if (nValues != nValueReferences) return refuse(instance, "fmi3GetFloat64: nValues is not nValueReferences");
     for (size_t i = 0; i < nValueReferences; i++) {
-        fmi2Status s = valueReferences[i] == LOOP_TIME_VR ? (values[i] = f->time, fmi2OK)
+        fmi2Status s = valueReferences[i] == LOOP_TIME_VR ? (values[i] = loop2_LoopTime(f->loop), fmi2OK)
                                                           : fmi2GetReal(f->loop, &valueReferences[i], 1, &values[i]);
         if (s > fmi2Warning) return (fmi3Status)s;
     }
@@ -267,29 +265,30 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
     (void)dependent, (void)e1, (void)independents, (void)e2, (void)kinds, (void)n;
     return refuse(instance, "fmi3GetVariableDependencies: see the ModelStructure");
 }
+/* FMU states: the FMI 2.0 loop's (which holds the time too). */
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *s) {
-    (void)s;
-    return refuse(instance, "fmi3GetFMUState: no FMU state");
+    LOOP_OF(instance);
+    return (fmi3Status)fmi2GetFMUstate(f->loop, (fmi2FMUstate *)s);
 }
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState s) {
-    (void)s;
-    return refuse(instance, "fmi3SetFMUState: no FMU state");
+    LOOP_OF(instance);
+    return (fmi3Status)fmi2SetFMUstate(f->loop, (fmi2FMUstate)s);
 }
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *s) {
-    (void)s;
-    return refuse(instance, "fmi3FreeFMUState: no FMU state");
+    LOOP_OF(instance);
+    return (fmi3Status)fmi2FreeFMUstate(f->loop, (fmi2FMUstate *)s);
 }
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState s, size_t *n) {
-    (void)s, (void)n;
-    return refuse(instance, "fmi3SerializedFMUStateSize: no FMU state");
+    LOOP_OF(instance);
+    return (fmi3Status)fmi2SerializedFMUstateSize(f->loop, (fmi2FMUstate)s, n);
 }
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState s, fmi3Byte b[], size_t n) {
-    (void)s, (void)b, (void)n;
-    return refuse(instance, "fmi3SerializeFMUState: no FMU state");
+    LOOP_OF(instance);
+    return (fmi3Status)fmi2SerializeFMUstate(f->loop, (fmi2FMUstate)s, (fmi2Byte *)b, n);
 }
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte b[], size_t n, fmi3FMUState *s) {
-    (void)s, (void)b, (void)n;
-    return refuse(instance, "fmi3DeserializeFMUState: no FMU state");
+    LOOP_OF(instance);
+    return (fmi3Status)fmi2DeSerializeFMUstate(f->loop, (const fmi2Byte *)b, n, (fmi2FMUstate *)s);
 }
 fmi3Status fmi3EnterStepMode(fmi3Instance instance) { return refuse(instance, "fmi3EnterStepMode: no event mode"); }
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,

@@ -1,0 +1,75 @@
+"""The controller FMU of a DOB on the clipped amplifier output (rdob export-fmu --controller --dob-input clipped): a
+third input, u_amp, takes what the plant's u_amp gives in the whole loop.
+
+Closed by hand around PiezoPlant.fmu in fmpy (the plant's y, then the controller's u_p, then the plant's u_amp
+back to the controller, then both step), it gives `rdob run --native --dob-input clipped`'s y and u_p bit for bit.
+Its ModelStructure says that u_p does not depend on u_amp (the estimator's filter is strictly proper), so an
+importer that closes the loop finds no algebraic loop through the plant's u_amp.
+"""
+import shutil
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.fmi2 import FMU2Slave
+
+from orchestrator.cli import main
+from orchestrator.experiment import Experiment, run
+
+STOP, TS = 0.1, 1e-4
+AMPLIFIER = {"u_max": 100.0}         # [V] u peaks at 134 V in 0.1 s: the amplifier clips, the DOB sees it
+
+
+def slave(path, name):
+    md = fmpy.read_model_description(str(path))
+    unzipped = fmpy.extract(str(path))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=name)
+    s.instantiate()
+    return s, md, unzipped
+
+
+@pytest.mark.parametrize("topology", ["dob", "rdob1"])
+def test_the_controller_with_u_amp_closed_around_the_plant_gives_the_runs_bits(native_fmu_dir, tmp_path, topology):
+    path = tmp_path / "controller.fmu"
+    assert main(["export-fmu", "--topology", topology, "--controller", "--dob-input", "clipped", "--out", str(path),
+                 "--fmu-dir", str(native_fmu_dir), "--stop-time", str(STOP), "--this-platform"]) == 0
+    signals = run(topology, native=True, stop_time=STOP, fmu_dir=native_fmu_dir, dob_input="clipped",
+                  overrides={"plant": AMPLIFIER}).signals
+    commanded = run(topology, native=True, stop_time=STOP, fmu_dir=native_fmu_dir,
+                    overrides={"plant": AMPLIFIER}).signals
+    assert not np.array_equal(signals["y"], commanded["y"])          # the DOB's input does matter
+    (ctrl, cmd, cdir), (plant, pmd, pdir) = slave(path, "controller"), slave(
+        native_fmu_dir / "native" / "PiezoPlant.fmu", "plant")
+    c = {v.name: v.valueReference for v in cmd.modelVariables}
+    p = {v.name: v.valueReference for v in pmd.modelVariables}
+    assert {v.name for v in cmd.modelVariables if v.causality == "input"} == {"r", "y", "u_amp"}
+    depends = {o.variable.name: {d.name for d in o.dependencies} for o in cmd.outputs}
+    assert depends["u_p"] == {"r", "y"}
+    n = len(signals["y"])
+    y, u_p = np.empty(n), np.empty(n)
+    try:
+        for name, value in {**Experiment(topology).setup.parameters["plant"], **AMPLIFIER}.items():
+            setter = plant.setBoolean if type(value) is bool else plant.setInteger if type(value) is int \
+                else plant.setReal
+            setter([p[name]], [value])
+        for s in (plant, ctrl):
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+            s.exitInitializationMode()
+        for k in range(n):
+            y[k] = plant.getReal([p["y"]])[0]
+            ctrl.setReal([c["r"], c["y"]], [signals["r"][k], y[k]])
+            u_p[k] = ctrl.getReal([c["u_p"]])[0]
+            plant.setReal([p["u"]], [u_p[k]])
+            ctrl.setReal([c["u_amp"]], plant.getReal([p["u_amp"]]))
+            if k + 1 < n:
+                ctrl.doStep(k * TS, TS)
+                plant.doStep(k * TS, TS)
+    finally:
+        for s, folder in ((ctrl, cdir), (plant, pdir)):
+            s.terminate()
+            s.freeInstance()
+            shutil.rmtree(folder, ignore_errors=True)
+    assert np.array_equal(y, signals["y"])
+    assert np.array_equal(u_p, signals["u_p"])
