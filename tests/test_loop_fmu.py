@@ -19,7 +19,7 @@ from fmpy.fmi2 import FMU2Slave
 from orchestrator.cli import main
 from orchestrator.experiment import Experiment, run
 from orchestrator.topologies import choices
-from helpers import PLAIN_PATH, SUMMARY, read_omsimulator_csv, tool
+from helpers import PLAIN_PATH, SUMMARY, loop_fmu_exporter, read_omsimulator_csv, tool
 
 STOP = 0.1          # 1000 steps at Ts
 TS = 1e-4
@@ -28,18 +28,7 @@ TS = 1e-4
 @pytest.fixture(scope="module")
 def export(native_fmu_dir, tmp_path_factory):
     """export(topology, *args) -> the path of the FMU `rdob export-fmu` wrote (args: more options)."""
-    folder = tmp_path_factory.mktemp("loop_fmus")
-    made = {}
-
-    def make(topology, *args):
-        key = (topology, *args)
-        if key not in made:
-            out = folder / f"{topology}-{len(made)}.fmu"
-            assert main(["export-fmu", "--topology", topology, "--out", str(out), "--fmu-dir", str(native_fmu_dir),
-                         "--stop-time", str(STOP), "--this-platform", *args]) == 0
-            made[key] = out
-        return made[key]
-    return make
+    return loop_fmu_exporter(native_fmu_dir, tmp_path_factory.mktemp("loop_fmus"), STOP)
 
 
 def native_run(native_fmu_dir, topology, **settings):
