@@ -5,15 +5,18 @@ One wiring: the loop is not wired again here. ``loop_plan`` asks the master of `
 StepPlan of the experiment and writes that plan down as C tables (``plan_header``: loop_plan.h).
 loop_front.c, the FMU's FMI front, runs those tables in step_executor.c, the compiled loop of
 ``rdob run``, over the component FMUs' own C sources linked statically into the same binary, each
-model's fmi2 functions under the model's name as FMI2_FUNCTION_PREFIX and its other names of
-external linkage prefixed alike (``prefixed_symbols``). Same calls in the same order with the same
-arithmetic: the loop FMU's outputs are ``rdob run --native``'s bits.
+model's fmi2 functions under the model's name as FMI2_FUNCTION_PREFIX (a wrapper of each C file sets it)
+and its other names of external linkage prefixed alike (its symbols.h, or ``prefixed_symbols``). Same
+calls in the same order with the same arithmetic: the loop FMU's outputs are ``rdob run --native``'s bits.
+The binaries are the component FMUs' platforms, from their compilers and flags
+(components/packaging/toolchains.py), in one compile each.
 
 The whole-loop FMU has no inputs; its outputs are the run's columns, its parameters every instance
 parameter of the components, named ``instance.parameter`` as ``rdob run --set`` names them, with the
 experiment's values (topology, variant, experiment settings, ``--set``) as start values. The
-controller FMU (``controller=True``) leaves out the plant and the reference: inputs r and y, outputs
-u_p, e, d_hat and reset_count where the topology has them. The junctions' signs are parameters too
+controller FMU (``controller=True``) leaves out the plant and the reference: inputs r and y (and u_amp
+where the DOB takes the clipped amplifier output), outputs u_p, e, d_hat and reset_count where the
+topology has them. The junctions' signs are parameters too
 (``err.sign1`` .. ``sign4``, as Sum's), the loop keeping the terms of non-zero sign as the master does.
 """
 from __future__ import annotations

@@ -9,14 +9,18 @@
  * functions (FMI2_FUNCTION_PREFIX = the model's name) in place of a loaded library's: same calls,
  * same order, same arithmetic, so the outputs are `rdob run --native`'s bits.
  *
- * A communication point k is evaluated lazily: setting an input or stepping marks it stale, and the
- * first output read after that runs its stages. fmi2DoStep runs the stages at k (again: they only
- * set and read values, so a second run changes nothing) and steps every part from k*Ts by Ts, as
- * many times as the step holds Ts. Parameters are stored until fmi2ExitInitializationMode, which
- * sets them on the parts, then initializes the parts as `rdob run` does (set, setup, enter, exit).
+ * The loop samples at t = k Ts and takes any communication step as the discrete component FMUs do
+ * (docs/components.md, sampling and communication steps). Instant k is evaluated lazily: setting an
+ * input at an instant or reaching the instant marks it stale, and the first output read after that
+ * runs its stages; fmi2DoStep runs the stages of each instant it covers that have not run (each with
+ * the inputs set before the step) and steps every part by Ts from it. A step that ends between
+ * instants runs the stages of the instant inside it; until the next instant the outputs are held and
+ * inputs set wait for it. Parameters are stored until fmi2ExitInitializationMode, which sets them on
+ * the parts, then initializes the parts as `rdob run` does (set, setup, enter, exit). An FMU state is
+ * the loop's own values and each part's FMU state.
  *
  * Real-time: the parts allocate in fmi2Instantiate only; fmi2DoStep and the value functions allocate
- * nothing. */
+ * nothing (the FMU state functions do, as the component FMUs'). */
 #include "portable.h" /* first, as in every C file of the FMUs: no contraction whatever the compiler's flags */
 
 #include <math.h>
