@@ -7,6 +7,7 @@ Its ModelStructure says that u_p does not depend on u_amp (the estimator's filte
 importer that closes the loop finds no algebraic loop through the plant's u_amp.
 """
 import shutil
+import subprocess
 
 import fmpy
 import numpy as np
@@ -73,3 +74,32 @@ def test_the_controller_with_u_amp_closed_around_the_plant_gives_the_runs_bits(n
             shutil.rmtree(folder, ignore_errors=True)
     assert np.array_equal(y, signals["y"])
     assert np.array_equal(u_p, signals["u_p"])
+
+
+def test_omsimulator_closes_the_controller_with_u_amp_around_the_plant(native_fmu_dir, omsimulator, tmp_path):
+    """The SSP of loop_fmu.closed_loop_ssp wires plant.u_amp -> controller.u_amp too; OMSimulator's own master runs
+    it with no algebraic loop reported, and the plant's y is the run's to 1e-12 V, or relative above 1 V (its
+    result file prints 12 digits)."""
+    from helpers import PLAIN_PATH, read_omsimulator_csv
+    from orchestrator.experiment import Kind
+    from orchestrator.export.loop_fmu import closed_loop_ssp
+    path = tmp_path / "controller.fmu"
+    assert main(["export-fmu", "--topology", "dob", "--controller", "--dob-input", "clipped", "--out", str(path),
+                 "--fmu-dir", str(native_fmu_dir), "--stop-time", str(STOP), "--this-platform"]) == 0
+    experiment = Experiment("dob", kind=Kind(native=True), stop_time=STOP, fmu_dir=native_fmu_dir,
+                            dob_input="clipped", overrides={"plant": AMPLIFIER})
+    ssp = closed_loop_ssp(experiment, path, tmp_path / "closed.ssp")
+    result = tmp_path / "closed.csv"
+    proc = subprocess.run([str(omsimulator), str(ssp), f"--stopTime={STOP}", f"--resultFile={result}"],
+                          env=PLAIN_PATH, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert proc.returncode == 0 and "0 errors" in proc.stdout, (proc.stdout + proc.stderr)[-3000:]
+    assert "algebraic loop" not in (proc.stdout + proc.stderr).lower(), proc.stdout[-3000:]
+    names, rows = read_omsimulator_csv(result)
+    y = rows[:, names.index(next(n for n in names if n.endswith(".plant.y")))]
+    signals = run("dob", native=True, stop_time=STOP, fmu_dir=native_fmu_dir, dob_input="clipped",
+                  overrides={"plant": AMPLIFIER}).signals
+    assert len(y) == len(signals["y"])
+    scaled = float(np.max(np.abs(y - signals["y"]) / np.maximum(np.abs(signals["y"]), 1.0)))
+    print(f"dob, clipped DOB input: OMSimulator's closed loop y against rdob run --native's: {scaled:.3g} of "
+          "max(1 V, |y|)")
+    assert scaled <= 1e-12

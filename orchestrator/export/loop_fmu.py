@@ -623,16 +623,19 @@ def export_fmu(experiment: Experiment, out: str | Path, controller: bool = False
 def closed_loop_ssp(experiment: Experiment, controller_fmu: str | Path, out: str | Path) -> Path:
     """An SSP 1.0 archive of ``controller_fmu`` (``export_fmu(experiment, ..., controller=True)``) closed around the
     native Reference and PiezoPlant FMUs, their parameters the experiment's: reference.y -> r, plant.y -> y,
-    u_p -> plant.u (orchestrator.export.ssp writes it)."""
+    u_p -> plant.u, and plant.u_amp -> u_amp where the controller has that input (orchestrator.export.ssp writes
+    it)."""
     from ..experiment import ensure_fmus
     from ..topologies import Block, Topology
     from .ssp import NS, system_structure, write_archive
     md = ET.fromstring(zipfile.ZipFile(controller_fmu).read("modelDescription.xml"))
     model = md.get("modelName")
+    inputs = {v.get("name") for v in md.iter("ScalarVariable") if v.get("causality") == "input"}
+    wires = (("reference.y", "controller.r"), ("plant.y", "controller.y"), ("controller.u_p", "plant.u"))
+    wires += (("plant.u_amp", "controller.u_amp"),) if "u_amp" in inputs else ()
     topo = Topology(model, "the controller FMU around the plant",
                     {"reference": Block("Reference"), "controller": Block(model), "plant": Block("PiezoPlant")},
-                    (("reference.y", "controller.r"), ("plant.y", "controller.y"), ("controller.u_p", "plant.u")),
-                    {})
+                    wires, {})
     paths = {**ensure_fmus(experiment.fmu_dir, native=True), model: Path(controller_fmu)}
     params = {n: experiment.setup.parameters.get(n, {}) for n in ("reference", "plant")}
     ssd = system_structure(topo, params, paths, experiment.stop_time, name=model, step=experiment.step)
