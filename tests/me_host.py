@@ -272,7 +272,12 @@ class _Cvode:
         self.mem = sun.CVodeCreate(sun.CV_BDF, self.context)
         self.f_, self.g_ = sun.CVRhsFn(self._f), sun.CVRootFn(self._g)   # kept alive with self
         _ok(sun.CVodeInit(self.mem, self.f_, t0, self.y), "CVodeInit")
-        _ok(sundials_cvode.CVodeSStolerances(self.mem, rtol, atol), "CVodeSStolerances")
+        if np.ndim(atol):      # one absolute tolerance a state: rtol times its nominal, as an importer sets it
+            self.atol = sun.N_VNew_Serial(host.nx, self.context)
+            np.ctypeslib.as_array(sun.NV_DATA_S(self.atol), (host.nx,))[:] = atol
+            _ok(sundials_cvode.CVodeSVtolerances(self.mem, rtol, self.atol), "CVodeSVtolerances")
+        else:
+            _ok(sundials_cvode.CVodeSStolerances(self.mem, rtol, atol), "CVodeSStolerances")
         _ok(sun.CVodeRootInit(self.mem, host.nz, self.g_), "CVodeRootInit")
         self.matrix = sun.SUNDenseMatrix(host.nx, host.nx, self.context)
         self.solver = sun.SUNLinSol_Dense(self.y, self.matrix, self.context)
@@ -316,6 +321,8 @@ class _Cvode:
         sundials_core.SUNMatDestroy(self.matrix)
         sundials_core.N_VDestroy(self.y)
         sundials_core.N_VDestroy(self.dky)
+        if hasattr(self, "atol"):
+            sundials_core.N_VDestroy(self.atol)
         sundials_core.SUNContext_Free(byref(self.context))
 
 

@@ -114,11 +114,12 @@ def test_fmusim_cvode_at_tight_tolerance_completes(native_fmus, tmp_path):
     assert int(result["reset_count"][-1]) == expected
 
 
-@pytest.mark.xfail(strict=True, reason="fmusim restarts CVODE at every time event (the plant's input is sampled "
-                   "at Ts: 1e4 restarts a second), and its CVODE right-hand side does not apply a continuous "
-                   "input (set in the root function and at output points only), which CgLp's lead amplifies; "
-                   "measured 2.0e-2 (plant) and 3.8e-2 (CgLp) of max |.| (docs/interop.md; under an input "
-                   "fmusim applies exactly, tests/test_tolerance.py)")
+@pytest.mark.xfail(strict=True, reason="fmusim's CVODE right-hand side does not set a continuous input (only its "
+                   "root function and the output points do), and CgLp's lead shows the stale x_R[0] at each reset "
+                   "times 1600: 3.8e-2 of max |y| (4.6e-4 with the sine set in the right-hand side, "
+                   "tests/test_tolerance.py); the plant's 1e4 sample events a second change no state, so fmusim "
+                   "neither stops nor restarts CVODE there: 2.0e-2 (1.1e-2 restarted at every event; "
+                   "docs/interop.md)")
 @pytest.mark.parametrize("model", sorted(ME_CASES))
 def test_fmusim_cvode_default_tolerance_is_near_tight(native_fmus, tmp_path, model):
     rows, stop, name = ME_CASES[model]
