@@ -11,6 +11,7 @@ event mode and restarts CVODE: what the FMU is given is then what it integrates.
 import math
 
 import numpy as np
+import pytest
 
 from components.model.cores import defaults, state_nominals
 from helpers import fmusim_me, read_csv
@@ -54,6 +55,7 @@ def test_cglp_at_fmusim_default_tolerance_is_near_tight(native_fmus, tmp_path):
     assert error <= 1e-3
 
 
+@pytest.mark.slow      # CVODE at rtol 1e-8 through Python callbacks: a few seconds
 def test_cglp_at_fmusims_tolerances_with_the_sine_set_in_the_rhs(native_fmus, tmp_path):
     """The sine that fmusim misses by 3.8 % (tests/test_conformance.py), now set at every
     right-hand-side evaluation as FMI 2.0 means a continuous input (tests/me_host.py, CVODE through
