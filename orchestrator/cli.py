@@ -258,7 +258,8 @@ def _export_fmu(args: argparse.Namespace) -> int:
     with _one_line(ValueError, FMUError, FMUFileError, NativeBuildError, LoopFMUError, AlgebraicLoop, path=args.out):
         experiment = Experiment(args.topology, dob_input=args.dob_input, overrides=args.set,
                                 stop_time=args.stop_time, kind=Kind(native=True), fmu_dir=args.fmu_dir)
-        path = export_fmu(experiment, args.out, controller=args.controller, fmi_version=args.fmi_version)
+        path = export_fmu(experiment, args.out, controller=args.controller, fmi_version=args.fmi_version,
+                          with_reference=args.with_reference)
     print(f"wrote {path}")
     return 0
 
@@ -270,12 +271,16 @@ def _export_fmu_parser(sub: argparse._SubParsersAction) -> None:
                                    "compiled in: the same stages in the same order, so its outputs are the "
                                    "run's bits. Whole loop: no inputs, the run's columns as outputs. "
                                    "--controller: inputs r and y (sensor voltage), outputs u_p, e, d_hat, "
-                                   "reset_count. Parameters: every instance parameter, named INST.PAR as "
+                                   "reset_count; with --with-reference it computes r itself, y its one input. "
+                                   "Parameters: every instance parameter, named INST.PAR as "
                                    "--set names them, with this topology's values. Communication step: a "
                                    "whole number of Ts = 1e-4 s.")
     p.add_argument("--topology", required=True, choices=choices())
     p.add_argument("--out", required=True, metavar="PATH.fmu", help="the FMU file to write")
     p.add_argument("--controller", action="store_true", help="everything but the plant (inputs r and y)")
+    p.add_argument("--with-reference", action="store_true",
+                   help="with --controller: the reference inside the controller FMU (parameters reference.*), "
+                        "input y only")
     p.add_argument("--fmi-version", type=int, default=2, choices=(2, 3),
                    help="FMI version: 2 (default) or 3, both Co-Simulation")
     p.add_argument("--stop-time", type=float, default=DEFAULTS["stop_time"], metavar="S",

@@ -26,6 +26,7 @@ ONE_WORKER = {
     "test_crosscheck.py": "the cross-check folders written once per kind (xc)",
     "test_c_host_me.py": "each host job run once (runs)",
     "test_c_host_fmi3.py": "the FMI 3.0 host built and each job run once (host3, runs, me_runs)",
+    "test_oms_closed_loop.py": "each controller FMU and its SSP exported once (closed)",
 }
 """{test module: what its module-scoped fixtures make}: under pytest-xdist such a module runs on one
 worker (--dist loadgroup), so that is made once and not once per worker."""

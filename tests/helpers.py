@@ -63,6 +63,34 @@ def read_omsimulator_csv(path):
     return names, data[last]
 
 
+def read_omsimulator_mat(path):
+    """{name: values} of an OMSimulator .mat result (MATLAB v4, "binTrans": the doubles as it computed them,
+    where its CSV prints 12 significant digits), keeping the last row of every time as read_omsimulator_csv."""
+    import scipy.io
+    mat = scipy.io.loadmat(path, chars_as_strings=False)
+    kind = ["".join(row).strip() for row in mat["Aclass"]]
+    assert kind[3] == "binTrans", kind                   # names as columns, one row of data_2 a variable
+    names = ["".join(mat["name"][:, j]).rstrip("\x00 ") for j in range(mat["name"].shape[1])]
+    tables = {1: mat["data_1"], 2: mat["data_2"]}
+    values = {}
+    for j, name in enumerate(names):                     # dataInfo: which table (0: time, in data_2), signed row
+        table, row = int(mat["dataInfo"][0, j]), int(mat["dataInfo"][1, j])
+        values[name] = np.sign(row) * tables[table or 2][abs(row) - 1]
+    time = values["time"]
+    last = np.append(time[1:] != time[:-1], True)
+    return {name: v[last] if len(v) == len(time) else v for name, v in values.items()}
+
+
+def omsimulator_stop_time(steps, step=H):
+    """The time OMSimulator reaches after ``steps`` fixed steps: it sums them (t += step) and cuts the step that
+    would pass --stopTime short, so a stop time of steps * step gives a last step some 1e-15 s off (0.1 s:
+    t_999 + 1e-4 = 0.10000000000000184) or an extra one (1 s: 0.9999999999999062 after 10000 steps)."""
+    t = 0.0
+    for _ in range(steps):
+        t += step
+    return t
+
+
 def fmpy_reference(fmu_path, names, stop=0.1, start_values=None):
     """fmpy's simulation of the FMU with its default (start) inputs, one row per step."""
     from fmpy import simulate_fmu

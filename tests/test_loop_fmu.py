@@ -285,31 +285,3 @@ def test_fmusim_runs_the_fmi3_loop_to_fmpys_digits(export, tmp_path):
     for name in ("y", "u_p", "d_hat", "reset_count"):
         printed = np.array([float(f"{v:.16g}") for v in reference[name]])
         assert np.array_equal(rows[name], printed), name
-
-
-@pytest.mark.parametrize("topology", ["rdob1", pytest.param("rdob2", marks=pytest.mark.xfail(
-    strict=True, reason="OMSimulator's rdob2 differs by up to 4.8e-12 V (4.3e-12 of |y|): more than its 12 printed "
-                        "digits explain; its algebraic-loop handling of plant and controller is not yet looked into"))])
-def test_omsimulator_closes_the_controller_around_the_plant(export, native_fmu_dir, omsimulator,  # noqa: F811
-                                                             tmp_path, topology):
-    """The controller FMU, PiezoPlant.fmu and Reference.fmu wired in an SSP (loop_fmu.closed_loop_ssp), run by
-    OMSimulator's own master: the plant's y is the run's to 1e-12 V, or relative above 1 V (its result file prints 12
-    digits, OMSimulator solves the loop its own way)."""
-    from orchestrator.experiment import Kind
-    from orchestrator.export.loop_fmu import closed_loop_ssp
-    experiment = Experiment(topology, kind=Kind(native=True), stop_time=STOP, fmu_dir=native_fmu_dir)
-    ssp = closed_loop_ssp(experiment, export(topology, "--controller"), tmp_path / "closed.ssp")
-    result = tmp_path / "closed.csv"
-    proc = subprocess.run([str(omsimulator), str(ssp), f"--stopTime={STOP}", f"--resultFile={result}"],
-                          env=PLAIN_PATH, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert proc.returncode == 0 and "0 errors" in proc.stdout, (proc.stdout + proc.stderr)[-3000:]
-    names, rows = read_omsimulator_csv(result)
-    column = next(n for n in names if n.endswith(".plant.y"))
-    y = rows[:, names.index(column)]
-    signals = native_run(native_fmu_dir, topology)
-    assert len(y) == len(signals["y"])
-    error = float(np.max(np.abs(y - signals["y"])))
-    scaled = float(np.max(np.abs(y - signals["y"]) / np.maximum(np.abs(signals["y"]), 1.0)))
-    print(f"{topology}: OMSimulator's closed loop y against rdob run --native's: max |difference| {error:.3g} V, "
-          f"{scaled:.3g} of max(1 V, |y|)")
-    assert scaled <= 1e-12                                 # 1e-12 V, relative beyond 1 V (12 printed digits)

@@ -13,7 +13,8 @@ The whole-loop FMU has no inputs; its outputs are the run's columns, its paramet
 parameter of the components, named ``instance.parameter`` as ``rdob run --set`` names them, with the
 experiment's values (topology, variant, experiment settings, ``--set``) as start values. The
 controller FMU (``controller=True``) leaves out the plant and the reference: inputs r and y, outputs
-u_p, e, d_hat and reset_count where the topology has them. The junctions' signs are parameters too
+u_p, e, d_hat and reset_count where the topology has them; with ``with_reference`` it keeps the reference
+(its parameters ``reference.*``) and y is its one input. The junctions' signs are parameters too
 (``err.sign1`` .. ``sign4``, as Sum's), the loop keeping the terms of non-zero sign as the master does.
 """
 from __future__ import annotations
@@ -106,23 +107,26 @@ def model_identifier(topology: str, controller: bool) -> str:
     return f"{name}_controller" if controller else name
 
 
-def loop_plan(experiment: Experiment, controller: bool = False) -> LoopPlan:
-    """The LoopPlan of ``experiment`` (its topology, parameters, step), from the master of ``rdob run``."""
+def loop_plan(experiment: Experiment, controller: bool = False, with_reference: bool = False) -> LoopPlan:
+    """The LoopPlan of ``experiment`` (its topology, parameters, step), from the master of ``rdob run``;
+    ``with_reference``: the controller's reference is computed inside, not an input."""
     from ..experiment import ensure_fmus
     setup = experiment.setup
+    if with_reference and not controller:
+        raise LoopFMUError("the reference is kept inside the controller FMU only (with --controller)")
     if experiment.master.mode != "gauss-seidel":
         raise LoopFMUError(f"the loop FMU runs the Gauss-Seidel master, not '{experiment.master.mode}'")
     paths = ensure_fmus(experiment.fmu_dir, native=True)
     sim = CoSimulation(setup.topology, paths, overrides=setup.parameters)
     try:
-        return _plan(experiment, sim, paths, controller)
+        return _plan(experiment, sim, paths, controller, with_reference)
     finally:
         sim.close()
 
 
-def _plan(experiment, sim, paths, controller):
+def _plan(experiment, sim, paths, controller, with_reference=False):
     topo = experiment.setup.topology
-    outside = set(OUTSIDE) if controller else set()
+    outside = set(OUTSIDE) - ({"reference"} if with_reference else set()) if controller else set()
     if controller and "plant" not in sim.instances:
         raise LoopFMUError(f"topology '{topo.name}' has no plant to leave out")
     names = [n for n in sim.instances if n not in outside]
@@ -202,7 +206,7 @@ def _inputs(sim, stages, outside):
     if not outside:
         return []
     inputs = [Variable(n, "Real", "input", sim.units.get(p), f"what {p} gives in the whole loop", slot=sim.slots[p],
-                       start=0.0) for n, p in INPUTS.items()]
+                       start=0.0) for n, p in INPUTS.items() if p.split(".")[0] in outside]
     given = {v.slot for v in inputs} | {s for st in stages if st["kind"] in ("GET_REAL", "GET_INTEGER", "JUNCTION")
                                         for s in (st["out"] if st["kind"] == "JUNCTION" else st["slot"])}
     read = {s for st in stages if st["kind"] in ("SET_REAL", "JUNCTION") for s in st["slot"]}
@@ -523,30 +527,35 @@ def build_loop_fmu(lp: LoopPlan, fmi_version: int = 2) -> dict[str, bytes]:
     return entries
 
 
-def export_fmu(experiment: Experiment, out: str | Path, controller: bool = False, fmi_version: int = 2) -> Path:
-    """Write the loop FMU of ``experiment`` (the controller FMU with ``controller``; FMI 3.0 with ``fmi_version``
-    3) to ``out``."""
+def export_fmu(experiment: Experiment, out: str | Path, controller: bool = False, fmi_version: int = 2,
+               with_reference: bool = False) -> Path:
+    """Write the loop FMU of ``experiment`` (the controller FMU with ``controller``, its reference inside with
+    ``with_reference``; FMI 3.0 with ``fmi_version`` 3) to ``out``."""
     out = Path(out)
-    data = archive_bytes(build_loop_fmu(loop_plan(experiment, controller), fmi_version))
+    data = archive_bytes(build_loop_fmu(loop_plan(experiment, controller, with_reference), fmi_version))
     write_atomically(out, data)
     return out
 
 
 def closed_loop_ssp(experiment: Experiment, controller_fmu: str | Path, out: str | Path) -> Path:
     """An SSP 1.0 archive of ``controller_fmu`` (``export_fmu(experiment, ..., controller=True)``) closed around the
-    native Reference and PiezoPlant FMUs, their parameters the experiment's: reference.y -> r, plant.y -> y,
-    u_p -> plant.u (orchestrator.export.ssp writes it)."""
+    native PiezoPlant FMU, its parameters the experiment's: plant.y -> y, u_p -> plant.u, and, for a controller
+    FMU with an input r, the native Reference FMU's reference.y -> r (orchestrator.export.ssp writes it). A
+    controller FMU exported ``with_reference`` makes it a two-FMU SSP."""
     from ..experiment import ensure_fmus
     from ..topologies import Block, Topology
     from .ssp import NS, system_structure, write_archive
     md = ET.fromstring(zipfile.ZipFile(controller_fmu).read("modelDescription.xml"))
     model = md.get("modelName")
+    takes_r = any(v.get("name") == "r" and v.get("causality") == "input" for v in md.iter())
+    outside = ("reference", "plant") if takes_r else ("plant",)
+    blocks = {"reference": Block("Reference"), "controller": Block(model), "plant": Block("PiezoPlant")}
     topo = Topology(model, "the controller FMU around the plant",
-                    {"reference": Block("Reference"), "controller": Block(model), "plant": Block("PiezoPlant")},
-                    (("reference.y", "controller.r"), ("plant.y", "controller.y"), ("controller.u_p", "plant.u")),
-                    {})
+                    {n: b for n, b in blocks.items() if n in outside or n == "controller"},
+                    tuple((src, f"controller.{dst}") for dst, src in INPUTS.items() if src.split(".")[0] in outside)
+                    + (("controller.u_p", "plant.u"),), {})
     paths = {**ensure_fmus(experiment.fmu_dir, native=True), model: Path(controller_fmu)}
-    params = {n: experiment.setup.parameters.get(n, {}) for n in ("reference", "plant")}
+    params = {n: experiment.setup.parameters.get(n, {}) for n in outside}
     ssd = system_structure(topo, params, paths, experiment.stop_time, name=model, step=experiment.step)
     for component in ssd.iter(f"{{{NS['ssd']}}}Component"):
         if component.get("name") == "controller":       # its defaults are the export's; OMSimulator reads the
@@ -557,4 +566,4 @@ def closed_loop_ssp(experiment: Experiment, controller_fmu: str | Path, out: str
                     for connector in list(element):
                         if connector.get("kind") == "parameter":
                             element.remove(connector)
-    return write_archive(ssd, {m: paths[m] for m in ("Reference", "PiezoPlant", model)}, out)
+    return write_archive(ssd, {m: paths[m] for m in {b.model for b in topo.blocks.values()}}, out)

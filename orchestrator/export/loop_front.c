@@ -389,7 +389,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     LOOP("fmi2DoStep", loop->state == STEPPING);
     double h = communicationStepSize, now = (double)loop->k * LOOP_TS;
     double m = round(h / LOOP_TS);
-    if (!(m >= 1.0 && m < 1e15 && fabs(h - m * LOOP_TS) <= 1e-9 * h)) {
+    /* a step that ends where it began within 1e-9 Ts (the one OMSimulator adds to reach a stop time that its
+     * summed steps fell short of, 9.4e-14 s at 1 s) reaches no sample instant: the loop stays where it is */
+    int none = h > 0.0 && h <= 1e-9 * LOOP_TS;
+    if (!none && !(m >= 1.0 && m < 1e15 && fabs(h - m * LOOP_TS) <= 1e-9 * h)) {
         say(loop, fmi2Error, "logStatusError",
             "fmi2DoStep: communicationStepSize = %.17g s is not a positive whole "
             "number of the loop's step Ts = %.17g s",
@@ -403,6 +406,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
             currentCommunicationPoint, now);
         return fmi2Error;
     }
+    if (none) return fmi2OK;
     long long n = (long long)m;
     if (!execute(loop, loop->k, loop->k + n, loop->k + n + 1)) return fmi2Error;
     loop->k += n;
