@@ -1,6 +1,7 @@
 """The paper's loops on the self-contained (C) FMUs: the same co-simulation as on the
 pythonfmu FMUs, and the exported native SSP in engines that have no Python at all."""
 import json
+import re
 import subprocess
 import sys
 import zipfile
@@ -95,7 +96,8 @@ def test_omsimulator_runs_the_native_dob_ssp_as_exported(omsimulator, fmu_dir, t
     ssp = export_ssp("dob", tmp_path / "dob.ssp", stop_time=0.1, fmu_dir=fmu_dir, native=True)
     proc = subprocess.run([str(omsimulator), ssp.name, "--stopTime=0.1", "--resultFile=dob.csv"],
                           cwd=tmp_path, env=PLAIN_PATH, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0 and "0 errors" in proc.stdout, proc.stdout[-2000:] + proc.stderr[-2000:]
+    text = proc.stdout + proc.stderr                      # no summary line where it has nothing to report
+    assert proc.returncode == 0 and not re.search(r"^(warning|error):", text, re.M), text[-3000:]
     names, rows = read_omsimulator_csv(tmp_path / "dob.csv")
     y = rows[:, names.index("dob.dob.plant.y")]
     ours = run("dob", stop_time=0.1, fmu_dir=fmu_dir, native=True).signals["y"]

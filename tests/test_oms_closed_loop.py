@@ -6,6 +6,7 @@ steps it takes: OMSimulator sums its steps (t += h) and cuts the one that would 
 tests give it the stop time that its 1000 steps reach (helpers.omsimulator_stop_time). At --stopTime=0.1
 its last step is 1.8e-15 s short, and its last y is what PiezoPlant.fmu in fmpy gives for that step.
 """
+import re
 import subprocess
 import zipfile
 
@@ -44,12 +45,14 @@ def closed(native_fmu_dir, tmp_path_factory):
     return make
 
 
-def omsimulate(omsimulator, ssp, folder, stop, result):
-    """OMSimulator's command line on ``ssp``; the path of its result file (``result``: its name, .mat or .csv)."""
+def omsimulate(omsimulator, model, folder, stop, result, *options):
+    """OMSimulator's command line on ``model`` (an SSP, or an FMU with ``options``), without a warning or an
+    error; the path of its result file (``result``: its name, .mat or .csv)."""
     out = folder / result
-    proc = subprocess.run([str(omsimulator), str(ssp), f"--stopTime={stop!r}", f"--resultFile={out}"],
+    proc = subprocess.run([str(omsimulator), str(model), *options, f"--stopTime={stop!r}", f"--resultFile={out}"],
                           env=PLAIN_PATH, capture_output=True, text=True, timeout=300, cwd=folder)
-    assert proc.returncode == 0 and "0 errors" in proc.stdout and out.exists(), (proc.stdout + proc.stderr)[-3000:]
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0 and out.exists() and not re.search(r"^(warning|error):", text, re.M), text[-3000:]
     return out
 
 
@@ -148,21 +151,16 @@ def test_with_reference_without_controller_is_one_line(native_fmu_dir, tmp_path,
 def test_omsimulator_reaches_stop_time_1_with_a_step_that_advances_no_loop(closed, native_fmu_dir, omsimulator,
                                                                              tmp_path):
     """--stopTime=1: OMSimulator's 10 000 summed steps end at 0.9999999999999062 s and it adds a step of
-    9.4e-14 s. The loop FMUs take it as no step: 0 errors, the whole-loop rdob1 FMU's
+    9.4e-14 s. The loop FMUs take it as no step: no error, the whole-loop rdob1 FMU's
     y and the two-FMU rdob2 SSP's plant.y at the 10 001 whole steps are the run's bits, and the whole loop's
     extra row at 1 s is its last one again."""
     steps = 10_000
     whole = tmp_path / "rdob1.fmu"
     assert main(["export-fmu", "--topology", "rdob1", "--out", str(whole), "--fmu-dir", str(native_fmu_dir)]) == 0
-    cases = (("rdob1", whole, ["--mode=cs", f"--stepSize={TS}"], "y"), ("rdob2", closed("rdob2", True)[0], [],
+    cases = (("rdob1", whole, ("--mode=cs", f"--stepSize={TS}"), "y"), ("rdob2", closed("rdob2", True)[0], (),
                                                                         "plant.y"))
     for topology, model, options, port in cases:
-        out = tmp_path / f"{topology}.mat"
-        proc = subprocess.run([str(omsimulator), str(model), *options, "--stopTime=1", f"--resultFile={out}"],
-                              env=PLAIN_PATH, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-        text = proc.stdout + proc.stderr
-        assert proc.returncode == 0 and "error" not in text.replace("0 errors", ""), text[-3000:]
-        values = read_omsimulator_mat(out)
+        values = read_omsimulator_mat(omsimulate(omsimulator, model, tmp_path, 1.0, f"{topology}.mat", *options))
         time = values["time"]
         y = values["y"] if port == "y" else column(values, port)
         run_y = run(topology, native=True, stop_time=steps * TS, fmu_dir=native_fmu_dir).signals["y"]

@@ -98,17 +98,24 @@ def system_structure(topology: Topology, parameters: Mapping[str, Mapping[str, A
         SubElement(connections, _q("ssd:Connection"), startElement=se, startConnector=sc,
                    endElement=ee, endConnector=ec)
     _openmodelica_master(system, step)
-    SubElement(root, _q("ssd:DefaultExperiment"), startTime="0", stopTime=repr(float(stop_time)))
+    experiment = SubElement(root, _q("ssd:DefaultExperiment"), startTime="0", stopTime=repr(float(stop_time)))
+    _openmodelica_annotation(experiment)
     return root
+
+
+def _openmodelica_annotation(element: Element) -> Element:
+    """``element``'s <ssc:Annotation type="org.openmodelica"><oms:Annotations>: OMSimulator warns of
+    "wrong/deprecated content" in a DefaultExperiment without it; other engines ignore it."""
+    annotation = SubElement(SubElement(element, _q("ssd:Annotations")), _q("ssc:Annotation"),
+                            type="org.openmodelica")
+    return SubElement(annotation, _q("oms:Annotations"))
 
 
 def _openmodelica_master(system: Element, step: float) -> None:
     """OMSimulator's command line refuses a top-level system without its fixed-step
     master annotation ("[NewSystem] internal error"); SSP allows tool annotations,
     and other engines ignore this one."""
-    annotation = SubElement(SubElement(system, _q("ssd:Annotations")), _q("ssc:Annotation"),
-                            type="org.openmodelica")
-    info = SubElement(SubElement(annotation, _q("oms:Annotations")), _q("oms:SimulationInformation"))
+    info = SubElement(_openmodelica_annotation(system), _q("oms:SimulationInformation"))
     SubElement(info, _q("oms:FixedStepMaster"), description="oms-ma", stepSize=repr(float(step)),
                relativeTolerance="0.0001")
 
