@@ -28,17 +28,18 @@ PORTS = {"y": "plant.y", "u_p": "controller.u_p", "e": "controller.e", "d_hat": 
 
 @pytest.fixture(scope="module")
 def closed(native_fmu_dir, tmp_path_factory):
-    """closed(topology, with_reference) -> (the closed-loop SSP, the experiment), each written once."""
+    """closed(topology, with_reference, fmi_version) -> (the closed-loop SSP, the experiment), each written once."""
     folder = tmp_path_factory.mktemp("oms_closed")
     made = {}
 
-    def make(topology, with_reference):
-        key = (topology, with_reference)
+    def make(topology, with_reference, fmi_version=2):
+        key = (topology, with_reference, fmi_version)
         if key not in made:
             fmu = folder / f"{topology}-{len(made)}.fmu"
             extra = ["--with-reference"] if with_reference else []
             assert main(["export-fmu", "--topology", topology, "--controller", *extra, "--out", str(fmu),
-                         "--fmu-dir", str(native_fmu_dir), "--stop-time", str(STOP)]) == 0
+                         "--fmi-version", str(fmi_version), "--fmu-dir", str(native_fmu_dir),
+                         "--stop-time", str(STOP)]) == 0
             experiment = Experiment(topology, kind=Kind(native=True), stop_time=STOP, fmu_dir=native_fmu_dir)
             made[key] = closed_loop_ssp(experiment, fmu, folder / f"{topology}-{len(made)}.ssp"), experiment
         return made[key]
@@ -65,13 +66,16 @@ def the_runs(experiment):
     return run(experiment.topology, native=True, stop_time=STOP, fmu_dir=experiment.fmu_dir).signals
 
 
-@pytest.mark.parametrize("with_reference", [True, False], ids=["two-fmus", "three-fmus"])
-@pytest.mark.parametrize("topology", ["rdob1", "rdob2"])
+@pytest.mark.parametrize("topology, with_reference, fmi_version", [
+    ("rdob1", True, 2), ("rdob2", True, 2), ("rdob1", False, 2), ("rdob2", False, 2), ("rdob2", True, 3)],
+    ids=["rdob1-two-fmus", "rdob2-two-fmus", "rdob1-three-fmus", "rdob2-three-fmus", "rdob2-two-fmus-fmi3"])
 def test_omsimulator_closes_the_controller_around_the_plant_to_the_runs_bits(closed, omsimulator, tmp_path,
-                                                                             topology, with_reference):
+                                                                             topology, with_reference, fmi_version):
     """1000 whole steps of OMSimulator's master: plant.y, u_p, e and d_hat at each of the 1001 communication
-    points are the run's bits (rdob2 saturates: a difference of one ulp anywhere would grow and show)."""
-    ssp, experiment = closed(topology, with_reference)
+    points are the run's bits, with an FMI 3.0 controller FMU beside the FMI 2.0 plant too. (rdob2 saturates:
+    in fmpy's hand-closed loop one ulp added to the y the controller reads at 0.1 ms grows to 2e-12 V at
+    10 ms and 4.7e-11 V at 30 ms; rdob1's to 2.3e-13 V at 30 ms.)"""
+    ssp, experiment = closed(topology, with_reference, fmi_version)
     fmus = [n for n in zipfile.ZipFile(ssp).namelist() if n.endswith(".fmu")]
     assert len(fmus) == (2 if with_reference else 3), fmus
     values = read_omsimulator_mat(omsimulate(omsimulator, ssp, tmp_path, omsimulator_stop_time(STEPS), "r.mat"))

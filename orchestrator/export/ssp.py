@@ -34,7 +34,7 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"}
 for _prefix, _uri in NS.items():
     register_namespace(_prefix, _uri)
-_TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean"}
+_TYPES = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean", "Float64": "Real", "Int32": "Integer"}
 PARAMETER_SET = "parameters"
 """Name of every component's ParameterSet: engines that apply one named set
 to all components (ecos: init(parameter_set=...)) then get every value."""
