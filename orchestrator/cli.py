@@ -259,6 +259,7 @@ def _export_fmu(args: argparse.Namespace) -> int:
         experiment = Experiment(args.topology, dob_input=args.dob_input, overrides=args.set,
                                 stop_time=args.stop_time, kind=Kind(native=True), fmu_dir=args.fmu_dir)
         path = export_fmu(experiment, args.out, controller=args.controller, fmi_version=args.fmi_version,
+                          with_reference=args.with_reference,
                           platforms=[this_platform()] if args.this_platform else None)
     print(f"wrote {path}")
     return 0
@@ -270,13 +271,18 @@ def _export_fmu_parser(sub: argparse._SubParsersAction) -> None:
                        description="Write the loop of `rdob run --native` as one FMU, its component models "
                                    "compiled in: the same stages in the same order, so its outputs are the "
                                    "run's bits. Whole loop: no inputs, the run's columns as outputs. "
-                                   "--controller: inputs r and y (sensor voltage), outputs u_p, e, d_hat, "
-                                   "reset_count. Parameters: every instance parameter, named INST.PAR as "
-                                   "--set names them, with this topology's values. Communication step: a "
-                                   "whole number of Ts = 1e-4 s.")
+                                   "--controller: inputs r and y (sensor voltage; with --dob-input clipped "
+                                   "also u_amp), outputs u_p, e, d_hat, reset_count; with --with-reference "
+                                   "it computes r itself. "
+                                   "Parameters: every instance parameter, named INST.PAR as "
+                                   "--set names them, with this topology's values. Communication step: "
+                                   "Ts = 1e-4 s or any other, sampled at Ts and held between samples.")
     p.add_argument("--topology", required=True, choices=choices())
     p.add_argument("--out", required=True, metavar="PATH.fmu", help="the FMU file to write")
     p.add_argument("--controller", action="store_true", help="everything but the plant (inputs r and y)")
+    p.add_argument("--with-reference", action="store_true",
+                   help="with --controller: the reference inside the controller FMU (parameters reference.*), "
+                        "input y only")
     p.add_argument("--fmi-version", type=int, default=2, choices=(2, 3),
                    help="FMI version: 2 (default) or 3, both Co-Simulation")
     p.add_argument("--this-platform", action="store_true",

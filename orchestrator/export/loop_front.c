@@ -441,6 +441,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
             now);
         return fmi2Error;
     }
+    /* a step that ends within 1e-9 samples of where it began (the one OMSimulator adds to reach a stop time that
+     * its summed steps fell short of, 9.4e-14 s at 1 s) reaches no instant and leaves the loop where it is */
     sample_instants(loop->frac, h, &r, &frac_end);
     if (!(r <= 9.0e15)) {
         say(loop, fmi2Error, "logStatusError", "fmi2DoStep: step size %g s is more than 9e15 samples of Ts = %g s", h,
