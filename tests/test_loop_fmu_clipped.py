@@ -6,6 +6,7 @@ back to the controller, then both step), it gives `rdob run --native --dob-input
 Its ModelStructure says that u_p does not depend on u_amp (the estimator's filter is strictly proper), so an
 importer that closes the loop finds no algebraic loop through the plant's u_amp.
 """
+import re
 import shutil
 import subprocess
 
@@ -78,8 +79,9 @@ def test_the_controller_with_u_amp_closed_around_the_plant_gives_the_runs_bits(n
 
 def test_omsimulator_closes_the_controller_with_u_amp_around_the_plant(native_fmu_dir, omsimulator, tmp_path):
     """The SSP of loop_fmu.closed_loop_ssp wires plant.u_amp -> controller.u_amp too; OMSimulator's own master runs
-    it, and the plant's y is the run's to 1e-12 V, or relative above 1 V (its CSV prints 12 digits)."""
-    from helpers import PLAIN_PATH, read_omsimulator_csv
+    its 1000 whole steps (the stop time they reach, helpers.omsimulator_stop_time) without a warning or an error,
+    and the plant's y in its .mat result is the run's bit for bit."""
+    from helpers import PLAIN_PATH, omsimulator_stop_time, read_omsimulator_mat
     from orchestrator.experiment import Kind
     from orchestrator.export.loop_fmu import closed_loop_ssp
     path = tmp_path / "controller.fmu"
@@ -88,16 +90,14 @@ def test_omsimulator_closes_the_controller_with_u_amp_around_the_plant(native_fm
     experiment = Experiment("dob", kind=Kind(native=True), stop_time=STOP, fmu_dir=native_fmu_dir,
                             dob_input="clipped", overrides={"plant": AMPLIFIER})
     ssp = closed_loop_ssp(experiment, path, tmp_path / "closed.ssp")
-    result = tmp_path / "closed.csv"
-    proc = subprocess.run([str(omsimulator), str(ssp), f"--stopTime={STOP}", f"--resultFile={result}"],
-                          env=PLAIN_PATH, capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert proc.returncode == 0 and "0 errors" in proc.stdout, (proc.stdout + proc.stderr)[-3000:]
-    names, rows = read_omsimulator_csv(result)
-    y = rows[:, names.index(next(n for n in names if n.endswith(".plant.y")))]
+    result = tmp_path / "closed.mat"
+    proc = subprocess.run([str(omsimulator), str(ssp), f"--stopTime={omsimulator_stop_time(1000)!r}",
+                           f"--resultFile={result}"], env=PLAIN_PATH, capture_output=True, text=True, timeout=300,
+                          cwd=tmp_path)
+    text = proc.stdout + proc.stderr
+    assert proc.returncode == 0 and not re.search(r"^(warning|error):", text, re.M), text[-3000:]
+    values = read_omsimulator_mat(result)
+    y = next(v for name, v in values.items() if name.endswith(".plant.y"))
     signals = run("dob", native=True, stop_time=STOP, fmu_dir=native_fmu_dir, dob_input="clipped",
                   overrides={"plant": AMPLIFIER}).signals
-    assert len(y) == len(signals["y"])
-    scaled = float(np.max(np.abs(y - signals["y"]) / np.maximum(np.abs(signals["y"]), 1.0)))
-    print(f"dob, clipped DOB input: OMSimulator's closed loop y against rdob run --native's: {scaled:.3g} of "
-          "max(1 V, |y|)")
-    assert scaled <= 1e-12
+    assert np.array_equal(y, signals["y"])

@@ -39,7 +39,7 @@ def closed(native_fmu_dir, tmp_path_factory):
             extra = ["--with-reference"] if with_reference else []
             assert main(["export-fmu", "--topology", topology, "--controller", *extra, "--out", str(fmu),
                          "--fmi-version", str(fmi_version), "--fmu-dir", str(native_fmu_dir),
-                         "--stop-time", str(STOP)]) == 0
+                         "--stop-time", str(STOP), "--this-platform"]) == 0
             experiment = Experiment(topology, kind=Kind(native=True), stop_time=STOP, fmu_dir=native_fmu_dir)
             made[key] = closed_loop_ssp(experiment, fmu, folder / f"{topology}-{len(made)}.ssp"), experiment
         return made[key]
@@ -160,7 +160,8 @@ def test_omsimulator_reaches_stop_time_1_with_a_step_that_advances_no_loop(close
     extra row at 1 s is its last one again."""
     steps = 10_000
     whole = tmp_path / "rdob1.fmu"
-    assert main(["export-fmu", "--topology", "rdob1", "--out", str(whole), "--fmu-dir", str(native_fmu_dir)]) == 0
+    assert main(["export-fmu", "--topology", "rdob1", "--out", str(whole), "--fmu-dir", str(native_fmu_dir),
+                 "--this-platform"]) == 0
     cases = (("rdob1", whole, ("--mode=cs", f"--stepSize={TS}"), "y"), ("rdob2", closed("rdob2", True)[0], (),
                                                                         "plant.y"))
     for topology, model, options, port in cases:

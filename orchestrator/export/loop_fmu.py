@@ -374,10 +374,12 @@ def _attributes(vr, v):
     return attrs
 
 
-def dependencies(lp: LoopPlan, output: int) -> list[int]:
+def dependencies(lp: LoopPlan, output: int) -> list[int] | None:
     """The inputs (their indices in ``lp.variables``) that the output ``lp.variables[output]`` may depend on at the
     same communication point: those the stages, in their causal order, read before they last write the output
-    (or in the stage that writes it, a junction).
+    (or in the stage that writes it, a junction); None when that is every input, which the ModelStructure then
+    says by naming none (OMSimulator 3.0.0 misreads an FMI 3.0 list of value references: with dependencies="4" for
+    the one input y, its closed loop lags a step).
     The DOB's u_amp of --dob-input clipped goes into a strictly proper filter after u_p is computed: u_p does not
     depend on it, so an importer sees no algebraic loop through the plant's u_amp."""
     def stage_reads(stage):
@@ -389,13 +391,12 @@ def dependencies(lp: LoopPlan, output: int) -> list[int]:
     written = [j for j, stage in enumerate(lp.stages) if slot in stage_writes(stage)]
     if not written:
         return []
-    found = []
-    for i, v in enumerate(lp.variables):
-        if v.causality == "input":
-            read = [j for j, stage in enumerate(lp.stages) if v.slot in stage_reads(stage)]
-            if read and read[0] <= written[-1]:    # a junction reads and writes in one stage
-                found.append(i)
-    return found
+    found, inputs = [], [i for i, v in enumerate(lp.variables) if v.causality == "input"]
+    for i in inputs:
+        read = [j for j, stage in enumerate(lp.stages) if lp.variables[i].slot in stage_reads(stage)]
+        if read and read[0] <= written[-1]:    # a junction reads and writes in one stage
+            found.append(i)
+    return None if inputs and found == inputs else found
 
 
 def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element], files: Sequence[str] = ()) -> bytes:
@@ -428,8 +429,9 @@ def model_description(lp: LoopPlan, guid: str, units: dict[str, ET.Element], fil
         block = ET.SubElement(structure, element)
         for i in outputs:
             attrs = {"index": str(i + 1)}
-            if element == "Outputs":
-                attrs["dependencies"] = " ".join(str(j + 1) for j in dependencies(lp, i))
+            listed = dependencies(lp, i)
+            if element == "Outputs" and listed is not None:
+                attrs["dependencies"] = " ".join(str(j + 1) for j in listed)
             ET.SubElement(block, "Unknown", attrs)
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
 
@@ -464,8 +466,9 @@ def model_description3(lp: LoopPlan, guid: str, units: dict[str, ET.Element], fi
     structure = ET.SubElement(root, "ModelStructure")
     outputs = [vr for vr, v in enumerate(lp.variables) if v.causality == "output"]
     for vr in outputs:
+        listed = dependencies(lp, vr)
         ET.SubElement(structure, "Output", valueReference=str(vr),
-                      dependencies=" ".join(str(j) for j in dependencies(lp, vr)))
+                      **({} if listed is None else {"dependencies": " ".join(str(j) for j in listed)}))
     for vr in outputs:
         ET.SubElement(structure, "InitialUnknown", valueReference=str(vr))
     return parseString(ET.tostring(root, "UTF-8")).toprettyxml(indent="  ", encoding="UTF-8")
