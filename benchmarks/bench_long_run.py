@@ -15,6 +15,7 @@ digest, so two trees sharing one folder would rebuild the FMUs at every turn.
     python benchmarks/bench_long_run.py [--repeat 5] [--stop-time 100] [--before /tmp/main] [--fmu-dir fmus]
 """
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -33,21 +34,30 @@ DRIVER = ("import sys, time\n"
 
 
 def one_run(tree, stop, fmu_dir):
-    """(wall, CPU) [s] of main() in a new process running `rdob run` with the code of ``tree``."""
+    """{main_wall, main_cpu, rtf, command_wall, command_cpu} of `rdob run` in a new process running the code of
+    ``tree``: main()'s wall and CPU time [s], the real_time_factor of the run's JSON (the simulated time over the
+    loop's wall time, the file's rows written during it), and the whole command's wall and CPU time (the
+    interpreter's start and the imports included)."""
     with tempfile.TemporaryDirectory() as out:
         env = {**os.environ, "PYTHONPATH": str(tree)}
+        before, start = os.times(), time.perf_counter()
         proc = subprocess.run([sys.executable, "-c", DRIVER, "run", "--native", "--format", "parquet",
                                "--topology", "rdob1-gamma0.9", "--stop-time", str(stop), "--out", out,
                                "--fmu-dir", str(fmu_dir or tree / "fmus")],
                               env=env, cwd=tree, capture_output=True, text=True)
-    if proc.returncode:
-        raise SystemExit(f"rdob run in {tree} failed:\n{proc.stderr}")
+        command_wall, after = time.perf_counter() - start, os.times()
+        if proc.returncode:
+            raise SystemExit(f"rdob run in {tree} failed:\n{proc.stderr}")
+        record = json.loads(next(Path(out).glob("*.json")).read_text())
     _, wall, cpu = proc.stderr.rstrip().rsplit("\n", 1)[-1].split()
-    return float(wall), float(cpu)
+    return {"main_wall": float(wall), "main_cpu": float(cpu), "rtf": record["real_time_factor"],
+            "command_wall": command_wall,
+            "command_cpu": after.children_user + after.children_system - before.children_user - before.children_system}
 
 
 def summary(values):
-    return f"{statistics.median(values):7.3f} [{min(values):.3f}, {max(values):.3f}]"
+    digits = 1 if statistics.median(values) >= 10 else 3
+    return f"{statistics.median(values):.{digits}f} [{min(values):.{digits}f}, {max(values):.{digits}f}]"
 
 
 def main():
@@ -64,17 +74,26 @@ def main():
     for tree in trees.values():
         one_run(tree, 0.2, args.fmu_dir)                              # the FMUs built, the caches warm
     times = {name: [] for name in trees}
+    loads = [os.getloadavg()[0]]
     for k in range(args.repeat):
         for name, tree in (trees.items() if k % 2 == 0 else reversed(trees.items())):
             times[name].append(one_run(tree, args.stop_time, args.fmu_dir))
-    print(f"{'code':10s} {'main() wall [s]':>26s} {'main() CPU [s]':>26s} {'RTF (wall)':>10s} {'RTF (CPU)':>10s}")
+        loads.append(os.getloadavg()[0])
+    print(f"load average {min(loads):.1f}-{max(loads):.1f} over the runs; medians [range]")
+    print(f"{'code':10s} {'run RTF (its JSON)':>24s} {'command wall [s]':>24s} {'command CPU [s]':>24s} "
+          f"{'main() wall [s]':>24s} {'main() CPU [s]':>24s} {'RTF by main() CPU':>18s}")
     for name, runs in times.items():
-        wall, cpu = [w for w, _ in runs], [c for _, c in runs]
-        print(f"{name:10s} {summary(wall):>26s} {summary(cpu):>26s} {args.stop_time / statistics.median(wall):10.1f} "
-              f"{args.stop_time / statistics.median(cpu):10.1f}")
+        column = {key: [r[key] for r in runs] for key in runs[0]}
+        print(f"{name:10s} {summary(column['rtf']):>24s} {summary(column['command_wall']):>24s} "
+              f"{summary(column['command_cpu']):>24s} {summary(column['main_wall']):>24s} "
+              f"{summary(column['main_cpu']):>24s} {args.stop_time / statistics.median(column['main_cpu']):18.1f}")
     if args.before:
-        ratio = statistics.median(c for _, c in times["before"]) / statistics.median(c for _, c in times["this tree"])
-        print(f"before / this tree, CPU: {ratio:.2f}x; load average now {os.getloadavg()[0]:.1f}")
+        def ratio(key):
+            return (statistics.median(r[key] for r in times["before"])
+                    / statistics.median(r[key] for r in times["this tree"]))
+        print(f"before / this tree: run RTF {1 / ratio('rtf'):.2f}x (this tree's over before's), command wall "
+              f"{ratio('command_wall'):.2f}x, command CPU {ratio('command_cpu'):.2f}x, main() CPU "
+              f"{ratio('main_cpu'):.2f}x (before's over this tree's); load average now {os.getloadavg()[0]:.1f}")
     if args.profile:
         profile(args.stop_time, args.fmu_dir or ROOT / "fmus")
 

@@ -29,7 +29,7 @@ from .defaults import DEFAULTS
 from .observer import metrics as registry
 from .observer import outcome, output, sink
 from .observer.results import CPSD_COLUMNS, cpsd_bytes, harmonic_count
-from .topologies import COLUMNS, DOB_INPUTS, TOPOLOGIES, VARIANTS, Topology, with_dob_input
+from .topologies import COLUMNS, DOB_INPUTS, TOPOLOGIES, VARIANTS, Block, Topology, with_dob_input
 
 if TYPE_CHECKING:
     from fmpy.model_description import ModelVariable
@@ -261,7 +261,24 @@ def resolve(name: str, overrides: Overrides | None = None,
     if name not in TOPOLOGIES:
         raise ValueError(f"unknown topology '{name}' "
                          f"(choose from {', '.join(list(TOPOLOGIES) + list(VARIANTS))})")
-    return with_dob_input(TOPOLOGIES[name](), dob_input), overrides
+    return with_dob_input(built(name), dob_input), overrides
+
+
+_BUILT: dict[Callable[[], Topology], Topology] = {}
+"""Each topology as its function of TOPOLOGIES built it, once per process (keyed by the function, so that
+one replaced in TOPOLOGIES is built anew)."""
+
+
+def built(name: str) -> Topology:
+    """The topology TOPOLOGIES[name]() gives, built once per process (rdob1's designs, their matrix
+    exponentials, cost a sweep point 0.6 ms), as a copy whose blocks and signals are its own: a caller
+    changing them changes only its copy."""
+    make = TOPOLOGIES[name]
+    topo = _BUILT.get(make)
+    if topo is None:
+        topo = _BUILT[make] = make()
+    return replace(topo, blocks={k: Block(b.model, dict(b.parameters)) for k, b in topo.blocks.items()},
+                   signals=dict(topo.signals))
 
 
 def ensure_fmus(fmu_dir: str | Path, native: bool = False) -> dict[str, Path]:

@@ -2,7 +2,8 @@
 
 ``Stream`` offers the two calls of ``plan.Record`` that the master's loop
 (Python or C) uses: it fills ``buffer()`` (a block of rows, one column per
-signal slot) and hands it back with ``commit(m)``. Each committed block is
+signal slot) and hands it back with ``commit(m)``. Each committed block is, in a
+thread of its own while the loop fills the next one,
 
 * written to the output file at once (``--record-every N`` rows, the
   ``--record`` columns), as CSV or Parquet, so no signal is held in memory;
@@ -20,7 +21,9 @@ committed so far are kept, later commits are ignored.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import queue
+import threading
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -101,6 +104,58 @@ class ParquetRows:
 WRITERS = {"csv": CsvRows, "parquet": ParquetRows}
 
 
+class InBackground:
+    """Jobs run in a thread of their own, one after the other, while the caller goes on (the C loop and
+    pyarrow's encoding both release the GIL, so on a second core a streamed run's file costs the loop no
+    time). A job's exception is raised in the caller's thread by the next ``submit``, ``wait`` or ``close``,
+    once; the jobs after it are skipped."""
+
+    def __init__(self) -> None:
+        self.error, self.raised = None, False
+        self.submitted = self.done = 0
+        self.jobs: queue.SimpleQueue[Callable[[], object] | None] = queue.SimpleQueue()
+        self.finished = threading.Condition()
+        self.thread = threading.Thread(target=self._work, name="rdob-stream", daemon=True)
+        self.thread.start()
+
+    def _work(self) -> None:
+        while (job := self.jobs.get()) is not None:
+            if self.error is None:
+                try:
+                    job()
+                except BaseException as exc:        # handed to the caller's thread
+                    self.error = exc
+            with self.finished:
+                self.done += 1
+                self.finished.notify_all()
+
+    def _raise(self) -> None:
+        if self.error is not None and not self.raised:
+            self.raised = True
+            raise self.error
+
+    def submit(self, job: Callable[[], object]) -> int:
+        """Queue ``job``; returns its number (1, 2, ...) for ``wait``."""
+        self._raise()
+        self.submitted += 1
+        self.jobs.put(job)
+        return self.submitted
+
+    def wait(self, number: int | None = None) -> None:
+        """Wait until job ``number`` (default: every job submitted) is done."""
+        number = self.submitted if number is None else number
+        with self.finished:
+            self.finished.wait_for(lambda: self.done >= number)
+        self._raise()
+
+    def close(self) -> None:
+        """Finish the queued jobs and end the thread."""
+        if self.thread.is_alive():
+            self.jobs.put(None)
+            self.thread.join()
+        self._raise()
+
+
 class Stream:
     """The sink of a streamed run (see the module docstring).
 
@@ -109,7 +164,8 @@ class Stream:
     rows 0, N, 2N, ...; ``series`` {signal: slot or None (constant 0)} the signals
     kept at every step, ``last`` {port: slot} those whose last value is kept
     (``last`` then holds it); ``volts`` [(port, slot)] the voltages whose largest
-    value is reported; ``rows`` a CsvRows/ParquetRows or None.
+    value is reported; ``rows`` a CsvRows/ParquetRows or None. The loop fills one block while
+    the other's rows are taken in a thread (InBackground), all done by the end of the last block's commit.
     """
 
     CHUNK = 1000
@@ -122,8 +178,11 @@ class Stream:
     def __init__(self, n: int, width: int, step: float, columns: Sequence[tuple[str, int | None]], every: int,
                  series: Mapping[str, int | None], last: Mapping[str, int], volts: Sequence[tuple[str, int]],
                  rows: RowWriter | None) -> None:
-        self.step, self.every, self.rows = step, every, rows
-        self.block = np.zeros((self.BLOCK, width))
+        self.step, self.every, self.n, self.rows = step, every, n, rows
+        self.blocks = [np.zeros((self.BLOCK, width)), np.zeros((self.BLOCK, width))]   # one filled, one taken
+        self.using = [0, 0]                     # per block, the background job that reads it (0: none)
+        self.turn = 0                           # the block the loop fills next
+        self.background = InBackground()
         self.slots = [s for _, s in columns]
         self.taken = np.array([0 if s is None else s for s in self.slots], dtype=np.intp)   # one fancy index a block
         self.zeros = [i for i, s in enumerate(self.slots, 1) if s is None]
@@ -141,12 +200,25 @@ class Stream:
     def buffer(self) -> np.ndarray:
         if self.stopped is None:
             self._check()
-        return self.block
+        self.background.wait(self.using[self.turn])      # the block free again
+        return self.blocks[self.turn]
 
     def commit(self, m: int) -> None:
+        """Take the first m rows of the block last handed out, in the background (``_take``); the run's
+        last block (a partial one, or the n-th step) is waited for, so that the loop's time includes it."""
         if self.stopped is not None or m == 0:
             return
-        rows, k0 = self.block[:m], self.count
+        block, k0 = self.blocks[self.turn], self.count
+        self.using[self.turn] = self.background.submit(lambda: self._take(block[:m], k0))
+        self.turn ^= 1
+        self.count += m
+        if m < len(block) or self.count >= self.n:
+            self.background.wait()
+        self._check()
+
+    def _take(self, rows, k0):
+        """The block's rows from step k0: the kept series, the last values, the voltages' maxima, the file's rows."""
+        m = len(rows)
         for kept, slot in self.series.values():
             kept[k0:k0 + m] = rows[:, slot] if slot is not None else 0.0
         for port, slot in self.last_slots.items():
@@ -167,8 +239,6 @@ class Stream:
                     if b > a:
                         self.rows.write(out[a:b])
                 self.written += len(out)
-        self.count += m
-        self._check()
 
     def _fold(self, values, k0):
         """Keep, per voltage (column of ``values``, the block from step k0), the first largest |value|, a NaN
@@ -205,6 +275,10 @@ class Stream:
         return best
 
     def close(self) -> None:
-        if self.rows is not None:
-            rows, self.rows = self.rows, None
-            rows.close()
+        """Finish the background's jobs, then close the file (also after a failed job)."""
+        try:
+            self.background.close()
+        finally:
+            if self.rows is not None:
+                rows, self.rows = self.rows, None
+                rows.close()
