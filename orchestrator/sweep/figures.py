@@ -122,14 +122,19 @@ def heat_maps(out: str | Path, spec: Spec, rows: Sequence[Mapping[str, Any]], me
 
 
 def _values(rows, name):
-    seen = []
-    for r in rows:
-        if r.get(name) not in seen:
-            seen.append(r.get(name))
+    seen = list(dict.fromkeys(r.get(name) for r in rows))     # the values in their first order, once each
     try:
         return sorted(seen)
     except TypeError:
         return seen
+
+
+def _groups(rows, key):
+    """{key(row): [rows]}, in the rows' order."""
+    groups = {}
+    for r in rows:
+        groups.setdefault(key(r), []).append(r)
+    return groups
 
 
 def _norm(values):
@@ -148,9 +153,10 @@ def _grid(fig, ax, rows, a, b, metric, variables):
     xs, ys = _values(rows, a), _values(rows, b)
     z = np.full((len(ys), len(xs)), np.nan)
     status = [["failed"] * len(xs) for _ in ys]
+    cells = _groups(rows, lambda r: (r.get(a), r.get(b)))
     for j, y in enumerate(ys):
         for i, x in enumerate(xs):
-            cell = [r for r in rows if r.get(a) == x and r.get(b) == y]
+            cell = cells.get((x, y))
             if cell:
                 z[j, i] = _median(r.get(metric) for r in cell)
                 status[j][i] = _worst(r["status"] for r in cell)
@@ -197,7 +203,7 @@ def _scatter(fig, ax, rows, a, b, metric, variables):
             image = ax.scatter([r[a] for r in finite], [r[b] for r in finite],
                                c=[r[metric] for r in finite], cmap=matplotlib_cmap(), norm=norm,
                                marker=MARKERS[status], s=40, edgecolors="k", linewidths=0.4, label=status)
-        rest = [r for r in mine if r not in finite]
+        rest = [r for r in mine if r.get(metric) is None or not math.isfinite(r.get(metric))]
         if rest:
             ax.scatter([r[a] for r in rest], [r[b] for r in rest], c="0.5", marker=MARKERS[status],
                        s=40, label=f"{status} (no value)")
@@ -219,16 +225,20 @@ def _range_of(rows, name):
 
 def _line(ax, rows, a, metric, variables):
     xs = _values(rows, a)
-    ys = [_median(r.get(metric) for r in rows if r.get(a) == x) for x in xs]
+    at = _groups(rows, lambda r: r.get(a))
+    ys = [_median(r.get(metric) for r in at[x]) for x in xs]
     numeric = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in xs)
     positions = xs if numeric else list(range(len(xs)))
     ax.plot(positions, ys, "-", color="0.6")
+    marks = {}                                           # status -> its points, one marker line each
     for x, p, y in zip(xs, positions, ys):
-        status = _worst(r["status"] for r in rows if r.get(a) == x)
-        ax.plot([p], [y if math.isfinite(y) else 0], MARKERS[status], color="C0" if status == "ok" else "C3")
+        status = _worst(r["status"] for r in at[x])
+        marks.setdefault(status, []).append((p, y if math.isfinite(y) else 0))
         if status != "ok":
             ax.annotate(status, (p, y if math.isfinite(y) else 0), textcoords="offset points",
                         xytext=(0, 6), ha="center", fontsize=8)
+    for status, points in marks.items():
+        ax.plot([p for p, _ in points], [y for _, y in points], MARKERS[status], color="C0" if status == "ok" else "C3")
     if not numeric:
         ax.set_xticks(positions, [_tick(x, a, variables) for x in xs])
     ax.set_xlabel(label(a, variables))

@@ -569,20 +569,26 @@ def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
     """results.csv and results.parquet from ``rows()`` (one row per point, in spec order; called twice:
     once for the columns and their types, once to write), both streamed, the Parquet file in row
     groups of ROW_GROUP rows. Returns (columns, {status: count}, every row cut to the names ``keep``)."""
-    guids, keys, kinds, statuses, kept = set(), {}, {}, {}, []
+    guids, keys, types_seen, statuses, kept = set(), {}, {}, {}, []
+    keyed = {}                                  # column -> registry.keyed_of(column), once per name
     for row in rows():
-        _seen_keys(keys, row)
         for name, value in row.items():
-            if name.startswith("guid_"):
-                guids.add(name)
+            if name not in keyed:
+                keyed[name] = registry.keyed_of(name)
+                if name.startswith("guid_"):
+                    guids.add(name)
+            if keyed[name] is not None:
+                keys.setdefault(keyed[name][0].name, {})[keyed[name][1]] = None
             if value is not None:
-                kinds.setdefault(name, set()).add(_kind(value))
+                types_seen.setdefault(name, set()).add(type(value))
         statuses[row["status"]] = statuses.get(row["status"], 0) + 1
         kept.append({n: row.get(n) for n in keep})
     names = _columns(spec, guids, keys)
     import pyarrow as pa
     import pyarrow.parquet as pq
-    types = [_ARROW_TYPES.get(frozenset(kinds.get(n, ())), "string") for n in names]
+    kinds = {name: frozenset(_KINDS.get(t, "other") for t in seen) for name, seen in types_seen.items()}
+    types = [_ARROW_TYPES.get(kinds.get(n, frozenset()), "string") for n in names]
+    floats = [kinds.get(n) == {"float"} for n in names]      # already what pa.float64 takes, no conversion
     schema = pa.schema([(n, getattr(pa, t)()) for n, t in zip(names, types)])
     with _atomic_file(out / "results.csv") as csv_file, _atomic_file(out / "results.parquet") as parquet_file:
         text = io.TextIOWrapper(csv_file, encoding="utf-8", newline="")
@@ -593,11 +599,12 @@ def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
 
         def flush() -> None:
             values = [[r.get(n) for r in group] for n in names]
-            parquet.write_table(pa.Table.from_arrays([_arrow(v, t, pa) for v, t in zip(values, types)],
-                                                     schema=schema))
+            arrays = [pa.array(v, pa.float64()) if plain else _arrow(v, t, pa)
+                      for v, t, plain in zip(values, types, floats)]
+            parquet.write_table(pa.Table.from_arrays(arrays, schema=schema))
             group.clear()
         for row in rows():
-            writer.writerow(["" if row.get(n) is None else _csv(row.get(n)) for n in names])
+            writer.writerow([row.get(n) for n in names])     # csv writes None as "" and a float as its repr
             group.append(row)
             if len(group) == ROW_GROUP:
                 flush()
@@ -624,19 +631,13 @@ def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
         raise
 
 
-def _csv(value: Any) -> Any:
-    return repr(value) if isinstance(value, float) else value
-
-
-def _kind(value: Any) -> str:
-    if isinstance(value, bool):
-        return "bool"
-    return "int" if isinstance(value, int) else "float" if isinstance(value, float) else "other"
+_KINDS = {bool: "bool", int: "int", float: "float"}
+"""A value's kind by its type (the rows are read from JSON: these, str, list, dict or None)."""
 
 
 _ARROW_TYPES = {frozenset(): "float64", frozenset({"bool"}): "bool_", frozenset({"int"}): "int64",
                 frozenset({"float"}): "float64", frozenset({"int", "float"}): "float64"}
-"""A column's Arrow type from the kinds of its values (_kind); any other mix is a string column."""
+"""A column's Arrow type from the kinds of its values (_KINDS); any other mix is a string column."""
 
 
 def _arrow(values: list[Any], kind: str, pa: Any) -> Any:
