@@ -12,7 +12,8 @@ point over the difference (all processes: the client, the scheduler, the workers
 shared machine moves less than the wall time. With --repeat N the pairs are run N times, in turn
 for every spec (and tree), and the medians and ranges printed, with the load average.
 With --before PATH (another checkout, e.g. main in a temporary git worktree) every sweep is also run
-with that code (PYTHONPATH), alternating with this tree's, so that both see the same load.
+with that code (PYTHONPATH), alternating with this tree's, so that both see the same load, and the
+ratios of the medians are printed.
 
 --random N runs one N-point sweep instead and prints its wall time and the peak resident
 memory of the process tree (the sweep's process, with the local scheduler, and the workers),
@@ -121,6 +122,12 @@ def main():
         print(f"{name:10s} {spec:8s} {statistics.median(r):10.1f} [{min(r):.1f}, {max(r):.1f}]{'':6s} "
               f"{statistics.median(c):8.2f} [{min(c):.2f}, {max(c):.2f}]{'':4s} "
               f"{os.cpu_count() * 1e3 / statistics.median(c):10.0f}")
+    if args.before:
+        for spec in specs:
+            mine, theirs = rates["this tree", spec], rates["before", spec]
+            rate = statistics.median(v[0] for v in mine) / statistics.median(v[0] for v in theirs)
+            cpu = statistics.median(v[1] for v in theirs) / statistics.median(v[1] for v in mine)
+            print(f"{spec} metrics, this tree over before: {rate:.2f}x the points/s, {cpu:.2f}x less CPU a point")
 
 
 def one_sweep(tree, n, metrics, fmu_dir, chunk_max=0):

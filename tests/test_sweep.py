@@ -142,11 +142,11 @@ def test_run_point_from_the_cache_equals_a_plain_run(tmp_path, fmus, monkeypatch
     plugin.setup(worker=None)
     assert sorted(p.name for p in (tmp_path / "cache" / digest(files)).glob("*.fmu")) == sorted(files)
     point = points(parse({"topology": "rdob1", "stop_time": 0.15, "set": {"cglp.gamma": 0.3}}))[0]
-    result = run_point(point, plugin.key, "token")
+    result = run_point(point, plugin.key)
     plain = run("rdob1", stop_time=0.15, fmu_dir=fmu_dir(fmus), overrides={"cglp": {"gamma": 0.3}})
     assert result["row"]["rms_error_nm"] == plain.metrics["rms_error_nm"]
     assert result["row"]["guid_CgLp"] == plain.status["instances"]["cglp"]["guid"]
-    assert "missing" in run_point(point, "0" * 64, "token")["error"]
+    assert "missing" in run_point(point, "0" * 64)["error"]
 
 
 # --- local (LocalCluster) ----------------------------------------------------------------

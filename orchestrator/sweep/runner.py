@@ -21,8 +21,9 @@ map per swept pair (sweep_figures).
 A point that fails (an exception in the run, a worker lost) is retried once,
 preferably on another worker; if it fails again it is recorded with its
 reason. A task whose worker is lost is run again by the scheduler; when it
-is lost for good, the point that was running is the one to blame, and the
-others of the task run again. A rerun skips the points whose point_id (the
+is lost for good, each of its points runs again alone (the lost task is not
+an attempt of theirs), so that the one to blame is retried once alone and the
+others run as before. A rerun skips the points whose point_id (the
 hash of the point's parameters) is in points.jsonl without an error and with
 every metric the spec asks for, and runs the others.
 """
@@ -64,7 +65,6 @@ if TYPE_CHECKING:
     Outcome = dict[str, Any]       # {'row': ..., 'worker': ...} or {'error': ..., 'worker': ...}
     Recorder = Callable[[Point, Outcome, int], None]
 
-EVENT_TOPIC = "rdob-sweep"
 FAILED = "failed"
 TRIES = 2
 """Attempts per point: the first and one retry."""
@@ -139,12 +139,12 @@ class FMUCache(_WorkerPlugin):
         unpack(self.files, self.key)
 
 
-def run_points(chunk: Sequence[Point], key: str, token: str, wanted: Collection[str] | None = None) -> list[Outcome]:
+def run_points(chunk: Sequence[Point], key: str, wanted: Collection[str] | None = None) -> list[Outcome]:
     """On a worker: run_point for each point of ``chunk`` in turn (one Dask task: CHUNK_MAX)."""
-    return [run_point(point, key, token, wanted) for point in chunk]
+    return [run_point(point, key, wanted) for point in chunk]
 
 
-def run_point(point: Point, key: str, token: str, wanted: Collection[str] | None = None) -> Outcome:
+def run_point(point: Point, key: str, wanted: Collection[str] | None = None) -> Outcome:
     """On a worker: one orchestrator.run of ``point`` with the FMUs of bundle ``key``, computing the
     metrics ``wanted`` (run's ``metrics``; default all). Returns {'row': {...}} or {'error': reason};
     never raises for a failing run."""
@@ -153,7 +153,6 @@ def run_point(point: Point, key: str, token: str, wanted: Collection[str] | None
         from distributed import get_worker
         worker = get_worker()
         address = worker.address
-        worker.log_event(EVENT_TOPIC, {"token": token, "point_id": point.point_id})
     except ValueError:                 # not on a worker (called directly)
         pass
     folder = cache_root() / key
@@ -396,13 +395,6 @@ def journal_row(point: Point, result: Outcome, attempts: int) -> Row:
 
 
 # --- Dask ------------------------------------------------------------------------------
-def _crashes(chunk, starts):
-    """Per point of a lost task, how often it was running when a worker running the task was lost:
-    a task runs its points in turn, so as often as it started more often than the next one."""
-    counts = [len(starts.get(point.point_id, ())) for point in chunk] + [0]
-    return [max(counts[i] - counts[i + 1], 0) for i in range(len(chunk))]
-
-
 def chunk_size(points: int, workers: int) -> int:
     """Points per Dask task: TASKS_PER_WORKER tasks per worker, at most CHUNK_MAX points each."""
     return max(1, min(CHUNK_MAX, -(-points // (max(workers, 1) * TASKS_PER_WORKER))))
@@ -425,6 +417,8 @@ def execute(todo: Sequence[Point], files: dict[str, bytes], record: Recorder, sc
             # the local scheduler runs here: a task that kills its worker is tried on one more; the workers keep
             # glibc's own malloc thresholds (WORKER_ENVIRON)
             with dask.config.set({"distributed.scheduler.allowed-failures": TRIES - 1,
+                                  "distributed.scheduler.worker-saturation": 1.0,   # a worker holds the task it runs,
+                                  # so that a task killing its worker takes no other down with it
                                   **{f"distributed.nanny.pre-spawn-environ.{k}": v
                                      for k, v in WORKER_ENVIRON.items()}}):
                 cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
@@ -453,14 +447,7 @@ def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], 
     from distributed import as_completed
     plugin = FMUCache(files)
     client.register_plugin(plugin, name=f"rdob-fmu-cache-{plugin.key[:16]}")
-    token = uuid.uuid4().hex
-    starts = {}                        # point_id -> workers that started it (the workers' events)
-
-    def started(event: tuple[float, Any]) -> None:
-        msg = event[1]
-        if isinstance(msg, dict) and msg.get("token") == token:
-            starts.setdefault(msg["point_id"], []).append(msg.get("worker"))
-    client.subscribe_topic(EVENT_TOPIC, started)
+    token = uuid.uuid4().hex[:8]       # the sweep's, in its tasks' keys
     queue = collections.deque(list(todo[i:i + size]) for i in range(0, len(todo), size))
     by_key, tries = {}, collections.Counter()
 
@@ -469,8 +456,8 @@ def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], 
             tries[point.point_id] += 1
         first = chunk[0].point_id
         others = [w for w in client.scheduler_info()["workers"] if w != avoid] if avoid else None
-        future = client.submit(run_points, chunk, plugin.key, token, wanted, pure=False,
-                               key=f"rdob-points-{first}-{tries[first]}-{len(chunk)}-{token[:8]}",
+        future = client.submit(run_points, chunk, plugin.key, wanted, pure=False,
+                               key=f"rdob-points-{first}-{tries[first]}-{len(chunk)}-{token}",
                                workers=others or None, allow_other_workers=bool(others))
         by_key[future.key] = chunk
         return future
@@ -489,30 +476,24 @@ def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], 
             lost = (f"worker lost: {_one_line(exc)}" if type(exc).__name__ == "KilledWorker"
                     else f"{type(exc).__name__}: {_one_line(exc)}")
         future.release()
-        again = []                         # points of a lost task not to blame for it: in one task again
-        crashes = _crashes(chunk, starts) if lost else [0] * len(chunk)
-        for i, point in enumerate(chunk):
-            ran_on = starts.get(point.point_id, [])
-            # a rerun the scheduler made by itself after losing a worker counts as an attempt
-            attempts = max(tries[point.point_id], len(ran_on))
-            result = outcomes[i] if lost is None else {"error": lost}
-            if lost and any(crashes) and not crashes[i]:
+        if lost and len(chunk) > 1:
+            # which of the task's points killed its workers is not known (a point reports nothing until its task
+            # ends: a message per point cost the sweep about 1 ms a point): each runs again alone, so that the one
+            # to blame loses only its own task, and the others' lost run does not count as an attempt
+            for point in chunk:
                 tries[point.point_id] -= 1
-                again.append(point)
-                continue
-            if "error" in result and max(attempts, crashes[i]) < TRIES:
-                pending.add(submit([point], avoid=result.get("worker") or (ran_on[-1] if ran_on else None)))
-                continue
-            if not result.get("worker") and ran_on:
-                result["worker"] = ran_on[-1]
-            starts.pop(point.point_id, None)
-            tries.pop(point.point_id, None)
-            record(point, result, attempts)
-        if again:
-            queue.appendleft(again)
+            queue.extendleft([point] for point in reversed(chunk))
+        else:
+            for i, point in enumerate(chunk):
+                attempts = tries[point.point_id]
+                result = outcomes[i] if lost is None else {"error": lost}
+                if "error" in result and attempts < TRIES:
+                    pending.add(submit([point], avoid=result.get("worker")))
+                    continue
+                tries.pop(point.point_id, None)
+                record(point, result, attempts)
         while queue and len(by_key) < window:
             pending.add(submit(queue.popleft()))
-    client.unsubscribe_topic(EVENT_TOPIC)
 
 
 # --- tables ----------------------------------------------------------------------------
