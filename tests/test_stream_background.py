@@ -1,11 +1,20 @@
-"""The streamed sink takes each block in a thread while the loop fills the other: what it keeps and writes is
-the rows it was given, in order, and a failed write surfaces once in the loop's thread."""
+"""The streamed sink takes each block in a thread while the loop fills the other (or, on a busy machine, in the
+loop's thread): what it keeps and writes is the rows it was given, in order, and a failed write surfaces once in
+the loop's thread."""
 import errno
 
 import numpy as np
 import pytest
 
+from orchestrator.observer import sink
 from orchestrator.observer.sink import Stream
+
+
+@pytest.fixture(params=["thread", "inline"])
+def where(request, monkeypatch):
+    """Both ways a Stream takes its blocks, whatever the machine's load (sink.background)."""
+    monkeypatch.setattr(sink, "background", sink.InBackground if request.param == "thread" else sink.Inline)
+    return request.param
 
 
 class Kept:
@@ -41,7 +50,7 @@ def make(n, rows, every=1):
 
 
 @pytest.mark.parametrize("every", [1, 7])
-def test_what_the_stream_keeps_and_writes_is_what_it_was_given(every):
+def test_what_the_stream_keeps_and_writes_is_what_it_was_given(every, where):
     n = 2 * Stream.BLOCK + 4321
     rng = np.random.default_rng(5)
     signals = np.column_stack([rng.normal(size=n), rng.normal(size=n), np.arange(n, dtype=float)])
@@ -64,7 +73,7 @@ def test_what_the_stream_keeps_and_writes_is_what_it_was_given(every):
     assert all(len(b) <= Stream.CHUNK for b in rows.blocks)   # each CHUNK steps' rows, one write
 
 
-def test_a_failed_write_is_raised_once_in_the_loops_thread_and_the_file_still_closed():
+def test_a_failed_write_is_raised_once_in_the_loops_thread_and_the_file_still_closed(where):
     n = 3 * Stream.BLOCK
     rows = Kept(fail_at=2)
     stream = make(n, rows)

@@ -2,8 +2,8 @@
 
 ``Stream`` offers the two calls of ``plan.Record`` that the master's loop
 (Python or C) uses: it fills ``buffer()`` (a block of rows, one column per
-signal slot) and hands it back with ``commit(m)``. Each committed block is, in a
-thread of its own while the loop fills the next one,
+signal slot) and hands it back with ``commit(m)``. Each committed block is (in a
+thread of its own while the loop fills the next one, where a core is free)
 
 * written to the output file at once (``--record-every N`` rows, the
   ``--record`` columns), as CSV or Parquet, so no signal is held in memory;
@@ -21,6 +21,8 @@ committed so far are kept, later commits are ignored.
 """
 from __future__ import annotations
 
+import math
+import os
 import queue
 import threading
 from collections.abc import Callable, Mapping, Sequence
@@ -156,6 +158,29 @@ class InBackground:
         self._raise()
 
 
+class Inline:
+    """InBackground's calls, each job run at once in the caller's thread (its exception raised there)."""
+
+    def submit(self, job: Callable[[], object]) -> int:
+        job()
+        return 0
+
+    def wait(self, number: int | None = None) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def background() -> InBackground | Inline:
+    """Where a streamed run takes its blocks: in a thread (InBackground) when the last minute's load average
+    leaves the loop a core, else in the loop's thread (Inline). On 2 cores at load average 2 the thread took the
+    sink's 0.13 s out of a 100 s run's 0.6 s loop; at 4 and 11, where no core is free, the loop waited for the
+    thread instead (its RTF 65 and 118 against 76 and 125 inline). The same file either way."""
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.inf
+    return InBackground() if load <= (os.cpu_count() or 1) else Inline()
+
+
 class Stream:
     """The sink of a streamed run (see the module docstring).
 
@@ -165,7 +190,8 @@ class Stream:
     kept at every step, ``last`` {port: slot} those whose last value is kept
     (``last`` then holds it); ``volts`` [(port, slot)] the voltages whose largest
     value is reported; ``rows`` a CsvRows/ParquetRows or None. The loop fills one block while
-    the other's rows are taken in a thread (InBackground), all done by the end of the last block's commit.
+    the other's rows are taken in a thread (InBackground, where a core is free: ``background``), all done by
+    the end of the last block's commit.
     """
 
     CHUNK = 1000
@@ -182,7 +208,7 @@ class Stream:
         self.blocks = [np.zeros((self.BLOCK, width)), np.zeros((self.BLOCK, width))]   # one filled, one taken
         self.using = [0, 0]                     # per block, the background job that reads it (0: none)
         self.turn = 0                           # the block the loop fills next
-        self.background = InBackground()
+        self.background = background()
         self.slots = [s for _, s in columns]
         self.taken = np.array([0 if s is None else s for s in self.slots], dtype=np.intp)   # one fancy index a block
         self.zeros = [i for i, s in enumerate(self.slots, 1) if s is None]
