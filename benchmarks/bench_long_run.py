@@ -4,7 +4,9 @@ as a user starts it (a new process each time), target RTF >= 150.
 Each run is a new process that times the CLI's main() (everything `rdob run` does: FMU checks and loading,
 the loop, the metrics, the files; not the interpreter's start and the imports), in wall time and in CPU
 time (time.process_time: on a shared machine the wall time also counts the moments the process waited for
-a core). RTF = 100 s / main()'s time. With --before PATH (a checkout of another version, e.g. main in a
+a core). Printed per tree: the run's own real-time factor (real_time_factor of its JSON: the simulated time
+over the loop's wall time), the whole command's wall and CPU time (interpreter and imports included), main()'s
+wall and CPU time and 100 s / main()'s CPU time. With --before PATH (a checkout of another version, e.g. main in a
 temporary git worktree), the runs alternate between this tree and that one (PYTHONPATH), so that both see
 the same load; the medians and ranges of both are printed side by side, with their ratio. Also the
 stages of one run of this tree, from a profile of main() (--profile).
