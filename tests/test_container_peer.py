@@ -22,6 +22,9 @@ from orchestrator.experiment import Experiment, run
 
 from fmpy_container import causal_order, container_fmu
 
+# the quick tier leaves these out: the container and loop FMUs are built and run for each case
+pytestmark = pytest.mark.slow
+
 STOP = 0.1                      # [s], 1000 steps at Ts
 TS = 1e-4
 

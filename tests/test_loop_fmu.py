@@ -21,6 +21,9 @@ from orchestrator.experiment import Experiment, run
 from orchestrator.topologies import choices
 from helpers import PLAIN_PATH, SUMMARY, loop_fmu_exporter, read_omsimulator_csv, tool
 
+# the quick tier leaves these out: every loop FMU here is a zig -O3 -flto compile of the loop (4-5 s)
+pytestmark = pytest.mark.slow
+
 STOP = 0.1          # 1000 steps at Ts
 TS = 1e-4
 

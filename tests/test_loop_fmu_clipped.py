@@ -18,6 +18,9 @@ from fmpy.fmi2 import FMU2Slave
 from orchestrator.cli import main
 from orchestrator.experiment import Experiment, run
 
+# the quick tier leaves these out: every loop FMU here is a zig -O3 -flto compile of the loop (4-5 s)
+pytestmark = pytest.mark.slow
+
 STOP, TS = 0.1, 1e-4
 AMPLIFIER = {"u_max": 100.0}         # [V] u peaks at 134 V in 0.1 s: the amplifier clips, the DOB sees it
 

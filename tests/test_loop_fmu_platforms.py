@@ -25,7 +25,8 @@ from components.packaging import toolchains
 from orchestrator.cli import main
 from orchestrator.experiment import run
 
-pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux tools (qemu-user, wine, objdump)")
+pytestmark = [pytest.mark.skipif(sys.platform != "linux", reason="Linux tools (qemu-user, wine, objdump)"),
+              pytest.mark.slow]     # every platform's compile of the loop: the quick tier leaves it out
 
 STOP, TS = 0.05, 1e-4
 STEPS = 500

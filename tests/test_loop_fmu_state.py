@@ -16,6 +16,9 @@ from fmpy.fmi3 import FMU3Slave
 from orchestrator.experiment import run
 from helpers import loop_fmu_exporter
 
+# the quick tier leaves these out: every loop FMU here is a zig -O3 -flto compile of the loop (4-5 s)
+pytestmark = pytest.mark.slow
+
 STOP, TS, K = 0.05, 1e-4, 200          # 500 steps, the state taken at step 200
 OUTPUTS = ("y", "u_p", "d_hat", "reset_count")
 

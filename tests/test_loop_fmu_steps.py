@@ -15,6 +15,9 @@ from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2Ca
 from orchestrator.experiment import run
 from helpers import loop_fmu_exporter
 
+# the quick tier leaves these out: every loop FMU here is a zig -O3 -flto compile of the loop (4-5 s)
+pytestmark = pytest.mark.slow
+
 STOP, TS = 0.05, 1e-4
 
 

@@ -20,6 +20,9 @@ from orchestrator.experiment import Experiment, Kind, run
 from orchestrator.export.loop_fmu import closed_loop_ssp
 from helpers import PLAIN_PATH, omsimulator_stop_time, read_omsimulator_csv, read_omsimulator_mat
 
+# the quick tier leaves these out: every loop FMU here is a zig -O3 -flto compile of the loop (4-5 s)
+pytestmark = pytest.mark.slow
+
 TS = 1e-4
 STEPS = 1000
 STOP = STEPS * TS
