@@ -206,3 +206,19 @@ def sign_changes(u):
             last = sign
         counts.append(count)
     return np.array(counts)
+
+
+def host_rows(stdout: str, steps: int) -> list[str]:
+    """The lines of every step's outputs ("y ..." of fmi2_host.c, "cs ..." of fmi3_host.c: every bit printed),
+    ``steps`` of them."""
+    found = [line for line in stdout.splitlines() if line.startswith(("y ", "cs "))]
+    assert len(found) == steps, stdout[-2000:]
+    return found
+
+
+def run_host(command: list, job: str | Path, steps: int, env: dict[str, str] | None = None) -> list[str]:
+    """Run a C host (``command`` then the job file) in a bare environment; its host_rows."""
+    proc = subprocess.run([*map(str, command), str(job)], capture_output=True, text=True, timeout=600,
+                          env=env or {"PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return host_rows(proc.stdout, steps)

@@ -60,13 +60,6 @@ def loop(native_fmu_dir, version, tmp_path_factory):
     return c_host.Unzipped(path, folder / "unzipped")
 
 
-def rows(stdout):
-    """The host's lines of every step's outputs, every bit printed ("y ..." of fmi2_host.c, "cs ..." of fmi3_host)."""
-    found = [line for line in stdout.splitlines() if line.startswith(("y ", "cs "))]
-    assert len(found) == STEPS, stdout[-2000:]
-    return found
-
-
 def job(fmu, folder, library, windows=False):
     resources = fmu.folder / "resources"
     if fmu.md.fmiVersion.startswith("3"):
@@ -79,10 +72,7 @@ def job(fmu, folder, library, windows=False):
 
 
 def run_host(command, job_file, env=None):
-    proc = subprocess.run([*map(str, command), str(job_file)], capture_output=True, text=True, timeout=600,
-                          env=env or {"PATH": "/usr/bin:/bin"})
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    return rows(proc.stdout)
+    return c_host.run_host(command, job_file, STEPS, env)
 
 
 @pytest.fixture(scope="module")

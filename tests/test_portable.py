@@ -175,18 +175,8 @@ def write_job(fmu, folder, library, windows=False, prefix=None):
                             parameters=parameters, **keys)
 
 
-def rows(stdout):
-    """The lines of every step's outputs ("y ..." of fmi2_host.c, "cs ..." of fmi3_host.c: every bit printed)."""
-    found = [line for line in stdout.splitlines() if line.startswith(("y ", "cs "))]
-    assert len(found) == STEPS, stdout[-2000:]
-    return found
-
-
 def run_host(command, job, env=None):
-    proc = subprocess.run([*map(str, command), str(job)], capture_output=True, text=True, timeout=600,
-                          env=env or {"PATH": "/usr/bin:/bin"})
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    return rows(proc.stdout)
+    return c_host.run_host(command, job, STEPS, env)
 
 
 @pytest.fixture(scope="module")
