@@ -508,12 +508,24 @@ def available_memory() -> int | None:
     return min(limits)
 
 
+_FREE = []
+"""[when, bytes]: the last available_memory() that check_memory read."""
+FREE_FRESH_S = 1.0
+"""Seconds a reading stands for a run that needs at most a quarter of it (reading /proc costs 0.3 ms a run)."""
+
+
 def check_memory(stop_time: float, n: int, width: int, streamed: bool) -> None:
     """Refuse, before the run, rows that would not fit in memory (one line naming --stop-time)."""
     per_step = sink.BYTES_PER_STEP if streamed else 8 * (3 * width + 8)
     what = "e and u_p at every step for the metrics" if streamed else \
         "every signal at every step, in memory; --out streams them to a file"
-    need, free = n * per_step, available_memory()
+    need = n * per_step
+    now = clock.monotonic()
+    if _FREE and now - _FREE[0] < FREE_FRESH_S and need <= _FREE[1] / 4:
+        return                     # far within what was free a moment ago: a sweep's next point
+    free = available_memory()
+    if free is not None:
+        _FREE[:] = [now, free]
     if free is not None and need > free:
         raise ValueError(f"--stop-time {stop_time:g}: the run would need {_size(need)} of memory ({what}), "
                          f"and {_size(free)} are available")

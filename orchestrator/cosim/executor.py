@@ -154,7 +154,7 @@ class _Tables:
     are for the benchmark's split of a step (benchmarks/bench_executor.py)."""
 
     def __init__(self, lib, plan, n_sig, runaway, step, n, noop=False, flags=0):
-        self.keep = []
+        self.keep, self.flags = [], flags
         self.entries = []                # per stage: the plan.Exchange, or None for a junction
         stages = []
         exchanges = list(plan.free)
@@ -166,15 +166,22 @@ class _Tables:
             self.entries.append(None if type(item) is Junction else item)
         self.stages = (_Stage * max(len(stages), 1))(*stages)
         self.sig = np.zeros(n_sig)
-        self.volts = self._ints(runaway.volts)
         do_step = lib.rdob_noop_do_step if noop else None
         self.do_step = (ctypes.c_void_p * max(len(plan.steps), 1))(
             *[_address(do_step or s.function) for s in plan.steps])
         self.components = (ctypes.c_void_p * max(len(plan.steps), 1))(*[s.component.value for s in plan.steps])
         self.names = [s.name for s in plan.steps]
-        self.plan = _Plan(len(stages), self.stages, len(plan.steps), ctypes.addressof(self.do_step),
-                          ctypes.addressof(self.components), n_sig, self.sig.ctypes.data, len(runaway.volts),
-                          self.volts, float(runaway.bound), float(step), n, flags)
+        self.start(runaway, step, n)
+
+    def start(self, runaway: Runaway, step: float, n: int) -> None:
+        """Ready for a run of n points at ``step`` within ``runaway``'s bound, the signals at 0 as in new
+        tables (``tables_for`` keeps a plan's tables for its next run)."""
+        self.sig[:] = 0.0
+        self.volts = (ctypes.c_int * max(len(runaway.volts), 1))(*runaway.volts)
+        self.plan = _Plan(len(self.entries), self.stages, len(self.names), ctypes.addressof(self.do_step),
+                          ctypes.addressof(self.components), len(self.sig), self.sig.ctypes.data,
+                          len(runaway.volts), ctypes.addressof(self.volts), float(runaway.bound), float(step), n,
+                          self.flags)
 
     def _ints(self, values):
         array = (ctypes.c_int * max(len(values), 1))(*values)
@@ -198,6 +205,27 @@ class _Tables:
                       self._ints(list(j.outputs)), ctypes.addressof(last))
 
 
+_KEPT: dict[int, tuple[StepPlan, _Tables]] = {}
+"""id(plan) -> (plan, its tables), of the last few plans run (the plan held, so its id is not reused)."""
+KEPT_MAX = 8
+
+
+def tables_for(lib: ctypes.CDLL, plan: StepPlan, width: int, runaway: Runaway, step: float, n: int) -> _Tables:
+    """The C loop's tables of ``plan`` for a run of n points: those of its last run, started anew, for a plan
+    run before (a sweep's master keeps its plan across points: CoSimulation.run), else new ones. A plan
+    with held (Jacobi) junctions gets new tables each time: their inputs of the previous step are state."""
+    if any(type(stage) is Junction and stage.held for stage in plan.ordered):
+        return _Tables(lib, plan, width, runaway, step, n)
+    kept = _KEPT.get(id(plan))
+    if kept is None or kept[0] is not plan or len(kept[1].sig) != width:
+        while len(_KEPT) >= KEPT_MAX:
+            del _KEPT[next(iter(_KEPT))]
+        kept = _KEPT[id(plan)] = (plan, _Tables(lib, plan, width, runaway, step, n))
+    else:
+        kept[1].start(runaway, step, n)
+    return kept[1]
+
+
 def run_c(plan: StepPlan, width: int, record: RowSink, runaway: Runaway, n: int, step: float,
           progress: Callable[[int, int], object] | None, instances: Mapping[str, Instance], noop: bool = False,
           flags: int = 0) -> None:
@@ -206,7 +234,8 @@ def run_c(plan: StepPlan, width: int, record: RowSink, runaway: Runaway, n: int,
     plan.Diverged and the ``instances``' FMUError exactly where the Python loop
     (master.CoSimulation) does."""
     lib = library()
-    tables = _Tables(lib, plan, width, runaway, step, n, noop, flags)
+    tables = _Tables(lib, plan, width, runaway, step, n, noop, flags) if noop or flags else \
+        tables_for(lib, plan, width, runaway, step, n)
     code, which = ctypes.c_int(DONE), ctypes.c_int(-1)
 
     def execute(k: int, end: int, rows: np.ndarray) -> tuple[int, int]:

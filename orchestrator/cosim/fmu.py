@@ -81,7 +81,7 @@ _EXIT = []        # _unload_all, once registered with atexit
 def content_hash(path: str | Path) -> str:
     """sha256 of the file's bytes, read once per stat signature (a rewritten file is read again)."""
     st = os.stat(path)
-    key = (os.path.realpath(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)   # the file (device, inode), as it is now
     if key not in _HASHES:
         with open(path, "rb") as f:
             _HASHES[key] = hashlib.file_digest(f, "sha256").hexdigest()
@@ -171,7 +171,7 @@ class Instance:
         self.keep_events = logging
         self.failed = False                # an FMI call failed: never reused
         self._unzipped = self._unit.folder(path)
-        self._key = next(_KEYS)
+        self._key = self.serial = next(_KEYS)     # serial: this instance's, never another's (a kept plan's key)
         _LIVE[self._key] = weakref.ref(self)
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = _LOGGER

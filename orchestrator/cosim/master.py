@@ -212,6 +212,27 @@ class CoSimulation:
             late = [c for x in p.values() for c in x["all_in"]]
         return StepPlan(free, ordered, late, [x["step"] for x in p.values()])
 
+    def _kept_plan(self) -> StepPlan:
+        """``plan()``, or the plan an earlier Gauss-Seidel master made of the same instances (acquired again:
+        orchestrator.cosim.fmu) wired alike: a sweep's next point on the same FMUs. A plan is structure only
+        (prepared calls into the instances, slots, order); the values it exchanges are set at every step before
+        they are read, so a kept plan gives a new one's bits (tests/test_sweep_reuse.py). Jacobi plans hold
+        their junctions' inputs: always new."""
+        if self.mode != "gauss-seidel":
+            return self.plan()
+        key = (self.mode, len(self.slots), tuple(self.order),
+               tuple((name, tuple(node.inputs.items()), tuple(node.outputs.items()), tuple(sorted(node.dependent)),
+                      tuple(sorted(node.feedthrough)), tuple(getattr(node, "signs", ())),
+                      self.instances[name].serial if name in self.instances else None)
+                     for name, node in self.nodes.items()))
+        plan = _PLANS.pop(key, None)
+        if plan is None:
+            plan = self.plan()
+            while len(_PLANS) >= PLANS_KEPT:
+                del _PLANS[next(iter(_PLANS))]
+        _PLANS[key] = plan                        # the newest last
+        return plan
+
     # --- run -----------------------------------------------------------------
     def run(self, stop_time: float, step: float = 1e-4, bound: float = RUNAWAY_BOUND_V,
             progress: Callable[[int, int], object] | None = None, record: RowSink | None = None,
@@ -234,7 +255,7 @@ class CoSimulation:
         for inst in self.instances.values():
             inst.initialize(0.0)
         record = Record(n, len(self.slots)) if record is None else record
-        plan = self.plan()
+        plan = self._kept_plan()
         if self.mode == "jacobi":                 # as libcosim and ecos do before their first step
             propagate(plan, len(self.slots), len(self.nodes) + 1)
         runaway = Runaway(self.slots, self.units, bound)
@@ -289,6 +310,11 @@ class CoSimulation:
         for inst in self.instances.values():
             inst.release()
         self.instances = {}
+
+
+_PLANS: dict[tuple, StepPlan] = {}
+"""The plans of the last few Gauss-Seidel masters, by their wiring and their instances' serials (never reused)."""
+PLANS_KEPT = 8
 
 
 def _raw_function(dll, name):

@@ -163,10 +163,21 @@ def run_point(point: Point, key: str, wanted: Collection[str] | None = None) -> 
     try:
         # the client checked these bytes (bundle): they run as they are, not checked against this worker's sources
         result = run(Experiment.of(point.topology, fmu_dir=str(folder), overrides=point.overrides, **point.settings),
-                     metrics=wanted, fmus={path.stem: path for path in kind.glob("*.fmu")})
+                     metrics=wanted, fmus=_bundle_files(kind))
     except Exception as exc:           # FMI error, bad value, ...: a result of the sweep
         return {"error": f"{type(exc).__name__}: {_one_line(exc)}", "worker": address}
     return {"row": outcome_columns(result), "worker": address}
+
+
+_LISTED: dict[Path, dict[str, Path]] = {}
+
+
+def _bundle_files(kind: Path) -> dict[str, Path]:
+    """{model: FMU file} of an unpacked bundle's folder, listed once (a bundle's folder, named by its digest,
+    never changes once complete)."""
+    if kind not in _LISTED:
+        _LISTED[kind] = {path.stem: path for path in kind.glob("*.fmu")}
+    return _LISTED[kind]
 
 
 def outcome_columns(result: RunResult) -> Row:
