@@ -32,7 +32,7 @@ from .observer.results import CPSD_COLUMNS, cpsd_bytes, harmonic_count
 from .topologies import COLUMNS, DOB_INPUTS, TOPOLOGIES, VARIANTS, Block, Topology, with_dob_input
 
 if TYPE_CHECKING:
-    from fmpy.model_description import ModelVariable
+    from fmpy.model_description import ModelDescription, ModelVariable
 
 Overrides = dict[str, dict[str, Any]]
 """{instance: {parameter: value}}."""
@@ -672,8 +672,7 @@ def _summary(experiment: Experiment, sim: CoSimulation, status: dict[str, Any]) 
         inst = sim.instances.get(name)
         if inst is not None:
             entry["guid"] = inst.description.guid
-            entry["parameters"] = {v.name: _start(v) for v in inst.description.modelVariables
-                                   if v.causality == "parameter"} | entry["parameters"]
+            entry["parameters"] = _parameter_starts(inst.description) | entry["parameters"]
         else:
             entry["computed_as"] = "junction"
         instances[name] = entry
@@ -699,6 +698,21 @@ def _versions() -> dict[str, str | None]:
             except metadata.PackageNotFoundError:
                 _VERSIONS[package] = None
     return _VERSIONS
+
+
+_STARTS: dict[int, tuple[ModelDescription, dict[str, Any]]] = {}
+
+
+def _parameter_starts(description: ModelDescription) -> dict[str, Any]:
+    """{parameter: start value} of a model description, read once per description (a run's 100 parameters
+    cost 0.3 ms); the caller merges it into a new dict."""
+    kept = _STARTS.get(id(description))
+    if kept is None or kept[0] is not description:
+        if len(_STARTS) >= 64:
+            _STARTS.clear()
+        kept = _STARTS[id(description)] = (description, {v.name: _start(v) for v in description.modelVariables
+                                                         if v.causality == "parameter"})
+    return kept[1]
 
 
 def _start(variable: ModelVariable) -> Any:

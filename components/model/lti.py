@@ -5,6 +5,7 @@ powers of z^-1, so H(z) = (b0 + b1 z^-1 + ...) / (a0 + a1 z^-1 + ...).
 """
 from __future__ import annotations
 
+import functools
 import math
 from collections import namedtuple
 from typing import TYPE_CHECKING
@@ -50,6 +51,12 @@ def z_inverse(num: ArrayLike, den: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     return b, den
 
 
+@functools.lru_cache(maxsize=256)     # a sweep builds the same filters at every point
+def _pole_radius(a: tuple[float, ...]) -> float:
+    """The largest pole modulus of the denominator ``a`` (a0 = 1)."""
+    return float(np.max(np.abs(np.roots(a))))
+
+
 def check_coefficients(b: ArrayLike, a: ArrayLike, name: str = "filter") -> tuple[np.ndarray, np.ndarray]:
     """Validate (b, a) and return them normalised to a0 = 1 and trimmed.
 
@@ -64,7 +71,7 @@ def check_coefficients(b: ArrayLike, a: ArrayLike, name: str = "filter") -> tupl
     a = np.trim_zeros(a, "b")
     b = np.trim_zeros(b, "b")
     if len(a) > 1:
-        radius = float(np.max(np.abs(np.roots(a))))
+        radius = _pole_radius(tuple(a.tolist()))
         if radius >= 1.0:
             raise ValueError(f"{name}: pole radius {radius:.6g} is on or outside the unit circle "
                              f"(unstable filter)")

@@ -271,12 +271,19 @@ class Instance:
         return self.variable(name).valueReference
 
     def set(self, values: Mapping[str, float]) -> None:
-        """Set variables by name; types follow the model description."""
+        """Set variables by name; types follow the model description. Consecutive variables of one type go in
+        one fmi2Set call, in their order (an FMU sets a call's values one after the other: a run's 60 parameters
+        in 6 calls instead of 60); a name the FMU does not have fails before any value is set."""
+        setters = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean}
+        runs = []                                 # [type, value references, values]
         for name, value in values.items():
             var = self.variable(name)
-            setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
-                      "Boolean": self.fmu.setBoolean}[var.type]
-            self.call(setter, [var.valueReference], [value])
+            if not runs or runs[-1][0] != var.type:
+                runs.append((var.type, [], []))
+            runs[-1][1].append(var.valueReference)
+            runs[-1][2].append(value)
+        for kind, references, given in runs:
+            self.call(setters[kind], references, given)
 
     def get(self, name: str) -> float:
         var = self.variable(name)
