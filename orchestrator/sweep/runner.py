@@ -80,6 +80,12 @@ WORKER_ENVIRON = {"MALLOC_TRIM_THRESHOLD_": None}
 default, which also fixes glibc's mmap threshold at 128 KiB: every larger temporary of a point (its rows, the
 FFT's buffers) is then mapped and unmapped anew, page by page, and a point's metrics cost 1.3 ms more CPU.
 A point frees what it allocates, so the workers' memory stays flat without it."""
+QUIET = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "200ms",
+         "distributed.admin.system-monitor.interval": "5s", "distributed.worker.memory.monitor-interval": "1s"}
+"""The local cluster's periodic work, for a cluster without a dashboard: Dask's defaults (the workers' statistical
+profiler every 10 ms, the event loops' health check every 20 ms, the system monitor every 0.5 s, the memory
+monitor every 0.1 s) cost an idle cluster of 2 workers 150 ms of CPU a second, 1.5 ms a point of a sweep at 100
+points/s; these, 30 ms. A worker beyond its memory limit is still stopped, within a second."""
 ROW_GROUP = 4096
 """Rows per row group of results.parquet: what the tables hold in memory while they are written."""
 
@@ -430,6 +436,7 @@ def execute(todo: Sequence[Point], files: dict[str, bytes], record: Recorder, sc
             with dask.config.set({"distributed.scheduler.allowed-failures": TRIES - 1,
                                   "distributed.scheduler.worker-saturation": 1.0,   # a worker holds the task it runs,
                                   # so that a task killing its worker takes no other down with it
+                                  **QUIET,
                                   **{f"distributed.nanny.pre-spawn-environ.{k}": v
                                      for k, v in WORKER_ENVIRON.items()}}):
                 cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
@@ -562,19 +569,22 @@ def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
     once for the columns and their types, once to write), both streamed, the Parquet file in row
     groups of ROW_GROUP rows. Returns (columns, {status: count}, every row cut to the names ``keep``)."""
     guids, keys, types_seen, statuses, kept = set(), {}, {}, {}, []
+    shapes = {}             # (names, their values' types) of a row, once each in the order they come: a sweep's
+    for row in rows():      # rows have a few, and a name's keys then come in the order of the rows, as name by name
+        shapes[tuple(row), tuple(map(type, row.values()))] = None
+        statuses[row["status"]] = statuses.get(row["status"], 0) + 1
+        kept.append({n: row.get(n) for n in keep})
     keyed = {}                                  # column -> registry.keyed_of(column), once per name
-    for row in rows():
-        for name, value in row.items():
+    for row_names, row_types in shapes:
+        for name, kind in zip(row_names, row_types):
             if name not in keyed:
                 keyed[name] = registry.keyed_of(name)
                 if name.startswith("guid_"):
                     guids.add(name)
             if keyed[name] is not None:
                 keys.setdefault(keyed[name][0].name, {})[keyed[name][1]] = None
-            if value is not None:
-                types_seen.setdefault(name, set()).add(type(value))
-        statuses[row["status"]] = statuses.get(row["status"], 0) + 1
-        kept.append({n: row.get(n) for n in keep})
+            if kind is not _NONE:
+                types_seen.setdefault(name, set()).add(kind)
     names = _columns(spec, guids, keys)
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -590,14 +600,15 @@ def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
         group = []
 
         def flush() -> None:
-            values = [[r.get(n) for r in group] for n in names]
+            values = [list(column) for column in zip(*group)] if group else [[] for _ in names]
             arrays = [pa.array(v, pa.float64()) if plain else _arrow(v, t, pa)
                       for v, t, plain in zip(values, types, floats)]
             parquet.write_table(pa.Table.from_arrays(arrays, schema=schema))
             group.clear()
         for row in rows():
-            writer.writerow([row.get(n) for n in names])     # csv writes None as "" and a float as its repr
-            group.append(row)
+            cells = [row.get(n) for n in names]
+            writer.writerow(cells)                           # csv writes None as "" and a float as its repr
+            group.append(cells)
             if len(group) == ROW_GROUP:
                 flush()
         if group or not statuses:
@@ -623,6 +634,7 @@ def _atomic_file(path: Path) -> Iterator[IO[bytes]]:
         raise
 
 
+_NONE = type(None)
 _KINDS = {bool: "bool", int: "int", float: "float"}
 """A value's kind by its type (the rows are read from JSON: these, str, list, dict or None)."""
 
