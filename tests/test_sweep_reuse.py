@@ -79,11 +79,11 @@ def test_a_failed_instance_takes_its_plan_with_it(fmu_dir):
     serial, so no plan or table made for the old one is run again."""
     orchestrator.run("rdob1", stop_time=0.01, native=True, fmu_dir=fmu_dir)
     before = set(map(id, master._PLANS.values()))
-    idle = [inst for key, insts in fmu._IDLE.items() for inst in insts if key[2] == "cglp"]
-    assert idle
-    idle[-1].failed = True                  # as after a failed FMI call: released, it is freed
-    idle[-1].release()
-    fmu._IDLE[next(key for key in fmu._IDLE if key[2] == "cglp")].remove(idle[-1])
+    digest = fmu.content_hash(fmu_dir / "native" / "CgLp.fmu")
+    inst = fmu._IDLE[(fmu.Instance, digest, "cglp", False)].pop()    # as a run holds it
+    inst.failed = True                      # as after a failed FMI call: released, it is freed
+    inst.release()
+    assert inst.fmu is None
     result = orchestrator.run("rdob1", stop_time=STOP_S, native=True, fmu_dir=fmu_dir, **POINTS[0])
     assert not set(map(id, master._PLANS.values())) <= before
     status, metrics, signals = _fresh(fmu_dir, POINTS[0])
