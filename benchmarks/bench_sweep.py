@@ -18,12 +18,16 @@ ratios of the medians are printed.
 --random N runs one N-point sweep instead and prints its wall time and the peak resident
 memory of the process tree (the sweep's process, with the local scheduler, and the workers),
 sampled every 0.1 s (printed for the pair's sweeps too). --profile N runs N points in this
-process, one orchestrator.run each, and prints where a point's time goes.
+process, one orchestrator.run each, and prints where a point's time goes. --worker N runs a worker's
+part alone: N points of the every-metric spec in tasks of 25 (runner.run_points, as a worker runs them) in a
+new process, the CPU time per point of each task after a first one (the minimum and the median over the
+tasks); with --before PATH alternately with that code, --repeat times each.
 
     python benchmarks/bench_sweep.py [--sizes 40 400] [--repeat 1] [--only two|every] [--before PATH]
                                      [--chunk-max K] [--fmu-dir fmus]
     python benchmarks/bench_sweep.py --random 10000
     python benchmarks/bench_sweep.py --profile 20 [--all-metrics]
+    python benchmarks/bench_sweep.py --worker 300 [--repeat 3] [--before PATH]
 """
 import argparse
 import json
@@ -49,6 +53,27 @@ draw_seed = 1
 """
 SPECS = {"two": 'metrics = ["rms_error_nm", "error_energy_above_200hz_nm2"]', "every": ""}
 TARGETS = {"two": 100, "every": 200}
+WORKER = """
+import json, os, statistics, sys, tempfile, time
+from pathlib import Path
+from orchestrator.sweep import runner
+n, fmu_dir = int(sys.argv[1]), sys.argv[2]
+with tempfile.TemporaryDirectory() as tmp:
+    spec_path = Path(tmp) / "bench.toml"
+    spec_path.write_text(sys.argv[3])
+    spec, points, files, _ = runner.prepare(spec_path, fmu_dir, True)
+key = runner.digest(files)
+runner.unpack(files, key)
+wanted = runner.run_metrics(spec)
+runner.run_points(points[:25], key, wanted)          # the FMUs loaded, the fit's tables made
+per = []
+for i in range(25, n + 25, 25):
+    start = time.process_time()
+    outcomes = runner.run_points(points[i:i + 25], key, wanted)
+    per.append((time.process_time() - start) / len(outcomes))
+    assert all("row" in o for o in outcomes), outcomes
+print(json.dumps(per))
+"""
 DRIVER = """
 import json, resource, sys, time
 from pathlib import Path
@@ -74,6 +99,7 @@ def main():
     parser.add_argument("--before", default=None, help="another checkout, run alternately with this one")
     parser.add_argument("--random", type=int, default=None, metavar="N", help="one N-point sweep: wall time, peak RSS")
     parser.add_argument("--profile", type=int, default=None, metavar="N", help="a point's time, over N in-process runs")
+    parser.add_argument("--worker", type=int, default=None, metavar="N", help="a worker's CPU per point, N points")
     parser.add_argument("--chunk-max", type=int, default=0, metavar="K",
                         help="at most K points per task (runner.CHUNK_MAX; 1: a task per point)")
     parser.add_argument("--fmu-dir", default=str(ROOT / "fmus"))
@@ -81,6 +107,8 @@ def main():
     print(f"cores: {os.cpu_count()}; rdob1, 0.5 s points, native FMUs")
     if args.profile:
         return profile(args.profile, args.fmu_dir, args.all_metrics)
+    if args.worker:
+        return worker(args.worker, args.fmu_dir, args.repeat, args.before)
     if args.random:
         metrics = SPECS["every" if args.all_metrics else "two"]
         whole, record, peak = one_sweep(ROOT, args.random, metrics, args.fmu_dir, args.chunk_max)
@@ -128,6 +156,25 @@ def main():
             rate = statistics.median(v[0] for v in mine) / statistics.median(v[0] for v in theirs)
             cpu = statistics.median(v[1] for v in theirs) / statistics.median(v[1] for v in mine)
             print(f"{spec} metrics, this tree over before: {rate:.2f}x the points/s, {cpu:.2f}x less CPU a point")
+
+
+def worker(n, fmu_dir, repeat, before):
+    """A worker's CPU time per point (runner.run_points over tasks of 25), each tree in new processes, alternated."""
+    trees = {"this tree": ROOT} | ({"before": Path(before).resolve()} if before else {})
+    found = {name: [] for name in trees}
+    spec = SPEC.format(metrics=SPECS["every"], n=n + 25)
+    for attempt in range(repeat):
+        for name, tree in (list(trees.items()) if attempt % 2 == 0 else list(trees.items())[::-1]):
+            out = subprocess.run([sys.executable, "-c", WORKER, str(n), str(fmu_dir), spec], cwd=tree,
+                                 env={**os.environ, "PYTHONPATH": str(tree)}, capture_output=True, text=True,
+                                 check=True).stdout
+            per = [v * 1e3 for v in json.loads(out.strip().splitlines()[-1])]
+            found[name].append((min(per), statistics.median(per)))
+            print(f"{name:10s} CPU a point: min {min(per):.2f} ms, median {statistics.median(per):.2f} ms over "
+                  f"{len(per)} tasks (load average {os.getloadavg()[0]:.2f})")
+    for name, values in found.items():
+        print(f"{name:10s} medians over {repeat} processes: min {statistics.median(v[0] for v in values):.2f} ms, "
+              f"median {statistics.median(v[1] for v in values):.2f} ms")
 
 
 def one_sweep(tree, n, metrics, fmu_dir, chunk_max=0):
