@@ -142,7 +142,8 @@ def _run(args: argparse.Namespace) -> int:
                     experiment = replace(experiment, name=args.name or described_name(experiment))
                     progress = RunProgress(experiment.setup.label, experiment.step)
                     try:
-                        rows.append(run(experiment, progress=progress))
+                        drawn = progress.draws(experiment.steps + 1)
+                        rows.append(run(experiment, progress=progress if drawn else None))
                     except FMUError as exc:
                         raise FMUError(_traced(exc, experiment)) from None
                     finally:

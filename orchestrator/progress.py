@@ -49,6 +49,13 @@ class RunProgress(_Bar):
         self.label, self.step = label, step
         self.k0, self.t0 = 0, 0.0          # step and wall clock [s] where the bar appeared
 
+    def draws(self, n: int) -> bool:
+        """Whether a run of n steps gets a bar. Where it gets none, the run is better started without this
+        progress: the C loop then returns to Python once per block of the sink (10 000 steps) instead of every
+        1000 steps, and a thread that takes the rows meanwhile (orchestrator.observer.sink.InBackground) holds up
+        fewer of those returns."""
+        return not self.off and n >= RUN_MIN_STEPS
+
     def __call__(self, k: int, n: int) -> None:
         if self.bar is None:
             if self.off or n < RUN_MIN_STEPS:

@@ -81,20 +81,29 @@ class ParquetRows:
         self.schema = schema = pa.schema([(name, pa.float64()) for name in names], metadata={"rdob.run_id": run_id})
         # no dictionary encoding: float signals rarely repeat, and it took 3/4 of the write time
         self.writer = pq.ParquetWriter(str(path), schema, use_dictionary=False)
-        self.pending, self.count = [], 0
+        self.group = np.empty((0, len(names)), order="F")   # the group's rows so far, column by column
+        self.count = 0
 
     def write(self, rows: np.ndarray) -> None:
-        """Keep ``rows`` (a new array: Stream.commit makes one per block, its columns contiguous) for the group."""
-        self.pending.append(rows)
-        self.count += len(rows)
+        """Copy ``rows`` into the group; a group of GROUP rows or more is written."""
+        end = self.count + len(rows)
+        if end > len(self.group):                # once for Stream's writes (at most 1000 rows each)
+            grown = np.empty((max(end, self.GROUP + 1024), len(self.names)), order="F")
+            grown[:self.count] = self.group[:self.count]
+            self.group = grown
+        self.group[self.count:end] = rows
+        self.count = end
         if self.count >= self.GROUP:
             self.flush()
 
     def flush(self) -> None:
-        if self.pending:
-            columns = [np.concatenate([rows[:, i] for rows in self.pending]) for i in range(len(self.names))]
+        """Write the group's rows as one row group. pyarrow takes each column from the group's buffer
+        (column-major, so each is contiguous), and has encoded it when write_table returns: the buffer is
+        then filled anew. One copy a row instead of a list of blocks concatenated per column."""
+        if self.count:
+            columns = [self.group[:self.count, i] for i in range(len(self.names))]
             self.writer.write_table(self.pa.Table.from_arrays(float_arrays(columns), schema=self.schema))
-        self.pending, self.count = [], 0
+        self.count = 0
 
     def close(self) -> None:
         try:
@@ -257,8 +266,8 @@ class Stream:
             if len(picked):
                 k = np.arange(k0 + first, k0 + m, self.every)
                 out = np.empty((1 + len(self.slots), len(picked))).T   # column-major: the writers take columns
-                out[:, 0] = k * self.step
-                out[:, 1:] = picked[:, self.taken]
+                np.multiply(k, self.step, out=out[:, 0])
+                np.take(picked, self.taken, axis=1, out=out[:, 1:], mode="clip")   # clip: unbuffered (in range)
                 out[:, self.zeros] = 0.0
                 cuts = np.searchsorted(k, range(k0 - k0 % self.CHUNK + self.CHUNK, k0 + m, self.CHUNK)).tolist()
                 for a, b in zip([0, *cuts], [*cuts, len(out)]):     # the rows of each CHUNK steps, one write
