@@ -45,7 +45,8 @@ and the CPSD it keeps is at most results.CPSD_MAX_ROWS rows, whatever the run's 
 
 
 class RowWriter(Protocol):
-    """Where ``Stream`` writes its rows: CsvRows, ParquetRows, or a wrapper of one."""
+    """Where ``Stream`` writes its rows: CsvRows, ParquetRows, or a wrapper of one. ``rows`` is the sink's
+    own buffer, filled anew for the next write: a writer copies what it keeps."""
 
     def write(self, rows: np.ndarray, /) -> None: ...
 
@@ -230,6 +231,9 @@ class Stream:
         self.best_at = np.full(len(volts), -1)  # and its step (-1: none yet)
         self.count = 0
         self.written = 0
+        # the file's rows of a block, column-major (the writers take columns), one buffer for every block: in a
+        # new process a new array per block touches fresh memory, which cost 25 ms a 100 s run
+        self.out = np.empty((1 + len(self.slots), -(-self.BLOCK // every))).T
         self.stopped = None
 
     def buffer(self) -> np.ndarray:
@@ -265,7 +269,7 @@ class Stream:
             picked = rows[first::self.every]
             if len(picked):
                 k = np.arange(k0 + first, k0 + m, self.every)
-                out = np.empty((1 + len(self.slots), len(picked))).T   # column-major: the writers take columns
+                out = self.out[:len(picked)]
                 np.multiply(k, self.step, out=out[:, 0])
                 np.take(picked, self.taken, axis=1, out=out[:, 1:], mode="clip")   # clip: unbuffered (in range)
                 out[:, self.zeros] = 0.0
