@@ -3,7 +3,7 @@
 ``Stream`` offers the two calls of ``plan.Record`` that the master's loop
 (Python or C) uses: it fills ``buffer()`` (a block of rows, one column per
 signal slot) and hands it back with ``commit(m)``. Each committed block is (in a
-thread of its own while the loop fills the next one, where a core is free)
+thread of its own while the loop fills the next one, unless the machine is crowded)
 
 * written to the output file at once (``--record-every N`` rows, the
   ``--record`` columns), as CSV or Parquet, so no signal is held in memory;
@@ -183,12 +183,13 @@ class Inline:
 
 
 def background() -> InBackground | Inline:
-    """Where a streamed run takes its blocks: in a thread (InBackground) when the last minute's load average
-    leaves the loop a core, else in the loop's thread (Inline). On 2 cores at load average 2 the thread took the
-    sink's 0.13 s out of a 100 s run's 0.6 s loop; at 4 and 11, where no core is free, the loop waited for the
-    thread instead (its RTF 65 and 118 against 76 and 125 inline). The same file either way."""
+    """Where a streamed run takes its blocks: in a thread (InBackground) up to a last minute's load average of
+    twice the cores, else in the loop's thread (Inline). On 2 cores, with the loop returning once a block (no
+    progress bar), new processes measured the run's RTF 179 in the thread against 125 inline at load average
+    2.5, 161 against 131 at 3.5-3.9 (the thread also took less CPU in all); at 11, before that, inline was the
+    better (125 against 118). The same file either way."""
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.inf
-    return InBackground() if load <= (os.cpu_count() or 1) else Inline()
+    return InBackground() if load <= 2 * (os.cpu_count() or 1) else Inline()
 
 
 class Stream:
@@ -200,7 +201,7 @@ class Stream:
     kept at every step, ``last`` {port: slot} those whose last value is kept
     (``last`` then holds it); ``volts`` [(port, slot)] the voltages whose largest
     value is reported; ``rows`` a CsvRows/ParquetRows or None. The loop fills one block while
-    the other's rows are taken in a thread (InBackground, where a core is free: ``background``), all done by
+    the other's rows are taken in a thread (InBackground, unless the machine is crowded: ``background``), all done by
     the end of the last block's commit.
     """
 
