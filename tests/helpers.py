@@ -241,8 +241,9 @@ def read_csv(path):
     return np.genfromtxt(path, delimiter=",", names=True)
 
 
-def fmusim_me(fmu, rows, stop, out, tolerance=None):
-    """fmusim's model exchange with CVODE on a CSV input of (time, u) rows; the process."""
+def fmusim_me(fmu, rows, stop, out, tolerance=None, start_values=None):
+    """fmusim's model exchange with CVODE on a CSV input of (time, u) rows, ``start_values`` {name: text}
+    set (--start-value); the process."""
     with open(out.with_suffix(".in.csv"), "w") as f:
         f.write("time,u\n" + "".join(f"{float(t)!r},{float(u)!r}\n" for t, u in rows))
     command = [str(tool("fmusim.linux64")), "--interface-type", "me", "--solver", "cvode", "--stop-time", repr(stop),
@@ -250,6 +251,8 @@ def fmusim_me(fmu, rows, stop, out, tolerance=None):
                "--output-file", str(out), str(fmu)]
     if tolerance is not None:
         command[1:1] = ["--tolerance", repr(tolerance)]
+    for name, value in (start_values or {}).items():
+        command[1:1] = ["--start-value", name, value]
     return subprocess.run(command, capture_output=True, text=True, timeout=300, env=PLAIN_PATH)
 
 

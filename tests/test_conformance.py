@@ -67,7 +67,8 @@ PLANT_VARIANT = {"mode_gain": 0.5, "mode_frequency": 1800.0, "amp_bandwidth": 30
                                                ("CgLp", {}), ("CgLp", {"omega_f": 2.0e4, "omega_r": 900.0})])
 def test_states_have_nominals_of_their_scale(native_fmus, tmp_path, model, parameters):
     """The nominal attributes at the defaults, and fmi2GetNominalsOfContinuousStates for the parameters
-    set, are components.model.cores.state_nominals; P_n's companion states span 9 decades."""
+    set, are components.model.cores.state_nominals. The plant has no continuous state (its Model Exchange is
+    the held-input closed form between the samples: tests/test_plant_me_exact.py), so none has a nominal."""
     md, fmu = model2(native_fmus[model], tmp_path)
     states = [v for v in md.modelVariables if v.derivative is not None]
     states = [v.derivative for v in states]
@@ -82,9 +83,10 @@ def test_states_have_nominals_of_their_scale(native_fmus, tmp_path, model, param
     want = state_nominals(model, {**defaults(model), **parameters})
     np.testing.assert_allclose(got, want, rtol=1e-15)
     if model == "PiezoPlant":
-        assert max(want) / min(want) > 1e8 and all(x > 0 for x in want)
-        if parameters:       # the extra mode's and the pole's states have their own
-            assert want[4] != 1.0 and want[5] != 1.0 and want[6] == defaults(model)["u_max"]
+        assert states == [] and md.numberOfContinuousStates == 0 and want == () and got == []
+        assert [v.name for v in md.modelVariables if v.nominal is not None] == []
+    else:
+        assert len(want) == 4 and all(x > 0 for x in want)
     fmu.freeInstance()
 
 
@@ -114,14 +116,17 @@ def test_fmusim_cvode_at_tight_tolerance_completes(native_fmus, tmp_path):
     assert int(result["reset_count"][-1]) == expected
 
 
-@pytest.mark.xfail(strict=True, reason="fmusim's CVODE right-hand side does not set a continuous input (only its "
-                   "root function and the output points do), and CgLp's lead shows the stale x_R[0] at each reset "
-                   "times 1600: 3.8e-2 of max |y| (4.6e-4 with the sine set in the right-hand side, "
-                   "tests/test_tolerance.py); the plant's 1e4 sample events a second change no state, so fmusim "
-                   "neither stops nor restarts CVODE there: 2.0e-2 (1.1e-2 restarted at every event; "
-                   "docs/interop.md)")
-@pytest.mark.parametrize("model", sorted(ME_CASES))
+CGLP_STALE_INPUT = pytest.mark.xfail(
+    strict=True, reason="fmusim's CVODE right-hand side `f` sets only the time and the states, not a continuous "
+    "input (only its root function and the output points do), and CgLp's lead shows the stale x_R[0] at each reset "
+    "times 1600: 3.8e-2 of max |y| (4.6e-4 with the sine set in the right-hand side, tests/test_tolerance.py; "
+    "docs/interop.md)")
+
+
+@pytest.mark.parametrize("model", [pytest.param("CgLp", marks=CGLP_STALE_INPUT), "PiezoPlant"])
 def test_fmusim_cvode_default_tolerance_is_near_tight(native_fmus, tmp_path, model):
+    """fmusim's ME at its default tolerance within 1e-3 of max |.| of its --tolerance 1e-8 run. The plant has no
+    continuous state (the held-input closed form): both runs give the same numbers."""
     rows, stop, name = ME_CASES[model]
     runs = []
     for tolerance in (None, 1e-8):
@@ -225,7 +230,7 @@ def test_fmi3_description_is_clean_and_time_has_unit(native3_fmus, model):
 
 
 @pytest.mark.parametrize("version", (2, 3))
-@pytest.mark.parametrize("model", ("PiezoPlant", "CgLp"))
+@pytest.mark.parametrize("model", ("CgLp",))      # the plant has none: tests/test_plant_me_exact.py
 def test_states_and_derivatives_have_units(native_fmus, native3_fmus, model, version):
     """Each continuous state has a unit, and its derivative the unit divided by s (the base units'
     exponents: s one less, the others equal)."""
@@ -387,7 +392,8 @@ def _evaluate(fmu, md, vr, x, u, unknowns, initialization):
 def test_directional_derivatives_equal_central_differences(native_fmus, tmp_path, model, parameters, initialization):
     """fmi2GetDirectionalDerivative of every state derivative and Real output along random seeds of the
     states and the input equals the central difference (f(x + e v) - f(x - e v)) / 2e to 1e-6 relative;
-    in initialization mode the plant's h and u_amp are functions of u through the clip and Bouc-Wen."""
+    in initialization mode the plant's h and u_amp are functions of u through the clip and Bouc-Wen; after the
+    first sample the plant (no continuous state) holds its input, and its outputs do not depend on u."""
     md, fmu = model2(native_fmus[model], tmp_path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     for name, value in parameters.items():

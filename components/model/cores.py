@@ -199,35 +199,18 @@ def defaults(model: str) -> dict[str, bool | int | float]:
 def state_nominals(model: str, p: Mapping[str, Any]) -> tuple[float, ...]:
     """Nominal magnitude of each Model Exchange state of ``model`` (the ``nominal`` attribute, an
     importer's absolute tolerance rtol * nominal): the size a state reaches for an input of its
-    scale. PiezoPlant (input scale u_max): P_n's companion state x[i] = s^(4-i) u / den(s) of eq.
-    plantnominal is u_max / w_c^i at w_c = den(0)^(1/4) = (Pn_a0 Pn_b0)^(1/4), the extra mode's
-    u_max / w_m and u_max / w_m^2 (states 5, 6), the amplifier pole's u_max (state 7), 1 for a state
-    the parameters leave unused. CgLp (an input of 1 V) of eq. Arhocglp: x_R 1 and omega_r, the lead's x_L 1/omega_f^2
+    scale. CgLp (an input of 1 V) of eq. Arhocglp: x_R 1 and omega_r, the lead's x_L 1/omega_f^2
     and 1/omega_f, or 1 / |c_i| where less (c = C_r: y is ~1 V and an error of the nominal in x_i shows
     in y as c_i times it; y = C_r x nearly cancels x_R[0] against x_L, c_0 = (omega_f / omega_ra)^2).
-    components/native/models repeat these operations; 1 for a parameter out of range."""
-    if model == "CgLp":
-        w_f, w_ra, zeta = float(p["omega_f"]), float(p["alpha"]) * float(p["omega_r"]), float(p["zeta_r"])
-        wf2, w_ra2 = w_f * w_f, w_ra * w_ra   # C_r of eq. Arhocglp, as cglp.c's output_row multiplies it
-        c = (wf2 / w_ra2, 0.0, wf2 - wf2 * wf2 / w_ra2, 2.0 * wf2 * zeta / w_ra - 2.0 * wf2 * w_f / w_ra2)
-        sizes = (1.0, float(p["omega_r"]), 1.0 / (w_f * w_f), 1.0 / w_f)
-        return tuple(1.0 / abs(ci) if abs(ci) * size > 1.0 else size for ci, size in zip(c, sizes))
-    if model != "PiezoPlant":
+    components/native/models/cglp.c repeats these operations. The other models have no continuous
+    state (PiezoPlant's Model Exchange is the held-input closed form between its samples): ()."""
+    if model != "CgLp":
         return ()
-    u_max, den0 = float(p["u_max"]), float(p["Pn_a0"]) * float(p["Pn_b0"])
-    nominal = [1.0] * 7
-    if not (u_max > 0.0 and den0 > 0.0):
-        return tuple(nominal)
-    w_c, x = math.sqrt(math.sqrt(den0)), u_max
-    for i in range(4):
-        x = x / w_c
-        nominal[i] = x
-    if p["mode_gain"] != 0.0:
-        w_m = 2.0 * math.pi * float(p["mode_frequency"])
-        nominal[4], nominal[5] = u_max / w_m, u_max / w_m / w_m
-    if p["amp_bandwidth"] != 0.0:
-        nominal[6] = u_max
-    return tuple(nominal)
+    w_f, w_ra, zeta = float(p["omega_f"]), float(p["alpha"]) * float(p["omega_r"]), float(p["zeta_r"])
+    wf2, w_ra2 = w_f * w_f, w_ra * w_ra   # C_r of eq. Arhocglp, as cglp.c's output_row multiplies it
+    c = (wf2 / w_ra2, 0.0, wf2 - wf2 * wf2 / w_ra2, 2.0 * wf2 * zeta / w_ra - 2.0 * wf2 * w_f / w_ra2)
+    sizes = (1.0, float(p["omega_r"]), 1.0 / (w_f * w_f), 1.0 / w_f)
+    return tuple(1.0 / abs(ci) if abs(ci) * size > 1.0 else size for ci, size in zip(c, sizes))
 
 
 def make_plant(p: Mapping[str, Any]) -> PiezoPlant:

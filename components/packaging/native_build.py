@@ -83,26 +83,16 @@ COMMON_SOURCES = ("fmi2_glue.c", "machine.c", "fmi_front.c", "fmi2_front.c", "ch
 COMMON_SOURCES_FMI3 = ("fmi3_glue.c", "machine.c", "fmi_front.c", "checks.c")
 
 # Model Exchange, declared here once for the XML and variables.h: each model's continuous
-# states (name, description), its number of event indicators, and the variables that are
-# continuous-time in ME although the CS kind samples them (variability "continuous").
-# (name, description, unit, the derivative's unit): P_n's companion states x[i] = s^(4-i) u / den(s)
-# of eq. plantnominal, the extra mode's, the amplifier pole's (a slot each, 0 when unused)
-PLANT_STATES = tuple((f"x[{i}]", f"Plant state {i}: {part}; 0 when the parameters leave it unused",
-                      unit, der) for i, part, unit, der in (
-    (1, "P_n companion state s^3 u / den(s) (eq. plantnominal)", "V.s", "V"),
-    (2, "P_n companion state s^2 u / den(s) (eq. plantnominal)", "V.s2", "V.s"),
-    (3, "P_n companion state s u / den(s) (eq. plantnominal)", "V.s3", "V.s2"),
-    (4, "P_n companion state u / den(s) (eq. plantnominal)", "V.s4", "V.s3"),
-    (5, "extra mode state 1", "V.s", "V"),
-    (6, "extra mode state 2", "V.s2", "V.s"),
-    (7, "amplifier pole: the amplifier's output voltage", "V", "V/s")))
+# states (name, description, unit, the derivative's unit), its number of event indicators, and
+# the variables that are continuous-time in ME although the CS kind samples them (variability
+# "continuous"). A model not listed has none: PiezoPlant's ME is its held-input closed form
+# between the sample events (piezo_plant.c), the sampled blocks hold their samples.
 ME_DECLARATIONS: dict[str, MEDeclaration] = {
     "CgLp": {"states": (("x_R[1]", "SORE state x_R[1] = R's output (eq. Arhocglp)", "V", "V/s"),
                         ("x_R[2]", "SORE state x_R[2] (eq. Arhocglp)", "V/s", "V/s2"),
                         ("x_L[1]", "Lead state x_L[1] (eq. Arhocglp)", "V.s2", "V.s"),
                         ("x_L[2]", "Lead state x_L[2] (eq. Arhocglp)", "V.s", "V")),
              "indicators": 1, "continuous": ("u", "u_reset", "y")},
-    "PiezoPlant": {"states": PLANT_STATES, "indicators": 0, "continuous": ()},
     # r(t) in ME, at the time SetTime gives (its step at step_time a time event)
     "Reference": {"states": (), "indicators": 0, "continuous": ("y",)},
 }
@@ -375,8 +365,7 @@ def _add_model_exchange(model, root, cs):
 # SI decomposition of the states' units beyond the slaves' (components.fmi.base.UNITS)
 STATE_UNITS = {"V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "V/s": {"kg": 1, "m": 2, "s": -4, "A": -1},
                "V/s2": {"kg": 1, "m": 2, "s": -5, "A": -1}, "V.s": {"kg": 1, "m": 2, "s": -2, "A": -1},
-               "V.s2": {"kg": 1, "m": 2, "s": -1, "A": -1}, "V.s3": {"kg": 1, "m": 2, "A": -1},
-               "V.s4": {"kg": 1, "m": 2, "s": 1, "A": -1}}
+               "V.s2": {"kg": 1, "m": 2, "s": -1, "A": -1}}
 
 
 def _define_units(root, names):

@@ -22,7 +22,6 @@ struct ModelState {
     double A[STATES_MAX][STATES_MAX]; /* components/model/plant.py augmented() */
     double B[INPUTS_MAX][STATES_MAX]; /* input columns */
     double C[4];                      /* (1 + gain_error) C_P on x_P */
-    double nominal[STATES_MAX];       /* model exchange: the states' nominals (cores.state_nominals) */
     int n, inputs, pole;              /* states, input columns, amplifier pole on */
     double u_max, noise_std, sensor_gain, slew_rate;
     int hysteresis;
@@ -30,6 +29,8 @@ struct ModelState {
     /* a cache, consistent by itself: a rolled-back step need not restore it */
     double dt;                                            /* step length of ad_bd (0: none yet) */
     double ad_bd[STATES_MAX * (STATES_MAX + INPUTS_MAX)]; /* [Ad | Bd] rows of expm */
+    double tau;                                           /* model exchange: length of phi_gamma (0: none) */
+    double phi_gamma[STATES_MAX * (STATES_MAX + INPUTS_MAX)]; /* [Phi | Gamma](tau) between samples */
     /* what a step changes (model_mutable_offset) */
     BoucWen bw;
     double x[STATES_MAX];
@@ -51,8 +52,8 @@ static int hurwitz(const double c[5]) {
     return c1 > 0.0 && c2 > 0.0 && c3 > 0.0 && c4 > 0.0 && d2 > 0.0 && d2 * c3 - c1 * c1 * c4 > 0.0;
 }
 
-/* expm([[A, B], [0, 0]] dt): its first n rows are [Ad | Bd] (PiezoPlant.propagator). */
-static void propagator(ModelState *m, double dt) {
+/* expm([[A, B], [0, 0]] dt): its first n rows are [Ad | Bd] (PiezoPlant.propagator), into out. */
+static void propagator_rows(const ModelState *m, double dt, double *out) {
     int n = m->n, w = m->n + m->inputs;
     double M[EXPM_MAX * EXPM_MAX], E[EXPM_MAX * EXPM_MAX];
     for (int i = 0; i < w * w; i++) M[i] = 0.0;
@@ -61,8 +62,25 @@ static void propagator(ModelState *m, double dt) {
         for (int q = 0; q < m->inputs; q++) M[w * i + n + q] = m->B[q][i] * dt;
     }
     expm(w, M, E);
-    for (int i = 0; i < n * w; i++) m->ad_bd[i] = E[i];
+    for (int i = 0; i < n * w; i++) out[i] = E[i];
+}
+
+/* The step's [Ad | Bd] of dt, kept with its length. */
+static void propagator(ModelState *m, double dt) {
+    propagator_rows(m, dt, m->ad_bd);
     m->dt = dt;
+}
+
+/* out = [Ad | Bd] [x; w]: each row left to right, as Python sums it (PiezoPlant.step). */
+static void advance(const ModelState *m, const double *a, const double w[], double out[]) {
+    int states = m->n, width = m->n + m->inputs;
+    for (int i = 0; i < states; i++) {
+        const double *row = a + i * width;
+        double acc = row[0] * m->x[0];
+        for (int j = 1; j < states; j++) acc += row[j] * m->x[j];
+        for (int q = 0; q < m->inputs; q++) acc += row[states + q] * w[q];
+        out[i] = acc;
+    }
 }
 
 /* components/model/plant.py augmented(): P_n's companion form, the mode at its input,
@@ -97,22 +115,6 @@ static void augment(ModelState *m, double gain_error, int mode, double w_m, doub
         m->B[1][i] = into[i];
     }
     m->inputs = 2;
-}
-
-/* components/model/cores.py state_nominals: P_n's companion states u_max / w_c^i, w_c = den(0)^(1/4),
- * the extra mode's u_max / w_m and u_max / w_m^2, the amplifier pole's u_max, unused ones 1. */
-static void nominals(ModelState *m, double den0, int mode, double w_m) {
-    double w_c = sqrt(sqrt(den0)), x = m->u_max;
-    for (int i = 0; i < STATES_MAX; i++) m->nominal[i] = 1.0;
-    for (int i = 0; i < 4; i++) {
-        x = x / w_c;
-        m->nominal[i] = x;
-    }
-    if (mode) {
-        m->nominal[4] = m->u_max / w_m;
-        m->nominal[5] = m->u_max / w_m / w_m;
-    }
-    if (m->pole) m->nominal[m->n - 1] = m->u_max;
 }
 
 int model_setup(Instance *inst) {
@@ -165,7 +167,6 @@ int model_setup(Instance *inst) {
     augment(m, gain_error, v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency], v[VR_mode_damping], v[VR_mode_gain],
             2.0 * PI * v[VR_amp_bandwidth]);
     m->u_max = v[VR_u_max];
-    nominals(m, den[4], v[VR_mode_gain] != 0.0, 2.0 * PI * v[VR_mode_frequency]);
     m->slew_rate = v[VR_slew_rate];
     m->hysteresis = v[VR_hysteresis] != 0.0;
     m->noise_std = v[VR_noise_std];
@@ -181,6 +182,7 @@ int model_setup(Instance *inst) {
     m->noise_k = -1;
     m->elapsed = MODEL_DEFAULT_STEP;   /* PiezoPlant at rest: Ts before the first step */
     propagator(m, MODEL_DEFAULT_STEP); /* the usual step, ready before the first doStep */
+    m->tau = 0.0;
     return 1;
 }
 
@@ -244,31 +246,27 @@ int model_step(Instance *inst, long long n, double dt) {
         dt = snapped_step(dt);              /* steps a master rounded differently share one propagator */
         if (dt != m->dt) propagator(m, dt); /* no allocation: fixed-size work arrays */
     }
-    const double *a = m->ad_bd;
-    double w[INPUTS_MAX];
+    double w[INPUTS_MAX], x[STATES_MAX];
     sample_input(m, vars(inst)[VR_u], dt, w);
-    int states = m->n, width = m->n + m->inputs;
-    double x[STATES_MAX];
-    for (int i = 0; i < states; i++) x[i] = m->x[i];
-    for (int i = 0; i < states; i++) { /* each row left to right, as Python sums it */
-        const double *row = a + i * width;
-        double acc = row[0] * x[0];
-        for (int j = 1; j < states; j++) acc += row[j] * x[j];
-        for (int q = 0; q < m->inputs; q++) acc += row[states + q] * w[q];
-        m->x[i] = acc;
-    }
+    advance(m, m->ad_bd, w, x);
+    for (int i = 0; i < m->n; i++) m->x[i] = x[i];
     return 1;
 }
 
 /* --- model exchange ------------------------------------------------------------------
- * dx/dt = A x + B w (components/model/plant.py augmented(): P_n of eq. plantnominal times
- * (1 + gain_error), the extra mode, the amplifier pole) in continuous time. The input
- * stage is sampled as in co-simulation: at the time events k Ts (Ts the default step)
- * the event update takes u(k), clips and slew-limits it and makes the Bouc-Wen jump by
- * its closed form, so h changes at events only and w is held between them; the
- * sensor noise sample k is drawn at the same events. Driven by the same held input,
- * y(t_k) equals the co-simulation kind's to the solver's tolerance. The state vector
- * has STATES_MAX entries; those the parameters leave unused stay 0. */
+ * No continuous states: between the time events k Ts (Ts the default step) the plant is LTI
+ * (components/model/plant.py augmented(): P_n of eq. plantnominal times (1 + gain_error), the
+ * extra mode, the amplifier pole) under the held input w, so its solution is closed form,
+ *     x(t_k + tau) = Phi(tau) x_k + Gamma(tau) w_k,  [Phi | Gamma] = first rows of expm([[A, B], [0, 0]] tau),
+ * and x_k is a discrete state. This realization rather than states for the importer's solver:
+ * the samples change no state, so an importer neither stops nor restarts its solver there
+ * (FMI 2.0.4: valuesOfContinuousStatesChanged false) and integrates across the jumps of w;
+ * fmusim's CVODE was 2 % off at its default tolerance, and no nominal fixes a missed jump.
+ * Held input, closed form: exact at any tolerance, and x(t_k), y(t_k) have the co-simulation
+ * kind's bits (the event advances x by model_step's propagator and row sums).
+ * The event at t_k advances x_(k-1) over Ts with w_(k-1) (none before the first sample), then
+ * takes u(k): clip, slew limit, the Bouc-Wen jump by its closed form (sample_input), so h changes
+ * at events only; the sensor noise sample k is drawn at the same event. */
 
 int model_me_setup(Instance *inst) {
     ModelState *m = state_of(inst);
@@ -277,99 +275,71 @@ int model_me_setup(Instance *inst) {
     return 1;
 }
 
-/* The ME state vector has a slot for each part, whether the parameters use it or not: P_n 0-3, the
- * extra mode 4-5, the amplifier pole 6 (each slot one meaning and one unit); the state i of A the
- * slot it fills. */
-static int slot(const ModelState *m, int i) { return m->pole && i == m->n - 1 ? STATES_MAX - 1 : i; }
+MODEL_ME_NO_STATES
 
-void model_me_get_states(Instance *inst, double x[]) {
-    const ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) x[i] = 0.0;
-    for (int i = 0; i < m->n; i++) x[slot(m, i)] = m->x[i];
-}
-
-void model_me_set_states(Instance *inst, const double x[]) {
-    ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) m->x[i] = i < m->n ? x[slot(m, i)] : 0.0;
-}
-
-void model_me_derivatives(Instance *inst, double dx[]) {
-    const ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) dx[i] = 0.0;
-    for (int i = 0; i < m->n; i++) {
-        double acc = m->A[i][0] * m->x[0];
-        for (int j = 1; j < m->n; j++) acc += m->A[i][j] * m->x[j];
-        for (int q = 0; q < m->inputs; q++) acc += m->B[q][i] * m->w[q];
-        dx[slot(m, i)] = acc;
-    }
-}
-
-void model_me_nominals(Instance *inst, double nominal[]) {
-    const ModelState *m = state_of(inst);
-    for (int i = 0; i < STATES_MAX; i++) nominal[i] = 1.0;
-    for (int i = 0; i < m->n; i++) nominal[slot(m, i)] = m->nominal[i];
-}
-
-/* dx/dt = A x + B w with w held between the samples: A alone; y and displacement C x. h and u_amp
- * are held after the first sample (u_amp follows the pole's state); before it they are
- * model_outputs' functions of u: the clip (1 inside +-u_max), the slew limit (0 where it limits),
- * the pole, Bouc-Wen's slope (bouc_wen_slope). */
-void model_me_directional(Instance *inst, const double s[], double d[]) {
-    const ModelState *m = state_of(inst);
-    const double *c = m->C;
-    double x[STATES_MAX], *dx = d + VR_FIRST_DERIVATIVE;
-    for (int i = 0; i < STATES_MAX; i++) x[i] = i < m->n ? s[VR_FIRST_STATE + slot(m, i)] : 0.0;
-    for (int i = 0; i < STATES_MAX; i++) dx[i] = 0.0;
-    for (int i = 0; i < m->n; i++) {
-        double acc = m->A[i][0] * x[0];
-        for (int j = 1; j < m->n; j++) acc += m->A[i][j] * x[j];
-        dx[slot(m, i)] = acc;
-    }
-    double ds = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
-    d[VR_y] = ds;
-    d[VR_displacement] = ds / m->sensor_gain;
-    if (m->me.samples) {
-        d[VR_u_amp] = m->pole ? x[m->n - 1] : 0.0;
-        d[VR_h] = 0.0;
+/* x(t) = Phi(tau) x_k + Gamma(tau) w_k at tau = t - t_k, the last tau's [Phi | Gamma] cached (the
+ * loop asks for the outputs at every solver stage); tau = 0: x_k itself, no expm. */
+static void state_at(ModelState *m, double tau, double x[]) {
+    if (tau == 0.0) {
+        for (int i = 0; i < m->n; i++) x[i] = m->x[i];
         return;
     }
-    double u = vars(inst)[VR_u], u_c = command(m, u);
-    int passes = -m->u_max < u && u < m->u_max && u_c == u; /* neither clipped nor slew-limited */
-    double du_amp = m->pole ? x[m->n - 1] : passes ? s[VR_u] : 0.0;
-    d[VR_u_amp] = du_amp;
-    d[VR_h] = m->hysteresis ? bouc_wen_slope(&m->bw, voltage(m, u_c)) * du_amp : 0.0;
+    if (!same_bits(tau, m->tau)) {
+        propagator_rows(m, tau, m->phi_gamma);
+        m->tau = tau;
+    }
+    advance(m, m->phi_gamma, m->w, x);
 }
 
-void model_me_event_indicators(Instance *inst, double z[]) { (void)inst, (void)z; }
-
-int model_me_step_event(Instance *inst) {
-    (void)inst;
-    return 0;
-}
-
-/* Before the first sample the outputs are the co-simulation kind's at k = 0. */
+/* Before the first sample the outputs are the co-simulation kind's at k = 0; then y = C x(t) +
+ * noise k, h held, u_amp the pole's state at t (or the held command). */
 void model_me_outputs(Instance *inst) {
     ModelState *m = state_of(inst);
     if (m->me.samples == 0) {
         model_outputs(inst);
         return;
     }
-    double *v = vars(inst);
-    const double *c = m->C, *x = m->x;
+    double *v = vars(inst), x[STATES_MAX];
+    double t_k = start_time_of(inst) + (double)(m->me.samples - 1) * MODEL_DEFAULT_STEP;
+    state_at(m, time_at(inst, 0) - t_k, x);
+    const double *c = m->C;
     double s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
     v[VR_y] = s + noise_at(m, m->me.samples - 1);
     v[VR_displacement] = s / m->sensor_gain;
     v[VR_h] = m->hysteresis ? m->bw.h : 0.0;
-    v[VR_u_amp] = voltage(m, m->u_last);
+    v[VR_u_amp] = m->pole ? x[m->n - 1] : m->u_last;
 }
 
+/* Each due sample: x over Ts with the held w (model_step's operations), then u(k) sampled. */
 void model_event_update(Instance *inst, int *states_changed) {
     ModelState *m = state_of(inst);
     *states_changed = 0;
-    for (; sampler_due(inst, &m->me, MODEL_DEFAULT_STEP); m->me.samples++)
+    for (; sampler_due(inst, &m->me, MODEL_DEFAULT_STEP); m->me.samples++) {
+        if (m->me.samples) {
+            double x[STATES_MAX];
+            if (m->dt != MODEL_DEFAULT_STEP) propagator(m, MODEL_DEFAULT_STEP);
+            advance(m, m->ad_bd, m->w, x);
+            for (int i = 0; i < m->n; i++) m->x[i] = x[i];
+        }
         sample_input(m, vars(inst)[VR_u], MODEL_DEFAULT_STEP, m->w);
+    }
 }
 
 double model_me_next_time_event(Instance *inst) { return sampler_next(inst, &state_of(inst)->me, MODEL_DEFAULT_STEP); }
+
+/* The outputs are functions of the time and the discrete state after the first sample: 0 along u.
+ * Before it they are model_outputs' functions of u: y and displacement not, u_amp through the
+ * clip (1 inside +-u_max) and the slew limit (0 where it limits) unless the pole holds it, h
+ * through Bouc-Wen's slope (bouc_wen_slope). */
+void model_me_directional(Instance *inst, const double s[], double d[]) {
+    const ModelState *m = state_of(inst);
+    d[VR_y] = d[VR_displacement] = d[VR_u_amp] = d[VR_h] = 0.0;
+    if (m->me.samples || m->pole) return;
+    double u = vars(inst)[VR_u], u_c = command(m, u);
+    int passes = -m->u_max < u && u < m->u_max && u_c == u; /* neither clipped nor slew-limited */
+    double du_amp = passes ? s[VR_u] : 0.0;
+    d[VR_u_amp] = du_amp;
+    d[VR_h] = m->hysteresis ? bouc_wen_slope(&m->bw, u_c) * du_amp : 0.0;
+}
 
 MODEL_NO_OWN_EVENTS
