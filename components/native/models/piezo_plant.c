@@ -17,6 +17,9 @@
 #define PI 3.141592653589793 /* Python's math.pi */
 #define STATES_MAX 7         /* P_n 4, the extra mode 2, the amplifier pole 1 */
 #define INPUTS_MAX 2         /* u_eff; or u_c and -h with the pole */
+#define ROWS_MAX (STATES_MAX * (STATES_MAX + INPUTS_MAX))
+#define HALVINGS_MAX 16 /* model exchange: [Phi | Gamma] of Ts / 2^j, j < HALVINGS_MAX */
+#define TAYLOR_TERMS 6  /* ... and of the remainder r, |M r| < 2^-9: the 7th term below 3e-23 */
 
 struct ModelState {
     double A[STATES_MAX][STATES_MAX]; /* components/model/plant.py augmented() */
@@ -27,10 +30,11 @@ struct ModelState {
     int hysteresis;
     uint64_t seed;
     /* a cache, consistent by itself: a rolled-back step need not restore it */
-    double dt;                                            /* step length of ad_bd (0: none yet) */
-    double ad_bd[STATES_MAX * (STATES_MAX + INPUTS_MAX)]; /* [Ad | Bd] rows of expm */
-    double tau;                                           /* model exchange: length of phi_gamma (0: none) */
-    double phi_gamma[STATES_MAX * (STATES_MAX + INPUTS_MAX)]; /* [Phi | Gamma](tau) between samples */
+    double dt;              /* step length of ad_bd (0: none yet) */
+    double ad_bd[ROWS_MAX]; /* [Ad | Bd] rows of expm */
+    /* model exchange (model_me_setup): [Phi | Gamma](Ts / 2^j), j = 0..halvings (-1: none) */
+    int halvings;
+    double halves[HALVINGS_MAX][ROWS_MAX];
     /* what a step changes (model_mutable_offset) */
     BoucWen bw;
     double x[STATES_MAX];
@@ -40,6 +44,8 @@ struct ModelState {
     /* model exchange: u sampled at the time events k Ts, the inputs of A, B held */
     Sampler me;
     double w[INPUTS_MAX];
+    double tau; /* x_tau = x(t_k + tau), the last one asked for (0: none) */
+    double x_tau[STATES_MAX];
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, bw);
@@ -52,17 +58,23 @@ static int hurwitz(const double c[5]) {
     return c1 > 0.0 && c2 > 0.0 && c3 > 0.0 && c4 > 0.0 && d2 > 0.0 && d2 * c3 - c1 * c1 * c4 > 0.0;
 }
 
-/* expm([[A, B], [0, 0]] dt): its first n rows are [Ad | Bd] (PiezoPlant.propagator), into out. */
-static void propagator_rows(const ModelState *m, double dt, double *out) {
+/* M = [[A, B], [0, 0]] dt, (n + inputs) square. */
+static void augmented_matrix(const ModelState *m, double dt, double *M) {
     int n = m->n, w = m->n + m->inputs;
-    double M[EXPM_MAX * EXPM_MAX], E[EXPM_MAX * EXPM_MAX];
     for (int i = 0; i < w * w; i++) M[i] = 0.0;
     for (int i = 0; i < n; i++) {
         for (int j = 0; j < n; j++) M[w * i + j] = m->A[i][j] * dt;
         for (int q = 0; q < m->inputs; q++) M[w * i + n + q] = m->B[q][i] * dt;
     }
+}
+
+/* expm([[A, B], [0, 0]] dt): its first n rows are [Ad | Bd] (PiezoPlant.propagator), into out. */
+static void propagator_rows(const ModelState *m, double dt, double *out) {
+    int w = m->n + m->inputs;
+    double M[EXPM_MAX * EXPM_MAX], E[EXPM_MAX * EXPM_MAX];
+    augmented_matrix(m, dt, M);
     expm(w, M, E);
-    for (int i = 0; i < n * w; i++) out[i] = E[i];
+    for (int i = 0; i < m->n * w; i++) out[i] = E[i];
 }
 
 /* The step's [Ad | Bd] of dt, kept with its length. */
@@ -72,12 +84,12 @@ static void propagator(ModelState *m, double dt) {
 }
 
 /* out = [Ad | Bd] [x; w]: each row left to right, as Python sums it (PiezoPlant.step). */
-static void advance(const ModelState *m, const double *a, const double w[], double out[]) {
+static void advance(const ModelState *m, const double *a, const double x[], const double w[], double out[]) {
     int states = m->n, width = m->n + m->inputs;
     for (int i = 0; i < states; i++) {
         const double *row = a + i * width;
-        double acc = row[0] * m->x[0];
-        for (int j = 1; j < states; j++) acc += row[j] * m->x[j];
+        double acc = row[0] * x[0];
+        for (int j = 1; j < states; j++) acc += row[j] * x[j];
         for (int q = 0; q < m->inputs; q++) acc += row[states + q] * w[q];
         out[i] = acc;
     }
@@ -248,7 +260,7 @@ int model_step(Instance *inst, long long n, double dt) {
     }
     double w[INPUTS_MAX], x[STATES_MAX];
     sample_input(m, vars(inst)[VR_u], dt, w);
-    advance(m, m->ad_bd, w, x);
+    advance(m, m->ad_bd, m->x, w, x);
     for (int i = 0; i < m->n; i++) m->x[i] = x[i];
     return 1;
 }
@@ -266,29 +278,77 @@ int model_step(Instance *inst, long long n, double dt) {
  * kind's bits (the event advances x by model_step's propagator and row sums).
  * The event at t_k advances x_(k-1) over Ts with w_(k-1) (none before the first sample), then
  * takes u(k): clip, slew limit, the Bouc-Wen jump by its closed form (sample_input), so h changes
- * at events only; the sensor noise sample k is drawn at the same event. */
+ * at events only; the sensor noise sample k is drawn at the same event.
+ * Between the events x(t) is asked for at every solver stage of a host's loop: tau is split into
+ * its binary digits of Ts, tau = sum_j b_j Ts / 2^j + r (each subtraction exact), and x goes through
+ * the [Phi | Gamma] of those halvings, computed once by expm, then by a short Taylor series over the
+ * remainder r, the balanced |M r| < 2^-9: some 12 products of a row block with a vector in place of
+ * an expm for every new tau. */
 
 int model_me_setup(Instance *inst) {
     ModelState *m = state_of(inst);
+    double M[EXPM_MAX * EXPM_MAX];
+    augmented_matrix(m, MODEL_DEFAULT_STEP, M);
+    int halvings = expm_squarings(m->n + m->inputs, M) + 8; /* balanced |M Ts / 2^halvings| < 2^-9 */
+    m->halvings = halvings < HALVINGS_MAX ? halvings : -1;  /* beyond: expm for each tau */
+    for (int j = 0; j <= m->halvings; j++) propagator_rows(m, ldexp(MODEL_DEFAULT_STEP, -j), m->halves[j]);
     m->me.samples = 0;
     m->w[0] = m->w[1] = 0.0;
+    m->tau = 0.0;
     return 1;
 }
 
 MODEL_ME_NO_STATES
 
-/* x(t) = Phi(tau) x_k + Gamma(tau) w_k at tau = t - t_k, the last tau's [Phi | Gamma] cached (the
- * loop asks for the outputs at every solver stage); tau = 0: x_k itself, no expm. */
-static void state_at(ModelState *m, double tau, double x[]) {
-    if (tau == 0.0) {
-        for (int i = 0; i < m->n; i++) x[i] = m->x[i];
-        return;
+/* out = the first rows of expm(M r) [x; w], TAYLOR_TERMS terms of the series summed in order. */
+static void taylor(const ModelState *m, double r, const double x[], double out[]) {
+    int n = m->n;
+    double t[STATES_MAX], next[STATES_MAX];
+    for (int i = 0; i < n; i++) {
+        double acc = m->A[i][0] * x[0];
+        for (int j = 1; j < n; j++) acc += m->A[i][j] * x[j];
+        for (int q = 0; q < m->inputs; q++) acc += m->B[q][i] * m->w[q];
+        t[i] = acc * r;
+        out[i] = x[i] + t[i];
     }
-    if (!same_bits(tau, m->tau)) {
-        propagator_rows(m, tau, m->phi_gamma);
-        m->tau = tau;
+    for (int k = 2; k <= TAYLOR_TERMS; k++) {
+        for (int i = 0; i < n; i++) {
+            double acc = m->A[i][0] * t[0];
+            for (int j = 1; j < n; j++) acc += m->A[i][j] * t[j];
+            next[i] = acc * r / (double)k;
+        }
+        for (int i = 0; i < n; i++) {
+            t[i] = next[i];
+            out[i] += t[i];
+        }
     }
-    advance(m, m->phi_gamma, m->w, x);
+}
+
+/* x(t_k + tau) = Phi(tau) x_k + Gamma(tau) w_k into x_tau, kept for the same tau; tau = 0: x_k. */
+static const double *state_at(ModelState *m, double tau) {
+    if (tau == 0.0) return m->x;
+    if (same_bits(tau, m->tau)) return m->x_tau;
+    if (m->halvings < 0 || !(tau > 0.0 && tau < 2.0 * MODEL_DEFAULT_STEP)) {
+        double rows[ROWS_MAX]; /* no table, or not between this sample and the next: expm itself */
+        propagator_rows(m, tau, rows);
+        advance(m, rows, m->x, m->w, m->x_tau);
+    } else {
+        double r = tau, z[STATES_MAX], next[STATES_MAX];
+        for (int i = 0; i < m->n; i++) z[i] = m->x[i];
+        for (int j = 0; j <= m->halvings; j++) {
+            double h = ldexp(MODEL_DEFAULT_STEP, -j);
+            if (r >= h) { /* h <= r < 2 h: r - h is exact (Sterbenz) */
+                advance(m, m->halves[j], z, m->w, next);
+                for (int i = 0; i < m->n; i++) z[i] = next[i];
+                r -= h;
+            }
+        }
+        if (r > 0.0) taylor(m, r, z, m->x_tau);
+        else
+            for (int i = 0; i < m->n; i++) m->x_tau[i] = z[i];
+    }
+    m->tau = tau;
+    return m->x_tau;
 }
 
 /* Before the first sample the outputs are the co-simulation kind's at k = 0; then y = C x(t) +
@@ -299,10 +359,9 @@ void model_me_outputs(Instance *inst) {
         model_outputs(inst);
         return;
     }
-    double *v = vars(inst), x[STATES_MAX];
+    double *v = vars(inst);
     double t_k = start_time_of(inst) + (double)(m->me.samples - 1) * MODEL_DEFAULT_STEP;
-    state_at(m, time_at(inst, 0) - t_k, x);
-    const double *c = m->C;
+    const double *x = state_at(m, time_at(inst, 0) - t_k), *c = m->C;
     double s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
     v[VR_y] = s + noise_at(m, m->me.samples - 1);
     v[VR_displacement] = s / m->sensor_gain;
@@ -318,10 +377,11 @@ void model_event_update(Instance *inst, int *states_changed) {
         if (m->me.samples) {
             double x[STATES_MAX];
             if (m->dt != MODEL_DEFAULT_STEP) propagator(m, MODEL_DEFAULT_STEP);
-            advance(m, m->ad_bd, m->w, x);
+            advance(m, m->ad_bd, m->x, m->w, x);
             for (int i = 0; i < m->n; i++) m->x[i] = x[i];
         }
         sample_input(m, vars(inst)[VR_u], MODEL_DEFAULT_STEP, m->w);
+        m->tau = 0.0; /* x_tau was of the last x_k */
     }
 }
 

@@ -54,9 +54,8 @@ static void balance(int n, double *B, double *d) {
     }
 }
 
-void expm(int n, const double *M, double *E) {
-    double B[EXPM_MAX * EXPM_MAX], X[EXPM_MAX * EXPM_MAX], T[EXPM_MAX * EXPM_MAX];
-    double W[EXPM_MAX * EXPM_MAX], S[EXPM_MAX * EXPM_MAX], d[EXPM_MAX];
+/* B = M balanced (d its scaling); the squarings s: the 1-norm of B / 2^s <= 1/2. */
+static int balanced(int n, const double *M, double *B, double *d) {
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) AT(B, i, j) = M[i * n + j];
     balance(n, B, d);
@@ -71,6 +70,18 @@ void expm(int n, const double *M, double *E) {
         frexp(norm, &s);
         s += 1;
     }
+    return s;
+}
+
+int expm_squarings(int n, const double *M) {
+    double B[EXPM_MAX * EXPM_MAX], d[EXPM_MAX];
+    return balanced(n, M, B, d);
+}
+
+void expm(int n, const double *M, double *E) {
+    double B[EXPM_MAX * EXPM_MAX], X[EXPM_MAX * EXPM_MAX], T[EXPM_MAX * EXPM_MAX];
+    double W[EXPM_MAX * EXPM_MAX], S[EXPM_MAX * EXPM_MAX], d[EXPM_MAX];
+    int s = balanced(n, M, B, d);
     double scale = ldexp(1.0, -s);
     for (int i = 0; i < n; i++)
         for (int j = 0; j < n; j++) {

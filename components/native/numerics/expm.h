@@ -7,4 +7,7 @@
 /* E = expm(M), n <= EXPM_MAX, row-major n x n; no allocation. */
 void expm(int n, const double *M, double *E);
 
+/* The squarings expm(n, M, .) takes: the balanced M's 1-norm is below 2^(s - 1) (0: at most 1/2). */
+int expm_squarings(int n, const double *M);
+
 #endif
