@@ -24,14 +24,15 @@ def _column(path, name):
 @pytest.mark.slow
 @pytest.mark.parametrize("topology", ["hinf", "dob"])
 def test_me_loop_equals_the_cs_loop_where_the_plant_is_the_only_continuous_block(native_fmu_dir, tmp_path, topology):
-    """Noise off, 0.2 s: y of the ME loop within 1e-6 of max |y| of the CS loop (measured: ~1e-11)."""
+    """Noise off, 0.2 s: no continuous state in either topology in ME (the plant's held-input closed form, the
+    sampled blocks), so y of the ME loop has the CS loop's bits."""
     common = ("--topology", topology, "--noise", "0", "--stop-time", "0.2", "--name", topology)
     for interface in ("cs", "me"):
         proc = _rdob_run(native_fmu_dir, tmp_path / interface, *common, "--interface", interface)
         assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     cs, me = (_column(tmp_path / i / f"{topology}.csv", "y") for i in ("cs", "me"))
     assert len(cs) == len(me) == 2001
-    assert np.max(np.abs(me - cs)) / np.max(np.abs(cs)) < 1e-6
+    assert me.tobytes() == cs.tobytes()
     record = json.loads((tmp_path / "me" / f"{topology}.json").read_text())
     assert record["interface"] == "me" and record["status"] == "ok" and record["fmu_kind"] == "native"
     assert record["solver"]["rtol"] == 1e-9 and record["solver"]["atol"] == 1e-12

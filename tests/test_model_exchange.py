@@ -5,8 +5,9 @@
    x(t) = x_p(t) + e^{A (t - t_k)} (x(t_k+) - x_p(t_k)) with x_R -> gamma x_R at every
    zero crossing t_k = k pi / w (x_p the linear steady state), and counts the crossings.
 2. PiezoPlant in ME driven by the same 10 kHz held input as its co-simulation kind
-   gives the same y to the solver's tolerance; HinfController and LinearFilter, whose
-   samples are time events, give the co-simulation bits.
+   gives its bits (no continuous state: the held-input closed form between the samples,
+   tests/test_plant_me_exact.py); HinfController and LinearFilter, whose samples are
+   time events, give the co-simulation bits.
 3. FMU states round-trip bit for bit in ME; refused ME calls give one line and leave
    the instance usable.
 4. Other people's hosts and tools run all six as ME: fmpy (CVode) in an empty
@@ -211,7 +212,7 @@ def test_plant_me_equals_the_cs_kind_driven_by_the_same_held_input(native_fmus, 
     for name in ("y", "displacement", "h"):                  # h: Bouc-Wen of v(t_k), a state with the pole
         error = float(np.max(np.abs(me[name] - cs[name])) / np.max(np.abs(cs[name])))
         print(f"PiezoPlant {parameters}: {name} max relative |ME - CS| = {error:.3g}")
-        assert error <= 1e-8, name
+        assert me[name].tobytes() == cs[name].tobytes(), (name, error)
 
 
 @pytest.mark.parametrize("model,signal", [
