@@ -19,7 +19,7 @@
 #define INPUTS_MAX 2         /* u_eff; or u_c and -h with the pole */
 #define ROWS_MAX (STATES_MAX * (STATES_MAX + INPUTS_MAX))
 #define HALVINGS_MAX 16 /* model exchange: [Phi | Gamma] of Ts / 2^j, j < HALVINGS_MAX */
-#define TAYLOR_TERMS 6  /* ... and of the remainder r, |M r| < 2^-9: the 7th term below 3e-23 */
+#define TAYLOR_TERMS 5  /* ... and of the remainder r, |M r| < 2^-9: the 6th term below 2e-19 */
 
 struct ModelState {
     double A[STATES_MAX][STATES_MAX]; /* components/model/plant.py augmented() */
@@ -282,7 +282,7 @@ int model_step(Instance *inst, long long n, double dt) {
  * Between the events x(t) is asked for at every solver stage of a host's loop: tau is split into
  * its binary digits of Ts, tau = sum_j b_j Ts / 2^j + r (each subtraction exact), and x goes through
  * the [Phi | Gamma] of those halvings, computed once by expm, then by a short Taylor series over the
- * remainder r, the balanced |M r| < 2^-9: some 12 products of a row block with a vector in place of
+ * remainder r, the balanced |M r| < 2^-9: some 11 products of a row block with a vector in place of
  * an expm for every new tau. */
 
 int model_me_setup(Instance *inst) {
@@ -333,11 +333,10 @@ static const double *state_at(ModelState *m, double tau) {
         propagator_rows(m, tau, rows);
         advance(m, rows, m->x, m->w, m->x_tau);
     } else {
-        double r = tau, z[STATES_MAX], next[STATES_MAX];
+        double r = tau, h = MODEL_DEFAULT_STEP, z[STATES_MAX], next[STATES_MAX];
         for (int i = 0; i < m->n; i++) z[i] = m->x[i];
-        for (int j = 0; j <= m->halvings; j++) {
-            double h = ldexp(MODEL_DEFAULT_STEP, -j);
-            if (r >= h) { /* h <= r < 2 h: r - h is exact (Sterbenz) */
+        for (int j = 0; j <= m->halvings; j++, h *= 0.5) { /* h = Ts / 2^j, exactly */
+            if (r >= h) {                                  /* h <= r < 2 h: r - h is exact (Sterbenz) */
                 advance(m, m->halves[j], z, m->w, next);
                 for (int i = 0; i < m->n; i++) z[i] = next[i];
                 r -= h;
