@@ -259,4 +259,3 @@ def test_me_loop_without_continuous_states_is_the_cs_loop_bit_for_bit(native_fmu
     assert set(me.signals) == set(cs.signals)
     for column in cs.signals:
         assert me.signals[column].tobytes() == cs.signals[column].tobytes(), column
-
