@@ -201,7 +201,9 @@ def test_me_outputs_at_the_samples_are_the_cs_bits(native_fmus, tmp_path, parame
         fmu.terminate()
         fmu.freeInstance()
     got_cs, got_me = np.array(got_cs), np.array(got_me)
-    assert np.max(np.abs(got_cs[:, 2])) > 0 and np.max(np.abs(got_cs[:, 3])) == paper.AMPLIFIER_LIMIT or parameters
+    assert np.max(np.abs(got_cs[:, 2])) > 0                                    # the hysteresis is in it
+    if not parameters:
+        assert np.max(np.abs(got_cs[:, 3])) == paper.AMPLIFIER_LIMIT             # and the clip
     assert got_me.tobytes() == got_cs.tobytes()
     assert moved >= steps - 2
 
