@@ -20,6 +20,7 @@
 #define ROWS_MAX (STATES_MAX * (STATES_MAX + INPUTS_MAX))
 #define HALVINGS_MAX 16 /* model exchange: [Phi | Gamma] of Ts / 2^j, j < HALVINGS_MAX */
 #define TAYLOR_TERMS 5  /* ... and of the remainder r, |M r| < 2^-9: the 6th term below 2e-19 */
+#define POLY_MAX 26     /* y(t_k + tau) as a polynomial in tau - Ts/2: at most 26 Taylor terms */
 
 struct ModelState {
     double A[STATES_MAX][STATES_MAX]; /* components/model/plant.py augmented() */
@@ -34,6 +35,7 @@ struct ModelState {
     double ad_bd[ROWS_MAX]; /* [Ad | Bd] rows of expm */
     /* model exchange (model_me_setup): [Phi | Gamma](Ts / 2^j), j = 0..halvings (-1: none) */
     int halvings;
+    int poly_terms; /* terms of y's polynomial: 18 for a balanced |M Ts / 2| < 1, 26 below 2, else 0 (none) */
     double halves[HALVINGS_MAX][ROWS_MAX];
     /* what a step changes (model_mutable_offset) */
     BoucWen bw;
@@ -46,6 +48,8 @@ struct ModelState {
     double w[INPUTS_MAX];
     double tau; /* x_tau = x(t_k + tau), the last one asked for (0: none) */
     double x_tau[STATES_MAX];
+    int poly_ready;                            /* y_poly and v_poly are of this x_k and w_k */
+    double y_poly[POLY_MAX], v_poly[POLY_MAX]; /* C and the pole's row of M^j z(Ts/2) / j! */
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, bw);
@@ -291,6 +295,9 @@ int model_me_setup(Instance *inst) {
     augmented_matrix(m, MODEL_DEFAULT_STEP, M);
     int halvings = expm_squarings(m->n + m->inputs, M) + 8; /* balanced |M Ts / 2^halvings| < 2^-9 */
     m->halvings = halvings < HALVINGS_MAX ? halvings : -1;  /* beyond: expm for each tau */
+    m->poly_terms = halvings - 8 <= 2 ? 18 : halvings - 8 == 3 ? 26 : 0;
+    if (m->halvings < 1) m->poly_terms = 0;
+    m->poly_ready = 0;
     for (int j = 0; j <= m->halvings; j++) propagator_rows(m, ldexp(MODEL_DEFAULT_STEP, -j), m->halves[j]);
     m->me.samples = 0;
     m->w[0] = m->w[1] = 0.0;
@@ -350,6 +357,37 @@ static const double *state_at(ModelState *m, double tau) {
     return m->x_tau;
 }
 
+/* The Taylor coefficients of C x and of the pole's state at t_k + Ts/2: z(Ts/2) through the
+ * halving's [Phi | Gamma], then t_j = M^j z / j! as in taylor(). */
+static void polynomial(ModelState *m) {
+    int n = m->n;
+    double t[STATES_MAX], next[STATES_MAX];
+    const double *c = m->C;
+    advance(m, m->halves[1], m->x, m->w, t);
+    for (int k = 0; k < m->poly_terms; k++) {
+        if (k) {
+            for (int i = 0; i < n; i++) {
+                double acc = m->A[i][0] * t[0];
+                for (int j = 1; j < n; j++) acc += m->A[i][j] * t[j];
+                if (k == 1)
+                    for (int q = 0; q < m->inputs; q++) acc += m->B[q][i] * m->w[q];
+                next[i] = acc / (double)k;
+            }
+            for (int i = 0; i < n; i++) t[i] = next[i];
+        }
+        m->y_poly[k] = c[0] * t[0] + c[1] * t[1] + c[2] * t[2] + c[3] * t[3];
+        m->v_poly[k] = t[n - 1];
+    }
+    m->poly_ready = 1;
+}
+
+/* sum_k p[k] d^k by Horner. */
+static double horner(const double *p, int terms, double d) {
+    double acc = p[terms - 1];
+    for (int k = terms - 2; k >= 0; k--) acc = acc * d + p[k];
+    return acc;
+}
+
 /* Before the first sample the outputs are the co-simulation kind's at k = 0; then y = C x(t) +
  * noise k, h held, u_amp the pole's state at t (or the held command). */
 void model_me_outputs(Instance *inst) {
@@ -358,14 +396,23 @@ void model_me_outputs(Instance *inst) {
         model_outputs(inst);
         return;
     }
-    double *v = vars(inst);
+    double *v = vars(inst), s, amp;
     double t_k = start_time_of(inst) + (double)(m->me.samples - 1) * MODEL_DEFAULT_STEP;
-    const double *x = state_at(m, time_at(inst, 0) - t_k), *c = m->C;
-    double s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+    double tau = time_at(inst, 0) - t_k;
+    if (tau > 0.0 && tau <= MODEL_DEFAULT_STEP * (1.0 + 0x1p-10) && m->poly_terms) { /* this interval */
+        if (!m->poly_ready) polynomial(m);
+        double d = tau - 0.5 * MODEL_DEFAULT_STEP;
+        s = horner(m->y_poly, m->poly_terms, d);
+        amp = m->pole ? horner(m->v_poly, m->poly_terms, d) : m->u_last;
+    } else {
+        const double *x = state_at(m, tau), *c = m->C;
+        s = c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3] * x[3];
+        amp = m->pole ? x[m->n - 1] : m->u_last;
+    }
     v[VR_y] = s + noise_at(m, m->me.samples - 1);
     v[VR_displacement] = s / m->sensor_gain;
     v[VR_h] = m->hysteresis ? m->bw.h : 0.0;
-    v[VR_u_amp] = m->pole ? x[m->n - 1] : m->u_last;
+    v[VR_u_amp] = amp;
 }
 
 /* Each due sample: x over Ts with the held w (model_step's operations), then u(k) sampled. */
@@ -380,7 +427,8 @@ void model_event_update(Instance *inst, int *states_changed) {
             for (int i = 0; i < m->n; i++) m->x[i] = x[i];
         }
         sample_input(m, vars(inst)[VR_u], MODEL_DEFAULT_STEP, m->w);
-        m->tau = 0.0; /* x_tau was of the last x_k */
+        m->tau = 0.0; /* x_tau and the polynomials were of the last x_k */
+        m->poly_ready = 0;
     }
 }
 
