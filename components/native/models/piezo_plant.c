@@ -277,17 +277,19 @@ int model_step(Instance *inst, long long n, double dt) {
  * and x_k is a discrete state. This realization rather than states for the importer's solver:
  * the samples change no state, so an importer neither stops nor restarts its solver there
  * (FMI 2.0.4: valuesOfContinuousStatesChanged false) and integrates across the jumps of w;
- * fmusim's CVODE was 2 % off at its default tolerance, and no nominal fixes a missed jump.
+ * with the plant as continuous states fmusim's CVODE is 2 % off at its default tolerance, and no
+ * nominal fixes a missed jump.
  * Held input, closed form: exact at any tolerance, and x(t_k), y(t_k) have the co-simulation
  * kind's bits (the event advances x by model_step's propagator and row sums).
  * The event at t_k advances x_(k-1) over Ts with w_(k-1) (none before the first sample), then
  * takes u(k): clip, slew limit, the Bouc-Wen jump by its closed form (sample_input), so h changes
  * at events only; the sensor noise sample k is drawn at the same event.
- * Between the events x(t) is asked for at every solver stage of a host's loop: tau is split into
- * its binary digits of Ts, tau = sum_j b_j Ts / 2^j + r (each subtraction exact), and x goes through
- * the [Phi | Gamma] of those halvings, computed once by expm, then by a short Taylor series over the
- * remainder r, the balanced |M r| < 2^-9: some 11 products of a row block with a vector in place of
- * an expm for every new tau. */
+ * Between the events the outputs are asked for at every solver stage of a host's loop: y and the
+ * pole's state are their Taylor polynomials in tau - Ts/2 (poly_terms terms, the coefficients once
+ * per interval from x(t_k + Ts/2)), some 40 operations in place of an expm for every new tau. Other
+ * times, or a plant too fast for POLY_MAX terms: tau split into its binary digits of Ts, tau =
+ * sum_j b_j Ts / 2^j + r (each subtraction exact), x through the [Phi | Gamma] of those halvings,
+ * computed once by expm, then a short Taylor series over the remainder r, the balanced |M r| < 2^-9. */
 
 int model_me_setup(Instance *inst) {
     ModelState *m = state_of(inst);
