@@ -56,6 +56,7 @@ def fmu_dir(native_fmus, tmp_path_factory):
 
 
 def test_each_point_after_others_in_one_process_equals_a_fresh_run(fmu_dir):
+    master._PLANS.clear()       # plans that other tests of this process (an xdist worker's) left are not this test's
     orchestrator.run("rdob1", stop_time=0.01, native=True, fmu_dir=fmu_dir)     # the instances and a plan exist
     plans = set()
     for settings, expected in zip(POINTS, STATUSES):
