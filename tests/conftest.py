@@ -1,6 +1,8 @@
 """Shared fixtures: the six FMUs of each kind, built once per test run (once for all pytest-xdist
 workers too); the independent tools and C hosts; the BLAS kernels. Plain helpers are in helpers.py."""
+import hashlib
 import importlib.util
+import json
 import os
 import shutil
 import subprocess
@@ -12,7 +14,8 @@ from filelock import FileLock
 
 import c_host
 from components.packaging.pythonfmu_build import build_all
-from helpers import KERNELS, MODELS, PLAIN_PATH, TOOLS, blas_kernel, numpy_avx512_off, shared_folder
+from helpers import (KERNELS, MODELS, PLAIN_PATH, TOOLS, blas_kernel, export_loop_fmu, numpy_avx512_off,
+                     shared_folder)
 from orchestrator.cosim.fmu import Instance
 
 
@@ -138,6 +141,33 @@ def native3_fmus(tmp_path_factory):
     """{model name: path} of freshly built FMI 3.0 native FMUs."""
     from components.packaging.native_build import build_native
     return _fmus_in(built_once(tmp_path_factory, "native3", lambda folder: build_native(folder, fmi_version=3)))
+
+
+LOOP_STOP = 0.1
+"""[s] the default experiment's stop time of the loop FMUs of loop_fmu: the binary does not depend on it (only
+modelDescription.xml's DefaultExperiment does), and every test gives its runs their own stop time."""
+
+
+def _without_default_version(args):
+    """``args`` without "--fmi-version 2", the default: the FMU of both spellings is exported once."""
+    named = list(args)
+    for i in range(len(named) - 1):
+        if named[i:i + 2] == ["--fmi-version", "2"]:
+            return named[:i] + named[i + 2:]
+    return named
+
+
+@pytest.fixture(scope="session")
+def loop_fmu(native_fmu_dir, tmp_path_factory):
+    """loop_fmu(topology, *args, stop=LOOP_STOP) -> the path of the loop FMU `rdob export-fmu --this-platform`
+    writes (args: more options; stop: --stop-time, None for the command's default), exported once per test run
+    for all modules and workers: each export compiles the loop with zig -O3 -flto (4-5 s)."""
+    def make(topology, *args, stop=LOOP_STOP):
+        key = hashlib.sha256(json.dumps([topology, _without_default_version(args), stop]).encode()).hexdigest()[:16]
+        _, (path,) = built_once(tmp_path_factory, f"loop-{topology}-{key}", lambda folder: [
+            export_loop_fmu(native_fmu_dir, folder / f"{topology}.fmu", topology, *args, stop=stop)])
+        return path
+    return make
 
 
 @pytest.fixture

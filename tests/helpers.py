@@ -253,18 +253,11 @@ def fmusim_me(fmu, rows, stop, out, tolerance=None):
     return subprocess.run(command, capture_output=True, text=True, timeout=300, env=PLAIN_PATH)
 
 
-def loop_fmu_exporter(fmu_dir, folder, stop):
-    """make(topology, *args) -> the path of the loop FMU `rdob export-fmu --this-platform` wrote into ``folder``
-    (args: more options), each exported once; the FMUs of ``fmu_dir``, default stop time ``stop``."""
+def export_loop_fmu(fmu_dir, out, topology, *args, stop=None):
+    """Write the loop FMU of ``topology`` with `rdob export-fmu --this-platform` to ``out`` (args: more options), from
+    the FMUs of ``fmu_dir``, its default experiment ending at ``stop`` (None: the command's default); ``out``."""
     from orchestrator.cli import main
-    made = {}
-
-    def make(topology, *args):
-        key = (topology, *args)
-        if key not in made:
-            out = Path(folder) / f"{topology}-{len(made)}.fmu"
-            assert main(["export-fmu", "--topology", topology, "--out", str(out), "--fmu-dir", str(fmu_dir),
-                         "--stop-time", str(stop), "--this-platform", *args]) == 0
-            made[key] = out
-        return made[key]
-    return make
+    times = [] if stop is None else ["--stop-time", str(stop)]
+    assert main(["export-fmu", "--topology", topology, "--out", str(out), "--fmu-dir", str(fmu_dir), *times,
+                 "--this-platform", *args]) == 0
+    return out

@@ -19,7 +19,7 @@ from fmpy.fmi2 import FMU2Slave
 from orchestrator.cli import main
 from orchestrator.experiment import Experiment, run
 from orchestrator.topologies import choices
-from helpers import PLAIN_PATH, SUMMARY, loop_fmu_exporter, read_omsimulator_csv, tool
+from helpers import PLAIN_PATH, SUMMARY, read_omsimulator_csv, tool
 
 # the quick tier leaves these out: every loop FMU here is a zig -O3 -flto compile of the loop (4-5 s)
 pytestmark = pytest.mark.slow
@@ -29,9 +29,10 @@ TS = 1e-4
 
 
 @pytest.fixture(scope="module")
-def export(native_fmu_dir, tmp_path_factory):
-    """export(topology, *args) -> the path of the FMU `rdob export-fmu` wrote (args: more options)."""
-    return loop_fmu_exporter(native_fmu_dir, tmp_path_factory.mktemp("loop_fmus"), STOP)
+def export(loop_fmu):
+    """export(topology, *args) -> the path of the FMU `rdob export-fmu` wrote (args: more options), exported once
+    for the whole test run (conftest.loop_fmu)."""
+    return lambda topology, *args: loop_fmu(topology, *args, stop=STOP)
 
 
 def native_run(native_fmu_dir, topology, **settings):

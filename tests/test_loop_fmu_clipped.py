@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 from fmpy.fmi2 import FMU2Slave
 
-from orchestrator.cli import main
 from orchestrator.experiment import Experiment, run
 
 # the quick tier leaves these out: every loop FMU here is a zig -O3 -flto compile of the loop (4-5 s)
@@ -35,10 +34,8 @@ def slave(path, name):
 
 
 @pytest.mark.parametrize("topology", ["dob", "rdob1"])
-def test_the_controller_with_u_amp_closed_around_the_plant_gives_the_runs_bits(native_fmu_dir, tmp_path, topology):
-    path = tmp_path / "controller.fmu"
-    assert main(["export-fmu", "--topology", topology, "--controller", "--dob-input", "clipped", "--out", str(path),
-                 "--fmu-dir", str(native_fmu_dir), "--stop-time", str(STOP), "--this-platform"]) == 0
+def test_the_controller_with_u_amp_closed_around_the_plant_gives_the_runs_bits(loop_fmu, native_fmu_dir, topology):
+    path = loop_fmu(topology, "--controller", "--dob-input", "clipped", stop=STOP)
     signals = run(topology, native=True, stop_time=STOP, fmu_dir=native_fmu_dir, dob_input="clipped",
                   overrides={"plant": AMPLIFIER}).signals
     commanded = run(topology, native=True, stop_time=STOP, fmu_dir=native_fmu_dir,
@@ -80,16 +77,15 @@ def test_the_controller_with_u_amp_closed_around_the_plant_gives_the_runs_bits(n
     assert np.array_equal(u_p, signals["u_p"])
 
 
-def test_omsimulator_closes_the_controller_with_u_amp_around_the_plant(native_fmu_dir, omsimulator, tmp_path):
+def test_omsimulator_closes_the_controller_with_u_amp_around_the_plant(loop_fmu, native_fmu_dir, omsimulator,
+                                                                       tmp_path):
     """The SSP of loop_fmu.closed_loop_ssp wires plant.u_amp -> controller.u_amp too; OMSimulator's own master runs
     its 1000 whole steps (the stop time they reach, helpers.omsimulator_stop_time) without a warning or an error,
     and the plant's y in its .mat result is the run's bit for bit."""
     from helpers import PLAIN_PATH, omsimulator_stop_time, read_omsimulator_mat
     from orchestrator.experiment import Kind
     from orchestrator.export.loop_fmu import closed_loop_ssp
-    path = tmp_path / "controller.fmu"
-    assert main(["export-fmu", "--topology", "dob", "--controller", "--dob-input", "clipped", "--out", str(path),
-                 "--fmu-dir", str(native_fmu_dir), "--stop-time", str(STOP), "--this-platform"]) == 0
+    path = loop_fmu("dob", "--controller", "--dob-input", "clipped", stop=STOP)
     experiment = Experiment("dob", kind=Kind(native=True), stop_time=STOP, fmu_dir=native_fmu_dir,
                             dob_input="clipped", overrides={"plant": AMPLIFIER})
     ssp = closed_loop_ssp(experiment, path, tmp_path / "closed.ssp")

@@ -14,7 +14,6 @@ from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2Ca
 from fmpy.fmi3 import FMU3Slave
 
 from orchestrator.experiment import run
-from helpers import loop_fmu_exporter
 
 # the quick tier leaves these out: every loop FMU here is a zig -O3 -flto compile of the loop (4-5 s)
 pytestmark = pytest.mark.slow
@@ -24,8 +23,10 @@ OUTPUTS = ("y", "u_p", "d_hat", "reset_count")
 
 
 @pytest.fixture(scope="module")
-def export(native_fmu_dir, tmp_path_factory):
-    return loop_fmu_exporter(native_fmu_dir, tmp_path_factory.mktemp("loop_state"), STOP)
+def export(loop_fmu):
+    """The loop FMUs of conftest.loop_fmu, exported once for the whole test run: their default experiment's stop
+    time is not STOP, but every run here is given its own."""
+    return loop_fmu
 
 
 class Loop:

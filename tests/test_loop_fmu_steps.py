@@ -13,7 +13,6 @@ import pytest
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
 from orchestrator.experiment import run
-from helpers import loop_fmu_exporter
 
 # the quick tier leaves these out: every loop FMU here is a zig -O3 -flto compile of the loop (4-5 s)
 pytestmark = pytest.mark.slow
@@ -22,8 +21,10 @@ STOP, TS = 0.05, 1e-4
 
 
 @pytest.fixture(scope="module")
-def export(native_fmu_dir, tmp_path_factory):
-    return loop_fmu_exporter(native_fmu_dir, tmp_path_factory.mktemp("loop_steps"), STOP)
+def export(loop_fmu):
+    """The loop FMUs of conftest.loop_fmu, exported once for the whole test run: their default experiment's stop
+    time is not STOP, but every run here is given its own."""
+    return loop_fmu
 
 
 def last_instant(t):

@@ -30,19 +30,17 @@ PORTS = {"y": "plant.y", "u_p": "controller.u_p", "e": "controller.e", "d_hat": 
 
 
 @pytest.fixture(scope="module")
-def closed(native_fmu_dir, tmp_path_factory):
-    """closed(topology, with_reference, fmi_version) -> (the closed-loop SSP, the experiment), each written once."""
+def closed(loop_fmu, native_fmu_dir, tmp_path_factory):
+    """closed(topology, with_reference, fmi_version) -> (the closed-loop SSP, the experiment), each written once;
+    the controller FMUs exported once for the whole test run (conftest.loop_fmu)."""
     folder = tmp_path_factory.mktemp("oms_closed")
     made = {}
 
     def make(topology, with_reference, fmi_version=2):
         key = (topology, with_reference, fmi_version)
         if key not in made:
-            fmu = folder / f"{topology}-{len(made)}.fmu"
             extra = ["--with-reference"] if with_reference else []
-            assert main(["export-fmu", "--topology", topology, "--controller", *extra, "--out", str(fmu),
-                         "--fmi-version", str(fmi_version), "--fmu-dir", str(native_fmu_dir),
-                         "--stop-time", str(STOP), "--this-platform"]) == 0
+            fmu = loop_fmu(topology, "--controller", *extra, "--fmi-version", str(fmi_version), stop=STOP)
             experiment = Experiment(topology, kind=Kind(native=True), stop_time=STOP, fmu_dir=native_fmu_dir)
             made[key] = closed_loop_ssp(experiment, fmu, folder / f"{topology}-{len(made)}.ssp"), experiment
         return made[key]
@@ -155,16 +153,14 @@ def test_with_reference_without_controller_is_one_line(native_fmu_dir, tmp_path,
     assert not out.exists()
 
 
-def test_omsimulator_reaches_stop_time_1_with_a_step_that_advances_no_loop(closed, native_fmu_dir, omsimulator,
-                                                                             tmp_path):
+def test_omsimulator_reaches_stop_time_1_with_a_step_that_advances_no_loop(closed, loop_fmu, native_fmu_dir,
+                                                                             omsimulator, tmp_path):
     """--stopTime=1: OMSimulator's 10 000 summed steps end at 0.9999999999999062 s and it adds a step of
     9.4e-14 s. The loop FMUs take it as no step: no error, the whole-loop rdob1 FMU's
     y and the two-FMU rdob2 SSP's plant.y at the 10 001 whole steps are the run's bits, and the whole loop's
     extra row at 1 s is its last one again."""
     steps = 10_000
-    whole = tmp_path / "rdob1.fmu"
-    assert main(["export-fmu", "--topology", "rdob1", "--out", str(whole), "--fmu-dir", str(native_fmu_dir),
-                 "--this-platform"]) == 0
+    whole = loop_fmu("rdob1", stop=None)
     cases = (("rdob1", whole, ("--mode=cs", f"--stepSize={TS}"), "y"), ("rdob2", closed("rdob2", True)[0], (),
                                                                         "plant.y"))
     for topology, model, options, port in cases:
