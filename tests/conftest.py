@@ -29,7 +29,6 @@ ONE_WORKER = {
     "test_crosscheck.py": "the cross-check folders written once per kind (xc)",
     "test_c_host_me.py": "each host job run once (runs)",
     "test_c_host_fmi3.py": "the FMI 3.0 host built and each job run once (host3, runs, me_runs)",
-    "test_oms_closed_loop.py": "each controller FMU and its SSP exported once (closed)",
 }
 """{test module: what its module-scoped fixtures make}: under pytest-xdist such a module runs on one
 worker (--dist loadgroup), so that is made once and not once per worker."""
@@ -59,11 +58,13 @@ def _group(item):
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
     """Each test's xdist_group; the wall-clock group first, so that its minutes on one worker overlap
-    the rest of the suite on the others instead of trailing it."""
+    the rest of the suite on the others instead of trailing it; then the modules holding a test marked slow
+    (whole modules, so that a module fixture is made once), so that the many short tests fill the workers' ends."""
     for item in items:
         if _group(item):
             item.add_marker(pytest.mark.xdist_group(_group(item)))
-    items.sort(key=lambda item: _group(item) != "wall-clock")
+    long = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: (_group(item) != "wall-clock", item.path not in long))
 
 
 def built_once(tmp_path_factory, name, make):
@@ -78,6 +79,12 @@ def built_once(tmp_path_factory, name, make):
             made = make(folder) or ()
             done.write_text("".join(f"{Path(p).name}\n" for p in made))
     return folder, [folder / line for line in done.read_text().splitlines()]
+
+
+@pytest.fixture(scope="session")
+def built(tmp_path_factory):
+    """built(name, make) -> built_once's (folder, [paths]): what a module's fixture makes once for all workers."""
+    return lambda name, make: built_once(tmp_path_factory, name, make)
 
 
 def _fmus_in(built):

@@ -59,6 +59,7 @@ def test_bad_input_gives_one_line_and_changes_nothing(workdir, args, says):
     assert snapshot(workdir) == before
 
 
+@pytest.mark.slow
 def test_build_into_an_unwritable_folder_is_one_line(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")

@@ -74,6 +74,7 @@ def test_corrupt_and_unsafe_fmus_give_one_line(fmu_dir, tmp_path):
     assert (fmu_dir / "PiezoPlant.fmu").stat().st_mtime_ns == plant
 
 
+@pytest.mark.slow
 def test_missing_fmus_are_built_and_an_unwritable_folder_is_one_line(tmp_path):
     fresh = tmp_path / "fresh"
     proc = rdob("run", "--topology", "hinf", "--stop-time", "0.01", "--fmu-dir", str(fresh),

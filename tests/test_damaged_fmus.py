@@ -101,7 +101,7 @@ def test_rdob_info_describes_a_sound_fmu_of_another_tool(fmus, tmp_path):
     assert proc.stdout.startswith("CgLp  (FMI 2.0 co-simulation")
 
 
-@pytest.fixture(params=["native", "pythonfmu"])
+@pytest.fixture(params=[pytest.param("native", marks=pytest.mark.slow), "pythonfmu"])   # native: every platform
 def kind(request):
     return request.param
 

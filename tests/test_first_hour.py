@@ -26,6 +26,7 @@ def one_line(proc):
 
 
 # --- 1. the defaults follow what the user just built -------------------------------------------
+@pytest.mark.slow
 def test_a_run_after_the_native_build_runs_native_and_builds_nothing_else(tmp_path):
     """The README's block in a fresh folder: `rdob build --native`, then `rdob run` of one set-up."""
     built = rdob("build", "--native", cwd=tmp_path)
@@ -117,6 +118,7 @@ def test_info_without_a_path_lists_the_fmus_and_says_how_to_look_at_one(native_f
 
 
 # --- 4. files and folders ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_git_ignores_what_the_readmes_commands_write(native_fmus, tmp_path):
     """A repository with this .gitignore: after `rdob build --fmi-version 3`, a run and an SSP export
     in its folder, git status is empty."""
@@ -142,6 +144,7 @@ def test_git_ignores_what_the_readmes_commands_write(native_fmus, tmp_path):
     assert status.stdout == "", status.stdout
 
 
+@pytest.mark.slow
 def test_a_missing_fmu_dir_is_named_and_a_file_is_refused(tmp_path):
     fmu_dir = tmp_path / "typo"
     proc = rdob("export-ssp", "--topology", "hinf", "--fmu-dir", str(fmu_dir), "--out", str(tmp_path / "h.ssp"))

@@ -37,7 +37,8 @@ DRIVER = Path(__file__).parent / "hosts" / "lifecycles.py"
 def test_400_lifecycles_under_load_never_abort(fmus, native_fmus):
     """200 processes with refusals and 200 without, 8 at a time beside two busy loops."""
     paths = [str(kinds[m]) for kinds in (fmus, native_fmus) for m in ("PiezoPlant", "HinfController", "CgLp")]
-    busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    # at the lowest priority: they fill every moment the cores would idle, and leave the other tests' CPU alone
+    busy = [subprocess.Popen([sys.executable, "-c", "import os; os.nice(19)\nwhile True: pass"]) for _ in range(2)]
     try:
         proc = subprocess.run([sys.executable, str(DRIVER), json.dumps(paths), "400", "8"],
                               capture_output=True, text=True, timeout=1200)

@@ -49,15 +49,19 @@ def version(request):
 
 
 @pytest.fixture(scope="module")
-def loop(native_fmu_dir, version, tmp_path_factory):
-    """The rdob1 loop FMU of ``version`` with every platform's binary, unzipped (c_host.Unzipped)."""
+def loop(native_fmu_dir, version, built, tmp_path_factory):
+    """The rdob1 loop FMU of ``version`` with every platform's binary, unzipped (c_host.Unzipped); exported once
+    for all workers (every platform's compile of the loop: 20-50 s)."""
     if toolchains.missing_platforms():
         pytest.skip(f"no compiler here for {toolchains.missing_platforms()}")
-    folder = tmp_path_factory.mktemp(f"loop-platforms{version}")
-    path = folder / "rdob1.fmu"
-    assert main(["export-fmu", "--topology", "rdob1", "--out", str(path), "--fmu-dir", str(native_fmu_dir),
-                 "--stop-time", str(STOP), "--fmi-version", str(version)]) == 0
-    return c_host.Unzipped(path, folder / "unzipped")
+
+    def export(folder):
+        path = folder / "rdob1.fmu"
+        assert main(["export-fmu", "--topology", "rdob1", "--out", str(path), "--fmu-dir", str(native_fmu_dir),
+                     "--stop-time", str(STOP), "--fmi-version", str(version)]) == 0
+        return [path]
+    _, (path,) = built(f"loop-platforms{version}", export)
+    return c_host.Unzipped(path, tmp_path_factory.mktemp(f"loop-platforms{version}") / "unzipped")
 
 
 def job(fmu, folder, library, windows=False):

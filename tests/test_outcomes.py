@@ -33,8 +33,8 @@ def fmu_dir(fmus, tmp_path_factory):
     return folder
 
 
-def run_one(fmu_dir, out, *args):
-    proc = rdob("run", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu", "--out", str(out), *args)
+def run_one(fmu_dir, out, *args, kind=("--kind", "pythonfmu")):
+    proc = rdob("run", "--fmu-dir", str(fmu_dir), *kind, "--out", str(out), *args)
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     return proc
 
@@ -74,6 +74,7 @@ def test_largest_voltage_ignores_counters_and_other_units():
 
 
 # ---------------------------------------------------- the published designs, as runs
+@pytest.mark.slow
 def test_rdob1_as_published_is_bounded(fmu_dir, tmp_path):
     """RMS e 182 nm measured by an independent re-implementation (seed 0, 1 s)."""
     proc = run_one(fmu_dir, tmp_path, "--topology", "rdob1", "--stop-time", "1")
@@ -88,6 +89,7 @@ def test_rdob1_as_published_is_bounded(fmu_dir, tmp_path):
     assert record["status_criteria"]["ok"] == outcome.CRITERIA["ok"]
 
 
+@pytest.mark.slow
 def test_rdob2_as_published_is_a_saturated_limit_cycle(fmu_dir, tmp_path):
     run_one(fmu_dir, tmp_path, "--topology", "rdob2")
     record = json.loads((tmp_path / "rdob2.json").read_text())
@@ -107,10 +109,11 @@ def test_a_run_beyond_the_bound_is_diverged_with_time_and_signal(fmu_dir, tmp_pa
     assert all(k in record["metrics"] for k in METRICS)                        # metrics of what it has
 
 
-@pytest.mark.slow
-def test_counters_are_never_compared_with_the_voltage_bound(fmu_dir, tmp_path):
-    """30 s of rdob1-gamma0.9 with the old 3500 bound: reset_count passes 3500 and the run goes on."""
-    run_one(fmu_dir, tmp_path, "--topology", "rdob1-gamma0.9", "--stop-time", "30", "--bound", "3500")
+def test_counters_are_never_compared_with_the_voltage_bound(native_fmu_dir, tmp_path):
+    """30 s of rdob1-gamma0.9 with the old 3500 bound: reset_count passes 3500 and the run goes on (the native
+    FMUs, whose bits are the pythonfmu FMUs', through the compiled loop: 1 s, where the Python loop takes 70)."""
+    run_one(native_fmu_dir, tmp_path, "--topology", "rdob1-gamma0.9", "--stop-time", "30", "--bound", "3500",
+            kind=("--native",))
     record = json.loads((tmp_path / "rdob1-gamma0.9.json").read_text())
     assert record["status"] == "ok" and record["steps"] == 300001
     assert record["metrics"]["reset_count"] > 3500
@@ -164,6 +167,7 @@ def test_fail_on_turns_chosen_statuses_into_exit_1(fmu_dir, tmp_path):
 
 
 # ------------------------------------------------------------ the report's table
+@pytest.mark.slow
 def test_report_outcome_table_is_computed_from_its_runs(fmu_dir):
     """Another gamma, another table: the row equals a plain run of that setting."""
     from orchestrator import run

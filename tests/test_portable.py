@@ -35,7 +35,8 @@ import helpers
 from components.packaging import toolchains
 
 
-pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="Linux tools (qemu-user, wine, objdump)")
+pytestmark = [pytest.mark.skipif(sys.platform != "linux", reason="Linux tools (qemu-user, wine, objdump)"),
+              pytest.mark.slow]     # other compilers, qemu and wine on every platform's binaries: not the quick tier
 
 MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
 STATEFUL = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp")
@@ -365,25 +366,28 @@ def test_fmpy_builds_the_fmi3_sources_to_the_shipped_bits(native3_fmus, model, t
 # --- 4. six FMUs in one library ---------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def one_library(unzipped, version, tmp_path_factory):
+def one_library(unzipped, version, built):
     """All six FMUs' sources, each compiled with its FMI function prefix (the model's name and _), linked into
-    one shared library; its path. cc, the importer's flags: -O2 -fPIC."""
+    one shared library; its path (built once for all workers). cc, the importer's flags: -O2 -fPIC."""
     cc = shutil.which(os.environ.get("CC", "cc"))
     if cc is None:
         pytest.skip("no cc")
-    folder = tmp_path_factory.mktemp(f"one-library{version}")
-    objects = []
-    for model, fmu in unzipped.items():
-        for name in source_files(fmu):
-            obj = folder / f"{model}-{Path(name).stem}.o"
-            proc = subprocess.run([cc, "-O2", "-fPIC", "-c", f"-DFMI{version}_FUNCTION_PREFIX={model}_",
-                                   name, "-o", str(obj)], cwd=fmu.folder / "sources", capture_output=True, text=True)
-            assert proc.returncode == 0, proc.stderr
-            objects.append(str(obj))
-    library = folder / "rdob_fmus.so"
-    proc = subprocess.run([cc, "-shared", *objects, "-o", str(library), "-lm"], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return library
+
+    def link(folder):
+        objects = []
+        for model, fmu in unzipped.items():
+            for name in source_files(fmu):
+                obj = folder / f"{model}-{Path(name).stem}.o"
+                proc = subprocess.run([cc, "-O2", "-fPIC", "-c", f"-DFMI{version}_FUNCTION_PREFIX={model}_",
+                                       name, "-o", str(obj)], cwd=fmu.folder / "sources", capture_output=True,
+                                      text=True)
+                assert proc.returncode == 0, proc.stderr
+                objects.append(str(obj))
+        library = folder / "rdob_fmus.so"
+        proc = subprocess.run([cc, "-shared", *objects, "-o", str(library), "-lm"], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        return [library]
+    return built(f"one-library{version}", link)[1][0]
 
 
 def test_six_prefixed_fmus_link_into_one_library(one_library, unzipped, version):

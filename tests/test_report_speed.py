@@ -24,6 +24,7 @@ def test_a_cached_describing_function_is_the_elements_own_and_read_only():
     assert not np.array_equal(other, first)
 
 
+@pytest.mark.slow
 def test_a_section_from_the_second_process_equals_the_same_section_here(tmp_path):
     (tmp_path / "there").mkdir()
     there = _helper(("describing",), tmp_path / "there", "fmus", True).result()
