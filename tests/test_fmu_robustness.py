@@ -430,6 +430,7 @@ def test_instantiate_free_cycles_add_less_than_a_megabyte(kind, request):
     assert all(g < 1.0 for g in growth.values()), growth
 
 
+@pytest.mark.slow
 def test_many_lifecycles_in_one_process(fmus):
     def cycle():
         for model, path in fmus.items():

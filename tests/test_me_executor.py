@@ -78,6 +78,7 @@ def _files(out):
     return files, volatile
 
 
+@pytest.mark.slow
 @compiled
 @pytest.mark.parametrize("topology, options", [("hinf", ()), ("dob", ()), ("rdob1", ()), ("rdob2", ()),
                                                ("rdob1-gamma0.9", ()), ("rdob1", ("--set", "cglp.gamma=0.5"))])

@@ -134,6 +134,7 @@ def table_rows(text, drop=2):
     return {cells[0]: cells[:len(cells) - drop] for cells in (re.split(r"\s{2,}", x.strip()) for x in lines)}
 
 
+@pytest.mark.slow
 def test_main_job_exits_0_with_every_metric_of_every_run(main_job):
     cwd, proc = main_job
     assert proc.returncode == 0, proc.stderr
@@ -149,6 +150,7 @@ def test_main_job_exits_0_with_every_metric_of_every_run(main_job):
     assert rows["rdob1"][1] == "ok" and rows["rdob2"][1] == "saturated"
 
 
+@pytest.mark.slow
 def test_readme_shows_the_table_the_main_job_prints(main_job):
     _, proc = main_job
     readme = (ROOT / "README.md").read_text()
@@ -156,6 +158,7 @@ def test_readme_shows_the_table_the_main_job_prints(main_job):
     assert table_rows(block, drop=0) == table_rows(proc.stdout)
 
 
+@pytest.mark.slow
 def test_fail_on_turns_chosen_statuses_into_exit_1(fmu_dir, tmp_path):
     args = ("run", "--topology", "rdob2", "--stop-time", "0.3", "--fmu-dir", str(fmu_dir), "--kind", "pythonfmu",
             "--out", str(tmp_path))
