@@ -241,8 +241,9 @@ def read_csv(path):
     return np.genfromtxt(path, delimiter=",", names=True)
 
 
-def fmusim_me(fmu, rows, stop, out, tolerance=None):
-    """fmusim's model exchange with CVODE on a CSV input of (time, u) rows; the process."""
+def fmusim_me(fmu, rows, stop, out, tolerance=None, start_values=None):
+    """fmusim's model exchange with CVODE on a CSV input of (time, u) rows, ``start_values`` {name: text}
+    set (--start-value); the process."""
     with open(out.with_suffix(".in.csv"), "w") as f:
         f.write("time,u\n" + "".join(f"{float(t)!r},{float(u)!r}\n" for t, u in rows))
     command = [str(tool("fmusim.linux64")), "--interface-type", "me", "--solver", "cvode", "--stop-time", repr(stop),
@@ -250,21 +251,16 @@ def fmusim_me(fmu, rows, stop, out, tolerance=None):
                "--output-file", str(out), str(fmu)]
     if tolerance is not None:
         command[1:1] = ["--tolerance", repr(tolerance)]
+    for name, value in (start_values or {}).items():
+        command[1:1] = ["--start-value", name, value]
     return subprocess.run(command, capture_output=True, text=True, timeout=300, env=PLAIN_PATH)
 
 
-def loop_fmu_exporter(fmu_dir, folder, stop):
-    """make(topology, *args) -> the path of the loop FMU `rdob export-fmu --this-platform` wrote into ``folder``
-    (args: more options), each exported once; the FMUs of ``fmu_dir``, default stop time ``stop``."""
+def export_loop_fmu(fmu_dir, out, topology, *args, stop=None):
+    """Write the loop FMU of ``topology`` with `rdob export-fmu --this-platform` to ``out`` (args: more options), from
+    the FMUs of ``fmu_dir``, its default experiment ending at ``stop`` (None: the command's default); ``out``."""
     from orchestrator.cli import main
-    made = {}
-
-    def make(topology, *args):
-        key = (topology, *args)
-        if key not in made:
-            out = Path(folder) / f"{topology}-{len(made)}.fmu"
-            assert main(["export-fmu", "--topology", topology, "--out", str(out), "--fmu-dir", str(fmu_dir),
-                         "--stop-time", str(stop), "--this-platform", *args]) == 0
-            made[key] = out
-        return made[key]
-    return make
+    times = [] if stop is None else ["--stop-time", str(stop)]
+    assert main(["export-fmu", "--topology", topology, "--out", str(out), "--fmu-dir", str(fmu_dir), *times,
+                 "--this-platform", *args]) == 0
+    return out
