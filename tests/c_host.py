@@ -21,6 +21,18 @@ from helpers import H     # [s] the communication step of the Model Exchange job
 
 HOSTS = Path(__file__).parent / "hosts"
 SOURCE = HOSTS / "fmi2_host.c"
+HOST_SOURCES = {2: HOSTS / "fmi2_host.c", 3: HOSTS / "fmi3_host.c"}
+"""The C host of each FMI version."""
+FOLDERS = {2: ("darwin64", "linux64", "win64"),
+           3: ("aarch64-darwin", "aarch64-linux", "x86_64-darwin", "x86_64-linux", "x86_64-windows")}
+"""The binaries/ folders of every platform an FMU is built for, per FMI version, sorted."""
+FORMATS = {"x86_64-linux": "ELF 64-bit LSB shared object, x86-64", "linux64": "ELF 64-bit LSB shared object, x86-64",
+           "aarch64-linux": "ELF 64-bit LSB shared object, ARM aarch64",
+           "x86_64-windows": "PE32+ executable (DLL)", "win64": "PE32+ executable (DLL)",
+           "x86_64-darwin": "Mach-O 64-bit x86_64 dynamically linked shared library",
+           "aarch64-darwin": "Mach-O 64-bit arm64 dynamically linked shared library",
+           "darwin64": "Mach-O universal binary with 2 architectures: [x86_64"}
+"""What `file` says of each platform's binary (its beginning)."""
 
 
 def fmi_headers():

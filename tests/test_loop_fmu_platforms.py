@@ -31,16 +31,9 @@ pytestmark = [pytest.mark.skipif(sys.platform != "linux", reason="Linux tools (q
 STOP, TS = 0.05, 1e-4
 STEPS = 500
 OUTPUTS = ("y", "u_p", "d_hat", "e")            # Real: what the C hosts read
-FOLDERS = {2: ["darwin64", "linux64", "win64"],
-           3: ["aarch64-darwin", "aarch64-linux", "x86_64-darwin", "x86_64-linux", "x86_64-windows"]}
-FORMATS = {"x86_64-linux": "ELF 64-bit LSB shared object, x86-64", "linux64": "ELF 64-bit LSB shared object, x86-64",
-           "aarch64-linux": "ELF 64-bit LSB shared object, ARM aarch64",
-           "x86_64-windows": "PE32+ executable (DLL)", "win64": "PE32+ executable (DLL)",
-           "x86_64-darwin": "Mach-O 64-bit x86_64 dynamically linked shared library",
-           "aarch64-darwin": "Mach-O 64-bit arm64 dynamically linked shared library",
-           "darwin64": "Mach-O universal binary with 2 architectures: [x86_64"}
+FOLDERS, FORMATS = c_host.FOLDERS, c_host.FORMATS
 QEMU_ROOT = "/usr/aarch64-linux-gnu"
-HOSTS = {2: c_host.HOSTS / "fmi2_host.c", 3: c_host.HOSTS / "fmi3_host.c"}
+HOSTS = c_host.HOST_SOURCES
 
 
 @pytest.fixture(scope="module", params=(2, 3), ids=("fmi2", "fmi3"))
@@ -95,7 +88,7 @@ def shipped(loop, version, native_fmu_dir, tmp_path_factory):
 
 def test_every_platform_binary_is_there_in_its_format(loop, version):
     folders = sorted(p.name for p in (loop.folder / "binaries").iterdir())
-    assert folders == FOLDERS[version]
+    assert tuple(folders) == FOLDERS[version]
     for folder in folders:
         binary = loop.binary(folder)
         described = subprocess.run(["file", "-b", str(binary)], capture_output=True, text=True).stdout

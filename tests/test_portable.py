@@ -40,21 +40,13 @@ pytestmark = [pytest.mark.skipif(sys.platform != "linux", reason="Linux tools (q
 
 MODELS = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp", "Sum", "Reference")
 STATEFUL = ("PiezoPlant", "HinfController", "LinearFilter", "CgLp")
-FORMATS = {"x86_64-linux": "ELF 64-bit LSB shared object, x86-64", "linux64": "ELF 64-bit LSB shared object, x86-64",
-           "aarch64-linux": "ELF 64-bit LSB shared object, ARM aarch64",
-           "x86_64-windows": "PE32+ executable (DLL)", "win64": "PE32+ executable (DLL)",
-           "x86_64-darwin": "Mach-O 64-bit x86_64 dynamically linked shared library",
-           "aarch64-darwin": "Mach-O 64-bit arm64 dynamically linked shared library",
-           "darwin64": "Mach-O universal binary with 2 architectures: [x86_64"}
-"""What `file` says of each platform's binary (its beginning)."""
-FOLDERS = {2: ("darwin64", "linux64", "win64"),
-           3: ("aarch64-darwin", "aarch64-linux", "x86_64-darwin", "x86_64-linux", "x86_64-windows")}
+FOLDERS, FORMATS = c_host.FOLDERS, c_host.FORMATS
 TS, STEPS = 1e-4, 4000
 PARAMETERS = {"CgLp": {"gamma": 0.4}}
 """Set on top of the defaults (module docstring, 2)."""
 AMPLITUDE = {"PiezoPlant": 20.0}             # [V]; the others' inputs are errors of some um
 QEMU_ROOT = "/usr/aarch64-linux-gnu"          # Debian's libc6-arm64-cross
-HOST_SOURCES = {2: c_host.HOSTS / "fmi2_host.c", 3: c_host.HOSTS / "fmi3_host.c"}
+HOST_SOURCES = c_host.HOST_SOURCES
 
 
 @pytest.fixture(scope="module", params=(2, 3), ids=("fmi2", "fmi3"))

@@ -46,13 +46,8 @@ def _same(a, b):
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(native_fmus, tmp_path_factory):
-    import shutil
-    root = tmp_path_factory.mktemp("sweep-reuse-fmus")
-    (root / "native").mkdir()
-    for path in native_fmus.values():
-        shutil.copy(path, root / "native")
-    return root
+def fmu_dir(native_fmu_dir):
+    return native_fmu_dir
 
 
 def test_each_point_after_others_in_one_process_equals_a_fresh_run(fmu_dir):
