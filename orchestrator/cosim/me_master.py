@@ -14,8 +14,9 @@ with held discrete inputs and nothing stiff at the 0.1 ms scale, so a
 high-order explicit method reaches rtol 1e-9 in a few steps per interval, needs
 no Jacobian and no linear solves, and its dense output serves the root finding.
 CVODE (fmpy.sundials) restarts at order 1 at every event, 10 000 times a second
-here: in this loop it took 2.4 to 3.2 times as long at the same tolerances and
-was 1e-7 from the co-simulation where DOP853 is 1e-11 (docs/model-exchange.md). The
+here: measured with the plant's linear part as seven continuous states, it took
+2.4 to 3.2 times as long at the same tolerances and was 1e-7 from the
+co-simulation where DOP853 was 1e-11 (docs/model-exchange.md). The
 stepper is Hairer's tableau (orchestrator.cosim.dop853_tableau, scipy's numbers) with
 the stage sums written out in a fixed order instead of scipy's np.dot, so the same
 inputs give the same bits under every BLAS kernel. The first step of an interval is
