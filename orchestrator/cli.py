@@ -56,9 +56,7 @@ def _build_kind(args: argparse.Namespace) -> int:
         missing = missing_platforms()
         if missing and args.require_platforms:
             raise CliError(f"--require-platforms: no C compiler for {', '.join(missing)} ({install_hint()})")
-        for name in missing:
-            print(f"rdob build: no C compiler for {name}: the native FMUs carry no {name} binary ({install_hint()})",
-                  file=sys.stderr)
+        _notice_missing("rdob build", "the native FMUs carry", missing)
         paths = build_native(out, fmi_version=args.fmi_version)
     else:
         from components.packaging.pythonfmu_build import build_all
@@ -243,6 +241,13 @@ def _export_ssp(args: argparse.Namespace) -> int:
     return 0
 
 
+def _notice_missing(command: str, what: str, missing: list[str]) -> None:
+    """One line on stderr per platform no installed compiler builds: a notice, not an error."""
+    from components.packaging.toolchains import install_hint
+    for name in missing:
+        print(f"{command}: no C compiler for {name}: {what} no {name} binary ({install_hint()})", file=sys.stderr)
+
+
 def _export_fmu(args: argparse.Namespace) -> int:
     from components.packaging.native_build import NativeBuildError
 
@@ -262,6 +267,9 @@ def _export_fmu(args: argparse.Namespace) -> int:
         path = export_fmu(experiment, args.out, controller=args.controller, fmi_version=args.fmi_version,
                           with_reference=args.with_reference,
                           platforms=[this_platform()] if args.this_platform else None)
+    if not args.this_platform:
+        from components.packaging.toolchains import missing_platforms
+        _notice_missing("rdob export-fmu", "the FMU carries", missing_platforms())
     print(f"wrote {path}")
     return 0
 
