@@ -194,19 +194,51 @@ static const uint32_t DETMATH_TWO_OVER_PI[38] = {
     0xef2f118b, 0x5a0a6d1f, 0x6d367ecf, 0x27cb09b7, 0x4f463f66, 0x9e5fea2d, 0x7527bac7, 0xebe5f17b,
     0x3d0739f7, 0x8a5292ea, 0x6bfb5fb1, 0x1f8d5d08, 0x56033046, 0xfc7b6bab};
 
-static inline unsigned detmath_bit(const uint32_t v[8], int b) { return b >= 0 ? (v[b >> 5] >> (b & 31)) & 1u : 0u; }
+/* The multi-word integers of the reduction: 32-bit limbs, least significant first, with two
+ * zero limbs above the 256 bits that detmath_bits_at may read past its highest bit. */
+#define DETMATH_LIMBS 8
 
-/* 53 bits pos .. pos + 52 of the 256-bit integer v (8 limbs, least significant first); bits
- * below 0 are 0 */
-static inline uint64_t detmath_bits_at(const uint32_t v[8], int pos) {
-    uint64_t r = 0;
-    for (int i = 52; i >= 0; i--) r = r << 1 | detmath_bit(v, pos + i);
-    return r;
+static inline unsigned detmath_bit(const uint32_t v[DETMATH_LIMBS], int b) { return (v[b >> 5] >> (b & 31)) & 1u; }
+
+/* 53 bits pos .. pos + 52 of v (pos <= 192, its limbs DETMATH_LIMBS + 2 with the top two 0);
+ * bits below 0 are 0: the 64 bits from limb pos/32 on, shifted to pos, or for pos < 0 the
+ * lowest bits shifted up by -pos */
+static inline uint64_t detmath_bits_at(const uint32_t v[DETMATH_LIMBS + 2], int pos) {
+    uint64_t r;
+    if (pos <= -53) return 0;
+    if (pos < 0) {
+        r = ((uint64_t)v[1] << 32 | v[0]) << -pos;
+    } else {
+        int w = pos >> 5, s = pos & 31;
+        r = ((uint64_t)v[w + 1] << 32 | v[w]) >> s;
+        if (s > 11) r |= (uint64_t)v[w + 2] << (64 - s); /* the 53 bits reach limb w + 2 */
+    }
+    return r & UINT64_C(0x001fffffffffffff);
 }
 
-/* v mod 2^b */
-static inline void detmath_keep_low(uint32_t v[8], int b) {
-    for (int i = 0; i < 8; i++) v[i] &= b >= 32 * i + 32 ? 0xffffffffu : b > 32 * i ? (1u << (b - 32 * i)) - 1u : 0u;
+/* v mod 2^b, 0 < b < 32 DETMATH_LIMBS */
+static inline void detmath_keep_low(uint32_t v[DETMATH_LIMBS], int b) {
+    int w = b >> 5;
+    v[w] &= (1u << (b & 31)) - 1u;
+    for (int i = w + 1; i < DETMATH_LIMBS; i++) v[i] = 0;
+}
+
+/* The position of the highest set bit of v != 0 (31 - its count of leading zeros), in plain C: no
+ * compiler builtin, which not every compiler has */
+static inline int detmath_top_bit(uint32_t v) {
+    int h = 0;
+    if (v >> 16) h += 16, v >>= 16;
+    if (v >> 8) h += 8, v >>= 8;
+    if (v >> 4) h += 4, v >>= 4;
+    if (v >> 2) h += 2, v >>= 2;
+    return h + (int)(v >> 1);
+}
+
+/* The highest set bit of v below bit b (0 when there is none) */
+static inline int detmath_leading_bit(const uint32_t v[DETMATH_LIMBS], int b) {
+    for (int i = (b - 1) >> 5; i >= 0; i--)
+        if (v[i]) return 32 * i + detmath_top_bit(v[i]);
+    return 0;
 }
 
 /* x = n pi/2 + (hi + lo), |hi| <= pi/4, for finite |x| > pi/4; returns n mod 4. With
@@ -217,7 +249,7 @@ static inline int detmath_rem_pio2(double x, double *hi, double *lo) {
     uint64_t bits = detmath_bits(x);
     uint64_t m = (bits & UINT64_C(0x000fffffffffffff)) | UINT64_C(0x0010000000000000);
     int E = (int)((bits >> 52) & 0x7ff) - 1075, p = E > 2 ? E - 2 : 0, fbits = p + 192 - E;
-    uint32_t t[6], P[8] = {0, 0, 0, 0, 0, 0, 0, 0}, a[2] = {(uint32_t)m, (uint32_t)(m >> 32)};
+    uint32_t t[6], P[DETMATH_LIMBS + 2] = {0}, a[2] = {(uint32_t)m, (uint32_t)(m >> 32)};
     int w = p >> 5, s = p & 31;
     for (int i = 0; i < 6; i++)
         t[5 - i] = s ? DETMATH_TWO_OVER_PI[w + i] << s | DETMATH_TWO_OVER_PI[w + i + 1] >> (32 - s)
@@ -236,7 +268,7 @@ static inline int detmath_rem_pio2(double x, double *hi, double *lo) {
     detmath_keep_low(P, fbits);
     if (negative) {
         uint64_t carry = 1; /* 2^fbits - F = (~F + 1) mod 2^fbits */
-        for (int i = 0; i < 8; i++) {
+        for (int i = 0; i < DETMATH_LIMBS; i++) {
             uint64_t v = (uint64_t)(uint32_t)~P[i] + carry;
             P[i] = (uint32_t)v;
             carry = v >> 32;
@@ -244,8 +276,7 @@ static inline int detmath_rem_pio2(double x, double *hi, double *lo) {
         detmath_keep_low(P, fbits);
         n = (n + 1) & 3;
     }
-    int h = fbits - 1;
-    while (h > 0 && !detmath_bit(P, h)) h--;
+    int h = detmath_leading_bit(P, fbits);
     /* the fraction's bits h .. h-105 as a double-double, times pi/2 */
     double fh = (double)detmath_bits_at(P, h - 52) * detmath_pow2(h - 52 - fbits);
     double fl = (double)detmath_bits_at(P, h - 105) * detmath_pow2(h - 105 - fbits);
