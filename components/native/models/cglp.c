@@ -36,6 +36,12 @@ struct ModelState {
     Df2t lead;
     double gamma, Ts, band, dwell, period, phase; /* dwell in samples */
     int external, method;
+    /* model exchange (no co-simulation step changes it): the continuous CgLp of eq. Arhocglp */
+    double xc[4];                /* x_R (SORE), x_L (lead) */
+    double sigma;                /* the trigger's last non-zero sign (0: none yet) */
+    int inside;                  /* reset band: e was inside [-delta, delta] at the last event */
+    double last_reset, next_j;   /* time of the last reset; the next fixed instant's index */
+    double c[4], wf, dwell_time; /* C_r of eq. Arhocglp; omega_f; dwell [s] */
     /* what a step changes (model_mutable_offset) */
     Df2tState lead_x;
     double x[2], e_prev, r_prev;
@@ -43,12 +49,6 @@ struct ModelState {
     long long k;
     int reset_count;
     Pending pending;
-    /* model exchange: the continuous CgLp of eq. Arhocglp */
-    double xc[4];                /* x_R (SORE), x_L (lead) */
-    double sigma;                /* the trigger's last non-zero sign (0: none yet) */
-    int inside;                  /* reset band: e was inside [-delta, delta] at the last event */
-    double last_reset, next_j;   /* time of the last reset; the next fixed instant's index */
-    double c[4], wf, dwell_time; /* C_r of eq. Arhocglp; omega_f; dwell [s] */
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, lead_x);

@@ -7,8 +7,8 @@
 
 struct ModelState {
     Df2t c;
+    Sampler me; /* model exchange: no co-simulation step changes it */
     Df2tState x;
-    Sampler me;
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, x);

@@ -9,8 +9,8 @@
 
 struct ModelState {
     Df2t f, f_b;
+    Sampler me; /* model exchange: no co-simulation step changes it */
     Df2tState x, x_b;
-    Sampler me;
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, x);

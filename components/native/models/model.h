@@ -78,7 +78,8 @@ extern const size_t model_state_size;
 
 /* The bytes of the state from this offset to its end are all that model_step
  * changes; those before it are fixed by model_setup (or a cache that stays
- * consistent by itself, such as the plant's propagator of its step length).
+ * consistent by itself, such as the plant's propagator of its step length), or
+ * model exchange's part, which no co-simulation step touches.
  * fmi2DoStep keeps a copy of this part alone for the rollback of a refused step;
  * FMU states copy the whole. offsetof(struct ModelState, first changing field),
  * or model_state_size for a model without state. */

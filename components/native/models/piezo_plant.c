@@ -37,19 +37,19 @@ struct ModelState {
     int halvings;
     int poly_terms; /* terms of y's polynomial: 18 for a balanced |M Ts / 2| < 1, 26 below 2, else 0 (none) */
     double halves[HALVINGS_MAX][ROWS_MAX];
-    /* what a step changes (model_mutable_offset) */
-    BoucWen bw;
-    double x[STATES_MAX];
-    double u_last, elapsed; /* the slew limiter's previous sample and its age [s] */
-    long long noise_k;      /* the step whose noise sample is in noise (-1: none) */
-    double noise;           /* outputs are asked for twice a step: draw it once */
-    /* model exchange: u sampled at the time events k Ts, the inputs of A, B held */
+    /* model exchange (no co-simulation step changes it): u sampled at the time events k Ts, the inputs of A, B held */
     Sampler me;
     double w[INPUTS_MAX];
     double tau; /* x_tau = x(t_k + tau), the last one asked for (0: none) */
     double x_tau[STATES_MAX];
     int poly_ready;                            /* y_poly and v_poly are of this x_k and w_k */
     double y_poly[POLY_MAX], v_poly[POLY_MAX]; /* C and the pole's row of M^j z(Ts/2) / j! */
+    /* what a step changes (model_mutable_offset) */
+    BoucWen bw;
+    double x[STATES_MAX];
+    double u_last, elapsed; /* the slew limiter's previous sample and its age [s] */
+    long long noise_k;      /* the step whose noise sample is in noise (-1: none) */
+    double noise;           /* outputs are asked for twice a step: draw it once */
 };
 const size_t model_state_size = sizeof(struct ModelState);
 const size_t model_mutable_offset = offsetof(struct ModelState, bw);
