@@ -21,7 +21,11 @@ the ratios; each figure is the median of --repeat interleaved runs):
      and the time per FMU step of fmpy.simulate_fmu on one FMU (HinfController)
      beside ours (fmpy cannot wire a loop).
 
-    python benchmarks/bench_executor.py [--fmu-dir fmus] [--repeat 5]
+With --before PATH (another checkout, its native FMUs built in PATH/fmus/native, e.g. by a run of its
+bench_long_run.py), part 1 also runs the C executor on those FMUs, alternating with this tree's in the same
+process, so that both see the same load.
+
+    python benchmarks/bench_executor.py [--fmu-dir fmus] [--repeat 5] [--before PATH]
 """
 import os
 
@@ -149,6 +153,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fmu-dir", default="fmus")
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--before", default=None, help="another checkout whose native FMUs run beside these")
     args = parser.parse_args()
     if X.library() is None:
         raise SystemExit("no C compiler: the C executor cannot be built")
@@ -167,6 +172,22 @@ def main():
         results[kind] = c
         print(f"  {kind:<10} {STOP / c:10.1f} {STOP / c_sums:11.1f} {STOP / py:11.2f} {py / c:10.1f} "
               f"{c / N * 1e6:11.3f} {STOP / quiet:14.1f}")
+    if args.before:
+        before_dir = Path(args.before) / "fmus" / "native"
+        before = {p.stem: p for p in before_dir.glob("*.fmu")}
+        if set(before) != set(kinds["native"]):
+            raise SystemExit(f"--before: {before_dir} lacks native FMUs ({', '.join(sorted(kinds['native']))})")
+        times = {"this tree": [], "before": []}
+        for k in range(args.repeat):                      # alternated: both see the same load
+            for name in (("this tree", "before") if k % 2 == 0 else ("before", "this tree")):
+                times[name].append(run_time(kinds["native"] if name == "this tree" else before, "c")[0])
+        print(f"  native FMUs, C executor, alternated with {before_dir} (load average {os.getloadavg()[0]:.1f}):")
+        for name, values in times.items():
+            c = statistics.median(values)
+            print(f"    {name:<10} RTF {STOP / c:6.1f} [{STOP / max(values):.1f}, {STOP / min(values):.1f}], "
+                  f"{c / N * 1e6:.3f} us/step")
+        ratio = statistics.median(times["before"]) / statistics.median(times["this tree"])
+        print(f"    before / this tree: {ratio:.2f}x")
 
     print("\n2. per-step split of the C executor [us]")
     print(f"  {'FMUs':<10} {'total':>7} {'FMU computation':>15} {'call overhead':>13} {'recording':>9} "
