@@ -11,7 +11,8 @@
  *   s = f / (2 + f), Taylor series in s^2 to s^25; log1p adds the rounding error of 1 + x.
  * - sin, cos: x = n pi/2 + r with r as a double-double, from the exact product of x's
  *   integer significand with a 192-bit window of the bits of 2/pi (Payne-Hanek in integer
- *   arithmetic), which holds for every finite double; Taylor series to x^19 / x^20 on
+ *   arithmetic on 32- and 64-bit words, the fraction's bits taken by shifts and masks), which
+ *   holds for every finite double; Taylor series to x^19 / x^20 on
  *   |r| <= pi/4 with r's tail as a first-order correction.
  * - sinh, cosh: Taylor series for |x| < 1, else from exp(|x|) as a double-double.
  *
@@ -198,6 +199,7 @@ static const uint32_t DETMATH_TWO_OVER_PI[38] = {
  * zero limbs above the 256 bits that detmath_bits_at may read past its highest bit. */
 #define DETMATH_LIMBS 8
 
+/* bit b >= 0 of v */
 static inline unsigned detmath_bit(const uint32_t v[DETMATH_LIMBS], int b) { return (v[b >> 5] >> (b & 31)) & 1u; }
 
 /* 53 bits pos .. pos + 52 of v (pos <= 192, its limbs DETMATH_LIMBS + 2 with the top two 0);
