@@ -80,6 +80,15 @@ def check_coefficients(b: ArrayLike, a: ArrayLike, name: str = "filter") -> tupl
     return b, a
 
 
+@functools.lru_cache(maxsize=256)     # a sweep builds the same filters at every point: checked once
+def _padded(b, a, name, types):
+    """check_coefficients' (b, a), as tuples of floats of one length (DiscreteTF's); ``types``, of their
+    values, only tells apart the keys of values that compare equal."""
+    b, a = check_coefficients(b, a, name)
+    n = max(len(a), len(b))
+    return (tuple(b.tolist()) + (0.0,) * (n - len(b)), tuple(a.tolist()) + (0.0,) * (n - len(a)))
+
+
 class DiscreteTF:
     """One SISO transfer function in transposed direct form II.
 
@@ -90,11 +99,15 @@ class DiscreteTF:
     """
 
     def __init__(self, b, a, name="filter"):
-        b, a = check_coefficients(b, a, name)
-        n = max(len(a), len(b))
-        self.b = [float(v) for v in np.pad(b, (0, n - len(b)))]
-        self.a = [float(v) for v in np.pad(a, (0, n - len(a)))]
-        self.order = n - 1
+        try:
+            b_list, a_list = np.atleast_1d(b).tolist(), np.atleast_1d(a).tolist()
+            key = (tuple(b_list), tuple(a_list), name, tuple(map(type, b_list + a_list)))   # True is not 1.0
+            hash(key)
+        except TypeError:           # a value that is not a number: check_coefficients names it
+            key = None
+        b, a = _padded(*key) if key is not None else _padded.__wrapped__(b, a, name, None)
+        self.b, self.a = list(b), list(a)
+        self.order = len(a) - 1
         self.state = [0.0] * self.order
 
     @property

@@ -220,6 +220,13 @@ def keyed_of(column: str) -> tuple[Metric, str] | None:
     return metric, key
 
 
+@functools.lru_cache(maxsize=4096)         # a sweep's every point has the same 166 harmonics' columns
+def keyed_column(name: str, key: str) -> str:
+    """The table column name.<key> of a keyed metric, one string object per name and key: a task's rows share
+    them (pickled once per task)."""
+    return f"{name}.{key}"
+
+
 def owner(column: str) -> Metric | None:
     """The metric a table column comes from (itself, name_<field> or name.<key>), None for another column."""
     keyed = keyed_of(column)
@@ -239,7 +246,7 @@ def as_columns(values: Mapping[str, Any]) -> dict[str, Any]:
         if metric.fields:
             row |= {f"{name}_{k}": value.get(k) for k in metric.fields}
         elif metric.keyed:
-            row |= {f"{name}.{k}": v for k, v in value.items()}
+            row |= {keyed_column(name, k): v for k, v in value.items()}
         else:
             row[name] = value
     return row

@@ -154,9 +154,10 @@ def harmonic_fit(e_nm: np.ndarray, Ts: float, f0: float,
         h, tail = beta[1:], np.ascontiguousarray(rhs[1:])
         removed = lib.rdob_removed(gram.ctypes.data, h.ctypes.data, tail.ctypes.data, 2 * K, float(n),
                                    scratch.ctypes.data)
-    a, b = beta[1:K + 1], beta[K + 1:]
-    # numpy scalars, as always: a scalar's ** 2 is libm's pow, which differs from the array's x * x in ~1e-3 of cases
-    return {k: float(0.5 * (a[k - 1] ** 2 + b[k - 1] ** 2)) for k in range(1, K + 1)}, float(removed)
+    # a scalar's ** 2, as always: libm's pow (numpy's scalar and Python's float alike), which differs from the
+    # array's x * x in ~1e-3 of cases; Python floats, as numpy scalars cost 1 us each
+    return {k: 0.5 * (x ** 2 + y ** 2) for k, x, y in zip(range(1, K + 1), beta[1:K + 1].tolist(),
+                                                           beta[K + 1:].tolist())}, float(removed)
 
 
 @functools.lru_cache(maxsize=4)     # the same for every run of a sweep with one window and f0
@@ -278,6 +279,12 @@ def cholesky_substitute(L: np.ndarray, r: np.ndarray) -> np.ndarray:
     return x
 
 
+@functools.lru_cache(maxsize=MAX_HARMONICS + 1)
+def _key(k: int) -> str:
+    """str(k), one object per k: the keys of every run's harmonics."""
+    return str(k)
+
+
 class ErrorWindow:
     """The error e = r - y [sensor V] after settling and what its metrics read off it, each analysis
     made once, on first use: rms, max_abs (of e [nm]); the periodogram's energy_below/above SPLIT_HZ
@@ -332,7 +339,7 @@ class ErrorWindow:
 
     @property
     def harmonics(self) -> dict[str, float]:
-        return {str(k): p for k, p in self._fit[0].items()}
+        return {_key(k): p for k, p in self._fit[0].items()}
 
     @property
     def overtone(self) -> float:

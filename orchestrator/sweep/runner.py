@@ -287,8 +287,10 @@ class Journal:
                 offset += len(data)
             yield append
 
-    def rows(self, todo: Sequence[Point]) -> Iterator[Row]:
-        """The journal's row of every point of ``todo`` in turn, read from the file (one not run where it has none)."""
+    def rows(self, todo: Sequence[Point], texts: bool = False) -> Iterator[Row]:
+        """The journal's row of every point of ``todo`` in turn, read from the file (one not run where it has none);
+        with ``texts`` its numbers with a fraction or an exponent as the str the line has (_TEXTS)."""
+        decode = _TEXTS.decode if texts else json.loads
         with self.path.open("rb") if self.path.exists() else contextlib.nullcontext() as f:
             for point in todo:
                 entry = self.lines.get(point.point_id)
@@ -296,7 +298,12 @@ class Journal:
                     yield journal_row(point, {"error": "not run (sweep interrupted)"}, 0)
                 else:
                     f.seek(entry[0])
-                    yield json.loads(f.read(entry[1]))
+                    yield decode(f.read(entry[1]).decode())
+
+
+_TEXTS = json.JSONDecoder(parse_float=str)
+"""A journal line's floats as their text: float.__repr__'s, which json.dumps writes and the csv module writes for
+the float, so that the tables write them without formatting them again (float(text) is the float)."""
 
 
 def _line(row: Row) -> str:
@@ -373,7 +380,8 @@ def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, 
     finally:
         progress.close()
         names, statuses, drawn = write_tables(out, spec, lambda: journal.rows(todo_points),
-                                              ["topology", "status", *spec.swept, metric])
+                                              ["topology", "status", *spec.swept, metric],
+                                              lambda: journal.rows(todo_points, texts=True))
     from .figures import heat_maps
     figures = heat_maps(out, spec, drawn, metric, met)
     write_json_record(out, spec, spec_path, names, statuses, scheduler,
@@ -563,11 +571,13 @@ def _metric_columns(spec, keys):
     return names
 
 
-def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
-                 keep: Sequence[str] = ()) -> tuple[list[str], dict[str, int], list[Row]]:
+def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]], keep: Sequence[str] = (),
+                 texts: Callable[[], Iterable[Row]] | None = None) -> tuple[list[str], dict[str, int], list[Row]]:
     """results.csv and results.parquet from ``rows()`` (one row per point, in spec order; called twice:
     once for the columns and their types, once to write), both streamed, the Parquet file in row
-    groups of ROW_GROUP rows. Returns (columns, {status: count}, every row cut to the names ``keep``)."""
+    groups of ROW_GROUP rows. ``texts()``, when given, are the same rows with each float of their JSON as its
+    text (Journal.rows' ``texts``), written instead of formatting the floats again: the same files.
+    Returns (columns, {status: count}, every row cut to the names ``keep``)."""
     guids, keys, types_seen, statuses, kept = set(), {}, {}, {}, []
     shapes = {}             # (names, their values' types) of a row, once each in the order they come: a sweep's
     for row in rows():      # rows have a few, and a name's keys then come in the order of the rows, as name by name
@@ -591,6 +601,8 @@ def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
     kinds = {name: frozenset(_KINDS.get(t, "other") for t in seen) for name, seen in types_seen.items()}
     types = [_ARROW_TYPES.get(kinds.get(n, frozenset()), "string") for n in names]
     floats = [kinds.get(n) == {"float"} for n in names]      # already what pa.float64 takes, no conversion
+    if any(t in (list, dict) for n in names for t in types_seen.get(n, ())):
+        texts = None                # a list's or a dict's cell is its str(), with the floats' repr inside
     schema = pa.schema([(n, getattr(pa, t)()) for n, t in zip(names, types)])
     with _atomic_file(out / "results.csv") as csv_file, _atomic_file(out / "results.parquet") as parquet_file:
         text = io.TextIOWrapper(csv_file, encoding="utf-8", newline="")
@@ -601,13 +613,13 @@ def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]],
 
         def flush() -> None:
             values = [list(column) for column in zip(*group)] if group else [[] for _ in names]
-            arrays = [pa.array(v, pa.float64()) if plain else _arrow(v, t, pa)
+            arrays = [pa.array(v, pa.float64()) if plain and not texts else _arrow(v, t, pa)   # texts: float()
                       for v, t, plain in zip(values, types, floats)]
             parquet.write_table(pa.Table.from_arrays(arrays, schema=schema))
             group.clear()
-        for row in rows():
+        for row in (texts or rows)():
             cells = [row.get(n) for n in names]
-            writer.writerow(cells)                           # csv writes None as "" and a float as its repr
+            writer.writerow(cells)           # csv writes None as "" and a float as its repr, the text json wrote
             group.append(cells)
             if len(group) == ROW_GROUP:
                 flush()
@@ -645,6 +657,8 @@ _ARROW_TYPES = {frozenset(): "float64", frozenset({"bool"}): "bool_", frozenset(
 
 
 def _arrow(values: list[Any], kind: str, pa: Any) -> Any:
+    """A column as the Arrow array of ``kind``; float64 takes ints and floats' texts too (float(text), correctly
+    rounded like json's parse: the same float)."""
     if kind == "float64":
         values = [None if v is None else float(v) for v in values]
     elif kind == "string":
