@@ -7,6 +7,7 @@ orchestrator.observer.results), the set moved into place as one unit.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import re
@@ -172,13 +173,12 @@ class Experiment:
                 raise TypeError(f"settings beside an Experiment ({', '.join(settings)}): "
                                 "use dataclasses.replace on it")
             return experiment
-        own = {f.name for f in fields(cls) if f.init}
         flat, grouped = {}, {}
         for key, value in settings.items():
             if key in _KEYWORDS:
                 group, name = _KEYWORDS[key]
                 grouped.setdefault(group, {})[name] = value
-            elif key in own and key not in _GROUPS:
+            elif key in _init_fields(cls) and key not in _GROUPS:
                 flat[key] = value
             else:
                 raise TypeError(f"unknown experiment setting '{key}'")
@@ -190,6 +190,12 @@ class Experiment:
     def steps(self) -> int:
         """Communication steps from 0 to stop_time."""
         return round(self.stop_time / self.step)
+
+
+@functools.lru_cache(maxsize=8)
+def _init_fields(cls: type) -> frozenset[str]:
+    """The names of a dataclass's fields its constructor takes (dataclasses.fields costs a sweep point 30 us)."""
+    return frozenset(f.name for f in fields(cls) if f.init)
 
 
 NAME_LIMIT = 200
@@ -512,6 +518,8 @@ _FREE = []
 """[when, bytes]: the last available_memory() that check_memory read."""
 FREE_FRESH_S = 1.0
 """Seconds a reading stands for a run that needs at most a quarter of it (reading /proc costs 0.3 ms a run)."""
+FREE_SMALL_S = 10.0
+"""Seconds it stands for a run that needs at most 1/64 of it (a sweep's points: /proc read at most every 10 s)."""
 
 
 def check_memory(stop_time: float, n: int, width: int, streamed: bool) -> None:
@@ -521,7 +529,8 @@ def check_memory(stop_time: float, n: int, width: int, streamed: bool) -> None:
         "every signal at every step, in memory; --out streams them to a file"
     need = n * per_step
     now = clock.monotonic()
-    if _FREE and now - _FREE[0] < FREE_FRESH_S and need <= _FREE[1] / 4:
+    if _FREE and need <= _FREE[1] / 4 and (now - _FREE[0] < FREE_FRESH_S
+                                           or (now - _FREE[0] < FREE_SMALL_S and need <= _FREE[1] / 64)):
         return                     # far within what was free a moment ago: a sweep's next point
     free = available_memory()
     if free is not None:

@@ -146,22 +146,29 @@ class FMUCache(_WorkerPlugin):
 
 
 def run_points(chunk: Sequence[Point], key: str, wanted: Collection[str] | None = None) -> list[Outcome]:
-    """On a worker: run_point for each point of ``chunk`` in turn (one Dask task: CHUNK_MAX)."""
-    return [run_point(point, key, wanted) for point in chunk]
+    """On a worker: run_point for each point of ``chunk`` in turn (one Dask task: CHUNK_MAX), the worker's
+    address and the bundle's folder found once for all of them."""
+    place = _place(key)
+    return [run_point(point, key, wanted, place) for point in chunk]
 
 
-def run_point(point: Point, key: str, wanted: Collection[str] | None = None) -> Outcome:
-    """On a worker: one orchestrator.run of ``point`` with the FMUs of bundle ``key``, computing the
-    metrics ``wanted`` (run's ``metrics``; default all). Returns {'row': {...}} or {'error': reason};
-    never raises for a failing run."""
+def _place(key: str) -> tuple[str | None, Path]:
+    """(the worker's address, None when not on a worker; the folder of bundle ``key``)."""
     address = None
     try:
         from distributed import get_worker
-        worker = get_worker()
-        address = worker.address
-    except ValueError:                 # not on a worker (called directly)
+        address = get_worker().address
+    except (ValueError, ModuleNotFoundError):     # not on a worker (called directly)
         pass
-    folder = cache_root() / key
+    return address, cache_root() / key
+
+
+def run_point(point: Point, key: str, wanted: Collection[str] | None = None,
+              place: tuple[str | None, Path] | None = None) -> Outcome:
+    """On a worker: one orchestrator.run of ``point`` with the FMUs of bundle ``key``, computing the
+    metrics ``wanted`` (run's ``metrics``; default all). Returns {'row': {...}} or {'error': reason};
+    never raises for a failing run. ``place``: _place(key), when the caller found it."""
+    address, folder = place or _place(key)
     if not (folder / "complete").exists():
         return {"error": f"FMU cache {folder} missing on this worker (plugin not set up)", "worker": address}
     from ..experiment import Experiment, run
@@ -239,12 +246,15 @@ def prepare(spec_path: str | Path, fmu_dir: str | Path = "fmus",
 class Journal:
     """points.jsonl: one JSON line per finished point, appended as it finishes (journal_row); the
     last line of a point wins, a torn line is skipped. Held in memory is only where each point's
-    last line is and what it says (failed or not, the metrics it has), so that the journal of a
-    sweep of any size costs a few dozen bytes per point."""
+    last line is and what it says (failed or not, the metrics it has, its status, its shape: the names and
+    the types of its values as JSON reads them, and its values of the names ``keep``), so that the journal
+    of a sweep of any size costs a few dozen bytes per point, and its tables need not read it twice (summary)."""
 
-    def __init__(self, path: Path) -> None:
-        self.path = path
+    def __init__(self, path: Path, keep: Sequence[str] = ()) -> None:
+        self.path, self.keep = path, tuple(keep)
         self.lines: dict[str, tuple[int, int, bool, frozenset[str] | None]] = {}  # offset, size, failed, metrics
+        self.seen: dict[str, tuple[int, str, tuple[Any, ...]]] = {}               # shape, status, kept values
+        self.shapes: dict[tuple[tuple[str, ...], tuple[type, ...]], int] = {}     # a number for each shape
         self._sets: dict[frozenset[str], frozenset[str]] = {}                      # one copy of each metric set
         self.torn = False
         if path.exists():
@@ -259,9 +269,31 @@ class Journal:
                     self.torn = not line.endswith(b"\n")
 
     def _index(self, row: Row, offset: int, size: int) -> None:
+        """Index a line, ``row`` as JSON reads it."""
         computed = row.get("metrics")          # absent: a line of a sweep that computed every metric
         computed = None if computed is None else self._sets.setdefault(frozenset(computed), frozenset(computed))
         self.lines[row["point_id"]] = (offset, size, row.get("status") == FAILED, computed)
+        shape = self.shapes.setdefault((tuple(row), tuple(map(type, row.values()))), len(self.shapes))
+        self.seen[row["point_id"]] = (shape, row.get("status"), tuple(row.get(n) for n in self.keep))
+
+    def summary(self, todo: Sequence[Point]) -> tuple[list[tuple[tuple[str, ...], tuple[type, ...]]],
+                                                      dict[str, int], list[Row]]:
+        """What write_tables' first pass finds in ``rows(todo)``, from the index: (each row shape once, in the
+        order they come; {status: count}; every row cut to the names ``keep``)."""
+        numbered = list(self.shapes)
+        shapes, statuses, kept = {}, {}, []
+        for point in todo:
+            entry = self.seen.get(point.point_id)
+            if entry is None:
+                row = journal_row(point, {"error": "not run (sweep interrupted)"}, 0)
+                shape, status = (tuple(row), tuple(map(type, row.values()))), row["status"]
+                values = tuple(row.get(n) for n in self.keep)
+            else:
+                shape, status, values = numbered[entry[0]], entry[1], entry[2]
+            shapes[shape] = None
+            statuses[status] = statuses.get(status, 0) + 1
+            kept.append(dict(zip(self.keep, values)))
+        return list(shapes), statuses, kept
 
     def done(self, point_id: str, wanted: Collection[str]) -> bool:
         """True when the point's last line is not a failure and has every metric ``wanted``."""
@@ -280,10 +312,11 @@ class Journal:
 
             def append(row: Row) -> None:
                 nonlocal offset
-                data = (_line(row) + "\n").encode()
+                text, plain = _line(row)
+                data = (text + "\n").encode()
                 sink.write(data)
                 sink.flush()
-                self._index(row, offset, len(data))
+                self._index(plain if plain is not None else json.loads(text), offset, len(data))
                 offset += len(data)
             yield append
 
@@ -306,14 +339,21 @@ _TEXTS = json.JSONDecoder(parse_float=str)
 the float, so that the tables write them without formatting them again (float(text) is the float)."""
 
 
-def _line(row: Row) -> str:
-    """strict_json of a journal row, the common case first: its values are Python scalars and lists of names,
-    and only a float that is not finite needs more than json.dumps (a point's 200 values cost 2 ms otherwise)."""
+def _line(row: Row) -> tuple[str, Row | None]:
+    """(strict_json of a journal row, the row as JSON reads the text back, or None where that is not known
+    without reading it), the common case first: its values are Python scalars and lists of names, and only a
+    float that is not finite needs more than json.dumps (a point's 200 values cost 2 ms otherwise)."""
     plain = {k: None if type(v) is float and not math.isfinite(v) else v for k, v in row.items()}
     try:
-        return json.dumps(plain, allow_nan=False)
+        text = json.dumps(plain, allow_nan=False)
     except (TypeError, ValueError):    # a numpy scalar or another type: strict_json's conversions
-        return strict_json(row)
+        return strict_json(row), None
+    return text, plain if all(type(v) in _AS_READ for v in plain.values()) else None
+
+
+_AS_READ = {float, int, str, bool, type(None), list, dict}
+"""The types JSON reads back as the same type (a float subclass, a tuple may not; a list's or a dict's items
+may not either, but no table cell the summary keeps is one)."""
 
 
 DEFAULT_METRIC = "rms_error_nm"
@@ -362,7 +402,8 @@ def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, 
     wanted = run_metrics(spec)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    journal = Journal(out / "points.jsonl")
+    drawn_names = ["topology", "status", *spec.swept, metric]
+    journal = Journal(out / "points.jsonl", drawn_names)
     has = {name: wanted & {m.name for m in registry.chosen(resolve(name)[0], None)} for name in spec.topologies}
     todo = [p for p in todo_points if not journal.done(p.point_id, has[p.topology])]   # of the metrics it has
     from ..progress import Points
@@ -379,9 +420,9 @@ def sweep(spec_path: str | Path, out: str | Path, scheduler: str | None = None, 
                 timing = execute(todo, files, record, scheduler=scheduler, workers=workers, wanted=wanted)
     finally:
         progress.close()
-        names, statuses, drawn = write_tables(out, spec, lambda: journal.rows(todo_points),
-                                              ["topology", "status", *spec.swept, metric],
-                                              lambda: journal.rows(todo_points, texts=True))
+        names, statuses, drawn = write_tables(out, spec, lambda: journal.rows(todo_points), drawn_names,
+                                              lambda: journal.rows(todo_points, texts=True),
+                                              journal.summary(todo_points))
     from .figures import heat_maps
     figures = heat_maps(out, spec, drawn, metric, met)
     write_json_record(out, spec, spec_path, names, statuses, scheduler,
@@ -572,18 +613,17 @@ def _metric_columns(spec, keys):
 
 
 def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]], keep: Sequence[str] = (),
-                 texts: Callable[[], Iterable[Row]] | None = None) -> tuple[list[str], dict[str, int], list[Row]]:
+                 texts: Callable[[], Iterable[Row]] | None = None,
+                 seen: tuple[list[tuple[tuple[str, ...], tuple[type, ...]]], dict[str, int], list[Row]] | None = None,
+                 ) -> tuple[list[str], dict[str, int], list[Row]]:
     """results.csv and results.parquet from ``rows()`` (one row per point, in spec order; called twice:
     once for the columns and their types, once to write), both streamed, the Parquet file in row
     groups of ROW_GROUP rows. ``texts()``, when given, are the same rows with each float of their JSON as its
-    text (Journal.rows' ``texts``), written instead of formatting the floats again: the same files.
+    text (Journal.rows' ``texts``), written instead of formatting the floats again: the same files. ``seen``,
+    when given, is what the first pass would find (Journal.summary, with ``keep`` the journal's): it is skipped.
     Returns (columns, {status: count}, every row cut to the names ``keep``)."""
-    guids, keys, types_seen, statuses, kept = set(), {}, {}, {}, []
-    shapes = {}             # (names, their values' types) of a row, once each in the order they come: a sweep's
-    for row in rows():      # rows have a few, and a name's keys then come in the order of the rows, as name by name
-        shapes[tuple(row), tuple(map(type, row.values()))] = None
-        statuses[row["status"]] = statuses.get(row["status"], 0) + 1
-        kept.append({n: row.get(n) for n in keep})
+    guids, keys, types_seen = set(), {}, {}
+    shapes, statuses, kept = seen or _first_pass(rows(), keep)
     keyed = {}                                  # column -> registry.keyed_of(column), once per name
     for row_names, row_types in shapes:
         for name, kind in zip(row_names, row_types):
@@ -629,6 +669,17 @@ def write_tables(out: Path, spec: Spec, rows: Callable[[], Iterable[Row]], keep:
         text.flush()
         text.detach()
     return names, statuses, kept
+
+
+def _first_pass(rows: Iterable[Row], keep: Sequence[str]) -> tuple[list[tuple[tuple[str, ...], tuple[type, ...]]],
+                                                                   dict[str, int], list[Row]]:
+    """(each row shape once, in the order they come; {status: count}; every row cut to the names ``keep``)."""
+    shapes, statuses, kept = {}, {}, []
+    for row in rows:        # (names, their values' types) of a row: a sweep's rows have a few, and a name's keys
+        shapes[tuple(row), tuple(map(type, row.values()))] = None       # then come in the order of the rows
+        statuses[row["status"]] = statuses.get(row["status"], 0) + 1
+        kept.append({n: row.get(n) for n in keep})
+    return list(shapes), statuses, kept
 
 
 @contextmanager
