@@ -171,10 +171,18 @@ def chosen(topology: Topology | None, wanted: Collection[str] | None, made: Coll
     """The metrics a run of ``topology`` computes (None: whatever applies): every one it has when
     ``wanted`` is None, else the ones asked, the free ones and those of the analyses made anyway: the
     ones ``made`` and those of the metrics asked (asking for one energy gives the other)."""
+    applies = None if topology is None else tuple(m.applies(topology) for m in REGISTRY)
+    return list(_chosen(applies, None if wanted is None else frozenset(wanted), frozenset(made)))
+
+
+@functools.lru_cache(maxsize=64)            # a sweep's points ask the same
+def _chosen(applies: tuple[bool, ...] | None, wanted: frozenset[str] | None,
+            made: frozenset[str]) -> tuple[Metric, ...]:
+    """chosen, with ``applies`` whether each metric of REGISTRY applies to the topology (None: all)."""
     if wanted is not None:
         made = set(made).union(*(BY_NAME[name].needs & set(ANALYSES) for name in wanted))
-    return [m for m in REGISTRY if (topology is None or m.applies(topology))
-            and (wanted is None or m.name in wanted or m.needs & set(ANALYSES) <= made)]
+    return tuple(m for i, m in enumerate(REGISTRY) if (applies is None or applies[i])
+                 and (wanted is None or m.name in wanted or m.needs & set(ANALYSES) <= made))
 
 
 def chosen_for_error(wanted: Collection[str] | None) -> list[Metric]:
