@@ -9,7 +9,9 @@ the whole command's time, the points' time (first submission to last result, fro
 cluster's start-up; then the rate over the difference of the two sweeps, (400 - 40) / (T400 - T40),
 in which start-up and the tables' fixed cost cancel: the sweep's steady rate, and the CPU time per
 point over the difference (all processes: the client, the scheduler, the workers), which the load of a
-shared machine moves less than the wall time. With --repeat N the pairs are run N times, in turn
+shared machine moves less than the wall time, and its part while the points run in the client's main thread
+(the journal, the progress), its event loop (the client's and the local scheduler's messages) and the
+workers (psutil). With --repeat N the pairs are run N times, in turn
 for every spec (and tree), and the medians and ranges printed, with the load average.
 With --before PATH (another checkout, e.g. main in a temporary git worktree) every sweep is also run
 with that code (PYTHONPATH), alternating with this tree's, so that both see the same load, and the
@@ -75,18 +77,43 @@ for i in range(25, n + 25, 25):
 print(json.dumps(per))
 """
 DRIVER = """
-import json, resource, sys, time
+import json, resource, sys, threading, time
 from pathlib import Path
+
+
+def split():
+    import psutil
+    me, names = psutil.Process(), {t.native_id: t.name for t in threading.enumerate()}
+    out = {"client, main thread": 0.0, "client and scheduler, event loop": 0.0, "workers": 0.0}
+    for t in me.threads():
+        out["client, main thread" if names.get(t.id) == "MainThread" else "client and scheduler, event loop"] += \
+            t.user_time + t.system_time
+    for child in me.children(recursive=True):
+        try:
+            times = child.cpu_times()
+            out["workers"] += times.user + times.system
+        except psutil.Error:
+            pass
+    return out
+
+
 if __name__ == "__main__":
     from orchestrator.sweep import runner
     if sys.argv[4] != "0":
         runner.CHUNK_MAX = int(sys.argv[4])
+    points, inner = {}, runner._submit_all
+
+    def submit_all(*args, **kwargs):       # the CPU of each kind of process while the points run
+        before = split()
+        inner(*args, **kwargs)
+        points.update({k: v - before[k] for k, v in split().items()})
+    runner._submit_all = submit_all
     start = time.monotonic()
     status = runner.sweep(sys.argv[1], sys.argv[2], fmu_dir=sys.argv[3], stream=sys.stderr)
     whole = time.monotonic() - start
     cpu = sum(resource.getrusage(who).ru_utime + resource.getrusage(who).ru_stime
               for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
-    print(json.dumps({"status": status, "whole": whole, "cpu": cpu}))
+    print(json.dumps({"status": status, "whole": whole, "cpu": cpu, "split": points}))
 """
 
 
@@ -131,13 +158,17 @@ def main():
                 for n in (small, large):
                     whole, record, peak = one_sweep(tree, n, SPECS[spec], args.fmu_dir, args.chunk_max)
                     points = record["timing"]["points_seconds"]
-                    timing[n] = (whole, points, record["cpu_seconds"])
+                    timing[n] = (whole, points, record["cpu_seconds"], record["cpu_split"])
                     print(f"{n:>7} {whole:12.2f} {points:11.2f} {record['timing']['cluster_seconds']:18.2f} "
                           f"{n / whole:9.1f} {record['cpu_seconds']:8.1f} {record['timing']['points_per_task']:>9} "
                           f"{peak / 2 ** 20:15.0f}")
                 rate = (large - small) / (timing[large][0] - timing[small][0])
                 cpu = (timing[large][2] - timing[small][2]) / (large - small)
-                rates[name, spec].append((rate, cpu))
+                parts = {k: (timing[large][3][k] - timing[small][3].get(k, 0.0)) / (large - small) * 1e3
+                         for k in timing[large][3]}
+                rates[name, spec].append((rate, cpu, parts))
+                print("CPU per point while the points run, over the difference: "
+                      + ", ".join(f"{k} {v:.2f} ms" for k, v in parts.items()))
                 print(f"rate over the difference: {rate:.1f} points/s (points alone: "
                       f"{(large - small) / (timing[large][1] - timing[small][1]):.1f}); target {TARGETS[spec]}; "
                       f"CPU per point {cpu * 1e3:.1f} ms: at most {os.cpu_count() / cpu:.0f} points/s on "
@@ -150,6 +181,8 @@ def main():
         print(f"{name:10s} {spec:8s} {statistics.median(r):10.1f} [{min(r):.1f}, {max(r):.1f}]{'':6s} "
               f"{statistics.median(c):8.2f} [{min(c):.2f}, {max(c):.2f}]{'':4s} "
               f"{os.cpu_count() * 1e3 / statistics.median(c):10.0f}")
+        print(f"{'':19s} while the points run, medians: " + ", ".join(
+            f"{k} {statistics.median(v[2][k] for v in values):.2f} ms" for k in values[0][2]))
     if args.before:
         for spec in specs:
             mine, theirs = rates["this tree", spec], rates["before", spec]
@@ -192,7 +225,7 @@ def one_sweep(tree, n, metrics, fmu_dir, chunk_max=0):
         peak = sampler.stop()
         result = json.loads(out.strip().splitlines()[-1])
         record = json.loads((Path(tmp) / "out" / "sweep.json").read_text())
-        record["cpu_seconds"] = result["cpu"]
+        record["cpu_seconds"], record["cpu_split"] = result["cpu"], result["split"]
         assert result["status"] == 0 and record["points"] == n, record
     return result["whole"], record, peak
 

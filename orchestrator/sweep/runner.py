@@ -532,14 +532,18 @@ def _submit_all(client: Client, todo: Sequence[Point], files: dict[str, bytes], 
     pending = as_completed([submit(queue.popleft()) for _ in range(min(window, len(queue)))])
     for future in pending:
         chunk = by_key.pop(future.key)
-        lost = None
+        lost = exc = None
         if future.status == "finished":
-            outcomes = future.result()
+            try:
+                outcomes = future.result()
+            except Exception as error:     # finished, but its worker died before its result was fetched, and the
+                exc = error                # task run again was lost too
         else:
             try:
                 exc = future.exception()
             except Exception as other:     # cancelled
                 exc = other
+        if exc is not None:
             lost = (f"worker lost: {_one_line(exc)}" if type(exc).__name__ == "KilledWorker"
                     else f"{type(exc).__name__}: {_one_line(exc)}")
         future.release()
