@@ -171,10 +171,18 @@ def chosen(topology: Topology | None, wanted: Collection[str] | None, made: Coll
     """The metrics a run of ``topology`` computes (None: whatever applies): every one it has when
     ``wanted`` is None, else the ones asked, the free ones and those of the analyses made anyway: the
     ones ``made`` and those of the metrics asked (asking for one energy gives the other)."""
+    applies = None if topology is None else tuple(m.applies(topology) for m in REGISTRY)
+    return list(_chosen(applies, None if wanted is None else frozenset(wanted), frozenset(made)))
+
+
+@functools.lru_cache(maxsize=64)            # a sweep's points ask the same
+def _chosen(applies: tuple[bool, ...] | None, wanted: frozenset[str] | None,
+            made: frozenset[str]) -> tuple[Metric, ...]:
+    """chosen, with ``applies`` whether each metric of REGISTRY applies to the topology (None: all)."""
     if wanted is not None:
         made = set(made).union(*(BY_NAME[name].needs & set(ANALYSES) for name in wanted))
-    return [m for m in REGISTRY if (topology is None or m.applies(topology))
-            and (wanted is None or m.name in wanted or m.needs & set(ANALYSES) <= made)]
+    return tuple(m for i, m in enumerate(REGISTRY) if (applies is None or applies[i])
+                 and (wanted is None or m.name in wanted or m.needs & set(ANALYSES) <= made))
 
 
 def chosen_for_error(wanted: Collection[str] | None) -> list[Metric]:
@@ -220,6 +228,13 @@ def keyed_of(column: str) -> tuple[Metric, str] | None:
     return metric, key
 
 
+@functools.lru_cache(maxsize=4096)         # a sweep's every point has the same 166 harmonics' columns
+def keyed_column(name: str, key: str) -> str:
+    """The table column name.<key> of a keyed metric, one string object per name and key: a task's rows share
+    them (pickled once per task)."""
+    return f"{name}.{key}"
+
+
 def owner(column: str) -> Metric | None:
     """The metric a table column comes from (itself, name_<field> or name.<key>), None for another column."""
     keyed = keyed_of(column)
@@ -239,7 +254,7 @@ def as_columns(values: Mapping[str, Any]) -> dict[str, Any]:
         if metric.fields:
             row |= {f"{name}_{k}": value.get(k) for k in metric.fields}
         elif metric.keyed:
-            row |= {f"{name}.{k}": v for k, v in value.items()}
+            row |= {keyed_column(name, k): v for k, v in value.items()}
         else:
             row[name] = value
     return row
