@@ -1,11 +1,12 @@
 """What a sweep's client and workers no longer compute twice, held against the libraries that define the result:
 the tables are written from the journal's float texts and its index (Journal.summary, Journal.rows' texts), and
 must say what the json module reads from points.jsonl, the csv module writes for it and pyarrow stores of it;
-the harmonic powers are summed on Python floats, whose ** 2 must be numpy's scalar one; a filter's coefficients
+the harmonic powers are summed on Python floats, each operation rounded once (no libm pow); a filter's coefficients
 are checked once per process, and a filter must still run as scipy's lfilter and refuse what it refused."""
 import csv
 import json
 import math
+from fractions import Fraction
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -15,6 +16,7 @@ from scipy import signal
 from components.model.lti import DiscreteTF
 from orchestrator import experiment
 from orchestrator.observer import metrics
+from orchestrator.observer.results import harmonic_power
 from orchestrator.sweep import runner, spec
 
 SPEC = {"topology": "rdob1", "stop_time": 0.5, "native": True, "grid": {"cglp.gamma": [0.0, 0.1, 0.2, 0.3, 0.4]}}
@@ -99,14 +101,15 @@ def test_texts_are_the_json_floats_as_written(swept):
                 assert text[key] == value
 
 
-def test_python_floats_square_as_numpy_scalars_do():
-    """The harmonic powers 0.5 (a^2 + b^2) on Python floats: numpy's scalar ** 2 is libm's pow, as Python's is
-    (both differ from x * x in about 1e-3 of the cases, which is why the array's square is not used)."""
+def test_a_harmonic_power_rounds_each_operation_once_whatever_the_libm():
+    """(a^2 + b^2)/2 against exact rational arithmetic rounded after each operation: the nearest double of a^2
+    and of b^2, of their sum, then the exact half; libm's pow is not asked."""
     rng = np.random.default_rng(7)
-    for scale in (1e-300, 1e-5, 1.0, 3e4, 1e150):
-        a, b = rng.standard_normal(20000) * scale, rng.standard_normal(20000) * scale
-        reference = [float(0.5 * (a[i] ** 2 + b[i] ** 2)) for i in range(a.size)]
-        assert [0.5 * (x ** 2 + y ** 2) for x, y in zip(a.tolist(), b.tolist())] == reference
+    for scale in (1e-150, 1e-5, 1.0, 3e4, 1e150):
+        a, b = rng.standard_normal(2000) * scale, rng.standard_normal(2000) * scale
+        for x, y in zip(a.tolist(), b.tolist()):
+            exact = float(Fraction(float(Fraction(x) ** 2)) + Fraction(float(Fraction(y) ** 2))) / 2
+            assert harmonic_power(x, y) == exact
 
 
 def test_a_filter_checked_once_runs_as_lfilter_with_its_own_state():

@@ -154,10 +154,15 @@ def harmonic_fit(e_nm: np.ndarray, Ts: float, f0: float,
         h, tail = beta[1:], np.ascontiguousarray(rhs[1:])
         removed = lib.rdob_removed(gram.ctypes.data, h.ctypes.data, tail.ctypes.data, 2 * K, float(n),
                                    scratch.ctypes.data)
-    # a scalar's ** 2, as always: libm's pow (numpy's scalar and Python's float alike), which differs from the
-    # array's x * x in ~1e-3 of cases; Python floats, as numpy scalars cost 1 us each
-    return {k: 0.5 * (x ** 2 + y ** 2) for k, x, y in zip(range(1, K + 1), beta[1:K + 1].tolist(),
-                                                           beta[K + 1:].tolist())}, float(removed)
+    # Python floats: numpy scalars cost 1 us each
+    return {k: harmonic_power(a, b) for k, a, b in zip(range(1, K + 1), beta[1:K + 1].tolist(),
+                                                         beta[K + 1:].tolist())}, float(removed)
+
+
+def harmonic_power(a: float, b: float) -> float:
+    """(a^2 + b^2)/2, the power of a cos + b sin, each operation rounded once: a * a, not a ** 2, which is libm's
+    pow (numpy's scalar and Python's float alike) and, in glibc, not the nearest double of a^2 in ~1e-3 of cases."""
+    return 0.5 * (a * a + b * b)
 
 
 @functools.lru_cache(maxsize=4)     # the same for every run of a sweep with one window and f0
