@@ -345,14 +345,17 @@ def draws(spec: Spec, integer: Collection[str] = ()) -> dict[str, list[float | i
     """{name: [n values]} drawn from draw_seed, one range after the other as written;
     names in ``integer`` are drawn as integers in [low, high]."""
     import numpy as np
+
+    from components.model import detmath
     rng = np.random.default_rng(spec.draw_seed)
     out = {}
     for name, (low, high, log) in spec.ranges.items():
         u = rng.random(spec.n)
         if name in integer:
             out[name] = [int(min(high, math.floor(low + x * (high - low + 1)))) for x in u]
-        elif log:
-            out[name] = [float(math.exp(math.log(low) + x * (math.log(high) - math.log(low)))) for x in u]
+        elif log:       # detmath's exp and log: the same draws whatever the machine's libm
+            lo, hi = detmath.log(low), detmath.log(high)
+            out[name] = [detmath.exp(lo + x * (hi - lo)) for x in u.tolist()]
         else:
             out[name] = [float(low + x * (high - low)) for x in u]
     return out
