@@ -7,12 +7,14 @@ import os
 import shutil
 import subprocess
 import tarfile
+import tempfile
 from pathlib import Path
 
 import pytest
 from filelock import FileLock
 
 import c_host
+from components.packaging.compile_cache import ENV
 from components.packaging.pythonfmu_build import build_all
 from helpers import (KERNELS, MODELS, PLAIN_PATH, TOOLS, blas_kernel, export_loop_fmu, numpy_avx512_off,
                      shared_folder)
@@ -53,6 +55,17 @@ def _group(item):
     if "wine" in item.fixturenames:
         return "wine"
     return module if module in ONE_WORKER else None
+
+
+def pytest_configure(config):
+    """One compile cache for the test run (components/packaging/compile_cache.py): the suite builds the same FMUs
+    for the same platforms many times, in its fixtures, in `rdob build` subprocesses and in the loop FMUs'
+    exports; each equal compile is made once. Set before pytest-xdist starts its workers, which inherit it; a
+    cache named by the caller (.ci/run's, which its own build filled) is used as it is."""
+    if ENV in os.environ or hasattr(config, "workerinput"):
+        return
+    os.environ[ENV] = tempfile.mkdtemp(prefix="rdob-compile-cache-")
+    config.add_cleanup(lambda: shutil.rmtree(os.environ.pop(ENV), ignore_errors=True))
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -218,7 +231,9 @@ def windows_host(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def wine(tmp_path_factory):
-    """(command, environment) of a wine with a fresh prefix, initialised once per session."""
+    """(command, environment) of a wine with a fresh prefix, initialised once per session, its wineserver kept
+    running until the session ends: one started for each run costs 3-4 s (wineboot and wine's services each
+    time). Every test using it is in one xdist group (_group), so one worker runs them all on this server."""
     program = shutil.which("wine")
     if program is None:
         pytest.skip("no wine on PATH")
@@ -232,7 +247,17 @@ def wine(tmp_path_factory):
         pytest.skip("wine did not initialise its prefix within 180 s")
     if probe.returncode != 0 or "wine-probe" not in probe.stdout:
         pytest.skip(f"wine does not run here: {(probe.stderr or probe.stdout)[-300:]}")
-    return [program], env
+    server = shutil.which("wineserver", path=env["PATH"])
+    if server:
+        subprocess.run([server, "-p"], env=env, timeout=60, check=False, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+        # wine's services start with the first run and live as long as the server: started here with no pipe
+        # of a test's run to hold open
+        subprocess.run([program, "cmd", "/c", "echo"], env=env, timeout=180, check=False,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    yield [program], env
+    if server:
+        subprocess.run([server, "-k"], env=env, timeout=60, check=False)
 
 
 @pytest.fixture(scope="session")

@@ -30,7 +30,6 @@ event mode without early return ("end": the events are handled at the step's end
 """
 import functools
 import math
-import shutil
 import subprocess
 import sys
 import zipfile
@@ -247,14 +246,10 @@ under wine), which may differ in the last bit; the other models and every event 
 
 @pytest.fixture(scope="module")
 def warm_wine(wine, tmp_path_factory):
-    """run(host, job) -> the output of ``host job`` under test_native_hosts' wine, its wineserver kept running
-    across this module's runs (one started for each run costs seconds) and stopped at the end. The output goes
-    through files: wine's background processes, which live as long as the wineserver, would hold pipes open."""
+    """run(host, job) -> the output of ``host job`` under conftest's wine (its wineserver kept running across the
+    session). The output goes through files: wine's background processes, which live as long as the wineserver,
+    would hold pipes open."""
     command, env = wine
-    server = shutil.which("wineserver", path=env["PATH"])
-    if server:
-        subprocess.run([server, "-p"], env=env, timeout=60, check=False, stdout=subprocess.DEVNULL,
-                       stderr=subprocess.DEVNULL)
     folder = tmp_path_factory.mktemp("wine-output")
 
     def run(host, job):
@@ -265,9 +260,7 @@ def warm_wine(wine, tmp_path_factory):
         assert proc.returncode == 0, (proc.returncode, text[-3000:], err.read_text()[-3000:])
         assert text.rstrip().endswith("done")
         return text
-    yield run
-    if server:
-        subprocess.run([server, "-k"], env=env, timeout=60, check=False)
+    return run
 
 
 def compared(same, wine_values, linux_values):

@@ -25,6 +25,8 @@ from platform import machine
 from collections.abc import Iterable, Sequence
 from typing import NamedTuple
 
+from .compile_cache import cached_compile
+
 # -ffp-contract=off: no fused multiply-add, so every operation rounds as Python's does (the sources pin it too,
 # portable.h, for an importer's own flags). -O3 reorders no floating-point operation without -ffast-math.
 # -flto: the glue and the model are optimised as one, so vars() and state_of() inline and the rollback copy
@@ -113,9 +115,11 @@ def build(platform: Platform, folder: str | os.PathLike, sources: Sequence[str],
         raise ToolchainError(f"no C compiler for {platform.name}: {install_hint()}")
     flags = [f for f in command if f == "-lm"]        # libraries after the sources
     command = [f for f in command if f != "-lm"]
-    run_compiler([*command, "-I", ".", *(a for i in includes for a in ("-I", str(i))), *sources, "-o", target,
-                  *flags], folder)
-    return (Path(folder) / target).read_bytes()
+    command = [*command, "-I", ".", *(a for i in includes for a in ("-I", str(i))), *sources, "-o", target, *flags]
+    if includes:                  # headers outside the folder: not in a compile cache's key
+        run_compiler(command, folder)
+        return (Path(folder) / target).read_bytes()
+    return cached_compile(command, folder, target, run_compiler)
 
 
 # --- macOS: one universal binary of both slices (FMI 2.0's darwin64) -------------------------------------------

@@ -581,16 +581,17 @@ def _compile(platform, folder, files, target):
     """The bytes of ``target``, the loop's shared library for ``platform``, compiled from ``files`` in ``folder`` as
     the component FMUs are (components/packaging/toolchains.py: their compilers and flags); GCC's link-time
     optimisation in one partition, so that it does not note its serial jobs for a program of this size."""
+    from components.packaging.compile_cache import cached_compile
     from components.packaging.toolchains import ToolchainError, compiler, run_compiler
     command = compiler(platform)
     if "gcc" in Path(os.path.realpath(command[0])).name:
         command.append("-flto-partition=one")
     libraries = [f for f in command if f == "-lm"]          # after the sources
     try:
-        run_compiler([*(f for f in command if f != "-lm"), "-I", ".", *files, "-o", target, *libraries], folder)
+        return cached_compile([*(f for f in command if f != "-lm"), "-I", ".", *files, "-o", target, *libraries],
+                              folder, target, run_compiler)
     except ToolchainError as exc:
         raise LoopFMUError(" ".join(str(exc).split())) from None
-    return (Path(folder) / target).read_bytes()
 
 
 def this_platform() -> str:
