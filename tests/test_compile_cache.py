@@ -9,14 +9,15 @@ from components.packaging.toolchains import run_compiler
 
 CC = shutil.which("cc")
 pytestmark = pytest.mark.skipif(CC is None, reason="no cc")
-SOURCE = '#include "gain.h"\ndouble scaled(double x) { return GAIN * x; }\n'
+SOURCE = '#include "gain.h"\n#include "part/offset.h"\ndouble scaled(double x) { return GAIN * x + OFFSET; }\n'
 
 
-def folder_with(tmp_path, name, gain="2.0"):
+def folder_with(tmp_path, name, gain="2.0", offset="1.0"):
     folder = tmp_path / name
-    folder.mkdir()
+    (folder / "part").mkdir(parents=True)
     (folder / "gain.c").write_text(SOURCE)
     (folder / "gain.h").write_text(f"#define GAIN {gain}\n")
+    (folder / "part" / "offset.h").write_text(f"#define OFFSET {offset}\n")     # a header in a subfolder
     return folder
 
 
@@ -50,9 +51,10 @@ def test_a_changed_header_flag_or_output_name_compiles_anew(monkeypatch, tmp_pat
     compile_, runs = compiles(monkeypatch, tmp_path / "cache")
     base = compile_(folder_with(tmp_path, "a"), command())
     other_header = compile_(folder_with(tmp_path, "b", gain="3.0"), command())
+    other_subfolder = compile_(folder_with(tmp_path, "f", offset="5.0"), command())
     compile_(folder_with(tmp_path, "c"), command("-O0"))
     compile_(folder_with(tmp_path, "d"), command(target="other.so"))
-    assert len(runs) == 4 and other_header != base
+    assert len(runs) == 5 and base != other_header != other_subfolder != base
     fresh = folder_with(tmp_path, "e", gain="3.0")
     run_compiler(command(), fresh)
     assert (fresh / "gain.so").read_bytes() == other_header

@@ -4,11 +4,11 @@ again).
 
 Off unless $RDOB_COMPILE_CACHE names a folder. A binary is served from there only when all of its key is equal:
 the whole compile command (compiler, target, flags, sources, output name), every C source and header in the
-build folder (name and bytes), and the compiler's identity: the resolved path, size and modification time of
-its executable and what ``--version`` prints (for zig's C compiler: the ziglang package's version and its zig
-executable). zig brings its own C libraries, so those are inside the key; a system compiler's headers and
-libraries (mingw-w64's, the machine's cc) are not, which is why the cache is for one sitting in which nothing
-is installed, and is off by default: a user's ``rdob build`` always compiles.
+build folder and its subfolders (path and bytes), and the compiler's identity: the resolved path, size and
+modification time of its executable and what ``--version`` prints (for zig's C compiler: the ziglang package's
+version and its zig executable). zig brings its own C libraries, so those are inside the key; a system
+compiler's headers and libraries (mingw-w64's, the machine's cc) are not, which is why the cache is for one
+sitting in which nothing is installed, and is off by default: a user's ``rdob build`` always compiles.
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from .files import write_atomically
 
 ENV = "RDOB_COMPILE_CACHE"
 SOURCES = (".c", ".h")
-"""The files of a build folder that a compile reads (its sources, and the headers ``-I .`` finds)."""
+"""The files of a build folder, and of its subfolders, that a compile reads (its sources and headers)."""
 
 
 def cached_compile(command: list[str], folder: str | os.PathLike[str], target: str,
@@ -57,9 +57,10 @@ def cached_compile(command: list[str], folder: str | os.PathLike[str], target: s
 def compile_key(command: list[str], folder: str | os.PathLike[str]) -> str:
     """sha256 of the compile: its command, the compiler's identity and the sources in ``folder``."""
     h = hashlib.sha256(json.dumps([command, compiler_identity(tuple(command[:3]))]).encode())
-    for path in sorted(Path(folder).iterdir()):
+    root = Path(folder)
+    for path in sorted(root.rglob("*")):                 # the loop FMUs' parts keep theirs in subfolders
         if path.suffix in SOURCES and path.is_file():
-            h.update(f"\0{path.name}\0{path.stat().st_size}\0".encode())
+            h.update(f"\0{path.relative_to(root).as_posix()}\0{path.stat().st_size}\0".encode())
             h.update(path.read_bytes())
     return h.hexdigest()
 
