@@ -171,9 +171,11 @@ def test_fail_on_turns_chosen_statuses_into_exit_1(fmu_dir, tmp_path):
 
 # ------------------------------------------------------------ the report's table
 @pytest.mark.slow
-def test_report_outcome_table_is_computed_from_its_runs(fmu_dir):
-    """Another gamma, another table: the row equals a plain run of that setting."""
+def test_report_outcome_table_is_computed_from_its_runs(native_fmu_dir):
+    """Another gamma, another table: the row equals a plain run of that setting (on the native FMUs, the report's
+    and run()'s default kind, from the session's build: a folder without them would build them first)."""
     from orchestrator import run
+    fmu_dir = native_fmu_dir
     other = {**PARTIAL_RESET_SETTINGS, "rdob1": {"cglp": {"gamma": 0.5}}}
     default, changed = outcomes.outcomes(fmu_dir, PARTIAL_RESET_SETTINGS), outcomes.outcomes(fmu_dir, other)
     assert outcomes.markdown(default) != outcomes.markdown(changed)
