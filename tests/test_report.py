@@ -70,9 +70,10 @@ def test_report_readme_has_the_table_and_embeds_every_figure(report):
 
 
 @pytest.mark.slow
-def test_report_numbers_follow_their_inputs(report, tmp_path, monkeypatch, fmus):
+def test_report_numbers_follow_their_inputs(report, tmp_path, monkeypatch, native_fmu_dir):
     """No number is typed in: change an input and the summary's number moves
-    (another CgLp corner for item 2, another noise seed for item 6)."""
+    (another CgLp corner for item 2, another noise seed for item 6; the section co-simulates on the native FMUs,
+    its default kind: the session's, not a build of its own into the pythonfmu folder)."""
     import functools
 
     from components.model.cglp import CgLp
@@ -84,7 +85,7 @@ def test_report_numbers_follow_their_inputs(report, tmp_path, monkeypatch, fmus)
     assert abs(moved - before["describing_function"]["cglp_config1_phase_228hz_deg"]) > 1.0
     monkeypatch.setattr(experiment, "run", functools.partial(experiment.run, seed=7))
     monkeypatch.setattr(experiment, "cosimulate", functools.partial(experiment.cosimulate, seed=7))
-    piezo = experiment.section(tmp_path, fmu_dir=next(iter(fmus.values())).parent).summary["piezo"]
+    piezo = experiment.section(tmp_path, fmu_dir=native_fmu_dir).summary["piezo"]
     assert piezo["dob"]["rms_error"] != before["piezo"]["dob"]["rms_error"]
     assert piezo["dob"]["rms_error"] == pytest.approx(before["piezo"]["dob"]["rms_error"], rel=0.05)
 
