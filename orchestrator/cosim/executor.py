@@ -155,6 +155,7 @@ class _Tables:
 
     def __init__(self, lib, plan, n_sig, runaway, step, n, noop=False, flags=0):
         self.keep, self.flags = [], flags
+        self.sig = np.zeros(n_sig)       # before the stages: a Real exchange may point into it
         self.entries = []                # per stage: the plan.Exchange, or None for a junction
         stages = []
         exchanges = list(plan.free)
@@ -165,7 +166,6 @@ class _Tables:
             stages.append(self._junction(item) if type(item) is Junction else self._exchange(item, lib, noop))
             self.entries.append(None if type(item) is Junction else item)
         self.stages = (_Stage * max(len(stages), 1))(*stages)
-        self.sig = np.zeros(n_sig)
         do_step = lib.rdob_noop_do_step if noop else None
         self.do_step = (ctypes.c_void_p * max(len(plan.steps), 1))(
             *[_address(do_step or s.function) for s in plan.steps])
@@ -192,6 +192,12 @@ class _Tables:
         kind = KINDS[ex.function.__name__]
         function = getattr(lib, {SET_REAL: "rdob_noop_set_real", GET_REAL: "rdob_noop_get_real",
                                  GET_INTEGER: "rdob_noop_get_integer"}[kind]) if noop else ex.function
+        first = ex.pairs[0][1] if ex.pairs else 0
+        if kind != GET_INTEGER and list(ex.pairs) == [(i, first + i) for i in range(ex.count.value)]:
+            # every value of the call is a run of consecutive signals: the FMU reads or writes them in the
+            # signal array itself, and the loop copies nothing (no pairs)
+            return _Stage(kind, 0, _address(function), ex.component.value, ctypes.addressof(ex.vrs), ex.count.value,
+                          self.sig.ctypes.data + first * self.sig.itemsize, None, None, None, 0, None, None)
         return _Stage(kind, len(ex.pairs), _address(function), ex.component.value, ctypes.addressof(ex.vrs),
                       ex.count.value, ctypes.addressof(ex.values), self._ints([i for i, _ in ex.pairs]),
                       self._ints([s for _, s in ex.pairs]), None, 0, None, None)

@@ -88,10 +88,8 @@ static void junction(const Stage *s, double *sig) {
     for (int i = 0; i < s->n_out; i++) sig[s->out[i]] = total;
 }
 
-/* plan.Runaway's condition: a non-finite signal, or a volt slot outside (-bound, bound). */
-static int runaway(const Plan *p) {
-    for (int i = 0; i < p->n_sig; i++)
-        if (!isfinite(p->sig[i])) return 1;
+/* A volt slot outside (-bound, bound) (NaN too). */
+static int volts_outside(const Plan *p) {
     for (int i = 0; i < p->n_volts; i++) {
         double v = p->sig[p->volts[i]];
         if (!(-p->bound < v && v < p->bound)) return 1;
@@ -99,30 +97,49 @@ static int runaway(const Plan *p) {
     return 0;
 }
 
+/* plan.Runaway's condition: a non-finite signal, or a volt slot outside (-bound, bound). */
+static int runaway(const Plan *p) {
+    for (int i = 0; i < p->n_sig; i++)
+        if (!isfinite(p->sig[i])) return 1;
+    return volts_outside(p);
+}
+
 /* Communication points k0 .. k1-1. Returns the rows written to ``rows`` (n_sig
  * doubles each); *code says why it returned (DONE, or the sample of the last
  * row DIVERGED, or a call failed: *which = the Stage or the doStep's index). */
 long long rdob_execute(const Plan *p, long long k0, long long k1, double *rows, int *code, int *which) {
+    const int flags = p->flags, n_sig = p->n_sig, n_stages = p->n_stages, n_steps = p->n_steps;
+    const Stage *const stages = p->stages;
+    double *const sig = p->sig;
+    const double h = p->h;
     for (long long k = k0; k < k1; k++) {
-        double t = (double)k * p->h;
-        for (int j = 0; j < p->n_stages; j++) {
-            const Stage *s = &p->stages[j];
+        double t = (double)k * h;
+        for (int j = 0; j < n_stages; j++) {
+            const Stage *s = &stages[j];
             if (s->kind >= JUNCTION) {
-                junction(s, p->sig);
-            } else if (exchange(s, p->sig, p->flags) > FMI2_WARNING) {
+                junction(s, sig);
+            } else if (exchange(s, sig, flags) > FMI2_WARNING) {
                 *code = EXCHANGE_FAILED;
                 *which = j;
                 return k - k0;
             }
         }
-        if (!(p->flags & SKIP_RECORD)) memcpy(rows + (k - k0) * p->n_sig, p->sig, sizeof(double) * (size_t)p->n_sig);
-        if (runaway(p)) {
+        /* the row's copy and runaway()'s finiteness test in one pass: x - x is 0 for a finite x and
+         * NaN for an infinite or NaN one, so the sum is 0 exactly when every signal is finite */
+        double *row = rows + (k - k0) * n_sig, not_finite = 0.0;
+        if (flags & SKIP_RECORD) row = sig;
+        for (int i = 0; i < n_sig; i++) {
+            double x = sig[i];
+            row[i] = x;
+            not_finite += x - x;
+        }
+        if (not_finite != 0.0 || volts_outside(p)) {
             *code = DIVERGED;
             return k - k0 + 1;
         }
-        if (k + 1 < p->n && !(p->flags & SKIP_CALLS))
-            for (int j = 0; j < p->n_steps; j++)
-                if (((DoStepFn)p->do_step[j])(p->component[j], t, p->h, 1) > FMI2_WARNING) {
+        if (k + 1 < p->n && !(flags & SKIP_CALLS))
+            for (int j = 0; j < n_steps; j++)
+                if (((DoStepFn)p->do_step[j])(p->component[j], t, h, 1) > FMI2_WARNING) {
                     *code = DO_STEP_FAILED;
                     *which = j;
                     return k - k0 + 1;
