@@ -7,6 +7,7 @@
 
 #include <math.h>
 #include <stdint.h>
+#include <string.h>
 
 #include "bouc_wen.h"
 #include "checks.h"
@@ -89,12 +90,22 @@ static void propagator(ModelState *m, double dt) {
 
 /* out = [Ad | Bd] [x; w]: each row left to right, as Python sums it (PiezoPlant.step). */
 static void advance(const ModelState *m, const double *a, const double x[], const double w[], double out[]) {
-    int states = m->n, width = m->n + m->inputs;
-    for (int i = 0; i < states; i++) {
+    int states = m->n, inputs = m->inputs, width = m->n + m->inputs;
+    /* loops of at most STATES_MAX and INPUTS_MAX passes that leave at the plant's size: compilers
+     * unroll them into straight code, where loops over the size alone are vectorised with
+     * run-time overlap tests and tails that cost more than the plant's few products */
+    for (int i = 0; i < STATES_MAX; i++) {
+        if (i >= states) break;
         const double *row = a + i * width;
         double acc = row[0] * x[0];
-        for (int j = 1; j < states; j++) acc += row[j] * x[j];
-        for (int q = 0; q < m->inputs; q++) acc += row[states + q] * w[q];
+        for (int j = 1; j < STATES_MAX; j++) {
+            if (j >= states) break;
+            acc += row[j] * x[j];
+        }
+        for (int q = 0; q < INPUTS_MAX; q++) {
+            if (q >= inputs) break;
+            acc += row[states + q] * w[q];
+        }
         out[i] = acc;
     }
 }
@@ -262,10 +273,10 @@ int model_step(Instance *inst, long long n, double dt) {
         dt = snapped_step(dt);              /* steps a master rounded differently share one propagator */
         if (dt != m->dt) propagator(m, dt); /* no allocation: fixed-size work arrays */
     }
-    double w[INPUTS_MAX], x[STATES_MAX];
+    double w[INPUTS_MAX], x[STATES_MAX] = {0.0}; /* past the n states, 0 as model_setup leaves m->x */
     sample_input(m, vars(inst)[VR_u], dt, w);
     advance(m, m->ad_bd, m->x, w, x);
-    for (int i = 0; i < m->n; i++) m->x[i] = x[i];
+    memcpy(m->x, x, sizeof x); /* a copy of constant size: inline, where n states were a library call */
     return 1;
 }
 

@@ -63,7 +63,14 @@ double df2t_output(const Df2t *f, const Df2tState *x, double u) { return f->b[0]
 
 double df2t_update(const Df2t *f, Df2tState *x, double u) {
     double y = df2t_output(f, x, u), *s = x->s;
-    for (int i = 0; i < f->order - 1; i++) s[i] = s[i + 1] + f->b[i + 1] * u - f->a[i + 1] * y;
-    if (f->order) s[f->order - 1] = f->b[f->order] * u - f->a[f->order] * y;
+    const int order = f->order;
+    /* A loop of at most DF2T_MAX_COEFFICIENTS - 2 passes that leaves at the order: compilers unroll it
+     * into straight code. A loop over the order alone is vectorised for long filters, with run-time
+     * overlap tests of s, b and a that cost a filter of order 2 to 4 more than its arithmetic. */
+    for (int i = 0; i < DF2T_MAX_COEFFICIENTS - 2; i++) {
+        if (i >= order - 1) break;
+        s[i] = s[i + 1] + f->b[i + 1] * u - f->a[i + 1] * y;
+    }
+    if (order) s[order - 1] = f->b[order] * u - f->a[order] * y;
     return y;
 }
