@@ -67,7 +67,7 @@ class _Plan(ctypes.Structure):
                 ("do_step", ctypes.c_void_p), ("component", ctypes.c_void_p), ("n_sig", ctypes.c_int),
                 ("sig", ctypes.c_void_p), ("n_volts", ctypes.c_int), ("volts", ctypes.c_void_p),
                 ("bound", ctypes.c_double), ("h", ctypes.c_double), ("n", ctypes.c_longlong),
-                ("flags", ctypes.c_int)]
+                ("flags", ctypes.c_int), ("limit", ctypes.c_void_p)]
 
 
 def _target(stem, sources, flags):
@@ -178,10 +178,12 @@ class _Tables:
         tables (``tables_for`` keeps a plan's tables for its next run)."""
         self.sig[:] = 0.0
         self.volts = (ctypes.c_int * max(len(runaway.volts), 1))(*runaway.volts)
+        self.limit = np.full(max(len(self.sig), 1), np.inf)      # |signal| < limit: Runaway's condition by slot
+        self.limit[list(runaway.volts)] = float(runaway.bound)
         self.plan = _Plan(len(self.entries), self.stages, len(self.names), ctypes.addressof(self.do_step),
                           ctypes.addressof(self.components), len(self.sig), self.sig.ctypes.data,
                           len(runaway.volts), ctypes.addressof(self.volts), float(runaway.bound), float(step), n,
-                          self.flags)
+                          self.flags, self.limit.ctypes.data)
 
     def _ints(self, values):
         array = (ctypes.c_int * max(len(values), 1))(*values)

@@ -57,6 +57,7 @@ typedef struct {
     double h;
     long long n; /* communication points of the whole run */
     int flags;
+    const double *limit; /* by slot: bound for a volt slot, infinity for the others (rdob_execute's test) */
 } Plan;
 
 static int exchange(const Stage *s, double *sig, int flags) {
@@ -88,20 +89,15 @@ static void junction(const Stage *s, double *sig) {
     for (int i = 0; i < s->n_out; i++) sig[s->out[i]] = total;
 }
 
-/* A volt slot outside (-bound, bound) (NaN too). */
-static int volts_outside(const Plan *p) {
+/* plan.Runaway's condition: a non-finite signal, or a volt slot outside (-bound, bound). */
+static int runaway(const Plan *p) {
+    for (int i = 0; i < p->n_sig; i++)
+        if (!isfinite(p->sig[i])) return 1;
     for (int i = 0; i < p->n_volts; i++) {
         double v = p->sig[p->volts[i]];
         if (!(-p->bound < v && v < p->bound)) return 1;
     }
     return 0;
-}
-
-/* plan.Runaway's condition: a non-finite signal, or a volt slot outside (-bound, bound). */
-static int runaway(const Plan *p) {
-    for (int i = 0; i < p->n_sig; i++)
-        if (!isfinite(p->sig[i])) return 1;
-    return volts_outside(p);
 }
 
 /* Communication points k0 .. k1-1. Returns the rows written to ``rows`` (n_sig
@@ -111,7 +107,7 @@ long long rdob_execute(const Plan *p, long long k0, long long k1, double *rows, 
     const int flags = p->flags, n_sig = p->n_sig, n_stages = p->n_stages, n_steps = p->n_steps;
     const Stage *const stages = p->stages;
     double *const sig = p->sig;
-    const double h = p->h;
+    const double h = p->h, *const limit = p->limit;
     for (long long k = k0; k < k1; k++) {
         double t = (double)k * h;
         for (int j = 0; j < n_stages; j++) {
@@ -124,16 +120,17 @@ long long rdob_execute(const Plan *p, long long k0, long long k1, double *rows, 
                 return k - k0;
             }
         }
-        /* the row's copy and runaway()'s finiteness test in one pass: x - x is 0 for a finite x and
-         * NaN for an infinite or NaN one, so the sum is 0 exactly when every signal is finite */
-        double *row = rows + (k - k0) * n_sig, not_finite = 0.0;
+        /* the row's copy and runaway()'s test in one pass: |x| < limit[i] fails for a NaN, for an
+         * infinite x and for a volt slot at or beyond the bound (-bound < x < bound is |x| < bound) */
+        double *row = rows + (k - k0) * n_sig;
+        int outside = 0;
         if (flags & SKIP_RECORD) row = sig;
         for (int i = 0; i < n_sig; i++) {
             double x = sig[i];
             row[i] = x;
-            not_finite += x - x;
+            outside |= !(fabs(x) < limit[i]);
         }
-        if (not_finite != 0.0 || volts_outside(p)) {
+        if (outside) {
             *code = DIVERGED;
             return k - k0 + 1;
         }

@@ -40,6 +40,13 @@ int check_experiment(Instance *inst, double start, int stop_defined, double stop
 #define NEED_ARRAY(p, n, what) \
     if (!check_array(inst, p, n, what)) return fmi2Error
 
+/* The value references and the values of a get or set: one test when both are there. */
+#define NEED_VR_AND_VALUES(vr, value, n)  \
+    if ((n) > 0 && (!(vr) || !(value))) { \
+        NEED_ARRAY(vr, n, "vr");          \
+        NEED_ARRAY(value, n, "value");    \
+    }
+
 /* The body of a function the model description says the FMU does not provide (`why`). */
 #define NOT_PROVIDED(call, why) \
     return refuse(inst, "fmi2" call " is not provided by %s (%s)", MODEL_NAME, why), fmi2Error
@@ -49,8 +56,7 @@ int check_experiment(Instance *inst, double start, int stop_defined, double stop
 #define FMI2_GETTER(fname, ctype, type, GET)                                                                        \
     FMI2_Export fmi2Status fmi2##fname(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, ctype value[]) { \
         ENTER(c, MASK_Get, #fname);                                                                                 \
-        NEED_ARRAY(vr, nvr, "vr");                                                                                  \
-        NEED_ARRAY(value, nvr, "value");                                                                            \
+        NEED_VR_AND_VALUES(vr, value, nvr);                                                                         \
         GET(fname, type);                                                                                           \
     }
 #define FMI2_GETTERS(GET)                              \
@@ -66,8 +72,7 @@ int check_experiment(Instance *inst, double start, int stop_defined, double stop
     FMI2_Export fmi2Status fmi2##fname(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
                                        const ctype value[]) {                                      \
         ENTER(c, MASK_Set, #fname);                                                                \
-        NEED_ARRAY(vr, nvr, "vr");                                                                 \
-        NEED_ARRAY(value, nvr, "value");                                                           \
+        NEED_VR_AND_VALUES(vr, value, nvr);                                                        \
         for (size_t i = 0; i < nvr; i++)                                                           \
             if (!SET_ONE(inst, vr[i], type, convert(value[i]), "fmi2" #fname)) return fmi2Error;   \
         DONE(fname);                                                                               \

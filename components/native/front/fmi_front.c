@@ -3,6 +3,7 @@
 
 #include "fmi_front.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -98,7 +99,7 @@ const Variable *settable(Instance *inst, unsigned vr, VarType type, double value
 }
 
 int check_step(Instance *inst, double t, double h) {
-    if (!(isfinite(h) && h > 0.0)) return refuse(inst, "step size dt = %g must be a finite number > 0", h);
+    if (!(h > 0.0 && h <= DBL_MAX)) return refuse(inst, "step size dt = %g must be a finite number > 0", h);
     double t_now = time_now(inst);
     if (!isfinite(t) || fabs(t - t_now) > 1e-3 * h + 1e-12 * fabs(t_now))
         return refuse(

@@ -165,7 +165,7 @@ static void outputs_now(Instance *inst) {
 
 /* Outputs, and in ME the states, derivatives and (FMI 3.0, where they are variables) the event
  * indicators. */
-static void refresh_outputs(Instance *inst) {
+void refresh_outputs(Instance *inst) {
     if (!core(inst)->m.me) {
         outputs_now(inst);
         return;
@@ -182,7 +182,18 @@ static void refresh_outputs(Instance *inst) {
 
 /* --- values ------------------------------------------------------------------------------------- */
 
-int read_values(Instance *inst, const unsigned vr[], size_t nvr, VarType type, const char *call, void *out) {
+#ifdef VR_time
+#define IS_TIME(vr) ((vr) == VR_time)
+#else
+#define IS_TIME(vr) 0
+#endif
+#define ACCESS(vr, name, type, causality, start)                                                                     \
+    (unsigned char)(((causality) == INPUT ? 1u << (type) : 0u) | (IS_TIME(vr) ? 0u : (1u << (type)) << READ_SHIFT) | \
+                    ((causality) >= OUTPUT ? NEEDS_OUTPUTS : 0u)),
+const unsigned char VARIABLE_ACCESS[N_VARIABLES] = {MODEL_VARIABLES(ACCESS)};
+#undef ACCESS
+
+int read_values_checked(Instance *inst, const unsigned vr[], size_t nvr, VarType type, const char *call, void *out) {
     Machine *m = &core(inst)->m;
     if (nvr > 0 && m->stale && !machine_setup(inst)) return 0;
     for (size_t i = 0; i < nvr; i++) {
@@ -204,7 +215,7 @@ int read_values(Instance *inst, const unsigned vr[], size_t nvr, VarType type, c
     return 1;
 }
 
-int set_value(Instance *inst, unsigned vr, VarType type, double value, const char *call) {
+int set_value_checked(Instance *inst, unsigned vr, VarType type, double value, const char *call) {
     Machine *m = &core(inst)->m;
     const Variable *var = settable(inst, vr, type, value, m->state & VERSION.states_parameters, call);
     if (!var) return 0;

@@ -13,6 +13,7 @@
 #ifndef RDOB_MACHINE_H
 #define RDOB_MACHINE_H
 
+#include <math.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -120,10 +121,56 @@ int exit_initialization(Instance *inst, int running);
 /* --- values ------------------------------------------------------------------------------------- */
 
 /* The values of a getter whose call checks passed, written as the version's types. */
-int read_values(Instance *inst, const unsigned vr[], size_t nvr, VarType type, const char *call, void *out);
+int read_values_checked(Instance *inst, const unsigned vr[], size_t nvr, VarType type, const char *call, void *out);
 
 /* One value of a setter, set as it passes: earlier ones of a refused call stay set. */
-int set_value(Instance *inst, unsigned vr, VarType type, double value, const char *call);
+int set_value_checked(Instance *inst, unsigned vr, VarType type, double value, const char *call);
+
+/* Per value reference, what the inline paths below test in one load: 1 << its type for an input
+ * (a value set_value takes as it comes, if finite), (1 << its type) << READ_SHIFT for a value
+ * read from the table (not time), and NEEDS_OUTPUTS for an output or ME variable that the model
+ * computes when asked. */
+enum { INPUT_TYPE_MASK = 7, READ_SHIFT = 3, NEEDS_OUTPUTS = 64 };
+extern const unsigned char VARIABLE_ACCESS[N_VARIABLES];
+
+/* Outputs (and in ME states, derivatives, indicators) of the current inputs, into the table. */
+void refresh_outputs(Instance *inst);
+
+/* read_values_checked, its common case inline: the Real or Integer values of a set-up instance,
+ * the outputs computed once if a value needs them. Any other call or value (an error too) is
+ * read there from its start, where it gives the same values and the same refusal. */
+static inline int read_values(Instance *inst, const unsigned vr[], size_t nvr, VarType type, const char *call,
+                              void *out) {
+    Machine *m = &core(inst)->m;
+    if (type == BOOLEAN || m->stale) return read_values_checked(inst, vr, nvr, type, call, out);
+    const unsigned readable = (1u << type) << READ_SHIFT;
+    for (size_t i = 0; i < nvr; i++) {
+        unsigned r = vr[i];
+        if (r >= N_VARIABLES || !(VARIABLE_ACCESS[r] & readable))
+            return read_values_checked(inst, vr, nvr, type, call, out);
+        if ((VARIABLE_ACCESS[r] & NEEDS_OUTPUTS) && !m->outputs_valid) {
+            refresh_outputs(inst);
+            m->outputs_valid = 1;
+        }
+        if (type == REAL) ((double *)out)[i] = m->v[r];
+        else ((int32_t *)out)[i] = (int32_t)m->v[r];
+    }
+    return 1;
+}
+
+/* set_value_checked, its common case inline: an input of the call's type set to a finite value,
+ * as set_value_checked sets it; every other value goes there. */
+static inline int set_value(Instance *inst, unsigned vr, VarType type, double value, const char *call) {
+    Machine *m = &core(inst)->m;
+    if (vr < N_VARIABLES && (VARIABLE_ACCESS[vr] & INPUT_TYPE_MASK) == 1u << type && isfinite(value)) {
+        /* an input set to the same bits keeps the outputs, so does any input between instants
+         * of a co-simulation: the outputs are then the last instant's */
+        if (!same_bits(m->v[vr], value) && (m->me || m->frac == 0.0)) m->outputs_valid = 0;
+        m->v[vr] = value;
+        return 1;
+    }
+    return set_value_checked(inst, vr, type, value, call);
+}
 
 /* --- co-simulation steps ------------------------------------------------------------------------ */
 
