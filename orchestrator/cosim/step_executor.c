@@ -57,6 +57,7 @@ typedef struct {
     double h;
     long long n; /* communication points of the whole run */
     int flags;
+    const double *limit; /* by slot: bound for a volt slot, infinity for the others (rdob_execute's test) */
 } Plan;
 
 static int exchange(const Stage *s, double *sig, int flags) {
@@ -103,26 +104,39 @@ static int runaway(const Plan *p) {
  * doubles each); *code says why it returned (DONE, or the sample of the last
  * row DIVERGED, or a call failed: *which = the Stage or the doStep's index). */
 long long rdob_execute(const Plan *p, long long k0, long long k1, double *rows, int *code, int *which) {
+    const int flags = p->flags, n_sig = p->n_sig, n_stages = p->n_stages, n_steps = p->n_steps;
+    const Stage *const stages = p->stages;
+    double *const sig = p->sig;
+    const double h = p->h, *const limit = p->limit;
     for (long long k = k0; k < k1; k++) {
-        double t = (double)k * p->h;
-        for (int j = 0; j < p->n_stages; j++) {
-            const Stage *s = &p->stages[j];
+        double t = (double)k * h;
+        for (int j = 0; j < n_stages; j++) {
+            const Stage *s = &stages[j];
             if (s->kind >= JUNCTION) {
-                junction(s, p->sig);
-            } else if (exchange(s, p->sig, p->flags) > FMI2_WARNING) {
+                junction(s, sig);
+            } else if (exchange(s, sig, flags) > FMI2_WARNING) {
                 *code = EXCHANGE_FAILED;
                 *which = j;
                 return k - k0;
             }
         }
-        if (!(p->flags & SKIP_RECORD)) memcpy(rows + (k - k0) * p->n_sig, p->sig, sizeof(double) * (size_t)p->n_sig);
-        if (runaway(p)) {
+        /* the row's copy and runaway()'s test in one pass: |x| < limit[i] fails for a NaN, for an
+         * infinite x and for a volt slot at or beyond the bound (-bound < x < bound is |x| < bound) */
+        double *row = rows + (k - k0) * n_sig;
+        int outside = 0;
+        if (flags & SKIP_RECORD) row = sig;
+        for (int i = 0; i < n_sig; i++) {
+            double x = sig[i];
+            row[i] = x;
+            outside |= !(fabs(x) < limit[i]);
+        }
+        if (outside) {
             *code = DIVERGED;
             return k - k0 + 1;
         }
-        if (k + 1 < p->n && !(p->flags & SKIP_CALLS))
-            for (int j = 0; j < p->n_steps; j++)
-                if (((DoStepFn)p->do_step[j])(p->component[j], t, p->h, 1) > FMI2_WARNING) {
+        if (k + 1 < p->n && !(flags & SKIP_CALLS))
+            for (int j = 0; j < n_steps; j++)
+                if (((DoStepFn)p->do_step[j])(p->component[j], t, h, 1) > FMI2_WARNING) {
                     *code = DO_STEP_FAILED;
                     *which = j;
                     return k - k0 + 1;
