@@ -46,12 +46,6 @@ rest on times they measure themselves, or on deadlines far above what they wait 
 worker's load slows them without changing the verdict."""
 
 
-FIRST = ("wall-clock", "test_report.py")
-"""The two longest chains on one worker (the wall-clock tests, 180-200 s with the 400 lifecycles; the pythonfmu
-report, whose fixture takes 160 s), in this order: pytest-xdist's loadgroup hands the first two groups of the
-collection to the two workers."""
-
-
 def _group(item):
     """The xdist_group of a test: ONE_WORKER, WALL_CLOCK, or every test under wine in one (wine's
     server is kept running across a module's runs and stopped at its end); None for the rest."""
@@ -76,15 +70,14 @@ def pytest_configure(config):
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    """Each test's xdist_group; the groups of FIRST first, one to a worker, so that their minutes overlap each
-    other and the rest of the suite instead of trailing it; then the modules holding a test marked slow
+    """Each test's xdist_group; the wall-clock group first, so that its minutes on one worker overlap
+    the rest of the suite on the others instead of trailing it; then the modules holding a test marked slow
     (whole modules, so that a module fixture is made once), so that the many short tests fill the workers' ends."""
     for item in items:
         if _group(item):
             item.add_marker(pytest.mark.xdist_group(_group(item)))
     long = {item.path for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: (FIRST.index(_group(item)) if _group(item) in FIRST else len(FIRST),
-                                 item.path not in long))
+    items.sort(key=lambda item: (_group(item) != "wall-clock", item.path not in long))
 
 
 def built_once(tmp_path_factory, name, make):
