@@ -129,9 +129,12 @@ def main():
     parser.add_argument("--worker", type=int, default=None, metavar="N", help="a worker's CPU per point, N points")
     parser.add_argument("--chunk-max", type=int, default=0, metavar="K",
                         help="at most K points per task (runner.CHUNK_MAX; 1: a task per point)")
-    parser.add_argument("--fmu-dir", default=str(ROOT / "fmus"))
+    parser.add_argument("--fmu-dir", default=None,
+                        help="the FMUs of every tree (default: each tree's fmus/, built from its own sources)")
     args = parser.parse_args()
     print(f"cores: {os.cpu_count()}; rdob1, 0.5 s points, native FMUs")
+    own = args.fmu_dir is None       # one folder for two trees: each tree's run would rebuild the other's FMUs
+    args.fmu_dir = args.fmu_dir or str(ROOT / "fmus")
     if args.profile:
         return profile(args.profile, args.fmu_dir, args.all_metrics)
     if args.worker:
@@ -156,7 +159,8 @@ def main():
                       f"{'points/s':>9} {'CPU [s]':>8} {'per task':>9} {'peak RSS [MiB]':>15}")
                 timing = {}
                 for n in (small, large):
-                    whole, record, peak = one_sweep(tree, n, SPECS[spec], args.fmu_dir, args.chunk_max)
+                    whole, record, peak = one_sweep(tree, n, SPECS[spec], str(tree / "fmus") if own else args.fmu_dir,
+                                                    args.chunk_max)
                     points = record["timing"]["points_seconds"]
                     timing[n] = (whole, points, record["cpu_seconds"], record["cpu_split"])
                     print(f"{n:>7} {whole:12.2f} {points:11.2f} {record['timing']['cluster_seconds']:18.2f} "
